@@ -324,7 +324,7 @@ class TestBound:
         segs = req.segments(paper())
         assert len(segs) == 3
         assert [(s.t0, s.t1) for s in segs] == [(0.0, 4.0), (4.0, 8.0), (8.0, 10.0)]
-        assert [(s.v0, s.v1) for s in segs] == pytest.approx([(4.0, 4.0), (4.0, 2.0), (2.0, 2.0)])
+        assert [v for s in segs for v in (s.v0, s.v1)] == pytest.approx([4.0, 4.0, 4.0, 2.0, 2.0, 2.0])
         # z = 1.6 everywhere: margins 0.4 / 0.5 = -0.8, then at 8 s 1.6 - 1.0 = 0.6 -> +1.2.
         z = np.full((1, TT.size), 1.6)
         _, c = req.evaluate(segs, TT, {"z": z}, np.zeros((1, 4, NMET)))

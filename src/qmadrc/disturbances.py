@@ -15,7 +15,7 @@ from numba import njit
 
 from . import _layout as L
 from .errors import ParameterError
-from .params import check_nonnegative, check_positive, check_vector
+from .params import check_bool, check_number, check_vector
 
 # Largest ground-effect gain allowed on the ground (at the skid height): G <= G_MAX means
 # the skid height must sit at least 1/sqrt(1 - 1/G_MAX) = 1.054x above the pole.
@@ -43,7 +43,8 @@ class Drag:
     k: float | tuple = 0.3729
 
     def __post_init__(self):
-        object.__setattr__(self, "k", check_vector("disturbances.drag_k", self.k, 6, nonnegative=True))
+        check_bool("disturbances.drag", self.enabled)
+        object.__setattr__(self, "k", check_vector("disturbances.drag_k", self.k, 6, lo=0.0, hi=1e3))
 
     @property
     def effective(self) -> tuple[float, ...]:
@@ -64,8 +65,10 @@ class GroundEffect:
     skid_height: float = 0.25
 
     def __post_init__(self):
-        object.__setattr__(self, "rho", check_nonnegative("disturbances.ground_effect_rho", self.rho))
-        object.__setattr__(self, "skid_height", check_positive("disturbances.skid_height", self.skid_height))
+        check_bool("disturbances.ground_effect", self.enabled)
+        object.__setattr__(self, "rho", check_number("disturbances.ground_effect_rho", self.rho, 0.0, 1e3))
+        object.__setattr__(self, "skid_height",
+                           check_number("disturbances.skid_height", self.skid_height, 0.0, 100.0, lo_open=True))
 
     def check_against(self, rotor_radius: float) -> None:
         if not self.enabled:
@@ -94,17 +97,12 @@ class Wind:
     phase: float | tuple = 0.0
 
     def __post_init__(self):
-        object.__setattr__(self, "alpha", check_vector("disturbances.wind_alpha", self.alpha, 6))
-        object.__setattr__(self, "beta", check_vector("disturbances.wind_beta", self.beta, 6))
-        object.__setattr__(self, "phase", check_vector("disturbances.wind_phase", self.phase, 6))
-        object.__setattr__(self, "frequency", check_nonnegative("disturbances.wind_frequency", self.frequency))
-
-    def acceleration(self, t):
-        """Wind acceleration at time(s) t, shape (..., 6); zeros when disabled."""
-        t = np.asarray(t, dtype=float)[..., None]
-        if not self.enabled:
-            return np.zeros(t.shape[:-1] + (6,))
-        return np.asarray(self.alpha) + np.asarray(self.beta) * np.sin(self.frequency * t + np.asarray(self.phase))
+        check_bool("disturbances.wind", self.enabled)
+        # Accelerations up to 1e3 (m/s^2 or rad/s^2): far beyond any flyable wind, still finite.
+        object.__setattr__(self, "alpha", check_vector("disturbances.wind_alpha", self.alpha, 6, lo=-1e3, hi=1e3))
+        object.__setattr__(self, "beta", check_vector("disturbances.wind_beta", self.beta, 6, lo=-1e3, hi=1e3))
+        object.__setattr__(self, "phase", check_vector("disturbances.wind_phase", self.phase, 6, lo=-1e3, hi=1e3))
+        object.__setattr__(self, "frequency", check_number("disturbances.wind_frequency", self.frequency, 0.0, 1e4))
 
 
 @dataclass(frozen=True)
@@ -116,6 +114,13 @@ class Disturbances:
     wind: Wind = Wind()
     com_coupling: bool = True
     ground_contact: bool = True
+
+    def __post_init__(self):
+        for name, cls in (("drag", Drag), ("ground_effect", GroundEffect), ("wind", Wind)):
+            if not isinstance(getattr(self, name), cls):
+                raise ParameterError(f"disturbances.{name}", getattr(self, name), f"a {cls.__name__}")
+        check_bool("disturbances.com_coupling", self.com_coupling)
+        check_bool("disturbances.ground_contact", self.ground_contact)
 
     @classmethod
     def none(cls) -> "Disturbances":
@@ -141,12 +146,6 @@ def ground_effect_gain(z, P):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def wind_acceleration(t, P):
-    """Eq. 4 for the six channels at time t, as a tuple."""
-    return wind_from_phase(math.sin(P[L.WIND_N] * t), math.cos(P[L.WIND_N] * t), P)
-
-
-@njit(cache=True, error_model="numpy", inline="always")
 def wind_from_phase(s, c, P):
     """Eq. 4 from s = sin(n t), c = cos(n t): beta sin(nt + ph) = (beta cos ph) s + (beta sin ph) c,
     so one sin/cos pair serves all six channels."""
@@ -166,5 +165,5 @@ def ground_effect_curve(z_r, rotor_radius: float = 0.1905, rho: float = 8.6):
     return np.where(z_r > ground_effect_pole(rotor_radius, rho), G, np.nan)
 
 
-__all__ = ["Drag", "GroundEffect", "Wind", "Disturbances", "ground_effect_gain", "wind_acceleration", "wind_from_phase",
+__all__ = ["Drag", "GroundEffect", "Wind", "Disturbances", "ground_effect_gain", "wind_from_phase",
            "ground_effect_pole", "min_skid_height", "ground_effect_curve", "G_MAX"]

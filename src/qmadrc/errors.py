@@ -1,4 +1,19 @@
-"""Exceptions raised by qmadrc."""
+"""Exceptions and warnings raised by qmadrc."""
+
+import reprlib
+
+_repr = reprlib.Repr()
+_repr.maxstring = 60
+_repr.maxother = 60
+_repr.maxlist = _repr.maxtuple = _repr.maxdict = 8
+_repr.maxlevel = 3
+
+
+def show(value) -> str:
+    """A short repr of a user's value for messages (a 20 kB list is not echoed whole)."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) > 10**30:
+        return f"<an integer of {len(str(abs(value)))} digits>"
+    return _repr.repr(value)
 
 
 class ParameterError(ValueError):
@@ -8,11 +23,15 @@ class ParameterError(ValueError):
         self.field = field
         self.value = value
         self.allowed = allowed
-        super().__init__(f"{field} = {value!r} is not allowed: must be {allowed}")
+        super().__init__(f"{field} = {show(value)} is not allowed: must be {allowed}")
 
 
 class ScenarioError(ValueError):
     """A scenario (TOML file or dictionary) is malformed; the message names the key."""
+
+
+class ScenarioWarning(UserWarning):
+    """A scenario runs, but part of it has no effect (e.g. a profile running past the run's end)."""
 
 
 class SimulationDiverged(RuntimeError):

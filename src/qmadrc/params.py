@@ -7,50 +7,90 @@ rotor constants ``kf``, ``km`` and ``omega_max`` are not in the paper (see docs/
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, replace
 
 from .errors import ParameterError
 
 # --- validation helpers (shared by every config dataclass in the package) -------------
 
 
-def check_finite(field: str, value) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ParameterError(field, value, "a real number") from None
-    if not math.isfinite(v):
-        raise ParameterError(field, value, "a finite real number")
+def _fmt(x) -> str:
+    return str(x) if isinstance(x, int) else f"{x:g}"
+
+
+def describe_range(lo=-math.inf, hi=math.inf, lo_open=False, integer=False) -> str:
+    parts = []
+    if lo > -math.inf:
+        parts.append(("> " if lo_open else ">= ") + _fmt(lo))
+    if hi < math.inf:
+        parts.append("<= " + _fmt(hi))
+    what = "an integer" if integer else "a finite number"
+    return what + (" " + " and ".join(parts) if parts else "")
+
+
+def check_number(field: str, value, lo=-math.inf, hi=math.inf, lo_open=False, integer=False):
+    """``value`` as a float (an int if ``integer``) within [lo, hi] (lo excluded if ``lo_open``).
+
+    Integers are compared exactly (a seed of 2**63 - 1 is not rounded); strings, booleans and
+    non-finite values are refused, and so is an integer too large for a float.
+    """
+    allowed = describe_range(lo, hi, lo_open, integer)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        if not (hasattr(value, "dtype") and getattr(value, "ndim", 1) == 0 and value.dtype.kind in "iuf"):
+            raise ParameterError(field, value, allowed)
+        value = value.item()
+    if integer:
+        if isinstance(value, float):
+            if not (math.isfinite(value) and value.is_integer() and abs(value) <= 2**53):
+                raise ParameterError(field, value, allowed + " (a float is taken only up to 2**53)")
+            value = int(value)
+        v = value
+    else:
+        try:
+            v = float(value)
+        except OverflowError:
+            raise ParameterError(field, value, allowed) from None
+        if not math.isfinite(v):
+            raise ParameterError(field, value, allowed)
+    if v < lo or v > hi or (lo_open and v == lo):
+        raise ParameterError(field, value, allowed)
     return v
+
+
+def check_bool(field: str, value) -> bool:
+    if not isinstance(value, bool):
+        raise ParameterError(field, value, "true or false")
+    return value
+
+
+def check_finite(field: str, value) -> float:
+    return check_number(field, value)
 
 
 def check_positive(field: str, value) -> float:
-    v = check_finite(field, value)
-    if v <= 0.0:
-        raise ParameterError(field, value, "> 0")
-    return v
+    return check_number(field, value, 0.0, lo_open=True)
 
 
 def check_nonnegative(field: str, value) -> float:
-    v = check_finite(field, value)
-    if v < 0.0:
-        raise ParameterError(field, value, ">= 0")
-    return v
+    return check_number(field, value, 0.0)
 
 
-def check_vector(field: str, value, n: int, *, nonnegative: bool = False) -> tuple[float, ...]:
-    """A scalar (broadcast) or a sequence of exactly ``n`` finite numbers."""
+def check_vector(field: str, value, n: int, *, nonnegative: bool = False, lo=None, hi=math.inf
+                 ) -> tuple[float, ...]:
+    """A scalar (broadcast) or a sequence of exactly ``n`` finite numbers within [lo, hi]."""
     if isinstance(value, (int, float)) and not isinstance(value, bool):
         items = [value] * n
     else:
+        if isinstance(value, (str, bytes, dict)):
+            raise ParameterError(field, value, f"a number or a list of {n} numbers")
         try:
             items = list(value)
         except TypeError:
             raise ParameterError(field, value, f"a number or a list of {n} numbers") from None
         if len(items) != n:
             raise ParameterError(field, value, f"a number or a list of exactly {n} numbers")
-    check = check_nonnegative if nonnegative else check_finite
-    return tuple(check(f"{field}[{i}]", v) for i, v in enumerate(items))
+    lo = (0.0 if nonnegative else -math.inf) if lo is None else lo
+    return tuple(float(check_number(f"{field}[{i}]", v, lo, hi)) for i, v in enumerate(items))
 
 
 # Minimum determinant allowed for the two CoM-coupling 2x2 systems (docs/model.md, Eq. 6):
@@ -76,12 +116,18 @@ class Vehicle:
     km: float = 4.0e-7  # drag-torque constant, N m s^2/rad^2 (not in the paper)
     omega_max: float = 700.0  # rotor speed limit, rad/s (not in the paper)
 
+    # name -> (low, high, low excluded): physically meaningful ranges, SI units. They keep every
+    # derived constant (a1..a8, reciprocals, G) finite, so a run can only fail by diverging.
+    LIMITS = {
+        "mass": (1e-3, 1e4, False), "g": (0.0, 100.0, False), "Ixx": (1e-7, 1e4, False),
+        "Iyy": (1e-7, 1e4, False), "Izz": (1e-7, 1e4, False), "arm_length": (1e-3, 100.0, False),
+        "rotor_radius": (1e-3, 10.0, False), "Jr": (0.0, 10.0, False), "z_G": (-10.0, 10.0, False),
+        "kf": (1e-9, 1.0, False), "km": (1e-12, 1.0, False), "omega_max": (1.0, 1e5, False),
+    }
+
     def __post_init__(self):
-        for name in ("mass", "g", "Ixx", "Iyy", "Izz", "arm_length", "rotor_radius", "kf",
-                     "km", "omega_max"):
-            object.__setattr__(self, name, check_positive(name, getattr(self, name)))
-        object.__setattr__(self, "Jr", check_nonnegative("Jr", self.Jr))
-        object.__setattr__(self, "z_G", check_finite("z_G", self.z_G))
+        for name, (lo, hi, lo_open) in self.LIMITS.items():
+            object.__setattr__(self, name, check_number(f"vehicle.{name}", getattr(self, name), lo, hi, lo_open))
         # Physical inertia tensors obey the triangle inequality; the paper's Eq. 8 does
         # not guarantee it, so it is not enforced, only positivity.
 
@@ -149,11 +195,20 @@ class Geometry:
     D_r: float = 0.0  # arm distance from the central axis, m
     d1: float = 0.4  # arm CoM distance from the quadrotor CoM, m
 
+    LIMITS = {
+        "m_q": (1e-3, 1e4, False), "R_q": (1e-4, 10.0, False), "L_q": (1e-3, 100.0, False),
+        "m_r": (1e-4, 1e4, False), "W_r": (1e-4, 10.0, False), "H_r": (1e-4, 10.0, False),
+        "L_r": (1e-3, 100.0, False), "D_r": (0.0, 100.0, False), "d1": (-100.0, 100.0, False),
+    }
+
     def __post_init__(self):
-        for name in ("m_q", "R_q", "L_q", "m_r", "W_r", "H_r", "L_r"):
-            object.__setattr__(self, name, check_positive(f"geometry.{name}", getattr(self, name)))
-        object.__setattr__(self, "D_r", check_nonnegative("geometry.D_r", self.D_r))
-        object.__setattr__(self, "d1", check_finite("geometry.d1", self.d1))
+        for name, (lo, hi, lo_open) in self.LIMITS.items():
+            object.__setattr__(self, name,
+                               check_number(f"vehicle.geometry.{name}", getattr(self, name), lo, hi, lo_open))
+        try:  # the derived vehicle must be one the Vehicle limits accept
+            Vehicle.from_geometry(self)
+        except ParameterError as e:
+            raise ParameterError("vehicle.geometry", self, f"a geometry whose derived {e}") from None
 
     @property
     def mass(self) -> float:
@@ -185,6 +240,3 @@ class Geometry:
         """Eq. 9: the diagonal of J (Eq. 10)."""
         return tuple(q + r for q, r in zip(self.frame_inertia, self.arm_inertia))
 
-
-def field_names(cls) -> list[str]:
-    return [f.name for f in fields(cls)]

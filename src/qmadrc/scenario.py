@@ -8,64 +8,96 @@ a scenario into the flat arrays the engine runs (:class:`qmadrc.engine.Compiled`
 
 from __future__ import annotations
 
-import json
 import math
 import tomllib
+import warnings
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
+import tomli_w
 
 from . import _layout as L
 from . import engine
 from .adrc import (DISCRETISATIONS, PAPER_ESO_GAINS, PAPER_PD, check_eso_gains, discretise,
                    gains_from_bandwidth, pd_from_bandwidth)
 from .disturbances import Disturbances
-from .errors import ParameterError, ScenarioError
-from .params import Geometry, Vehicle
+from .errors import ParameterError, ScenarioError, ScenarioWarning, show
+from .params import Geometry, Vehicle, check_number
 from .plant import pack
 
 CHANNELS = engine.CHANNELS
 _REF_KEYS = ("roll_deg", "pitch_deg", "yaw_deg", "altitude")
+_SENSED = ("phi", "theta", "psi", "z")
 
 
 def _per_channel(key: str, value, conv) -> dict:
     """A number (all channels) or a table {roll, pitch, yaw, altitude} -> dict of all four."""
     if isinstance(value, dict):
-        unknown = set(value) - set(CHANNELS)
+        unknown = [k for k in value if k not in CHANNELS]
         if unknown:
-            raise ScenarioError(f"{key}: unknown channel(s) {sorted(unknown)}; channels are {list(CHANNELS)}")
+            raise ScenarioError(f"{key}: unknown channel(s) {show(unknown)}; channels are {list(CHANNELS)}")
         return {ch: conv(f"{key}.{ch}", value[ch]) for ch in CHANNELS if ch in value}
     return {ch: conv(key, value) for ch in CHANNELS}
 
 
 def _number(key, v, lo=-math.inf, hi=math.inf, lo_open=False, integer=False):
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise ScenarioError(f"{key} must be a number, got {type(v).__name__} {v!r}")
-    v = float(v)
-    bad = not math.isfinite(v) or v > hi or v < lo or (lo_open and v == lo)
-    if integer and v != int(v):
-        bad = True
-    if bad:
-        lo_s = ("> " if lo_open else ">= ") + f"{lo:g}" if lo > -math.inf else ""
-        hi_s = f"<= {hi:g}" if hi < math.inf else ""
-        rng = " and ".join(s for s in (lo_s, hi_s) if s) or "finite"
-        raise ScenarioError(f"{key} = {v!r} is out of range: must be {'an integer ' if integer else ''}{rng}")
-    return int(v) if integer else v
+    """A number within range, or a ScenarioError naming ``key`` and the allowed range."""
+    try:
+        return check_number(key, v, lo, hi, lo_open, integer)
+    except ParameterError as e:
+        raise ScenarioError(str(e)) from None
 
 
 def _bool(key, v):
     if not isinstance(v, bool):
-        raise ScenarioError(f"{key} must be true or false, got {v!r}")
+        raise ScenarioError(f"{key} must be true or false, got {show(v)}")
     return v
 
 
-def _list(key, v, n):
+def _list(key, v, n, lo=-math.inf, hi=math.inf, lo_open=False):
     if isinstance(v, (int, float)) and not isinstance(v, bool):
-        return [_number(key, v)] * n
-    if not isinstance(v, list) or len(v) != n:
-        raise ScenarioError(f"{key} must be a number or a list of {n} numbers, got {v!r}")
-    return [_number(f"{key}[{i}]", x) for i, x in enumerate(v)]
+        return [_number(key, v, lo, hi, lo_open)] * n
+    if not isinstance(v, (list, tuple)) or len(v) != n:
+        raise ScenarioError(f"{key} must be a number or a list of {n} numbers, got {show(v)}")
+    return [_number(f"{key}[{i}]", x, lo, hi, lo_open) for i, x in enumerate(v)]
+
+
+def _choice(key, v, allowed):
+    if not isinstance(v, str) or v not in allowed:
+        raise ScenarioError(f"{key} = {show(v)}: must be one of {list(allowed)}")
+    return v
+
+
+def _channel_table(key, d, check):
+    if not isinstance(d, dict) or set(d) != set(CHANNELS):
+        raise ScenarioError(f"{key} needs exactly the channels {list(CHANNELS)}, got {show(d)}")
+    for ch in CHANNELS:
+        check(f"{key}.{ch}", d[ch])
+
+
+# Ranges of the scenario's numbers (low, high, low excluded), SI units. One table per section,
+# used by the TOML parser and by the dataclasses alike (Python construction validates the same).
+GAIN_LIMITS = (0.0, 1e8, True)  # kp, kd
+BANDWIDTH_LIMITS = (0.0, 1e4, True)  # eso_bandwidth, controller_bandwidth, rad/s
+CONTROLLER_LIMITS = {"rate_hz": (1.0, 1e6, False), "bhat_scale": (0.0, 1e3, True),
+                     "open_loop_U": (-1e4, 1e4, False)}
+REFERENCE_LIMITS = {"roll_deg": (-90.0, 90.0, False), "pitch_deg": (-90.0, 90.0, False),
+                    "yaw_deg": (-3600.0, 3600.0, False), "altitude": (-1e4, 1e4, False)}
+PROFILE_TIME_LIMITS = (0.0, 1e6, False)
+INITIAL_LIMITS = (-1e4, 1e4, False)
+NOISE_LIMITS = (0.0, 1e3, False)
+SEED_LIMITS = (0, 2**63 - 1)
+SIMULATION_LIMITS = {"duration": dict(lo=0.0, hi=1e6, lo_open=True),
+                     "substeps": dict(lo=1, hi=1000, integer=True),
+                     "log_every": dict(lo=1, hi=10**9, integer=True),
+                     "max_angle_deg": dict(lo=0.0, hi=180.0, lo_open=True),
+                     "max_rate": dict(lo=0.0, hi=1e6, lo_open=True),
+                     "max_speed": dict(lo=0.0, hi=1e6, lo_open=True),
+                     "max_distance": dict(lo=0.0, hi=1e6, lo_open=True),
+                     "max_steps": dict(lo=1, hi=10**13, integer=True)}
+# Largest log a single run may allocate (the log of every control period is kept in memory).
+MAX_LOG_BYTES = 2 * 1024**3
 
 
 @dataclass(frozen=True)
@@ -83,26 +115,24 @@ class Controller:
     open_loop_U: tuple = (19.62, 0.0, 0.0, 0.0)
 
     def __post_init__(self):
-        if self.kind not in engine.KINDS:
-            raise ScenarioError(f"controller.kind = {self.kind!r}: must be one of {list(engine.KINDS)}")
-        if self.discretisation not in DISCRETISATIONS:
-            raise ScenarioError(f"controller.discretisation = {self.discretisation!r}: must be one of "
-                                f"{list(DISCRETISATIONS)}")
-        _number("controller.rate_hz", self.rate_hz, 1.0, 1e6)
-        for name in ("eso_gains", "kp", "kd", "bhat_scale"):
-            d = getattr(self, name)
-            if set(d) != set(CHANNELS):
-                raise ScenarioError(f"controller.{name} needs all channels {list(CHANNELS)}")
-        for ch in CHANNELS:
+        _choice("controller.kind", self.kind, engine.KINDS)
+        _choice("controller.discretisation", self.discretisation, DISCRETISATIONS)
+        _number("controller.rate_hz", self.rate_hz, *CONTROLLER_LIMITS["rate_hz"])
+
+        def gains(key, v):
             try:
-                check_eso_gains(self.eso_gains[ch], f"controller.eso_gains.{ch}")
+                check_eso_gains(v, key)
             except ParameterError as e:
                 raise ScenarioError(str(e)) from None
-            _number(f"controller.kp.{ch}", self.kp[ch], 0.0, lo_open=True)
-            _number(f"controller.kd.{ch}", self.kd[ch], 0.0, lo_open=True)
-            _number(f"controller.bhat_scale.{ch}", self.bhat_scale[ch], 0.0, lo_open=True)
-        if len(self.open_loop_U) != 4:
-            raise ScenarioError("controller.open_loop_U must list U1..U4")
+
+        _channel_table("controller.eso_gains", self.eso_gains, gains)
+        _channel_table("controller.kp", self.kp, lambda k, v: _number(k, v, *GAIN_LIMITS))
+        _channel_table("controller.kd", self.kd, lambda k, v: _number(k, v, *GAIN_LIMITS))
+        _channel_table("controller.bhat_scale", self.bhat_scale,
+                       lambda k, v: _number(k, v, *CONTROLLER_LIMITS["bhat_scale"]))
+        _bool("controller.bhat_ground_effect", self.bhat_ground_effect)
+        _list("controller.open_loop_U", list(self.open_loop_U) if isinstance(self.open_loop_U, tuple)
+              else self.open_loop_U, 4, *CONTROLLER_LIMITS["open_loop_U"])
 
 
 @dataclass(frozen=True)
@@ -114,6 +144,28 @@ class Reference:
     yaw_deg: float = 5.0
     altitude: float = 5.0
     profiles: dict = field(default_factory=dict)  # key -> list of [t, value]
+
+    def __post_init__(self):
+        for k, lim in REFERENCE_LIMITS.items():
+            _number(f"reference.{k}", getattr(self, k), *lim)
+        if not isinstance(self.profiles, dict):
+            raise ScenarioError(f"reference.profiles must be a dict, got {show(self.profiles)}")
+        for k, prof in self.profiles.items():
+            if k not in REFERENCE_LIMITS:
+                raise ScenarioError(f"reference.{show(k)}_profile: no such reference; "
+                                    f"references are {list(REFERENCE_LIMITS)}")
+            _profile(f"reference.{k}_profile", [list(p) if isinstance(p, tuple) else p for p in prof]
+                     if isinstance(prof, (list, tuple)) else prof, value_limits=REFERENCE_LIMITS[k])
+
+    def values(self, key: str) -> list[float]:
+        """Every value the reference ``key`` takes (in its own units: deg or m)."""
+        if key in self.profiles:
+            return [v for _, v in self.profiles[key]]
+        return [getattr(self, key)]
+
+    def end_time(self, key: str) -> float:
+        """Time of the last knot of the profile of ``key`` (0 for a constant)."""
+        return self.profiles[key][-1][0] if key in self.profiles else 0.0
 
     def knots(self, key: str) -> tuple[np.ndarray, np.ndarray]:
         """(times, values) in SI units (rad, m)."""
@@ -129,6 +181,13 @@ class Sensors:
     noise_std: dict = field(default_factory=lambda: {s: 0.0 for s in ("phi", "theta", "psi", "z")})
     seed: int = 0
 
+    def __post_init__(self):
+        if not isinstance(self.noise_std, dict) or set(self.noise_std) != set(_SENSED):
+            raise ScenarioError(f"sensors.noise_std needs exactly {list(_SENSED)}, got {show(self.noise_std)}")
+        for k in _SENSED:
+            _number(f"sensors.noise_{k}", self.noise_std[k], *NOISE_LIMITS)
+        _number("sensors.seed", self.seed, *SEED_LIMITS, integer=True)
+
 
 @dataclass(frozen=True)
 class Simulation:
@@ -139,6 +198,11 @@ class Simulation:
     max_rate: float = 200.0
     max_speed: float = 200.0
     max_distance: float = 1.0e4
+    max_steps: int = 100_000_000  # plant RK4 steps a run may take (about 30 s of compute here)
+
+    def __post_init__(self):
+        for k, lim in SIMULATION_LIMITS.items():
+            _number(f"simulation.{k}", getattr(self, k), **lim)
 
 
 @dataclass(frozen=True)
@@ -155,6 +219,26 @@ class Scenario:
     initial: tuple = (0.0,) * 12
     sensors: Sensors = Sensors()
     simulation: Simulation = Simulation()
+
+    def __post_init__(self):
+        for k in ("name", "description"):
+            if not isinstance(getattr(self, k), str):
+                raise ScenarioError(f"{k} must be a string, got {show(getattr(self, k))}")
+        for k, cls in (("vehicle", Vehicle), ("disturbances", Disturbances), ("controller", Controller),
+                       ("reference", Reference), ("sensors", Sensors), ("simulation", Simulation)):
+            if not isinstance(getattr(self, k), cls):
+                raise ScenarioError(f"{k} must be a {cls.__name__}, got {show(getattr(self, k))}")
+        if self.geometry is not None:
+            if not isinstance(self.geometry, Geometry):
+                raise ScenarioError(f"geometry must be a Geometry or None, got {show(self.geometry)}")
+            derived = Vehicle.from_geometry(self.geometry, **{k: getattr(self.vehicle, k) for k in _FREE_VEHICLE})
+            if derived != self.vehicle:
+                raise ScenarioError("vehicle and geometry disagree: with a geometry, mass, z_G and the inertias "
+                                    "come from it (Eqs. 5, 7-10); build the vehicle with Vehicle.from_geometry")
+        if not isinstance(self.initial, (tuple, list)) or len(self.initial) != 12:
+            raise ScenarioError(f"initial must list the 12 states {list(L.STATE_NAMES)}, got {show(self.initial)}")
+        for name, v in zip(L.STATE_NAMES, self.initial):
+            _number(f"initial.{name}", v, *INITIAL_LIMITS)
 
     # --- TOML -------------------------------------------------------------------------
 
@@ -197,36 +281,28 @@ class Scenario:
         return out
 
     def to_toml(self) -> str:
+        """The complete scenario as TOML; ``Scenario.from_toml(s.to_toml()) == s``."""
         return dumps_toml(self.to_dict())
 
     def save(self, path) -> None:
-        Path(path).write_text(self.to_toml())
+        Path(path).write_text(self.to_toml(), encoding="utf-8")
 
     @classmethod
     def from_toml(cls, text: str, source: str = "<string>") -> "Scenario":
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as e:
-            raise ScenarioError(f"{source}: not valid TOML: {e}") from None
-        try:
-            return cls.from_dict(data)
-        except ScenarioError as e:
-            raise ScenarioError(f"{source}: {e}") from None
+        return cls.from_dict(parse_toml(text, source), source=source)
 
     @classmethod
     def load(cls, path) -> "Scenario":
-        p = Path(path)
-        if not p.is_file():
-            raise ScenarioError(f"scenario file {str(p)!r} does not exist")
-        return cls.from_toml(p.read_text(), str(p))
+        """Read a scenario file (UTF-8 TOML listing what differs from the default)."""
+        return cls.from_toml(read_text(path, "scenario file"), str(path))
 
     @classmethod
-    def from_dict(cls, data: dict, base: "Scenario | None" = None) -> "Scenario":
+    def from_dict(cls, data: dict, base: "Scenario | None" = None, source: str | None = None) -> "Scenario":
         """Overlay ``data`` (a partial scenario) on ``base`` (default: the paper's experiment)."""
         try:
             return _from_dict(data, base or cls())
-        except ParameterError as e:
-            raise ScenarioError(str(e)) from None
+        except (ParameterError, ScenarioError) as e:
+            raise ScenarioError(f"{source}: {e}" if source else str(e)) from None
 
     def updated(self, data: dict) -> "Scenario":
         """A copy with the partial scenario ``data`` (same form as a TOML file) applied."""
@@ -235,7 +311,15 @@ class Scenario:
     # --- compile ----------------------------------------------------------------------
 
     def compile(self, log_every: int | None = None) -> engine.Compiled:
-        """Validate the combination and build the kernel's flat arrays."""
+        """Validate the combination and build the kernel's flat arrays.
+
+        ``log_every`` overrides ``simulation.log_every`` (0: no log, metrics only). Refused here,
+        before anything runs: a run shorter than one control period or beyond
+        ``simulation.max_steps``, a log larger than 2 GiB, a closed-loop vehicle whose rotors
+        cannot lift it, a set-point below the ground. A reference profile running past the
+        end of the run draws a :class:`~qmadrc.errors.ScenarioWarning`.
+        """
+        self.check()
         try:
             P = pack(self.vehicle, self.disturbances)
         except ParameterError as e:
@@ -273,17 +357,88 @@ class Scenario:
             ref_t[i, :len(t)], ref_t[i, len(t):] = t, t[-1]
             ref_v[i, :len(v)], ref_v[i, len(v):] = v, v[-1]
             ref_n[i] = len(t)
-        n_steps = int(round(s.duration * c.rate_hz))
+        n_steps = self.n_steps
+        log_every = s.log_every if log_every is None else log_every
+        rows = engine.log_rows(n_steps, log_every)
+        need = rows * engine.NCOL * 8
+        if need > MAX_LOG_BYTES:
+            fit = -(-n_steps * engine.NCOL * 8 // MAX_LOG_BYTES)
+            raise ScenarioError(
+                f"simulation.duration = {s.duration:g} s at {c.rate_hz:g} Hz logs {rows:,} rows, "
+                f"{need / 1024**3:.1f} GiB in memory (the limit is {MAX_LOG_BYTES / 1024**3:g} GiB): set "
+                f"simulation.log_every >= {fit} to keep every {fit}-th period, or run metrics only "
+                f"(Scenario.compile(log_every=0), or qmadrc.batch with log='metrics')")
         x0 = np.array(self.initial, dtype=float)
-        if self.disturbances.ground_contact and x0[L.Z] < 0:
-            raise ScenarioError(f"initial.z = {x0[L.Z]} is below the ground (must be >= 0)")
         return engine.Compiled(P=P, Pn=P.copy(), C=C, Phi=Phi, Gam=Gam, x0=x0, ref_t=ref_t,
                                ref_v=ref_v, ref_n=ref_n, n_steps=n_steps, n_sub=s.substeps, Tc=Tc,
-                               seed=self.sensors.seed,
-                               log_every=s.log_every if log_every is None else log_every)
+                               seed=self.sensors.seed, log_every=log_every)
+
+    @property
+    def n_steps(self) -> int:
+        """Control periods in the run."""
+        return int(round(self.simulation.duration * self.controller.rate_hz))
+
+    def check(self) -> None:
+        """Refuse a combination of keys that cannot run (each key alone is already valid)."""
+        s, c, v = self.simulation, self.controller, self.vehicle
+        n = self.n_steps
+        if n < 1:
+            raise ScenarioError(f"simulation.duration = {s.duration:g} s is shorter than one control period "
+                                f"(1 / controller.rate_hz = {1.0 / c.rate_hz:g} s)")
+        if n * s.substeps > s.max_steps:
+            raise ScenarioError(
+                f"simulation.duration = {s.duration:g} s at controller.rate_hz = {c.rate_hz:g} with "
+                f"simulation.substeps = {s.substeps} takes {n * s.substeps:.3g} plant steps, beyond "
+                f"simulation.max_steps = {s.max_steps:.3g} (about 0.3 us each); shorten the run, lower "
+                f"the rate, or raise simulation.max_steps")
+        if c.kind != "off" and v.hover_thrust >= v.max_thrust:
+            raise ScenarioError(
+                f"vehicle.mass = {v.mass:g} kg cannot hover: it needs U1 = m g = {v.hover_thrust:.4g} N and "
+                f"the rotors give at most 4 kf omega_max^2 = {v.max_thrust:.4g} N (vehicle.kf, "
+                f"vehicle.omega_max)")
+        ground = self.disturbances.ground_contact
+        if ground and self.initial[L.Z] < 0:
+            raise ScenarioError(f"initial.z = {self.initial[L.Z]:g} is below the ground (must be >= 0)")
+        r = self.reference
+        if ground and min(r.values("altitude")) < 0:
+            key = "reference.altitude_profile" if "altitude" in r.profiles else "reference.altitude"
+            raise ScenarioError(f"{key} = {min(r.values('altitude')):g} m is below the ground "
+                                f"(z = 0 is the ground; must be >= 0 with disturbances.ground_contact)")
+        for k in _REF_KEYS:
+            if r.end_time(k) > s.duration:
+                warnings.warn(f"reference.{k}_profile runs to {r.end_time(k):g} s, past simulation.duration = "
+                              f"{s.duration:g} s: the rest of it is never used", ScenarioWarning, stacklevel=3)
 
 
-# --- TOML out: the scenario's shape only (scalars, flat lists, nested tables) ----------------
+# --- TOML in and out -------------------------------------------------------------------------
+
+
+def read_text(path, what: str = "file") -> str:
+    """The UTF-8 text of ``path``, or a ScenarioError that says why it cannot be read."""
+    p = Path(path)
+    if p.is_dir():
+        raise ScenarioError(f"{what} {str(p)!r} is a directory, not a file")
+    if not p.is_file():
+        raise ScenarioError(f"{what} {str(p)!r} does not exist")
+    try:
+        data = p.read_bytes()
+    except OSError as e:
+        raise ScenarioError(f"{what} {str(p)!r} cannot be read: {e.strerror}") from None
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise ScenarioError(f"{what} {str(p)!r} is not UTF-8 text (byte {e.start}: {data[e.start:e.start + 1]!r}); "
+                            f"a scenario is a TOML text file") from None
+
+
+def parse_toml(text: str, source: str = "<string>") -> dict:
+    """TOML text to a dict; every failure (syntax, absurd nesting) is a ScenarioError."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"{source}: not valid TOML: {e}") from None
+    except RecursionError:
+        raise ScenarioError(f"{source}: not valid TOML for a scenario: nested too deeply") from None
 
 
 def _toml_value(v) -> str:
@@ -294,14 +449,16 @@ def _toml_value(v) -> str:
     if isinstance(v, float):
         return repr(v) if math.isfinite(v) else ("nan" if v != v else ("inf" if v > 0 else "-inf"))
     if isinstance(v, str):
-        return json.dumps(v)
+        # tomli-w escapes what TOML needs (control characters; no JSON surrogate pairs).
+        return tomli_w.dumps({"v": v})[4:].rstrip("\n")
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     raise TypeError(f"cannot write {type(v).__name__} to TOML")
 
 
 def dumps_toml(data: dict, prefix: str = "") -> str:
-    """TOML text for nested dicts of scalars and lists (every table after its scalars)."""
+    """Compact TOML text of nested dicts of scalars and lists (each table after its scalars),
+    read back exactly by ``tomllib`` (floats by repr, strings escaped by tomli-w)."""
     lines = [f"{k} = {_toml_value(v)}" for k, v in data.items() if not isinstance(v, dict)]
     for k, v in data.items():
         if isinstance(v, dict):
@@ -325,6 +482,8 @@ def _take(section: str, data, allowed) -> dict:
     return data
 
 
+_DERIVED_VEHICLE = ("mass", "z_G", "Ixx", "Iyy", "Izz")  # given by [vehicle.geometry] when it exists
+_FREE_VEHICLE = tuple(k for k in Vehicle.LIMITS if k not in _DERIVED_VEHICLE)
 _VEHICLE_KEYS = {f.name for f in fields(Vehicle)} | {"geometry"}
 _GEOMETRY_KEYS = {f.name for f in fields(Geometry)}
 _DIST_KEYS = {"drag", "drag_k", "ground_effect", "ground_effect_rho", "skid_height", "wind", "wind_alpha",
@@ -333,7 +492,7 @@ _CTRL_KEYS = {"kind", "rate_hz", "discretisation", "eso_gains", "eso_bandwidth",
               "controller_bandwidth", "bhat_ground_effect", "bhat_scale", "open_loop_U"}
 _REF_ALLOWED = set(_REF_KEYS) | {f"{k}_profile" for k in _REF_KEYS}
 _SENSOR_KEYS = {"noise_phi", "noise_theta", "noise_psi", "noise_z", "seed"}
-_SIM_KEYS = {f.name for f in fields(Simulation)}
+_SIM_KEYS = set(SIMULATION_LIMITS)
 _TOP_KEYS = {"name", "description", "vehicle", "disturbances", "controller", "reference", "initial",
              "sensors", "simulation"}
 
@@ -344,26 +503,27 @@ def _from_dict(data: dict, base: Scenario) -> Scenario:
     for k in ("name", "description"):
         if k in data:
             if not isinstance(data[k], str):
-                raise ScenarioError(f"{k} must be a string")
+                raise ScenarioError(f"{k} must be a string, got {show(data[k])}")
             changes[k] = data[k]
 
     if "vehicle" in data:
         vd = dict(_take("vehicle", data["vehicle"], _VEHICLE_KEYS))
         geo = vd.pop("geometry", None)
-        vals = {k: _number(f"vehicle.{k}", v) for k, v in vd.items()}
-        vehicle = replace(base.vehicle, **vals)
+        vals = {k: _number(f"vehicle.{k}", v, *Vehicle.LIMITS[k]) for k, v in vd.items()}
         geometry = base.geometry
+        clash = [k for k in _DERIVED_VEHICLE if k in vd]
+        if clash and (geo is not None or geometry is not None):
+            raise ScenarioError(
+                f"vehicle.{clash[0]} cannot be set on a vehicle given by [vehicle.geometry]: the geometry "
+                f"determines mass, z_G and the inertias (Eqs. 5, 7-10); change vehicle.geometry.* instead "
+                f"(m_q, m_r, d1, ...)")
         if geo is not None:
             _take("vehicle.geometry", geo, _GEOMETRY_KEYS)
-            clash = [k for k in ("mass", "z_G", "Ixx", "Iyy", "Izz") if k in vd]
-            if clash:
-                raise ScenarioError(f"vehicle.{clash[0]} and [vehicle.geometry] both given: the geometry "
-                                    f"determines mass, z_G and the inertias (Eqs. 5, 7-10); give one")
-            geometry = replace(base.geometry or Geometry(),
-                               **{k: _number(f"vehicle.geometry.{k}", v) for k, v in geo.items()})
+            geometry = replace(base.geometry or Geometry(), **{
+                k: _number(f"vehicle.geometry.{k}", v, *Geometry.LIMITS[k]) for k, v in geo.items()})
+        vehicle = replace(base.vehicle, **vals)
         if geometry is not None:
-            vehicle = replace(vehicle, mass=geometry.mass, z_G=geometry.z_G, Ixx=geometry.inertia[0],
-                              Iyy=geometry.inertia[1], Izz=geometry.inertia[2])
+            vehicle = Vehicle.from_geometry(geometry, **{k: getattr(vehicle, k) for k in _FREE_VEHICLE})
         changes["vehicle"], changes["geometry"] = vehicle, geometry
 
     if "disturbances" in data:
@@ -377,18 +537,18 @@ def _from_dict(data: dict, base: Scenario) -> Scenario:
         ge = b.ground_effect
         ge = replace(ge, **({"enabled": _bool("disturbances.ground_effect", dd["ground_effect"])}
                             if "ground_effect" in dd else {}),
-                     **({"rho": _number("disturbances.ground_effect_rho", dd["ground_effect_rho"], 0.0)}
+                     **({"rho": _number("disturbances.ground_effect_rho", dd["ground_effect_rho"])}
                         if "ground_effect_rho" in dd else {}),
-                     **({"skid_height": _number("disturbances.skid_height", dd["skid_height"], 0.0, lo_open=True)}
+                     **({"skid_height": _number("disturbances.skid_height", dd["skid_height"])}
                         if "skid_height" in dd else {}))
         wk = {}
         if "wind" in dd:
             wk["enabled"] = _bool("disturbances.wind", dd["wind"])
         for k in ("alpha", "beta", "phase"):
             if f"wind_{k}" in dd:
-                wk[k] = _list(f"disturbances.wind_{k}", dd[f"wind_{k}"], 6)
+                wk[k] = tuple(_list(f"disturbances.wind_{k}", dd[f"wind_{k}"], 6))
         if "wind_frequency" in dd:
-            wk["frequency"] = _number("disturbances.wind_frequency", dd["wind_frequency"], 0.0)
+            wk["frequency"] = _number("disturbances.wind_frequency", dd["wind_frequency"])
         wind = replace(b.wind, **wk)
         other = {k: _bool(f"disturbances.{k}", dd[k]) for k in ("com_coupling", "ground_contact") if k in dd}
         changes["disturbances"] = Disturbances(drag=drag, ground_effect=ge, wind=wind,
@@ -400,11 +560,11 @@ def _from_dict(data: dict, base: Scenario) -> Scenario:
         b = base.controller
         ck = {}
         if "kind" in cd:
-            ck["kind"] = cd["kind"]
+            ck["kind"] = _choice("controller.kind", cd["kind"], engine.KINDS)
         if "discretisation" in cd:
-            ck["discretisation"] = cd["discretisation"]
+            ck["discretisation"] = _choice("controller.discretisation", cd["discretisation"], DISCRETISATIONS)
         if "rate_hz" in cd:
-            ck["rate_hz"] = _number("controller.rate_hz", cd["rate_hz"], 1.0, 1e6)
+            ck["rate_hz"] = _number("controller.rate_hz", cd["rate_hz"], *CONTROLLER_LIMITS["rate_hz"])
         if "eso_gains" in cd and "eso_bandwidth" in cd:
             raise ScenarioError("controller.eso_gains and controller.eso_bandwidth both given; give one")
         if "eso_gains" in cd:
@@ -413,38 +573,41 @@ def _from_dict(data: dict, base: Scenario) -> Scenario:
         if "eso_bandwidth" in cd:
             ck["eso_gains"] = {**b.eso_gains, **{ch: gains_from_bandwidth(w) for ch, w in _per_channel(
                 "controller.eso_bandwidth", cd["eso_bandwidth"],
-                lambda key, v: _number(key, v, 0.0, lo_open=True)).items()}}
+                lambda key, v: _number(key, v, *BANDWIDTH_LIMITS)).items()}}
         if "controller_bandwidth" in cd:
             if "kp" in cd or "kd" in cd:
                 raise ScenarioError("controller.controller_bandwidth and controller.kp/kd both given; give one")
             wc = _per_channel("controller.controller_bandwidth", cd["controller_bandwidth"],
-                              lambda key, v: _number(key, v, 0.0, lo_open=True))
+                              lambda key, v: _number(key, v, *BANDWIDTH_LIMITS))
             ck["kp"] = {**b.kp, **{ch: pd_from_bandwidth(w)[0] for ch, w in wc.items()}}
             ck["kd"] = {**b.kd, **{ch: pd_from_bandwidth(w)[1] for ch, w in wc.items()}}
         for k in ("kp", "kd", "bhat_scale"):
             if k in cd:
+                lim = GAIN_LIMITS if k != "bhat_scale" else CONTROLLER_LIMITS["bhat_scale"]
                 ck[k] = {**getattr(b, k), **_per_channel(f"controller.{k}", cd[k],
-                                                         lambda key, v: _number(key, v, 0.0, lo_open=True))}
+                                                         lambda key, v: _number(key, v, *lim))}
         if "bhat_ground_effect" in cd:
             ck["bhat_ground_effect"] = _bool("controller.bhat_ground_effect", cd["bhat_ground_effect"])
         if "open_loop_U" in cd:
-            ck["open_loop_U"] = tuple(_list("controller.open_loop_U", cd["open_loop_U"], 4))
+            ck["open_loop_U"] = tuple(_list("controller.open_loop_U", cd["open_loop_U"], 4,
+                                            *CONTROLLER_LIMITS["open_loop_U"]))
         changes["controller"] = replace(b, **ck)
 
     if "reference" in data:
         rd = _take("reference", data["reference"], _REF_ALLOWED)
-        rk = {k: _number(f"reference.{k}", rd[k]) for k in _REF_KEYS if k in rd}
+        rk = {k: _number(f"reference.{k}", rd[k], *REFERENCE_LIMITS[k]) for k in _REF_KEYS if k in rd}
         profiles = dict(base.reference.profiles)
         for k in _REF_KEYS:
             if f"{k}_profile" in rd:
-                profiles[k] = _profile(f"reference.{k}_profile", rd[f"{k}_profile"])
+                profiles[k] = _profile(f"reference.{k}_profile", rd[f"{k}_profile"],
+                                       value_limits=REFERENCE_LIMITS[k])
         changes["reference"] = replace(base.reference, profiles=profiles, **rk)
 
     if "initial" in data:
         idd = _take("initial", data["initial"], set(L.STATE_NAMES))
         x0 = list(base.initial)
         for k, v in idd.items():
-            x0[L.STATE_NAMES.index(k)] = _number(f"initial.{k}", v)
+            x0[L.STATE_NAMES.index(k)] = _number(f"initial.{k}", v, *INITIAL_LIMITS)
         changes["initial"] = tuple(x0)
 
     if "sensors" in data:
@@ -452,34 +615,33 @@ def _from_dict(data: dict, base: Scenario) -> Scenario:
         noise = dict(base.sensors.noise_std)
         for s in noise:
             if f"noise_{s}" in sd:
-                noise[s] = _number(f"sensors.noise_{s}", sd[f"noise_{s}"], 0.0)
-        seed = _number("sensors.seed", sd["seed"], 0, 2**63 - 1, integer=True) if "seed" in sd else base.sensors.seed
+                noise[s] = _number(f"sensors.noise_{s}", sd[f"noise_{s}"], *NOISE_LIMITS)
+        seed = (_number("sensors.seed", sd["seed"], *SEED_LIMITS, integer=True) if "seed" in sd
+                else base.sensors.seed)
         changes["sensors"] = Sensors(noise, seed)
 
     if "simulation" in data:
         sd = _take("simulation", data["simulation"], _SIM_KEYS)
-        limits = {"duration": dict(lo=0.0, hi=1e5, lo_open=True), "substeps": dict(lo=1, hi=1000, integer=True),
-                  "log_every": dict(lo=1, hi=1e9, integer=True), "max_angle_deg": dict(lo=0.0, hi=180.0, lo_open=True),
-                  "max_rate": dict(lo=0.0, lo_open=True), "max_speed": dict(lo=0.0, lo_open=True),
-                  "max_distance": dict(lo=0.0, lo_open=True)}
         changes["simulation"] = replace(base.simulation, **{
-            k: _number(f"simulation.{k}", v, **limits[k]) for k, v in sd.items()})
+            k: _number(f"simulation.{k}", v, **SIMULATION_LIMITS[k]) for k, v in sd.items()})
 
     return replace(base, **changes)
 
 
-def _profile(key, v, min_len: int = 1):
+def _profile(key, v, min_len: int = 1, value_limits=(-math.inf, math.inf, False)):
     """A list of at least ``min_len`` [t, value] pairs, t >= 0 and non-decreasing."""
     if not isinstance(v, list) or len(v) < min_len:
-        raise ScenarioError(f"{key} must be a list of at least {min_len} [t, value] pair(s)")
+        raise ScenarioError(f"{key} must be a list of at least {min_len} [t, value] pair(s), got {show(v)}")
     out = []
     for i, p in enumerate(v):
         if not isinstance(p, list) or len(p) != 2:
-            raise ScenarioError(f"{key}[{i}] must be a pair [t, value], got {p!r}")
-        out.append((_number(f"{key}[{i}][0]", p[0], 0.0), _number(f"{key}[{i}][1]", p[1])))
+            raise ScenarioError(f"{key}[{i}] must be a pair [t, value], got {show(p)}")
+        out.append((_number(f"{key}[{i}][0]", p[0], *PROFILE_TIME_LIMITS),
+                    _number(f"{key}[{i}][1]", p[1], *value_limits)))
     ts = [p[0] for p in out]
-    if any(b < a for a, b in zip(ts, ts[1:])):
-        raise ScenarioError(f"{key}: times must be non-decreasing")
+    for i, (a, b) in enumerate(zip(ts, ts[1:])):
+        if b < a:
+            raise ScenarioError(f"{key}[{i + 1}][0] = {b:g}: times must be non-decreasing (after {a:g})")
     return out
 
 

@@ -1,5 +1,6 @@
 """The ESO and ADRC block against linear theory."""
 
+import doctest
 import math
 
 import numpy as np
@@ -8,8 +9,10 @@ from scipy import signal
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
-from qmadrc.adrc import (ADRC, PAPER_ESO_GAINS, discretise, error_matrix, eso_correct, eso_predict, gains_from_bandwidth,
-                         observer_matrices, observer_poles, pd_from_bandwidth)
+import qmadrc.adrc
+from qmadrc.adrc import (ADRC, MAX_BANDWIDTH, MAX_ESO_GAIN, PAPER_ESO_GAINS, check_eso_gains, discretise, error_matrix,
+                         eso_correct, eso_predict, gains_from_bandwidth, observer_matrices, observer_poles,
+                         pd_from_bandwidth)
 from qmadrc.errors import ParameterError
 
 
@@ -191,3 +194,149 @@ def test_zoh_correction_gain_tends_to_the_continuous_gains_at_high_rates(rate):
     for p in (PAPER_ESO_GAINS, gains_from_bandwidth(80.0)):
         _, Gam = discretise(p, T, "zoh")
         assert np.allclose(Gam[:, 2] / (T * np.array(p)), 1.0, atol=3 * max(p[0], 80.0) * T)
+
+
+GOOD = dict(b0=2.0, dt=1e-3, eso_bandwidth=30.0, kp=25.0, kd=10.0)
+
+
+@pytest.mark.parametrize("change,field", [
+    (dict(kp="5"), "kp"), (dict(kd="5"), "kd"), (dict(kp=True), "kp"), (dict(kp=math.nan), "kp"),
+    (dict(kp=math.inf), "kp"), (dict(kd=0.0), "kd"), (dict(kp=None), "kp/kd"),
+    (dict(b0="2"), "b0"), (dict(b0=True), "b0"), (dict(b0=math.inf), "b0"), (dict(b0=1e-320), "b0"),
+    (dict(dt="1e-3"), "dt"), (dict(dt=math.nan), "dt"), (dict(dt=0.0), "dt"), (dict(dt=1e-200), "dt"),
+    (dict(eso_bandwidth="30"), "eso_bandwidth"), (dict(eso_bandwidth=False), "eso_bandwidth"),
+    (dict(eso_bandwidth=-1.0), "eso_bandwidth"), (dict(eso_bandwidth=1e103), "eso_bandwidth"),
+    (dict(eso_bandwidth=None, eso_gains=(60, "1200", 8000)), "eso_gains"),
+    (dict(eso_bandwidth=None, eso_gains="123"), "eso_gains"),
+    (dict(eso_bandwidth=None, eso_gains=(1e200, 1e300, 1e300)), "eso_gains"),
+    (dict(kp=None, kd=None, controller_bandwidth="4"), "controller_bandwidth"),
+    (dict(kp=None, kd=None, controller_bandwidth=1e200), "controller_bandwidth"),
+    (dict(u_limits=(math.nan, 1.0)), "u_limits"), (dict(u_limits=("a", "b")), "u_limits"),
+    (dict(u_limits=(1.0, -1.0)), "u_limits"), (dict(u_limits=1.0), "u_limits"),
+    (dict(discretisation="tustin"), "discretisation"),
+])
+def test_adrc_block_refuses_non_numbers_and_out_of_range_values(change, field):
+    """kp="5" used to pass validation and then fail inside numba with a TypingError."""
+    with pytest.raises(ParameterError) as e:
+        ADRC(**{**GOOD, **change})
+    assert e.value.field == field
+
+
+def test_adrc_block_accepts_numpy_and_integer_numbers_and_stores_floats():
+    c = ADRC(b0=np.float32(2.0), dt=np.float64(1e-3), eso_gains=np.array([90, 2700, 27000]), kp=np.int64(25), kd=10)
+    assert c.eso_gains == (90.0, 2700.0, 27000.0)
+    assert all(type(v) is float for v in (c.b0, c.dt, c.kp, c.kd))
+    assert isinstance(c.update(np.float32(0.0), np.array(0.1)), float)
+
+
+@pytest.mark.parametrize("arg", ["measurement", "reference", "reference_rate"])
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, "0.1", None])
+def test_update_refuses_a_non_finite_input_and_leaves_the_state_alone(arg, bad):
+    """One NaN measurement used to make every later output NaN with no error."""
+    c = ADRC(**GOOD)
+    for k in range(20):
+        c.update(0.01 * k, 0.2)
+    xh, est, u = c.xh.copy(), c.estimate, c.u
+    kwargs = dict(measurement=0.2, reference=0.2, reference_rate=0.0)
+    kwargs[arg] = bad
+    with pytest.raises(ParameterError) as e:
+        c.update(**kwargs)
+    assert e.value.field == arg
+    assert np.array_equal(c.xh, xh) and c.estimate == est and c.u == u
+    assert math.isfinite(c.update(0.2, 0.2))
+
+
+def test_update_refuses_a_non_finite_first_input_without_starting():
+    c = ADRC(**GOOD)
+    with pytest.raises(ParameterError, match="measurement"):
+        c.update(math.nan, 0.0)
+    assert not c._started and np.array_equal(c.xh, np.zeros((1, 3)))
+    with pytest.raises(ParameterError, match="velocity"):
+        c.reset(0.0, math.nan)
+
+
+@pytest.mark.parametrize("b0", [0, 0.0, -0.0, math.nan, math.inf, 1e-320, "2", True])
+def test_update_refuses_a_zero_or_non_finite_b0_override(b0):
+    """update(b0=0) used to raise ZeroDivisionError."""
+    c = ADRC(**GOOD)
+    c.update(0.0, 0.1)
+    xh = c.xh.copy()
+    with pytest.raises(ParameterError) as e:
+        c.update(0.0, 0.1, b0=b0)
+    assert e.value.field == "b0"
+    assert np.array_equal(c.xh, xh)
+
+
+def test_b0_override_is_used_for_that_sample():
+    a, b = ADRC(**GOOD), ADRC(**{**GOOD, "b0": 4.0})
+    assert a.update(0.0, 0.1, b0=4.0) == b.update(0.0, 0.1)
+    assert a.update(0.01, 0.1, b0=-2.0) != b.update(0.01, 0.1)
+
+
+@pytest.mark.parametrize("wo", [1e103, 1e200, 1e4 * (1 + 1e-12), 1e-7, 0.0, -3.0, math.inf, math.nan, "20", True])
+def test_bandwidths_out_of_range_are_refused_with_parameter_error(wo):
+    """eso_bandwidth=1e103 used to make wo**3 raise OverflowError."""
+    with pytest.raises(ParameterError) as e:
+        gains_from_bandwidth(wo)
+    assert e.value.field == "eso_bandwidth"
+    with pytest.raises(ParameterError) as e:
+        pd_from_bandwidth(wo)
+    assert e.value.field == "controller_bandwidth"
+
+
+def test_bandwidth_limits_and_the_field_argument():
+    assert gains_from_bandwidth(MAX_BANDWIDTH) == (3e4, 3e8, 1e12)
+    assert max(gains_from_bandwidth(MAX_BANDWIDTH)) <= MAX_ESO_GAIN
+    discretise(gains_from_bandwidth(MAX_BANDWIDTH), 1e-6)  # the limits fit together
+    assert pd_from_bandwidth(MAX_BANDWIDTH) == (1e8, 2e4)
+    for fn in (gains_from_bandwidth, pd_from_bandwidth):
+        with pytest.raises(ParameterError, match=r"^controller\.eso_bandwidth\.roll = ") as e:
+            fn(1e103, field="controller.eso_bandwidth.roll")
+        assert e.value.field == "controller.eso_bandwidth.roll" and "1e+04" in e.value.allowed
+
+
+@pytest.mark.parametrize("p", [[1e200, 1e300, 1e300], [1e13, 1e13, 1.0], [1.0, 1.0, 1e300], [1e308, 1e308, 1e308],
+                               [MAX_ESO_GAIN * (1 + 1e-15), 1e6, 1.0]])
+def test_huge_eso_gains_are_refused_with_the_limit_in_the_message(p):
+    """[1e200, 1e300, 1e300] used to pass Routh and raise ZeroDivisionError in discretise."""
+    for method in ("zoh", "euler"):
+        with pytest.raises(ParameterError, match="1e\\+12") as e:
+            discretise(p, 1e-3, method)
+        assert e.value.field == "controller.eso_gains"
+    with pytest.raises(ParameterError, match="1e\\+12"):
+        check_eso_gains(p, "x")
+
+
+@pytest.mark.parametrize("p", [[1e-100, 1e-100, 1e-201], [1e-200, 1e-100, 1e-301], [1e-300, 1e-5, 1e-306],
+                               [1e12, 1e12, 1e12], [1e12, 1e-6, 1e5], [3e4, 3e8, 1e12]])
+@pytest.mark.parametrize("method", ["zoh", "euler"])
+@pytest.mark.parametrize("T", [1e-6, 1e-3, 1.0, 1e6, 1e200])
+def test_extreme_gains_either_discretise_or_are_refused_with_parameter_error(p, method, T):
+    """The refusal path itself must not raise ZeroDivisionError/OverflowError (nor warn)."""
+    with np.errstate(all="raise"):
+        try:
+            Phi, Gam = discretise(p, T, method)
+        except ParameterError as e:
+            assert e.field == "controller.eso_gains" and "spectral radius" in str(e)
+        else:
+            assert np.all(np.isfinite(Phi)) and np.all(np.isfinite(Gam))
+            assert np.max(np.abs(np.linalg.eigvals(error_matrix(Phi, Gam)))) < 1
+
+
+@pytest.mark.parametrize("T", [0.0, -1.0, 1e-7, 1e-300, math.nan, math.inf])
+def test_sample_time_out_of_range_is_refused(T):
+    with pytest.raises(ParameterError, match="sample time"):
+        discretise(PAPER_ESO_GAINS, T)
+
+
+@pytest.mark.parametrize("p", ["123", b"123", 5.0, None, {"p1": 1}, [1.0, 2.0], [1.0, 2.0, 3.0, 4.0], [True, 2.0, 1.0],
+                               [1.0, None, 1.0], [1.0, math.nan, 1.0]])
+def test_malformed_eso_gains_are_refused(p):
+    with pytest.raises(ParameterError) as e:
+        check_eso_gains(p, "controller.eso_gains.roll")
+    assert e.value.field == "controller.eso_gains.roll"
+
+
+def test_module_docstring_examples_run_as_written():
+    res = doctest.testmod(qmadrc.adrc)
+    assert res.attempted >= 3 and res.failed == 0

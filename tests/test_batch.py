@@ -1,12 +1,15 @@
 """Batch simulation: equal to single runs, thread-independent, failures isolated; metrics paths agree."""
 
+import doctest
+
 import numba
 import numpy as np
 import pytest
 
+import qmadrc.batch
 from qmadrc import engine
-from qmadrc.batch import simulate_batch, sweep
-from qmadrc.errors import ParameterError
+from qmadrc.batch import Stacked, simulate_batch, sweep
+from qmadrc.errors import ParameterError, ScenarioError
 from qmadrc.metrics import CHANNEL_SIGNALS, channel_metrics, iae, ise, itae, step_info
 from qmadrc.scenario import paper
 
@@ -110,3 +113,107 @@ def test_channel_metrics_agree_with_step_info_and_the_error_integrals():
         assert m[ch]["peak_control"] == np.max(np.abs(r[us]))
         assert m[ch]["state_rmse"] == pytest.approx(np.sqrt(np.mean((r[yh] - y) ** 2)), rel=1e-12)
         assert m[ch]["effort"] == pytest.approx(ise(r.t, r[us]), rel=1e-12)
+
+
+def short_members(n=3):
+    return sweep(BASE.updated({"simulation": {"duration": 0.05}}), {"vehicle.mass": np.linspace(1.9, 2.1, n)})
+
+
+@pytest.mark.parametrize("value", [-1, 0, True, False, 1.5, 2.0, "4", np.int64(0)])
+def test_bad_chunk_is_refused_naming_it(value):
+    """chunk=-1 used to run nothing and report every member ok; chunk=0 raised range()'s ValueError."""
+    with pytest.raises(ParameterError, match="chunk") as e:
+        simulate_batch(short_members(), chunk=value)
+    assert e.value.field == "chunk"
+
+
+@pytest.mark.parametrize("chunk", [None, 1, 2, np.int64(2), 100])
+def test_every_valid_chunk_runs_every_member(chunk):
+    ms = short_members()
+    out = simulate_batch(ms, chunk=chunk)
+    assert out.ok.all() and out.steps == sum(m.compile().n_steps for m in ms)
+    assert np.array_equal(out.metrics, simulate_batch(ms).metrics, equal_nan=True)
+
+
+@pytest.mark.parametrize("kwargs,field", [
+    (dict(threads=0), "threads"), (dict(threads=True), "threads"), (dict(threads=1.0), "threads"),
+    (dict(threads="2"), "threads"), (dict(threads=numba.config.NUMBA_NUM_THREADS + 1), "threads"),
+    (dict(max_log_bytes=0), "max_log_bytes"), (dict(max_log_bytes=-5), "max_log_bytes"),
+    (dict(max_log_bytes=1e9), "max_log_bytes"), (dict(max_log_bytes=True), "max_log_bytes"),
+    (dict(log="decimated", decimate=0), "decimate"), (dict(log="decimated", decimate=True), "decimate"),
+    (dict(decimate=2.5), "decimate"),
+])
+def test_bad_batch_options_are_refused_naming_them(kwargs, field):
+    with pytest.raises(ParameterError) as e:
+        simulate_batch(short_members(), **kwargs)
+    assert e.value.field == field
+
+
+def test_bad_members_are_refused():
+    with pytest.raises(ParameterError, match="members"):
+        simulate_batch([])
+    with pytest.raises(ParameterError, match="members"):
+        simulate_batch(BASE)  # one scenario, not a sequence
+    with pytest.raises(ScenarioError, match=r"^members\[1\]: expected a qmadrc Scenario, got dict"):
+        simulate_batch([BASE, {"vehicle": {"mass": 2.0}}])
+
+
+def test_a_member_that_fails_to_compile_refuses_the_batch_naming_it():
+    ms = short_members(4)
+    bad = ms[2].updated({"simulation": {"max_steps": 10}})
+    with pytest.raises(ScenarioError) as e:
+        bad.compile()
+    original = str(e.value)
+    with pytest.raises(ScenarioError) as e:
+        simulate_batch([ms[0], ms[1], bad, ms[3]])
+    assert str(e.value) == f"members[2]: {original}"
+    assert isinstance(e.value.__cause__, ScenarioError)
+
+
+def _fill_threads():
+    """Put numba at its maximum thread count so that threads=1 is an observable change."""
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    return numba.get_num_threads()
+
+
+def test_thread_count_is_restored_after_a_call():
+    before = _fill_threads()
+    out = simulate_batch(short_members(), threads=1)
+    assert out.ok.all()
+    assert numba.get_num_threads() == before
+
+
+def test_thread_count_is_restored_after_an_error(monkeypatch):
+    before = _fill_threads()
+    ms = short_members()
+    with pytest.raises(ParameterError, match="chunk"):  # validation error
+        simulate_batch(ms, threads=1, chunk=0)
+    assert numba.get_num_threads() == before
+    with pytest.raises(ScenarioError, match=r"members\[0\]"):  # compile error
+        simulate_batch([ms[0].updated({"simulation": {"max_steps": 10}})], threads=1)
+    assert numba.get_num_threads() == before
+
+    seen = []
+
+    def boom(*args):
+        seen.append(numba.get_num_threads())
+        raise RuntimeError("kernel failed")
+
+    monkeypatch.setattr(qmadrc.batch, "_batch_kernel", boom)
+    with pytest.raises(RuntimeError, match="kernel failed"):  # an error while running
+        simulate_batch(ms, threads=1)
+    assert seen == [1]
+    assert numba.get_num_threads() == before
+
+
+def test_stacked_members_run_and_chunk_is_still_validated():
+    ms = short_members()
+    st = Stacked.of([m.compile() for m in ms])
+    assert np.array_equal(simulate_batch(st, chunk=1).metrics, simulate_batch(ms).metrics, equal_nan=True)
+    with pytest.raises(ParameterError, match="chunk"):
+        simulate_batch(st, chunk=-1)
+
+
+def test_module_docstring_examples_run_as_written():
+    res = doctest.testmod(qmadrc.batch, optionflags=doctest.ELLIPSIS)
+    assert res.attempted >= 8 and res.failed == 0

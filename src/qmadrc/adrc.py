@@ -22,6 +22,7 @@ simulator's closed loop.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -38,16 +39,72 @@ PAPER_ESO_GAINS = (29.5659, 2907.0, 3000.0)
 PAPER_PD = {"roll": (90.3979, 19.6321), "pitch": (79.3794, 21.1666),
             "yaw": (69.8457, 16.8096), "altitude": (10.5246, 9.5557)}
 
+# Validation limits (each refusal message states the limit it applies).
+# A bandwidth above 1e4 rad/s (1.6 kHz) is orders of magnitude past anything a rotor-driven
+# vehicle can use (the paper's poles are below 60 rad/s, the tuner searches up to 1e3), and
+# it keeps the bandwidth-derived gains at or below MAX_ESO_GAIN. Without a bound wo^3
+# overflows (OverflowError) from wo ~ 5.6e102.
+MAX_BANDWIDTH = 1.0e4
+# Below 1e-6 rad/s (a time constant of 12 days) a bandwidth is a mistake; far below, wo^3
+# underflows to zero.
+MIN_BANDWIDTH = 1.0e-6
+# wo^3 at wo = MAX_BANDWIDTH: the tuner's box stops at 1e9, so this refuses only absurd
+# gains, and it keeps the Routh product p1 p2 <= 1e24 and the discretisation finite.
+MAX_ESO_GAIN = 1.0e12
+# The simulator's 1 MHz rate limit; the ZOH correction gain is verified to full precision there.
+MIN_SAMPLE_TIME = 1.0e-6
 
-def gains_from_bandwidth(wo: float) -> tuple[float, float, float]:
-    """ESO gains placing all three observer poles at -wo: (3 wo, 3 wo^2, wo^3)."""
-    wo = check_positive("eso_bandwidth", wo)
+
+def _is_real(value) -> bool:
+    """A real number (int, float, numpy scalar or 0-d array), not a bool nor a string."""
+    if isinstance(value, (bool, np.bool_)):
+        return False
+    if isinstance(value, numbers.Real):
+        return True
+    return isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "iuf"
+
+
+def _real(field: str, value, allowed: str = "a finite real number") -> float:
+    """``value`` as a float, refusing non-numbers (strings, bools, None) and non-finite values."""
+    if not _is_real(value):
+        raise ParameterError(field, value, f"{allowed} (got {type(value).__name__})")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ParameterError(field, value, allowed)
+    return v
+
+
+def _input_gain(field: str, value) -> tuple[float, float]:
+    """(b, 1/b) for a finite non-zero input gain whose reciprocal is finite too."""
+    allowed = "a finite non-zero real number with a finite reciprocal (|b0| >= 1e-300)"
+    b = _real(field, value, allowed)
+    if not abs(b) >= 1e-300:
+        raise ParameterError(field, value, allowed)
+    return b, 1.0 / b
+
+
+def _bandwidth(field: str, value) -> float:
+    allowed = (f"a finite real number in [{MIN_BANDWIDTH:g}, {MAX_BANDWIDTH:.0e}] rad/s ({MAX_BANDWIDTH:.0e} rad/s "
+               f"is far beyond any usable bandwidth and keeps the gains <= {MAX_ESO_GAIN:.0e})")
+    v = _real(field, value, allowed)
+    if not MIN_BANDWIDTH <= v <= MAX_BANDWIDTH:
+        raise ParameterError(field, value, allowed)
+    return v
+
+
+def gains_from_bandwidth(wo: float, field: str = "eso_bandwidth") -> tuple[float, float, float]:
+    """ESO gains placing all three observer poles at -wo: (3 wo, 3 wo^2, wo^3).
+
+    ``wo`` must lie in [MIN_BANDWIDTH, MAX_BANDWIDTH] = [1e-6, 1e4] rad/s; ``field`` names it
+    in the refusal (the scenario layer passes its dotted key).
+    """
+    wo = _bandwidth(field, wo)
     return 3.0 * wo, 3.0 * wo**2, wo**3
 
 
-def pd_from_bandwidth(wc: float) -> tuple[float, float]:
-    """PD gains placing both closed-loop poles at -wc: (wc^2, 2 wc)."""
-    wc = check_positive("controller_bandwidth", wc)
+def pd_from_bandwidth(wc: float, field: str = "controller_bandwidth") -> tuple[float, float]:
+    """PD gains placing both closed-loop poles at -wc: (wc^2, 2 wc); ``wc`` in [1e-6, 1e4] rad/s."""
+    wc = _bandwidth(field, wc)
     return wc**2, 2.0 * wc
 
 
@@ -60,15 +117,24 @@ def observer_matrices(p) -> tuple[np.ndarray, np.ndarray]:
 
 
 def check_eso_gains(p, field: str = "controller.eso_gains") -> tuple[float, float, float]:
-    """Three finite gains whose polynomial s^3 + p1 s^2 + p2 s + p3 is Hurwitz."""
+    """Three finite gains, each at most MAX_ESO_GAIN = 1e12, whose polynomial
+    s^3 + p1 s^2 + p2 s + p3 is Hurwitz."""
     try:
-        p = tuple(float(v) for v in p)
-    except (TypeError, ValueError):
-        raise ParameterError(field, p, "three real numbers [p1, p2, p3]") from None
-    if len(p) != 3 or not all(math.isfinite(v) for v in p):
+        items = list(p) if not isinstance(p, (str, bytes, dict)) else None
+    except TypeError:
+        items = None
+    if items is None or not all(_is_real(v) for v in items):
+        raise ParameterError(field, p, "three real numbers [p1, p2, p3]")
+    if len(items) != 3:
         raise ParameterError(field, p, "three finite numbers [p1, p2, p3]")
+    p = tuple(float(v) for v in items)
+    if not all(math.isfinite(v) for v in p):
+        raise ParameterError(field, list(p), "three finite numbers [p1, p2, p3]")
+    if max(abs(v) for v in p) > MAX_ESO_GAIN:
+        raise ParameterError(field, list(p), f"gains each <= {MAX_ESO_GAIN:.0e} (wo^3 at the {MAX_BANDWIDTH:.0e} rad/s "
+                             "bandwidth limit; far larger gains overflow the observer's arithmetic)")
     p1, p2, p3 = p
-    # Routh-Hurwitz for a cubic.
+    # Routh-Hurwitz for a cubic (p1 p2 <= 1e24: no overflow).
     if not (p1 > 0 and p2 > 0 and p3 > 0 and p1 * p2 > p3):
         raise ParameterError(field, list(p), "gains with s^3 + p1 s^2 + p2 s + p3 Hurwitz "
                              "(p1, p2, p3 > 0 and p1 p2 > p3)")
@@ -80,22 +146,42 @@ def discretise(p, T: float, method: str = "zoh", field: str = "controller.eso_ga
 
     ``Phi`` (3, 3) and ``Gam`` (3, 3) define, per sample, the correction
     ``xh += Gam[:, 2] (y - xh[0])`` and the prediction ``xh <- Phi xh + Gam[:, 0] v + Gam[:, 1] y``.
+    ``T`` must be at least MIN_SAMPLE_TIME = 1e-6 s (the simulator's 1 MHz limit).
     """
     p = check_eso_gains(p, field)
     T = check_positive("controller.rate (sample time)", T)
+    if T < MIN_SAMPLE_TIME:
+        raise ParameterError("controller.rate (sample time)", T,
+                             f"a sample time >= {MIN_SAMPLE_TIME:g} s (a rate of at most 1 MHz)")
     if method not in DISCRETISATIONS:
         raise ParameterError("controller.discretisation", method, f"one of {DISCRETISATIONS}")
     Phi, Gam, radius = _discretise(p, T, method)
-    if radius >= 1.0:
-        lam = np.linalg.eigvals(observer_matrices(p)[0])
-        # Forward Euler maps s to 1 + sT, inside the unit circle iff T < -2 Re(s) / |s|^2.
-        tmax = float(np.min(-2.0 * lam.real / np.abs(lam) ** 2))
-        raise ParameterError(
-            field, list(p),
-            f"a stable discrete observer: with {method} at {1.0 / T:g} Hz its spectral radius is "
-            f"{radius:.6f} >= 1 (continuous poles {', '.join(f'{z:.4g}' for z in lam)}); "
-            f"forward Euler needs a rate above {1.0 / tmax:.4g} Hz, 'zoh' is stable at any rate")
+    if not radius < 1.0:  # also NaN
+        raise ParameterError(field, list(p), _unstable_message(p, T, method, radius))
     return Phi.copy(), Gam.copy()
+
+
+def _unstable_message(p, T: float, method: str, radius: float) -> str:
+    """The refusal text for an unstable discrete observer; never raises, whatever the gains."""
+    with np.errstate(all="ignore"):
+        try:
+            lam = observer_poles(p)
+            poles = ", ".join(f"{z:.4g}" for z in lam)
+            # Forward Euler maps s to 1 + sT, inside the unit circle iff T < -2 Re(s) / |s|^2
+            # = -2 Re(1/s) (the second form neither overflows nor underflows).
+            tmax = float(np.min(-2.0 * np.real(1.0 / lam)))
+        except (ArithmeticError, ValueError, np.linalg.LinAlgError):
+            poles, tmax = "not computable", math.nan
+        if method == "zoh":
+            hint = ("'zoh' maps s to exp(sT), so the poles are too slow (or the gains too extreme) "
+                    "for exp(sT) to stay inside the unit circle in floating point")
+        elif math.isfinite(tmax) and tmax > 0.0:
+            need = float(np.float64(1.0) / np.float64(tmax))
+            hint = f"forward Euler needs a rate above {need:.4g} Hz, 'zoh' is stable at any rate"
+        else:
+            hint = "forward Euler has no stable rate for these gains, 'zoh' is stable at any rate"
+    return (f"a stable discrete observer: with {method} at {1.0 / T:g} Hz its spectral radius is "
+            f"{radius:.6f} >= 1 (continuous poles {poles}); {hint}")
 
 
 def error_matrix(Phi, Gam) -> np.ndarray:
@@ -107,30 +193,41 @@ def error_matrix(Phi, Gam) -> np.ndarray:
 
 @lru_cache(maxsize=4096)
 def _discretise(p: tuple, T: float, method: str):
-    """Cached: batches and tuners discretise the same gains many times."""
-    Gam = np.zeros((3, 3))
-    if method == "zoh":
-        Phi = np.array([[1.0, T, 0.5 * T * T], [0.0, 1.0, T], [0.0, 0.0, 1.0]])  # expm(A T)
-        Gam[:, 0] = (0.5 * T * T, T, 0.0)  # the input v enters the second state
-        # Ackermann for the pair (Phi, C Phi): eig(Phi - Lc C Phi) = exp(s_i T). Done in the
-        # scaled state (x1, T x2, T^2 x3), where Phi = [[1, 1, 1/2], [0, 1, 1], [0, 0, 1]] for
-        # any T: the observability matrix in plain units has condition ~ 1/T^3.
-        # The desired polynomial is evaluated as the product of (Ps - z_i) = (N + (1 - z_i)) with
-        # 1 - z_i = -expm1(s_i T): expanded coefficients near (z - 1)^3 lose it all at high rates.
-        Ps = np.array([[1.0, 1.0, 0.5], [0.0, 1.0, 1.0], [0.0, 0.0, 1.0]])
-        N = Ps - np.eye(3)
-        char = np.eye(3, dtype=complex)
-        for s_i in observer_poles(p):
-            char = char @ (N - np.expm1(s_i * T) * np.eye(3))
-        char = char.real
-        Cm = np.array([1.0, 0.0, 0.0]) @ Ps
-        O = np.vstack([Cm, Cm @ Ps, Cm @ Ps @ Ps])
-        Gam[:, 2] = (char @ np.linalg.solve(O, np.array([0.0, 0.0, 1.0]))) * np.array([1.0, 1.0 / T, 1.0 / T**2])
-    else:
-        Ao, Bo = observer_matrices(p)
-        Phi = np.eye(3) + Ao * T
-        Gam[:, :2] = Bo * T
-    radius = float(np.max(np.abs(np.linalg.eigvals(error_matrix(Phi, Gam)))))
+    """Cached: batches and tuners discretise the same gains many times.
+
+    Never raises on finite input: a result that is not finite gets radius inf (refused).
+    """
+    with np.errstate(all="ignore"):
+        Gam = np.zeros((3, 3))
+        if method == "zoh":
+            Phi = np.array([[1.0, T, 0.5 * T * T], [0.0, 1.0, T], [0.0, 0.0, 1.0]])  # expm(A T)
+            Gam[:, 0] = (0.5 * T * T, T, 0.0)  # the input v enters the second state
+            # Ackermann for the pair (Phi, C Phi): eig(Phi - Lc C Phi) = exp(s_i T). Done in the
+            # scaled state (x1, T x2, T^2 x3), where Phi = [[1, 1, 1/2], [0, 1, 1], [0, 0, 1]] for
+            # any T: the observability matrix in plain units has condition ~ 1/T^3.
+            # The desired polynomial is evaluated as the product of (Ps - z_i) = (N + (1 - z_i)) with
+            # 1 - z_i = -expm1(s_i T): expanded coefficients near (z - 1)^3 lose it all at high rates.
+            Ps = np.array([[1.0, 1.0, 0.5], [0.0, 1.0, 1.0], [0.0, 0.0, 1.0]])
+            N = Ps - np.eye(3)
+            char = np.eye(3, dtype=complex)
+            for s_i in observer_poles(p):
+                char = char @ (N - np.expm1(s_i * T) * np.eye(3))
+            char = char.real
+            Cm = np.array([1.0, 0.0, 0.0]) @ Ps
+            O = np.vstack([Cm, Cm @ Ps, Cm @ Ps @ Ps])
+            try:  # Python floats: T**2 overflows or 1/T**2 divides by zero for absurd T
+                scale = np.array([1.0, 1.0 / T, 1.0 / T**2])
+            except ArithmeticError:
+                return Phi, Gam, math.inf
+            Gam[:, 2] = (char @ np.linalg.solve(O, np.array([0.0, 0.0, 1.0]))) * scale
+        else:
+            Ao, Bo = observer_matrices(p)
+            Phi = np.eye(3) + Ao * T
+            Gam[:, :2] = Bo * T
+        E = error_matrix(Phi, Gam)
+        if not (np.all(np.isfinite(Phi)) and np.all(np.isfinite(Gam)) and np.all(np.isfinite(E))):
+            return Phi, Gam, math.inf
+        radius = float(np.max(np.abs(np.linalg.eigvals(E))))
     return Phi, Gam, radius
 
 
@@ -174,12 +271,21 @@ def adrc_law(xh, ch, r, dr, kp, kd, inv_b):
 class ADRC:
     """A single-channel discrete linear ADRC block for plants ydd = f + b u.
 
+    >>> from qmadrc.adrc import ADRC
     >>> c = ADRC(b0=25.0, dt=1e-3, eso_bandwidth=60.0, controller_bandwidth=10.0)
     >>> u = c.update(measurement=0.0, reference=0.1)
+    >>> round(u, 12)                 # kp (r - y) / b0 = 100 * 0.1 / 25 at the first sample
+    0.4
 
     Give either ``eso_gains`` (p1, p2, p3) or ``eso_bandwidth``; either ``kp``/``kd`` or
     ``controller_bandwidth``. ``u_limits`` clips the output and the clipped value is what
     the observer sees, as it must be.
+
+    Every numeric argument must be a real number (not a string or a bool), finite, and in
+    range: ``b0`` non-zero; ``dt`` >= 1e-6 s; ``kp``, ``kd`` > 0; the bandwidths in
+    [1e-6, 1e4] rad/s; each ESO gain <= 1e12. :meth:`update` refuses a non-finite
+    measurement or reference (a NaN would otherwise poison the observer for good) and
+    leaves the state as it was.
     """
 
     b0: float
@@ -193,25 +299,35 @@ class ADRC:
     u_limits: tuple[float, float] = (-math.inf, math.inf)
 
     def __post_init__(self):
-        if not (isinstance(self.b0, (int, float)) and math.isfinite(self.b0) and self.b0 != 0.0):
-            raise ParameterError("b0", self.b0, "a finite non-zero number")
+        self.b0, self._inv_b0 = _input_gain("b0", self.b0)
+        dt_allowed = f"a finite sample time in s, >= {MIN_SAMPLE_TIME:g} (a rate of at most 1 MHz)"
+        self.dt = _real("dt", self.dt, dt_allowed)
+        if not self.dt >= MIN_SAMPLE_TIME:
+            raise ParameterError("dt", self.dt, dt_allowed)
         if (self.eso_gains is None) == (self.eso_bandwidth is None):
             raise ParameterError("eso_gains/eso_bandwidth", (self.eso_gains, self.eso_bandwidth),
                                  "exactly one of the two given")
         if self.eso_gains is None:
+            self.eso_bandwidth = _bandwidth("eso_bandwidth", self.eso_bandwidth)
             self.eso_gains = gains_from_bandwidth(self.eso_bandwidth)
+        else:
+            self.eso_gains = check_eso_gains(self.eso_gains, "eso_gains")
         if self.controller_bandwidth is not None:
             if self.kp is not None or self.kd is not None:
                 raise ParameterError("kp/kd/controller_bandwidth", self.controller_bandwidth,
                                      "either kp and kd, or controller_bandwidth, not both")
+            self.controller_bandwidth = _bandwidth("controller_bandwidth", self.controller_bandwidth)
             self.kp, self.kd = pd_from_bandwidth(self.controller_bandwidth)
         if self.kp is None or self.kd is None:
             raise ParameterError("kp/kd", (self.kp, self.kd), "both given (or controller_bandwidth)")
-        check_positive("kp", self.kp)
-        check_positive("kd", self.kd)
-        lo, hi = self.u_limits
-        if not lo < hi:
-            raise ParameterError("u_limits", self.u_limits, "(low, high) with low < high")
+        for name in ("kp", "kd"):
+            v = _real(name, getattr(self, name), "a finite real number > 0")
+            if not v > 0.0:
+                raise ParameterError(name, v, "a finite real number > 0")
+            setattr(self, name, v)
+        self.u_limits = self._check_limits(self.u_limits)
+        if self.discretisation not in DISCRETISATIONS:
+            raise ParameterError("discretisation", self.discretisation, f"one of {DISCRETISATIONS}")
         Phi, Gam = discretise(self.eso_gains, self.dt, self.discretisation, "eso_gains")
         self.Phi, self.Gam = Phi[None], Gam[None]
         self.xh = np.zeros((1, 3))
@@ -219,9 +335,22 @@ class ADRC:
         self._estimate = (0.0, 0.0, 0.0)
         self._started = False
 
+    @staticmethod
+    def _check_limits(limits) -> tuple[float, float]:
+        allowed = "(low, high): two real numbers (+-inf allowed, not NaN) with low < high"
+        try:
+            lo, hi = limits
+        except (TypeError, ValueError):
+            raise ParameterError("u_limits", limits, allowed) from None
+        if not (_is_real(lo) and _is_real(hi)) or not float(lo) < float(hi):
+            raise ParameterError("u_limits", limits, allowed)
+        return float(lo), float(hi)
+
     def reset(self, measurement: float = 0.0, velocity: float = 0.0, disturbance: float = 0.0):
         """Restart the observer at a known state (bumpless start)."""
-        self.xh[0] = (measurement, velocity, disturbance)
+        state = (_real("measurement", measurement), _real("velocity", velocity),
+                 _real("disturbance", disturbance))
+        self.xh[0] = state
         self._estimate = tuple(self.xh[0])
         self._started = True
 
@@ -229,15 +358,19 @@ class ADRC:
                b0: float | None = None) -> float:
         """One sample: the control for this sample from the current estimate, then the observer step.
 
-        ``b0`` overrides the input gain for this sample (for a plant whose gain varies).
+        ``b0`` overrides the input gain for this sample (for a plant whose gain varies); it
+        must be finite and non-zero. A non-finite (or non-numeric) argument is refused with
+        :class:`ParameterError` before anything changes.
         """
+        y = _real("measurement", measurement)
+        r = _real("reference", reference)
+        dr = _real("reference_rate", reference_rate)
+        b, inv_b = (self.b0, self._inv_b0) if b0 is None else _input_gain("b0", b0)
         if not self._started:
-            self.reset(measurement)
-        b = self.b0 if b0 is None else float(b0)
-        y = float(measurement)
+            self.reset(y)
         eso_correct(self.xh, self.Gam, 0, y)
         self._estimate = tuple(self.xh[0])
-        u = adrc_law(self.xh, 0, float(reference), float(reference_rate), self.kp, self.kd, 1.0 / b)
+        u = adrc_law(self.xh, 0, r, dr, self.kp, self.kd, inv_b)
         u = min(max(u, self.u_limits[0]), self.u_limits[1])
         eso_predict(self.xh, self.Phi, self.Gam, 0, b * u, y)
         self.u = u

@@ -1,18 +1,29 @@
 """Batch simulation: many scenarios in one compiled call, in parallel across cores.
 
+>>> import numpy as np
+>>> from qmadrc.scenario import paper
 >>> from qmadrc.batch import simulate_batch, sweep
->>> runs = sweep(paper(), {"vehicle.mass": np.linspace(1.6, 2.4, 100)})
+>>> base = paper().updated({"simulation": {"duration": 2.0}})
+>>> runs = sweep(base, {"vehicle.mass": np.linspace(1.6, 2.4, 20)})
 >>> out = simulate_batch(runs, log="metrics")
->>> out.metrics.shape                         # (100, 4 channels, 9 metrics)
+>>> out.metrics.shape                  # (members, 4 channels, NMET = 11 metrics)
+(20, 4, 11)
+>>> bool(out.ok.all())
+True
 
 Members are independent: each runs the same kernel as :func:`qmadrc.engine.run` on its own
 arrays, so a batch member equals the single run bit for bit, whatever the thread count. A
-member that diverges is reported as failed and the others keep their results.
+member that diverges is reported as failed and the others keep their results. A member that
+cannot be compiled (a bad parameter) is bad input, not a run-time outcome: the whole batch is
+refused with a :class:`~qmadrc.errors.ScenarioError` naming it (``members[i]: ...``) before
+anything runs, rather than silently dropping it and returning a batch whose indices no
+longer match what was asked for.
 """
 
 from __future__ import annotations
 
 import math
+import numbers
 import sys
 import time
 from dataclasses import dataclass
@@ -23,7 +34,7 @@ import numpy as np
 from numba import njit, prange
 
 from . import engine
-from .errors import ParameterError, SimulationDiverged
+from .errors import ParameterError, ScenarioError, SimulationDiverged
 from .metrics import METRIC_NAMES, NMET, metrics_dict
 from .result import Result
 from .scenario import Scenario
@@ -90,7 +101,7 @@ class BatchResult:
     """Outcome of a batch: per-member status, metrics and (if logged) time series."""
 
     status: np.ndarray  # (N,) engine.OK or engine.DIVERGED
-    info: np.ndarray  # (N, 3): periods done, offending state (-1), stop time
+    info: np.ndarray  # (N, engine.INFO_SIZE): periods done, offending state (-1), stop time, stop flag
     metrics: np.ndarray  # (N, 4, NMET); NaN rows for failed members
     logs: np.ndarray | None  # (N, rows, NCOL) or None
     rows: np.ndarray  # (N,) valid log rows per member
@@ -126,7 +137,10 @@ class BatchResult:
 def sweep(base: Scenario, columns: dict) -> list[Scenario]:
     """Scenarios from ``base``, member i taking ``values[i]`` for each dotted key.
 
-    >>> sweep(paper(), {"vehicle.mass": [1.8, 2.0], "controller.kp.roll": [80, 90]})
+    >>> from qmadrc.scenario import paper
+    >>> ms = sweep(paper(), {"vehicle.mass": [1.8, 2.0], "controller.kp.roll": [80, 90]})
+    >>> [(m.vehicle.mass, m.controller.kp["roll"]) for m in ms]
+    [(1.8, 80.0), (2.0, 90.0)]
     """
     lengths = {k: len(v) for k, v in columns.items()}
     if len(set(lengths.values())) > 1:
@@ -154,6 +168,19 @@ def _progress(done: int, total: int, t0: float) -> None:
           file=sys.stderr, flush=True)
 
 
+def _check_int(field: str, value, lo: int, hi: int | None = None, *, optional: bool = False) -> int | None:
+    """An integer in [lo, hi] (or None if ``optional``); bools and floats are refused."""
+    if optional and value is None:
+        return None
+    allowed = (f"an integer >= {lo}" if hi is None else f"an integer in {lo}..{hi}") + (" or None" if optional else "")
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
+        raise ParameterError(field, value, allowed)
+    v = int(value)
+    if v < lo or (hi is not None and v > hi):
+        raise ParameterError(field, value, allowed)
+    return v
+
+
 def simulate_batch(members: Sequence[Scenario] | Stacked, *, log: str = "metrics", decimate: int = 10,
                    threads: int | None = None, progress: bool = False, chunk: int | None = None,
                    max_log_bytes: int = DEFAULT_MAX_LOG_BYTES) -> BatchResult:
@@ -161,21 +188,45 @@ def simulate_batch(members: Sequence[Scenario] | Stacked, *, log: str = "metrics
 
     Metrics are always accumulated online at every period. ``log``: "metrics" (no time
     series), "decimated" (every ``decimate``-th period) or "full" (every period). The log buffer is allocated up front:
-    more than ``max_log_bytes`` is refused with the size it would need. ``threads``: numba
-    threads (default: all cores). ``progress`` prints runs done and time left to stderr.
+    more than ``max_log_bytes`` (a positive integer) is refused with the size it would need. ``threads``: numba
+    threads, 1..NUMBA_NUM_THREADS (default: the calling thread's current setting, all cores
+    unless changed); numba's setting is restored on return, whatever the outcome. ``chunk``:
+    members per compiled call (an integer >= 1; default: all at once, or small slices with
+    ``progress``). ``progress`` prints runs done and time left to stderr.
+
+    A member whose :meth:`Scenario.compile` fails refuses the whole batch with a
+    :class:`ScenarioError` whose message starts ``members[i]: `` (the cause is chained); a member
+    that diverges at run time is reported in :attr:`BatchResult.status` and the others kept.
     """
     if log not in LOG_MODES:
         raise ParameterError("log", log, f"one of {LOG_MODES}")
-    if log == "decimated" and (not isinstance(decimate, int) or decimate < 1):
-        raise ParameterError("decimate", decimate, "an integer >= 1")
+    decimate = _check_int("decimate", decimate, 1)
+    threads = _check_int("threads", threads, 1, numba.config.NUMBA_NUM_THREADS, optional=True)
+    chunk = _check_int("chunk", chunk, 1, optional=True)
+    max_log_bytes = _check_int("max_log_bytes", max_log_bytes, 1)
     scenarios = None
     if isinstance(members, Stacked):
         st = members
+        if len(st) == 0:
+            raise ParameterError("members", "Stacked of length 0", "at least one member")
     else:
-        scenarios = list(members)
+        if isinstance(members, (str, bytes, Scenario)):
+            raise ParameterError("members", members, "a sequence of Scenario objects or a Stacked")
+        try:
+            scenarios = list(members)
+        except TypeError:
+            raise ParameterError("members", members, "a sequence of Scenario objects or a Stacked") from None
         if not scenarios:
             raise ParameterError("members", scenarios, "at least one scenario")
-        st = Stacked.of([s.compile() for s in scenarios])
+        problems = []
+        for i, s in enumerate(scenarios):
+            if not isinstance(s, Scenario):
+                raise ScenarioError(f"members[{i}]: expected a qmadrc Scenario, got {type(s).__name__}")
+            try:
+                problems.append(s.compile())
+            except (ScenarioError, ParameterError) as e:
+                raise ScenarioError(f"members[{i}]: {e}") from e
+        st = Stacked.of(problems)
     n = len(st)
     every = {"metrics": 0, "decimated": decimate, "full": 1}[log]
     rows = np.array([engine.log_rows(int(k), every) for k in st.NS], dtype=np.int64)
@@ -187,19 +238,20 @@ def simulate_batch(members: Sequence[Scenario] | Stacked, *, log: str = "metrics
                              f"log='metrics', a larger decimate, or fewer runs per call")
     LOG = np.empty((n, R, engine.NCOL))
     MET = np.full((n, 4, NMET), np.nan)
-    INFO = np.zeros((n, 3))
+    INFO = np.zeros((n, engine.INFO_SIZE))
     STATUS = np.zeros(n, dtype=np.int64)
     LE = np.full(n, every, dtype=np.int64)
+    # numba's thread count is a setting of the calling thread that outlives this call: change it
+    # only inside the try, so that every exit (an error, an interrupt) restores it. (numba has
+    # no per-call thread argument; set_num_threads is its masking mechanism.)
     old = numba.get_num_threads()
-    if threads is not None:
-        if not 1 <= threads <= numba.config.NUMBA_NUM_THREADS:
-            raise ParameterError("threads", threads, f"1..{numba.config.NUMBA_NUM_THREADS}")
-        numba.set_num_threads(threads)
-    nth = numba.get_num_threads()
-    if chunk is None:
-        chunk = n if not progress else max(nth, min(n, max(nth * 8, n // 20)))
-    t0 = time.perf_counter()
     try:
+        if threads is not None:
+            numba.set_num_threads(threads)
+        nth = numba.get_num_threads()
+        if chunk is None:
+            chunk = n if not progress else max(nth, min(n, max(nth * 8, n // 20)))
+        t0 = time.perf_counter()
         for a in range(0, n, chunk):
             sl = slice(a, min(n, a + chunk))
             s = st.take(sl)

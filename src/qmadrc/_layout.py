@@ -33,9 +33,4 @@ SIZE = 49
 
 # State indices (Eq. 11 order).
 PHI, DPHI, THETA, DTHETA, PSI, DPSI, Z, DZ, X, DX, Y, DY = range(12)
-NX = 12
-# Input vector of the right-hand side: applied U1..U4 and the rotor-speed sum Omega_r.
-NU = 5
 STATE_NAMES = ("phi", "dphi", "theta", "dtheta", "psi", "dpsi", "z", "dz", "x", "dx", "y", "dy")
-# Disturbance channels (one per velocity state), in state order.
-CHANNEL_NAMES6 = ("roll", "pitch", "yaw", "altitude", "x", "y")

@@ -1,21 +1,27 @@
-"""Command line: ``qmadrc simulate | figures | scenario show | scenario check``."""
+"""Command line: ``qmadrc simulate | figures | tune | assess | scenario show | scenario check``.
+
+Exit codes: 0 done; 2 bad input (nothing written); 3 the simulation diverged (nothing
+written); 4 the design is infeasible (``tune`` still writes its best design, ``assess``
+reports it); 130 interrupted by Ctrl-C, 143 by SIGTERM (nothing written, except that an
+interrupted ``tune`` writes the best design so far).
+"""
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import math
 import platform
-import shutil
+import signal
 import sys
-import tempfile
+import threading
 import time
-from pathlib import Path
+import warnings
 
 from . import __version__
-from .errors import ParameterError, ScenarioError, SimulationDiverged
-from .scenario import PRESETS, Scenario
+from ._output import check_out, staged
+from .errors import ParameterError, ScenarioError, ScenarioWarning, SimulationDiverged
+from .scenario import PRESETS, Scenario, show_toml
 
 
 def _say(msg: str) -> None:
@@ -30,34 +36,8 @@ def _load(path: str | None, preset: str | None) -> Scenario:
     return PRESETS[preset or "paper"]()
 
 
-@contextlib.contextmanager
-def _staged(out: Path):
-    """A scratch directory beside ``out``, moved into place only if the block succeeds."""
-    tmp = Path(tempfile.mkdtemp(prefix=".qmadrc-", dir=out.parent if out.parent.exists() else None))
-    try:
-        yield tmp
-        _commit_dir(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-
-
-def _commit_dir(tmp: Path, out: Path) -> None:
-    """Move a finished output directory into place (nothing partial is ever left at ``out``)."""
-    out.parent.mkdir(parents=True, exist_ok=True)
-    if out.exists():
-        if not out.is_dir():
-            raise ScenarioError(f"--out {str(out)!r} exists and is not a directory")
-        for item in tmp.iterdir():
-            dest = out / item.name
-            if dest.is_dir():
-                shutil.rmtree(dest)
-            elif dest.exists():
-                dest.unlink()
-            shutil.move(str(item), dest)
-        tmp.rmdir()
-    else:
-        shutil.move(str(tmp), out)
+def _progress(done: int, total: int) -> None:
+    _say(f"  ... {100.0 * done / total:.0f} % of the run")
 
 
 def _run(scenario: Scenario):
@@ -65,7 +45,7 @@ def _run(scenario: Scenario):
 
     t0 = time.perf_counter()
     problem = scenario.compile()
-    result = engine.run(problem, scenario)
+    result = engine.run(problem, scenario, progress=_progress)
     return result, time.perf_counter() - t0
 
 
@@ -73,6 +53,7 @@ def cmd_simulate(args) -> int:
     from .metrics import channel_metrics
 
     scenario = _load(args.scenario, args.preset)
+    check_out(args.out, args.force)
     _say(f"simulating '{scenario.name}' ({scenario.simulation.duration:g} s at "
          f"{scenario.controller.rate_hz:g} Hz, controller {scenario.controller.kind}) ...")
     result, wall = _run(scenario)
@@ -81,12 +62,13 @@ def cmd_simulate(args) -> int:
         "scenario": scenario.to_dict(),
         "run": {"wall_time_s": wall, "steps": len(result), "qmadrc_version": __version__,
                 "python": platform.python_version(), "note": "wall time includes compilation on a cold cache"},
+        "warnings": list(args.warnings),
     }
-    out = Path(args.out)
-    with _staged(out) as tmp:
+    out = args.out
+    with staged(out, args.force) as tmp:
         result.to_csv(tmp / "timeseries.csv")
         (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2))
-        (tmp / "scenario.toml").write_text(scenario.to_toml())
+        scenario.save(tmp / "scenario.toml")
         if not args.no_figures:
             from . import plots
             from .scenario import fig5
@@ -119,11 +101,12 @@ def cmd_figures(args) -> int:
     from .scenario import fig5
 
     scenario = _load(args.scenario, args.preset)
+    check_out(args.out, args.force)
     _say(f"simulating '{scenario.name}' and the Fig. 5 open-loop drop ...")
     result, _ = _run(scenario)
     bounce, _ = _run(fig5())
-    out = Path(args.out)
-    with _staged(out) as tmp:
+    out = args.out
+    with staged(out, args.force) as tmp:
         paths = plots.paper_figures(result, bounce, tmp)
     _say(f"wrote {len(paths)} figures to {out}/")
     return 0
@@ -157,7 +140,7 @@ def cmd_assess(args) -> int:
         where = f"robust sample {i} {sample}" if sample else "the run"
         print(f"  {where}: {msg.split(';')[0]} (its constraints count as 1000)")
     print(_margin_table(names, ev.constraints))
-    return 0
+    return 0 if ev.feasible else 4
 
 
 def _run_or_none(scenario):
@@ -179,17 +162,25 @@ def cmd_tune(args) -> int:
 
     scenario = _load(args.scenario, args.preset)
     req = Requirements.load(args.requirements)
+    check_out(args.out, args.force)
     start = GENERIC_START if args.start == "generic" else None
     _say(f"tuning '{scenario.name}' against '{req.name}' ({args.solver}, variables {args.variables}"
          f"{', robust over %d samples' % req.robust['samples'] if req.robust else ''}); Ctrl-C stops and keeps "
          f"the best design so far ...")
     res = tune(scenario, req, variables=args.variables, start=start, solver=args.solver, maxiter=args.maxiter,
                threads=args.threads, progress=not args.quiet, seed=args.seed)
-    out = Path(args.out)
-    with _staged(out) as tmp:
+    out = args.out
+    status = ("interrupted" if res.interrupted else "feasible" if res.final.feasible else "infeasible")
+    with staged(out, args.force) as tmp:
         tuned = res.scenario.updated({"name": f"{scenario.name}-tuned",
                                       "description": f"{scenario.description}; gains tuned against '{req.name}'"})
-        (tmp / "tuned.toml").write_text(tuned.to_toml())
+        header = {"feasible": "every requirement holds",
+                  "infeasible": "INFEASIBLE: some requirements are still violated (report.json lists them)",
+                  "interrupted": "INTERRUPTED: the best design found before the stop"
+                                 + ("" if res.final.feasible else ", INFEASIBLE")}[status]
+        (tmp / "tuned.toml").write_text(
+            f"# qmadrc tune against '{req.name}' ({res.solver}): {header}; objective {res.final.objective:.6g}, "
+            f"largest constraint {max(res.final.constraints):.4g}\n" + tuned.to_toml(), encoding="utf-8")
         with (tmp / "log.csv").open("w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=["iteration", "evaluations", "objective", "max_constraint", "step",
                                               "best_objective", "time_s"])
@@ -199,6 +190,7 @@ def cmd_tune(args) -> int:
             return float(v) if math.isfinite(v) else None
 
         report = {
+            "status": status, "feasible": bool(res.final.feasible),
             "requirements": req.name, "solver": res.solver, "variables": args.variables, "message": res.message,
             "interrupted": res.interrupted, "simulations": res.simulations, "designs": res.designs,
             "wall_time_s": res.wall_time,
@@ -225,13 +217,14 @@ def cmd_tune(args) -> int:
     if not res.final.feasible:
         print("requirements still violated (largest first):")
         print(_margin_table(res.names, res.start.constraints, res.final.constraints, k=8))
-    _say(f"wrote {out}/tuned.toml, log.csv, report.json, figures/")
+    _say(f"wrote {out}/tuned.toml, log.csv, report.json, figures/" + ("" if res.final.feasible else
+         " (the design is INFEASIBLE: exit code 4)"))
     return 0 if res.final.feasible else 4
 
 
 def cmd_scenario(args) -> int:
     if args.action == "show":
-        print(_load(None, args.preset).to_toml(), end="")
+        print(show_toml(_load(None, args.preset)), end="")
     else:
         s = Scenario.load(args.file)
         s.compile()
@@ -249,12 +242,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--preset", choices=sorted(PRESETS), help="a built-in scenario instead of a file")
     s.add_argument("--out", required=True, help="output directory")
     s.add_argument("--no-figures", action="store_true", help="skip the figures")
+    s.add_argument("--force", action="store_true", help="replace --out even if it holds files qmadrc did not write")
     s.set_defaults(func=cmd_simulate)
 
     f = sub.add_parser("figures", help="reproduce the paper's figures (Figs. 2, 5-17)")
     f.add_argument("scenario", nargs="?", help="scenario TOML file (default: the paper's experiment)")
     f.add_argument("--preset", choices=sorted(PRESETS))
     f.add_argument("--out", required=True, help="output directory")
+    f.add_argument("--force", action="store_true", help="replace --out even if it holds files qmadrc did not write")
     f.set_defaults(func=cmd_figures)
 
     t = sub.add_parser("tune", help="tune the ADRC gains against requirements (response optimisation)")
@@ -271,6 +266,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--threads", type=int, default=None, help="numba threads (default: all cores)")
     t.add_argument("--seed", type=int, default=0, help="seed of the differential evolution")
     t.add_argument("--quiet", action="store_true", help="no per-iteration progress")
+    t.add_argument("--force", action="store_true", help="replace --out even if it holds files qmadrc did not write")
     t.set_defaults(func=cmd_tune)
 
     a = sub.add_parser("assess", help="evaluate a scenario's gains against requirements")
@@ -289,19 +285,45 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, handled as Ctrl-C is: the work stops and nothing half-done is kept."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    args.warnings = []
+    in_main = threading.current_thread() is threading.main_thread()
+    old_term = signal.signal(signal.SIGTERM, _on_sigterm) if in_main else None
+
+    def warn(message, category, *rest, **kw):
+        if issubclass(category, ScenarioWarning):
+            args.warnings.append(str(message))
+        _say(f"qmadrc: warning: {message}")
+
     try:
-        return args.func(args)
+        with warnings.catch_warnings():
+            warnings.simplefilter("always", ScenarioWarning)
+            warnings.showwarning = warn
+            return args.func(args)
     except (ScenarioError, ParameterError) as e:
         _say(f"qmadrc: error: {e}")
         return 2
     except SimulationDiverged as e:
         _say(f"qmadrc: {e}")
         return 3
+    except Terminated:
+        _say("qmadrc: terminated (SIGTERM); nothing was written")
+        return 143
     except KeyboardInterrupt:
         _say("qmadrc: interrupted; nothing was written")
         return 130
+    finally:
+        if in_main:
+            signal.signal(signal.SIGTERM, old_term)
 
 
 if __name__ == "__main__":

@@ -58,7 +58,13 @@ _COL_REF = _COL_EST + 16
 _COL_U = _COL_REF + 4
 
 # Status codes returned by the kernel.
-OK, DIVERGED = 0, 1
+OK, DIVERGED, INTERRUPTED = 0, 1, 2
+# The kernel's info vector: periods done (updated every POLL periods while running), index of
+# the offending state (12 + i for a non-finite command U{i+1}_cmd; -1 if none), stop time,
+# and a stop request the caller may set from another thread.
+INFO_DONE, INFO_BAD, INFO_TIME, INFO_STOP = 0, 1, 2, 3
+INFO_SIZE = 4
+POLL = 4096
 
 
 @dataclass
@@ -159,14 +165,15 @@ def diverged(x, C):
     return -1
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def closed_loop(P, Pn, C, Phi, Gam, x0, ref_t, ref_v, ref_n, n_steps, n_sub, Tc, seed,
                 log_every, log, want_metrics, met, info):
     """Run the loop; rows of ``log`` every ``log_every`` periods (0: no log).
 
     With ``want_metrics`` the channel metrics are accumulated online at every period into
-    ``met`` (4, NMET). Returns the status; ``info`` (3) receives the periods done, the
-    offending state index and the time at which the run stopped.
+    ``met`` (4, NMET). Returns the status; ``info`` (INFO_SIZE) receives the periods done, the
+    offending state index and the time at which the run stopped; a non-zero ``info[INFO_STOP]``
+    (set from another thread) stops the run within POLL periods.
     """
     x = x0.copy()
     K = np.empty(12)
@@ -204,6 +211,12 @@ def closed_loop(P, Pn, C, Phi, Gam, x0, ref_t, ref_v, ref_n, n_steps, n_sub, Tc,
     row = 0
     for k in range(n_steps):
         t = k * Tc
+        if k % POLL == 0:
+            info[INFO_DONE] = k
+            if info[INFO_STOP] != 0.0:
+                info[INFO_BAD] = -1
+                info[INFO_TIME] = t
+                return INTERRUPTED
         for ch in range(4):
             y[ch] = x[_CH_STATE[ch]]
         if noisy:
@@ -230,6 +243,16 @@ def closed_loop(P, Pn, C, Phi, Gam, x0, ref_t, ref_v, ref_n, n_steps, n_sub, Tc,
         else:
             for i in range(4):
                 Ucmd[i] = C[C_OPEN + i]
+        # A non-finite command (an estimate gone to inf) would be clipped into a finite-looking
+        # rotor speed: stop here and report it.
+        if not (abs(Ucmd[0]) < math.inf and abs(Ucmd[1]) < math.inf and abs(Ucmd[2]) < math.inf
+                and abs(Ucmd[3]) < math.inf):
+            for i in range(4):
+                if not abs(Ucmd[i]) < math.inf:
+                    info[INFO_BAD] = 12 + i
+            info[INFO_DONE] = k
+            info[INFO_TIME] = t
+            return DIVERGED
         wr = mix(Ucmd, P, omega, Ua)
         for i in range(4):
             u5[i] = Ua[i]
@@ -271,16 +294,16 @@ def closed_loop(P, Pn, C, Phi, Gam, x0, ref_t, ref_v, ref_n, n_steps, n_sub, Tc,
                 acc_update(A, ch, k, t, ytr[ch], r[ch], yh[ch], fh[ch], ft[ch], Ua[_CH_U[ch]])
         bad = diverged(x, C)
         if bad >= 0:
-            info[0] = k + 1
-            info[1] = bad
-            info[2] = (k + 1) * Tc
+            info[INFO_DONE] = k + 1
+            info[INFO_BAD] = bad
+            info[INFO_TIME] = (k + 1) * Tc
             return DIVERGED
     if want_metrics:
         for ch in range(4):
             acc_finish(A, ch, met[ch])
-    info[0] = n_steps
-    info[1] = -1
-    info[2] = n_steps * Tc
+    info[INFO_DONE] = n_steps
+    info[INFO_BAD] = -1
+    info[INFO_TIME] = n_steps * Tc
     return OK
 
 
@@ -288,10 +311,18 @@ def log_rows(n_steps: int, log_every: int) -> int:
     return 0 if log_every <= 0 else (n_steps + log_every - 1) // log_every
 
 
-def run(problem: Compiled, scenario=None):
+# Runs longer than this many plant steps (about 0.2 s) run in a worker thread, so that Ctrl-C
+# and SIGTERM are handled while the compiled loop runs, and progress can be shown.
+_THREAD_STEPS = 500_000
+
+
+def run(problem: Compiled, scenario=None, progress=None):
     """Run a compiled problem; raise :class:`SimulationDiverged` rather than return bad numbers.
 
     A run that does not log every period gets its channel metrics online, at full rate.
+    ``progress``: a callable ``progress(periods_done, periods_total)`` called about every
+    0.5 s during a long run. A long run stops on KeyboardInterrupt (Ctrl-C) within
+    milliseconds, re-raising it.
     """
     from .result import Result
 
@@ -300,17 +331,56 @@ def run(problem: Compiled, scenario=None):
     log = np.empty((nrow, NCOL))
     met = np.full((4, NMET), np.nan)
     online = cp.log_every != 1
-    info = np.zeros(3)
-    status = closed_loop(cp.P, cp.Pn, cp.C, cp.Phi, cp.Gam, cp.x0, cp.ref_t, cp.ref_v, cp.ref_n,
-                         cp.n_steps, cp.n_sub, cp.Tc, cp.seed, cp.log_every, log, online, met, info)
+    info = np.zeros(INFO_SIZE)
+    args = (cp.P, cp.Pn, cp.C, cp.Phi, cp.Gam, cp.x0, cp.ref_t, cp.ref_v, cp.ref_n,
+            cp.n_steps, cp.n_sub, cp.Tc, cp.seed, cp.log_every, log, online, met, info)
+    if cp.n_steps * cp.n_sub < _THREAD_STEPS:
+        status = closed_loop(*args)
+    else:
+        status = _run_in_thread(args, info, cp.n_steps, progress)
     if status == DIVERGED:
         raise diverged_error(info)
     return Result(log, COLUMNS, scenario=scenario, metrics=met if online else None)
 
 
+def _run_in_thread(args, info, n_steps, progress):
+    import threading
+
+    box = []
+
+    def work():
+        try:
+            box.append(closed_loop(*args))
+        except BaseException as e:  # noqa: BLE001 - handed to the caller's thread
+            box.append(e)
+
+    th = threading.Thread(target=work, name="qmadrc-run", daemon=True)
+    th.start()
+    try:
+        while th.is_alive():
+            th.join(0.5)
+            if progress is not None and th.is_alive():
+                progress(int(info[INFO_DONE]), n_steps)
+    except BaseException:
+        info[INFO_STOP] = 1.0
+        th.join()
+        raise
+    if isinstance(box[0], BaseException):
+        raise box[0]
+    if box[0] == INTERRUPTED:
+        raise KeyboardInterrupt
+    return box[0]
+
+
 def diverged_error(info) -> SimulationDiverged:
-    i = int(info[1])
+    i = int(info[INFO_BAD])
+    t = float(info[INFO_TIME])
+    if i >= 12:
+        return SimulationDiverged(
+            f"simulation diverged at t = {t:.4g} s: the command U{i - 11}_cmd is non-finite (the controller's "
+            f"estimate or gain blew up: check the controller gains and the vehicle's model); nothing was written",
+            t, f"U{i - 11}_cmd")
     return SimulationDiverged(
-        f"simulation diverged at t = {info[2]:.4g} s: state '{L.STATE_NAMES[i]}' is non-finite "
+        f"simulation diverged at t = {t:.4g} s: state '{L.STATE_NAMES[i]}' is non-finite "
         f"or beyond its limit (see [simulation] divergence limits); nothing was written",
-        float(info[2]), L.STATE_NAMES[i])
+        t, L.STATE_NAMES[i])

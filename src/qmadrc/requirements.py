@@ -24,16 +24,15 @@ units divided by the bound's ``scale`` (default: the largest |bound value|).
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from . import engine
-from .errors import ScenarioError
+from .errors import ScenarioError, show
 from .metrics import METRIC_NAMES, _trapezoid
-from .scenario import Scenario, _profile
+from .scenario import Scenario, _choice, _profile, parse_toml, read_text
 from .scenario import _number as _num
 from .scenario import _take as _keys
 
@@ -87,6 +86,19 @@ def _interp_rows(t: np.ndarray, Y: np.ndarray, tq: float) -> np.ndarray:
     return Y[:, i] * (1.0 - w) + Y[:, i + 1] * w
 
 
+def _tables(key, v) -> list:
+    """An array of tables ([[step]], [[bound]], [[track]])."""
+    if not isinstance(v, list) or not all(isinstance(x, dict) for x in v):
+        raise ScenarioError(f"{key} must be an array of tables ([[{key}]] in TOML), got {show(v)}")
+    return v
+
+
+def _signal(key, sig) -> str:
+    if not isinstance(sig, str) or sig not in engine.COL or sig == "t":
+        raise ScenarioError(f"{key} = {show(sig)}: not a logged signal; signals are {', '.join(engine.COLUMNS[1:])}")
+    return sig
+
+
 def _knots(key, v):
     return _profile(key, v, min_len=2)
 
@@ -124,12 +136,9 @@ class Requirements:
     @classmethod
     def load(cls, path_or_preset) -> "Requirements":
         p = PRESETS.get(str(path_or_preset), Path(path_or_preset))
-        if not Path(p).is_file():
+        if not Path(p).exists():
             raise ScenarioError(f"requirements file {str(p)!r} does not exist (presets: {', '.join(PRESETS)})")
-        try:
-            data = tomllib.loads(Path(p).read_text())
-        except tomllib.TOMLDecodeError as e:
-            raise ScenarioError(f"{p}: not valid TOML: {e}") from None
+        data = parse_toml(read_text(p, "requirements file"), str(p))
         try:
             return cls.from_dict(data, str(p))
         except ScenarioError as e:
@@ -137,9 +146,14 @@ class Requirements:
 
     @classmethod
     def from_dict(cls, d: dict, source: str = "<dict>") -> "Requirements":
+        if not isinstance(d, dict):
+            raise ScenarioError(f"requirements must be a table, got {show(d)}")
         _keys("requirements", d, {"name", "description", "objective", "step", "bound", "track", "scenario",
                                   "robust"})
-        req = cls(name=str(d.get("name", "custom")), description=str(d.get("description", "")), source=source)
+        for k in ("name", "description"):
+            if k in d and not isinstance(d[k], str):
+                raise ScenarioError(f"{k} must be a string, got {show(d[k])}")
+        req = cls(name=d.get("name", "custom"), description=d.get("description", ""), source=source)
         obj = d.get("objective", {})
         _keys("objective", obj, set(OBJECTIVE_METRICS))
         for metric, w in obj.items():
@@ -148,12 +162,11 @@ class Requirements:
                 req.weights[metric] = {ch: _num(f"objective.{metric}.{ch}", v, 0.0) for ch, v in w.items()}
             else:
                 req.weights[metric] = {ch: _num(f"objective.{metric}", w, 0.0) for ch in CHANNELS}
-        for i, s in enumerate(d.get("step", [])):
+        for i, s in enumerate(_tables("step", d.get("step", []))):
             key = f"step[{i}]"
             _keys(key, s, {"channel", "rise_time", "settling_time", "rise_pct", "settling_pct", "overshoot_pct",
                            "undershoot_pct", "initial", "final", "step_time"})
-            if s.get("channel") not in CHANNELS:
-                raise ScenarioError(f"{key}.channel = {s.get('channel')!r}: must be one of {list(CHANNELS)}")
+            _choice(f"{key}.channel", s.get("channel"), CHANNELS)
             for k in ("rise_time", "settling_time"):
                 if k not in s:
                     raise ScenarioError(f"{key}.{k} is required")
@@ -171,13 +184,10 @@ class Requirements:
                 raise ScenarioError(f"{key}.settling_time = {spec.settling_time} must be >= rise_time = "
                                     f"{spec.rise_time}")
             req.steps.append(spec)
-        for i, b in enumerate(d.get("bound", [])):
+        for i, b in enumerate(_tables("bound", d.get("bound", []))):
             key = f"bound[{i}]"
             _keys(key, b, {"signal", "abs", "upper", "lower", "scale"})
-            sig = b.get("signal")
-            if sig not in engine.COL:
-                raise ScenarioError(f"{key}.signal = {sig!r}: not a logged signal; signals are "
-                                    f"{', '.join(engine.COLUMNS[1:])}")
+            sig = _signal(f"{key}.signal", b.get("signal"))
             if "upper" not in b and "lower" not in b:
                 raise ScenarioError(f"{key} needs upper and/or lower knots")
             up = _knots(f"{key}.upper", b["upper"]) if "upper" in b else []
@@ -194,12 +204,10 @@ class Requirements:
                     raise ScenarioError(f"{key}: every knot is 0, so give a 'scale' (the signal size that "
                                         f"counts as a unit of violation)")
             req.bounds.append((sig, use_abs, up, lo, scale))
-        for i, tr in enumerate(d.get("track", [])):
+        for i, tr in enumerate(_tables("track", d.get("track", []))):
             key = f"track[{i}]"
             _keys(key, tr, {"signal", "times", "values", "weight"})
-            sig = tr.get("signal")
-            if sig not in engine.COL:
-                raise ScenarioError(f"{key}.signal = {sig!r}: not a logged signal")
+            sig = _signal(f"{key}.signal", tr.get("signal"))
             ts, vs = tr.get("times"), tr.get("values")
             if not isinstance(ts, list) or not isinstance(vs, list) or len(ts) != len(vs) or len(ts) < 2:
                 raise ScenarioError(f"{key}: times and values must be lists of one length >= 2")
@@ -220,11 +228,9 @@ class Requirements:
             r = d["robust"]
             _keys("robust", r, {"samples", "seed", "method", "aggregate", "ranges"})
             method = r.get("method", "lhs")
-            if method not in ("lhs", "random", "corners"):
-                raise ScenarioError(f"robust.method = {method!r}: must be 'lhs', 'random' or 'corners'")
+            _choice("robust.method", method, ("lhs", "random", "corners"))
             agg = r.get("aggregate", "mean")
-            if agg not in ("mean", "max"):
-                raise ScenarioError(f"robust.aggregate = {agg!r}: must be 'mean' or 'max'")
+            _choice("robust.aggregate", agg, ("mean", "max"))
             ranges = r.get("ranges", {})
             if not isinstance(ranges, dict) or not ranges:
                 raise ScenarioError("robust.ranges must be a table of \"section.key\" = [low, high]")
@@ -236,11 +242,9 @@ class Requirements:
                 if hi < lo:
                     raise ScenarioError(f"robust.ranges.{k}: low {lo} > high {hi}")
                 rr[k] = (lo, hi)
-            n = r.get("samples", 8)
-            if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 1000:
-                raise ScenarioError(f"robust.samples = {n!r}: must be an integer from 1 to 1000")
+            n = _num("robust.samples", r.get("samples", 8), 1, 1000, integer=True)
             req.robust = {"samples": n,
-                          "seed": int(_num("robust.seed", r.get("seed", 0), 0)), "method": method,
+                          "seed": _num("robust.seed", r.get("seed", 0), 0, 2**32 - 1, integer=True), "method": method,
                           "aggregate": agg, "ranges": rr}
         active = any(w for ws in req.weights.values() for w in ws.values()) or any(t[3] for t in req.tracks)
         if not req.steps and not req.bounds and not active:

@@ -36,7 +36,8 @@ def _per_channel(key: str, value, conv) -> dict:
     if isinstance(value, dict):
         unknown = [k for k in value if k not in CHANNELS]
         if unknown:
-            raise ScenarioError(f"{key}: unknown channel(s) {show(unknown)}; channels are {list(CHANNELS)}")
+            raise ScenarioError(f"unknown key(s) {', '.join(f'{key}.{show(k)[1:-1]}' for k in unknown[:5])}; "
+                                f"the channels of {key} are {list(CHANNELS)}")
         return {ch: conv(f"{key}.{ch}", value[ch]) for ch in CHANNELS if ch in value}
     return {ch: conv(key, value) for ch in CHANNELS}
 
@@ -382,7 +383,7 @@ class Scenario:
         """Refuse a combination of keys that cannot run (each key alone is already valid)."""
         s, c, v = self.simulation, self.controller, self.vehicle
         n = self.n_steps
-        if n < 1:
+        if s.duration * c.rate_hz < 1.0 - 1e-9:
             raise ScenarioError(f"simulation.duration = {s.duration:g} s is shorter than one control period "
                                 f"(1 / controller.rate_hz = {1.0 / c.rate_hz:g} s)")
         if n * s.substeps > s.max_steps:
@@ -400,9 +401,11 @@ class Scenario:
         if ground and self.initial[L.Z] < 0:
             raise ScenarioError(f"initial.z = {self.initial[L.Z]:g} is below the ground (must be >= 0)")
         r = self.reference
-        if ground and min(r.values("altitude")) < 0:
-            key = "reference.altitude_profile" if "altitude" in r.profiles else "reference.altitude"
-            raise ScenarioError(f"{key} = {min(r.values('altitude')):g} m is below the ground "
+        values = r.values("altitude")
+        if ground and min(values) < 0:
+            i = int(np.argmin(values))
+            key = f"reference.altitude_profile[{i}][1]" if "altitude" in r.profiles else "reference.altitude"
+            raise ScenarioError(f"{key} = {values[i]:g} m is below the ground "
                                 f"(z = 0 is the ground; must be >= 0 with disturbances.ground_contact)")
         for k in _REF_KEYS:
             if r.end_time(k) > s.duration:
@@ -467,6 +470,42 @@ def dumps_toml(data: dict, prefix: str = "") -> str:
             lines.append(f"[{name}]")
             lines.append(dumps_toml(v, name + ".").strip("\n"))
     return "\n".join(lines).strip("\n") + "\n"
+
+
+# Commented alternatives that ``scenario show`` prints after a key: keys that exclude another.
+_ALTERNATIVES = {
+    ("controller", "eso_gains"): [
+        "# eso_bandwidth = 60.0        # instead of eso_gains: all three observer poles at -eso_bandwidth rad/s",
+        "#                             # (a number, or a table {roll = .., pitch = .., yaw = .., altitude = ..})"],
+    ("controller", "open_loop_U"): [
+        "# controller_bandwidth = 10.0 # instead of [controller.kp] and [controller.kd] below: both closed-loop",
+        "#                             # poles at -controller_bandwidth rad/s (kp = w^2, kd = 2 w; a number or",
+        "#                             # a per-channel table)"],
+    ("reference", "altitude"): [
+        "# altitude_profile = [[0.0, 0.0], [4.0, 2.0], [10.0, 2.0]]  # instead of altitude: [t, value] knots,",
+        "#                             # linear in between, held after the last; roll_deg_profile, pitch_deg_profile",
+        "#                             # and yaw_deg_profile likewise"],
+}
+
+
+def show_toml(scenario: Scenario) -> str:
+    """The complete scenario as TOML, with the keys that replace others shown as comments."""
+    geo = scenario.geometry or Geometry()
+    alternatives = dict(_ALTERNATIVES)
+    if scenario.geometry is None:
+        alternatives[("vehicle", "omega_max")] = [
+            "", "# [vehicle.geometry]           # instead of mass, z_G, Ixx, Iyy, Izz: Eqs. 5, 7-10 from the",
+            "#                              # frame (two cylinders) and the prismatic arm (a cuboid), SI units"] + [
+            f"# {f.name} = {getattr(geo, f.name)!r}" for f in fields(Geometry)]
+    out, section = [], ""
+    for line in scenario.to_toml().splitlines():
+        out.append(line)
+        if line.startswith("["):
+            section = line.strip("[]")
+        key = line.split(" = ", 1)[0]
+        out.extend(alternatives.get((section, key), []))
+    return "# qmadrc scenario: every key with its value; a file needs only what differs from this.\n" + \
+        "\n".join(out) + "\n"
 
 
 # --- parsing --------------------------------------------------------------------------------

@@ -1,0 +1,120 @@
+"""Output folders written whole or not at all, never merged with what was there.
+
+A command writes into a hidden staging folder beside ``--out`` and, only when everything is
+written, swaps it into place. Every output carries a marker listing the files qmadrc wrote,
+so a previous output can be told from a user's folder: a previous output is replaced whole;
+a folder holding anything else is refused (``--force`` replaces it anyway).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+from .errors import ScenarioError
+
+MARKER = ".qmadrc-output.json"
+_STAGE = ".qmadrc-stage-"
+_OLD = ".qmadrc-old-"
+
+
+def _files(root: Path) -> set[str]:
+    return {p.relative_to(root).as_posix() for p in root.rglob("*") if not p.is_dir()}
+
+
+def _foreign(out: Path) -> list[str]:
+    """Files in ``out`` that qmadrc did not write there (all of them without a marker)."""
+    files = _files(out) - {MARKER}
+    try:
+        ours = set(json.loads((out / MARKER).read_text())["files"])
+    except (OSError, ValueError, KeyError, TypeError):
+        ours = set()
+    return sorted(files - ours)
+
+
+def check_out(out: str, force: bool = False) -> Path:
+    """Refuse an unusable ``--out`` before any work is done; returns it as an absolute path."""
+    if not out or not out.strip():
+        raise ScenarioError("--out is empty: give the output folder")
+    p = Path(out).expanduser().absolute()
+    cwd = Path.cwd().absolute()
+    if p == cwd or p in cwd.parents or p.parent == p:
+        raise ScenarioError(f"--out {out!r} is the current folder or one above it: give the output a folder "
+                            f"of its own (it is replaced whole)")
+    if p.exists() and not p.is_dir():
+        raise ScenarioError(f"--out {out!r} exists and is not a folder")
+    if p.is_dir() and not force:
+        foreign = _foreign(p)
+        if foreign:
+            raise ScenarioError(
+                f"--out {out!r} holds files qmadrc did not write there ({', '.join(foreign[:3])}"
+                f"{', ...' if len(foreign) > 3 else ''}); an output folder is replaced whole, so choose a new "
+                f"or empty folder, or pass --force to replace it")
+    anc = p.parent
+    while not anc.exists():
+        anc = anc.parent
+    if not anc.is_dir() or not os.access(anc, os.W_OK | os.X_OK):
+        raise ScenarioError(f"--out {out!r}: cannot create it ({str(anc)!r} is not a writable folder)")
+    return p
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def clean_stale(folder: Path) -> None:
+    """Remove staging folders left by qmadrc processes that were killed (SIGKILL cannot be caught)."""
+    for d in folder.glob(".qmadrc-*"):
+        if not d.is_dir():
+            continue
+        name = d.name
+        if name.startswith((_STAGE, _OLD)):
+            try:
+                pid = int(name.split("-")[3])
+            except (IndexError, ValueError):
+                continue
+            if pid != os.getpid() and not _alive(pid):
+                shutil.rmtree(d, ignore_errors=True)
+        elif time.time() - d.stat().st_mtime > 3600:
+            shutil.rmtree(d, ignore_errors=True)  # an older version's staging folder (.qmadrc-XXXX)
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+@contextlib.contextmanager
+def staged(out: str, force: bool = False):
+    """A scratch folder, swapped into place at ``out`` only if the block succeeds."""
+    dest = check_out(out, force)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    clean_stale(dest.parent)
+    tmp = Path(tempfile.mkdtemp(prefix=f"{_STAGE}{os.getpid()}-", dir=dest.parent))
+    try:
+        yield tmp
+        (tmp / MARKER).write_text(json.dumps({"files": sorted(_files(tmp))}, indent=1))
+        tmp.chmod(0o777 & ~_umask())  # mkdtemp makes it 0700
+        check_out(out, force)  # again: something may have appeared there meanwhile
+        if dest.exists():
+            old = Path(tempfile.mkdtemp(prefix=f"{_OLD}{os.getpid()}-", dir=dest.parent))
+            os.rename(dest, old / "out")
+            os.rename(tmp, dest)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.rename(tmp, dest)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise

@@ -6,8 +6,8 @@
 >>> base = paper().updated({"simulation": {"duration": 2.0}})
 >>> runs = sweep(base, {"vehicle.mass": np.linspace(1.6, 2.4, 20)})
 >>> out = simulate_batch(runs, log="metrics")
->>> out.metrics.shape                  # (members, 4 channels, NMET = 11 metrics)
-(20, 4, 11)
+>>> out.metrics.shape                  # (members, 4 channels, NMET = 12 metrics)
+(20, 4, 12)
 >>> bool(out.ok.all())
 True
 

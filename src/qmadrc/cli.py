@@ -87,13 +87,15 @@ def _print_metrics(ch: dict) -> None:
         return "-" if v is None else fmt.format(v * scale)
 
     print(f"{'channel':<9} {'rise s':>8} {'settle s':>9} {'overshoot %':>12} {'ss error':>10} "
-          f"{'IAE':>8} {'dist. RMSE':>11} {'peak U':>8}")
+          f"{'IAE':>8} {'max error':>10} {'dist. RMSE':>11} {'peak U':>8}")
     for name, m in ch.items():
         unit = 180.0 / 3.141592653589793 if name != "altitude" else 1.0
         print(f"{name:<9} {f(m['rise_time']):>8} {f(m['settling_time']):>9} {f(m['overshoot_pct'], fmt='{:.1f}'):>12} "
               f"{f(m['steady_state_error'], unit, '{:.4f}'):>10} {f(m['iae'], unit):>8} "
+              f"{f(m['max_error'], unit, '{:.4f}'):>10} "
               f"{f(m['disturbance_rmse']):>11} {f(m['peak_control']):>8}")
-    print("(ss error and IAE in deg for angles, m for altitude)")
+    print("(ss error, IAE and max error in deg for angles, m for altitude; step characteristics '-' where "
+          "undefined: never settled, or the reference follows a profile)")
 
 
 def cmd_figures(args) -> int:

@@ -229,7 +229,9 @@ CHANNEL_SIGNALS = {
     "altitude": ("z", "z_ref", "z_hat", "f_z_hat", "f_z_true", "U1"),
 }
 METRIC_NAMES = ("rise_time", "settling_time", "overshoot_pct", "steady_state_error", "iae", "ise", "itae",
-                "disturbance_rmse", "peak_control", "state_rmse", "effort")
+                "disturbance_rmse", "peak_control", "state_rmse", "effort", "max_error")
+# Step characteristics: defined only when the channel's reference is one constant set-point.
+STEP_METRICS = ("rise_time", "settling_time", "overshoot_pct")
 NMET = len(METRIC_NAMES)
 STEADY_FRACTION = 0.1  # steady_state_error: mean over the last 10 % of the run
 SETTLING_THRESHOLD = 0.02
@@ -244,8 +246,8 @@ _A_YI, _A_YF, _A_STEP, _A_T0, _A_TAIL = 0, 1, 2, 3, 4
 _A_PT, _A_PS, _A_PAE, _A_PE2, _A_PTAE = 5, 6, 7, 8, 9
 _A_TLO, _A_THI, _A_MAXS, _A_SETT, _A_LASTOUT, _A_EVEROUT = 10, 11, 12, 13, 14, 15
 _A_IAE, _A_ISE, _A_ITAE, _A_DSQ, _A_N, _A_PEAKU, _A_TAILSUM, _A_TAILN = 16, 17, 18, 19, 20, 21, 22, 23
-_A_YSQ, _A_EFF, _A_PU2 = 24, 25, 26
-NACC = 27
+_A_YSQ, _A_EFF, _A_PU2, _A_RVAR, _A_MAXE = 24, 25, 26, 27, 28
+NACC = 29
 
 
 @njit(cache=True, error_model="numpy")
@@ -276,6 +278,10 @@ def acc_update(A, ch, k, t, y, r, y_hat, f_hat, f_true, u):
         A[ch, _A_ITAE] += 0.5 * dt * (tae + A[ch, _A_PTAE])
         A[ch, _A_EFF] += 0.5 * dt * (u * u + A[ch, _A_PU2])
     A[ch, _A_PU2] = u * u
+    if r != A[ch, _A_YF]:
+        A[ch, _A_RVAR] = 1.0
+    if ae > A[ch, _A_MAXE]:
+        A[ch, _A_MAXE] = ae
     dy = y_hat - y
     A[ch, _A_YSQ] += dy * dy
     d = f_hat - f_true
@@ -313,8 +319,13 @@ def acc_update(A, ch, k, t, y, r, y_hat, f_hat, f_true, u):
 
 @njit(cache=True, error_model="numpy")
 def acc_finish(A, ch, out):
-    """The NMET metrics of channel ch (METRIC_NAMES order; NaN where undefined)."""
-    if A[ch, _A_STEP] != 0.0:
+    """The NMET metrics of channel ch (METRIC_NAMES order; NaN where undefined).
+
+    The step characteristics are NaN when the reference moved during the run (a profile):
+    an overshoot of a ramp or a take-off-and-land profile means nothing; the tracking
+    integrals and ``max_error`` say how well it was followed.
+    """
+    if A[ch, _A_STEP] != 0.0 and A[ch, _A_RVAR] == 0.0:
         out[0] = A[ch, _A_THI] - A[ch, _A_TLO]
         if A[ch, _A_EVEROUT] == 0.0:
             out[1] = 0.0
@@ -335,6 +346,7 @@ def acc_finish(A, ch, out):
     out[8] = A[ch, _A_PEAKU]
     out[9] = math.sqrt(A[ch, _A_YSQ] / A[ch, _A_N]) if A[ch, _A_N] > 0 else np.nan
     out[10] = A[ch, _A_EFF]
+    out[11] = A[ch, _A_MAXE]
 
 
 @njit(cache=True, error_model="numpy")
@@ -359,7 +371,9 @@ def channel_metrics(result) -> dict:
     """Tracking and estimation metrics of each channel of a closed-loop result.
 
     Step characteristics (MATLAB ``stepinfo`` rules, as :func:`step_info`) are taken from
-    the initial output to the final reference value; ``steady_state_error`` is the mean of
+    the initial output to the final reference value, for a channel whose reference is one
+    constant set-point (None when it follows a profile); ``max_error`` is the largest
+    |reference - output|; ``steady_state_error`` is the mean of
     reference - output over the last 10 % of the run; IAE/ISE/ITAE integrate reference -
     output (trapezoidal); ``disturbance_rmse`` compares the estimated with the true total
     disturbance and ``state_rmse`` the output estimate with the output; ``peak_control`` is

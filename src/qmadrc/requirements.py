@@ -31,13 +31,14 @@ import numpy as np
 
 from . import engine
 from .errors import ScenarioError, show
-from .metrics import METRIC_NAMES, _trapezoid
+from .metrics import METRIC_NAMES, STEP_METRICS, _trapezoid
 from .scenario import Scenario, _choice, _profile, parse_toml, read_text
 from .scenario import _number as _num
 from .scenario import _take as _keys
 
 CHANNELS = engine.CHANNELS
 CHANNEL_SYMBOL = {"roll": "phi", "pitch": "theta", "yaw": "psi", "altitude": "z"}
+_REF_OF = {"roll": "roll_deg", "pitch": "pitch_deg", "yaw": "yaw_deg", "altitude": "altitude"}
 OBJECTIVE_METRICS = ("disturbance_rmse", "state_rmse", "iae", "ise", "itae", "effort", "overshoot_pct",
                      "settling_time")
 _ANGLE = {"roll", "pitch", "yaw"}
@@ -256,6 +257,13 @@ class Requirements:
     def segments(self, scenario) -> list[Segment]:
         """Every constraint edge, with step envelopes resolved against the scenario."""
         t_end = scenario.simulation.duration
+        for metric in STEP_METRICS:
+            for ch, w in self.weights.get(metric, {}).items():
+                ref = _REF_OF[ch]
+                if w and len(set(scenario.reference.values(ref))) > 1:
+                    raise ScenarioError(f"objective.{metric}.{ch}: the {ch} reference follows a profile "
+                                        f"(reference.{ref}_profile), so it has no step {metric}; weight a "
+                                        f"tracking metric (iae, ise, itae) instead")
         out = []
         for i, s in enumerate(self.steps):
             sym = CHANNEL_SYMBOL[s.channel]

@@ -81,7 +81,7 @@ def clean_stale(folder: Path) -> None:
         name = d.name
         if name.startswith((_STAGE, _OLD)):
             try:
-                pid = int(name.split("-")[3])
+                pid = int(name.split("-")[2])
             except (IndexError, ValueError):
                 continue
             if pid != os.getpid() and not _alive(pid):

@@ -19,7 +19,7 @@ import tomli_w
 
 from . import _layout as L
 from . import engine
-from .adrc import (DISCRETISATIONS, PAPER_ESO_GAINS, PAPER_PD, check_eso_gains, discretise,
+from .adrc import (DISCRETISATIONS, MAX_BANDWIDTH, MIN_BANDWIDTH, PAPER_ESO_GAINS, PAPER_PD, check_eso_gains, discretise,
                    gains_from_bandwidth, pd_from_bandwidth)
 from .disturbances import Disturbances
 from .errors import ParameterError, ScenarioError, ScenarioWarning, show
@@ -80,7 +80,7 @@ def _channel_table(key, d, check):
 # Ranges of the scenario's numbers (low, high, low excluded), SI units. One table per section,
 # used by the TOML parser and by the dataclasses alike (Python construction validates the same).
 GAIN_LIMITS = (0.0, 1e8, True)  # kp, kd
-BANDWIDTH_LIMITS = (0.0, 1e4, True)  # eso_bandwidth, controller_bandwidth, rad/s
+BANDWIDTH_LIMITS = (MIN_BANDWIDTH, MAX_BANDWIDTH, False)  # eso_bandwidth, controller_bandwidth, rad/s
 CONTROLLER_LIMITS = {"rate_hz": (1.0, 1e6, False), "bhat_scale": (0.0, 1e3, True),
                      "open_loop_U": (-1e4, 1e4, False)}
 REFERENCE_LIMITS = {"roll_deg": (-90.0, 90.0, False), "pitch_deg": (-90.0, 90.0, False),
@@ -610,7 +610,8 @@ def _from_dict(data: dict, base: Scenario) -> Scenario:
             ck["eso_gains"] = {**b.eso_gains, **_per_channel(
                 "controller.eso_gains", cd["eso_gains"], lambda key, v: tuple(_list(key, v, 3)))}
         if "eso_bandwidth" in cd:
-            ck["eso_gains"] = {**b.eso_gains, **{ch: gains_from_bandwidth(w) for ch, w in _per_channel(
+            ck["eso_gains"] = {**b.eso_gains, **{ch: gains_from_bandwidth(w, f"controller.eso_bandwidth.{ch}")
+                                                 for ch, w in _per_channel(
                 "controller.eso_bandwidth", cd["eso_bandwidth"],
                 lambda key, v: _number(key, v, *BANDWIDTH_LIMITS)).items()}}
         if "controller_bandwidth" in cd:

@@ -1,0 +1,377 @@
+"""Hostile inputs and output folders (issue 8 section 2 and 3, issue 18): each case refused by
+name with exit 2 and nothing written, or handled as documented."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+import tomllib
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from qmadrc import engine
+from qmadrc.cli import main
+from qmadrc.errors import ScenarioError, ScenarioWarning, SimulationDiverged
+from qmadrc.scenario import MAX_LOG_BYTES, Scenario, paper, show_toml
+
+SHORT = "[simulation]\nduration = 0.2\n"
+
+
+def write(path: Path, text: str) -> Path:
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def run_cli(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    assert "Traceback" not in err
+    return code, out, err
+
+
+# --- scenario files that are not scenario files --------------------------------------------
+
+
+@pytest.mark.parametrize("content", [b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR", "name = 'x'\n".encode("utf-16"),
+                                     bytes(range(256))], ids=["png", "utf16", "binary"])
+def test_a_file_that_is_not_utf8_text_is_refused_by_name(tmp_path, capsys, content):
+    f = tmp_path / "s.toml"
+    f.write_bytes(content)
+    code, _, err = run_cli(capsys, "simulate", str(f), "--out", str(tmp_path / "out"), "--no-figures")
+    assert code == 2
+    assert "is not UTF-8 text" in err and "s.toml" in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_utf8_file_with_a_byte_order_mark_is_read():
+    assert Scenario.from_toml("\ufeffname = 'bom'\n".encode("utf-8").decode("utf-8-sig")).name == "bom"
+
+
+def test_a_directory_as_the_scenario_file_is_refused_as_a_directory(tmp_path, capsys):
+    d = tmp_path / "scn.toml"
+    d.mkdir()
+    code, _, err = run_cli(capsys, "scenario", "check", str(d))
+    assert code == 2 and "is a directory" in err
+
+
+def test_deep_nesting_is_a_named_error_not_a_recursion_error():
+    with pytest.raises(ScenarioError, match="nested too deeply"):
+        Scenario.from_toml("x = " + "[" * 5000 + "]" * 5000)
+
+
+# --- combinations refused before the run ----------------------------------------------------
+
+
+def test_a_log_that_cannot_fit_in_memory_is_refused_up_front_with_the_way_out(tmp_path, capsys):
+    f = write(tmp_path / "s.toml", "[simulation]\nduration = 2e4\n")
+    t0 = time.perf_counter()
+    code, _, err = run_cli(capsys, "simulate", str(f), "--out", str(tmp_path / "out"), "--no-figures")
+    assert code == 2 and time.perf_counter() - t0 < 5.0
+    assert "GiB" in err and "simulation.log_every >= " in err and "metrics only" in err
+    need = 20_000_000 * engine.NCOL * 8
+    fit = -(-need // MAX_LOG_BYTES)
+    assert f"simulation.log_every >= {fit}" in err
+    assert not (tmp_path / "out").exists()
+    # The way out it names works: with that log_every the scenario compiles.
+    s = Scenario.load(f).updated({"simulation": {"log_every": fit}})
+    assert s.compile().log_every == fit
+
+
+def test_a_vehicle_that_cannot_hover_is_refused_naming_mass_and_both_thrusts(tmp_path, capsys):
+    f = write(tmp_path / "s.toml", "[vehicle]\nmass = 6.0\n")
+    code, _, err = run_cli(capsys, "scenario", "check", str(f))
+    assert code == 2
+    assert "vehicle.mass" in err and "58.86 N" in err and "49 N" in err
+    # The bound is the thrust available: just below it the same vehicle is accepted.
+    v = paper().vehicle
+    ok_mass = 0.999 * v.max_thrust / v.g
+    Scenario.from_dict({"vehicle": {"mass": ok_mass}, "simulation": {"duration": 0.1}}).compile()
+    # Open loop commands U1 itself: a drop test of a heavy vehicle is a legitimate run.
+    Scenario.from_dict({"vehicle": {"mass": 6.0}, "controller": {"kind": "off"}}).compile()
+
+
+def test_an_altitude_set_point_below_the_ground_is_refused_naming_the_key(capsys, tmp_path):
+    with pytest.raises(ScenarioError, match=r"reference\.altitude = -1 m is below the ground"):
+        Scenario.from_dict({"reference": {"altitude": -1.0}}).compile()
+    with pytest.raises(ScenarioError, match=r"reference\.altitude_profile\[1\]\[1\]"):
+        Scenario.from_dict({"reference": {"altitude_profile": [[0, 0], [1, -0.5], [2, 1]]}}).compile()
+    # Without ground contact there is no ground to be below.
+    Scenario.from_dict({"reference": {"altitude": -1.0}, "disturbances": {"ground_contact": False},
+                        "simulation": {"duration": 0.1}}).compile()
+
+
+def test_a_run_shorter_than_one_control_period_is_refused():
+    with pytest.raises(ScenarioError, match="simulation.duration = 0.0001 s is shorter than one control period"):
+        Scenario.from_dict({"simulation": {"duration": 1e-4}}).compile()
+    with pytest.raises(ScenarioError, match="simulation.duration"):
+        Scenario.from_dict({"simulation": {"duration": 0.999}, "controller": {"rate_hz": 1.0}}).compile()
+    assert Scenario.from_dict({"simulation": {"duration": 1e-3}}).compile().n_steps == 1
+
+
+def test_the_step_budget_is_refused_up_front_and_can_be_raised():
+    big = {"simulation": {"duration": 1e5, "log_every": 10**6}, "controller": {"rate_hz": 1e6}}
+    with pytest.raises(ScenarioError, match=r"1e\+11 plant steps, beyond simulation.max_steps"):
+        Scenario.from_dict(big).compile()
+    many_sub = {"simulation": {"duration": 1e4, "substeps": 1000, "log_every": 10**6}}
+    with pytest.raises(ScenarioError, match="simulation.max_steps"):
+        Scenario.from_dict(many_sub).compile()
+    # Overridable: a budget raised far enough compiles (it is not run here).
+    Scenario.from_dict({"simulation": {**many_sub["simulation"], "max_steps": 10**10}}).compile()
+
+
+def test_a_profile_running_past_the_end_warns_and_is_recorded(tmp_path, capsys):
+    s = Scenario.from_dict({"reference": {"altitude_profile": [[0, 0], [0.1, 1], [2, 1]]},
+                            "simulation": {"duration": 0.5}})
+    with pytest.warns(ScenarioWarning, match=r"reference.altitude_profile runs to 2 s, past simulation.duration"):
+        s.compile()
+    f = write(tmp_path / "s.toml", s.to_toml())
+    code, _, err = run_cli(capsys, "simulate", str(f), "--out", str(tmp_path / "out"), "--no-figures")
+    assert code == 0 and "qmadrc: warning: reference.altitude_profile runs to 2 s" in err
+    m = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert len(m["warnings"]) == 1 and "past simulation.duration" in m["warnings"][0]
+    # A profile that ends in time draws none.
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        paper().compile()
+
+
+# --- output folders ----------------------------------------------------------------------------
+
+
+@pytest.fixture()
+def short(tmp_path):
+    return write(tmp_path / "short.toml", SHORT)
+
+
+def test_out_an_existing_file_is_refused_before_the_run(tmp_path, capsys, short, monkeypatch):
+    f = write(tmp_path / "afile", "mine")
+    ran = []
+    monkeypatch.setattr(engine, "run", lambda *a, **k: ran.append(1))
+    code, _, err = run_cli(capsys, "simulate", str(short), "--out", str(f), "--no-figures")
+    assert code == 2 and "exists and is not a folder" in err
+    assert ran == [] and f.read_text() == "mine"
+
+
+@pytest.mark.parametrize("out", ["", "  ", "."])
+def test_out_empty_or_the_current_folder_is_refused(tmp_path, capsys, short, monkeypatch, out):
+    monkeypatch.chdir(tmp_path)
+    before = sorted(os.listdir(tmp_path))
+    code, _, err = run_cli(capsys, "simulate", str(short), "--out", out, "--no-figures")
+    assert code == 2 and "--out" in err
+    assert sorted(os.listdir(tmp_path)) == before
+
+
+def test_a_users_folder_is_never_merged_into(tmp_path, capsys, short):
+    d = tmp_path / "mine"
+    (d / "figures").mkdir(parents=True)
+    write(d / "figures" / "notes.txt", "keep me")
+    code, _, err = run_cli(capsys, "simulate", str(short), "--out", str(d), "--no-figures")
+    assert code == 2 and "figures/notes.txt" in err and "--force" in err
+    assert sorted(p.name for p in d.rglob("*")) == ["figures", "notes.txt"]
+
+
+def test_a_previous_output_is_replaced_whole(tmp_path, capsys, short):
+    out = tmp_path / "out"
+    assert run_cli(capsys, "figures", str(short), "--out", str(out))[0] == 0
+    assert any(out.glob("*.png"))
+    # The same folder, now without figures: the old figures must not stay beside the new metrics.
+    assert run_cli(capsys, "simulate", str(short), "--out", str(out), "--no-figures")[0] == 0
+    names = sorted(p.name for p in out.iterdir())
+    assert names == [".qmadrc-output.json", "metrics.json", "scenario.toml", "timeseries.csv"]
+    # A file the user added to a previous output makes it theirs: refused, then --force replaces it.
+    write(out / "mine.txt", "x")
+    assert run_cli(capsys, "simulate", str(short), "--out", str(out), "--no-figures")[0] == 2
+    assert (out / "mine.txt").exists()
+    assert run_cli(capsys, "simulate", str(short), "--out", str(out), "--no-figures", "--force")[0] == 0
+    assert not (out / "mine.txt").exists()
+    assert not list(tmp_path.glob(".qmadrc-*"))
+
+
+def test_output_folders_follow_the_umask(tmp_path, capsys, short):
+    old = os.umask(0o027)
+    try:
+        assert run_cli(capsys, "simulate", str(short), "--out", str(tmp_path / "o"), "--no-figures")[0] == 0
+    finally:
+        os.umask(old)
+    assert (tmp_path / "o").stat().st_mode & 0o777 == 0o750
+    assert (tmp_path / "o" / "metrics.json").stat().st_mode & 0o777 == 0o640
+
+
+def test_stale_staging_folders_of_dead_processes_are_removed(tmp_path, capsys, short):
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    stale = tmp_path / f".qmadrc-stage-{dead.pid}-abcd"
+    (stale / "figures").mkdir(parents=True)
+    write(stale / "timeseries.csv", "partial")
+    live = tmp_path / f".qmadrc-stage-{os.getppid()}-efgh"  # a running process's: kept
+    live.mkdir()
+    assert run_cli(capsys, "simulate", str(short), "--out", str(tmp_path / "o"), "--no-figures")[0] == 0
+    assert not stale.exists() and live.exists()
+
+
+def _cli_process(args, cwd):
+    return subprocess.Popen([sys.executable, "-m", "qmadrc", *args], cwd=cwd, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_a_signal_during_a_long_run_stops_it_and_writes_nothing(tmp_path, sig, code):
+    # About 30 s of simulation if it were not stopped.
+    write(tmp_path / "long.toml", "[simulation]\nduration = 1e5\nlog_every = 100000\n")
+    p = _cli_process(["simulate", "long.toml", "--out", "out", "--no-figures"], tmp_path)
+    line = p.stderr.readline()
+    assert "simulating" in line
+    time.sleep(1.5)
+    t0 = time.perf_counter()
+    p.send_signal(sig)
+    _, err = p.communicate(timeout=20)
+    assert p.returncode == code, err
+    assert time.perf_counter() - t0 < 5.0
+    assert "nothing was written" in err and "Traceback" not in err
+    assert sorted(os.listdir(tmp_path)) == ["long.toml"]
+
+
+# --- consistency -------------------------------------------------------------------------------
+
+
+def test_scenario_show_prints_every_key_and_the_alternatives_and_reads_back(capsys):
+    code, out, _ = run_cli(capsys, "scenario", "show")
+    assert code == 0
+    for alt in ("# eso_bandwidth = ", "# controller_bandwidth = ", "# altitude_profile = ", "# [vehicle.geometry]",
+                "# m_q = ", "# d1 = "):
+        assert alt in out
+    assert Scenario.from_toml(out) == paper()
+    # Each commented alternative, uncommented in place of what it replaces, is a valid scenario.
+    geo = "\n".join(line[2:] for line in out.splitlines() if line.startswith("# ") and " = " in line
+                    and line[2:].split(" = ")[0] in ("m_q", "R_q", "L_q", "m_r", "W_r", "H_r", "L_r", "D_r", "d1"))
+    g = Scenario.from_toml("[vehicle.geometry]\n" + geo)
+    assert g.vehicle.z_G == pytest.approx(0.08)
+
+
+@pytest.mark.parametrize("name", ["\U0001F681 heli", 'q"uote\\back\x01\x7f', "\ud7ff\ue000", "line\nbreak"])
+def test_the_written_scenario_reads_back_whatever_its_name(tmp_path, capsys, name):
+    s = paper().updated({"name": name, "simulation": {"duration": 0.1}})
+    assert Scenario.from_toml(s.to_toml()) == s
+    out = tmp_path / "o"
+    f = tmp_path / "s.toml"
+    s.save(f)
+    assert run_cli(capsys, "simulate", str(f), "--out", str(out), "--no-figures")[0] == 0
+    assert run_cli(capsys, "scenario", "check", str(out / "scenario.toml"))[0] == 0
+    assert Scenario.load(out / "scenario.toml") == s
+
+
+def test_assess_exits_4_on_an_infeasible_design_and_0_on_a_feasible_one(tmp_path, capsys, short):
+    tight = write(tmp_path / "tight.toml", "[[bound]]\nsignal = 'z'\nupper = [[0, 0.001], [0.2, 0.001]]\n")
+    loose = write(tmp_path / "loose.toml", "[[bound]]\nsignal = 'z'\nupper = [[0, 100.0], [0.2, 100.0]]\n")
+    assert run_cli(capsys, "assess", str(short), "--requirements", str(tight))[0] == 4
+    assert run_cli(capsys, "assess", str(short), "--requirements", str(loose))[0] == 0
+
+
+def test_an_infeasible_tune_says_so_in_tuned_toml_and_report(tmp_path, capsys, short):
+    req = write(tmp_path / "req.toml", "[objective]\niae = 1.0\n\n[[bound]]\nsignal = 'z'\n"
+                "upper = [[0, 0.001], [0.2, 0.001]]\n")
+    code, _, _ = run_cli(capsys, "tune", str(short), "--requirements", str(req), "--out", str(tmp_path / "t"),
+                         "--maxiter", "1", "--variables", "bandwidth", "--quiet")
+    assert code == 4
+    text = (tmp_path / "t" / "tuned.toml").read_text()
+    assert text.startswith("# qmadrc tune against ") and "INFEASIBLE" in text.splitlines()[0]
+    report = json.loads((tmp_path / "t" / "report.json").read_text())
+    assert report["status"] == "infeasible" and report["feasible"] is False
+    Scenario.load(tmp_path / "t" / "tuned.toml")
+
+
+def test_results_folder_is_ignored_by_git():
+    ignore = (Path(__file__).resolve().parents[1] / ".gitignore").read_text().split()
+    assert "results/" in ignore or "/results/" in ignore
+
+
+# --- issue 18 items not covered by the property suite ---------------------------------------
+
+
+def test_the_stated_maximum_seed_is_accepted_and_larger_or_rounded_ones_refused():
+    s = Scenario.from_dict({"sensors": {"seed": 2**63 - 1, "noise_z": 0.01}, "simulation": {"duration": 0.01}})
+    assert s.sensors.seed == 2**63 - 1
+    assert tomllib.loads(s.to_toml())["sensors"]["seed"] == 2**63 - 1
+    engine.run(s.compile(), s)
+    for bad in (2**63, -1, 1e17, 2.5, math.nan, True, "1"):
+        with pytest.raises(ScenarioError, match="sensors.seed"):
+            Scenario.from_dict({"sensors": {"seed": bad}})
+
+
+def test_messages_name_the_full_key_and_truncate_huge_values():
+    with pytest.raises(ScenarioError) as e:
+        Scenario.from_dict({"vehicle": {"Ixx": -1.0}})
+    assert str(e.value).startswith("vehicle.Ixx = -1.0")
+    with pytest.raises(ScenarioError) as e:
+        Scenario.from_dict({"disturbances": {"drag_k": [1.0] * 5000}})
+    assert "disturbances.drag_k" in str(e.value) and len(str(e.value)) < 400
+    with pytest.raises(ScenarioError) as e:
+        Scenario.from_dict({"name": "x" * 30000, "vehicle": {"mass": "y" * 30000}})
+    assert "vehicle.mass" in str(e.value) and len(str(e.value)) < 400
+
+
+def test_python_construction_validates_like_toml():
+    from qmadrc.scenario import Reference, Sensors, Simulation
+
+    with pytest.raises(ScenarioError, match="simulation.substeps"):
+        Simulation(substeps=0)
+    with pytest.raises(ScenarioError, match="sensors.noise_z"):
+        Sensors(noise_std={"phi": 0.0, "theta": 0.0, "psi": 0.0, "z": -1.0})
+    with pytest.raises(ScenarioError, match=r"reference.altitude_profile\[1\]\[0\]"):
+        Reference(profiles={"altitude": [(1.0, 0.0), (0.5, 1.0)]})
+
+
+def test_a_geometry_scenario_refuses_a_later_mass_change_everywhere():
+    from qmadrc.batch import sweep
+
+    g = Scenario.from_dict({"vehicle": {"geometry": {}}})
+    for attempt in (lambda: g.updated({"vehicle": {"mass": 2.5}}),
+                    lambda: sweep(g, {"vehicle.mass": [1.5, 2.5]}),
+                    lambda: Scenario.from_dict({"vehicle": {"Ixx": 0.02}}, base=g)):
+        with pytest.raises(ScenarioError, match="cannot be set on a vehicle given by"):
+            attempt()
+    # The geometry's own keys change the derived mass, and the rest of the vehicle stays editable.
+    m = [s.vehicle.mass for s in sweep(g, {"vehicle.geometry.m_q": [1.1, 2.1]})]
+    assert m == pytest.approx([1.5, 2.5])
+    assert g.updated({"vehicle": {"kf": 3e-5}}).vehicle.kf == 3e-5
+
+
+@pytest.mark.parametrize("change", [{"vehicle": {"arm_length": 1e-300}}, {"reference": {"altitude_profile": [[0, -1e300]]}},
+                                    {"vehicle": {"rotor_radius": 1.4e154}}, {"controller": {"eso_bandwidth": 1e103}}])
+def test_absurd_magnitudes_are_refused_by_name(change):
+    key = next(iter(change.values()))
+    with pytest.raises(ScenarioError, match=next(iter(key))):
+        Scenario.from_dict(change)
+
+
+def test_a_non_finite_command_is_reported_as_a_divergence_not_written():
+    s = paper().updated({"simulation": {"duration": 0.05}})
+    cp = s.compile()
+    cp.C[engine.C_KP + 3] = math.inf  # an altitude gain no scenario can hold
+    with pytest.raises(SimulationDiverged, match="U1_cmd is non-finite") as e:
+        engine.run(cp, s)
+    assert e.value.state_name == "U1_cmd" and e.value.time == 0.0
+
+
+def test_completed_runs_have_finite_logs_and_metrics():
+    s = paper().updated({"simulation": {"duration": 1.0}})
+    r = engine.run(s.compile(), s)
+    assert np.isfinite(r.data).all()
+    from qmadrc.metrics import channel_metrics
+
+    for ch in channel_metrics(r).values():
+        assert all(v is None or math.isfinite(v) for v in ch.values())
+
+
+def test_show_toml_of_a_geometry_scenario_keeps_its_geometry():
+    g = Scenario.from_dict({"vehicle": {"geometry": {"d1": 0.3}}})
+    text = show_toml(g)
+    assert Scenario.from_toml(text) == g and "# [vehicle.geometry]" not in text

@@ -619,7 +619,7 @@ def _from_dict(data: dict, base: Scenario) -> Scenario:
                 raise ScenarioError("controller.controller_bandwidth and controller.kp/kd both given; give one")
             wc = _per_channel("controller.controller_bandwidth", cd["controller_bandwidth"],
                               lambda key, v: _number(key, v, *BANDWIDTH_LIMITS))
-            ck["kp"] = {**b.kp, **{ch: pd_from_bandwidth(w)[0] for ch, w in wc.items()}}
+            ck["kp"] = {**b.kp, **{ch: pd_from_bandwidth(w, f"controller.controller_bandwidth.{ch}")[0] for ch, w in wc.items()}}
             ck["kd"] = {**b.kd, **{ch: pd_from_bandwidth(w)[1] for ch, w in wc.items()}}
         for k in ("kp", "kd", "bhat_scale"):
             if k in cd:

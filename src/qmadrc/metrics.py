@@ -234,6 +234,9 @@ METRIC_NAMES = ("rise_time", "settling_time", "overshoot_pct", "steady_state_err
 STEP_METRICS = ("rise_time", "settling_time", "overshoot_pct")
 NMET = len(METRIC_NAMES)
 STEADY_FRACTION = 0.1  # steady_state_error: mean over the last 10 % of the run
+# A channel's step smaller than this (rad or m) counts as no step: normalising by it would
+# overflow (a set-point of 1e-309 rad), and no such step is meant.
+MIN_STEP = 1e-9
 SETTLING_THRESHOLD = 0.02
 RISE_LO, RISE_HI = 0.1, 0.9
 
@@ -293,7 +296,7 @@ def acc_update(A, ch, k, t, y, r, y_hat, f_hat, f_true, u):
         A[ch, _A_TAILSUM] += e
         A[ch, _A_TAILN] += 1.0
     step = A[ch, _A_STEP]
-    if step != 0.0:
+    if abs(step) >= MIN_STEP:
         s = (y - A[ch, _A_YI]) / step
         ps = A[ch, _A_PS]
         pt = A[ch, _A_PT]
@@ -321,11 +324,12 @@ def acc_update(A, ch, k, t, y, r, y_hat, f_hat, f_true, u):
 def acc_finish(A, ch, out):
     """The NMET metrics of channel ch (METRIC_NAMES order; NaN where undefined).
 
-    The step characteristics are NaN when the reference moved during the run (a profile):
+    The step characteristics are NaN for a step below MIN_STEP and when the reference moved
+    during the run (a profile):
     an overshoot of a ramp or a take-off-and-land profile means nothing; the tracking
     integrals and ``max_error`` say how well it was followed.
     """
-    if A[ch, _A_STEP] != 0.0 and A[ch, _A_RVAR] == 0.0:
+    if abs(A[ch, _A_STEP]) >= MIN_STEP and A[ch, _A_RVAR] == 0.0:
         out[0] = A[ch, _A_THI] - A[ch, _A_TLO]
         if A[ch, _A_EVEROUT] == 0.0:
             out[1] = 0.0

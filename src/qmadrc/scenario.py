@@ -86,6 +86,7 @@ CONTROLLER_LIMITS = {"rate_hz": (1.0, 1e6, False), "bhat_scale": (0.0, 1e3, True
 REFERENCE_LIMITS = {"roll_deg": (-90.0, 90.0, False), "pitch_deg": (-90.0, 90.0, False),
                     "yaw_deg": (-3600.0, 3600.0, False), "altitude": (-1e4, 1e4, False)}
 PROFILE_TIME_LIMITS = (0.0, 1e6, False)
+MIN_KNOT_GAP = 1e-9  # s, between knots at different times
 INITIAL_LIMITS = (-1e4, 1e4, False)
 NOISE_LIMITS = (0.0, 1e3, False)
 SEED_LIMITS = (0, 2**63 - 1)
@@ -620,7 +621,7 @@ def _from_dict(data: dict, base: Scenario) -> Scenario:
             wc = _per_channel("controller.controller_bandwidth", cd["controller_bandwidth"],
                               lambda key, v: _number(key, v, *BANDWIDTH_LIMITS))
             ck["kp"] = {**b.kp, **{ch: pd_from_bandwidth(w, f"controller.controller_bandwidth.{ch}")[0] for ch, w in wc.items()}}
-            ck["kd"] = {**b.kd, **{ch: pd_from_bandwidth(w)[1] for ch, w in wc.items()}}
+            ck["kd"] = {**b.kd, **{ch: pd_from_bandwidth(w, f"controller.controller_bandwidth.{ch}")[1] for ch, w in wc.items()}}
         for k in ("kp", "kd", "bhat_scale"):
             if k in cd:
                 lim = GAIN_LIMITS if k != "bhat_scale" else CONTROLLER_LIMITS["bhat_scale"]
@@ -682,6 +683,10 @@ def _profile(key, v, min_len: int = 1, value_limits=(-math.inf, math.inf, False)
     for i, (a, b) in enumerate(zip(ts, ts[1:])):
         if b < a:
             raise ScenarioError(f"{key}[{i + 1}][0] = {b:g}: times must be non-decreasing (after {a:g})")
+        if 0.0 < b - a < MIN_KNOT_GAP:
+            # The slope between them would overflow: a jump is two knots at one time.
+            raise ScenarioError(f"{key}[{i + 1}][0] = {b!r}: knots less than {MIN_KNOT_GAP:g} s apart must be at "
+                                f"the same time (a jump), here {a!r}")
     return out
 
 

@@ -81,7 +81,7 @@ def _channel_table(key, d, check):
 # used by the TOML parser and by the dataclasses alike (Python construction validates the same).
 GAIN_LIMITS = (0.0, 1e8, True)  # kp, kd
 BANDWIDTH_LIMITS = (MIN_BANDWIDTH, MAX_BANDWIDTH, False)  # eso_bandwidth, controller_bandwidth, rad/s
-CONTROLLER_LIMITS = {"rate_hz": (1.0, 1e6, False), "bhat_scale": (0.0, 1e3, True),
+CONTROLLER_LIMITS = {"rate_hz": (1.0, 1e6, False), "bhat_scale": (1e-3, 1e3, False),
                      "open_loop_U": (-1e4, 1e4, False)}
 REFERENCE_LIMITS = {"roll_deg": (-90.0, 90.0, False), "pitch_deg": (-90.0, 90.0, False),
                     "yaw_deg": (-3600.0, 3600.0, False), "altitude": (-1e4, 1e4, False)}

@@ -100,13 +100,53 @@ def test_noise_is_seeded_and_reproducible():
 
 
 def test_bandwidth_inputs_and_pd_controller():
+    """Bandwidth parameterisation against its closed forms, and the loops it defines.
+
+    eso_bandwidth wo gives (3 wo, 3 wo^2, wo^3) on every channel; controller_bandwidth wc gives
+    kp = wc^2, kd = 2 wc. With every disturbance off and level attitude references, altitude is
+    a double integrator zdd = u0 (gravity fed forward by PD, estimated by ADRC), so a 1 m step
+    follows the critically damped 1 - (1 + wc tau) e^{-wc tau}. PD (exact rate, exact gravity)
+    departs from it only through the zero-order hold: an error first order in Ts, close to
+    (Ts/2) max|zdot| = Ts wc / (2e) (3.7e-4 m at 1 kHz; measured 3.79e-4, and half that at
+    2 kHz). ADRC adds the observer's lag (wc/wo = 1/40; measured 5.4e-4 m at 1 kHz): bound 1e-3.
+    """
     s = paper().updated({"controller": {"eso_bandwidth": 80.0, "controller_bandwidth": {"altitude": 2.0}}})
-    assert s.controller.eso_gains["roll"] == (240.0, 3 * 80.0**2, 80.0**3)
+    for ch in engine.CHANNELS:
+        assert s.controller.eso_gains[ch] == (240.0, 3 * 80.0**2, 80.0**3)
     assert s.controller.kp["altitude"] == 4.0 and s.controller.kd["altitude"] == 4.0
     assert s.controller.kp["roll"] == paper().controller.kp["roll"]
-    pd = paper().updated({"controller": {"kind": "pd"}, "disturbances": {"wind": False}})
-    r = engine.run(pd.compile(), pd)
-    assert abs(r["z"][-1] - 5.0) < 0.5
+    assert s.controller.kd["roll"] == paper().controller.kd["roll"]
+    mixed = paper().updated({"controller": {"eso_bandwidth": {"yaw": 50.0}, "controller_bandwidth": 3.0}})
+    assert mixed.controller.eso_gains["yaw"] == (150.0, 7500.0, 125000.0)
+    assert all(mixed.controller.kp[ch] == 9.0 and mixed.controller.kd[ch] == 6.0 for ch in engine.CHANNELS)
+
+    wc, t1 = 2.0, 4.0  # the step comes once ADRC's observer has learnt gravity (and the drop it
+    # caused has decayed, (1 + wc t) e^{-wc t} < 3e-3 by then)
+
+    def altitude_step(kind, rate):
+        sc = paper().updated({
+            "controller": {"kind": kind, "eso_bandwidth": 80.0, "controller_bandwidth": {"altitude": wc},
+                           "rate_hz": rate},
+            "disturbances": {"drag": False, "ground_effect": False, "wind": False, "com_coupling": False},
+            "reference": {"roll_deg": 0.0, "pitch_deg": 0.0, "yaw_deg": 0.0,
+                          "altitude_profile": [[0.0, 5.0], [t1, 5.0], [t1, 6.0]]},
+            "initial": {"z": 5.0}, "simulation": {"duration": 9.0}})
+        r = engine.run(sc.compile(), sc)
+        for sym in ("phi", "theta", "psi", "x", "y"):  # level rotors, equal speeds: nothing else moves
+            assert np.all(r[sym] == 0.0), (kind, sym)
+        tau = np.maximum(r.t - t1, 0.0)
+        ideal = 5.0 + (r.t >= t1) * (1.0 - (1.0 + wc * tau) * np.exp(-wc * tau))
+        after = r.t >= t1
+        return np.max(np.abs(r["z"] - ideal)[after]), np.max(np.abs(r["z"] - ideal)[~after])
+
+    bound = 1e-3 * wc / (2 * math.e)
+    pd1, pd_before = altitude_step("pd", 1000.0)
+    pd2, _ = altitude_step("pd", 2000.0)
+    assert pd_before == 0.0  # hover with gravity fed forward is exact
+    assert pd1 < 1.1 * bound
+    assert 0.45 < pd2 / pd1 < 0.55
+    adrc1, _ = altitude_step("adrc", 1000.0)
+    assert adrc1 < 1e-3
 
 
 # --- scenarios -----------------------------------------------------------------------------
@@ -189,11 +229,48 @@ def test_cli_figures_and_scenario_show(tmp_path, capsys):
 
 
 def test_cli_assess_reports_each_requirement(tmp_path, capsys):
-    req = tmp_path / "req.toml"
-    req.write_text("[[bound]]\nsignal = 'U1_cmd'\nupper = [[0, 49.0], [2, 49.0]]\n")
-    sc = tmp_path / "s.toml"
-    sc.write_text("[simulation]\nduration = 2.0\n")
-    assert main(["assess", str(sc), "--requirements", str(req)]) == 0
-    out = capsys.readouterr().out
-    # Table 2 commands 72 N at t = 0: (72.4 - 49) / 49 = +0.48 of the bound.
-    assert "INFEASIBLE" in out and "U1_cmd upper bound" in out and "0.47" in out
+    """Every number assess prints is the design's own evaluation (evaluate_design), to the digits
+    printed; the U1_cmd margin also by hand: Table 2's largest command is the first,
+    U1_cmd(0) = 5 kp m / G(0) = 72.40 N (the observer starts at rest), so the margin to 49 N is
+    72.40/49 - 1 = 0.4775. Exit 4 when infeasible, 0 when feasible."""
+    import re
+
+    from qmadrc.requirements import Requirements
+    from qmadrc.tuning import evaluate_design
+
+    def assess(limit):
+        req = tmp_path / f"req{limit:g}.toml"
+        req.write_text("[objective]\ndisturbance_rmse = 1.0\n\n[[step]]\nchannel = 'altitude'\n"
+                       "rise_time = 3.0\nsettling_time = 3.5\nsettling_pct = 10\n\n"
+                       f"[[bound]]\nsignal = 'U1_cmd'\nupper = [[0, {limit}], [2, {limit}]]\n")
+        sc = tmp_path / "s.toml"
+        sc.write_text("[simulation]\nduration = 4.0\n")
+        code = main(["assess", str(sc), "--requirements", str(req)])
+        out = capsys.readouterr().out
+        ev, names, fails = evaluate_design(Scenario.load(sc), Requirements.load(req))
+        assert not fails
+        head = re.search(r"objective (\S+), (feasible|INFEASIBLE), largest constraint (\S+) ", out)
+        assert head, out
+        assert float(head.group(1)) == float(f"{ev.objective:.5g}")
+        assert (head.group(2) == "feasible") == ev.feasible
+        assert float(head.group(3)) == float(f"{max(ev.constraints):.4g}")
+        lines = out.splitlines()
+        table = lines[[i for i, ln in enumerate(lines) if ln.startswith("requirement")][0] + 1:]
+        table = [ln for ln in table if ln.strip() and not ln.startswith("(")]
+        printed = {ln[:52].rstrip(): float(ln[52:]) for ln in table}
+        assert printed == {n[:52]: float(f"{c:.4g}") for n, c in zip(names, ev.constraints)}
+        assert len(printed) == len(names) == 2 + 5 + 1  # stability, the step's five edges, the bound
+        return code, printed, ev
+
+    s = paper()
+    v, ge = s.vehicle, s.disturbances.ground_effect
+    G0 = 1.0 / (1.0 - ge.rho * (v.rotor_radius / (4.0 * ge.skid_height)) ** 2)
+    first = 5.0 * s.controller.kp["altitude"] * v.mass / G0
+    assert first == pytest.approx(72.40, abs=0.005)
+
+    code, printed, ev = assess(49.0)
+    assert not ev.feasible and code == 4
+    assert printed["U1_cmd upper bound [0, 2] s"] == float(f"{first / 49.0 - 1.0:.4g}") == 0.4775
+    code, printed, ev = assess(100.0)
+    assert ev.feasible and code == 0
+    assert printed["U1_cmd upper bound [0, 2] s"] == float(f"{first / 100.0 - 1.0:.4g}") == -0.276

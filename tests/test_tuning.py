@@ -109,18 +109,63 @@ def test_ctrl_c_keeps_the_best_design_so_far(monkeypatch):
 
 
 def test_robust_mode_keeps_the_nominal_controller_model():
-    s = paper().updated({"simulation": {"duration": 1.0}})
-    req = Requirements.from_dict({"objective": {"disturbance_rmse": 1.0},
-                                  "robust": {"samples": 3, "method": "lhs", "seed": 2,
-                                             "ranges": {"vehicle.mass": [1.8, 2.4]}}})
-    prob = tuning.Problem(s, req, tuning.DesignSpace.make("paper"))
-    assert len(prob.samples) == 3
-    masses = sorted(d["vehicle"]["mass"] for d in prob.samples)
-    assert 1.8 <= masses[0] < masses[-1] <= 2.4
-    ev = prob.evaluate(prob.z0)[0]
-    assert prob.simulations == 3 and math.isfinite(ev.objective)
-    # Nominal model: the controller's mass is the base's, whatever the sample's plant.
-    assert prob.nominal_P[0] == s.vehicle.mass
+    """By behaviour. Two robust samples, the nominal plant (2 kg) and one 30 % heavier (2.6 kg);
+    the controller must keep the nominal 2 kg in its altitude input gain bhat = G cos cos / m
+    on both, and the evaluation must aggregate the samples as documented.
+
+    - The first altitude command is U1_cmd(0) = kp (5 - 0) / bhat(0) = 5 kp m / G(0) (the
+      observer starts at rest: xh2 = xh3 = 0). It is each run's largest command, so the U1_cmd
+      bound's constraint is 72.40/49 - 1 = 0.4775 on both samples, where a controller that took
+      the heavy sample's mass would command 94.12 N (0.9208).
+    - Each sample's run equals a direct engine run with P = the sample and Pn = the nominal
+      vehicle: the altitude IAE (objective) and the margin of z >= 4 m over [2.5, 3] s, whose
+      worst sample is the heavy one with the nominal model (-0.1358; -0.1415 with the sample's
+      own mass as model, -0.1452 on the nominal plant).
+    - Objective: the mean (or, with aggregate = "max", the largest) over the samples;
+      constraints: the largest over the samples.
+    """
+    from qmadrc import engine
+    from qmadrc.metrics import channel_metrics
+
+    # Latin-hypercube samples spread over their range, one per stratum.
+    spread = Requirements.from_dict({"objective": {"disturbance_rmse": 1.0},
+                                     "robust": {"samples": 3, "method": "lhs", "seed": 2,
+                                                "ranges": {"vehicle.mass": [1.8, 2.4]}}})
+    masses = sorted(d["vehicle"]["mass"] for d in tuning.Problem(paper(), spread, tuning.DesignSpace.make()).samples)
+    assert [math.floor((m - 1.8) / 0.2) for m in masses] == [0, 1, 2]
+
+    s = paper().updated({"simulation": {"duration": 3.0}})
+    nominal_P = s.compile().P
+
+    def direct(mass, model_mass):
+        """(altitude IAE, margin of z >= 4 m over [2.5, 3] s) with the controller's model given."""
+        plant = s.updated({"vehicle": {"mass": mass}})
+        cp = plant.compile(log_every=5)  # the tuner's decimation; metrics are accumulated online
+        cp.Pn = nominal_P if model_mass == 2.0 else s.updated({"vehicle": {"mass": model_mass}}).compile().P
+        r = engine.run(cp)
+        return channel_metrics(r)["altitude"]["iae"], float(np.max(1.0 - r["z"][r.t >= 2.5] / 4.0))
+
+    runs = {(m, mm): direct(m, mm) for m, mm in ((2.0, 2.0), (2.6, 2.0), (2.6, 2.6))}
+    light, heavy, heavy_own_model = runs[(2.0, 2.0)], runs[(2.6, 2.0)], runs[(2.6, 2.6)]
+    assert abs(heavy_own_model[0] - heavy[0]) > 0.01 * heavy[0]  # the model's mass matters
+    assert heavy[1] > heavy_own_model[1] + 0.003 and heavy[1] > light[1] + 0.003
+
+    v, ge = s.vehicle, s.disturbances.ground_effect
+    G0 = 1.0 / (1.0 - ge.rho * (v.rotor_radius / (4.0 * ge.skid_height)) ** 2)  # Eq. 3 on the ground
+    first = 5.0 * s.controller.kp["altitude"] * 2.0 / G0
+    for agg, objective in (("mean", (light[0] + heavy[0]) / 2), ("max", max(light[0], heavy[0]))):
+        req = Requirements.from_dict({
+            "objective": {"iae": {"altitude": 1.0}},
+            "bound": [{"signal": "U1_cmd", "upper": [[0, 49.0], [1, 49.0]]},
+                      {"signal": "z", "lower": [[2.5, 4.0], [3.0, 4.0]]}],
+            "robust": {"samples": 2, "method": "corners", "aggregate": agg, "ranges": {"vehicle.mass": [2.0, 2.6]}}})
+        prob = tuning.Problem(s, req, tuning.DesignSpace.make("paper"))
+        assert prob.samples == [{"vehicle": {"mass": 2.0}}, {"vehicle": {"mass": 2.6}}]
+        ev = prob.evaluate(prob.z0)[0]
+        assert prob.simulations == 2 and ev.simulated
+        assert ev.objective == pytest.approx(objective, rel=1e-12), agg
+        assert ev.constraints[-2] == pytest.approx(first / 49.0 - 1.0, rel=1e-9)
+        assert ev.constraints[-1] == pytest.approx(max(light[1], heavy[1]), rel=1e-12)
 
 
 def test_bad_tuning_arguments():
@@ -132,19 +177,52 @@ def test_bad_tuning_arguments():
         tuning.DesignSpace.make("paper", bounds={"kp": (5, 1)})
 
 
-def test_cli_tune_writes_a_scenario_simulate_accepts(tmp_path):
-    req = tmp_path / "req.toml"
-    req.write_text("[objective]\ndisturbance_rmse = 1.0\n\n[[step]]\nchannel = 'altitude'\n"
-                   "rise_time = 2.5\nsettling_time = 3.5\nsettling_pct = 10\n")
-    sc = tmp_path / "s.toml"
-    sc.write_text("[simulation]\nduration = 4.0\n")
-    out = tmp_path / "tuned"
-    code = main(["tune", str(sc), "--requirements", str(req), "--out", str(out), "--maxiter", "3", "--quiet"])
-    assert code in (0, 4)
-    for name in ("tuned.toml", "log.csv", "report.json", "figures/requirements.png", "figures/convergence.png"):
-        assert (out / name).is_file(), name
-    rep = json.loads((out / "report.json").read_text())
-    assert rep["simulations"] > 0 and rep["margins"] and "objective" in rep["final"]
-    assert (code == 0) == rep["final"]["feasible"]
+def test_cli_tune_writes_a_scenario_simulate_accepts(tmp_path, capsys):
+    """Table 2 already meets this envelope (every margin <= -0.05), so the search can only keep
+    or improve a feasible design: exit 0, a lower objective. Adding z >= 0.5 m over [0, 0.5] s,
+    which the vehicle starting on the ground violates by exactly 1 whatever the gains, makes it
+    infeasible: exit 4, with the violation reported."""
+    from qmadrc.scenario import Scenario
+
+    def tune_cli(name, extra_bounds=""):
+        req = tmp_path / f"{name}.toml"
+        req.write_text("[objective]\ndisturbance_rmse = 1.0\n\n[[step]]\nchannel = 'altitude'\n"
+                       "rise_time = 3.0\nsettling_time = 3.5\nsettling_pct = 10\n\n"
+                       "[[bound]]\nsignal = 'U1_cmd'\nupper = [[0, 100.0], [4, 100.0]]\n" + extra_bounds)
+        sc = tmp_path / "s.toml"
+        sc.write_text("[simulation]\nduration = 4.0\n")
+        out = tmp_path / name
+        code = main(["tune", str(sc), "--requirements", str(req), "--out", str(out), "--maxiter", "2", "--quiet"])
+        return code, req, out
+
+    def check_output(req, out):
+        """The files are there, and tuned.toml re-evaluates to the report's final numbers."""
+        for name in ("tuned.toml", "log.csv", "report.json", "figures/requirements.png", "figures/convergence.png"):
+            assert (out / name).is_file(), name
+        rep = json.loads((out / "report.json").read_text())
+        tuned = Scenario.load(out / "tuned.toml")
+        ev, names, fails = tuning.evaluate_design(tuned, Requirements.load(req))
+        assert not fails
+        assert ev.objective == pytest.approx(rep["final"]["objective"], rel=1e-9)
+        assert ev.feasible == rep["final"]["feasible"]
+        assert [m["requirement"] for m in rep["margins"]] == names
+        assert [m["final"] for m in rep["margins"]] == pytest.approx(list(ev.constraints), rel=1e-9, abs=1e-12)
+        assert rep["final"]["max_constraint"] == pytest.approx(float(max(ev.constraints)), rel=1e-9, abs=1e-12)
+        return rep, tuned
+
+    code, req, out = tune_cli("feasible")
+    assert code == 0
+    rep, tuned = check_output(req, out)
+    assert rep["start"]["feasible"] and rep["final"]["feasible"] and rep["simulations"] > 0
+    assert rep["final"]["objective"] < 0.9 * rep["start"]["objective"]
+    assert tuned.controller != paper().controller  # the gains moved
     assert main(["simulate", str(out / "tuned.toml"), "--out", str(tmp_path / "sim"), "--no-figures"]) == 0
+
+    code, req, out = tune_cli("infeasible", "\n[[bound]]\nsignal = 'z'\nlower = [[0, 0.5], [0.5, 0.5]]\n")
+    assert code == 4
+    rep, _ = check_output(req, out)
+    assert not rep["final"]["feasible"]
+    assert rep["final"]["max_constraint"] == pytest.approx(1.0, rel=1e-12)
+    printed = capsys.readouterr().out
+    assert "INFEASIBLE" in printed and "z lower bound [0, 0.5] s" in printed
     assert main(["tune", "--requirements", str(tmp_path / "nope.toml"), "--out", str(tmp_path / "x")]) == 2

@@ -4,6 +4,10 @@ numba invalidates a cached kernel only when its own source file changes, not whe
 calls (in another module) changes: after editing ``plant.py`` the cached ``batch`` kernel would
 still run the old plant. So the cache is tagged with a hash of every module's source, and
 dropped as a whole when that hash changes.
+
+The check runs once per process, at the first use of a kernel (packing a vehicle, the
+standalone ADRC block, offline metrics), not at import: importing the package touches no
+file. It only ever removes this package's own numba cache files.
 """
 
 from __future__ import annotations
@@ -17,14 +21,17 @@ _PKG = Path(__file__).resolve().parent
 
 def _source_hash() -> str:
     h = hashlib.sha256()
-    for p in sorted(_PKG.glob("*.py")):
-        h.update(p.name.encode())
+    for p in sorted(_PKG.rglob("*.py")):
+        h.update(p.relative_to(_PKG).as_posix().encode())
         h.update(p.read_bytes())
     return h.hexdigest()
 
 
+_checked = False
+
+
 def _cache_dirs() -> list[Path]:
-    dirs = [_PKG / "__pycache__"]
+    dirs = [d for d in _PKG.rglob("__pycache__") if d.is_dir()]
     env = os.environ.get("NUMBA_CACHE_DIR")
     if env:
         dirs += [p for p in Path(env).rglob("*") if p.is_dir() and "qmadrc" in p.as_posix()]
@@ -32,7 +39,16 @@ def _cache_dirs() -> list[Path]:
 
 
 def ensure_fresh_cache() -> None:
-    """Delete the package's cached kernels if any module changed since they were written."""
+    """Delete the package's cached kernels if any module changed since they were written (the
+    check runs once per process)."""
+    global _checked
+    if not _checked:
+        _checked = True
+        refresh()
+
+
+def refresh() -> None:
+    """The check itself: compare the source hash with the stamp, drop the cache if they differ."""
     try:
         digest = _source_hash()
         stamp = _PKG / "__pycache__" / "qmadrc-kernels.sha256"

@@ -29,6 +29,7 @@ from functools import lru_cache
 import numpy as np
 from numba import njit
 
+from ._cache import ensure_fresh_cache
 from .errors import ParameterError
 from .params import check_positive
 
@@ -299,6 +300,7 @@ class ADRC:
     u_limits: tuple[float, float] = (-math.inf, math.inf)
 
     def __post_init__(self):
+        ensure_fresh_cache()
         self.b0, self._inv_b0 = _input_gain("b0", self.b0)
         dt_allowed = f"a finite sample time in s, >= {MIN_SAMPLE_TIME:g} (a rate of at most 1 MHz)"
         self.dt = _real("dt", self.dt, dt_allowed)

@@ -9,6 +9,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from ._cache import ensure_fresh_cache
+
 __all__ = ["StepInfo", "step_info", "iae", "ise", "itae", "channel_metrics", "CHANNEL_SIGNALS"]
 
 # numpy.trapz was renamed numpy.trapezoid in numpy 2.0 and later removed;
@@ -387,6 +389,7 @@ def channel_metrics(result) -> dict:
     """
     if getattr(result, "online_metrics", None) is not None:
         return metrics_dict(result.online_metrics)
+    ensure_fresh_cache()
     t = np.ascontiguousarray(result.t)
     cols = list(zip(*CHANNEL_SIGNALS.values()))
     Y, R, YH, FH, FT, U = (np.ascontiguousarray(np.column_stack([result[c] for c in group])) for group in cols)

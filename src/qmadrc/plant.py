@@ -17,18 +17,25 @@ from numba import njit
 
 from . import _layout as L
 from .disturbances import Disturbances, ground_effect_gain, wind_from_phase
+from ._cache import ensure_fresh_cache
 from .params import Vehicle
 
 def pack(vehicle: Vehicle = Vehicle(), disturbances: Disturbances = Disturbances()) -> np.ndarray:
-    """Validate the combination and pack it into the flat vector the kernels read."""
+    """Validate the combination, pack its primary parameters and derive the rest (:func:`derive`)."""
+    ensure_fresh_cache()
     if disturbances.com_coupling:
         vehicle.check_com_solvable()
     disturbances.ground_effect.check_against(vehicle.rotor_radius)
     P = np.zeros(L.SIZE)
     P[L.M] = vehicle.mass
     P[L.GRAV] = vehicle.g
-    P[L.ZG] = vehicle.z_G if disturbances.com_coupling else 0.0
-    P[L.A1:L.A1 + 8] = vehicle.a
+    P[L.IXX] = vehicle.Ixx
+    P[L.IYY] = vehicle.Iyy
+    P[L.IZZ] = vehicle.Izz
+    P[L.ARM_L] = vehicle.arm_length
+    P[L.JR] = vehicle.Jr
+    P[L.ZG_TRUE] = vehicle.z_G
+    P[L.COM_ON] = 1.0 if disturbances.com_coupling else 0.0
     P[L.KF] = vehicle.kf
     P[L.KM] = vehicle.km
     P[L.OMEGA_MAX] = vehicle.omega_max
@@ -36,22 +43,48 @@ def pack(vehicle: Vehicle = Vehicle(), disturbances: Disturbances = Disturbances
     P[L.DRAG:L.DRAG + 6] = disturbances.drag.effective
     ge = disturbances.ground_effect
     P[L.GE_ON] = 1.0 if ge.enabled else 0.0
-    P[L.GE_ZSTAR2] = ge.rho * vehicle.rotor_radius**2 / 16.0
+    P[L.GE_RHO] = ge.rho
     P[L.GE_HSKID] = ge.skid_height
     w = disturbances.wind
     if w.enabled:
         P[L.WIND_N] = w.frequency
         P[L.WIND_ALPHA:L.WIND_ALPHA + 6] = w.alpha
-        P[L.WIND_BC:L.WIND_BC + 6] = np.multiply(w.beta, np.cos(w.phase))
-        P[L.WIND_BS:L.WIND_BS + 6] = np.multiply(w.beta, np.sin(w.phase))
+        P[L.WIND_BETA:L.WIND_BETA + 6] = w.beta
+        P[L.WIND_PHASE:L.WIND_PHASE + 6] = w.phase
     P[L.CONTACT_ON] = 1.0 if disturbances.ground_contact else 0.0
+    derive(P)
+    return P
+
+
+@njit(cache=True, error_model="numpy")
+def derive(P):
+    """Every derived term of ``P`` from its primary parameters, in place (see qmadrc._layout)."""
+    Ixx = P[L.IXX]
+    Iyy = P[L.IYY]
+    Izz = P[L.IZZ]
+    Jr = P[L.JR]
+    # Eq. 11's constants.
+    P[L.A1] = (Iyy - Izz) / Ixx
+    P[L.A1 + 1] = Jr / Ixx
+    P[L.A1 + 2] = (Izz - Ixx) / Iyy
+    P[L.A1 + 3] = Jr / Iyy
+    P[L.A1 + 4] = (Ixx - Iyy) / Izz
+    P[L.A1 + 5] = P[L.ARM_L] / Ixx
+    P[L.A1 + 6] = P[L.ARM_L] / Iyy
+    P[L.A1 + 7] = 1.0 / Izz
+    zG = P[L.ZG_TRUE] if P[L.COM_ON] != 0.0 else 0.0
+    P[L.ZG] = zG
+    r = P[L.ROTOR_R]
+    P[L.GE_ZSTAR2] = P[L.GE_RHO] * r * r / 16.0
+    for i in range(6):
+        P[L.WIND_BC + i] = P[L.WIND_BETA + i] * math.cos(P[L.WIND_PHASE + i])
+        P[L.WIND_BS + i] = P[L.WIND_BETA + i] * math.sin(P[L.WIND_PHASE + i])
     P[L.INV_M] = 1.0 / P[L.M]
-    c = P[L.M] * P[L.ZG] ** 2
+    c = P[L.M] * zG * zG
     P[L.INV_DET1] = 1.0 / (1.0 + c)
     P[L.INV_DET2] = 1.0 / (1.0 - c)
     P[L.INV_KF] = 1.0 / P[L.KF]
     P[L.INV_KM] = 1.0 / P[L.KM]
-    return P
 
 
 # --- rotor mixing, Eq. 13 ---------------------------------------------------------------

@@ -1,10 +1,14 @@
 """Tests for qmadrc.plots: every paper figure is written as a real PNG, channels are checked."""
 
 import matplotlib
+import numpy as np
 import pytest
+from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
 
 from qmadrc import engine, plots
+from qmadrc.requirements import Requirements
+from qmadrc.result import Result
 from qmadrc.scenario import fig5, paper
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -71,3 +75,251 @@ def test_unknown_channel(runs, make):
     assert "'thrust'" in msg
     for ch in ("roll", "pitch", "yaw", "altitude"):
         assert ch in msg
+
+
+# --- captions ------------------------------------------------------------------------------
+
+
+def _caption(fig):
+    return " ".join(t.get_text() for t in fig.texts).replace("\n", " ")
+
+
+def _with_scenario(res, scenario):
+    """The same logged signals, labelled as coming from ``scenario`` (plots read only labels from it)."""
+    return Result(res.data, res.columns, scenario=scenario)
+
+
+def test_caption_paper_gains(runs):
+    res, bounce = runs
+    cap = _caption(plots.fig_state(res, "altitude"))
+    assert "scenario 'paper'" in cap and "(Table 2 gains)" in cap
+    assert "29.5659, 2907, 3000" in cap and "kp = 10.5246, kd = 9.5557" in cap
+    assert "Table 2 gains" in _caption(plots.fig_overview(res))
+    bcap = _caption(plots.fig_bounce(bounce))
+    assert "scenario 'fig5'" in bcap and "no controller" in bcap
+    assert "Table 2" not in bcap and "kp" not in bcap  # open loop: no gains
+
+
+def test_caption_names_the_scenario_and_its_own_gains(runs):
+    res, _ = runs
+    sc = paper().updated({"name": "my-gains", "controller": {"eso_gains": [60, 1200, 8000],
+                                                             "kp": {"altitude": 9.0}, "kd": {"altitude": 6.0}}})
+    other = _with_scenario(res, sc)
+    cap = _caption(plots.fig_state(other, "altitude"))
+    assert "scenario 'my-gains'" in cap
+    assert "scenario 'paper'" not in cap
+    assert "60, 1200, 8000" in cap and "kp = 9, kd = 6" in cap
+    assert "Table 2 gains" not in cap
+    # the roll channel kept Table 2's PD gains, but not its ESO gains
+    roll = _caption(plots.fig_control(other, "roll"))
+    assert "kp = 90.3979, kd = 19.6321" in roll and "Table 2 gains" not in roll
+    assert "PD gains as in Table 2" in roll
+    ov = _caption(plots.fig_overview(other))
+    assert "my-gains" in ov and "altitude 9, 6" in ov and "Table 2 gains" not in ov
+    # a PD run has no observer gains
+    pd = _caption(plots.fig_state(_with_scenario(res, paper().updated({"name": "pd-run",
+                                                                       "controller": {"kind": "pd"}})), "roll"))
+    assert "pd-run" in pd and "PD" in pd and "ESO" not in pd and "p1" not in pd
+    # no scenario: no invented gains
+    none = _caption(plots.fig_state(Result(res.data, res.columns), "roll"))
+    assert "unknown" in none and "Table 2" not in none
+
+
+# --- Fig. 8 thrust limit -------------------------------------------------------------------------
+
+
+def _hlines(ax):
+    """y of every horizontal line spanning the axes (axhline) in ``ax``."""
+    out = []
+    for line in ax.get_lines():
+        x, y = np.asarray(line.get_xdata(), float), np.asarray(line.get_ydata(), float)
+        if len(y) == 2 and y[0] == y[1] and list(x) == [0.0, 1.0]:
+            out.append(float(y[0]))
+    return out
+
+
+def test_fig8_draws_the_scenario_thrust_limit(runs):
+    res, _ = runs
+    ax = plots.fig_control(res, "altitude").axes[0]
+    limit = res.scenario.vehicle.max_thrust
+    assert limit == pytest.approx(49.0)
+    assert any(v == pytest.approx(limit) for v in _hlines(ax))
+    # drawn from the scenario, not hard-coded
+    slow = _with_scenario(res, paper().updated({"vehicle": {"omega_max": 600.0}}))
+    ax = plots.fig_control(slow, "altitude").axes[0]
+    assert any(v == pytest.approx(4 * 2.5e-5 * 600.0**2) for v in _hlines(ax))
+    assert not any(v == pytest.approx(49.0) for v in _hlines(ax))
+    lo, hi = ax.get_ylim()
+    assert lo < 36.0 < hi
+
+
+# --- difference panels ---------------------------------------------------------------------------
+
+
+def _line_matching(ax, x, y):
+    for line in ax.get_lines():
+        lx, ly = np.asarray(line.get_xdata(), float), np.asarray(line.get_ydata(), float)
+        if lx.shape == x.shape and np.array_equal(lx, x) and np.allclose(ly, y, rtol=0, atol=1e-12):
+            return line
+    return None
+
+
+@pytest.mark.parametrize("ch", plots.CHANNELS)
+def test_state_figure_has_an_estimation_error_panel(runs, ch):
+    res, _ = runs
+    sym = {"altitude": "z", "roll": "phi", "pitch": "theta", "yaw": "psi"}[ch]
+    k = 1.0 if ch == "altitude" else 180.0 / np.pi
+    fig = plots.fig_state(res, ch)
+    assert len(fig.axes) == 2
+    main, err = fig.axes
+    assert len(res) <= plots._MAX_POINTS  # short run: drawn sample for sample
+    expected = (res[f"{sym}_hat"] - res[sym]) * k
+    assert _line_matching(err, res.t, expected) is not None
+    assert np.abs(expected).max() > 0  # a real difference, which the main panel cannot show
+    assert err.get_shared_x_axes().joined(err, main)
+    assert "[m]" in err.get_ylabel() if ch == "altitude" else "[deg]" in err.get_ylabel()
+    lo, hi = err.get_ylim()
+    assert lo <= expected.min() and hi >= expected.max()  # the whole error in view
+
+
+@pytest.mark.parametrize("ch", plots.CHANNELS)
+def test_control_figure_has_a_difference_panel(runs, ch):
+    res, _ = runs
+    u = {"altitude": "U1", "roll": "U2", "pitch": "U3", "yaw": "U4"}[ch]
+    fig = plots.fig_control(res, ch)
+    main, diff = fig.axes
+    expected = res[f"{u}_cmd"] - res[u]
+    assert _line_matching(diff, res.t, expected) is not None
+    # the paper's run saturates at the start on every channel: shaded on both panels
+    assert np.abs(expected).max() > 1e-3
+    for ax in (main, diff):
+        assert any(isinstance(c, PolyCollection) for c in ax.collections)
+
+
+def test_overview_has_the_difference_panels(runs):
+    res, _ = runs
+    fig = plots.fig_overview(res)
+    assert len(fig.axes) == 4 * 5  # per channel: state + error, disturbance, control + difference
+    titles = [ax.get_title() for ax in fig.axes if ax.get_title()]
+    assert len(titles) == 12 and all(t.startswith("Fig. ") for t in titles)
+
+
+# --- decimation ----------------------------------------------------------------------------------
+
+
+def test_decimation_keeps_spikes_and_caps_points():
+    t = np.linspace(0.0, 100.0, 100_001)
+    y = np.sin(t)
+    y[12_345] = 50.0
+    y[67_890] = -40.0
+    td, yd = plots._decimate(t, y)
+    assert len(td) <= plots._MAX_POINTS + 2
+    assert yd.max() == 50.0 and yd.min() == -40.0
+    assert td[0] == t[0] and td[-1] == t[-1]
+    assert np.all(np.diff(td) > 0)
+    assert np.array_equal(np.interp(td, t, y), yd)  # only original samples
+    short = np.arange(10.0)
+    assert plots._decimate(short, short)[1] is not None and len(plots._decimate(short, short)[0]) == 10
+
+
+def test_long_runs_are_drawn_decimated():
+    sc = paper().updated({"simulation": {"duration": 6.0}})
+    res = engine.run(sc.compile(), sc)
+    assert len(res) > plots._MAX_POINTS
+    for make in (plots.fig_state, plots.fig_disturbance, plots.fig_control):
+        for ax in make(res, "roll").axes:
+            assert all(len(line.get_xdata()) <= plots._MAX_POINTS + 2 for line in ax.get_lines())
+
+
+# --- layout --------------------------------------------------------------------------------------
+
+
+def _check_layout(fig):
+    """Every axes with its labels and title inside the figure; no two axes' decorations, nor the
+    caption, overlapping."""
+    fig.canvas.draw()
+    r = fig.canvas.get_renderer()
+    W, H = fig.bbox.width, fig.bbox.height
+    boxes = [ax.get_tightbbox(r) for ax in fig.axes if ax.get_visible()]
+    for b in boxes:
+        assert b.x0 >= -1 and b.y0 >= -1 and b.x1 <= W + 1 and b.y1 <= H + 1, (b, W, H)
+    texts = [t.get_window_extent(r) for t in fig.texts if t.get_text()]
+    for i, a in enumerate(boxes):
+        for b in boxes[i + 1:] + texts:
+            inter = min(a.x1, b.x1) - max(a.x0, b.x0), min(a.y1, b.y1) - max(a.y0, b.y0)
+            assert min(inter) <= 1.0, (a, b)
+
+
+def test_layout_without_overlaps(runs):
+    res, bounce = runs
+    _check_layout(plots.fig_ground_effect(res.scenario))
+    _check_layout(plots.fig_bounce(bounce))
+    for ch in plots.CHANNELS:
+        for make in (plots.fig_state, plots.fig_disturbance, plots.fig_control):
+            _check_layout(make(res, ch))
+    _check_layout(plots.fig_overview(res))
+
+
+# --- tuning figures ------------------------------------------------------------------------------
+
+
+def test_requirements_figure_units_and_allowed_band(runs):
+    res, _ = runs
+    segs = Requirements.load("paper").segments(paper())  # the bounds of the 10 s experiment
+    fig = plots.fig_requirements(res, res, segs, "t")
+    labels = {ax.get_ylabel(): ax for ax in fig.axes if ax.get_visible()}
+    for lab in ("z [m]", "phi [deg]", "U1_cmd [N]", "U2_cmd [N]", "U4_cmd [N m]"):
+        assert lab in labels, sorted(labels)
+    # altitude: between 4 and 7 s the band is [80 % of the step, 110 %] = [4, 5.5] m
+    band = [c for c in labels["z [m]"].collections if c.get_label() == "allowed band"]
+    assert len(band) == 1
+    paths = band[0].get_paths()
+
+    def inside(x, y):
+        return any(p.contains_point((x, y)) for p in paths)
+
+    assert inside(5.0, 4.5) and inside(5.0, 5.4)
+    assert not inside(5.0, 3.5) and not inside(5.0, 5.7)
+    # |U2_cmd| <= 1: the band spans -1..1
+    band = [c for c in labels["U2_cmd [N]"].collections if c.get_label() == "allowed band"][0]
+    assert any(p.contains_point((5.0, -0.9)) for p in band.get_paths())
+    assert not any(p.contains_point((5.0, 1.05)) for p in band.get_paths())
+    # a diverged run (None) is left out, the figure still drawn
+    for before, after in ((None, res), (res, None), (None, None)):
+        f = plots.fig_requirements(before, after, segs)
+        assert any("diverged" in t.get_text() for t in f.texts)
+        f.canvas.draw()
+    _check_layout(fig)
+
+
+def _history(objectives, constraints):
+    return [{"iteration": i, "objective": f, "max_constraint": c}
+            for i, (f, c) in enumerate(zip(objectives, constraints))]
+
+
+def test_convergence_symlog_and_infinite_objectives():
+    inf = float("inf")
+    h = _history([20.0, inf, 5.0, inf, 3.0, 2.5], [1.9, 1000.0, 0.3, 1000.0, 0.01, 1e-5])
+    fig = plots.fig_convergence(h)
+    a1, a2 = fig.axes
+    assert a2.get_yscale() == "symlog"
+    # the final 1e-5 sits well clear of 0 on the axis
+    y0 = a2.transData.transform((0.0, 0.0))[1]
+    y1 = a2.transData.transform((0.0, 1e-5))[1]
+    assert y1 - y0 > 10.0
+    assert a2.get_ylim()[1] >= 1000.0  # diverged designs (1000) in view, not clipped
+    # the infinite objectives are marked at their iterations
+    marks = [ln for ln in a1.get_lines() if "infinite" in str(ln.get_label())]
+    assert len(marks) == 1 and list(marks[0].get_xdata()) == [1.0, 3.0]
+    assert a1.get_yscale() == "log"
+    assert "[-]" in a1.get_ylabel()
+    _check_layout(fig)
+    # all finite, all infinite, and empty histories draw
+    for hh in (_history([3.0, 2.0], [0.5, -0.2]), _history([inf, inf], [1000.0, 1000.0]), []):
+        plots.fig_convergence(hh).canvas.draw()
+
+
+def test_feasibility_tolerance_matches_tuning():
+    from qmadrc.tuning import FEASIBILITY_TOL
+
+    assert plots._FEASIBILITY_TOL == FEASIBILITY_TOL

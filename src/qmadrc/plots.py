@@ -8,14 +8,24 @@ works headless. Figure-by-figure map (paper numbering):
 * Fig. 5  :func:`fig_bounce` - the open-loop drop (``qmadrc.scenario.fig5``) bouncing on the
   ground cushion.
 * Figs. 6-17 :func:`fig_state`, :func:`fig_disturbance`, :func:`fig_control` per channel:
-  altitude 6, 7, 8; roll 9, 10, 11; pitch 12, 13, 14; yaw 15, 16, 17.
+  altitude 6, 7, 8; roll 9, 10, 11; pitch 12, 13, 14; yaw 15, 16, 17. The state figures carry
+  a panel of the estimation error (estimate - true) and the control figures one of commanded -
+  applied input, with the saturation periods shaded: on the main panels those curves lie on top
+  of each other.
 
-:func:`paper_figures` writes all of them (and a 4x3 overview) as PNG files.
+:func:`paper_figures` writes all of them (and a 4x3 overview) as PNG files. Every caption is
+built from the run's own scenario (name, controller, gains, disturbances, sensors), so it says
+"Table 2 gains" only when the gains are the paper's.
+
+Speed: each curve is drawn from at most ``_MAX_POINTS`` points (min/max decimation per bucket,
+so spikes stay), and the axes are placed by :func:`_arrange` from the measured extents of their
+labels, which is one text-measuring pass instead of ``tight_layout``'s full extra layout.
 """
 
 from __future__ import annotations
 
 import contextlib
+import gc
 import math
 import textwrap
 from pathlib import Path
@@ -23,16 +33,22 @@ from pathlib import Path
 import matplotlib
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import LineCollection, PolyCollection
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator, SymmetricalLogLocator
 
+from .adrc import PAPER_ESO_GAINS, PAPER_PD
 from .disturbances import G_MAX, GroundEffect, ground_effect_curve, ground_effect_pole
 from .params import Vehicle
 
 __all__ = ["CHANNELS", "fig_ground_effect", "fig_bounce", "fig_state", "fig_disturbance", "fig_control",
-           "fig_overview", "paper_figures", "FIGSIZE", "DPI"]
+           "fig_overview", "paper_figures", "fig_requirements", "fig_convergence", "FIGSIZE", "DPI"]
 
-FIGSIZE = (7.0, 4.0)  # inches, single figures
+FIGSIZE = (7.0, 4.0)  # inches, single figures with one panel
+FIGSIZE_2 = (7.0, 4.8)  # single figures with a main panel and a difference panel below it
 DPI = 120
+OVERVIEW_DPI = 100
+_SUB_RATIO = 2.6  # main panel height : difference panel height
 
 # Channel -> what to plot. Paper order (altitude first, Figs. 6-8).
 _CH = {
@@ -51,11 +67,22 @@ CHANNELS = tuple(_CH)
 _PCT = (0.5, 99.5)
 _PAD = 0.08
 
+# Longest curve drawn: longer series are min/max decimated to about this many points, two per
+# pixel column of the axes (so the drawing looks the same as from every sample).
+_MAX_POINTS = 2000
+_MAX_POINTS_OVERVIEW = 1000
+
 _STYLE = {
     "font.size": 10, "axes.titlesize": 11, "axes.labelsize": 10, "legend.fontsize": 8.5,
     "xtick.labelsize": 9, "ytick.labelsize": 9, "axes.grid": True, "grid.alpha": 0.35,
-    "lines.linewidth": 1.4, "legend.framealpha": 0.85,
+    "lines.linewidth": 1.4, "legend.framealpha": 0.85, "axes.formatter.useoffset": False,
 }
+
+_SAT_COLOR = "C1"
+
+# qmadrc.tuning.FEASIBILITY_TOL, a constraint <= this counts as met (not imported from there:
+# that module pulls in scipy; tests check the two agree).
+_FEASIBILITY_TOL = 1e-4
 
 
 # --- helpers ----------------------------------------------------------------------------
@@ -74,41 +101,226 @@ def _style():
         yield
 
 
-def _figure(figsize=FIGSIZE) -> Figure:
-    fig = Figure(figsize=figsize)
+def _figure(figsize=FIGSIZE, dpi=DPI) -> Figure:
+    # Built at the dpi it is saved at, so the text measured for the layout is measured once.
+    fig = Figure(figsize=figsize, dpi=dpi)
     FigureCanvasAgg(fig)
     return fig
 
 
-def _describe(scenario) -> str:
-    """One line: which scenario and controller made the figure."""
-    if scenario is None:
-        return "scenario: unknown (result carries no scenario)"
-    c = scenario.controller
-    if c.kind == "adrc":
-        ctrl = f"ADRC ({c.discretisation} ESO, {c.rate_hz:g} Hz)"
-    elif c.kind == "pd":
-        ctrl = f"PD ({c.rate_hz:g} Hz)"
+def _axes(fig, sharex=None):
+    """A new axes; :func:`_arrange` places it."""
+    return fig.add_axes((0.1, 0.1, 0.8, 0.8), sharex=sharex)
+
+
+def _decimate(t, y, n: int = _MAX_POINTS):
+    """(t, y) reduced to about ``n`` points: the minimum and maximum of each bucket, in time order.
+
+    Series of at most ``n`` points come back unchanged (the same arrays). Every spike survives,
+    since each bucket keeps its extremes; the first and last samples are always kept.
+    """
+    t = np.asarray(t)
+    y = np.asarray(y, dtype=float)
+    m = len(y)
+    if m <= n or n < 4:
+        return t, y
+    k = -(-m // (n // 2))  # samples per bucket
+    nb = -(-m // k)
+    yy = np.concatenate([y, np.full(nb * k - m, np.nan)]).reshape(nb, k)
+    fin = np.isfinite(yy)
+    lo = np.where(fin, yy, np.inf).argmin(axis=1)
+    hi = np.where(fin, yy, -np.inf).argmax(axis=1)
+    base = np.arange(nb) * k
+    idx = np.concatenate([[0], lo + base, hi + base, [m - 1]])
+    idx = np.unique(idx[idx < m])
+    return t[idx], y[idx]
+
+
+def _plot(ax, t, y, *args, npts=_MAX_POINTS, **kw):
+    td, yd = _decimate(t, y, npts)
+    return ax.plot(td, yd, *args, **kw)
+
+
+def _same(a, b) -> bool:
+    a, b = tuple(map(float, a)), tuple(map(float, b))
+    return len(a) == len(b) and all(math.isclose(x, y, rel_tol=1e-9, abs_tol=1e-12) for x, y in zip(a, b))
+
+
+def _g(v) -> str:
+    return f"{float(v):.6g}"
+
+
+def _gains(c, chans) -> str:
+    """The gains of ``chans`` as run, and whether they are Table 2's."""
+    pd_t2 = all(_same((c.kp[ch], c.kd[ch]), PAPER_PD[ch]) for ch in chans)
+    if len(chans) == 1:
+        ch = chans[0]
+        pd = f"kp = {_g(c.kp[ch])}, kd = {_g(c.kd[ch])}"
     else:
-        U = ", ".join(f"{u:.4g}" for u in c.open_loop_U)
-        ctrl = f"off (open loop, U1..U4 = {U})"
-    return f"scenario '{scenario.name}': {scenario.description}. Controller: {ctrl}."
+        pd = "kp, kd: " + "; ".join(f"{ch} {_g(c.kp[ch])}, {_g(c.kd[ch])}" for ch in chans)
+    if c.kind == "pd":
+        lead = f"{chans[0]} gains " if len(chans) == 1 else "gains "
+        return lead + pd + (" (Table 2 PD gains)" if pd_t2 else " (not Table 2's PD gains)")
+    eso = [tuple(c.eso_gains[ch]) for ch in chans]
+    eso_t2 = all(_same(g, PAPER_ESO_GAINS) for g in eso)
+    if len(chans) == 1:
+        txt = f"{chans[0]} gains ESO p1, p2, p3 = {', '.join(map(_g, eso[0]))}, {pd}"
+    elif all(_same(g, eso[0]) for g in eso):
+        txt = f"gains ESO p1, p2, p3 = {', '.join(map(_g, eso[0]))} (all channels); {pd}"
+    else:
+        txt = ("gains ESO p1, p2, p3: " + "; ".join(f"{ch} {', '.join(map(_g, g))}" for ch, g in zip(chans, eso))
+               + f"; {pd}")
+    if eso_t2 and pd_t2:
+        tag = "Table 2 gains"
+    elif eso_t2:
+        tag = "ESO gains as in Table 2, PD gains not"
+    elif pd_t2:
+        tag = "PD gains as in Table 2, ESO gains not"
+    else:
+        tag = "gains differ from Table 2"
+    bs = [(ch, c.bhat_scale[ch]) for ch in chans if not math.isclose(c.bhat_scale[ch], 1.0)]
+    if bs:
+        txt += "; b0 scaled " + ", ".join(f"x{_g(s)} ({ch})" for ch, s in bs)
+    return f"{txt} ({tag})"
 
 
-def _finish(fig: Figure, caption: str, notes=()) -> Figure:
-    """Caption at the bottom (wrapped), then a tight layout above it."""
-    width_chars = int(fig.get_figwidth() * 19)  # ~7 pt text
+def _describe(scenario, channel=None) -> str:
+    """One line: the scenario's name and what was run (controller and gains of ``channel``, or
+    of all channels; disturbances; sensors). Built from the values, not the description text."""
+    if scenario is None:
+        return "scenario: unknown (the result carries no scenario, so neither controller nor gains are known)"
+    c = scenario.controller
+    chans = [channel] if channel else list(CHANNELS)
+    if c.kind == "adrc":
+        ctrl = f"ADRC ({c.discretisation.upper()} ESO, {c.rate_hz:g} Hz); {_gains(c, chans)}"
+    elif c.kind == "pd":
+        ctrl = f"PD without observer ({c.rate_hz:g} Hz); {_gains(c, chans)}"
+    else:
+        U = ", ".join(f"{_g(u)} {unit}" for u, unit in zip(c.open_loop_U, ("N", "N", "N", "N m")))
+        ctrl = f"no controller (open loop, U1..U4 = {U})"
+    d = scenario.disturbances
+    on = [name for name, flag in (("drag", d.drag.enabled), (f"ground effect (rho {_g(d.ground_effect.rho)})",
+                                                              d.ground_effect.enabled),
+                                  ("wind", d.wind.enabled), ("CoM coupling", d.com_coupling)) if flag]
+    noise = {k: v for k, v in scenario.sensors.noise_std.items() if v > 0}
+    sens = ("sensor noise std " + ", ".join(f"{k} {_g(v)}" for k, v in noise.items())) if noise else "ideal sensors"
+    return f"scenario '{scenario.name}': {ctrl}; disturbances: {', '.join(on) or 'none'}; {sens}."
+
+
+def _caption(fig: Figure, caption: str, notes=()):
+    width_chars = int(fig.get_figwidth() * 18)  # ~7 pt text
     lines = []
     for part in (caption, *notes):
         lines += textwrap.wrap(part, width_chars) or [""]
-    fig.text(0.01, 0.008, "\n".join(lines), fontsize=7, color="0.3", ha="left", va="bottom")
-    bottom = (0.02 + 0.115 * len(lines)) / fig.get_figheight()
-    fig.tight_layout(rect=(0, bottom, 1, 1))
+    return fig.text(0.01, 0.008, "\n".join(lines), fontsize=7, color="0.3", ha="left", va="bottom")
+
+
+def _finish(fig: Figure, caption: str, notes=(), grid=None, suptitle=None, suptitle_size=14) -> Figure:
+    """Caption at the bottom (wrapped); the axes of ``grid`` (see :func:`_arrange`; default one
+    cell per axes, stacked) placed above it."""
+    cap = _caption(fig, caption, notes)
+    if grid is None:
+        grid = [[[(ax, 1.0)]] for ax in fig.axes if ax.get_visible()]
+    if grid:
+        _arrange(fig, grid, cap, suptitle, suptitle_size)
+    elif suptitle is not None:
+        fig.suptitle(suptitle, fontsize=suptitle_size)
     return fig
 
 
+_GAP = 0.03  # inches between stacked panels of one cell, beyond a tick label's height
+_EDGE = 0.06  # inches kept clear at the figure's edges
+
+
+def _arrange(fig: Figure, grid, caption=None, suptitle=None, suptitle_size=14) -> None:
+    """Place axes from the measured sizes of their tick labels, axis labels and titles.
+
+    ``grid`` is a list of rows, each a list of cells, each a list of ``(axes, weight)`` stacked top
+    to bottom (sharing x; the weights split the cell's height). A cell may be None (empty).
+    Texts are measured with the figure's own renderer, whose cache the later draw reuses; the
+    ticks are made here, inside the style context, at the count the draw will use.
+    """
+    r = fig.canvas.get_renderer()
+    dpi = fig.dpi
+    W, H = fig.get_size_inches()
+    rc = matplotlib.rcParams
+    pt = 1.0 / 72.0
+
+    def h(t):  # height of a text in inches
+        return t.get_window_extent(r).height / dpi if t.get_visible() and t.get_text() else 0.0
+
+    def w(t):
+        return t.get_window_extent(r).width / dpi if t.get_visible() and t.get_text() else 0.0
+
+    def left(ax):
+        labs = ax.yaxis.get_majorticklabels()  # makes the ticks
+        tw = max((w(t) for t in labs), default=0.0)
+        need = tw + (rc["ytick.major.size"] + rc["ytick.major.pad"]) * pt if tw else 2 * pt
+        lab = w(ax.yaxis.label)
+        return need + (lab + ax.yaxis.labelpad * pt if lab else 0.0) + 3 * pt
+
+    def bottom(ax):
+        labs = ax.xaxis.get_majorticklabels()
+        th = max((h(t) for t in labs), default=0.0)
+        need = th + (rc["xtick.major.size"] + rc["xtick.major.pad"]) * pt if th else 2 * pt
+        lab = h(ax.xaxis.label)
+        return need + (lab + ax.xaxis.labelpad * pt if lab else 0.0) + 3 * pt
+
+    def offset(ax):  # the y axis' offset/multiplier text above the axes, if any
+        ax.yaxis.offsetText.set_text(ax.yaxis.get_major_formatter().get_offset())
+        return h(ax.yaxis.offsetText) + 2 * pt if ax.yaxis.offsetText.get_text() else 0.0
+
+    def top(ax):
+        tt = h(ax.title)
+        return max(tt + rc["axes.titlepad"] * pt if tt else 0.0, offset(ax), 0.5 * 9 * pt) + 2 * pt
+
+    nrows, ncols = len(grid), max(len(row) for row in grid)
+    cells = [[cell for cell in row] + [None] * (ncols - len(row)) for row in grid]
+    L = [max([left(ax) for row in cells if row[c] for ax, _ in row[c]] or [0.1]) for c in range(ncols)]
+    T = [max([top(cell[0][0]) for cell in row if cell] or [0.1]) for row in cells]
+    B = [max([bottom(cell[-1][0]) for cell in row if cell] or [0.1]) for row in cells]
+    # Between stacked panels: room for the upper one's lowest and the lower one's highest tick
+    # label, half a label each, should both sit at the shared edge.
+    gap = max([h(t) for row in cells for cell in row if cell for ax, _ in cell[1:]
+               for t in ax.yaxis.get_majorticklabels()[:1]] or [0.0]) + _GAP
+    gaps = [[sum(gap + offset(ax) for ax, _ in cell[1:]) if cell else 0.0 for cell in row] for row in cells]
+    R = 0.16  # the last x tick label sticks out to the right
+    cap_h = h(caption) + 0.08 if caption is not None else 0.0
+    sup_h = 0.0
+    if suptitle is not None:
+        st = fig.suptitle(suptitle, fontsize=suptitle_size, y=1.0 - _EDGE / H, va="top")
+        sup_h = h(st) + 0.08
+    for c in range(ncols):  # one x for the y labels of a column
+        col = [ax for row in cells if row[c] for ax, _ in row[c]]
+        if len(col) > 1:
+            fig.align_ylabels(col)
+    cw = max((W - _EDGE - sum(L) - ncols * R) / ncols, 0.5)
+    rh = max((H - _EDGE - cap_h - sup_h - sum(T) - sum(B)) / nrows, 0.5)
+    x = _EDGE
+    y_top = H - _EDGE - sup_h
+    for i, row in enumerate(cells):
+        y_top -= T[i]
+        x = _EDGE
+        for j, cell in enumerate(row):
+            x += L[j]
+            if cell:
+                tot = sum(wt for _, wt in cell)
+                body = max(rh - gaps[i][j], 0.3)
+                y = y_top
+                for k, (ax, wt) in enumerate(cell):
+                    if k:
+                        y -= gap + offset(ax)
+                    hh = body * wt / tot
+                    y -= hh
+                    ax.set_position((x / W, y / H, cw / W, hh / H))
+            x += cw + R
+        y_top -= rh + B[i]
+
+
 def _title(ax, text: str, width: int = 75) -> None:
-    ax.set_title("\n".join(textwrap.wrap(text, width)))
+    # A fixed position (y = 1) skips matplotlib's per-draw search for overlapping tick labels;
+    # nothing is drawn above these axes.
+    ax.set_title("\n".join(textwrap.wrap(text, width)), y=1.0)
 
 
 def _robust_limits(curves, keep=()):
@@ -134,6 +346,19 @@ def _robust_limits(curves, keep=()):
     return lo, hi, clipped
 
 
+def _full_limits(y):
+    """Padded full range of ``y`` (a difference signal: every spike in view)."""
+    y = np.asarray(y, float)
+    y = y[np.isfinite(y)]
+    if not y.size:
+        return -1.0, 1.0
+    lo, hi = min(y.min(), 0.0), max(y.max(), 0.0)
+    span = hi - lo
+    if not span > 0:
+        span = 1.0
+    return lo - _PAD * span, hi + _PAD * span
+
+
 def _clip_note(label: str, x) -> str:
     x = np.asarray(x, float)
     return f"{label} (clipped view; full range {np.nanmin(x):.3g} to {np.nanmax(x):.3g})"
@@ -150,30 +375,65 @@ def _vehicle_ge(scenario):
     return scenario.vehicle, scenario.disturbances.ground_effect
 
 
+def _runs(mask):
+    """(start, stop) index pairs of the True runs of a boolean array (stop exclusive)."""
+    m = np.concatenate([[False], np.asarray(mask, bool), [False]])
+    d = np.flatnonzero(m[1:] != m[:-1])
+    return d[0::2], d[1::2]
+
+
+def _shade_runs(ax, t, mask, **kw):
+    """Shade, over the full height, the time spans where ``mask`` holds (one collection)."""
+    a, b = _runs(mask)
+    if not len(a):
+        return None
+    t = np.asarray(t, float)
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    x0 = t[a]
+    x1 = np.where(b < len(t), t[np.minimum(b, len(t) - 1)], t[-1] + dt)
+    verts = [((u, 0.0), (v, 0.0), (v, 1.0), (u, 1.0)) for u, v in zip(x0, x1)]
+    col = PolyCollection(verts, transform=ax.get_xaxis_transform(), lw=0, **kw)
+    ax.add_collection(col, autolim=False)
+    return col
+
+
+def _sub_axes(ax):
+    """Hide the x tick labels and label of the upper panel of a stacked pair."""
+    ax.tick_params(labelbottom=False)
+    ax.set_xlabel("")
+
+
 # --- axis-level drawing (shared by single figures and the overview) ---------------------
 
 
-def _draw_state(ax, result, ch, compact=False):
+def _draw_state(ax, ax_err, result, ch, compact=False, legend_fs=None, npts=_MAX_POINTS):
     c = _channel(ch)
     t = result.t
     s = c["sym"]
     k = 180.0 / math.pi if c["angle"] else 1.0
     true, est, ref = result[s] * k, result[f"{s}_hat"] * k, result[f"{s}_ref"] * k
-    err = np.nanmax(np.abs(est - true)) if len(t) else 0.0
-    ax.plot(t, ref, color="k", ls=":", lw=1.3, label="reference")
-    ax.plot(t, true, color="C0", label="true")
-    ax.plot(t, est, color="C3", ls="--", lw=1.2,
-            label=f"ESO estimate (max |error| {err:.2g} {c['state_unit']})")
-    ax.set_xlabel("time t [s]")
+    err = est - true
+    emax = float(np.nanmax(np.abs(err))) if len(t) else 0.0
+    _plot(ax, t, ref, npts=npts, color="k", ls=":", lw=1.3, label="reference")
+    _plot(ax, t, true, npts=npts, color="C0", label="true")
+    _plot(ax, t, est, npts=npts, color="C3", ls="--", lw=1.2, label="ESO estimate")
     ax.set_ylabel(f"{c['noun']} ${c['tex']}$ [{c['state_unit']}]")
-    ax.legend(loc="best")
+    ax.legend(loc="best", fontsize=legend_fs)
+    _sub_axes(ax)
     fig_no = c["figs"][0]
     what = f"true and estimated {c['noun']} ${c['tex']}$"
     _title(ax, f"Fig. {fig_no}: {what}", 60 if compact else 75)
+    ax_err.axhline(0.0, color="k", lw=0.6)
+    _plot(ax_err, t, err, npts=npts, color="C3", lw=1.0,
+          label=f"estimate \u2212 true (max |error| {emax:.2g} {c['state_unit']})")
+    ax_err.set_ylim(*_full_limits(err))
+    ax_err.set_ylabel(f"$\\hat{{{c['tex']}}} - {c['tex']}$ [{c['state_unit']}]", fontsize=9)
+    ax_err.set_xlabel("time t [s]")
+    ax_err.legend(loc="best", fontsize=legend_fs or 7.5)
     return []
 
 
-def _draw_disturbance(ax, result, ch, compact=False):
+def _draw_disturbance(ax, result, ch, compact=False, legend_fs=None, npts=_MAX_POINTS):
     c = _channel(ch)
     t = result.t
     s = c["sym"]
@@ -182,13 +442,13 @@ def _draw_disturbance(ax, result, ch, compact=False):
     rms = float(np.sqrt(np.nanmean((est - true) ** 2))) if len(t) else 0.0
     lab_true = "true total disturbance"
     lab_est = f"ESO estimate $\\hat f$ (RMS error {rms:.3g})"
-    ax.plot(t, true, color="0.55", lw=1.1, label=_clip_note(lab_true, true) if clipped[0] else lab_true)
-    ax.plot(t, est, color="C3", label=_clip_note(lab_est, est) if clipped[1] else lab_est)
+    _plot(ax, t, true, npts=npts, color="0.55", lw=1.1, label=_clip_note(lab_true, true) if clipped[0] else lab_true)
+    _plot(ax, t, est, npts=npts, color="C3", label=_clip_note(lab_est, est) if clipped[1] else lab_est)
     ax.axhline(0.0, color="k", lw=0.6)
     ax.set_ylim(lo, hi)
     ax.set_xlabel("time t [s]")
     ax.set_ylabel(f"$f_{{{c['tex']}}}$ [{c['f_unit']}]")
-    ax.legend(loc="best")
+    ax.legend(loc="best", fontsize=legend_fs)
     what = f"estimated total disturbance on {c['noun'].replace(' angle', '')} dynamics"
     if ch == "altitude":
         what += " (includes gravity)"
@@ -200,34 +460,50 @@ def _draw_disturbance(ax, result, ch, compact=False):
     return notes
 
 
-def _draw_control(ax, result, ch, compact=False):
+def _draw_control(ax, ax_diff, result, ch, compact=False, legend_fs=None, npts=_MAX_POINTS):
     c = _channel(ch)
     t = result.t
     u = c["u"]
+    sc = _scenario_of(result)
     applied, cmd = result[u], result[f"{u}_cmd"]
-    differs = bool(len(t) and np.nanmax(np.abs(cmd - applied)) > 1e-6 * (1.0 + np.nanmax(np.abs(applied))))
-    ax.plot(t, applied, color="C0", label=f"applied {u} (after rotor-speed limits)")
+    diff = cmd - applied
+    sat = np.abs(diff) > 1e-6 * (1.0 + np.abs(applied))
+    differs = bool(len(t) and sat.any())
+    limit = sc.vehicle.max_thrust if (sc is not None and u == "U1") else None
+    _plot(ax, t, applied, npts=npts, color="C0", label=f"applied {u} (after rotor-speed limits)")
     notes = []
+    if limit is not None:
+        ax.axhline(limit, color="C3", lw=1.0, ls="-.",
+                   label=f"max thrust 4 kf \u03c9max\u00b2 = {limit:.3g} N")
     if differs:
-        sat = np.abs(cmd - applied) > 1e-6 * (1.0 + np.abs(applied))
-        lab = f"commanded {u} (saturated {100 * sat.mean():.1f}% of the time)"
+        lab = f"commanded {u} (saturated {100 * sat.mean():.1f}% of the time, shaded)"
         # Show the whole commanded signal unless it dwarfs the applied one (a runaway command).
         a_span = float(np.nanmax(applied) - np.nanmin(applied)) or 1.0
         clipped = [False]
         if np.nanmax(cmd) - np.nanmin(cmd) > 4.0 * a_span:
-            lo, hi, clipped = _robust_limits([cmd], keep=[applied])
+            lo, hi, clipped = _robust_limits([cmd], keep=[applied] + ([[limit]] if limit is not None else []))
             ax.set_ylim(lo, hi)
-        ax.plot(t, cmd, color="C1", ls="--", lw=1.2, label=_clip_note(lab, cmd) if clipped[0] else lab)
+        _plot(ax, t, cmd, npts=npts, color="C1", ls="--", lw=1.2, label=_clip_note(lab, cmd) if clipped[0] else lab)
         if clipped[0]:
             notes.append(f"{ch} control: commanded input clipped to its {_PCT[0]:g}-{_PCT[1]:g} percentile "
                          f"range (full range in the legend).")
+        for a in (ax, ax_diff):
+            _shade_runs(a, t, sat, color=_SAT_COLOR, alpha=0.15)
     else:
         ax.plot([], [], " ", label="commanded = applied (no saturation)")
-    ax.set_xlabel("time t [s]")
     ax.set_ylabel(f"${u[0]}_{u[1]}$ [{c['u_unit']}]")
-    ax.legend(loc="best")
+    ax.legend(loc="best", fontsize=legend_fs)
+    _sub_axes(ax)
     what = f"{c['noun'].replace(' angle', '')} subsystem control input {u}"
     _title(ax, f"Fig. {c['figs'][2]}: {what}", 60 if compact else 75)
+    ax_diff.axhline(0.0, color="k", lw=0.6)
+    dmax = float(np.nanmax(np.abs(diff))) if len(t) else 0.0
+    _plot(ax_diff, t, diff, npts=npts, color="C1", lw=1.0,
+          label=f"commanded \u2212 applied (max |diff| {dmax:.3g} {c['u_unit']})")
+    ax_diff.set_ylim(*_full_limits(diff))
+    ax_diff.set_ylabel(f"$\\Delta {u[0]}_{u[1]}$ [{c['u_unit']}]", fontsize=9)
+    ax_diff.set_xlabel("time t [s]")
+    ax_diff.legend(loc="best", fontsize=legend_fs or 7.5)
     return notes
 
 
@@ -240,7 +516,7 @@ def fig_ground_effect(scenario=None) -> Figure:
     r, rho, h = veh.rotor_radius, ge.rho, ge.skid_height
     with _style():
         fig = _figure()
-        ax = fig.add_subplot()
+        ax = _axes(fig)
         zp = ground_effect_pole(r, rho)
         zr = np.concatenate([np.linspace(1e-4, 1.0, 4000), np.linspace(1.0, 5.0, 800)[1:]])
         G = ground_effect_curve(zr, r, rho)
@@ -267,7 +543,12 @@ def fig_ground_effect(scenario=None) -> Figure:
         notes = [f"View capped at G = {top:.3g} (G -> infinity at the pole)."]
         if scenario is not None and not ge.enabled:
             notes.append("Ground effect is disabled in this scenario; the curve shows its parameters.")
-        return _finish(fig, _describe(scenario), notes)
+        if scenario is None:
+            cap = "scenario: none given; Table 1 rotor radius and the default ground-effect parameters."
+        else:
+            cap = (f"scenario '{scenario.name}': rotor radius {r:g} m, rho {rho:g}, skid height {h:g} m "
+                   f"(ground effect {'on' if ge.enabled else 'off'}).")
+        return _finish(fig, cap, notes)
 
 
 def fig_bounce(result) -> Figure:
@@ -279,10 +560,11 @@ def fig_bounce(result) -> Figure:
     G = ground_effect_curve(zr, veh.rotor_radius, ge.rho) if (sc is None or ge.enabled) else np.ones_like(z)
     with _style():
         fig = _figure((FIGSIZE[0], FIGSIZE[1] * 1.25))
-        ax, ax2 = fig.subplots(2, 1, sharex=True, gridspec_kw=dict(height_ratios=(2.0, 1.0)))
+        ax = _axes(fig)
+        ax2 = _axes(fig, sharex=ax)
         ax.axhspan(min(-0.05, z.min() - 0.05), 0.0, color="0.8", label="ground (skids touching, z = 0)")
         ax.axhline(0.0, color="k", lw=1.0)
-        ax.plot(t, z, color="C0", lw=1.6, label="skid height z")
+        _plot(ax, t, z, color="C0", lw=1.6, label="skid height z")
         # Equilibrium: thrust G U1 cos(phi)cos(theta) = m g at the mean applied thrust.
         U1 = float(np.nanmean(result["U1"])) if "U1" in result else float("nan")
         G_eq = veh.mass * veh.g / U1 if U1 > 0 else float("nan")
@@ -297,8 +579,9 @@ def fig_bounce(result) -> Figure:
         ax.set_ylabel("skid height z [m]")
         ax.set_ylim(min(-0.05, z.min() - 0.05), max(z.max() * 1.08, 0.1))
         ax.legend(loc="upper right")
+        _sub_axes(ax)
         _title(ax, "Fig. 5: ground effect on altitude dynamics without controller")
-        ax2.plot(t, G, color="C1", lw=1.4, label="G(z(t)), rotor height z + skid height")
+        _plot(ax2, t, G, color="C1", lw=1.4, label="G(z(t)), rotor height z + skid height")
         ax2.axhline(1.0, color="k", lw=0.7, ls=":")
         ax2.set_ylabel("G [-]")
         ax2.set_xlabel("time t [s]")
@@ -306,46 +589,71 @@ def fig_bounce(result) -> Figure:
         contacts = int(np.count_nonzero((z[1:] <= 1e-9) & (z[:-1] > 1e-9)))
         if contacts:
             notes.append(f"The skids touch the ground {contacts} time(s).")
-        return _finish(fig, _describe(sc), notes)
+        return _finish(fig, _describe(sc), notes, grid=[[[(ax, 2.0), (ax2, 1.0)]]])
 
 
-def _single(draw, result, channel) -> Figure:
+def _single(kind, result, channel) -> Figure:
     _channel(channel)
+    ch = channel.strip().lower()
     with _style():
-        fig = _figure()
-        ax = fig.add_subplot()
-        notes = draw(ax, result, channel.strip().lower())
-        return _finish(fig, _describe(_scenario_of(result)), notes)
+        if kind == "disturbance":
+            fig = _figure()
+            ax = _axes(fig)
+            notes = _draw_disturbance(ax, result, ch)
+            grid = [[[(ax, 1.0)]]]
+        else:
+            fig = _figure(FIGSIZE_2)
+            ax = _axes(fig)
+            sub = _axes(fig, sharex=ax)
+            notes = (_draw_state if kind == "state" else _draw_control)(ax, sub, result, ch)
+            grid = [[[(ax, _SUB_RATIO), (sub, 1.0)]]]
+        return _finish(fig, _describe(_scenario_of(result), ch), notes, grid=grid)
 
 
 def fig_state(result, channel: str) -> Figure:
-    """True state, ESO estimate and reference of one channel (Figs. 6, 9, 12, 15); angles in degrees."""
-    return _single(_draw_state, result, channel)
+    """True state, ESO estimate and reference of one channel (Figs. 6, 9, 12, 15); angles in degrees.
+
+    ``fig.axes[0]`` is the main panel, ``fig.axes[1]`` the estimation error (estimate - true).
+    """
+    return _single("state", result, channel)
 
 
 def fig_disturbance(result, channel: str) -> Figure:
     """Estimated total disturbance with the true one overlaid (Figs. 7, 10, 13, 16)."""
-    return _single(_draw_disturbance, result, channel)
+    return _single("disturbance", result, channel)
 
 
 def fig_control(result, channel: str) -> Figure:
-    """Applied input, and the commanded one dashed where saturation changes it (Figs. 8, 11, 14, 17)."""
-    return _single(_draw_control, result, channel)
+    """Applied input, and the commanded one dashed where saturation changes it (Figs. 8, 11, 14, 17).
+
+    ``fig.axes[1]`` shows commanded - applied; the saturation periods are shaded on both panels.
+    Fig. 8 marks the rotors' thrust limit ``scenario.vehicle.max_thrust``.
+    """
+    return _single("control", result, channel)
 
 
 def fig_overview(result) -> Figure:
     """A 4x3 grid: rows altitude, roll, pitch, yaw; columns state, total disturbance, control."""
     with _style():
-        fig = _figure((16.0, 14.0))
-        axes = fig.subplots(4, 3)
+        fig = _figure((16.0, 15.0), dpi=OVERVIEW_DPI)
+        # All axes first, then the drawing: an axes added to a figure full of artists is slow.
+        grid = []
+        for _ in CHANNELS:
+            a = _axes(fig)
+            d = _axes(fig)
+            b = _axes(fig)
+            grid.append([[(a, _SUB_RATIO), (_axes(fig, sharex=a), 1.0)], [(d, 1.0)],
+                         [(b, _SUB_RATIO), (_axes(fig, sharex=b), 1.0)]])
         notes = []
-        for row, ch in zip(axes, CHANNELS):
-            for ax, draw in zip(row, (_draw_state, _draw_disturbance, _draw_control)):
-                notes += draw(ax, result, ch, compact=True)
-                ax.title.set_fontsize(10)
-                ax.legend(loc="best", fontsize=7.5)
-        fig.suptitle("Figs. 6-17: state, total disturbance and control input per channel", fontsize=14)
-        return _finish(fig, _describe(_scenario_of(result)), notes)
+        for ch, (st, (dc,), co) in zip(CHANNELS, grid):
+            kw = dict(compact=True, legend_fs=7.5, npts=_MAX_POINTS_OVERVIEW)
+            notes += _draw_state(st[0][0], st[1][0], result, ch, **kw)
+            notes += _draw_disturbance(dc[0], result, ch, **kw)
+            notes += _draw_control(co[0][0], co[1][0], result, ch, **kw)
+            for x in (st[0][0], dc[0], co[0][0]):
+                x.title.set_fontsize(10)
+        return _finish(fig, _describe(_scenario_of(result)), notes, grid=grid,
+                       suptitle="Figs. 6-17: state, total disturbance and control input per channel")
 
 
 def paper_figures(result, bounce_result, outdir) -> list[Path]:
@@ -366,78 +674,208 @@ def paper_figures(result, bounce_result, outdir) -> list[Path]:
                  (f"fig{n_c:02d}_{ch}_control.png", lambda ch=ch: fig_control(result, ch))]
     jobs.append(("overview.png", lambda: fig_overview(result)))
     paths = []
-    for name, make in jobs:
-        fig = make()
-        p = out / name
-        fig.savefig(p, dpi=DPI if name != "overview.png" else 100, format="png")
-        paths.append(p)
+    # Matplotlib builds many reference cycles; the collector's passes over them cost about a
+    # tenth of the drawing time. Off while drawing (each figure is garbage once saved), then
+    # back as it was.
+    gc_was_on = gc.isenabled()
+    gc.disable()
+    try:
+        for name, make in jobs:
+            fig = make()
+            p = out / name
+            with _style():
+                # Saved at the dpi the figure was laid out at; zlib level 3 encodes about twice
+                # as fast as the default 6 for files a few per cent larger.
+                fig.savefig(p, dpi=fig.dpi, format="png", pil_kwargs={"compress_level": 3})
+            paths.append(p)
+            del fig
+    finally:
+        if gc_was_on:
+            gc.enable()
     return paths
 
 
 # --- tuning ------------------------------------------------------------------------------------
 
 
+def _signal_unit(sig: str):
+    """(factor, unit) a logged signal is plotted in: angles in degrees, the rest in SI units."""
+    base = sig
+    for suffix in ("_hat", "_ref", "_true", "_cmd"):
+        if base.endswith(suffix):
+            base = base[: -len(suffix)]
+    deg = 180.0 / math.pi
+    if base in ("phi", "theta", "psi"):
+        return deg, "deg"
+    if base in ("dphi", "dtheta", "dpsi"):
+        return deg, "deg/s"
+    if base in ("z", "x", "y"):
+        return 1.0, "m"
+    if base in ("dz", "dx", "dy"):
+        return 1.0, "m/s"
+    if base == "f_z":
+        return 1.0, "m/s$^2$"
+    if base in ("f_phi", "f_theta", "f_psi"):
+        return 1.0, "rad/s$^2$"
+    if base in ("U1", "U2", "U3"):
+        return 1.0, "N"
+    if base == "U4":
+        return 1.0, "N m"
+    if base.startswith("omega"):
+        return 1.0, "rad/s"
+    if base == "t":
+        return 1.0, "s"
+    return 1.0, "-"
+
+
+def _allowed_band(segs, k: float):
+    """(t, lo, hi): the band the bounds of one signal allow, in plotted units.
+
+    Sampled per interval between segment ends (the two sides of a junction as separate points);
+    ``lo``/``hi`` are -inf/+inf where that side is unbounded and NaN where no bound applies. A
+    lower bound on ``|y|`` (two disjoint bands) is left out of the band (its lines are drawn).
+    """
+    edges = sorted({float(s.t0) for s in segs} | {float(s.t1) for s in segs})
+    T, LO, HI = [], [], []
+    for a, b in zip(edges[:-1], edges[1:]):
+        if not b > a:
+            continue
+        act = [s for s in segs if s.t0 <= a and s.t1 >= b]
+        tt = np.linspace(a, b, 33)
+        lo = np.full_like(tt, -np.inf)
+        hi = np.full_like(tt, np.inf)
+        for s in act:
+            frac = (tt - s.t0) / (s.t1 - s.t0)
+            B = (s.v0 + (s.v1 - s.v0) * frac) * s.scale + s.offset
+            upper = (s.kind == "upper") == (s.scale > 0)
+            if s.use_abs:
+                if upper:
+                    hi = np.minimum(hi, B)
+                    lo = np.maximum(lo, -B)
+            elif upper:
+                hi = np.minimum(hi, B)
+            else:
+                lo = np.maximum(lo, B)
+        if not act:
+            lo[:] = np.nan
+            hi[:] = np.nan
+        T.append(tt)
+        LO.append(lo * k)
+        HI.append(hi * k)
+    if not T:
+        return np.zeros(0), np.zeros(0), np.zeros(0)
+    return np.concatenate(T), np.concatenate(LO), np.concatenate(HI)
+
+
 def fig_requirements(before, after, segments, title: str = "Responses against the requirements") -> Figure:
     """Every constrained signal before (grey) and after (blue) tuning, with its bounds (red).
 
     ``segments`` are :class:`qmadrc.requirements.Segment`; bounds are drawn in the signal's
-    units (step envelopes de-normalised by their step), the infeasible side shaded.
+    units (step envelopes de-normalised by their step) and the band they allow is filled green.
+    ``before``/``after`` may be None (a diverged run): that curve is left out.
     """
     signals = list(dict.fromkeys(s.signal for s in segments))
     n = len(signals)
     cols = 2 if n > 1 else 1
-    rows = math.ceil(n / cols)
+    rows = max(math.ceil(n / cols), 1)
     with _style():
-        fig = _figure((12.0, 2.8 * rows + 0.8))
-        axes = np.atleast_1d(fig.subplots(rows, cols)).ravel()
+        fig = _figure((12.0, 2.8 * rows + 0.9), dpi=100)
+        axes = [_axes(fig) for _ in range(max(n, 1))]
         for ax, sig in zip(axes, signals):
-            angle = sig in ("phi", "theta", "psi")
-            k = 180.0 / math.pi if angle else 1.0
-            for res, label, style in ((before, "before", dict(color="0.6", lw=1.2)),
-                                      (after, "after", dict(color="C0", lw=1.5))):
+            k, unit = _signal_unit(sig)
+            for res, label, style in ((before, "start design", dict(color="0.6", lw=1.2)),
+                                      (after, "tuned design", dict(color="C0", lw=1.5))):
                 if res is not None:
-                    ax.plot(res.t, res[sig] * k, label=label, **style)
-            shades = []
-            for s in (s for s in segments if s.signal == sig):
+                    _plot(ax, res.t, res[sig] * k, label=label, **style)
+            mine = [s for s in segments if s.signal == sig]
+            first = True
+            for s in mine:
                 tt = np.array([s.t0, s.t1])
                 b = (np.array([s.v0, s.v1]) * s.scale + s.offset) * k
                 for sign in ((1, -1) if s.use_abs else (1,)):
-                    ax.plot(tt, sign * b, color="C3", lw=1.3)
-                    # Upper bounds forbid what lies above; normalising by a negative step or
-                    # mirroring an |abs| bound turns that side over.
-                    above = (s.kind == "upper") == (sign * s.scale > 0)
-                    shades.append((tt, sign * b, above))
+                    ax.plot(tt, sign * b, color="C3", lw=1.3, label="requirement bound" if first else None)
+                    first = False
             lim = ax.get_ylim()
-            for tt, bb, above in shades:
-                ax.fill_between(tt, bb, lim[1] if above else lim[0], color="C3", alpha=0.1, lw=0)
+            T, LO, HI = _allowed_band(mine, k)
+            ok = np.isfinite(LO) | np.isfinite(HI)
+            LO = np.where(np.isneginf(LO), lim[0], LO)
+            HI = np.where(np.isposinf(HI), lim[1], HI)
+            ok &= np.nan_to_num(HI, nan=-np.inf) > np.nan_to_num(LO, nan=np.inf)
+            if ok.any():
+                ax.fill_between(T, np.clip(LO, *lim), np.clip(HI, *lim), where=ok, color="C2", alpha=0.2, lw=0,
+                                label="allowed band", zorder=0)
             ax.set_ylim(lim)
-            unit = " [deg]" if angle else ""
-            ax.set_ylabel(sig + unit)
+            ax.set_ylabel(f"{sig} [{unit}]")
             ax.set_xlabel("time t [s]")
-            ax.legend(loc="best", fontsize=7.5)
-        for ax in axes[n:]:
-            ax.set_visible(False)
-        fig.suptitle(title, fontsize=13)
-        return _finish(fig, "Red lines: requirement bounds (shaded: infeasible side). Grey: start design. "
-                            "Blue: tuned design.")
+            if ax is axes[0]:  # the same four entries on every panel: once is enough
+                ax.legend(loc="best", fontsize=7.5)
+        if not n:
+            axes[0].set_visible(False)
+        grid = [[[(ax, 1.0)] for ax in axes[i:i + cols]] for i in range(0, n, cols)] or None
+        missing = [name for name, res in (("start", before), ("tuned", after)) if res is None]
+        notes = []
+        if missing:
+            whose = "start and tuned designs' runs" if len(missing) == 2 else f"{missing[0]} design's run"
+            notes.append(f"The {whose} diverged: not drawn.")
+        return _finish(fig, "Green: the band the requirements allow; red lines: its bounds. Grey: start design. "
+                            "Blue: tuned design. Angles in degrees, everything else in SI units.", notes,
+                       grid=grid, suptitle=title, suptitle_size=13)
 
 
 def fig_convergence(history) -> Figure:
-    """Objective and largest constraint per iteration of a tuning run."""
-    it = [h["iteration"] for h in history]
+    """Objective and largest constraint per iteration of a tuning run.
+
+    Iterations whose objective is infinite (a design that could not be simulated) are marked on
+    both panels; the constraint axis is symmetric-log, so a final 1e-5 stays distinguishable from 0.
+    """
+    it = np.array([h["iteration"] for h in history], dtype=float)
+    obj = np.array([h["objective"] for h in history], dtype=float)
+    mc = np.array([h["max_constraint"] for h in history], dtype=float)
+    inf = ~np.isfinite(obj)
     with _style():
-        fig = _figure((8.0, 5.0))
-        a1, a2 = fig.subplots(2, 1, sharex=True)
-        obj = np.array([h["objective"] for h in history], dtype=float)
-        a1.semilogy(it, np.where(np.isfinite(obj) & (obj > 0), obj, np.nan), "o-", ms=3, label="objective")
-        a1.set_ylabel("objective")
-        a1.legend()
-        mc = np.array([h["max_constraint"] for h in history], dtype=float)
-        a2.plot(it, np.clip(mc, -1, 1), "o-", ms=3, color="C3", label="largest constraint (clipped to [-1, 1])")
+        fig = _figure((8.0, 5.6), dpi=110)
+        a1 = _axes(fig)
+        a2 = _axes(fig, sharex=a1)
+        good = np.isfinite(obj) & (obj > 0)
+        a1.plot(it, np.where(good, obj, np.nan), "o-", ms=3, label="objective")
+        a1.set_yscale("log")
+        if inf.any():
+            for a in (a1, a2):  # bands behind, in axes height (no effect on the y-limits)
+                segs = [((x, 0.0), (x, 1.0)) for x in it[inf]]
+                a.add_collection(LineCollection(segs, transform=a.get_xaxis_transform(), color="C3", alpha=0.25,
+                                                lw=4, zorder=0), autolim=False)
+            a1.plot(it[inf], np.full(inf.sum(), 0.95), "x", color="C3", ms=7, mew=2,
+                    transform=a1.get_xaxis_transform(), label=f"objective infinite ({int(inf.sum())} iterations: "
+                                                              "design not simulatable)")
+        if not good.any():
+            a1.set_ylim(0.1, 10.0)
+        a1.set_ylabel("objective [-]")
+        a1.legend(loc="best", fontsize=8)
+        _sub_axes(a1)
+        _title(a1, "Tuning convergence")
+        fin = mc[np.isfinite(mc)]
+        nz = np.abs(fin[fin != 0])
+        lt = 10.0 ** math.floor(math.log10(nz.min())) if nz.size else 1e-6
+        lt = min(max(lt, 1e-8), _FEASIBILITY_TOL / 10)
+        a2.axhspan(-1e12, _FEASIBILITY_TOL, color="C2", alpha=0.12, lw=0,
+                   label=f"met (<= {_FEASIBILITY_TOL:g}, the feasibility tolerance)", zorder=0)
+        a2.plot(it, mc, "o-", ms=3, color="C3", label="largest constraint")
         a2.axhline(0, color="k", lw=0.8)
-        a2.set_ylabel("max constraint (<= 0 feasible)")
+        a2.set_yscale("symlog", linthresh=lt)
+        lo = min(float(fin.min()) if fin.size else -1.0, -lt) * 1.5
+        hi = max(float(fin.max()) if fin.size else 1.0, 10 * lt) * 1.5
+        a2.set_ylim(lo, hi)
+        loc = SymmetricalLogLocator(linthresh=lt, base=10)
+        loc.set_params(numticks=8)
+        a2.yaxis.set_major_locator(loc)
+        if fin.size:
+            a2.annotate(f"final {mc[-1]:.3g}", (it[-1], mc[-1]), xytext=(-8, -6), textcoords="offset points",
+                        ha="right", va="top", fontsize=8, color="C3")
+        a2.set_ylabel("max constraint [-]\n(symlog axis)")
         a2.set_xlabel("iteration")
-        a2.legend()
-        fig.suptitle("Tuning convergence", fontsize=12)
+        a2.xaxis.set_major_locator(MaxNLocator(integer=True))
+        a2.legend(loc="best", fontsize=8)
         return _finish(fig, "Constraint values are signed distances to the bounds (step envelopes in units of "
-                            "the step); unstable or diverged designs count as 1000.")
+                            "the step); unstable or diverged designs count as 1000. Symmetric-log axis: linear "
+                            f"within \u00b1{lt:g}, logarithmic beyond.",
+                       grid=[[[(a1, 1.0), (a2, 1.0)]]])

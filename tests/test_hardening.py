@@ -355,7 +355,9 @@ def test_absurd_magnitudes_are_refused_by_name(change):
 def test_a_non_finite_command_is_reported_as_a_divergence_not_written():
     s = paper().updated({"simulation": {"duration": 0.05}})
     cp = s.compile()
-    cp.C[engine.C_KP + 3] = math.inf  # an altitude gain no scenario can hold
+    from qmadrc.controllers import adrc
+
+    cp.C[adrc.K_KP + 3] = math.inf  # an altitude gain no scenario can hold
     with pytest.raises(SimulationDiverged, match="U1_cmd is non-finite") as e:
         engine.run(cp, s)
     assert e.value.state_name == "U1_cmd" and e.value.time == 0.0

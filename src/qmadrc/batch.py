@@ -103,7 +103,8 @@ class BatchResult:
     status: np.ndarray  # (N,) engine.OK or engine.DIVERGED
     info: np.ndarray  # (N, engine.INFO_SIZE): periods done, offending state (-1), stop time, stop flag
     metrics: np.ndarray  # (N, 4, NMET); NaN rows for failed members
-    logs: np.ndarray | None  # (N, rows, NCOL) or None
+    logs: np.ndarray | None  # (N, rows, columns) or None: the widest member's columns
+    kinds: np.ndarray  # (N,) controller kind codes (a kind's own columns follow the common ones)
     rows: np.ndarray  # (N,) valid log rows per member
     scenarios: list | None
     wall_time: float
@@ -131,11 +132,16 @@ class BatchResult:
         if self.logs is None:
             raise ValueError("this batch logged metrics only (log='metrics'): no time series")
         sc = self.scenarios[i] if self.scenarios is not None else None
-        return Result(self.logs[i, : self.rows[i]].copy(), engine.COLUMNS, scenario=sc)
+        cols = engine.columns(int(self.kinds[i]))
+        return Result(self.logs[i, : self.rows[i], : len(cols)].copy(), cols, scenario=sc)
 
 
 def sweep(base: Scenario, columns: dict) -> list[Scenario]:
     """Scenarios from ``base``, member i taking ``values[i]`` for each dotted key.
+
+    The controller's model of the vehicle is pinned to ``base``'s first (:meth:`Scenario.pinned`):
+    a sweep over ``vehicle.*`` changes the true vehicle only, and the controller keeps believing
+    the base vehicle, unless the sweep names ``controller.model.*`` keys.
 
     >>> from qmadrc.scenario import paper
     >>> ms = sweep(paper(), {"vehicle.mass": [1.8, 2.0], "controller.kp.roll": [80, 90]})
@@ -146,6 +152,7 @@ def sweep(base: Scenario, columns: dict) -> list[Scenario]:
     if len(set(lengths.values())) > 1:
         raise ParameterError("columns", lengths, "sequences of one common length")
     n = next(iter(lengths.values()), 0)
+    base = base.pinned()
     out = []
     for i in range(n):
         upd: dict = {}
@@ -231,12 +238,14 @@ def simulate_batch(members: Sequence[Scenario] | Stacked, *, log: str = "metrics
     every = {"metrics": 0, "decimated": decimate, "full": 1}[log]
     rows = np.array([engine.log_rows(int(k), every) for k in st.NS], dtype=np.int64)
     R = int(rows.max()) if every else 0
-    need = n * R * engine.NCOL * 8
+    kinds = st.C[:, engine.C_KIND].astype(np.int64)
+    ncol = max(len(engine.columns(int(k))) for k in np.unique(kinds))
+    need = n * R * ncol * 8
     if need > max_log_bytes:
         raise ParameterError("log", log, f"a log that fits in max_log_bytes = {max_log_bytes:,} B: this batch "
-                             f"needs {need:,} B ({n} runs x {R} rows x {engine.NCOL} columns); use "
+                             f"needs {need:,} B ({n} runs x {R} rows x {ncol} columns); use "
                              f"log='metrics', a larger decimate, or fewer runs per call")
-    LOG = np.empty((n, R, engine.NCOL))
+    LOG = np.empty((n, R, ncol))
     MET = np.full((n, 4, NMET), np.nan)
     INFO = np.zeros((n, engine.INFO_SIZE))
     STATUS = np.zeros(n, dtype=np.int64)
@@ -264,7 +273,7 @@ def simulate_batch(members: Sequence[Scenario] | Stacked, *, log: str = "metrics
     wall = time.perf_counter() - t0
     MET[STATUS != engine.OK] = np.nan
     return BatchResult(status=STATUS, info=INFO, metrics=MET, logs=LOG if every else None, rows=rows,
-                       scenarios=scenarios, wall_time=wall, steps=int(INFO[:, 0].sum()))
+                       kinds=kinds, scenarios=scenarios, wall_time=wall, steps=int(INFO[:, 0].sum()))
 
 
 __all__ = ["simulate_batch", "sweep", "BatchResult", "Stacked", "SimulationDiverged"]

@@ -1,8 +1,8 @@
 """The fixed-step closed loop, compiled end to end.
 
 Every control period Tc: measure (phi, theta, psi, z, with optional seeded noise), compute
-the four channel inputs (ADRC, PD or open loop), mix them into clipped rotor speeds, log,
-feed the applied inputs to the observers, and advance the plant by ``n_sub`` RK4 steps with
+the four channel inputs (the controller kind's, :mod:`qmadrc.controllers`), mix them into
+clipped rotor speeds, log, feed the applied inputs to the observers, and advance the plant by ``n_sub`` RK4 steps with
 the inputs held. Python objects stay outside: :func:`run` takes a :class:`Compiled` problem
 (flat arrays, see :mod:`qmadrc.scenario`) and returns a :class:`qmadrc.result.Result`.
 """
@@ -16,46 +16,44 @@ import numpy as np
 from numba import njit
 
 from . import _layout as L
-from .adrc import adrc_law, eso_correct, eso_predict
+from . import controllers
+from .adrc import eso_correct, eso_predict
+from .channels import INPUT as _CH_U
+from .channels import NAMES, SYMBOLS
+from .channels import STATE as _CH_STATE
+from .controllers import _dispatch as ctl
+from .controllers.base import (C_BSCALE, C_K, C_KIND, C_MAX_ANGLE, C_MAX_DIST, C_MAX_RATE, C_MAX_SPEED, C_NOISE,
+                               C_SIZE, C_USE_G, NEXTRA, NXC)
 from .disturbances import ground_effect_gain
 from .errors import SimulationDiverged
 from .metrics import NACC, NMET, acc_finish, acc_start, acc_update
 from .plant import mix, rk4_step
 
-# Controller kinds.
-OFF, PD, ADRC = 0, 1, 2
-KINDS = {"off": OFF, "pd": PD, "adrc": ADRC}
+# The controller vector's common layout is qmadrc.controllers.base's; each kind has its block.
+KINDS = controllers.KINDS
+CHANNELS = NAMES
 
-# Controller-vector layout.
-C_KIND = 0
-C_USE_G = 1  # altitude bhat includes G(z)
-C_KP = 2  # 2..5, channels roll, pitch, yaw, altitude
-C_KD = 6  # 6..9
-C_BSCALE = 10  # 10..13: bhat multipliers (1 = the nominal model)
-C_OPEN = 14  # 14..17: open-loop U1..U4
-C_NOISE = 18  # 18..21: measurement noise std of phi, theta, psi, z
-C_MAX_ANGLE = 22  # |phi|, |theta| limit, rad
-C_MAX_RATE = 23  # angular-rate limit, rad/s
-C_MAX_SPEED = 24  # linear-speed limit, m/s
-C_MAX_DIST = 25  # position limit, m
-C_SIZE = 26
-
-CHANNELS = ("roll", "pitch", "yaw", "altitude")
-_CH_STATE = (L.PHI, L.THETA, L.PSI, L.Z)  # measured state per channel
-_CH_U = (1, 2, 3, 0)  # input per channel (U2, U3, U4, U1)
-_SYM = ("phi", "theta", "psi", "z")
-
-# Logged columns, in order.
+# Logged columns, in order; a kind with extra columns (qmadrc.controllers) appends them.
 COLUMNS = (("t",) + L.STATE_NAMES
-           + tuple(name for s in _SYM for name in (f"{s}_hat", f"d{s}_hat", f"f_{s}_hat", f"f_{s}_true"))
-           + tuple(f"{s}_ref" for s in _SYM)
+           + tuple(name for s in SYMBOLS for name in (f"{s}_hat", f"d{s}_hat", f"f_{s}_hat", f"f_{s}_true"))
+           + tuple(f"{s}_ref" for s in SYMBOLS)
            + ("U1", "U2", "U3", "U4", "U1_cmd", "U2_cmd", "U3_cmd", "U4_cmd",
               "omega1", "omega2", "omega3", "omega4"))
 COL = {name: i for i, name in enumerate(COLUMNS)}
 NCOL = len(COLUMNS)
+NCOL_MAX = NCOL + NEXTRA
 _COL_EST = 13
 _COL_REF = _COL_EST + 16
 _COL_U = _COL_REF + 4
+
+
+KIND_NAMES = {code: name for name, code in KINDS.items()}
+
+
+def columns(kind) -> tuple:
+    """The logged columns of a run with controller ``kind`` (its name or its code)."""
+    return COLUMNS + controllers.columns(KIND_NAMES.get(kind, kind))
+
 
 # Status codes returned by the kernel.
 OK, DIVERGED, INTERRUPTED = 0, 1, 2
@@ -72,8 +70,8 @@ class Compiled:
     """A simulation problem as the kernel takes it (built by Scenario.compile)."""
 
     P: np.ndarray  # true plant parameters (layout: qmadrc._layout)
-    Pn: np.ndarray  # the controller's nominal model of the plant (same layout)
-    C: np.ndarray  # controller vector (layout above)
+    Pn: np.ndarray  # the controller's model of the vehicle (same layout; [controller.model])
+    C: np.ndarray  # controller vector (layout: qmadrc.controllers.base)
     Phi: np.ndarray  # (4, 3, 3) discrete observers (see qmadrc.adrc.discretise)
     Gam: np.ndarray  # (4, 3, 3)
     x0: np.ndarray  # (12,)
@@ -85,6 +83,11 @@ class Compiled:
     Tc: float  # control period, s
     seed: int = 0
     log_every: int = 1
+    kind: str = "adrc"
+
+    @property
+    def columns(self) -> tuple:
+        return columns(self.kind)
 
 
 # --- small compiled helpers -------------------------------------------------------------
@@ -127,7 +130,8 @@ def reference(ch, t, ref_t, ref_v, ref_n, ptr):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def bhat(ch, y, Pn, C):
-    """The controller's input gain for channel ch from the measurements y (phi, theta, psi, z)."""
+    """The controller's input gain for channel ch from the measurements y (phi, theta, psi, z) and
+    its model of the vehicle ``Pn``: the gain rules of the channel table (qmadrc.channels)."""
     if ch == 3:
         G = 1.0
         if C[C_USE_G] != 0.0:
@@ -171,7 +175,8 @@ def closed_loop(P, Pn, C, Phi, Gam, x0, ref_t, ref_v, ref_n, n_steps, n_sub, Tc,
     """Run the loop; rows of ``log`` every ``log_every`` periods (0: no log).
 
     With ``want_metrics`` the channel metrics are accumulated online at every period into
-    ``met`` (4, NMET). Returns the status; ``info`` (INFO_SIZE) receives the periods done, the
+    ``met`` (4, NMET). The log's columns beyond NCOL hold the controller kind's own columns.
+    Returns the status; ``info`` (INFO_SIZE) receives the periods done, the
     offending state index and the time at which the run stopped; a non-zero ``info[INFO_STOP]``
     (set from another thread) stops the run within POLL periods.
     """
@@ -190,6 +195,9 @@ def closed_loop(P, Pn, C, Phi, Gam, x0, ref_t, ref_v, ref_n, n_steps, n_sub, Tc,
     Ua = np.empty(4)
     omega = np.empty(4)
     u5 = np.empty(5)
+    XC = np.zeros((4, NXC))
+    extra = np.zeros(NEXTRA)
+    n_extra = log.shape[1] - NCOL
     ptr = np.zeros(4, dtype=np.int64)
     rng = np.empty(1, dtype=np.uint64)
     rng[0] = np.uint64(seed)
@@ -230,19 +238,7 @@ def closed_loop(P, Pn, C, Phi, Gam, x0, ref_t, ref_v, ref_n, n_steps, n_sub, Tc,
         for ch in range(4):
             r[ch], dr[ch] = reference(ch, t, ref_t, ref_v, ref_n, ptr)
             eso_correct(xh, Gam, ch, y[ch])
-        if kind == ADRC:
-            for ch in range(4):
-                Ucmd[_CH_U[ch]] = adrc_law(xh, ch, r[ch], dr[ch], C[C_KP + ch], C[C_KD + ch], ib[ch])
-        elif kind == PD:
-            # Rates are taken as measured (gyros, vertical speed); gravity is fed forward.
-            for ch in range(4):
-                u0 = C[C_KP + ch] * (r[ch] - y[ch]) + C[C_KD + ch] * (dr[ch] - x[_CH_STATE[ch] + 1])
-                if ch == 3:
-                    u0 += Pn[L.GRAV]
-                Ucmd[_CH_U[ch]] = u0 * ib[ch]
-        else:
-            for i in range(4):
-                Ucmd[i] = C[C_OPEN + i]
+        ctl.command(kind, C, XC, xh, y, x, r, dr, ib, Pn, Tc, Ucmd)
         # A non-finite command (an estimate gone to inf) would be clipped into a finite-looking
         # rotor speed: stop here and report it.
         if not (abs(Ucmd[0]) < math.inf and abs(Ucmd[1]) < math.inf and abs(Ucmd[2]) < math.inf
@@ -257,6 +253,7 @@ def closed_loop(P, Pn, C, Phi, Gam, x0, ref_t, ref_v, ref_n, n_steps, n_sub, Tc,
         for i in range(4):
             u5[i] = Ua[i]
         u5[4] = wr
+        ctl.after(kind, C, XC, y, r, dr, x, Ucmd, Ua, b, Tc)
         logging = log_every > 0 and k % log_every == 0
         if logging:
             # Indexed writes, not a row view: a view costs a reference-count update per row.
@@ -273,6 +270,10 @@ def closed_loop(P, Pn, C, Phi, Gam, x0, ref_t, ref_v, ref_n, n_steps, n_sub, Tc,
                 log[row, _COL_U + i] = Ua[i]
                 log[row, _COL_U + 4 + i] = Ucmd[i]
                 log[row, _COL_U + 8 + i] = omega[i]
+            if n_extra > 0:
+                ctl.log(kind, XC, extra)
+                for i in range(n_extra):
+                    log[row, NCOL + i] = extra[i]
         for ch in range(4):
             fh[ch] = xh[ch, 2]
             yh[ch] = xh[ch, 0]
@@ -328,7 +329,8 @@ def run(problem: Compiled, scenario=None, progress=None):
 
     cp = problem
     nrow = log_rows(cp.n_steps, cp.log_every)
-    log = np.empty((nrow, NCOL))
+    cols = cp.columns
+    log = np.empty((nrow, len(cols)))
     met = np.full((4, NMET), np.nan)
     online = cp.log_every != 1
     info = np.zeros(INFO_SIZE)
@@ -340,7 +342,7 @@ def run(problem: Compiled, scenario=None, progress=None):
         status = _run_in_thread(args, info, cp.n_steps, progress)
     if status == DIVERGED:
         raise diverged_error(info)
-    return Result(log, COLUMNS, scenario=scenario, metrics=met if online else None)
+    return Result(log, cols, scenario=scenario, metrics=met if online else None)
 
 
 def _run_in_thread(args, info, n_steps, progress):

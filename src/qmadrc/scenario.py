@@ -9,9 +9,10 @@ a scenario into the flat arrays the engine runs (:class:`qmadrc.engine.Compiled`
 from __future__ import annotations
 
 import math
+import textwrap
 import tomllib
 import warnings
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields, make_dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -19,9 +20,10 @@ import tomli_w
 
 from . import _layout as L
 from . import engine
-from .adrc import (DISCRETISATIONS, MAX_BANDWIDTH, MIN_BANDWIDTH, PAPER_ESO_GAINS, PAPER_PD, check_eso_gains, discretise,
-                   gains_from_bandwidth, pd_from_bandwidth)
-from .disturbances import Disturbances
+from .adrc import discretise
+from . import controllers
+from .disturbances import Disturbances, Drag, GroundEffect, Wind
+from .fields import Key, Table, channel_table, choice, flag, number, numbers, per_channel, take
 from .errors import ParameterError, ScenarioError, ScenarioWarning, show
 from .params import Geometry, Vehicle, check_number
 from .plant import pack
@@ -31,58 +33,13 @@ _REF_KEYS = ("roll_deg", "pitch_deg", "yaw_deg", "altitude")
 _SENSED = ("phi", "theta", "psi", "z")
 
 
-def _per_channel(key: str, value, conv) -> dict:
-    """A number (all channels) or a table {roll, pitch, yaw, altitude} -> dict of all four."""
-    if isinstance(value, dict):
-        unknown = [k for k in value if k not in CHANNELS]
-        if unknown:
-            raise ScenarioError(f"unknown key(s) {', '.join(f'{key}.{show(k)[1:-1]}' for k in unknown[:5])}; "
-                                f"the channels of {key} are {list(CHANNELS)}")
-        return {ch: conv(f"{key}.{ch}", value[ch]) for ch in CHANNELS if ch in value}
-    return {ch: conv(key, value) for ch in CHANNELS}
-
-
-def _number(key, v, lo=-math.inf, hi=math.inf, lo_open=False, integer=False):
-    """A number within range, or a ScenarioError naming ``key`` and the allowed range."""
-    try:
-        return check_number(key, v, lo, hi, lo_open, integer)
-    except ParameterError as e:
-        raise ScenarioError(str(e)) from None
-
-
-def _bool(key, v):
-    if not isinstance(v, bool):
-        raise ScenarioError(f"{key} must be true or false, got {show(v)}")
-    return v
-
-
-def _list(key, v, n, lo=-math.inf, hi=math.inf, lo_open=False):
-    if isinstance(v, (int, float)) and not isinstance(v, bool):
-        return [_number(key, v, lo, hi, lo_open)] * n
-    if not isinstance(v, (list, tuple)) or len(v) != n:
-        raise ScenarioError(f"{key} must be a number or a list of {n} numbers, got {show(v)}")
-    return [_number(f"{key}[{i}]", x, lo, hi, lo_open) for i, x in enumerate(v)]
-
-
-def _choice(key, v, allowed):
-    if not isinstance(v, str) or v not in allowed:
-        raise ScenarioError(f"{key} = {show(v)}: must be one of {list(allowed)}")
-    return v
-
-
-def _channel_table(key, d, check):
-    if not isinstance(d, dict) or set(d) != set(CHANNELS):
-        raise ScenarioError(f"{key} needs exactly the channels {list(CHANNELS)}, got {show(d)}")
-    for ch in CHANNELS:
-        check(f"{key}.{ch}", d[ch])
+# The scenario layer's validators (one copy, in qmadrc.fields).
+_number, _bool, _list, _choice, _per_channel, _channel_table, _take = (
+    number, flag, numbers, choice, per_channel, channel_table, take)
 
 
 # Ranges of the scenario's numbers (low, high, low excluded), SI units. One table per section,
 # used by the TOML parser and by the dataclasses alike (Python construction validates the same).
-GAIN_LIMITS = (0.0, 1e8, True)  # kp, kd
-BANDWIDTH_LIMITS = (MIN_BANDWIDTH, MAX_BANDWIDTH, False)  # eso_bandwidth, controller_bandwidth, rad/s
-CONTROLLER_LIMITS = {"rate_hz": (1.0, 1e6, False), "bhat_scale": (1e-3, 1e3, False),
-                     "open_loop_U": (-1e4, 1e4, False)}
 REFERENCE_LIMITS = {"roll_deg": (-90.0, 90.0, False), "pitch_deg": (-90.0, 90.0, False),
                     "yaw_deg": (-3600.0, 3600.0, False), "altitude": (-1e4, 1e4, False)}
 PROFILE_TIME_LIMITS = (0.0, 1e6, False)
@@ -103,38 +60,78 @@ MAX_LOG_BYTES = 2 * 1024**3
 
 
 @dataclass(frozen=True)
-class Controller:
-    """Controller settings. Gains per channel (roll, pitch, yaw, altitude)."""
+class ControllerModel:
+    """The vehicle the controller believes it flies (``[controller.model]``): its input gains and
+    gravity feed-forward come from this, never from the true ``[vehicle]``."""
 
-    kind: str = "adrc"
-    rate_hz: float = 1000.0
-    discretisation: str = "zoh"
-    eso_gains: dict = field(default_factory=lambda: {ch: PAPER_ESO_GAINS for ch in CHANNELS})
-    kp: dict = field(default_factory=lambda: {ch: PAPER_PD[ch][0] for ch in CHANNELS})
-    kd: dict = field(default_factory=lambda: {ch: PAPER_PD[ch][1] for ch in CHANNELS})
-    bhat_ground_effect: bool = True
-    bhat_scale: dict = field(default_factory=lambda: {ch: 1.0 for ch in CHANNELS})
-    open_loop_U: tuple = (19.62, 0.0, 0.0, 0.0)
+    vehicle: Vehicle = Vehicle()
+    ground_effect: bool = True
+    ground_effect_rho: float = 8.6
+    skid_height: float = 0.25
 
     def __post_init__(self):
-        _choice("controller.kind", self.kind, engine.KINDS)
-        _choice("controller.discretisation", self.discretisation, DISCRETISATIONS)
-        _number("controller.rate_hz", self.rate_hz, *CONTROLLER_LIMITS["rate_hz"])
+        if not isinstance(self.vehicle, Vehicle):
+            raise ScenarioError(f"controller.model.vehicle must be a Vehicle, got {show(self.vehicle)}")
+        _bool("controller.model.ground_effect", self.ground_effect)
+        try:
+            GroundEffect(self.ground_effect, self.ground_effect_rho, self.skid_height)
+        except ParameterError as e:
+            raise ScenarioError(str(e).replace("disturbances.", "controller.model.")) from None
 
-        def gains(key, v):
-            try:
-                check_eso_gains(v, key)
-            except ParameterError as e:
-                raise ScenarioError(str(e)) from None
+    @classmethod
+    def of(cls, vehicle: Vehicle, disturbances: Disturbances) -> "ControllerModel":
+        """The model that is the given vehicle and ground effect exactly."""
+        ge = disturbances.ground_effect
+        return cls(vehicle, ge.enabled, ge.rho, ge.skid_height)
 
-        _channel_table("controller.eso_gains", self.eso_gains, gains)
-        _channel_table("controller.kp", self.kp, lambda k, v: _number(k, v, *GAIN_LIMITS))
-        _channel_table("controller.kd", self.kd, lambda k, v: _number(k, v, *GAIN_LIMITS))
-        _channel_table("controller.bhat_scale", self.bhat_scale,
-                       lambda k, v: _number(k, v, *CONTROLLER_LIMITS["bhat_scale"]))
-        _bool("controller.bhat_ground_effect", self.bhat_ground_effect)
-        _list("controller.open_loop_U", list(self.open_loop_U) if isinstance(self.open_loop_U, tuple)
-              else self.open_loop_U, 4, *CONTROLLER_LIMITS["open_loop_U"])
+    def pack(self) -> np.ndarray:
+        ge = GroundEffect(self.ground_effect, self.ground_effect_rho, self.skid_height)
+        try:
+            return pack(self.vehicle, Disturbances(Drag(False), ge, Wind(False), False, True))
+        except ParameterError as e:
+            raise ScenarioError(str(e).replace("vehicle.", "controller.model.").replace(
+                "disturbances.", "controller.model.")) from None
+
+    def to_dict(self) -> dict:
+        return {**{k: getattr(self.vehicle, k) for k in Vehicle.LIMITS}, "ground_effect": self.ground_effect,
+                "ground_effect_rho": self.ground_effect_rho, "skid_height": self.skid_height}
+
+    def updated(self, data: dict) -> "ControllerModel":
+        _take("controller.model", data, _MODEL_KEYS)
+        v = {k: _number(f"controller.model.{k}", x, *Vehicle.LIMITS[k]) for k, x in data.items()
+             if k in Vehicle.LIMITS}
+        ge = {}
+        if "ground_effect" in data:
+            ge["ground_effect"] = _bool("controller.model.ground_effect", data["ground_effect"])
+        for k in ("ground_effect_rho", "skid_height"):
+            if k in data:
+                ge[k] = _number(f"controller.model.{k}", data[k])
+        return replace(self, vehicle=replace(self.vehicle, **v), **ge)
+
+
+_MODEL_KEYS = set(Vehicle.LIMITS) | {"ground_effect", "ground_effect_rho", "skid_height"}
+
+# [controller]: the kind, the model, and the keys the controller kinds declare (qmadrc.controllers).
+CONTROLLER_TABLE = Table("controller", [
+    Key("kind", "adrc", lambda k, v, cur: _choice(k, v, engine.KINDS), check=lambda k, v: _choice(k, v, engine.KINDS),
+        doc=f"controller kind: one of {', '.join(engine.KINDS)}"),
+] + controllers.keys())
+
+
+def _controller_post_init(self):
+    CONTROLLER_TABLE.check({f.name: getattr(self, f.name) for f in fields(self) if f.name != "model"})
+    if self.model is not None and not isinstance(self.model, ControllerModel):
+        raise ScenarioError(f"controller.model must be a ControllerModel or None, got {show(self.model)}")
+
+
+Controller = make_dataclass(
+    "Controller",
+    [(k.name, object, field(default_factory=k.default_value)) for k in CONTROLLER_TABLE.keys if k.writes is None]
+    + [("model", object, None)],
+    frozen=True, namespace={"__post_init__": _controller_post_init, "__module__": __name__, "__doc__": (
+        "Controller settings: the fields are the keys of CONTROLLER_TABLE (per-channel values as "
+        "{roll, pitch, yaw, altitude} dicts); ``model`` is the ControllerModel, or None for the "
+        "scenario's own vehicle (the nominal one).")})
 
 
 @dataclass(frozen=True)
@@ -263,15 +260,9 @@ class Scenario:
             "wind_frequency": d.wind.frequency, "wind_phase": list(d.wind.phase),
             "com_coupling": d.com_coupling, "ground_contact": d.ground_contact,
         }
-        gains = [list(c.eso_gains[ch]) for ch in CHANNELS]
-        out["controller"] = {
-            "kind": c.kind, "rate_hz": c.rate_hz, "discretisation": c.discretisation,
-            "eso_gains": gains[0] if all(g == gains[0] for g in gains) else
-            {ch: list(c.eso_gains[ch]) for ch in CHANNELS},
-            "bhat_ground_effect": c.bhat_ground_effect,
-            "open_loop_U": list(c.open_loop_U),
-            "kp": dict(c.kp), "kd": dict(c.kd), "bhat_scale": dict(c.bhat_scale),
-        }
+        out["controller"] = CONTROLLER_TABLE.dump({f.name: getattr(c, f.name) for f in fields(c)})
+        if c.model is not None:
+            out["controller"]["model"] = c.model.to_dict()
         ref = {k: getattr(self.reference, k) for k in _REF_KEYS}
         for k, prof in self.reference.profiles.items():
             ref[f"{k}_profile"] = [list(map(float, p)) for p in prof]
@@ -340,10 +331,8 @@ class Scenario:
         C[engine.C_KIND] = engine.KINDS[c.kind]
         C[engine.C_USE_G] = 1.0 if c.bhat_ground_effect else 0.0
         for i, ch in enumerate(CHANNELS):
-            C[engine.C_KP + i] = c.kp[ch]
-            C[engine.C_KD + i] = c.kd[ch]
             C[engine.C_BSCALE + i] = c.bhat_scale[ch]
-        C[engine.C_OPEN:engine.C_OPEN + 4] = c.open_loop_U
+        controllers.REGISTRY[c.kind].pack(c, C)
         C[engine.C_NOISE:engine.C_NOISE + 4] = [self.sensors.noise_std[s] for s in ("phi", "theta", "psi", "z")]
         s = self.simulation
         C[engine.C_MAX_ANGLE] = math.radians(s.max_angle_deg)
@@ -362,18 +351,32 @@ class Scenario:
         n_steps = self.n_steps
         log_every = s.log_every if log_every is None else log_every
         rows = engine.log_rows(n_steps, log_every)
-        need = rows * engine.NCOL * 8
+        ncol = len(engine.columns(c.kind))
+        need = rows * ncol * 8
         if need > MAX_LOG_BYTES:
-            fit = -(-n_steps * engine.NCOL * 8 // MAX_LOG_BYTES)
+            fit = -(-n_steps * ncol * 8 // MAX_LOG_BYTES)
             raise ScenarioError(
                 f"simulation.duration = {s.duration:g} s at {c.rate_hz:g} Hz logs {rows:,} rows, "
                 f"{need / 1024**3:.1f} GiB in memory (the limit is {MAX_LOG_BYTES / 1024**3:g} GiB): set "
                 f"simulation.log_every >= {fit} to keep every {fit}-th period, or run metrics only "
                 f"(Scenario.compile(log_every=0), or qmadrc.batch with log='metrics')")
         x0 = np.array(self.initial, dtype=float)
-        return engine.Compiled(P=P, Pn=P.copy(), C=C, Phi=Phi, Gam=Gam, x0=x0, ref_t=ref_t,
+        return engine.Compiled(P=P, Pn=self.model.pack(), C=C, Phi=Phi, Gam=Gam, x0=x0, ref_t=ref_t,
                                ref_v=ref_v, ref_n=ref_n, n_steps=n_steps, n_sub=s.substeps, Tc=Tc,
-                               seed=self.sensors.seed, log_every=log_every)
+                               seed=self.sensors.seed, log_every=log_every, kind=c.kind)
+
+    @property
+    def model(self) -> ControllerModel:
+        """The controller's model of the vehicle: ``[controller.model]``, or the vehicle itself."""
+        return self.controller.model or ControllerModel.of(self.vehicle, self.disturbances)
+
+    def pinned(self) -> "Scenario":
+        """This scenario with its controller model fixed to what it is now, so that later changes
+        of the true ``[vehicle]`` (a sweep, a campaign, robust samples) leave the controller's
+        model alone."""
+        if self.controller.model is not None:
+            return self
+        return replace(self, controller=replace(self.controller, model=self.model))
 
     @property
     def n_steps(self) -> int:
@@ -473,53 +476,43 @@ def dumps_toml(data: dict, prefix: str = "") -> str:
     return "\n".join(lines).strip("\n") + "\n"
 
 
-# Commented alternatives that ``scenario show`` prints after a key: keys that exclude another.
+# Commented alternatives that ``scenario show`` prints at the end of a section's keys: keys that
+# replace others. The controller's come from its key table (qmadrc.controllers).
 _ALTERNATIVES = {
-    ("controller", "eso_gains"): [
-        "# eso_bandwidth = 60.0        # instead of eso_gains: all three observer poles at -eso_bandwidth rad/s",
-        "#                             # (a number, or a table {roll = .., pitch = .., yaw = .., altitude = ..})"],
-    ("controller", "open_loop_U"): [
-        "# controller_bandwidth = 10.0 # instead of [controller.kp] and [controller.kd] below: both closed-loop",
-        "#                             # poles at -controller_bandwidth rad/s (kp = w^2, kd = 2 w; a number or",
-        "#                             # a per-channel table)"],
-    ("reference", "altitude"): [
+    "reference": [
         "# altitude_profile = [[0.0, 0.0], [4.0, 2.0], [10.0, 2.0]]  # instead of altitude: [t, value] knots,",
-        "#                             # linear in between, held after the last; roll_deg_profile, pitch_deg_profile",
-        "#                             # and yaw_deg_profile likewise"],
+        "#     linear in between, held after the last; roll_deg_profile, pitch_deg_profile and yaw_deg_profile",
+        "#     likewise"],
 }
+
+
+def _commented(key: Key) -> list[str]:
+    doc = textwrap.wrap(key.doc, 64)
+    return [f"# {key.name} = {key.example!r}  # {doc[0]}"] + [f"#     {line}" for line in doc[1:]]
 
 
 def show_toml(scenario: Scenario) -> str:
     """The complete scenario as TOML, with the keys that replace others shown as comments."""
     geo = scenario.geometry or Geometry()
-    alternatives = dict(_ALTERNATIVES)
+    alternatives = {**_ALTERNATIVES, "controller": [
+        line for k in CONTROLLER_TABLE.keys if k.writes is not None for line in _commented(k)]}
     if scenario.geometry is None:
-        alternatives[("vehicle", "omega_max")] = [
-            "", "# [vehicle.geometry]           # instead of mass, z_G, Ixx, Iyy, Izz: Eqs. 5, 7-10 from the",
-            "#                              # frame (two cylinders) and the prismatic arm (a cuboid), SI units"] + [
+        alternatives["vehicle"] = [
+            "", "# [vehicle.geometry]  # instead of mass, z_G, Ixx, Iyy, Izz: Eqs. 5, 7-10 from the frame (two",
+            "#     cylinders) and the prismatic arm (a cuboid), SI units"] + [
             f"# {f.name} = {getattr(geo, f.name)!r}" for f in fields(Geometry)]
     out, section = [], ""
-    for line in scenario.to_toml().splitlines():
-        out.append(line)
+    for line in scenario.to_toml().split("\n"):
         if line.startswith("["):
             section = line.strip("[]")
-        key = line.split(" = ", 1)[0]
-        out.extend(alternatives.get((section, key), []))
+        elif not line and section in alternatives:  # the end of the section's own keys
+            out.extend(alternatives.pop(section))
+        out.append(line)
     return "# qmadrc scenario: every key with its value; a file needs only what differs from this.\n" + \
         "\n".join(out) + "\n"
 
 
 # --- parsing --------------------------------------------------------------------------------
-
-
-def _take(section: str, data, allowed) -> dict:
-    if not isinstance(data, dict):
-        raise ScenarioError(f"[{section}] must be a table, got {data!r}")
-    unknown = [k for k in data if k not in allowed]
-    if unknown:
-        raise ScenarioError(f"unknown key(s) {', '.join(f'{section}.{k}' for k in unknown)}; "
-                            f"allowed in [{section}]: {', '.join(sorted(allowed))}")
-    return data
 
 
 _DERIVED_VEHICLE = ("mass", "z_G", "Ixx", "Iyy", "Izz")  # given by [vehicle.geometry] when it exists
@@ -528,8 +521,6 @@ _VEHICLE_KEYS = {f.name for f in fields(Vehicle)} | {"geometry"}
 _GEOMETRY_KEYS = {f.name for f in fields(Geometry)}
 _DIST_KEYS = {"drag", "drag_k", "ground_effect", "ground_effect_rho", "skid_height", "wind", "wind_alpha",
               "wind_beta", "wind_frequency", "wind_phase", "com_coupling", "ground_contact"}
-_CTRL_KEYS = {"kind", "rate_hz", "discretisation", "eso_gains", "eso_bandwidth", "kp", "kd",
-              "controller_bandwidth", "bhat_ground_effect", "bhat_scale", "open_loop_U"}
 _REF_ALLOWED = set(_REF_KEYS) | {f"{k}_profile" for k in _REF_KEYS}
 _SENSOR_KEYS = {"noise_phi", "noise_theta", "noise_psi", "noise_z", "seed"}
 _SIM_KEYS = set(SIMULATION_LIMITS)
@@ -595,44 +586,16 @@ def _from_dict(data: dict, base: Scenario) -> Scenario:
                                                com_coupling=other.get("com_coupling", b.com_coupling),
                                                ground_contact=other.get("ground_contact", b.ground_contact))
 
-    if "controller" in data:
-        cd = _take("controller", data["controller"], _CTRL_KEYS)
+    if "controller" in data or "vehicle" in data or "disturbances" in data:
         b = base.controller
-        ck = {}
-        if "kind" in cd:
-            ck["kind"] = _choice("controller.kind", cd["kind"], engine.KINDS)
-        if "discretisation" in cd:
-            ck["discretisation"] = _choice("controller.discretisation", cd["discretisation"], DISCRETISATIONS)
-        if "rate_hz" in cd:
-            ck["rate_hz"] = _number("controller.rate_hz", cd["rate_hz"], *CONTROLLER_LIMITS["rate_hz"])
-        if "eso_gains" in cd and "eso_bandwidth" in cd:
-            raise ScenarioError("controller.eso_gains and controller.eso_bandwidth both given; give one")
-        if "eso_gains" in cd:
-            ck["eso_gains"] = {**b.eso_gains, **_per_channel(
-                "controller.eso_gains", cd["eso_gains"], lambda key, v: tuple(_list(key, v, 3)))}
-        if "eso_bandwidth" in cd:
-            ck["eso_gains"] = {**b.eso_gains, **{ch: gains_from_bandwidth(w, f"controller.eso_bandwidth.{ch}")
-                                                 for ch, w in _per_channel(
-                "controller.eso_bandwidth", cd["eso_bandwidth"],
-                lambda key, v: _number(key, v, *BANDWIDTH_LIMITS)).items()}}
-        if "controller_bandwidth" in cd:
-            if "kp" in cd or "kd" in cd:
-                raise ScenarioError("controller.controller_bandwidth and controller.kp/kd both given; give one")
-            wc = _per_channel("controller.controller_bandwidth", cd["controller_bandwidth"],
-                              lambda key, v: _number(key, v, *BANDWIDTH_LIMITS))
-            ck["kp"] = {**b.kp, **{ch: pd_from_bandwidth(w, f"controller.controller_bandwidth.{ch}")[0] for ch, w in wc.items()}}
-            ck["kd"] = {**b.kd, **{ch: pd_from_bandwidth(w, f"controller.controller_bandwidth.{ch}")[1] for ch, w in wc.items()}}
-        for k in ("kp", "kd", "bhat_scale"):
-            if k in cd:
-                lim = GAIN_LIMITS if k != "bhat_scale" else CONTROLLER_LIMITS["bhat_scale"]
-                ck[k] = {**getattr(b, k), **_per_channel(f"controller.{k}", cd[k],
-                                                         lambda key, v: _number(key, v, *lim))}
-        if "bhat_ground_effect" in cd:
-            ck["bhat_ground_effect"] = _bool("controller.bhat_ground_effect", cd["bhat_ground_effect"])
-        if "open_loop_U" in cd:
-            ck["open_loop_U"] = tuple(_list("controller.open_loop_U", cd["open_loop_U"], 4,
-                                            *CONTROLLER_LIMITS["open_loop_U"]))
-        changes["controller"] = replace(b, **ck)
+        cd = dict(_take("controller", data.get("controller", {}), set(CONTROLLER_TABLE.by_name) | {"model"}))
+        md = cd.pop("model", None)
+        values = CONTROLLER_TABLE.parse(cd, {f.name: getattr(b, f.name) for f in fields(b) if f.name != "model"})
+        model = b.model
+        if md is not None:
+            vehicle = changes.get("vehicle", base.vehicle)
+            model = (model or ControllerModel.of(vehicle, changes.get("disturbances", base.disturbances))).updated(md)
+        changes["controller"] = Controller(**values, model=model)
 
     if "reference" in data:
         rd = _take("reference", data["reference"], _REF_ALLOWED)

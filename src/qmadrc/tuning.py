@@ -199,14 +199,14 @@ class Problem:
                  threads: int | None = None):
         self.req = requirements
         self.space = space
-        self.base = base.updated(requirements.scenario_overlay) if requirements.scenario_overlay else base
+        # Pinned: robust samples change the true vehicle, the controller keeps its model of it.
+        self.base = (base.updated(requirements.scenario_overlay) if requirements.scenario_overlay else base).pinned()
         if self.base.controller.kind != "adrc":
             raise ScenarioError("tuning needs controller.kind = 'adrc'")
         self.segments = requirements.segments(self.base)
         self.decimate = decimate
         self.threads = threads
         self.samples = self._samples()
-        self.nominal_P = self.base.compile().P
         self.z0 = space.bind(self.base)
         n_stab = len(space.stability(self.z0, self.base.controller.rate_hz, self.base.controller.discretisation))
         self.names = ([f"observer stability {i // 2} ({'Routh' if i % 2 == 0 else 'discrete radius'})"
@@ -278,9 +278,7 @@ class Problem:
         for z in designs:
             sc = self.scenario(z)
             for d in self.samples:
-                cp = (sc.updated(d) if d else sc).compile()
-                cp.Pn = self.nominal_P  # the controller keeps its nominal model of the plant
-                problems.append(cp)
+                problems.append((sc.updated(d) if d else sc).compile())
         out = simulate_batch(Stacked.of(problems), log="decimated", decimate=self.decimate, threads=self.threads)
         S = len(self.samples)
         self.simulations += len(problems)

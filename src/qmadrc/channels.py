@@ -1,0 +1,71 @@
+"""The four controlled channels: one table, used by the engine, scenario, metrics, requirements,
+controllers and plots alike.
+
+Each channel is a double integrator ``ydd = f + b u`` of one measured state: its index in the
+state vector (the rate follows it), the input that drives it, and the nominal input-gain rule
+``b`` the controllers take from their model of the vehicle (:mod:`qmadrc.controllers`).
+Engine order: roll, pitch, yaw, altitude (the paper's figures run altitude first: ``figs``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from . import _layout as L
+
+
+@dataclass(frozen=True)
+class Channel:
+    name: str  # "roll"
+    symbol: str  # measured state and the stem of the logged columns ("phi": phi_hat, f_phi_true, ...)
+    tex: str  # symbol for figure labels
+    state: int  # index of the measured state in the 12-state vector; its rate is state + 1
+    input: int  # index of the channel's input in U1..U4
+    input_unit: str
+    angle: bool  # rad internally, degrees in references and displays
+    unit: str  # SI unit of the state
+    display_unit: str
+    noun: str
+    reference: str  # the [reference] key of its set-point
+    gain_rule: str  # nominal input gain b (docs/model.md, section 7)
+    disturbance_unit: str
+    figs: tuple  # paper figure numbers: state, total disturbance, control
+
+    @property
+    def input_name(self) -> str:
+        return f"U{self.input + 1}"
+
+    @property
+    def display_scale(self) -> float:
+        """SI to display units (rad -> deg)."""
+        return 180.0 / math.pi if self.angle else 1.0
+
+
+CHANNELS = (
+    Channel("roll", "phi", r"\phi", L.PHI, 1, "N", True, "rad", "deg", "roll angle", "roll_deg",
+            "l / Ixx", "rad/s$^2$", (9, 10, 11)),
+    Channel("pitch", "theta", r"\theta", L.THETA, 2, "N", True, "rad", "deg", "pitch angle", "pitch_deg",
+            "l / Iyy", "rad/s$^2$", (12, 13, 14)),
+    Channel("yaw", "psi", r"\psi", L.PSI, 3, "N m", True, "rad", "deg", "yaw angle", "yaw_deg",
+            "1 / Izz", "rad/s$^2$", (15, 16, 17)),
+    Channel("altitude", "z", "z", L.Z, 0, "N", False, "m", "m", "altitude", "altitude",
+            "G(z) cos(phi) cos(theta) / m", "m/s$^2$", (6, 7, 8)),
+)
+NAMES = tuple(c.name for c in CHANNELS)
+BY_NAME = {c.name: c for c in CHANNELS}
+SYMBOLS = tuple(c.symbol for c in CHANNELS)
+REFERENCES = tuple(c.reference for c in CHANNELS)
+# For the compiled kernels (numba freezes module-level tuples of ints).
+STATE = tuple(c.state for c in CHANNELS)
+INPUT = tuple(c.input for c in CHANNELS)
+# The paper's figure order.
+PAPER_ORDER = ("altitude", "roll", "pitch", "yaw")
+
+
+def channel(name: str) -> Channel:
+    """The channel called ``name``; a ValueError naming the channels otherwise."""
+    try:
+        return BY_NAME[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown channel {name!r}; channels are: {', '.join(NAMES)}") from None

@@ -1,0 +1,36 @@
+"""Linear ADRC (the paper's controller): the extended state observer's estimates, the
+disturbance cancelled and a PD on the estimated states (Eqs. 17, 21).
+
+The observer itself (:mod:`qmadrc.adrc`: discretisation, the compiled correct/predict steps)
+runs in the engine for every kind, so its estimates are logged whatever controls the vehicle;
+this module only uses them.
+"""
+
+from __future__ import annotations
+
+from numba import njit
+
+from .. import adrc as eso
+from ..channels import INPUT, NAMES
+from .base import C_K, GAIN_KEYS
+
+NAME = "adrc"
+CODE = 2
+K_KP = C_K  # 4 gains
+K_KD = C_K + 4
+COLUMNS = ()
+
+
+KEYS = list(GAIN_KEYS)
+
+
+def pack(c, C) -> None:
+    for i, ch in enumerate(NAMES):
+        C[K_KP + i] = c.kp[ch]
+        C[K_KD + i] = c.kd[ch]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def command(C, XC, xh, y, x, r, dr, ib, Pn, Tc, U):
+    for ch in range(4):
+        U[INPUT[ch]] = eso.adrc_law(xh, ch, r[ch], dr[ch], C[K_KP + ch], C[K_KD + ch], ib[ch])

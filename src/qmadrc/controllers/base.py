@@ -1,0 +1,123 @@
+"""The controller contract and the controller vector's common part.
+
+A controller kind is one module in this package with:
+
+- ``NAME`` (its ``controller.kind``) and ``CODE`` (a small integer, unique);
+- ``KEYS``: its own ``[controller]`` keys (:class:`qmadrc.fields.Key`), merged into the
+  ``[controller]`` table; keys shared by several kinds (``kp``, ``kd``) live in :data:`GAIN_KEYS`;
+- ``pack(controller, C)``: writes its parameters into the block ``C[C_K:C_K + K_SIZE]``;
+- ``command(C, XC, xh, y, x, r, dr, ib, Pn, Tc, U)`` (compiled): the commanded U1..U4 into
+  ``U`` from the measurements ``y`` (phi, theta, psi, z), the true state ``x`` (for the rates,
+  read as gyros and a vertical-speed sensor), the observer estimates ``xh`` (4, 3), the
+  references ``r`` and their slopes ``dr``, the inverse input gains ``ib`` of its model of
+  the vehicle and that model's packed parameters ``Pn``;
+- optionally ``after(C, XC, y, r, dr, x, U, Ua, b, Tc)`` (compiled): its state update once
+  the applied inputs ``Ua`` are known (integrators with anti-windup); ``XC`` (4, NXC) is its
+  state, zero at the start;
+- ``COLUMNS``: its extra logged columns (at most NEXTRA names) and, if any, ``log(XC, out)``
+  writing them into ``out``.
+
+:mod:`qmadrc.controllers` registers the modules; :mod:`qmadrc.controllers._dispatch` is the one
+place that switches on the kind inside the compiled loop.
+"""
+
+from __future__ import annotations
+
+from .. import adrc as eso
+from ..adrc import MAX_BANDWIDTH, MIN_BANDWIDTH, PAPER_PD, pd_from_bandwidth
+from ..channels import NAMES
+from ..errors import ParameterError, ScenarioError
+from ..fields import Key, channel_table, choice, flag, number, numbers, per_channel, per_channel_numbers
+
+# Common part of the controller vector C (the engine's, for every kind).
+C_KIND = 0
+C_USE_G = 1  # altitude input gain includes G(z) of the model
+C_BSCALE = 2  # 2..5: input-gain multipliers per channel (1 = the model's gain)
+C_NOISE = 6  # 6..9: measurement noise std of phi, theta, psi, z
+C_MAX_ANGLE = 10  # |phi|, |theta| limit, rad
+C_MAX_RATE = 11  # angular-rate limit, rad/s
+C_MAX_SPEED = 12  # linear-speed limit, m/s
+C_MAX_DIST = 13  # position limit, m
+C_K = 14  # the kind's own block
+K_SIZE = 16
+C_SIZE = C_K + K_SIZE
+NXC = 2  # controller state per channel
+NEXTRA = 4  # extra logged columns a kind may have
+
+# kp and kd, shared by the kinds that have them (Table 2 by default).
+GAIN_LIMITS = (0.0, 1e8, True)
+
+
+def _pd_from_bandwidth(key, v, cur):
+    wc = per_channel(key, v, lambda k, x: number(k, x, MIN_BANDWIDTH, MAX_BANDWIDTH))
+    gains = {ch: pd_from_bandwidth(w, f"{key}.{ch}") for ch, w in wc.items()}
+    return {"kp": {**cur["kp"], **{ch: g[0] for ch, g in gains.items()}},
+            "kd": {**cur["kd"], **{ch: g[1] for ch, g in gains.items()}}}
+
+
+GAIN_KEYS = [
+    Key("kp", lambda: {ch: g[0] for ch, g in PAPER_PD.items()}, **per_channel_numbers(*GAIN_LIMITS),
+        doc="proportional gain per channel (Table 2)"),
+    Key("kd", lambda: {ch: g[1] for ch, g in PAPER_PD.items()}, **per_channel_numbers(*GAIN_LIMITS),
+        doc="derivative gain per channel (Table 2)"),
+    Key("controller_bandwidth", None, _pd_from_bandwidth, writes=("kp", "kd"), excludes=("kp", "kd"),
+        example=10.0, doc="instead of kp and kd: both closed-loop poles at -w rad/s (kp = w^2, kd = 2 w); "
+                          "a number or a per-channel table"),
+]
+
+
+# The extended state observer runs for every kind (its estimates and the total disturbance are
+# logged whatever controls the vehicle); ADRC is the kind that uses them.
+def _gains(key, v, cur):
+    return {**cur, **per_channel(key, v, lambda k, x: tuple(numbers(k, x, 3)))}
+
+
+def _check_gains(key, d):
+    def one(k, v):
+        try:
+            eso.check_eso_gains(v, k)
+        except ParameterError as e:
+            raise ScenarioError(str(e)) from None
+
+    channel_table(key, d, one)
+
+
+def _dump_gains(d):
+    g = [list(d[ch]) for ch in d]
+    return g[0] if all(x == g[0] for x in g) else {ch: list(v) for ch, v in d.items()}
+
+
+def _from_bandwidth(key, v, cur):
+    wo = per_channel(key, v, lambda k, x: number(k, x, MIN_BANDWIDTH, MAX_BANDWIDTH))
+    return {**cur, **{ch: eso.gains_from_bandwidth(w, f"{key}.{ch}") for ch, w in wo.items()}}
+
+
+OBSERVER_KEYS = [
+    Key("discretisation", "zoh", lambda k, v, cur: choice(k, v, eso.DISCRETISATIONS),
+        check=lambda k, v: choice(k, v, eso.DISCRETISATIONS),
+        doc="observer discretisation: 'zoh' (exact, stable at any rate) or 'euler'"),
+    Key("eso_gains", lambda: {ch: eso.PAPER_ESO_GAINS for ch in NAMES}, _gains,
+        check=_check_gains, dump=_dump_gains,
+        doc="observer gains [p1, p2, p3] (Table 2), for all channels or per channel"),
+    Key("eso_bandwidth", None, _from_bandwidth, writes="eso_gains", excludes=("eso_gains",), example=60.0,
+        doc="instead of eso_gains: all three observer poles at -w rad/s (3 w, 3 w^2, w^3); "
+            "a number or a per-channel table"),
+]
+
+
+def _rate(k, v, cur=None):
+    return number(k, v, 1.0, 1e6)
+
+
+def _bhat_scale():
+    return {ch: 1.0 for ch in NAMES}
+
+
+# Keys of every kind (besides kind and model, handled by the scenario layer).
+COMMON_KEYS = [
+    Key("rate_hz", 1000.0, _rate, check=_rate, doc="control rate, Hz"),
+    Key("bhat_ground_effect", True, lambda k, v, cur: flag(k, v), check=flag,
+        doc="the altitude input gain includes the model's ground-effect gain G(z)"),
+    Key("bhat_scale", _bhat_scale, **per_channel_numbers(1e-3, 1e3),
+        doc="multiplier of the model's input gain per channel (1: the model as it is)"),
+] + OBSERVER_KEYS

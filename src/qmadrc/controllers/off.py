@@ -1,0 +1,29 @@
+"""No controller: constant inputs U1..U4 (Fig. 5's open-loop drop)."""
+
+from __future__ import annotations
+
+from numba import njit
+
+from ..fields import Key, numbers
+from .base import C_K
+
+NAME = "off"
+CODE = 0
+K_U = C_K
+COLUMNS = ()
+U_LIMITS = (-1e4, 1e4)
+KEYS = [
+    Key("open_loop_U", (19.62, 0.0, 0.0, 0.0), lambda k, v, cur: tuple(numbers(k, v, 4, *U_LIMITS)),
+        check=lambda k, v: numbers(k, list(v) if isinstance(v, tuple) else v, 4, *U_LIMITS), dump=list,
+        doc="U1..U4 held constant (N, N, N, N m)"),
+]
+
+
+def pack(c, C) -> None:
+    C[K_U:K_U + 4] = c.open_loop_U
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def command(C, XC, xh, y, x, r, dr, ib, Pn, Tc, U):
+    for i in range(4):
+        U[i] = C[K_U + i]

@@ -1,0 +1,67 @@
+"""PID per channel with back-calculation anti-windup: the PD baseline plus an integral of the
+tracking error, so a constant disturbance is rejected without an observer.
+
+Per channel, in the acceleration units of the channel's double integrator ``ydd = b u``:
+
+    u0 = kp e + kd (dr - rate) + I + g (altitude),   u = u0 / b_model,   e = r - y
+    I <- I + Tc (ki e + (b_model (u_applied - u) / Tt))
+
+The second term of the update (back-calculation, Astrom and Hagglund) bleeds the integral
+off while the rotors saturate, with time constant ``Tt = anti_windup_time``; without it the
+integral winds up during a saturated take-off and overshoots.
+"""
+
+from __future__ import annotations
+
+from numba import njit
+
+from .. import _layout as L
+from ..adrc import PAPER_PD
+from ..channels import INPUT, NAMES, STATE
+from ..fields import Key, per_channel_numbers
+from .base import C_K, GAIN_KEYS
+
+NAME = "pid"
+CODE = 3
+K_KP = C_K
+K_KD = C_K + 4
+K_KI = C_K + 8
+K_IAW = C_K + 12  # 1 / anti_windup_time
+COLUMNS = ("int_phi", "int_theta", "int_psi", "int_z")
+KEYS = list(GAIN_KEYS) + [
+    # Default ki = kp kd / 10: a tenth of the Routh limit kp kd of s^3 + kd s^2 + kp s + ki.
+    Key("ki", lambda: {ch: round(g[0] * g[1] / 10.0, 4) for ch, g in PAPER_PD.items()},
+        **per_channel_numbers(0.0, 1e8), doc="integral gain per channel (pid); 0 makes it a PD"),
+    Key("anti_windup_time", lambda: {ch: 0.2 for ch in NAMES}, **per_channel_numbers(1e-4, 1e4),
+        doc="back-calculation time constant Tt per channel, s (pid)"),
+]
+
+
+def pack(c, C) -> None:
+    for i, ch in enumerate(NAMES):
+        C[K_KP + i] = c.kp[ch]
+        C[K_KD + i] = c.kd[ch]
+        C[K_KI + i] = c.ki[ch]
+        C[K_IAW + i] = 1.0 / c.anti_windup_time[ch]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def command(C, XC, xh, y, x, r, dr, ib, Pn, Tc, U):
+    for ch in range(4):
+        u0 = C[K_KP + ch] * (r[ch] - y[ch]) + C[K_KD + ch] * (dr[ch] - x[STATE[ch] + 1]) + XC[ch, 0]
+        if ch == 3:
+            u0 += Pn[L.GRAV]
+        U[INPUT[ch]] = u0 * ib[ch]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def after(C, XC, y, r, dr, x, U, Ua, b, Tc):
+    for ch in range(4):
+        j = INPUT[ch]
+        XC[ch, 0] += Tc * (C[K_KI + ch] * (r[ch] - y[ch]) + C[K_IAW + ch] * b[ch] * (Ua[j] - U[j]))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def log(XC, out):
+    for ch in range(4):
+        out[ch] = XC[ch, 0]

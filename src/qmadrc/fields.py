@@ -10,7 +10,7 @@ of the scenario layer.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, make_dataclass
 from typing import Any, Callable
 
 from .channels import NAMES as CHANNELS
@@ -144,4 +144,28 @@ class Table:
                 k.check(f"{self.section}.{k.name}", values[k.name])
 
     def dump(self, values: dict) -> dict:
-        return {k.name: k.dump(values[k.name]) for k in self.keys if k.writes is None}
+        """The TOML table of ``values`` (a key whose value is None is left out)."""
+        return {k.name: k.dump(values[k.name]) for k in self.keys if k.writes is None and values[k.name] is not None}
+
+
+def number_key(name, default, doc="", **limits) -> Key:
+    """A scalar number key with its range (``lo``, ``hi``, ``lo_open``, ``integer``)."""
+    def conv(k, v, cur=None):
+        return number(k, v, **limits)
+
+    return Key(name, default, conv, check=conv, doc=doc)
+
+
+def flag_key(name, default, doc="") -> Key:
+    return Key(name, default, lambda k, v, cur: flag(k, v), check=flag, doc=doc)
+
+
+def section_class(name: str, table: Table, module: str, doc: str):
+    """A frozen dataclass whose fields are the table's keys (defaults included) and whose
+    construction validates each value as the TOML reader does: a new key is one line in the table."""
+    def post_init(self):
+        table.check({k: getattr(self, k) for k in table.defaults()})
+
+    return make_dataclass(name, [(k.name, object, field(default_factory=k.default_value))
+                                 for k in table.keys if k.writes is None],
+                          frozen=True, namespace={"__post_init__": post_init, "__module__": module, "__doc__": doc})

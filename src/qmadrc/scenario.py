@@ -12,7 +12,7 @@ import math
 import textwrap
 import tomllib
 import warnings
-from dataclasses import dataclass, field, fields, make_dataclass, replace
+from dataclasses import asdict, dataclass, field, fields, make_dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +23,7 @@ from . import engine
 from .adrc import discretise
 from . import controllers
 from .disturbances import Disturbances, Drag, GroundEffect, Wind
-from .fields import Key, Table, channel_table, choice, flag, number, numbers, per_channel, take
+from .fields import Key, Table, channel_table, number_key, section_class, choice, flag, number, numbers, per_channel, take
 from .errors import ParameterError, ScenarioError, ScenarioWarning, show
 from .params import Geometry, Vehicle, check_number
 from .plant import pack
@@ -47,14 +47,6 @@ MIN_KNOT_GAP = 1e-9  # s, between knots at different times
 INITIAL_LIMITS = (-1e4, 1e4, False)
 NOISE_LIMITS = (0.0, 1e3, False)
 SEED_LIMITS = (0, 2**63 - 1)
-SIMULATION_LIMITS = {"duration": dict(lo=0.0, hi=1e6, lo_open=True),
-                     "substeps": dict(lo=1, hi=1000, integer=True),
-                     "log_every": dict(lo=1, hi=10**9, integer=True),
-                     "max_angle_deg": dict(lo=0.0, hi=180.0, lo_open=True),
-                     "max_rate": dict(lo=0.0, hi=1e6, lo_open=True),
-                     "max_speed": dict(lo=0.0, hi=1e6, lo_open=True),
-                     "max_distance": dict(lo=0.0, hi=1e6, lo_open=True),
-                     "max_steps": dict(lo=1, hi=10**13, integer=True)}
 # Largest log a single run may allocate (the log of every control period is kept in memory).
 MAX_LOG_BYTES = 2 * 1024**3
 
@@ -188,20 +180,20 @@ class Sensors:
         _number("sensors.seed", self.seed, *SEED_LIMITS, integer=True)
 
 
-@dataclass(frozen=True)
-class Simulation:
-    duration: float = 10.0
-    substeps: int = 1
-    log_every: int = 1
-    max_angle_deg: float = 90.0
-    max_rate: float = 200.0
-    max_speed: float = 200.0
-    max_distance: float = 1.0e4
-    max_steps: int = 100_000_000  # plant RK4 steps a run may take (about 30 s of compute here)
-
-    def __post_init__(self):
-        for k, lim in SIMULATION_LIMITS.items():
-            _number(f"simulation.{k}", getattr(self, k), **lim)
+SIMULATION_TABLE = Table("simulation", [
+    number_key("duration", 10.0, "length of the run, s", lo=0.0, hi=1e6, lo_open=True),
+    number_key("substeps", 1, "RK4 steps of the plant per control period", lo=1, hi=1000, integer=True),
+    number_key("log_every", 1, "log every n-th control period (metrics are always taken at every period)",
+               lo=1, hi=10**9, integer=True),
+    number_key("max_angle_deg", 90.0, "divergence limit on |phi| and |theta|, deg", lo=0.0, hi=180.0, lo_open=True),
+    number_key("max_rate", 200.0, "divergence limit on the angular rates, rad/s", lo=0.0, hi=1e6, lo_open=True),
+    number_key("max_speed", 200.0, "divergence limit on the linear speeds, m/s", lo=0.0, hi=1e6, lo_open=True),
+    number_key("max_distance", 1.0e4, "divergence limit on |x|, |y|, |z|, m", lo=0.0, hi=1e6, lo_open=True),
+    number_key("max_steps", 100_000_000, "plant RK4 steps a run may take (about 0.3 us each here)",
+               lo=1, hi=10**13, integer=True),
+])
+Simulation = section_class("Simulation", SIMULATION_TABLE, __name__,
+                           "Run length, logging and divergence limits: the keys of SIMULATION_TABLE.")
 
 
 @dataclass(frozen=True)
@@ -252,25 +244,12 @@ class Scenario:
                 veh.pop(k)
             veh["geometry"] = {f.name: getattr(self.geometry, f.name) for f in fields(Geometry)}
         out["vehicle"] = veh
-        out["disturbances"] = {
-            "drag": d.drag.enabled, "drag_k": list(d.drag.k),
-            "ground_effect": d.ground_effect.enabled, "ground_effect_rho": d.ground_effect.rho,
-            "skid_height": d.ground_effect.skid_height,
-            "wind": d.wind.enabled, "wind_alpha": list(d.wind.alpha), "wind_beta": list(d.wind.beta),
-            "wind_frequency": d.wind.frequency, "wind_phase": list(d.wind.phase),
-            "com_coupling": d.com_coupling, "ground_contact": d.ground_contact,
-        }
         out["controller"] = CONTROLLER_TABLE.dump({f.name: getattr(c, f.name) for f in fields(c)})
         if c.model is not None:
             out["controller"]["model"] = c.model.to_dict()
-        ref = {k: getattr(self.reference, k) for k in _REF_KEYS}
-        for k, prof in self.reference.profiles.items():
-            ref[f"{k}_profile"] = [list(map(float, p)) for p in prof]
-        out["reference"] = ref
-        out["initial"] = dict(zip(L.STATE_NAMES, map(float, self.initial)))
-        out["sensors"] = {**{f"noise_{k}": v for k, v in self.sensors.noise_std.items()},
-                          "seed": self.sensors.seed}
-        out["simulation"] = {f.name: getattr(self.simulation, f.name) for f in fields(Simulation)}
+        for name, (table, flat, _) in _SECTIONS.items():
+            out[name] = table.dump(flat(getattr(self, name)))
+        out = {k: out[k] for k in _TOP_KEYS_ORDER}
         return out
 
     def to_toml(self) -> str:
@@ -512,6 +491,95 @@ def show_toml(scenario: Scenario) -> str:
         "\n".join(out) + "\n"
 
 
+# --- the other sections' key tables: TOML keys over a flat view of their objects ---------------
+# (Their defaults are the objects' own, so the keys here carry none.)
+
+
+def _vec6(lo, hi):
+    conv = lambda k, v, cur=None: tuple(_list(k, v, 6, lo, hi))  # noqa: E731
+    return dict(parse=conv, dump=list)
+
+
+DISTURBANCES_TABLE = Table("disturbances", [
+    Key("drag", None, lambda k, v, cur: _bool(k, v), doc="Eq. 1 linear drag"),
+    Key("drag_k", None, **_vec6(0.0, 1e3), doc="drag coefficients (roll, pitch, yaw, z, x, y), 1/s"),
+    Key("ground_effect", None, lambda k, v, cur: _bool(k, v), doc="Eqs. 2-3 ground effect"),
+    Key("ground_effect_rho", None, lambda k, v, cur: _number(k, v), doc="rho of Eq. 3"),
+    Key("skid_height", None, lambda k, v, cur: _number(k, v), doc="rotor plane above the skids' bottom, m"),
+    Key("wind", None, lambda k, v, cur: _bool(k, v), doc="Eq. 4 wind"),
+    Key("wind_alpha", None, **_vec6(-1e3, 1e3), doc="constant part per channel"),
+    Key("wind_beta", None, **_vec6(-1e3, 1e3), doc="sinusoid amplitude per channel"),
+    Key("wind_frequency", None, lambda k, v, cur: _number(k, v), doc="n of Eq. 4, rad/s"),
+    Key("wind_phase", None, **_vec6(-1e3, 1e3), doc="sinusoid phase per channel, rad"),
+    Key("com_coupling", None, lambda k, v, cur: _bool(k, v), doc="Eq. 6 CoM coupling"),
+    Key("ground_contact", None, lambda k, v, cur: _bool(k, v), doc="the skids stop at z = 0"),
+])
+
+
+def _disturbances_flat(d: Disturbances) -> dict:
+    return {"drag": d.drag.enabled, "drag_k": d.drag.k, "ground_effect": d.ground_effect.enabled,
+            "ground_effect_rho": d.ground_effect.rho, "skid_height": d.ground_effect.skid_height,
+            "wind": d.wind.enabled, "wind_alpha": d.wind.alpha, "wind_beta": d.wind.beta,
+            "wind_frequency": d.wind.frequency, "wind_phase": d.wind.phase,
+            "com_coupling": d.com_coupling, "ground_contact": d.ground_contact}
+
+
+def _disturbances_of(f: dict) -> Disturbances:
+    return Disturbances(drag=Drag(f["drag"], f["drag_k"]),
+                        ground_effect=GroundEffect(f["ground_effect"], f["ground_effect_rho"], f["skid_height"]),
+                        wind=Wind(f["wind"], f["wind_alpha"], f["wind_beta"], f["wind_frequency"], f["wind_phase"]),
+                        com_coupling=f["com_coupling"], ground_contact=f["ground_contact"])
+
+
+def _profile_key(ref):
+    lim = REFERENCE_LIMITS[ref]
+    return Key(f"{ref}_profile", None, lambda k, v, cur: _profile(k, v, value_limits=lim),
+               dump=lambda p: [list(map(float, x)) for x in p],
+               doc=f"instead of {ref}: piecewise-linear [t, value] knots")
+
+
+REFERENCE_TABLE = Table("reference", [
+    Key(ref, None, (lambda lim: lambda k, v, cur: _number(k, v, *lim))(REFERENCE_LIMITS[ref]),
+        doc="constant set-point") for ref in _REF_KEYS] + [_profile_key(ref) for ref in _REF_KEYS])
+
+
+def _reference_flat(r: Reference) -> dict:
+    return {**{k: getattr(r, k) for k in _REF_KEYS}, **{f"{k}_profile": r.profiles.get(k) for k in _REF_KEYS}}
+
+
+def _reference_of(f: dict) -> Reference:
+    return Reference(**{k: f[k] for k in _REF_KEYS},
+                     profiles={k: f[f"{k}_profile"] for k in _REF_KEYS if f[f"{k}_profile"] is not None})
+
+
+INITIAL_TABLE = Table("initial", [Key(n, None, (lambda k, v, cur: _number(k, v, *INITIAL_LIMITS)),
+                                      doc="initial state (SI: rad, rad/s, m, m/s)") for n in L.STATE_NAMES])
+
+SENSORS_TABLE = Table("sensors", [
+    Key(f"noise_{s}", None, lambda k, v, cur: _number(k, v, *NOISE_LIMITS),
+        doc=f"standard deviation of the white noise on the measured {s} (rad or m)") for s in _SENSED] + [
+    Key("seed", None, lambda k, v, cur: _number(k, v, *SEED_LIMITS, integer=True), doc="noise seed")])
+
+
+def _sensors_flat(s: Sensors) -> dict:
+    return {**{f"noise_{k}": v for k, v in s.noise_std.items()}, "seed": s.seed}
+
+
+def _sensors_of(f: dict) -> Sensors:
+    return Sensors({k: f[f"noise_{k}"] for k in _SENSED}, f["seed"])
+
+
+# section -> (table, object -> flat dict, flat dict -> object); vehicle and controller are read
+# on their own (the geometry, the controller model).
+_SECTIONS = {
+    "disturbances": (DISTURBANCES_TABLE, _disturbances_flat, _disturbances_of),
+    "reference": (REFERENCE_TABLE, _reference_flat, _reference_of),
+    "initial": (INITIAL_TABLE, lambda x0: dict(zip(L.STATE_NAMES, x0)), lambda f: tuple(f[n] for n in L.STATE_NAMES)),
+    "sensors": (SENSORS_TABLE, _sensors_flat, _sensors_of),
+    "simulation": (SIMULATION_TABLE, asdict, lambda f: Simulation(**f)),
+}
+
+
 # --- parsing --------------------------------------------------------------------------------
 
 
@@ -519,13 +587,9 @@ _DERIVED_VEHICLE = ("mass", "z_G", "Ixx", "Iyy", "Izz")  # given by [vehicle.geo
 _FREE_VEHICLE = tuple(k for k in Vehicle.LIMITS if k not in _DERIVED_VEHICLE)
 _VEHICLE_KEYS = {f.name for f in fields(Vehicle)} | {"geometry"}
 _GEOMETRY_KEYS = {f.name for f in fields(Geometry)}
-_DIST_KEYS = {"drag", "drag_k", "ground_effect", "ground_effect_rho", "skid_height", "wind", "wind_alpha",
-              "wind_beta", "wind_frequency", "wind_phase", "com_coupling", "ground_contact"}
-_REF_ALLOWED = set(_REF_KEYS) | {f"{k}_profile" for k in _REF_KEYS}
-_SENSOR_KEYS = {"noise_phi", "noise_theta", "noise_psi", "noise_z", "seed"}
-_SIM_KEYS = set(SIMULATION_LIMITS)
-_TOP_KEYS = {"name", "description", "vehicle", "disturbances", "controller", "reference", "initial",
-             "sensors", "simulation"}
+_TOP_KEYS_ORDER = ("name", "description", "vehicle", "disturbances", "controller", "reference", "initial",
+                   "sensors", "simulation")
+_TOP_KEYS = set(_TOP_KEYS_ORDER)
 
 
 def _from_dict(data: dict, base: Scenario) -> Scenario:
@@ -558,33 +622,8 @@ def _from_dict(data: dict, base: Scenario) -> Scenario:
         changes["vehicle"], changes["geometry"] = vehicle, geometry
 
     if "disturbances" in data:
-        dd = _take("disturbances", data["disturbances"], _DIST_KEYS)
-        b = base.disturbances
-        drag = b.drag
-        if "drag" in dd:
-            drag = replace(drag, enabled=_bool("disturbances.drag", dd["drag"]))
-        if "drag_k" in dd:
-            drag = replace(drag, k=tuple(_list("disturbances.drag_k", dd["drag_k"], 6)))
-        ge = b.ground_effect
-        ge = replace(ge, **({"enabled": _bool("disturbances.ground_effect", dd["ground_effect"])}
-                            if "ground_effect" in dd else {}),
-                     **({"rho": _number("disturbances.ground_effect_rho", dd["ground_effect_rho"])}
-                        if "ground_effect_rho" in dd else {}),
-                     **({"skid_height": _number("disturbances.skid_height", dd["skid_height"])}
-                        if "skid_height" in dd else {}))
-        wk = {}
-        if "wind" in dd:
-            wk["enabled"] = _bool("disturbances.wind", dd["wind"])
-        for k in ("alpha", "beta", "phase"):
-            if f"wind_{k}" in dd:
-                wk[k] = tuple(_list(f"disturbances.wind_{k}", dd[f"wind_{k}"], 6))
-        if "wind_frequency" in dd:
-            wk["frequency"] = _number("disturbances.wind_frequency", dd["wind_frequency"])
-        wind = replace(b.wind, **wk)
-        other = {k: _bool(f"disturbances.{k}", dd[k]) for k in ("com_coupling", "ground_contact") if k in dd}
-        changes["disturbances"] = Disturbances(drag=drag, ground_effect=ge, wind=wind,
-                                               com_coupling=other.get("com_coupling", b.com_coupling),
-                                               ground_contact=other.get("ground_contact", b.ground_contact))
+        table, flat, build = _SECTIONS["disturbances"]
+        changes["disturbances"] = build(table.parse(data["disturbances"], flat(base.disturbances)))
 
     if "controller" in data or "vehicle" in data or "disturbances" in data:
         b = base.controller
@@ -597,37 +636,10 @@ def _from_dict(data: dict, base: Scenario) -> Scenario:
             model = (model or ControllerModel.of(vehicle, changes.get("disturbances", base.disturbances))).updated(md)
         changes["controller"] = Controller(**values, model=model)
 
-    if "reference" in data:
-        rd = _take("reference", data["reference"], _REF_ALLOWED)
-        rk = {k: _number(f"reference.{k}", rd[k], *REFERENCE_LIMITS[k]) for k in _REF_KEYS if k in rd}
-        profiles = dict(base.reference.profiles)
-        for k in _REF_KEYS:
-            if f"{k}_profile" in rd:
-                profiles[k] = _profile(f"reference.{k}_profile", rd[f"{k}_profile"],
-                                       value_limits=REFERENCE_LIMITS[k])
-        changes["reference"] = replace(base.reference, profiles=profiles, **rk)
-
-    if "initial" in data:
-        idd = _take("initial", data["initial"], set(L.STATE_NAMES))
-        x0 = list(base.initial)
-        for k, v in idd.items():
-            x0[L.STATE_NAMES.index(k)] = _number(f"initial.{k}", v, *INITIAL_LIMITS)
-        changes["initial"] = tuple(x0)
-
-    if "sensors" in data:
-        sd = _take("sensors", data["sensors"], _SENSOR_KEYS)
-        noise = dict(base.sensors.noise_std)
-        for s in noise:
-            if f"noise_{s}" in sd:
-                noise[s] = _number(f"sensors.noise_{s}", sd[f"noise_{s}"], *NOISE_LIMITS)
-        seed = (_number("sensors.seed", sd["seed"], *SEED_LIMITS, integer=True) if "seed" in sd
-                else base.sensors.seed)
-        changes["sensors"] = Sensors(noise, seed)
-
-    if "simulation" in data:
-        sd = _take("simulation", data["simulation"], _SIM_KEYS)
-        changes["simulation"] = replace(base.simulation, **{
-            k: _number(f"simulation.{k}", v, **SIMULATION_LIMITS[k]) for k, v in sd.items()})
+    for name in ("reference", "initial", "sensors", "simulation"):
+        if name in data:
+            table, flat, build = _SECTIONS[name]
+            changes[name] = build(table.parse(data[name], flat(getattr(base, name))))
 
     return replace(base, **changes)
 

@@ -10,6 +10,7 @@ import numpy as np
 from numba import njit
 
 from ._cache import ensure_fresh_cache
+from .channels import CHANNELS as CHANNEL_TABLE
 
 __all__ = ["StepInfo", "step_info", "iae", "ise", "itae", "channel_metrics", "CHANNEL_SIGNALS"]
 
@@ -224,12 +225,8 @@ def itae(t, e) -> float:
 
 
 # Channel -> (output, reference, output estimate, estimated and true total disturbance, input).
-CHANNEL_SIGNALS = {
-    "roll": ("phi", "phi_ref", "phi_hat", "f_phi_hat", "f_phi_true", "U2"),
-    "pitch": ("theta", "theta_ref", "theta_hat", "f_theta_hat", "f_theta_true", "U3"),
-    "yaw": ("psi", "psi_ref", "psi_hat", "f_psi_hat", "f_psi_true", "U4"),
-    "altitude": ("z", "z_ref", "z_hat", "f_z_hat", "f_z_true", "U1"),
-}
+CHANNEL_SIGNALS = {c.name: (c.symbol, f"{c.symbol}_ref", f"{c.symbol}_hat", f"f_{c.symbol}_hat",
+                            f"f_{c.symbol}_true", c.input_name) for c in CHANNEL_TABLE}
 METRIC_NAMES = ("rise_time", "settling_time", "overshoot_pct", "steady_state_error", "iae", "ise", "itae",
                 "disturbance_rmse", "peak_control", "state_rmse", "effort", "max_error")
 # Step characteristics: defined only when the channel's reference is one constant set-point.

@@ -25,7 +25,6 @@ labels, which is one text-measuring pass instead of ``tight_layout``'s full extr
 from __future__ import annotations
 
 import contextlib
-import gc
 import math
 import textwrap
 from pathlib import Path
@@ -38,6 +37,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator, SymmetricalLogLocator
 
 from .adrc import PAPER_ESO_GAINS, PAPER_PD
+from .channels import BY_NAME, PAPER_ORDER
 from .disturbances import G_MAX, GroundEffect, ground_effect_curve, ground_effect_pole
 from .params import Vehicle
 
@@ -50,17 +50,10 @@ DPI = 120
 OVERVIEW_DPI = 100
 _SUB_RATIO = 2.6  # main panel height : difference panel height
 
-# Channel -> what to plot. Paper order (altitude first, Figs. 6-8).
-_CH = {
-    "altitude": dict(sym="z", tex="z", u="U1", u_unit="N", figs=(6, 7, 8), angle=False,
-                     noun="altitude", state_unit="m", f_unit="m/s$^2$"),
-    "roll": dict(sym="phi", tex=r"\phi", u="U2", u_unit="N", figs=(9, 10, 11), angle=True,
-                 noun="roll angle", state_unit="deg", f_unit="rad/s$^2$"),
-    "pitch": dict(sym="theta", tex=r"\theta", u="U3", u_unit="N", figs=(12, 13, 14), angle=True,
-                  noun="pitch angle", state_unit="deg", f_unit="rad/s$^2$"),
-    "yaw": dict(sym="psi", tex=r"\psi", u="U4", u_unit="N m", figs=(15, 16, 17), angle=True,
-                noun="yaw angle", state_unit="deg", f_unit="rad/s$^2$"),
-}
+# Channel -> what to plot, from the one channel table; paper order (altitude first, Figs. 6-8).
+_CH = {c.name: dict(sym=c.symbol, tex=c.tex, u=c.input_name, u_unit=c.input_unit, figs=c.figs, angle=c.angle,
+                    noun=c.noun, state_unit=c.display_unit, f_unit=c.disturbance_unit)
+       for c in (BY_NAME[n] for n in PAPER_ORDER)}
 CHANNELS = tuple(_CH)
 
 # Robust y-view for signals with spikes: these percentiles of the plotted curves, padded.
@@ -674,24 +667,17 @@ def paper_figures(result, bounce_result, outdir) -> list[Path]:
                  (f"fig{n_c:02d}_{ch}_control.png", lambda ch=ch: fig_control(result, ch))]
     jobs.append(("overview.png", lambda: fig_overview(result)))
     paths = []
-    # Matplotlib builds many reference cycles; the collector's passes over them cost about a
-    # tenth of the drawing time. Off while drawing (each figure is garbage once saved), then
-    # back as it was.
-    gc_was_on = gc.isenabled()
-    gc.disable()
-    try:
-        for name, make in jobs:
-            fig = make()
-            p = out / name
-            with _style():
-                # Saved at the dpi the figure was laid out at; zlib level 3 encodes about twice
-                # as fast as the default 6 for files a few per cent larger.
-                fig.savefig(p, dpi=fig.dpi, format="png", pil_kwargs={"compress_level": 3})
-            paths.append(p)
-            del fig
-    finally:
-        if gc_was_on:
-            gc.enable()
+    # The garbage collector is left alone (switching it off saves about a tenth of the drawing
+    # time, but it is process-wide state a library call must not touch).
+    for name, make in jobs:
+        fig = make()
+        p = out / name
+        with _style():
+            # Saved at the dpi the figure was laid out at; zlib level 3 encodes about twice
+            # as fast as the default 6 for files a few per cent larger.
+            fig.savefig(p, dpi=fig.dpi, format="png", pil_kwargs={"compress_level": 3})
+        paths.append(p)
+        del fig
     return paths
 
 

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from . import engine
+from .channels import CHANNELS as CHANNEL_TABLE
 from .errors import ScenarioError, show
 from .metrics import METRIC_NAMES, STEP_METRICS, _trapezoid
 from .scenario import Scenario, _choice, _profile, parse_toml, read_text
@@ -37,11 +38,11 @@ from .scenario import _number as _num
 from .scenario import _take as _keys
 
 CHANNELS = engine.CHANNELS
-CHANNEL_SYMBOL = {"roll": "phi", "pitch": "theta", "yaw": "psi", "altitude": "z"}
-_REF_OF = {"roll": "roll_deg", "pitch": "pitch_deg", "yaw": "yaw_deg", "altitude": "altitude"}
+CHANNEL_SYMBOL = {c.name: c.symbol for c in CHANNEL_TABLE}
+_REF_OF = {c.name: c.reference for c in CHANNEL_TABLE}
 OBJECTIVE_METRICS = ("disturbance_rmse", "state_rmse", "iae", "ise", "itae", "effort", "overshoot_pct",
                      "settling_time")
-_ANGLE = {"roll", "pitch", "yaw"}
+_ANGLE = {c.name for c in CHANNEL_TABLE if c.angle}
 DATA = Path(__file__).resolve().parent / "data"
 PRESETS = {"paper": DATA / "requirements_paper.toml", "strict": DATA / "requirements_strict.toml"}
 

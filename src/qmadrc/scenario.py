@@ -21,16 +21,16 @@ import tomli_w
 from . import _layout as L
 from . import engine
 from .adrc import discretise
-from . import controllers
+from . import channels, controllers
 from .disturbances import Disturbances, Drag, GroundEffect, Wind
 from .fields import Key, Table, channel_table, number_key, section_class, choice, flag, number, numbers, per_channel, take
 from .errors import ParameterError, ScenarioError, ScenarioWarning, show
 from .params import Geometry, Vehicle, check_number
 from .plant import pack
 
-CHANNELS = engine.CHANNELS
-_REF_KEYS = ("roll_deg", "pitch_deg", "yaw_deg", "altitude")
-_SENSED = ("phi", "theta", "psi", "z")
+CHANNELS = channels.NAMES
+_REF_KEYS = channels.REFERENCES
+_SENSED = channels.SYMBOLS
 
 
 # The scenario layer's validators (one copy, in qmadrc.fields).
@@ -169,7 +169,7 @@ class Reference:
 
 @dataclass(frozen=True)
 class Sensors:
-    noise_std: dict = field(default_factory=lambda: {s: 0.0 for s in ("phi", "theta", "psi", "z")})
+    noise_std: dict = field(default_factory=lambda: {s: 0.0 for s in _SENSED})
     seed: int = 0
 
     def __post_init__(self):
@@ -312,7 +312,7 @@ class Scenario:
         for i, ch in enumerate(CHANNELS):
             C[engine.C_BSCALE + i] = c.bhat_scale[ch]
         controllers.REGISTRY[c.kind].pack(c, C)
-        C[engine.C_NOISE:engine.C_NOISE + 4] = [self.sensors.noise_std[s] for s in ("phi", "theta", "psi", "z")]
+        C[engine.C_NOISE:engine.C_NOISE + 4] = [self.sensors.noise_std[s] for s in _SENSED]
         s = self.simulation
         C[engine.C_MAX_ANGLE] = math.radians(s.max_angle_deg)
         C[engine.C_MAX_RATE] = s.max_rate

@@ -107,7 +107,13 @@ def single_run(repeat):
     cp0 = s.compile(log_every=0)
     engine.run(cp0, s)
     metrics_only = best_of(lambda: engine.run(cp0, s), repeat)
-    return {"steps": cp.n_steps, "full_log_s": full, "metrics_only_s": metrics_only}
+    out = {"steps": cp.n_steps, "full_log_s": full, "metrics_only_s": metrics_only}
+    for kind in ("pd", "pid"):
+        sk = s.updated({"controller": {"kind": kind}})
+        ck = sk.compile()
+        engine.run(ck, sk)
+        out[f"{kind}_full_log_s"] = best_of(lambda: engine.run(ck, sk), repeat)
+    return out
 
 
 def batch_throughput(ns, cores, duration):
@@ -214,6 +220,8 @@ def main(argv=None):
         "rk4_step_ns": kern["rk4_step_ns"],
         "us_per_step_single": single["full_log_s"] / steps * 1e6,
         "us_per_step_metrics_only": single["metrics_only_s"] / steps * 1e6,
+        "us_per_step_pd": single["pd_full_log_s"] / steps * 1e6,
+        "us_per_step_pid": single["pid_full_log_s"] / steps * 1e6,
         "paper_run_ms": single["full_log_s"] * 1e3,
         "paper_run_metrics_only_ms": single["metrics_only_s"] * 1e3,
         "compile_s": comp["cold"]["first_run_s"],
@@ -237,6 +245,9 @@ def main(argv=None):
         ("one RK4 step of the plant [ns]", kern["rk4_step_ns"]),
         ("one closed-loop step, full logging [us]", report["us_per_step_single"]),
         ("one closed-loop step, metrics only [us]", report["us_per_step_metrics_only"]),
+        ("one closed-loop step, PD, full logging [us]", report["us_per_step_pd"]),
+        ("one closed-loop step, PID, full logging [us]", report["us_per_step_pid"]),
+        ("PID step / ADRC step [x]", report["us_per_step_pid"] / report["us_per_step_single"]),
         ("paper run 10 s @ 1 kHz, full logging [ms]", report["paper_run_ms"]),
         ("paper run, metrics only [ms]", report["paper_run_metrics_only_ms"]),
         ("first run, empty cache (compile) [s]", comp["cold"]["first_run_s"]),

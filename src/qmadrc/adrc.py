@@ -150,9 +150,9 @@ def discretise(p, T: float, method: str = "zoh", field: str = "controller.eso_ga
     ``T`` must be at least MIN_SAMPLE_TIME = 1e-6 s (the simulator's 1 MHz limit).
     """
     p = check_eso_gains(p, field)
-    T = check_positive("controller.rate (sample time)", T)
+    T = check_positive("controller.rate_hz (as the sample time 1 / rate_hz)", T)
     if T < MIN_SAMPLE_TIME:
-        raise ParameterError("controller.rate (sample time)", T,
+        raise ParameterError("controller.rate_hz (as the sample time 1 / rate_hz)", T,
                              f"a sample time >= {MIN_SAMPLE_TIME:g} s (a rate of at most 1 MHz)")
     if method not in DISCRETISATIONS:
         raise ParameterError("controller.discretisation", method, f"one of {DISCRETISATIONS}")

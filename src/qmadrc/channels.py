@@ -28,7 +28,7 @@ class Channel:
     display_unit: str
     noun: str
     reference: str  # the [reference] key of its set-point
-    gain_rule: str  # nominal input gain b (docs/model.md, section 7)
+    gain_rule: str  # nominal input gain b (docs/model.md, section 10)
     disturbance_unit: str
     figs: tuple  # paper figure numbers: state, total disturbance, control
 

@@ -207,7 +207,9 @@ def closed_loop(P, Pn, C, Phi, Gam, x0, ref_t, ref_v, ref_n, n_steps, n_sub, Tc,
     noisy = C[C_NOISE] != 0.0 or C[C_NOISE + 1] != 0.0 or C[C_NOISE + 2] != 0.0 or C[C_NOISE + 3] != 0.0
     t_last = (n_steps - 1) * Tc
     ib = np.empty(4)
-    for ch in range(3):
+    for ch in range(4):
+        y[ch] = x[_CH_STATE[ch]]
+    for ch in range(3):  # constant gains; altitude's is recomputed every period
         b[ch] = bhat(ch, y, Pn, C)
         ib[ch] = 1.0 / b[ch]
     for ch in range(4):

@@ -199,8 +199,10 @@ class Problem:
                  threads: int | None = None):
         self.req = requirements
         self.space = space
-        # Pinned: robust samples change the true vehicle, the controller keeps its model of it.
-        self.base = (base.updated(requirements.scenario_overlay) if requirements.scenario_overlay else base).pinned()
+        self.base = base.updated(requirements.scenario_overlay) if requirements.scenario_overlay else base
+        if requirements.robust:
+            # Pinned: robust samples change the true vehicle, the controller keeps its model of it.
+            self.base = self.base.pinned()
         if self.base.controller.kind != "adrc":
             raise ScenarioError("tuning needs controller.kind = 'adrc'")
         self.segments = requirements.segments(self.base)

@@ -1,5 +1,10 @@
 """The one place the compiled loop switches on the controller kind (a new kind: one branch in
-each of the three functions below, after its registration in ``__init__``)."""
+each of the three functions below, after its registration in ``__init__``).
+
+These and the kinds' functions are plain ``njit`` functions, inlined by LLVM, not by numba
+(``inline="always"``): numba's IR-level inlining binds each array argument to a new variable
+with its own reference count, and behind a branch the pruning pass no longer removes those
+increments; the closed-loop step went from 0.31 to 0.42 us with it."""
 
 from __future__ import annotations
 
@@ -8,7 +13,7 @@ from numba import njit
 from . import adrc, off, pd, pid
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def command(kind, C, XC, xh, y, x, r, dr, ib, Pn, Tc, U):
     if kind == adrc.CODE:
         adrc.command(C, XC, xh, y, x, r, dr, ib, Pn, Tc, U)
@@ -20,13 +25,13 @@ def command(kind, C, XC, xh, y, x, r, dr, ib, Pn, Tc, U):
         off.command(C, XC, xh, y, x, r, dr, ib, Pn, Tc, U)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def after(kind, C, XC, y, r, dr, x, U, Ua, b, Tc):
     if kind == pid.CODE:
         pid.after(C, XC, y, r, dr, x, U, Ua, b, Tc)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def log(kind, XC, out):
     if kind == pid.CODE:
         pid.log(XC, out)

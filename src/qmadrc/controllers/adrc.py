@@ -30,7 +30,7 @@ def pack(c, C) -> None:
         C[K_KD + i] = c.kd[ch]
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def command(C, XC, xh, y, x, r, dr, ib, Pn, Tc, U):
     for ch in range(4):
         U[INPUT[ch]] = eso.adrc_law(xh, ch, r[ch], dr[ch], C[K_KP + ch], C[K_KD + ch], ib[ch])

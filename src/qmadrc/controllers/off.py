@@ -23,7 +23,7 @@ def pack(c, C) -> None:
     C[K_U:K_U + 4] = c.open_loop_U
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def command(C, XC, xh, y, x, r, dr, ib, Pn, Tc, U):
     for i in range(4):
         U[i] = C[K_U + i]

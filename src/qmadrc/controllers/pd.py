@@ -23,7 +23,7 @@ def pack(c, C) -> None:
         C[K_KD + i] = c.kd[ch]
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def command(C, XC, xh, y, x, r, dr, ib, Pn, Tc, U):
     # Rates are taken as measured (gyros, vertical speed); gravity is fed forward.
     for ch in range(4):

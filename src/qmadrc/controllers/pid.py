@@ -31,7 +31,7 @@ COLUMNS = ("int_phi", "int_theta", "int_psi", "int_z")
 KEYS = list(GAIN_KEYS) + [
     # Default ki = kp kd / 10: a tenth of the Routh limit kp kd of s^3 + kd s^2 + kp s + ki.
     Key("ki", lambda: {ch: round(g[0] * g[1] / 10.0, 4) for ch, g in PAPER_PD.items()},
-        **per_channel_numbers(0.0, 1e8), doc="integral gain per channel (pid); 0 makes it a PD"),
+        **per_channel_numbers(0.0, 1e8), doc="integral gain per channel (pid); with 0 only the anti-windup term drives the integral"),
     Key("anti_windup_time", lambda: {ch: 0.2 for ch in NAMES}, **per_channel_numbers(1e-4, 1e4),
         doc="back-calculation time constant Tt per channel, s (pid)"),
 ]
@@ -45,7 +45,7 @@ def pack(c, C) -> None:
         C[K_IAW + i] = 1.0 / c.anti_windup_time[ch]
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def command(C, XC, xh, y, x, r, dr, ib, Pn, Tc, U):
     for ch in range(4):
         u0 = C[K_KP + ch] * (r[ch] - y[ch]) + C[K_KD + ch] * (dr[ch] - x[STATE[ch] + 1]) + XC[ch, 0]
@@ -54,14 +54,14 @@ def command(C, XC, xh, y, x, r, dr, ib, Pn, Tc, U):
         U[INPUT[ch]] = u0 * ib[ch]
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def after(C, XC, y, r, dr, x, U, Ua, b, Tc):
     for ch in range(4):
         j = INPUT[ch]
         XC[ch, 0] += Tc * (C[K_KI + ch] * (r[ch] - y[ch]) + C[K_IAW + ch] * b[ch] * (Ua[j] - U[j]))
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def log(XC, out):
     for ch in range(4):
         out[ch] = XC[ch, 0]

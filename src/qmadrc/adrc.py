@@ -240,7 +240,7 @@ def observer_poles(p) -> np.ndarray:
 # --- compiled kernels (used by the engine and by ADRC) --------------------------------------
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def eso_correct(xh, Gam, ch, y):
     """xh[ch] += Lc (y - xh[ch, 0]) (the current-observer correction; Lc = 0 for Euler).
 
@@ -252,7 +252,7 @@ def eso_correct(xh, Gam, ch, y):
         xh[ch, i] += Gam[ch, i, 2] * e
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def eso_predict(xh, Phi, Gam, ch, v, y):
     """xh[ch] <- Phi[ch] xh[ch] + Gam[ch, :, 0] v + Gam[ch, :, 1] y in place."""
     a = xh[ch, 0]
@@ -262,7 +262,7 @@ def eso_predict(xh, Phi, Gam, ch, v, y):
         xh[ch, i] = Phi[ch, i, 0] * a + Phi[ch, i, 1] * b + Phi[ch, i, 2] * c + Gam[ch, i, 0] * v + Gam[ch, i, 1] * y
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def adrc_law(xh, ch, r, dr, kp, kd, inv_b):
     """u = (u0 - f_hat) / bhat with u0 = kp (r - xh1) + kd (dr - xh2)  (Eqs. 17, 21); takes 1/bhat."""
     return (kp * (r - xh[ch, 0]) + kd * (dr - xh[ch, 1]) - xh[ch, 2]) * inv_b

@@ -131,7 +131,7 @@ class Disturbances:
 # --- compiled kernels ------------------------------------------------------------------
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def ground_effect_gain(z, P):
     """G at skid height z: Eq. 3 at rotor height z_r = max(z, 0) + skid_height; 1 when off.
 
@@ -145,7 +145,7 @@ def ground_effect_gain(z, P):
     return zr2 / (zr2 - P[L.GE_ZSTAR2])
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def wind_from_phase(s, c, P):
     """Eq. 4 from s = sin(n t), c = cos(n t): beta sin(nt + ph) = (beta cos ph) s + (beta sin ph) c,
     so one sin/cos pair serves all six channels."""

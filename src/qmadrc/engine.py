@@ -93,7 +93,7 @@ class Compiled:
 # --- small compiled helpers -------------------------------------------------------------
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _splitmix(state):
     state[0] += np.uint64(0x9E3779B97F4A7C15)
     z = state[0]
@@ -102,7 +102,7 @@ def _splitmix(state):
     return z ^ (z >> np.uint64(31))
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _gauss(state):
     """Standard normal by Box-Muller from a per-run splitmix64 stream (thread-independent)."""
     u1 = (float(_splitmix(state) >> np.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)
@@ -110,7 +110,7 @@ def _gauss(state):
     return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def reference(ch, t, ref_t, ref_v, ref_n, ptr):
     """Piecewise-linear reference value and slope of channel ch at t; ptr[ch] only moves forward."""
     n = ref_n[ch]
@@ -128,7 +128,7 @@ def reference(ch, t, ref_t, ref_v, ref_n, ptr):
     return ref_v[ch, i] + slope * (t - t0), slope
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def bhat(ch, y, Pn, C):
     """The controller's input gain for channel ch from the measurements y (phi, theta, psi, z) and
     its model of the vehicle ``Pn``: the gain rules of the channel table (qmadrc.channels)."""
@@ -140,7 +140,7 @@ def bhat(ch, y, Pn, C):
     return C[C_BSCALE + ch] * Pn[L.A1 + 5 + ch]
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def diverged(x, C):
     """Index of the first state outside its limits (or non-finite), -1 if none."""
     amax = C[C_MAX_ANGLE]

@@ -265,7 +265,7 @@ def acc_start(A, ch, y_init, y_final, t0, t_last):
     A[ch, _A_MAXS] = -np.inf
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def acc_update(A, ch, k, t, y, r, y_hat, f_hat, f_true, u):
     """Add sample k (time t) of channel ch: output y, reference r, output estimate, disturbance
     estimate and truth, input u."""

@@ -90,7 +90,7 @@ def derive(P):
 # --- rotor mixing, Eq. 13 ---------------------------------------------------------------
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def mix(U, P, omega, U_applied):
     """Rotor speeds for commanded U1..U4 (inverse of Eq. 13), clipped to [0, omega_max].
 
@@ -142,7 +142,7 @@ def inputs_from_speeds(omega, P, U):
 # --- dynamics, Eqs. 6, 11, 12 -------------------------------------------------------------
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def accelerations(t, x, u, P, acc):
     """Second derivatives (phi, theta, psi, z, x, y) into ``acc`` (6)."""
     a0, a1, a2, a3, a4, a5 = acceleration_tuple(t, x, u, P)
@@ -154,7 +154,7 @@ def accelerations(t, x, u, P, acc):
     acc[5] = a5
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def acceleration_tuple(t, x, u, P):
     """Second derivatives (phi, theta, psi, z, x, y) as a tuple (kept in registers)."""
     nt = P[L.WIND_N] * t
@@ -162,7 +162,7 @@ def acceleration_tuple(t, x, u, P):
                           x[L.DPSI], x[L.Z], x[L.DZ], x[L.DX], x[L.DY], u, P)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _accelerations(sw, cw, phi, dphi, th, dth, psi, dpsi, z, dz, dX, dY, u, P):
     """Eq. 11 with the disturbances of Eq. 12, z up, linear damping drag, and the Eq. 6
     CoM coupling solved exactly as two 2x2 systems (roll with y, pitch with x).
@@ -206,7 +206,7 @@ def _accelerations(sw, cw, phi, dphi, th, dth, psi, dpsi, z, dz, dX, dY, u, P):
             (b4 - zG * b3) * i2, (b2 - zG * b1) * i1)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def rhs(t, x, u, P, dx, acc):
     """dx/dt of the 12 states into ``dx``; ``acc`` (6) is scratch and ends holding the accelerations."""
     accelerations(t, x, u, P, acc)
@@ -215,7 +215,7 @@ def rhs(t, x, u, P, dx, acc):
         dx[2 * i + 1] = acc[i]
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def ground_projection(x, P):
     """Inelastic ground contact after a step: no sinking below z = 0, no downward velocity there."""
     if P[L.CONTACT_ON] != 0.0 and x[L.Z] <= 0.0:
@@ -224,7 +224,7 @@ def ground_projection(x, P):
             x[L.DZ] = 0.0
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def rk4_step(t, x, u, P, h, K):
     """One classical RK4 step of length h in place on ``x``, input held constant.
 

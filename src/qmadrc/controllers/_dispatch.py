@@ -1,10 +1,11 @@
 """The one place the compiled loop switches on the controller kind (a new kind: one branch in
 each of the three functions below, after its registration in ``__init__``).
 
-These and the kinds' functions are plain ``njit`` functions, inlined by LLVM, not by numba
-(``inline="always"``): numba's IR-level inlining binds each array argument to a new variable
-with its own reference count, and behind a branch the pruning pass no longer removes those
-increments; the closed-loop step went from 0.31 to 0.42 us with it."""
+Like every kernel of the package these are plain ``njit`` functions, inlined by LLVM, not by
+numba (``inline="always"``): numba's IR-level inlining binds each array argument to a new
+variable with its own reference count, and behind a branch the pruning pass no longer removes
+those increments (the closed-loop step went from 0.31 to 0.42 us with it); without it the step
+is 0.28 us and the first compilation 6 s instead of 10."""
 
 from __future__ import annotations
 

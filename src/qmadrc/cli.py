@@ -36,8 +36,20 @@ def _load(path: str | None, preset: str | None) -> Scenario:
     return PRESETS[preset or "paper"]()
 
 
-def _progress(done: int, total: int) -> None:
-    _say(f"  ... {100.0 * done / total:.0f} % of the run")
+class _Progress:
+    """Progress of a long run on stderr: a line every 5 s at most, with the time left."""
+
+    def __init__(self):
+        self.t0 = time.perf_counter()
+        self.last = self.t0
+
+    def __call__(self, done: int, total: int) -> None:
+        now = time.perf_counter()
+        if now - self.last < 5.0 or done <= 0:
+            return
+        self.last = now
+        left = (now - self.t0) * (total - done) / done
+        _say(f"  ... {100.0 * done / total:.0f} % of the run, about {left:.0f} s left")
 
 
 def _run(scenario: Scenario):
@@ -45,7 +57,7 @@ def _run(scenario: Scenario):
 
     t0 = time.perf_counter()
     problem = scenario.compile()
-    result = engine.run(problem, scenario, progress=_progress)
+    result = engine.run(problem, scenario, progress=_Progress())
     return result, time.perf_counter() - t0
 
 

@@ -388,7 +388,11 @@ def test_a_long_run_reports_progress_and_matches_the_direct_kernel_call():
     r = engine.run(cp, s, progress=lambda done, total: calls.append((done, total)))
     assert calls and all(0 <= d <= t == cp.n_steps for d, t in calls)
     assert [d for d, _ in calls] == sorted(d for d, _ in calls)
-    # The threaded path gives what the kernel gives when called directly.
-    short = s.updated({"simulation": {"duration": 20.0}})
-    a = engine.run(short.compile(log_every=0), short).online_metrics
-    assert np.isfinite(r.online_metrics[:, 4]).all() and np.isfinite(a[:, 4]).all()
+    # The threaded path gives exactly what the kernel gives when called directly.
+    from qmadrc.metrics import NMET
+
+    met = np.full((4, NMET), np.nan)
+    info = np.zeros(engine.INFO_SIZE)
+    status = engine.closed_loop(cp.P, cp.Pn, cp.C, cp.Phi, cp.Gam, cp.x0, cp.ref_t, cp.ref_v, cp.ref_n, cp.n_steps,
+                                cp.n_sub, cp.Tc, cp.seed, 0, np.empty((0, engine.NCOL)), True, met, info)
+    assert status == engine.OK and np.array_equal(met, r.online_metrics, equal_nan=True)

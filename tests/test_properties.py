@@ -85,7 +85,7 @@ def refusal(data: dict, compile_too: bool = True) -> ScenarioError:
 def check_completed_run(s: Scenario, result) -> None:
     """The invariants of a run that came back."""
     data = result.data
-    assert data.ndim == 2 and data.shape[0] >= 1 and data.shape[1] == engine.NCOL
+    assert data.ndim == 2 and data.shape[0] >= 1 and data.shape[1] == len(result.columns)
     bad = [c for c in result.columns if not np.isfinite(result[c]).all()]
     assert not bad, f"a completed run logged non-finite values in {bad}"
     t = result.t
@@ -147,6 +147,7 @@ def outcome(s: Scenario) -> str:
 @example({"controller": {"controller_bandwidth": 5e-324}, "simulation": {"duration": 0.05}})
 @example({"controller": {"eso_bandwidth": 1e-7}, "simulation": {"duration": 0.05}})
 @example({"sensors": {"seed": 2**63 - 1, "noise_phi": 1e3}, "simulation": {"duration": 0.05}})
+@example({"controller": {"kind": "pid", "model": {}}, "simulation": {"duration": 0.05}})
 def test_a_valid_scenario_runs_diverges_or_is_refused_by_name(d):
     try:
         s = Scenario.from_dict(d)

@@ -11,23 +11,14 @@ from __future__ import annotations
 from numba import njit
 
 from .. import adrc as eso
-from ..channels import INPUT, NAMES
-from .base import C_K, GAIN_KEYS
+from ..channels import INPUT
+from .base import GAIN_KEYS, K_KD, K_KP
+from .base import pack_gains as pack
 
 NAME = "adrc"
 CODE = 2
-K_KP = C_K  # 4 gains
-K_KD = C_K + 4
 COLUMNS = ()
-
-
 KEYS = list(GAIN_KEYS)
-
-
-def pack(c, C) -> None:
-    for i, ch in enumerate(NAMES):
-        C[K_KP + i] = c.kp[ch]
-        C[K_KD + i] = c.kd[ch]
 
 
 @njit(cache=True, error_model="numpy")

@@ -44,8 +44,17 @@ C_SIZE = C_K + K_SIZE
 NXC = 2  # controller state per channel
 NEXTRA = 4  # extra logged columns a kind may have
 
-# kp and kd, shared by the kinds that have them (Table 2 by default).
+# kp and kd, shared by the kinds that have them (Table 2 by default), first in their blocks.
 GAIN_LIMITS = (0.0, 1e8, True)
+K_KP = C_K  # 4 gains, engine channel order
+K_KD = C_K + 4
+
+
+def pack_gains(c, C) -> None:
+    """kp and kd of every channel into C[K_KP:K_KP + 4] and C[K_KD:K_KD + 4]."""
+    for i, ch in enumerate(NAMES):
+        C[K_KP + i] = c.kp[ch]
+        C[K_KD + i] = c.kd[ch]
 
 
 def _pd_from_bandwidth(key, v, cur):

@@ -6,21 +6,14 @@ from __future__ import annotations
 from numba import njit
 
 from .. import _layout as L
-from ..channels import INPUT, NAMES, STATE
-from .base import C_K, GAIN_KEYS
+from ..channels import INPUT, STATE
+from .base import GAIN_KEYS, K_KD, K_KP
+from .base import pack_gains as pack
 
 NAME = "pd"
 CODE = 1
-K_KP = C_K
-K_KD = C_K + 4
 COLUMNS = ()
 KEYS = list(GAIN_KEYS)
-
-
-def pack(c, C) -> None:
-    for i, ch in enumerate(NAMES):
-        C[K_KP + i] = c.kp[ch]
-        C[K_KD + i] = c.kd[ch]
 
 
 @njit(cache=True, error_model="numpy")

@@ -19,12 +19,10 @@ from .. import _layout as L
 from ..adrc import PAPER_PD
 from ..channels import INPUT, NAMES, STATE
 from ..fields import Key, per_channel_numbers
-from .base import C_K, GAIN_KEYS
+from .base import C_K, GAIN_KEYS, K_KD, K_KP, pack_gains
 
 NAME = "pid"
 CODE = 3
-K_KP = C_K
-K_KD = C_K + 4
 K_KI = C_K + 8
 K_IAW = C_K + 12  # 1 / anti_windup_time
 COLUMNS = ("int_phi", "int_theta", "int_psi", "int_z")
@@ -38,9 +36,8 @@ KEYS = list(GAIN_KEYS) + [
 
 
 def pack(c, C) -> None:
+    pack_gains(c, C)
     for i, ch in enumerate(NAMES):
-        C[K_KP + i] = c.kp[ch]
-        C[K_KD + i] = c.kd[ch]
         C[K_KI + i] = c.ki[ch]
         C[K_IAW + i] = 1.0 / c.anti_windup_time[ch]
 

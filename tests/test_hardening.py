@@ -325,9 +325,9 @@ def test_python_construction_validates_like_toml():
     with pytest.raises(ScenarioError, match="simulation.substeps"):
         Simulation(substeps=0)
     with pytest.raises(ScenarioError, match="sensors.noise_z"):
-        Sensors(noise_std={"phi": 0.0, "theta": 0.0, "psi": 0.0, "z": -1.0})
+        Sensors(noise_z=-1.0)
     with pytest.raises(ScenarioError, match=r"reference.altitude_profile\[1\]\[0\]"):
-        Reference(profiles={"altitude": [(1.0, 0.0), (0.5, 1.0)]})
+        Reference(altitude_profile=[(1.0, 0.0), (0.5, 1.0)])
 
 
 def test_a_geometry_scenario_refuses_a_later_mass_change_everywhere():

@@ -160,12 +160,18 @@ def flag_key(name, default, doc="") -> Key:
     return Key(name, default, lambda k, v, cur: flag(k, v), check=flag, doc=doc)
 
 
-def section_class(name: str, table: Table, module: str, doc: str):
+def section_class(name: str, table: Table, module: str, doc: str, bases: tuple = ()):
     """A frozen dataclass whose fields are the table's keys (defaults included) and whose
-    construction validates each value as the TOML reader does: a new key is one line in the table."""
+    construction validates each value as the TOML reader does (a check that returns a value
+    stores it normalised: an int given for a float key is kept as a float). A new key is one
+    line in the table; ``bases`` may add methods."""
     def post_init(self):
-        table.check({k: getattr(self, k) for k in table.defaults()})
+        for k in table.keys:
+            if k.writes is None and k.check is not None:
+                v = k.check(f"{table.section}.{k.name}", getattr(self, k.name))
+                if v is not None:
+                    object.__setattr__(self, k.name, v)
 
     return make_dataclass(name, [(k.name, object, field(default_factory=k.default_value))
-                                 for k in table.keys if k.writes is None],
+                                 for k in table.keys if k.writes is None], bases=bases,
                           frozen=True, namespace={"__post_init__": post_init, "__module__": module, "__doc__": doc})

@@ -126,58 +126,81 @@ Controller = make_dataclass(
         "scenario's own vehicle (the nominal one).")})
 
 
-@dataclass(frozen=True)
-class Reference:
-    """Set-points: a constant per channel or a piecewise-linear profile of (t, value) knots."""
+def _reference_key(ref):
+    lim = REFERENCE_LIMITS[ref]
+    conv = lambda k, v, cur=None: _number(k, v, *lim)  # noqa: E731
+    return Key(ref, 5.0, conv, check=conv, doc="constant set-point (deg for angles, m)")
 
-    roll_deg: float = 5.0
-    pitch_deg: float = 5.0
-    yaw_deg: float = 5.0
-    altitude: float = 5.0
-    profiles: dict = field(default_factory=dict)  # key -> list of [t, value]
 
-    def __post_init__(self):
-        for k, lim in REFERENCE_LIMITS.items():
-            _number(f"reference.{k}", getattr(self, k), *lim)
-        if not isinstance(self.profiles, dict):
-            raise ScenarioError(f"reference.profiles must be a dict, got {show(self.profiles)}")
-        for k, prof in self.profiles.items():
-            if k not in REFERENCE_LIMITS:
-                raise ScenarioError(f"reference.{show(k)}_profile: no such reference; "
-                                    f"references are {list(REFERENCE_LIMITS)}")
-            _profile(f"reference.{k}_profile", [list(p) if isinstance(p, tuple) else p for p in prof]
-                     if isinstance(prof, (list, tuple)) else prof, value_limits=REFERENCE_LIMITS[k])
+def _profile_key(ref):
+    lim = REFERENCE_LIMITS[ref]
+
+    def check(k, v):
+        if v is None:
+            return None
+        return _profile(k, [list(p) if isinstance(p, tuple) else p for p in v] if isinstance(v, (list, tuple)) else v,
+                        value_limits=lim)
+
+    return Key(f"{ref}_profile", None, lambda k, v, cur: _profile(k, v, value_limits=lim), check=check,
+               dump=lambda p: None if p is None else [list(map(float, x)) for x in p],
+               doc=f"instead of {ref}: piecewise-linear [t, value] knots")
+
+
+REFERENCE_TABLE = Table("reference", [_reference_key(ref) for ref in _REF_KEYS]
+                        + [_profile_key(ref) for ref in _REF_KEYS])
+
+
+class _ReferenceMethods:
+    @property
+    def profiles(self) -> dict:
+        """{reference key: [(t, value), ...]} of the references that follow a profile."""
+        return {k: getattr(self, f"{k}_profile") for k in _REF_KEYS if getattr(self, f"{k}_profile") is not None}
 
     def values(self, key: str) -> list[float]:
         """Every value the reference ``key`` takes (in its own units: deg or m)."""
-        if key in self.profiles:
-            return [v for _, v in self.profiles[key]]
-        return [getattr(self, key)]
+        prof = getattr(self, f"{key}_profile")
+        return [v for _, v in prof] if prof is not None else [getattr(self, key)]
 
     def end_time(self, key: str) -> float:
         """Time of the last knot of the profile of ``key`` (0 for a constant)."""
-        return self.profiles[key][-1][0] if key in self.profiles else 0.0
+        prof = getattr(self, f"{key}_profile")
+        return prof[-1][0] if prof is not None else 0.0
 
     def knots(self, key: str) -> tuple[np.ndarray, np.ndarray]:
         """(times, values) in SI units (rad, m)."""
         scale = math.pi / 180.0 if key.endswith("_deg") else 1.0
-        if key in self.profiles:
-            arr = np.asarray(self.profiles[key], dtype=float)
+        prof = getattr(self, f"{key}_profile")
+        if prof is not None:
+            arr = np.asarray(prof, dtype=float)
             return arr[:, 0].copy(), arr[:, 1] * scale
         return np.array([0.0]), np.array([getattr(self, key) * scale])
 
 
-@dataclass(frozen=True)
-class Sensors:
-    noise_std: dict = field(default_factory=lambda: {s: 0.0 for s in _SENSED})
-    seed: int = 0
+Reference = section_class("Reference", REFERENCE_TABLE, __name__, (
+    "Set-points: a constant per channel (``roll_deg``, ...) or a piecewise-linear profile of "
+    "(t, value) knots (``roll_deg_profile``, ...), which then replaces the constant."), bases=(_ReferenceMethods,))
 
-    def __post_init__(self):
-        if not isinstance(self.noise_std, dict) or set(self.noise_std) != set(_SENSED):
-            raise ScenarioError(f"sensors.noise_std needs exactly {list(_SENSED)}, got {show(self.noise_std)}")
-        for k in _SENSED:
-            _number(f"sensors.noise_{k}", self.noise_std[k], *NOISE_LIMITS)
-        _number("sensors.seed", self.seed, *SEED_LIMITS, integer=True)
+
+def _sensor_key(name, doc, **limits):
+    conv = lambda k, v, cur=None: _number(k, v, **limits)  # noqa: E731
+    return Key(name, 0, conv, check=conv, doc=doc)
+
+
+SENSORS_TABLE = Table("sensors", [
+    _sensor_key(f"noise_{s}", f"standard deviation of the white noise on the measured {s} (rad or m)",
+                lo=NOISE_LIMITS[0], hi=NOISE_LIMITS[1]) for s in _SENSED] + [
+    _sensor_key("seed", "noise seed (each run's stream is its own)", lo=SEED_LIMITS[0], hi=SEED_LIMITS[1],
+                integer=True)])
+
+
+class _SensorMethods:
+    @property
+    def noise_std(self) -> dict:
+        return {s: getattr(self, f"noise_{s}") for s in _SENSED}
+
+
+Sensors = section_class("Sensors", SENSORS_TABLE, __name__, "Measurement noise on phi, theta, psi and z.",
+                        bases=(_SensorMethods,))
 
 
 SIMULATION_TABLE = Table("simulation", [
@@ -312,7 +335,7 @@ class Scenario:
         for i, ch in enumerate(CHANNELS):
             C[engine.C_BSCALE + i] = c.bhat_scale[ch]
         controllers.REGISTRY[c.kind].pack(c, C)
-        C[engine.C_NOISE:engine.C_NOISE + 4] = [self.sensors.noise_std[s] for s in _SENSED]
+        C[engine.C_NOISE:engine.C_NOISE + 4] = [getattr(self.sensors, f"noise_{s}") for s in _SENSED]
         s = self.simulation
         C[engine.C_MAX_ANGLE] = math.radians(s.max_angle_deg)
         C[engine.C_MAX_RATE] = s.max_rate
@@ -475,6 +498,8 @@ def show_toml(scenario: Scenario) -> str:
     geo = scenario.geometry or Geometry()
     alternatives = {**_ALTERNATIVES, "controller": [
         line for k in CONTROLLER_TABLE.keys if k.writes is not None for line in _commented(k)]}
+    if scenario.reference.profiles:
+        alternatives.pop("reference")
     if scenario.geometry is None:
         alternatives["vehicle"] = [
             "", "# [vehicle.geometry]  # instead of mass, z_G, Ixx, Iyy, Izz: Eqs. 5, 7-10 from the frame (two",
@@ -531,51 +556,16 @@ def _disturbances_of(f: dict) -> Disturbances:
                         com_coupling=f["com_coupling"], ground_contact=f["ground_contact"])
 
 
-def _profile_key(ref):
-    lim = REFERENCE_LIMITS[ref]
-    return Key(f"{ref}_profile", None, lambda k, v, cur: _profile(k, v, value_limits=lim),
-               dump=lambda p: [list(map(float, x)) for x in p],
-               doc=f"instead of {ref}: piecewise-linear [t, value] knots")
-
-
-REFERENCE_TABLE = Table("reference", [
-    Key(ref, None, (lambda lim: lambda k, v, cur: _number(k, v, *lim))(REFERENCE_LIMITS[ref]),
-        doc="constant set-point") for ref in _REF_KEYS] + [_profile_key(ref) for ref in _REF_KEYS])
-
-
-def _reference_flat(r: Reference) -> dict:
-    return {**{k: getattr(r, k) for k in _REF_KEYS}, **{f"{k}_profile": r.profiles.get(k) for k in _REF_KEYS}}
-
-
-def _reference_of(f: dict) -> Reference:
-    return Reference(**{k: f[k] for k in _REF_KEYS},
-                     profiles={k: f[f"{k}_profile"] for k in _REF_KEYS if f[f"{k}_profile"] is not None})
-
-
 INITIAL_TABLE = Table("initial", [Key(n, None, (lambda k, v, cur: _number(k, v, *INITIAL_LIMITS)),
                                       doc="initial state (SI: rad, rad/s, m, m/s)") for n in L.STATE_NAMES])
-
-SENSORS_TABLE = Table("sensors", [
-    Key(f"noise_{s}", None, lambda k, v, cur: _number(k, v, *NOISE_LIMITS),
-        doc=f"standard deviation of the white noise on the measured {s} (rad or m)") for s in _SENSED] + [
-    Key("seed", None, lambda k, v, cur: _number(k, v, *SEED_LIMITS, integer=True), doc="noise seed")])
-
-
-def _sensors_flat(s: Sensors) -> dict:
-    return {**{f"noise_{k}": v for k, v in s.noise_std.items()}, "seed": s.seed}
-
-
-def _sensors_of(f: dict) -> Sensors:
-    return Sensors({k: f[f"noise_{k}"] for k in _SENSED}, f["seed"])
-
 
 # section -> (table, object -> flat dict, flat dict -> object); vehicle and controller are read
 # on their own (the geometry, the controller model).
 _SECTIONS = {
     "disturbances": (DISTURBANCES_TABLE, _disturbances_flat, _disturbances_of),
-    "reference": (REFERENCE_TABLE, _reference_flat, _reference_of),
+    "reference": (REFERENCE_TABLE, asdict, lambda f: Reference(**f)),
     "initial": (INITIAL_TABLE, lambda x0: dict(zip(L.STATE_NAMES, x0)), lambda f: tuple(f[n] for n in L.STATE_NAMES)),
-    "sensors": (SENSORS_TABLE, _sensors_flat, _sensors_of),
+    "sensors": (SENSORS_TABLE, asdict, lambda f: Sensors(**f)),
     "simulation": (SIMULATION_TABLE, asdict, lambda f: Simulation(**f)),
 }
 

@@ -22,8 +22,8 @@ from .channels import INPUT as _CH_U
 from .channels import NAMES, SYMBOLS
 from .channels import STATE as _CH_STATE
 from .controllers import _dispatch as ctl
-from .controllers.base import (C_BSCALE, C_K, C_KIND, C_MAX_ANGLE, C_MAX_DIST, C_MAX_RATE, C_MAX_SPEED, C_NOISE,
-                               C_SIZE, C_USE_G, NEXTRA, NXC)
+from .controllers.base import (C_BSCALE, C_K, C_KIND, C_MAX_ANGLE, C_MAX_DIST, C_MAX_RATE, C_MAX_SPEED,  # noqa: F401
+                               C_NOISE, C_SIZE, C_USE_G, NEXTRA, NXC)  # (C_K, C_SIZE: the layout, re-exported)
 from .disturbances import ground_effect_gain
 from .errors import SimulationDiverged
 from .metrics import NACC, NMET, acc_finish, acc_start, acc_update

@@ -25,7 +25,7 @@ from . import channels, controllers
 from .disturbances import Disturbances, Drag, GroundEffect, Wind
 from .fields import Key, Table, channel_table, number_key, section_class, choice, flag, number, numbers, per_channel, take
 from .errors import ParameterError, ScenarioError, ScenarioWarning, show
-from .params import Geometry, Vehicle, check_number
+from .params import Geometry, Vehicle
 from .plant import pack
 
 CHANNELS = channels.NAMES
@@ -258,7 +258,6 @@ class Scenario:
 
     def to_dict(self) -> dict:
         v = self.vehicle
-        d = self.disturbances
         c = self.controller
         out = {"name": self.name, "description": self.description}
         veh = {f.name: getattr(v, f.name) for f in fields(Vehicle)}

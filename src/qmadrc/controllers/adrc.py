@@ -13,12 +13,13 @@ from numba import njit
 from .. import adrc as eso
 from ..channels import INPUT
 from .base import GAIN_KEYS, K_KD, K_KP
-from .base import pack_gains as pack
+from .base import pack_gains
 
 NAME = "adrc"
 CODE = 2
 COLUMNS = ()
 KEYS = list(GAIN_KEYS)
+pack = pack_gains  # kp and kd are all it has
 
 
 @njit(cache=True, error_model="numpy")

@@ -8,12 +8,13 @@ from numba import njit
 from .. import _layout as L
 from ..channels import INPUT, STATE
 from .base import GAIN_KEYS, K_KD, K_KP
-from .base import pack_gains as pack
+from .base import pack_gains
 
 NAME = "pd"
 CODE = 1
 COLUMNS = ()
 KEYS = list(GAIN_KEYS)
+pack = pack_gains  # kp and kd are all it has
 
 
 @njit(cache=True, error_model="numpy")

@@ -184,3 +184,13 @@ def test_python_construction_of_a_controller_validates_like_toml():
     c = Controller(kind="pid")
     assert c.ki["roll"] == pytest.approx(round(90.3979 * 19.6321 / 10, 4))
     assert math.isfinite(c.anti_windup_time["z" if False else "altitude"])
+
+
+def test_captions_name_the_pid_and_a_model_that_differs_from_the_vehicle():
+    from qmadrc import plots
+
+    s = Scenario.from_toml("[controller]\nkind = 'pid'\n[controller.model]\nmass = 2.2\n[simulation]\nduration = 0.2\n")
+    text = plots._describe(s, "altitude")
+    assert "PID with anti-windup" in text and "ki 10.057" in text
+    assert "the controller's model differs: mass 2.2 (true 2)" in text
+    assert "open loop" not in text

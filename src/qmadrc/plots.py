@@ -151,8 +151,10 @@ def _gains(c, chans) -> str:
         pd = f"kp = {_g(c.kp[ch])}, kd = {_g(c.kd[ch])}"
     else:
         pd = "kp, kd: " + "; ".join(f"{ch} {_g(c.kp[ch])}, {_g(c.kd[ch])}" for ch in chans)
-    if c.kind == "pd":
+    if c.kind in ("pd", "pid"):
         lead = f"{chans[0]} gains " if len(chans) == 1 else "gains "
+        if c.kind == "pid":
+            pd += ", ki " + ", ".join(_g(c.ki[ch]) for ch in chans)
         return lead + pd + (" (Table 2 PD gains)" if pd_t2 else " (not Table 2's PD gains)")
     eso = [tuple(c.eso_gains[ch]) for ch in chans]
     eso_t2 = all(_same(g, PAPER_ESO_GAINS) for g in eso)
@@ -188,6 +190,8 @@ def _describe(scenario, channel=None) -> str:
         ctrl = f"ADRC ({c.discretisation.upper()} ESO, {c.rate_hz:g} Hz); {_gains(c, chans)}"
     elif c.kind == "pd":
         ctrl = f"PD without observer ({c.rate_hz:g} Hz); {_gains(c, chans)}"
+    elif c.kind == "pid":
+        ctrl = f"PID with anti-windup, without observer ({c.rate_hz:g} Hz); {_gains(c, chans)}"
     else:
         U = ", ".join(f"{_g(u)} {unit}" for u, unit in zip(c.open_loop_U, ("N", "N", "N", "N m")))
         ctrl = f"no controller (open loop, U1..U4 = {U})"
@@ -197,6 +201,12 @@ def _describe(scenario, channel=None) -> str:
                                   ("wind", d.wind.enabled), ("CoM coupling", d.com_coupling)) if flag]
     noise = {k: v for k, v in scenario.sensors.noise_std.items() if v > 0}
     sens = ("sensor noise std " + ", ".join(f"{k} {_g(v)}" for k, v in noise.items())) if noise else "ideal sensors"
+    model = scenario.controller.model
+    if c.kind != "off" and model is not None and model.vehicle != scenario.vehicle:
+        diff = [k for k in ("mass", "Ixx", "Iyy", "Izz", "arm_length", "g") if getattr(model.vehicle, k) !=
+                getattr(scenario.vehicle, k)]
+        ctrl += "; the controller's model differs: " + ", ".join(
+            f"{k} {_g(getattr(model.vehicle, k))} (true {_g(getattr(scenario.vehicle, k))})" for k in diff[:3])
     return f"scenario '{scenario.name}': {ctrl}; disturbances: {', '.join(on) or 'none'}; {sens}."
 
 

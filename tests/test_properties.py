@@ -40,6 +40,7 @@ except ImportError:  # pragma: no cover - older package
 
 pytestmark = pytest.mark.filterwarnings("ignore::qmadrc.errors.ScenarioWarning")
 
+# What SimulationDiverged.state_name may be: one of the 12 states (the contract of issue 18).
 STATE_NAMES = set(S.STATE_NAMES)
 MAX_MESSAGE = 2000
 # Metrics defined for every completed run (the others may be None: no step, never settled).
@@ -125,7 +126,7 @@ def outcome(s: Scenario) -> str:
     try:
         r = engine.run(problem, s)
     except SimulationDiverged as e:
-        assert e.state_name in STATE_NAMES, e.state_name
+        assert e.state_name in STATE_NAMES, f"SimulationDiverged.state_name {e.state_name!r} is not one of the 12 states"
         with pytest.raises(SimulationDiverged) as again:
             engine.run(s.compile(), s)
         assert (again.value.state_name, again.value.time) == (e.state_name, e.time), "rerun diverged differently"
@@ -148,6 +149,7 @@ def outcome(s: Scenario) -> str:
 @example({"controller": {"eso_bandwidth": 1e-7}, "simulation": {"duration": 0.05}})
 @example({"sensors": {"seed": 2**63 - 1, "noise_phi": 1e3}, "simulation": {"duration": 0.05}})
 @example({"controller": {"kind": "pid", "model": {}}, "simulation": {"duration": 0.05}})
+@example({"disturbances": {"skid_height": 1e-200, "ground_effect_rho": 0.0}, "simulation": {"duration": 0.05}})
 def test_a_valid_scenario_runs_diverges_or_is_refused_by_name(d):
     try:
         s = Scenario.from_dict(d)

@@ -390,7 +390,7 @@ def test_a_run_too_large_for_the_machine_is_refused_at_compile(rate, duration, s
 
 
 @given(kf=S.around(2.5e-5), omega_max=S.around(700.0), g=S.around(9.81), excess=st.floats(1.001, 100.0),
-       kind=st.sampled_from(("pd", "adrc")))
+       kind=st.sampled_from(tuple(k for k in S.KINDS if k != "off")))
 def test_a_closed_loop_vehicle_that_cannot_hover_is_refused(kf, omega_max, g, excess, kind):
     # kind = "off" is exempt: an open-loop drop of a vehicle too heavy to fly is a valid experiment.
     mass = 4.0 * kf * omega_max**2 / g * excess

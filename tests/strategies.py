@@ -125,7 +125,7 @@ PROFILE_TIME = Num(0.0, 1e6)
 REFERENCE_LIMITS = {"roll_deg": Num(-90.0, 90.0), "pitch_deg": Num(-90.0, 90.0), "yaw_deg": Num(-3600.0, 3600.0),
                     "altitude": Num(-1e4, 1e4)}
 RHO = Num(0.0, 1e3)
-SKID = Num(0.0, 100.0, lo_open=True)
+SKID = Num(1e-3, 100.0)  # skids at least a millimetre (below, G = 0/0 with rho = 0)
 SCHEMA: dict[str, object] = {
     "name": Str(),
     "description": Str(),

@@ -41,7 +41,8 @@ except ImportError:  # pragma: no cover - older package
 pytestmark = pytest.mark.filterwarnings("ignore::qmadrc.errors.ScenarioWarning")
 
 # What SimulationDiverged.state_name may be: one of the 12 states (the contract of issue 18).
-STATE_NAMES = set(S.STATE_NAMES)
+# A divergence names a state, or a command that went non-finite (engine.diverged_error).
+STATE_NAMES = set(S.STATE_NAMES) | {f"U{i}_cmd" for i in range(1, 5)}
 MAX_MESSAGE = 2000
 # Metrics defined for every completed run (the others may be None: no step, never settled).
 ALWAYS_DEFINED = ("iae", "ise", "itae", "disturbance_rmse", "peak_control", "state_rmse", "effort")

@@ -68,7 +68,7 @@ class GroundEffect:
         check_bool("disturbances.ground_effect", self.enabled)
         object.__setattr__(self, "rho", check_number("disturbances.ground_effect_rho", self.rho, 0.0, 1e3))
         object.__setattr__(self, "skid_height",
-                           check_number("disturbances.skid_height", self.skid_height, 0.0, 100.0, lo_open=True))
+                           check_number("disturbances.skid_height", self.skid_height, 1e-3, 100.0))
 
     def check_against(self, rotor_radius: float) -> None:
         if not self.enabled:

@@ -426,14 +426,19 @@ def _draw_state(ax, ax_err, result, ch, compact=False, legend_fs=None, npts=_MAX
     fig_no = c["figs"][0]
     what = f"true and estimated {c['noun']} ${c['tex']}$"
     _title(ax, f"Fig. {fig_no}: {what}", 60 if compact else 75)
-    ax_err.axhline(0.0, color="k", lw=0.6)
-    _plot(ax_err, t, err, npts=npts, color="C3", lw=1.0,
-          label=f"estimate \u2212 true (max |error| {emax:.2g} {c['state_unit']})")
-    ax_err.set_ylim(*_full_limits(err))
-    ax_err.set_ylabel(f"$\\hat{{{c['tex']}}} - {c['tex']}$ [{c['state_unit']}]", fontsize=9)
-    ax_err.set_xlabel("time t [s]")
-    ax_err.legend(loc="best", fontsize=legend_fs or 7.5)
+    _difference_panel(ax_err, t, err, npts, "C3", f"estimate \u2212 true (max |error| {emax:.2g} {c['state_unit']})",
+                      f"$\\hat{{{c['tex']}}} - {c['tex']}$ [{c['state_unit']}]", legend_fs)
     return []
+
+
+def _difference_panel(ax, t, d, npts, color, label, ylabel, legend_fs):
+    """The small panel under a state or control figure: a difference around zero, all in view."""
+    ax.axhline(0.0, color="k", lw=0.6)
+    _plot(ax, t, d, npts=npts, color=color, lw=1.0, label=label)
+    ax.set_ylim(*_full_limits(d))
+    ax.set_ylabel(ylabel, fontsize=9)
+    ax.set_xlabel("time t [s]")
+    ax.legend(loc="best", fontsize=legend_fs or 7.5)
 
 
 def _draw_disturbance(ax, result, ch, compact=False, legend_fs=None, npts=_MAX_POINTS):
@@ -499,14 +504,9 @@ def _draw_control(ax, ax_diff, result, ch, compact=False, legend_fs=None, npts=_
     _sub_axes(ax)
     what = f"{c['noun'].replace(' angle', '')} subsystem control input {u}"
     _title(ax, f"Fig. {c['figs'][2]}: {what}", 60 if compact else 75)
-    ax_diff.axhline(0.0, color="k", lw=0.6)
     dmax = float(np.nanmax(np.abs(diff))) if len(t) else 0.0
-    _plot(ax_diff, t, diff, npts=npts, color="C1", lw=1.0,
-          label=f"commanded \u2212 applied (max |diff| {dmax:.3g} {c['u_unit']})")
-    ax_diff.set_ylim(*_full_limits(diff))
-    ax_diff.set_ylabel(f"$\\Delta {u[0]}_{u[1]}$ [{c['u_unit']}]", fontsize=9)
-    ax_diff.set_xlabel("time t [s]")
-    ax_diff.legend(loc="best", fontsize=legend_fs or 7.5)
+    _difference_panel(ax_diff, t, diff, npts, "C1", f"commanded \u2212 applied (max |diff| {dmax:.3g} {c['u_unit']})",
+                      f"$\\Delta {u[0]}_{u[1]}$ [{c['u_unit']}]", legend_fs)
     return notes
 
 

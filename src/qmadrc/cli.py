@@ -19,6 +19,7 @@ import time
 import warnings
 
 from . import __version__
+from .channels import BY_NAME
 from ._output import check_out, staged
 from .errors import ParameterError, ScenarioError, ScenarioWarning, SimulationDiverged
 from .scenario import PRESETS, Scenario, show_toml
@@ -101,7 +102,7 @@ def _print_metrics(ch: dict) -> None:
     print(f"{'channel':<9} {'rise s':>8} {'settle s':>9} {'overshoot %':>12} {'ss error':>10} "
           f"{'IAE':>8} {'max error':>10} {'dist. RMSE':>11} {'peak U':>8}")
     for name, m in ch.items():
-        unit = 180.0 / 3.141592653589793 if name != "altitude" else 1.0
+        unit = BY_NAME[name].display_scale
         print(f"{name:<9} {f(m['rise_time']):>8} {f(m['settling_time']):>9} {f(m['overshoot_pct'], fmt='{:.1f}'):>12} "
               f"{f(m['steady_state_error'], unit, '{:.4f}'):>10} {f(m['iae'], unit):>8} "
               f"{f(m['max_error'], unit, '{:.4f}'):>10} "

@@ -75,7 +75,7 @@ def derive(P):
     zG = P[L.ZG_TRUE] if P[L.COM_ON] != 0.0 else 0.0
     P[L.ZG] = zG
     r = P[L.ROTOR_R]
-    P[L.GE_ZSTAR2] = P[L.GE_RHO] * r * r / 16.0
+    P[L.GE_ZSTAR2] = P[L.GE_RHO] * (r * r) / 16.0  # this order: bit for bit the value packed before
     for i in range(6):
         P[L.WIND_BC + i] = P[L.WIND_BETA + i] * math.cos(P[L.WIND_PHASE + i])
         P[L.WIND_BS + i] = P[L.WIND_BETA + i] * math.sin(P[L.WIND_PHASE + i])

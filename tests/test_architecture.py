@@ -194,3 +194,20 @@ def test_captions_name_the_pid_and_a_model_that_differs_from_the_vehicle():
     assert "PID with anti-windup" in text and "ki 10.057" in text
     assert "the controller's model differs: mass 2.2 (true 2)" in text
     assert "open loop" not in text
+
+
+def test_derive_gives_the_plain_python_formulas_bit_for_bit():
+    # Bit for bit, not approximately: a last-bit change in a derived term moves a tuner's path.
+    from qmadrc.disturbances import Disturbances, GroundEffect, Wind
+    from qmadrc.params import Vehicle
+    from qmadrc.plant import pack
+
+    v = Vehicle(mass=2.3, Ixx=0.021, Iyy=0.019, Izz=0.04, z_G=0.11, rotor_radius=0.2)
+    d = Disturbances(ground_effect=GroundEffect(rho=7.3), wind=Wind(beta=[1.0, 0.5, 0.2, 1.5, 0.3, 0.1], phase=0.0))
+    P = pack(v, d)
+    assert P[L.A1:L.A1 + 8].tolist() == list(v.a)
+    assert P[L.GE_ZSTAR2] == 7.3 * 0.2**2 / 16.0
+    c = v.mass * v.z_G**2
+    assert (P[L.INV_DET1], P[L.INV_DET2]) == (1.0 / (1.0 + c), 1.0 / (1.0 - c))
+    assert (P[L.INV_M], P[L.INV_KF], P[L.INV_KM]) == (1.0 / v.mass, 1.0 / v.kf, 1.0 / v.km)
+    assert P[L.WIND_BC:L.WIND_BC + 6].tolist() == list(d.wind.beta) and not P[L.WIND_BS:L.WIND_BS + 6].any()

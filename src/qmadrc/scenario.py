@@ -110,8 +110,13 @@ CONTROLLER_TABLE = Table("controller", [
 ] + controllers.keys())
 
 
+def _controller_values(c) -> dict:
+    """The [controller] keys' values of a Controller (everything but its model)."""
+    return {f.name: getattr(c, f.name) for f in fields(c) if f.name != "model"}
+
+
 def _controller_post_init(self):
-    CONTROLLER_TABLE.check({f.name: getattr(self, f.name) for f in fields(self) if f.name != "model"})
+    CONTROLLER_TABLE.check(_controller_values(self))
     if self.model is not None and not isinstance(self.model, ControllerModel):
         raise ScenarioError(f"controller.model must be a ControllerModel or None, got {show(self.model)}")
 
@@ -266,7 +271,7 @@ class Scenario:
                 veh.pop(k)
             veh["geometry"] = {f.name: getattr(self.geometry, f.name) for f in fields(Geometry)}
         out["vehicle"] = veh
-        out["controller"] = CONTROLLER_TABLE.dump({f.name: getattr(c, f.name) for f in fields(c)})
+        out["controller"] = CONTROLLER_TABLE.dump(_controller_values(c))
         if c.model is not None:
             out["controller"]["model"] = c.model.to_dict()
         for name, (table, flat, _) in _SECTIONS.items():
@@ -614,11 +619,11 @@ def _from_dict(data: dict, base: Scenario) -> Scenario:
         table, flat, build = _SECTIONS["disturbances"]
         changes["disturbances"] = build(table.parse(data["disturbances"], flat(base.disturbances)))
 
-    if "controller" in data or "vehicle" in data or "disturbances" in data:
+    if "controller" in data:
         b = base.controller
-        cd = dict(_take("controller", data.get("controller", {}), set(CONTROLLER_TABLE.by_name) | {"model"}))
+        cd = dict(_take("controller", data["controller"], set(CONTROLLER_TABLE.by_name) | {"model"}))
         md = cd.pop("model", None)
-        values = CONTROLLER_TABLE.parse(cd, {f.name: getattr(b, f.name) for f in fields(b) if f.name != "model"})
+        values = CONTROLLER_TABLE.parse(cd, _controller_values(b))
         model = b.model
         if md is not None:
             vehicle = changes.get("vehicle", base.vehicle)

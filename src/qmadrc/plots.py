@@ -694,34 +694,30 @@ def paper_figures(result, bounce_result, outdir) -> list[Path]:
 # --- tuning ------------------------------------------------------------------------------------
 
 
+def _units() -> dict:
+    """Logged signal stem -> (factor, unit), from the channel table (angles in degrees)."""
+    out = {"t": (1.0, "s"), "x": (1.0, "m"), "dx": (1.0, "m/s"), "y": (1.0, "m"), "dy": (1.0, "m/s")}
+    for c in BY_NAME.values():
+        k, unit = c.display_scale, c.display_unit
+        out[c.symbol] = (k, unit)
+        out[f"d{c.symbol}"] = (k, f"{unit}/s")
+        out[f"f_{c.symbol}"] = (1.0, c.disturbance_unit)
+        out[c.input_name] = (1.0, c.input_unit)
+    return out
+
+
+_UNITS = _units()
+
+
 def _signal_unit(sig: str):
     """(factor, unit) a logged signal is plotted in: angles in degrees, the rest in SI units."""
     base = sig
     for suffix in ("_hat", "_ref", "_true", "_cmd"):
         if base.endswith(suffix):
             base = base[: -len(suffix)]
-    deg = 180.0 / math.pi
-    if base in ("phi", "theta", "psi"):
-        return deg, "deg"
-    if base in ("dphi", "dtheta", "dpsi"):
-        return deg, "deg/s"
-    if base in ("z", "x", "y"):
-        return 1.0, "m"
-    if base in ("dz", "dx", "dy"):
-        return 1.0, "m/s"
-    if base == "f_z":
-        return 1.0, "m/s$^2$"
-    if base in ("f_phi", "f_theta", "f_psi"):
-        return 1.0, "rad/s$^2$"
-    if base in ("U1", "U2", "U3"):
-        return 1.0, "N"
-    if base == "U4":
-        return 1.0, "N m"
     if base.startswith("omega"):
         return 1.0, "rad/s"
-    if base == "t":
-        return 1.0, "s"
-    return 1.0, "-"
+    return _UNITS.get(base, (1.0, "-"))
 
 
 def _allowed_band(segs, k: float):

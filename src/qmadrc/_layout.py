@@ -33,20 +33,48 @@ WIND_ALPHA = 23  # 23..28
 WIND_BETA = 29  # 29..34
 WIND_PHASE = 35  # 35..40
 CONTACT_ON = 41
-NPRIMARY = 42
+# The moving arm and payloads (qmadrc.arm): a switch, the values the arm's changes are applied
+# to, the arm's constants, and the program's sizes; the program itself (knot times, extensions,
+# then mass, grasp and release time per payload) follows the fixed layout, from index SIZE.
+ARM_ON = 42
+ARM_M0 = 43  # mass, CoM shift and inertias with the arm at ARM_DREF and no payload
+ARM_ZG0 = 44
+ARM_I0 = 45  # 45..47
+ARM_MR = 48  # the arm's (moving) mass, kg
+ARM_DREF = 49  # the extension at which ARM_M0.. hold, m
+ARM_DREF2 = 50  # the squared distance the parallel-axis term is taken from, m^2
+ARM_TIP = 51  # payload below the arm's CoM (L_r / 2), m
+ARM_DR2 = 52  # D_r^2, m^2
+ARM_KPA = 53  # 1: textbook parallel-axis term m_r d1^2 in Ixx, Iyy; 0: Eq. 8 as printed
+ARM_REACT = 54  # the arm's reaction on the body (momentum)
+ARM_JDOT = 55  # the rate-of-inertia term (d/dt J) omega
+ARM_FF = 56  # the controller's model follows the changes (feed-forward)
+ARM_SHAPE = 57  # 0 piecewise linear, 1 minimum jerk between knots
+ARM_NK = 58  # knots in the extension profile
+ARM_NPL = 59  # payloads
+NPRIMARY = 60
 # --- derived by plant.derive (never written by Python) ---
-ZG = 42  # CoM shift used by the Eq. 6 coupling (0 when the coupling is off), m
-A1 = 43  # a1..a8 occupy 43..50
-GE_ZSTAR2 = 51  # squared pole height rho r^2 / 16, m^2
-WIND_BC = 52  # beta_i cos(phase_i), 52..57
-WIND_BS = 58  # beta_i sin(phase_i), 58..63
+ZG = 60  # CoM shift used by the Eq. 6 coupling (0 when the coupling is off), m
+A1 = 61  # a1..a8 occupy 61..68
+GE_ZSTAR2 = 69  # squared pole height rho r^2 / 16, m^2
+WIND_BC = 70  # beta_i cos(phase_i), 70..75
+WIND_BS = 76  # beta_i sin(phase_i), 76..81
 # Reciprocals the kernels multiply by (divisions are slow in the hot loop).
-INV_M = 64
-INV_DET1 = 65  # 1 / (1 + m zG^2), roll/y pair of Eq. 6
-INV_DET2 = 66  # 1 / (1 - m zG^2), pitch/x pair
-INV_KF = 67
-INV_KM = 68
-SIZE = 69
+INV_M = 82
+INV_DET1 = 83  # 1 / (1 + m zG^2), roll/y pair of Eq. 6
+INV_DET2 = 84  # 1 / (1 - m zG^2), pitch/x pair
+INV_KF = 85
+INV_KM = 86
+# --- the arm's state, written by arm.update at every RK4 stage (zero without an arm) ---
+ARM_T = 87  # time of the last update, s
+ARM_CUR = 88  # profile segment the last update was in
+ARM_D1 = 89  # extension d1, m
+ARM_MP = 90  # attached payload mass, kg
+ARM_ACC = 91  # the arm's reaction along the thrust axis, m/s^2 (specific force)
+ARM_JX = 92  # (d/dt Ixx) / Ixx, 1/s
+ARM_JY = 93  # (d/dt Iyy) / Iyy, 1/s
+SIZE = 94
+ARM_PROGRAM = SIZE  # knot times (ARM_NK), extensions (ARM_NK), then (mass, grasp, release) per payload
 
 # State indices (Eq. 11 order).
 PHI, DPHI, THETA, DTHETA, PSI, DPSI, Z, DZ, X, DX, Y, DY = range(12)

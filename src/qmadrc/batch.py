@@ -33,6 +33,7 @@ import numba
 import numpy as np
 from numba import njit, prange
 
+from . import _layout as L
 from . import engine
 from .errors import ParameterError, ScenarioError, SimulationDiverged
 from .metrics import METRIC_NAMES, NMET, metrics_dict
@@ -49,6 +50,15 @@ def _batch_kernel(P, Pn, C, Phi, Gam, X0, RT, RV, RN, NS, NSUB, TC, SEED, LE, LO
     for i in prange(P.shape[0]):
         STATUS[i] = engine.closed_loop(P[i], Pn[i], C[i], Phi[i], Gam[i], X0[i], RT[i], RV[i], RN[i], NS[i],
                                        NSUB[i], TC[i], SEED[i], LE[i], LOG[i], want_metrics, MET[i], INFO[i])
+
+
+def _pad(rows) -> np.ndarray:
+    """Parameter vectors stacked; an arm's program makes some longer (zeros after a shorter one)."""
+    n = max(len(r) for r in rows)
+    out = np.zeros((len(rows), n))
+    for i, r in enumerate(rows):
+        out[i, :len(r)] = r
+    return out
 
 
 @dataclass
@@ -83,7 +93,7 @@ class Stacked:
             RT[i, :, :k], RT[i, :, k:] = p.ref_t, p.ref_t[:, -1:]
             RV[i, :, :k], RV[i, :, k:] = p.ref_v, p.ref_v[:, -1:]
         return cls(
-            P=np.stack([p.P for p in problems]), Pn=np.stack([p.Pn for p in problems]),
+            P=_pad([p.P for p in problems]), Pn=_pad([p.Pn for p in problems]),
             C=np.stack([p.C for p in problems]), Phi=np.stack([p.Phi for p in problems]),
             Gam=np.stack([p.Gam for p in problems]), X0=np.stack([p.x0 for p in problems]),
             RT=RT, RV=RV, RN=np.stack([p.ref_n for p in problems]),
@@ -105,6 +115,7 @@ class BatchResult:
     metrics: np.ndarray  # (N, 4, NMET); NaN rows for failed members
     logs: np.ndarray | None  # (N, rows, columns) or None: the widest member's columns
     kinds: np.ndarray  # (N,) controller kind codes (a kind's own columns follow the common ones)
+    arms: np.ndarray  # (N,) bool: a member with an arm or payloads logs the arm's columns
     rows: np.ndarray  # (N,) valid log rows per member
     scenarios: list | None
     wall_time: float
@@ -132,7 +143,7 @@ class BatchResult:
         if self.logs is None:
             raise ValueError("this batch logged metrics only (log='metrics'): no time series")
         sc = self.scenarios[i] if self.scenarios is not None else None
-        cols = engine.columns(int(self.kinds[i]))
+        cols = engine.columns(int(self.kinds[i]), bool(self.arms[i]))
         return Result(self.logs[i, : self.rows[i], : len(cols)].copy(), cols, scenario=sc)
 
 
@@ -239,7 +250,8 @@ def simulate_batch(members: Sequence[Scenario] | Stacked, *, log: str = "metrics
     rows = np.array([engine.log_rows(int(k), every) for k in st.NS], dtype=np.int64)
     R = int(rows.max()) if every else 0
     kinds = st.C[:, engine.C_KIND].astype(np.int64)
-    ncol = max(len(engine.columns(int(k))) for k in np.unique(kinds))
+    arms = st.P[:, L.ARM_ON] != 0.0
+    ncol = max(len(engine.columns(int(k), bool(a))) for k, a in set(zip(kinds.tolist(), arms.tolist())))
     need = n * R * ncol * 8
     if need > max_log_bytes:
         raise ParameterError("log", log, f"a log that fits in max_log_bytes = {max_log_bytes:,} B: this batch "
@@ -273,7 +285,7 @@ def simulate_batch(members: Sequence[Scenario] | Stacked, *, log: str = "metrics
     wall = time.perf_counter() - t0
     MET[STATUS != engine.OK] = np.nan
     return BatchResult(status=STATUS, info=INFO, metrics=MET, logs=LOG if every else None, rows=rows,
-                       kinds=kinds, scenarios=scenarios, wall_time=wall, steps=int(INFO[:, 0].sum()))
+                       kinds=kinds, arms=arms, scenarios=scenarios, wall_time=wall, steps=int(INFO[:, 0].sum()))
 
 
 __all__ = ["simulate_batch", "sweep", "BatchResult", "Stacked", "SimulationDiverged"]

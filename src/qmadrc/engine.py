@@ -27,7 +27,7 @@ from .controllers.base import (C_BSCALE, C_K, C_KIND, C_MAX_ANGLE, C_MAX_DIST, C
 from .disturbances import ground_effect_gain
 from .errors import SimulationDiverged
 from .metrics import NACC, NMET, acc_finish, acc_start, acc_update
-from .plant import mix, rk4_step
+from .plant import arm_update, derive_inertial, mix, rk4_step
 
 # The controller vector's common layout is qmadrc.controllers.base's; each kind has its block.
 KINDS = controllers.KINDS
@@ -41,7 +41,10 @@ COLUMNS = (("t",) + L.STATE_NAMES
               "omega1", "omega2", "omega3", "omega4"))
 COL = {name: i for i, name in enumerate(COLUMNS)}
 NCOL = len(COLUMNS)
-NCOL_MAX = NCOL + NEXTRA
+# With a moving arm or a payload (qmadrc.arm) these follow the common columns, before the kind's.
+ARM_COLUMNS = ("d1", "mass", "z_G", "Ixx", "Iyy", "Izz", "payload")
+NARM = len(ARM_COLUMNS)
+NCOL_MAX = NCOL + NARM + NEXTRA
 _COL_EST = 13
 _COL_REF = _COL_EST + 16
 _COL_U = _COL_REF + 4
@@ -50,9 +53,10 @@ _COL_U = _COL_REF + 4
 KIND_NAMES = {code: name for name, code in KINDS.items()}
 
 
-def columns(kind) -> tuple:
-    """The logged columns of a run with controller ``kind`` (its name or its code)."""
-    return COLUMNS + controllers.columns(KIND_NAMES.get(kind, kind))
+def columns(kind, arm: bool = False) -> tuple:
+    """The logged columns of a run with controller ``kind`` (its name or its code), and with
+    the arm's columns if it has an arm or payloads."""
+    return COLUMNS + (ARM_COLUMNS if arm else ()) + controllers.columns(KIND_NAMES.get(kind, kind))
 
 
 # Status codes returned by the kernel.
@@ -86,8 +90,12 @@ class Compiled:
     kind: str = "adrc"
 
     @property
+    def arm(self) -> bool:
+        return bool(self.P[L.ARM_ON])
+
+    @property
     def columns(self) -> tuple:
-        return columns(self.kind)
+        return columns(self.kind, self.arm)
 
 
 # --- small compiled helpers -------------------------------------------------------------
@@ -181,6 +189,26 @@ def closed_loop(P, Pn, C, Phi, Gam, x0, ref_t, ref_v, ref_n, n_steps, n_sub, Tc,
     (set from another thread) stops the run within POLL periods.
     """
     x = x0.copy()
+    arm = P[L.ARM_ON] != 0.0
+    ff = arm and P[L.ARM_FF] != 0.0
+    if arm:
+        P = P.copy()  # the arm updates its mass terms in place
+        P[L.ARM_T] = math.nan
+        arm_update(0.0, P)
+    # Feed-forward: the controller's model follows the true changes since t = 0.
+    m0 = P[L.M]
+    zg0 = P[L.ZG_TRUE]
+    ix0 = P[L.IXX]
+    iy0 = P[L.IYY]
+    iz0 = P[L.IZZ]
+    if ff:
+        Pn = Pn.copy()
+    pm0 = Pn[L.M]
+    pzg0 = Pn[L.ZG_TRUE]
+    pix0 = Pn[L.IXX]
+    piy0 = Pn[L.IYY]
+    piz0 = Pn[L.IZZ]
+    n_arm = NARM if arm else 0
     K = np.empty(12)
     xh = np.zeros((4, 3))
     y = np.empty(4)
@@ -197,7 +225,7 @@ def closed_loop(P, Pn, C, Phi, Gam, x0, ref_t, ref_v, ref_n, n_steps, n_sub, Tc,
     u5 = np.empty(5)
     XC = np.zeros((4, NXC))
     extra = np.zeros(NEXTRA)
-    n_extra = log.shape[1] - NCOL
+    n_extra = min(log.shape[1] - NCOL - n_arm, NEXTRA)
     ptr = np.zeros(4, dtype=np.int64)
     rng = np.empty(1, dtype=np.uint64)
     rng[0] = np.uint64(seed)
@@ -233,8 +261,18 @@ def closed_loop(P, Pn, C, Phi, Gam, x0, ref_t, ref_v, ref_n, n_steps, n_sub, Tc,
             for ch in range(4):
                 if C[C_NOISE + ch] != 0.0:
                     y[ch] += C[C_NOISE + ch] * _gauss(rng)
-        # Roll, pitch and yaw have constant input gains (set before the loop); altitude's
-        # depends on G(z) and the tilt.
+        if ff:
+            Pn[L.M] = pm0 + (P[L.M] - m0)
+            Pn[L.ZG_TRUE] = pzg0 + (P[L.ZG_TRUE] - zg0)
+            Pn[L.IXX] = pix0 + (P[L.IXX] - ix0)
+            Pn[L.IYY] = piy0 + (P[L.IYY] - iy0)
+            Pn[L.IZZ] = piz0 + (P[L.IZZ] - iz0)
+            derive_inertial(Pn)
+            for ch in range(3):
+                b[ch] = bhat(ch, y, Pn, C)
+                ib[ch] = 1.0 / b[ch]
+        # Roll, pitch and yaw have constant input gains (set before the loop, or just above
+        # with feed-forward); altitude's depends on G(z) and the tilt.
         b[3] = bhat(3, y, Pn, C)
         ib[3] = 1.0 / b[3]
         for ch in range(4):
@@ -272,10 +310,18 @@ def closed_loop(P, Pn, C, Phi, Gam, x0, ref_t, ref_v, ref_n, n_steps, n_sub, Tc,
                 log[row, _COL_U + i] = Ua[i]
                 log[row, _COL_U + 4 + i] = Ucmd[i]
                 log[row, _COL_U + 8 + i] = omega[i]
+            if arm:
+                log[row, NCOL] = P[L.ARM_D1]
+                log[row, NCOL + 1] = P[L.M]
+                log[row, NCOL + 2] = P[L.ZG_TRUE]
+                log[row, NCOL + 3] = P[L.IXX]
+                log[row, NCOL + 4] = P[L.IYY]
+                log[row, NCOL + 5] = P[L.IZZ]
+                log[row, NCOL + 6] = P[L.ARM_MP]
             if n_extra > 0:
                 ctl.log(kind, XC, extra)
                 for i in range(n_extra):
-                    log[row, NCOL + i] = extra[i]
+                    log[row, NCOL + n_arm + i] = extra[i]
         for ch in range(4):
             fh[ch] = xh[ch, 2]
             yh[ch] = xh[ch, 0]

@@ -59,6 +59,20 @@ def pack(vehicle: Vehicle = Vehicle(), disturbances: Disturbances = Disturbances
 @njit(cache=True, error_model="numpy")
 def derive(P):
     """Every derived term of ``P`` from its primary parameters, in place (see qmadrc._layout)."""
+    derive_inertial(P)
+    r = P[L.ROTOR_R]
+    P[L.GE_ZSTAR2] = P[L.GE_RHO] * (r * r) / 16.0  # this order: bit for bit the value packed before
+    for i in range(6):
+        P[L.WIND_BC + i] = P[L.WIND_BETA + i] * math.cos(P[L.WIND_PHASE + i])
+        P[L.WIND_BS + i] = P[L.WIND_BETA + i] * math.sin(P[L.WIND_PHASE + i])
+    P[L.INV_KF] = 1.0 / P[L.KF]
+    P[L.INV_KM] = 1.0 / P[L.KM]
+
+
+@njit(cache=True, error_model="numpy")
+def derive_inertial(P):
+    """The terms that follow mass, CoM shift and inertias (a1..a8, zG, 1/m, the Eq. 6
+    determinants): what a moving arm or a payload changes during a run."""
     Ixx = P[L.IXX]
     Iyy = P[L.IYY]
     Izz = P[L.IZZ]
@@ -74,17 +88,87 @@ def derive(P):
     P[L.A1 + 7] = 1.0 / Izz
     zG = P[L.ZG_TRUE] if P[L.COM_ON] != 0.0 else 0.0
     P[L.ZG] = zG
-    r = P[L.ROTOR_R]
-    P[L.GE_ZSTAR2] = P[L.GE_RHO] * (r * r) / 16.0  # this order: bit for bit the value packed before
-    for i in range(6):
-        P[L.WIND_BC + i] = P[L.WIND_BETA + i] * math.cos(P[L.WIND_PHASE + i])
-        P[L.WIND_BS + i] = P[L.WIND_BETA + i] * math.sin(P[L.WIND_PHASE + i])
     P[L.INV_M] = 1.0 / P[L.M]
     c = P[L.M] * zG * zG
     P[L.INV_DET1] = 1.0 / (1.0 + c)
     P[L.INV_DET2] = 1.0 / (1.0 - c)
-    P[L.INV_KF] = 1.0 / P[L.KF]
-    P[L.INV_KM] = 1.0 / P[L.KM]
+
+
+# --- the moving arm and payloads (qmadrc.arm packs the program) ----------------------------
+
+
+@njit(cache=True, error_model="numpy")
+def arm_extension(t, P):
+    """The arm's extension d1 (m), its rate and its acceleration at t from the profile in P.
+
+    Held before the first knot and after the last; between knots linear, or the minimum-jerk
+    blend s = 10 tau^3 - 15 tau^4 + 6 tau^5 (rest to rest). ``P[ARM_CUR]`` remembers the segment.
+    """
+    nk = int(P[L.ARM_NK])
+    T0 = L.ARM_PROGRAM
+    D0 = T0 + nk
+    i = int(P[L.ARM_CUR])
+    while i + 1 < nk and P[T0 + i + 1] <= t:
+        i += 1
+    while i > 0 and P[T0 + i] > t:
+        i -= 1
+    P[L.ARM_CUR] = i
+    if i + 1 >= nk or t <= P[T0]:
+        j = nk - 1 if i + 1 >= nk else 0
+        return P[D0 + j], 0.0, 0.0
+    ta = P[T0 + i]
+    dt = P[T0 + i + 1] - ta
+    da = P[D0 + i]
+    delta = P[D0 + i + 1] - da
+    tau = (t - ta) / dt
+    if P[L.ARM_SHAPE] == 0.0:
+        return da + delta * tau, delta / dt, 0.0
+    q = 1.0 - tau
+    s = tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau)
+    ds = 30.0 * tau * tau * q * q
+    dds = 60.0 * tau * q * (q - tau)
+    return da + delta * s, delta * ds / dt, delta * dds / (dt * dt)
+
+
+@njit(cache=True, error_model="numpy")
+def arm_update(t, P):
+    """Mass, CoM shift and inertias at t from the arm's extension and the attached payloads,
+    and the terms derived from them (Eqs. 5, 7-10 as changes to the stated vehicle; docs/model.md
+    section 3a). A payload is a point mass at the arm's tip, ARM_TIP below the arm's CoM."""
+    if t == P[L.ARM_T]:
+        return
+    P[L.ARM_T] = t
+    d1, v, a = arm_extension(t, P)
+    nk = int(P[L.ARM_NK])
+    base = L.ARM_PROGRAM + 2 * nk
+    mp = 0.0
+    for j in range(int(P[L.ARM_NPL])):
+        k = base + 3 * j
+        if P[k + 1] <= t < P[k + 2]:
+            mp += P[k]
+    mr = P[L.ARM_MR]
+    h = d1 + P[L.ARM_TIP]
+    m = P[L.ARM_M0] + mp
+    zg0 = P[L.ARM_ZG0]
+    # Eq. 5's first moment, as a change to the stated z_G (exact when nothing changed).
+    P[L.ZG_TRUE] = zg0 + (mr * (d1 - P[L.ARM_DREF]) + mp * h - mp * zg0) / m
+    arm_sq = P[L.ARM_KPA] * mr * (d1 * d1 - P[L.ARM_DREF2])
+    h2 = h * h
+    P[L.M] = m
+    P[L.IXX] = P[L.ARM_I0] + arm_sq + mp * h2
+    P[L.IYY] = P[L.ARM_I0 + 1] + arm_sq + mp * (h2 + P[L.ARM_DR2])
+    P[L.IZZ] = P[L.ARM_I0 + 2] + mp * P[L.ARM_DR2]
+    derive_inertial(P)
+    P[L.ARM_D1] = d1
+    P[L.ARM_MP] = mp
+    # The body's reaction to the arm and payload accelerating along -z_body (momentum): a
+    # specific force (m_r + m_p) d1'' / m along the thrust axis.
+    P[L.ARM_ACC] = P[L.ARM_REACT] * (mr + mp) * a / m
+    # (d/dt J) omega: the rate of Ixx, Iyy over Ixx, Iyy (Izz changes only at events).
+    if P[L.ARM_JDOT] != 0.0:
+        dI = 2.0 * (P[L.ARM_KPA] * mr * d1 + mp * h) * v
+        P[L.ARM_JX] = dI / P[L.IXX]
+        P[L.ARM_JY] = dI / P[L.IYY]
 
 
 # --- rotor mixing, Eq. 13 ---------------------------------------------------------------
@@ -157,6 +241,8 @@ def accelerations(t, x, u, P, acc):
 @njit(cache=True, error_model="numpy")
 def acceleration_tuple(t, x, u, P):
     """Second derivatives (phi, theta, psi, z, x, y) as a tuple (kept in registers)."""
+    if P[L.ARM_ON] != 0.0:
+        arm_update(t, P)
     nt = P[L.WIND_N] * t
     return _accelerations(math.sin(nt), math.cos(nt), x[L.PHI], x[L.DPHI], x[L.THETA], x[L.DTHETA], x[L.PSI],
                           x[L.DPSI], x[L.Z], x[L.DZ], x[L.DX], x[L.DY], u, P)
@@ -181,12 +267,17 @@ def _accelerations(sw, cw, phi, dphi, th, dth, psi, dpsi, z, dz, dX, dY, u, P):
     w0, w1, w2, w3, w4, w5 = wind_from_phase(sw, cw, P)
     G = ground_effect_gain(z, P)
     d = L.DRAG
-    A_phi = u[1] * P[L.A1 + 5] - P[L.A1 + 1] * dth * Wr + P[L.A1] * dth * dpsi - P[d] * dphi + w0
-    A_th = u[2] * P[L.A1 + 6] + P[L.A1 + 3] * dphi * Wr + P[L.A1 + 2] * dphi * dpsi - P[d + 1] * dth + w1
+    # The arm's terms (qmadrc.arm) are exact zeros without an arm, which leaves every sum here
+    # bit for bit what it is without them.
+    Ta = P[L.ARM_ACC]
+    A_phi = (u[1] * P[L.A1 + 5] - P[L.A1 + 1] * dth * Wr + P[L.A1] * dth * dpsi - P[d] * dphi + w0
+             - P[L.ARM_JX] * dphi)
+    A_th = (u[2] * P[L.A1 + 6] + P[L.A1 + 3] * dphi * Wr + P[L.A1 + 2] * dphi * dpsi - P[d + 1] * dth + w1
+            - P[L.ARM_JY] * dth)
     A_psi = u[3] * P[L.A1 + 7] + P[L.A1 + 4] * dphi * dth - P[d + 2] * dpsi + w2
-    A_z = -P[L.GRAV] + G * T * cth * cphi - P[d + 3] * dz + w3
-    A_x = T * (cphi * sth * cpsi + sphi * spsi) - P[d + 4] * dX + w4
-    A_y = T * (cphi * sth * spsi - sphi * cpsi) - P[d + 5] * dY + w5
+    A_z = -P[L.GRAV] + (G * T + Ta) * cth * cphi - P[d + 3] * dz + w3
+    A_x = (T + Ta) * (cphi * sth * cpsi + sphi * spsi) - P[d + 4] * dX + w4
+    A_y = (T + Ta) * (cphi * sth * spsi - sphi * cpsi) - P[d + 5] * dY + w5
     zG = P[L.ZG]
     c = P[L.M] * zG
     # Eq. 6 / Eq. 12 (as printed):
@@ -245,7 +336,10 @@ def rk4_step(t, x, u, P, h, K):
     p5 = x[10]
     v5 = x[11]
     hh = 0.5 * h
+    arm = P[L.ARM_ON] != 0.0
     # stage 1
+    if arm:
+        arm_update(t, P)
     n = P[L.WIND_N]
     a0, a1, a2, a3, a4, a5 = _accelerations(math.sin(n * t), math.cos(n * t), p0, v0, p1, v1, p2, v2, p3, v3,
                                             v4, v5, u, P)
@@ -274,6 +368,8 @@ def rk4_step(t, x, u, P, h, K):
     w5 = v5 + hh * a5
     sm = math.sin(n * (t + hh))
     cm = math.cos(n * (t + hh))
+    if arm:  # the two middle stages share their time
+        arm_update(t + hh, P)
     b0, b1, b2, b3, b4, b5 = _accelerations(sm, cm, q0, w0, q1, w1, q2, w2, q3, w3, w4, w5, u, P)
     # stage 3 at x + h/2 k2
     r0 = p0 + hh * w0
@@ -298,6 +394,8 @@ def rk4_step(t, x, u, P, h, K):
     f3 = v3 + h * c3
     f4 = v4 + h * c4
     f5 = v5 + h * c5
+    if arm:
+        arm_update(t + h, P)
     d0, d1, d2, d3, d4, d5 = _accelerations(math.sin(n * (t + h)), math.cos(n * (t + h)), e0, f0, e1, f1, e2, f2,
                                             e3, f3, f4, f5, u, P)
     g = h / 6.0
@@ -322,6 +420,8 @@ def integrate_zoh(x0, t0, h, n_sub, U_seq, P, out):
     K = np.empty(12)
     u = np.empty(5)
     x = x0.copy()
+    if P[L.ARM_ON] != 0.0:
+        P = P.copy()  # the arm updates the mass terms in place
     out[0] = x
     t = t0
     for k in range(U_seq.shape[0]):

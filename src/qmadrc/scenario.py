@@ -19,6 +19,7 @@ import numpy as np
 import tomli_w
 
 from . import _layout as L
+from . import arm as arm_
 from . import engine
 from .adrc import discretise
 from . import channels, controllers
@@ -238,6 +239,8 @@ class Scenario:
     initial: tuple = (0.0,) * 12
     sensors: Sensors = Sensors()
     simulation: Simulation = Simulation()
+    arm: arm_.Arm | None = None  # [arm]: None for an arm held still
+    payloads: tuple = ()  # [[payload]]: arm_.Payload events
 
     def __post_init__(self):
         for k in ("name", "description"):
@@ -254,6 +257,10 @@ class Scenario:
             if derived != self.vehicle:
                 raise ScenarioError("vehicle and geometry disagree: with a geometry, mass, z_G and the inertias "
                                     "come from it (Eqs. 5, 7-10); build the vehicle with Vehicle.from_geometry")
+        if self.arm is not None and not isinstance(self.arm, arm_.Arm):
+            raise ScenarioError(f"arm must be an Arm or None, got {show(self.arm)}")
+        if not isinstance(self.payloads, tuple) or not all(isinstance(p, arm_.Payload) for p in self.payloads):
+            raise ScenarioError(f"payloads must be a tuple of Payload, got {show(self.payloads)}")
         if not isinstance(self.initial, (tuple, list)) or len(self.initial) != 12:
             raise ScenarioError(f"initial must list the 12 states {list(L.STATE_NAMES)}, got {show(self.initial)}")
         for name, v in zip(L.STATE_NAMES, self.initial):
@@ -276,7 +283,11 @@ class Scenario:
             out["controller"]["model"] = c.model.to_dict()
         for name, (table, flat, _) in _SECTIONS.items():
             out[name] = table.dump(flat(getattr(self, name)))
-        out = {k: out[k] for k in _TOP_KEYS_ORDER}
+        if self.arm is not None:
+            out["arm"] = arm_.ARM_TABLE.dump(asdict(self.arm))
+        if self.payloads:
+            out["payload"] = arm_.dump_payloads(self.payloads)
+        out = {k: out[k] for k in _TOP_KEYS_ORDER if k in out}
         return out
 
     def to_toml(self) -> str:
@@ -319,10 +330,8 @@ class Scenario:
         end of the run draws a :class:`~qmadrc.errors.ScenarioWarning`.
         """
         self.check()
-        try:
-            P = pack(self.vehicle, self.disturbances)
-        except ParameterError as e:
-            raise ScenarioError(str(e)) from None
+        P = self._packed()
+        arm_.check(self, P)
         c = self.controller
         Tc = 1.0 / c.rate_hz
         Phi = np.empty((4, 3, 3))
@@ -357,7 +366,7 @@ class Scenario:
         n_steps = self.n_steps
         log_every = s.log_every if log_every is None else log_every
         rows = engine.log_rows(n_steps, log_every)
-        ncol = len(engine.columns(c.kind))
+        ncol = len(engine.columns(c.kind, arm_.active(self)))
         need = rows * ncol * 8
         if need > MAX_LOG_BYTES:
             fit = -(-n_steps * ncol * 8 // MAX_LOG_BYTES)
@@ -371,10 +380,23 @@ class Scenario:
                                ref_v=ref_v, ref_n=ref_n, n_steps=n_steps, n_sub=s.substeps, Tc=Tc,
                                seed=self.sensors.seed, log_every=log_every, kind=c.kind)
 
+    def _packed(self) -> np.ndarray:
+        """The true vehicle's parameter vector, with the arm's programme."""
+        try:
+            return arm_.pack(pack(self.vehicle, self.disturbances), self)
+        except ParameterError as e:
+            raise ScenarioError(str(e)) from None
+
     @property
     def model(self) -> ControllerModel:
-        """The controller's model of the vehicle: ``[controller.model]``, or the vehicle itself."""
-        return self.controller.model or ControllerModel.of(self.vehicle, self.disturbances)
+        """The controller's model of the vehicle: ``[controller.model]``, or the vehicle itself
+        (with an arm or payloads: as it is at t = 0)."""
+        if self.controller.model is not None:
+            return self.controller.model
+        vehicle = self.vehicle
+        if arm_.active(self):
+            vehicle = arm_.vehicle_at(self, self._packed(), 0.0)
+        return ControllerModel.of(vehicle, self.disturbances)
 
     def pinned(self) -> "Scenario":
         """This scenario with its controller model fixed to what it is now, so that later changes
@@ -472,13 +494,21 @@ def _toml_value(v) -> str:
 def dumps_toml(data: dict, prefix: str = "") -> str:
     """Compact TOML text of nested dicts of scalars and lists (each table after its scalars),
     read back exactly by ``tomllib`` (floats by repr, strings escaped by tomli-w)."""
-    lines = [f"{k} = {_toml_value(v)}" for k, v in data.items() if not isinstance(v, dict)]
+    def tables(v):
+        return isinstance(v, list) and v and all(isinstance(x, dict) for x in v)
+
+    lines = [f"{k} = {_toml_value(v)}" for k, v in data.items() if not isinstance(v, dict) and not tables(v)]
     for k, v in data.items():
+        name = f"{prefix}{k}"
         if isinstance(v, dict):
-            name = f"{prefix}{k}"
             lines.append("")
             lines.append(f"[{name}]")
             lines.append(dumps_toml(v, name + ".").strip("\n"))
+        elif tables(v):
+            for item in v:
+                lines.append("")
+                lines.append(f"[[{name}]]")
+                lines.append(dumps_toml(item, name + ".").strip("\n"))
     return "\n".join(lines).strip("\n") + "\n"
 
 
@@ -582,7 +612,7 @@ _FREE_VEHICLE = tuple(k for k in Vehicle.LIMITS if k not in _DERIVED_VEHICLE)
 _VEHICLE_KEYS = {f.name for f in fields(Vehicle)} | {"geometry"}
 _GEOMETRY_KEYS = {f.name for f in fields(Geometry)}
 _TOP_KEYS_ORDER = ("name", "description", "vehicle", "disturbances", "controller", "reference", "initial",
-                   "sensors", "simulation")
+                   "sensors", "simulation", "arm", "payload")
 _TOP_KEYS = set(_TOP_KEYS_ORDER)
 
 
@@ -634,6 +664,11 @@ def _from_dict(data: dict, base: Scenario) -> Scenario:
         if name in data:
             table, flat, build = _SECTIONS[name]
             changes[name] = build(table.parse(data[name], flat(getattr(base, name))))
+
+    if "arm" in data:
+        changes["arm"] = arm_.Arm(**arm_.ARM_TABLE.parse(data["arm"], asdict(base.arm or arm_.Arm())))
+    if "payload" in data:
+        changes["payloads"] = arm_.parse_payloads(data["payload"])
 
     return replace(base, **changes)
 

@@ -18,7 +18,7 @@ import threading
 import time
 import warnings
 
-from . import __version__
+from . import __version__, arm
 from .channels import BY_NAME
 from ._output import check_out, staged
 from .errors import ParameterError, ScenarioError, ScenarioWarning, SimulationDiverged
@@ -72,6 +72,14 @@ def cmd_simulate(args) -> int:
     result, wall = _run(scenario)
     metrics = {
         "channels": channel_metrics(result),
+    }
+    events = None
+    if arm.active(scenario):
+        from .metrics import event_metrics
+
+        events = arm.events(scenario)
+        metrics["events"] = event_metrics(result, events)
+    metrics |= {
         "scenario": scenario.to_dict(),
         "run": {"wall_time_s": wall, "steps": len(result), "qmadrc_version": __version__,
                 "python": platform.python_version(), "note": "wall time includes compilation on a cold cache"},
@@ -89,10 +97,29 @@ def cmd_simulate(args) -> int:
             _say("drawing figures ...")
             bounce, _ = _run(fig5())
             plots.paper_figures(result, bounce, tmp / "figures")
+            if events is not None:
+                from .plots_arm import arm_figures
+
+                arm_figures(result, events, metrics["events"], tmp / "figures")
     _say(f"wrote {out}/timeseries.csv, metrics.json, scenario.toml"
          + ("" if args.no_figures else ", figures/"))
     _print_metrics(metrics["channels"])
+    if events is not None:
+        _print_events(metrics["events"])
     return 0
+
+
+def _print_events(evs: list) -> None:
+    if not evs:
+        return
+    print(f"{'event':<24} {'time [s]':>8} {'altitude dip [cm]':>17} {'attitude peak [deg]':>19} "
+          f"{'recovery [s]':>12} {'peak U1 [N]':>11}")
+    for e in evs:
+        def f(v, scale=1.0, fmt="{:.2f}"):
+            return "-" if v is None else fmt.format(v * scale)
+        rec = "not back" if e["recovery_time"] is None else f(e["recovery_time"])
+        print(f"{e['kind'] + ' ' + e['what'].split(' ')[0]:<24} {e['time']:>8.2f} {f(e['altitude_dip'], 100):>17} "
+              f"{f(e['attitude_peak_deg']):>19} {rec:>12} {f(e['peak_control'], 1, '{:.1f}'):>11}")
 
 
 def _print_metrics(ch: dict) -> None:

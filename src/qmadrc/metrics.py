@@ -393,3 +393,49 @@ def channel_metrics(result) -> dict:
     M = np.empty((4, NMET))
     _series_metrics(t, Y, R, YH, FH, FT, U, M)
     return metrics_dict(M)
+
+
+# --- events (a grasp, a release, an arm movement: qmadrc.arm.events) ----------------------------
+
+EVENT_WINDOW = 3.0  # s after an event in which the dip, attitude peak and peak control are taken
+RECOVERY_BAND = 0.02  # m: recovered once |z - z_ref| stays below this
+
+
+def event_metrics(result, events, window: float = EVENT_WINDOW, band: float = RECOVERY_BAND) -> list[dict]:
+    """How the closed loop rides through each event, from the logged signals.
+
+    For an event at ``te``: ``altitude_dip`` is the largest |z - z_ref| (m) in [te, te + window];
+    ``attitude_peak_deg`` the largest |phi - phi_ref| or |theta - theta_ref| (deg) there;
+    ``peak_control`` the largest thrust U1 (N) there; ``recovery_time`` (s) the time from te until
+    |z - z_ref| stays below ``band`` up to the next later event (or the end of the run): 0 if it
+    never left the band, None if it had not come back by then. A decimated log gives these at its
+    own rate.
+    """
+    t = result.t
+    ez = np.abs(result["z"] - result["z_ref"])
+    att = np.maximum(np.abs(result["phi"] - result["phi_ref"]), np.abs(result["theta"] - result["theta_ref"]))
+    U1 = result["U1"]
+    times = sorted({e["time"] for e in events})
+    out = []
+    for e in events:
+        te = e["time"]
+        later = [x for x in times if x > te]
+        stop = later[0] if later else math.inf
+        win = (t >= te) & (t <= te + window)
+        seg = (t >= te) & (t < stop)
+        if not win.any():
+            out.append({"time": te, "kind": e["kind"], "what": e.get("what", ""), "altitude_dip": None,
+                        "attitude_peak_deg": None, "recovery_time": None, "peak_control": None})
+            continue
+        idx = np.flatnonzero(seg)
+        outside = idx[ez[idx] >= band]
+        if outside.size == 0:
+            rec = 0.0
+        elif outside[-1] == idx[-1]:
+            rec = None
+        else:
+            rec = float(t[outside[-1] + 1] - te)
+        out.append({"time": te, "kind": e["kind"], "what": e.get("what", ""),
+                    "altitude_dip": float(ez[win].max()), "attitude_peak_deg": float(np.degrees(att[win].max())),
+                    "recovery_time": rec, "peak_control": float(U1[win].max())})
+    return out

@@ -1,0 +1,131 @@
+"""Figures of a run with a moving arm or payloads (qmadrc.arm): the arm and the vehicle's mass
+properties over time, and the closed loop around each event. Same rules as :mod:`qmadrc.plots`:
+no pyplot, an Agg canvas per figure, captions built from the run's scenario."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from .plots import FIGSIZE, _axes, _describe, _figure, _finish, _plot, _style, _title
+
+__all__ = ["fig_arm", "fig_events", "arm_figures"]
+
+_KIND_COLOR = {"grasp": "C2", "release": "C3", "extend": "C4", "retract": "C5"}
+_BEFORE = 0.5  # s shown before each event
+_AFTER = 3.0  # s after (the event metrics' window)
+
+
+def _mark(ax, events, label=False):
+    for e in events:
+        ax.axvline(e["time"], color=_KIND_COLOR.get(e["kind"], "0.5"), lw=0.9, ls="--",
+                   label=e["kind"] if label else None)
+
+
+def fig_arm(result, events=()) -> Figure:
+    """Arm extension d1 and attached payload; total mass; CoM shift z_G and the roll/pitch
+    inertias, against time, with the events marked."""
+    t = result.t
+    with _style():
+        fig = _figure((FIGSIZE[0], FIGSIZE[1] * 1.9))
+        a1 = _axes(fig)
+        a2 = _axes(fig, sharex=a1)
+        a3 = _axes(fig, sharex=a1)
+        _plot(a1, t, result["d1"], color="C0", label="arm extension d1")
+        a1.set_ylabel("d1 [m]")
+        _title(a1, "The arm and the vehicle's mass properties")
+        b1 = a1.twinx()
+        _plot(b1, t, result["payload"], color="C1", lw=1.1, label="payload held")
+        b1.set_ylabel("payload [kg]")
+        b1.grid(False)
+        h1, l1 = a1.get_legend_handles_labels()
+        h2, l2 = b1.get_legend_handles_labels()
+        a1.legend(h1 + h2, l1 + l2, loc="upper left")
+        _plot(a2, t, result["mass"], color="C2", label="total mass m")
+        a2.set_ylabel("m [kg]")
+        a2.legend(loc="upper left")
+        _plot(a3, t, result["z_G"], color="C3", label="CoM shift z_G")
+        a3.set_ylabel("z_G [m]")
+        b3 = a3.twinx()
+        _plot(b3, t, result["Ixx"], color="C4", lw=1.1, label="Ixx")
+        _plot(b3, t, result["Iyy"], color="C5", lw=1.1, ls=":", label="Iyy")
+        b3.set_ylabel("inertia [kg m^2]")
+        b3.grid(False)
+        h1, l1 = a3.get_legend_handles_labels()
+        h2, l2 = b3.get_legend_handles_labels()
+        a3.legend(h1 + h2, l1 + l2, loc="upper left")
+        a3.set_xlabel("time t [s]")
+        for ax in (a1, a2, a3):
+            _mark(ax, events)
+        for ax in (a1, a2):
+            ax.tick_params(labelbottom=False)
+        # The twin axes share their hosts' boxes: place the hosts, then copy.
+        _finish(fig, _describe(getattr(result, "scenario", None)),
+                [f"Dashed lines: events ({', '.join(sorted({e['kind'] for e in events}))})."] if events else [],
+                grid=[[[(a1, 1.0), (a2, 1.0), (a3, 1.0)]]])
+        b1.set_position(a1.get_position())
+        b3.set_position(a3.get_position())
+        return fig
+
+
+def fig_events(result, events, metrics=None) -> Figure:
+    """One column per event: altitude error z - z_ref (top) and roll and pitch errors (bottom)
+    from 0.5 s before to 3 s after it, with the event metrics in the titles."""
+    events = list(events)
+    n = max(1, len(events))
+    t = result.t
+    ez = result["z"] - result["z_ref"]
+    ephi = np.degrees(result["phi"] - result["phi_ref"])
+    eth = np.degrees(result["theta"] - result["theta_ref"])
+    with _style():
+        fig = _figure((min(3.4 * n, 17.0) + 0.6, FIGSIZE[1] * 1.35))
+        cells = []
+        for i, e in enumerate(events):
+            te = e["time"]
+            top = _axes(fig)
+            bot = _axes(fig, sharex=top)
+            sel = (t >= te - _BEFORE) & (t <= te + _AFTER)
+            ts = t[sel] - te
+            _plot(top, ts, ez[sel] * 100.0, color="C0", label="z - z_ref")
+            top.axhspan(-2.0, 2.0, color="C2", alpha=0.12, label="recovery band 2 cm")
+            top.axvline(0.0, color=_KIND_COLOR.get(e["kind"], "0.5"), ls="--", lw=0.9)
+            _plot(bot, ts, ephi[sel], color="C1", label="phi - phi_ref")
+            _plot(bot, ts, eth[sel], color="C3", label="theta - theta_ref")
+            bot.axvline(0.0, color=_KIND_COLOR.get(e["kind"], "0.5"), ls="--", lw=0.9)
+            m = (metrics or [None] * len(events))[i]
+            head = f"{e['kind']} at {te:g} s"
+            if m is not None and m.get("altitude_dip") is not None:
+                rec = "not recovered" if m["recovery_time"] is None else f"back in {m['recovery_time']:.2f} s"
+                head += f"\ndip {m['altitude_dip'] * 100:.1f} cm, {rec}"
+            top.set_title(head, fontsize=9)
+            top.tick_params(labelbottom=False)
+            bot.set_xlabel("time after event [s]")
+            if i == 0:
+                top.set_ylabel("altitude error [cm]")
+                bot.set_ylabel("attitude error [deg]")
+                top.legend(loc="lower right", fontsize=7)
+                bot.legend(loc="lower right", fontsize=7)
+            cells.append([(top, 1.0), (bot, 1.0)])
+        if not events:
+            ax = _axes(fig)
+            ax.text(0.5, 0.5, "no events in this run", ha="center", va="center", transform=ax.transAxes)
+            cells.append([(ax, 1.0)])
+        return _finish(fig, _describe(getattr(result, "scenario", None)), grid=[cells],
+                       suptitle="Altitude and attitude around each event", suptitle_size=11)
+
+
+def arm_figures(result, events, metrics, outdir) -> list[Path]:
+    """Write ``arm.png`` and ``events.png`` into ``outdir``; returns the paths."""
+    out = Path(outdir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name, make in (("arm.png", lambda: fig_arm(result, events)),
+                       ("events.png", lambda: fig_events(result, events, metrics))):
+        fig = make()
+        p = out / name
+        with _style():
+            fig.savefig(p, dpi=fig.dpi, format="png", pil_kwargs={"compress_level": 3})
+        paths.append(p)
+    return paths

@@ -24,50 +24,51 @@ def _mark(ax, events, label=False):
                    label=e["kind"] if label else None)
 
 
+def _shade_payload(ax, t, held):
+    on = held > 0
+    if not on.any():
+        return
+    # Runs of consecutive samples holding a payload.
+    idx = np.flatnonzero(on)
+    breaks = np.flatnonzero(np.diff(idx) > 1)
+    for a, b in zip(np.r_[idx[0], idx[breaks + 1]], np.r_[idx[breaks], idx[-1]]):
+        ax.axvspan(t[a], t[b], color="C1", alpha=0.12, lw=0)
+
+
 def fig_arm(result, events=()) -> Figure:
-    """Arm extension d1 and attached payload; total mass; CoM shift z_G and the roll/pitch
-    inertias, against time, with the events marked."""
+    """Arm extension d1, total mass, CoM shift z_G and the roll/pitch inertias against time,
+    with the events marked and the time a payload is held shaded."""
     t = result.t
+    held = result["payload"]
     with _style():
-        fig = _figure((FIGSIZE[0], FIGSIZE[1] * 1.9))
-        a1 = _axes(fig)
-        a2 = _axes(fig, sharex=a1)
-        a3 = _axes(fig, sharex=a1)
+        fig = _figure((FIGSIZE[0], FIGSIZE[1] * 2.1))
+        axes = [_axes(fig)]
+        axes += [_axes(fig, sharex=axes[0]) for _ in range(3)]
+        a1, a2, a3, a4 = axes
         _plot(a1, t, result["d1"], color="C0", label="arm extension d1")
         a1.set_ylabel("d1 [m]")
         _title(a1, "The arm and the vehicle's mass properties")
-        b1 = a1.twinx()
-        _plot(b1, t, result["payload"], color="C1", lw=1.1, label="payload held")
-        b1.set_ylabel("payload [kg]")
-        b1.grid(False)
-        h1, l1 = a1.get_legend_handles_labels()
-        h2, l2 = b1.get_legend_handles_labels()
-        a1.legend(h1 + h2, l1 + l2, loc="upper left")
         _plot(a2, t, result["mass"], color="C2", label="total mass m")
         a2.set_ylabel("m [kg]")
-        a2.legend(loc="upper left")
         _plot(a3, t, result["z_G"], color="C3", label="CoM shift z_G")
         a3.set_ylabel("z_G [m]")
-        b3 = a3.twinx()
-        _plot(b3, t, result["Ixx"], color="C4", lw=1.1, label="Ixx")
-        _plot(b3, t, result["Iyy"], color="C5", lw=1.1, ls=":", label="Iyy")
-        b3.set_ylabel("inertia [kg m^2]")
-        b3.grid(False)
-        h1, l1 = a3.get_legend_handles_labels()
-        h2, l2 = b3.get_legend_handles_labels()
-        a3.legend(h1 + h2, l1 + l2, loc="upper left")
-        a3.set_xlabel("time t [s]")
-        for ax in (a1, a2, a3):
+        _plot(a4, t, result["Ixx"], color="C4", label="Ixx")
+        _plot(a4, t, result["Iyy"], color="C5", ls=":", label="Iyy")
+        a4.set_ylabel("inertia [kg m^2]")
+        a4.set_xlabel("time t [s]")
+        for i, ax in enumerate(axes):
+            _shade_payload(ax, t, held)
             _mark(ax, events)
-        for ax in (a1, a2):
-            ax.tick_params(labelbottom=False)
-        # The twin axes share their hosts' boxes: place the hosts, then copy.
-        _finish(fig, _describe(getattr(result, "scenario", None)),
-                [f"Dashed lines: events ({', '.join(sorted({e['kind'] for e in events}))})."] if events else [],
-                grid=[[[(a1, 1.0), (a2, 1.0), (a3, 1.0)]]])
-        b1.set_position(a1.get_position())
-        b3.set_position(a3.get_position())
-        return fig
+            ax.legend(loc="upper left")
+            if i < 3:
+                ax.tick_params(labelbottom=False)
+        notes = []
+        if events:
+            notes.append(f"Dashed lines: events ({', '.join(sorted({e['kind'] for e in events}))}).")
+        if (held > 0).any():
+            notes.append(f"Shaded: a payload is held (largest {held.max():g} kg).")
+        return _finish(fig, _describe(getattr(result, "scenario", None)), notes,
+                       grid=[[[(ax, 1.0) for ax in axes]]])
 
 
 def fig_events(result, events, metrics=None) -> Figure:

@@ -407,9 +407,9 @@ def event_metrics(result, events, window: float = EVENT_WINDOW, band: float = RE
     For an event at ``te``: ``altitude_dip`` is the largest |z - z_ref| (m) in [te, te + window];
     ``attitude_peak_deg`` the largest |phi - phi_ref| or |theta - theta_ref| (deg) there;
     ``peak_control`` the largest thrust U1 (N) there; ``recovery_time`` (s) the time from te until
-    |z - z_ref| stays below ``band`` up to the next later event (or the end of the run): 0 if it
-    never left the band, None if it had not come back by then. A decimated log gives these at its
-    own rate.
+    |z - z_ref| stays below ``band``, looked for up to the next later event or the next change of
+    z_ref (a commanded climb is not a disturbance), or the end of the run: 0 if it never left the
+    band, None if it had not come back by then. A decimated log gives these at its own rate.
     """
     t = result.t
     ez = np.abs(result["z"] - result["z_ref"])
@@ -421,6 +421,10 @@ def event_metrics(result, events, window: float = EVENT_WINDOW, band: float = RE
         te = e["time"]
         later = [x for x in times if x > te]
         stop = later[0] if later else math.inf
+        i0 = min(int(np.searchsorted(t, te)), len(t) - 1)
+        moved = np.flatnonzero((t > te) & (np.abs(result["z_ref"] - result["z_ref"][i0]) > 1e-12))
+        if moved.size:
+            stop = min(stop, float(t[moved[0]]))
         win = (t >= te) & (t <= te + window)
         seg = (t >= te) & (t < stop)
         if not win.any():

@@ -11,7 +11,7 @@ from matplotlib.figure import Figure
 
 from .plots import FIGSIZE, _axes, _describe, _figure, _finish, _plot, _style, _title
 
-__all__ = ["fig_arm", "fig_events", "arm_figures"]
+__all__ = ["fig_arm", "fig_events", "fig_event_comparison", "arm_figures"]
 
 _KIND_COLOR = {"grasp": "C2", "release": "C3", "extend": "C4", "retract": "C5"}
 _BEFORE = 0.5  # s shown before each event
@@ -115,6 +115,40 @@ def fig_events(result, events, metrics=None) -> Figure:
             cells.append([(ax, 1.0)])
         return _finish(fig, _describe(getattr(result, "scenario", None)), grid=[cells],
                        suptitle="Altitude and attitude around each event", suptitle_size=11)
+
+
+def fig_event_comparison(runs: dict, events, metrics: dict | None = None) -> Figure:
+    """Altitude error around each event for several runs of one programme (``runs``: label ->
+    Result), one column per event; ``metrics`` (label -> event_metrics list) goes in the legends."""
+    events = list(events)
+    n = max(1, len(events))
+    with _style():
+        fig = _figure((min(3.4 * n, 17.0) + 0.6, FIGSIZE[1]))
+        cells = []
+        for i, e in enumerate(events):
+            te = e["time"]
+            ax = _axes(fig)
+            ax.axhspan(-2.0, 2.0, color="0.85", alpha=0.5, lw=0)
+            ax.axvline(0.0, color=_KIND_COLOR.get(e["kind"], "0.5"), ls="--", lw=0.9)
+            for j, (label, r) in enumerate(runs.items()):
+                t = r.t
+                sel = (t >= te - _BEFORE) & (t <= te + _AFTER)
+                m = (metrics or {}).get(label)
+                lab = label
+                if m is not None and m[i].get("altitude_dip") is not None:
+                    rec = "not back" if m[i]["recovery_time"] is None else f"{m[i]['recovery_time']:.1f} s"
+                    lab += f": {m[i]['altitude_dip'] * 100:.1f} cm, {rec}"
+                _plot(ax, t[sel] - te, (r["z"][sel] - r["z_ref"][sel]) * 100.0, color=f"C{j}", label=lab)
+            ax.set_title(f"{e['kind']} at {te:g} s ({e.get('what', '')})", fontsize=9)
+            ax.set_xlabel("time after event [s]")
+            if i == 0:
+                ax.set_ylabel("z - z_ref [cm]")
+            ax.legend(loc="best", fontsize=7)
+            cells.append([(ax, 1.0)])
+        return _finish(fig, _describe(getattr(next(iter(runs.values())), "scenario", None)),
+                       ["Grey band: 2 cm, the recovery band. Legend: largest |z - z_ref| in the 3 s after the "
+                        "event, and the time to stay back inside the band."], grid=[cells],
+                       suptitle="Altitude error around each event", suptitle_size=11)
 
 
 def arm_figures(result, events, metrics, outdir) -> list[Path]:

@@ -711,4 +711,11 @@ def fig5() -> Scenario:
     })
 
 
-PRESETS = {"paper": paper, "fig5": fig5}
+def pick_and_place() -> Scenario:
+    """Take off, extend the arm, grasp 0.4 kg, carry it, release it, retract, land
+    (``examples/pick_and_place.toml``, shipped as package data)."""
+    path = Path(__file__).resolve().parent / "data" / "pick_and_place.toml"
+    return Scenario.from_toml(path.read_text(encoding="utf-8"), "pick_and_place")
+
+
+PRESETS = {"paper": paper, "fig5": fig5, "pick_and_place": pick_and_place}

@@ -226,3 +226,43 @@ def test_cli_tune_writes_a_scenario_simulate_accepts(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "INFEASIBLE" in printed and "z lower bound [0, 0.5] s" in printed
     assert main(["tune", "--requirements", str(tmp_path / "nope.toml"), "--out", str(tmp_path / "x")]) == 2
+
+
+@pytest.mark.parametrize("preset", ["paper", "strict"])
+def test_designs_are_compiled_as_their_scenarios_would_be(preset):
+    """The tuner builds a design's controller arrays once and combines them with each robust
+    sample's compiled plant: every member must equal compiling that (design, sample) scenario,
+    bit for bit."""
+    req = Requirements.load(preset)
+    prob = tuning.Problem(paper().updated({"controller": tuning.GENERIC_START}), req, tuning.DesignSpace.make())
+    rng = np.random.default_rng(5)
+    Z = [prob.z0] + [prob.z0 + rng.normal(0.0, 0.05, len(prob.z0)) for _ in range(3)]
+    got = prob._problems(Z)
+    assert prob._tpl and prob._fast  # the fast path is the one under test
+    want = []
+    for z in Z:
+        sc = prob.scenario(z)
+        want += [(sc.updated(d) if d else sc).compile() for d in prob.samples]
+    assert len(got) == len(want) == len(Z) * len(prob.samples)
+    assert all(tuning._same_problem(a, b) for a, b in zip(got, want))
+
+
+def test_a_sample_that_changes_the_sensors_is_compiled_pair_by_pair():
+    req = Requirements.from_dict({"objective": {"disturbance_rmse": 1.0},
+                                  "robust": {"samples": 2, "method": "corners",
+                                             "ranges": {"sensors.noise_phi": [0.0, 0.01]}}})
+    prob = tuning.Problem(paper().updated({"simulation": {"duration": 1.0}}), req, tuning.DesignSpace.make())
+    got = prob._problems([prob.z0])
+    assert prob._tpl is False
+    sc = prob.scenario(prob.z0)
+    assert all(tuning._same_problem(a, sc.updated(d).compile()) for a, d in zip(got, prob.samples))
+
+
+def test_forward_and_central_differences_both_solve_the_known_closed_loop():
+    s, req = roll_problem()
+    for fd in tuning.FD_SCHEMES:
+        res = tuning.tune(s, req, variables="per_channel", free=["kp_roll", "kd_roll"], maxiter=40, decimate=1, fd=fd)
+        assert res.scenario.controller.kp["roll"] == pytest.approx(WC**2, rel=0.03), fd
+        assert res.scenario.controller.kd["roll"] == pytest.approx(2 * WC, rel=0.03), fd
+    with pytest.raises(ParameterError, match="fd"):
+        tuning.tune(s, req, fd="backward")

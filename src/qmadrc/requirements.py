@@ -62,19 +62,43 @@ class Segment:
     offset: float = 0.0  # the signal is (y - offset) / scale (step envelopes normalise by the step)
     use_abs: bool = False
 
-    def distance(self, t: np.ndarray, Y: np.ndarray) -> np.ndarray:
-        """Largest signed distance over the segment for each row of Y (N, T); > 0 violates."""
-        inside = (t >= self.t0) & (t <= self.t1)
-        ts = np.concatenate([[self.t0], t[inside], [self.t1]])
+    def distance(self, t: np.ndarray, Y: np.ndarray, _cache: dict | None = None) -> np.ndarray:
+        """Largest signed distance over the segment for each row of Y (N, T); > 0 violates.
+
+        The samples inside [t0, t1] and the signal interpolated at t0 and t1 count. ``_cache``
+        (one dict per (t, signals)) shares the normalised signal between the segments of one
+        signal, scale and offset.
+        """
+        inside = np.flatnonzero((t >= self.t0) & (t <= self.t1))
         ends = np.stack([_interp_rows(t, Y, self.t0), _interp_rows(t, Y, self.t1)], axis=1)
-        ys = np.concatenate([ends[:, :1], Y[:, inside], ends[:, 1:]], axis=1)
+        if inside.size and inside[-1] - inside[0] + 1 == inside.size:
+            key = (id(Y), self.use_abs, self.offset, self.scale)
+            full = _cache.get(key) if _cache is not None else None
+            if full is None:
+                full = self._normalise(Y)
+                if _cache is not None:
+                    _cache[key] = full
+            mid = full[:, inside[0]:inside[-1] + 1]
+            tm = t[inside[0]:inside[-1] + 1]
+        else:
+            mid = self._normalise(Y[:, inside])
+            tm = t[inside]
+        dm = self._signed(mid, tm)
+        de = self._signed(self._normalise(ends), np.array([self.t0, self.t1]))
+        out = np.maximum(de[:, 0], de[:, 1])
+        if dm.shape[1]:
+            out = np.maximum(dm.max(axis=1), out)
+        return out
+
+    def _normalise(self, ys: np.ndarray) -> np.ndarray:
         if self.use_abs:
             ys = np.abs(ys)
-        ys = (ys - self.offset) / self.scale
+        return (ys - self.offset) / self.scale
+
+    def _signed(self, ys: np.ndarray, ts: np.ndarray) -> np.ndarray:
         frac = (ts - self.t0) / (self.t1 - self.t0)
         b = self.v0 + (self.v1 - self.v0) * frac
-        d = ys - b if self.kind == "upper" else b - ys
-        return d.max(axis=1)
+        return ys - b if self.kind == "upper" else b - ys
 
 
 def _interp_rows(t: np.ndarray, Y: np.ndarray, tq: float) -> np.ndarray:
@@ -336,6 +360,7 @@ class Requirements:
             ref = np.interp(t, ts, vs)
             obj += wt * _trapezoid((signals[sig] - ref) ** 2, t, axis=1)
         cons = np.empty((N, len(segments)))
+        shared: dict = {}
         for j, s in enumerate(segments):
-            cons[:, j] = s.distance(t, signals[s.signal])
+            cons[:, j] = s.distance(t, signals[s.signal], shared)
         return obj, cons

@@ -17,14 +17,16 @@ from __future__ import annotations
 import math
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
+from types import SimpleNamespace
 
 import numpy as np
 from scipy import optimize
 from scipy.stats import qmc
 
 from . import engine
-from .adrc import PAPER_ESO_GAINS, _discretise, check_eso_gains
+from . import controllers
+from .adrc import PAPER_ESO_GAINS, _discretise, check_eso_gains, discretise
 from .batch import Stacked, simulate_batch
 from .errors import ParameterError, ScenarioError
 from .requirements import Requirements
@@ -33,6 +35,7 @@ from .scenario import Scenario
 CHANNELS = engine.CHANNELS
 SPACES = ("paper", "per_channel", "bandwidth")
 SOLVERS = ("slsqp", "nelder-mead", "de")
+FD_SCHEMES = ("forward", "central")
 # Box bounds, natural units.
 _BOUNDS = {"p1": (1.0, 3.0e3), "p2": (1.0, 3.0e6), "p3": (1.0, 1.0e9), "kp": (0.1, 1.0e4), "kd": (0.1, 500.0),
            "wo": (1.0, 1000.0), "wc": (0.3, 100.0)}
@@ -219,6 +222,8 @@ class Problem:
         self.best_z = None
         self.best = None
         self._cache: dict = {}
+        self._tpl = None  # per-sample compiled templates (see _templates), False: not applicable
+        self._fast = False  # controller arrays built from the gains directly (see _arrays)
         self.failures: dict = {}  # design key -> [(sample index, message)] for diverged runs
 
     def _samples(self) -> list[dict]:
@@ -275,12 +280,80 @@ class Problem:
             self._track(z, ev)
         return out
 
-    def _simulate(self, designs, stab):
+    # --- compiling designs ---------------------------------------------------------------
+    #
+    # A design changes only the controller's arrays (C, Phi, Gam) of a compiled problem, and a
+    # robust sample (of vehicle or disturbance keys) only the others. So each sample is compiled
+    # once, at the start design (its "template"), and a design's controller arrays are built
+    # once and combined with every template, instead of compiling every (design, sample) pair
+    # from a whole scenario. The result is checked, bit for bit, against direct compilation of
+    # a second design at the start; where it differs (or a sample touches the controller, the
+    # sensors or the simulation) every pair is compiled as before.
+
+    def _templates(self):
+        if any(set(d) & {"controller", "sensors", "simulation"} for d in self.samples):
+            return None
+        try:
+            start = self.scenario(self.z0)
+            tpl = [(start.updated(d) if d else start).compile() for d in self.samples]
+            z1 = self.z0 + 0.01 * (np.arange(len(self.z0)) % 3 - 1)
+            other = self.scenario(z1)
+            direct = [(other.updated(d) if d else other).compile() for d in self.samples]
+            self._C0 = tpl[0].C
+            for fast in ((True, False) if self.space.kind in ("paper", "per_channel") else (False,)):
+                self._fast = fast
+                try:
+                    if all(_same_problem(a, b) for a, b in zip(self._combine(z1, tpl), direct)):
+                        return tpl
+                except (AttributeError, KeyError, TypeError):
+                    pass
+        except (ScenarioError, ParameterError):
+            pass
+        self._fast = False
+        return None
+
+    def _arrays(self, z):
+        """(C, Phi, Gam) of design z: from its gains directly, or by compiling its scenario."""
+        if not self._fast:
+            cp = self.scenario(z).compile()
+            return cp.C, cp.Phi, cp.Gam
+        v = self.space.values(z)
+        c = self.base.controller
+        if self.space.kind == "paper":
+            eso = {ch: (v["p1"], v["p2"], v["p3"]) for ch in CHANNELS}
+        else:
+            eso = {ch: (v[f"p1_{ch}"], v[f"p2_{ch}"], v[f"p3_{ch}"]) for ch in CHANNELS}
+        ctrl = SimpleNamespace(**{f.name: getattr(c, f.name) for f in fields(c)})
+        ctrl.eso_gains = eso
+        ctrl.kp = {ch: v[f"kp_{ch}"] for ch in CHANNELS}
+        ctrl.kd = {ch: v[f"kd_{ch}"] for ch in CHANNELS}
+        C = self._C0.copy()
+        controllers.REGISTRY[c.kind].pack(ctrl, C)
+        Tc = 1.0 / c.rate_hz
+        Phi = np.empty((4, 3, 3))
+        Gam = np.empty((4, 3, 3))
+        for i, ch in enumerate(CHANNELS):
+            Phi[i], Gam[i] = discretise(eso[ch], Tc, c.discretisation, f"controller.eso_gains.{ch}")
+        return C, Phi, Gam
+
+    def _combine(self, z, templates) -> list:
+        C, Phi, Gam = self._arrays(z)
+        return [replace(t, C=C, Phi=Phi, Gam=Gam) for t in templates]
+
+    def _problems(self, designs) -> list:
+        if self._tpl is None:
+            self._tpl = self._templates() or False
         problems = []
         for z in designs:
-            sc = self.scenario(z)
-            for d in self.samples:
-                problems.append((sc.updated(d) if d else sc).compile())
+            if self._tpl:
+                problems += self._combine(z, self._tpl)
+            else:
+                sc = self.scenario(z)
+                problems += [(sc.updated(d) if d else sc).compile() for d in self.samples]
+        return problems
+
+    def _simulate(self, designs, stab):
+        problems = self._problems(designs)
         out = simulate_batch(Stacked.of(problems), log="decimated", decimate=self.decimate, threads=self.threads)
         S = len(self.samples)
         self.simulations += len(problems)
@@ -307,6 +380,18 @@ class Problem:
     def _track(self, z, ev: Evaluation):
         if self.best is None or _better(ev, self.best):
             self.best, self.best_z = ev, z.copy()
+
+
+def _same_problem(a, b) -> bool:
+    """Two compiled problems are the same, array for array and bit for bit."""
+    for f in fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(x, np.ndarray):
+            if x.shape != y.shape or x.dtype != y.dtype or x.tobytes() != y.tobytes():
+                return False
+        elif x != y:
+            return False
+    return True
 
 
 def _better(a: Evaluation, b: Evaluation) -> bool:
@@ -345,46 +430,61 @@ class _Log:
                   file=sys.stderr, flush=True)
 
 
-def _slsqp(problem: Problem, z0, log: _Log, maxiter: int, fd_step: float, ftol: float):
+_TR = [0.5, 4.0, 15]
+
+
+def _slsqp(problem: Problem, z0, log: _Log, maxiter: int, fd_step: float, ftol: float, fd: str = "central"):
     d = len(z0)
     lo = np.array([b[0] for b in problem.space.zbounds])
     hi = np.array([b[1] for b in problem.space.zbounds])
-    cache = {}
+    grads = {}
 
-    def point(z):
+    def value(z):
+        """(objective, constraints) of z alone: a line-search point needs no gradient."""
+        ev = problem.evaluate(z)[0]
+        return ev.objective, ev.constraints
+
+    def gradient(z):
         key = z.tobytes()
-        if key not in cache:
-            # Central differences (one-sided at a bound); the 2d + 1 runs go in one parallel batch.
-            up = np.minimum(z + fd_step, hi)
-            dn = np.maximum(z - fd_step, lo)
+        if key not in grads:
+            # Finite differences, all perturbations of z in one parallel batch (z itself is cached).
+            # forward: one run per variable, backward at an upper bound; central (2d runs):
+            # one-sided at a bound.
             E = np.eye(d)
-            Z = np.vstack([z] + [z + (up[i] - z[i]) * E[i] for i in range(d)]
-                          + [z + (dn[i] - z[i]) * E[i] for i in range(d)])
-            evs = problem.evaluate(Z)
+            if fd == "central":
+                up = np.minimum(z + fd_step, hi)
+                dn = np.maximum(z - fd_step, lo)
+            else:
+                up = np.where(z + fd_step <= hi, z + fd_step, z)
+                dn = np.where(z + fd_step <= hi, z, z - fd_step)
+            Zu = [z + (up[i] - z[i]) * E[i] for i in range(d)]
+            Zd = [z + (dn[i] - z[i]) * E[i] for i in range(d)]
+            evs = problem.evaluate(np.vstack([z] + Zu + Zd))
             f = np.array([e.objective for e in evs])
             f = np.where(np.isfinite(f), f, np.nan)
             C = np.array([e.constraints for e in evs])
             h = up - dn
             g = (f[1:d + 1] - f[d + 1:]) / h
             J = (C[1:d + 1] - C[d + 1:]) / h[:, None]
-            cache.clear()
-            cache[key] = (f[0], np.nan_to_num(g), C[0], np.nan_to_num(J.T))
-        return cache[key]
+            grads.clear()
+            grads[key] = (np.nan_to_num(g), np.nan_to_num(J.T))
+        return grads[key]
 
     # SLSQP's first steps follow the raw gradient and can leap decades across the log box into
     # designs that diverge, after which its quasi-Newton model is lost. So it runs inside a trust
     # region around the best design so far: the box z_best +- delta (log10 units), grown when a
     # round improves at its edge, shrunk when a round does not improve.
-    scale = 1.0 / max(1.0, abs(point(z0)[0])) if np.isfinite(point(z0)[0]) else 1.0
-    delta, used, z, msg = 0.5, 0, np.array(z0, dtype=float), "trust region converged"
+    f0 = value(z0)[0]
+    scale = 1.0 / max(1.0, abs(f0)) if np.isfinite(f0) else 1.0
+    delta, used, z, msg = _TR[0], 0, np.array(z0, dtype=float), "trust region converged"
     while used < maxiter:
         before = problem.best
         lo_k, hi_k = np.maximum(lo, z - delta), np.minimum(hi, z + delta)
         res = optimize.minimize(
-            lambda q: point(q)[0] * scale if np.isfinite(point(q)[0]) else 1e12, z, jac=lambda q: point(q)[1] * scale,
-            method="SLSQP", bounds=list(zip(lo_k, hi_k)),
-            constraints=[{"type": "ineq", "fun": lambda q: -point(q)[2], "jac": lambda q: -point(q)[3]}],
-            options={"maxiter": min(15, maxiter - used), "ftol": ftol * scale}, callback=log)
+            lambda q: value(q)[0] * scale if np.isfinite(value(q)[0]) else 1e12, z,
+            jac=lambda q: gradient(q)[0] * scale, method="SLSQP", bounds=list(zip(lo_k, hi_k)),
+            constraints=[{"type": "ineq", "fun": lambda q: -value(q)[1], "jac": lambda q: -gradient(q)[1]}],
+            options={"maxiter": min(_TR[2], maxiter - used), "ftol": ftol * scale}, callback=log)
         used += max(1, res.nit)
         improved = problem.best is not before and _better(problem.best, before)
         zb = problem.best_z
@@ -394,7 +494,7 @@ def _slsqp(problem: Problem, z0, log: _Log, maxiter: int, fd_step: float, ftol: 
         if improved:
             z = zb.copy()
             if edge:
-                delta = min(2.0 * delta, 4.0)
+                delta = min(2.0 * delta, _TR[1])
             elif res.success:
                 msg = f"converged inside the trust region ({res.message})"
                 break
@@ -441,7 +541,7 @@ def _de(problem: Problem, z0, log: _Log, maxiter: int, mu: float, seed: int, pop
 def tune(base: Scenario, requirements: Requirements, *, variables: str = "paper", bounds: dict | None = None,
          free=None, start: dict | None = None, solver: str = "slsqp", maxiter: int = 60, decimate: int = 5,
          threads: int | None = None, progress: bool = False, seed: int = 0, popsize: int = 8,
-         fd_step: float = 1e-3, ftol: float = 1e-9) -> TuneResult:
+         fd_step: float = 1e-3, ftol: float = 1e-9, fd: str = "central") -> TuneResult:
     """Tune the controller of ``base`` against ``requirements``; returns the best design found.
 
     ``start``: a [controller] overlay for the initial design (default: the base's gains);
@@ -450,6 +550,8 @@ def tune(base: Scenario, requirements: Requirements, *, variables: str = "paper"
     """
     if solver not in SOLVERS:
         raise ParameterError("solver", solver, f"one of {SOLVERS}")
+    if fd not in FD_SCHEMES:
+        raise ParameterError("fd", fd, f"one of {FD_SCHEMES}")
     space = DesignSpace.make(variables, bounds, free)
     if start:
         base = base.updated({"controller": start})
@@ -463,7 +565,8 @@ def tune(base: Scenario, requirements: Requirements, *, variables: str = "paper"
     interrupted = False
     try:
         if solver == "slsqp":
-            msg = _slsqp(problem, z0, log, maxiter, fd_step, ftol * max(1.0, abs(ev0.objective) if math.isfinite(ev0.objective) else 1.0))
+            msg = _slsqp(problem, z0, log, maxiter, fd_step,
+                         ftol * max(1.0, abs(ev0.objective) if math.isfinite(ev0.objective) else 1.0), fd)
         elif solver == "nelder-mead":
             msg = _nelder_mead(problem, z0, log, maxiter, mu)
         else:

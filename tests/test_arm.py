@@ -195,6 +195,16 @@ def test_the_controllers_model_is_the_vehicle_at_the_start():
 # --- scenario in and out ------------------------------------------------------------------------
 
 
+def test_scenario_show_lists_the_arm_keys_commented_and_still_reads_back():
+    from qmadrc.scenario import show_toml
+
+    text = show_toml(paper())
+    assert "# [arm]" in text and "# [[payload]]" in text
+    for k in arm.ARM_TABLE.keys:
+        assert f"# {k.name} = " in text
+    assert Scenario.from_toml(text) == paper()
+
+
 def test_arm_and_payloads_round_trip_through_toml():
     s = paper().updated({"arm": {"extension": [[0.0, 0.3], [2.0, 0.6]], "shape": "minimum_jerk",
                                  "max_speed": 0.5, "travel": [0.1, 0.9], "inertia": "parallel_axis"},
@@ -298,7 +308,12 @@ def test_simulate_writes_event_metrics_and_the_arm_figures(tmp_path):
 
 
 def test_pick_and_place_example_adrc_recovers_where_pd_does_not():
-    s = Scenario.load("examples/pick_and_place.toml")
+    from pathlib import Path
+
+    from qmadrc.scenario import pick_and_place
+
+    s = pick_and_place()
+    assert Scenario.load(Path(__file__).parents[1] / "examples" / "pick_and_place.toml") == s
     ev = arm.events(s)
     a = {e["kind"]: e for e in event_metrics(run(s), ev)}
     p = {e["kind"]: e for e in event_metrics(run(s.updated({"controller": {"kind": "pd"}})), ev)}

@@ -539,6 +539,16 @@ def show_toml(scenario: Scenario) -> str:
             "", "# [vehicle.geometry]  # instead of mass, z_G, Ixx, Iyy, Izz: Eqs. 5, 7-10 from the frame (two",
             "#     cylinders) and the prismatic arm (a cuboid), SI units"] + [
             f"# {f.name} = {getattr(geo, f.name)!r}" for f in fields(Geometry)]
+    tail = []
+    if not arm_.active(scenario):
+        tail = ["", "# [arm]  # the arm moves (qmadrc.arm, docs/model.md section 3a); defaults shown",
+                "# extension = [[0.0, 0.4], [2.0, 0.6]]  # [t, d1] knots, s and m; held outside them"] + [
+            f"# {k.name} = {_toml_value(k.dump(k.default_value()))}  # {k.doc}" for k in arm_.ARM_TABLE.keys
+            if k.name != "extension" and k.default_value() is not None] + [
+            "# max_speed = 0.5  # optional, m/s", "# max_acceleration = 1.0  # optional, m/s^2",
+            "# travel = [0.0, 0.8]  # optional, m (default [0, 2 L_r])"] + [
+            "", "# [[payload]]  # one table per payload, a point mass at the arm's tip",
+            "# mass = 0.4  # kg", "# grasp_time = 4.0  # s", "# release_time = 6.0  # s (omit: carried to the end)"]
     out, section = [], ""
     for line in scenario.to_toml().split("\n"):
         if line.startswith("["):
@@ -547,7 +557,7 @@ def show_toml(scenario: Scenario) -> str:
             out.extend(alternatives.pop(section))
         out.append(line)
     return "# qmadrc scenario: every key with its value; a file needs only what differs from this.\n" + \
-        "\n".join(out) + "\n"
+        "\n".join(out).rstrip("\n") + "\n" + "\n".join(tail) + ("\n" if tail else "")
 
 
 # --- the other sections' key tables: TOML keys over a flat view of their objects ---------------

@@ -25,7 +25,10 @@ from hypothesis import strategies as st
 
 CHANNELS = ("roll", "pitch", "yaw", "altitude")
 STATE_NAMES = ("phi", "dphi", "theta", "dtheta", "psi", "dpsi", "z", "dz", "x", "dx", "y", "dy")
-SECTIONS = ("vehicle", "disturbances", "controller", "reference", "initial", "sensors", "simulation")
+SECTIONS = ("vehicle", "disturbances", "controller", "reference", "initial", "sensors", "simulation", "arm")
+# [[payload]] is an array of tables: its keys are named as payload[i].mass (not broken one by one
+# by the generic machinery below, which breaks tables).
+PAYLOAD_KEYS = ("mass", "grasp_time", "release_time")
 INF = math.inf
 
 # ---------------------------------------------------------------------------------------------
@@ -165,6 +168,15 @@ SCHEMA: dict[str, object] = {
     **{f"initial.{k}": Num(-1e4, 1e4) for k in STATE_NAMES},
     **{f"sensors.noise_{k}": Num(0.0, 1e3) for k in ("phi", "theta", "psi", "z")},
     "sensors.seed": Num(0, 2**63 - 1, integer=True),
+    "arm.extension": Profile(Num(-100.0, 100.0)),
+    "arm.shape": Enum(("linear", "minimum_jerk")),
+    "arm.max_speed": Num(0.0, 1e6, lo_open=True),
+    "arm.max_acceleration": Num(0.0, 1e6, lo_open=True),
+    "arm.travel": Vec(2, Num(0.0, 100.0)),
+    "arm.inertia": Enum(("printed", "parallel_axis")),
+    "arm.reaction": Bool(),
+    "arm.inertia_rate": Bool(),
+    "arm.feedforward": Bool(),
     "simulation.duration": Num(0.0, 1e6, lo_open=True),
     "simulation.substeps": Num(1, 1000, integer=True),
     "simulation.log_every": Num(1, 10**9, integer=True),
@@ -177,14 +189,14 @@ SCHEMA: dict[str, object] = {
 TABLES = ("",) + SECTIONS + ("vehicle.geometry", "controller.model")
 GEOMETRY_DERIVED = ("mass", "z_G", "Ixx", "Iyy", "Izz")
 
-_KEY_RE = re.compile(r"(?<![\w.])((?:" + "|".join(("name", "description") + SECTIONS) + r")(?:\.[A-Za-z_]\w*"
+_KEY_RE = re.compile(r"(?<![\w.])((?:" + "|".join(("name", "description", "payload") + SECTIONS) + r")(?:\.[A-Za-z_]\w*"
                      r"|\[\d+\])*)")
 
 
 def known_key(dotted: str) -> bool:
     """Whether ``dotted`` (e.g. "controller.eso_gains.roll[1]") is a scenario key or an element of one."""
-    k = re.sub(r"\[\d+\]", "", dotted)
-    if k in SCHEMA:
+    k = re.sub(r"\[\d*\]", "", dotted)
+    if k in SCHEMA or k in {f"payload.{p}" for p in PAYLOAD_KEYS}:
         return True
     head, _, last = k.rpartition(".")
     return last in CHANNELS and isinstance(SCHEMA.get(head), Chan)
@@ -421,6 +433,29 @@ def valid_scenario_dicts(draw, short=True, wild=None):
         sim["duration"] = draw(floats(0.02, 0.5))
     if sim:
         d["simulation"] = sim
+
+    # The arm and payloads: times within the longest run drawn (0.5 s short, else up to 1 s);
+    # a combination that cannot run (an event after the end, a knot outside the travel, reaction
+    # with a linear profile) is refused by name, which the properties accept.
+    if draw(st.integers(0, 3)) == 0:
+        n = draw(st.integers(1, 4))
+        ts = sorted(set(draw(st.lists(st.integers(0, 600), min_size=n, max_size=n))))
+        d["arm"] = draw(st.fixed_dictionaries({}, optional={
+            "shape": st.sampled_from(("linear", "minimum_jerk")),
+            "max_speed": floats(0.05, 20.0), "max_acceleration": floats(0.5, 500.0),
+            "travel": st.sampled_from(([0.0, 0.8], [0.1, 1.2])),
+            "inertia": st.sampled_from(("printed", "parallel_axis")),
+            "reaction": st.booleans(), "inertia_rate": st.booleans(), "feedforward": st.booleans()}))
+        if draw(st.booleans()):
+            d["arm"]["extension"] = [[k / 1000, draw(floats(0.0, 0.8))] for k in ts]
+    if draw(st.integers(0, 3)) == 0:
+        pls = []
+        for _ in range(draw(st.integers(1, 2))):
+            p = {"mass": draw(floats(0.01, 1.0)), "grasp_time": draw(floats(0.0, 0.5))}
+            if draw(st.booleans()):
+                p["release_time"] = p["grasp_time"] + draw(floats(0.01, 0.3))
+            pls.append(p)
+        d["payload"] = pls
     return d
 
 

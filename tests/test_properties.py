@@ -211,7 +211,12 @@ def test_the_strategies_know_every_key():
         model = Scenario.from_dict({"controller": {"model": {}}}).to_dict()
     except ScenarioError:  # a package without [controller.model]
         model = {}
-    keys = set(_flat_keys(shown) + _flat_keys(geo) + _flat_keys(model))
+    arm = Scenario.from_dict({"arm": {"extension": [[0.0, 0.4]], "max_speed": 1.0, "max_acceleration": 1.0,
+                                      "travel": [0.0, 0.8]},
+                              "payload": [{"mass": 0.1, "grasp_time": 1.0, "release_time": 2.0}]}).to_dict()
+    for p in arm.pop("payload"):
+        assert all(k in S.PAYLOAD_KEYS for k in p)
+    keys = set(_flat_keys(shown) + _flat_keys(geo) + _flat_keys(model) + _flat_keys(arm))
     missing = sorted(k for k in keys if not S.known_key(k))
     assert not missing, f"keys the strategies do not generate: {missing} (add them to strategies.SCHEMA)"
     # ... and the schema has no key the package does not know (only the alternatives to printed

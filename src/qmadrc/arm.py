@@ -35,10 +35,14 @@ MJ_PEAK_SPEED = 1.875
 MJ_PEAK_ACC = 10.0 / math.sqrt(3.0)
 
 
+def _none_ok(parse):
+    """The Python-side check of an optional key: None (the default) or what ``parse`` accepts.
+    From TOML (and dicts read like it) a key that is given must have a value."""
+    return lambda k, v, cur=None: None if v is None else parse(k, v)
+
+
 def _extension(key, v, cur=None):
     """[[t, d1], ...]: at least one knot, times strictly increasing."""
-    if v is None:
-        return None
     if isinstance(v, tuple):
         v = list(v)
     if not isinstance(v, list) or not v:
@@ -58,13 +62,11 @@ def _extension(key, v, cur=None):
     return tuple(out)
 
 
-def _optional_positive(key, v, cur=None):
-    return None if v is None else number(key, v, 0.0, 1e6, lo_open=True)
+def _positive(key, v, cur=None):
+    return number(key, v, 0.0, 1e6, lo_open=True)
 
 
 def _travel(key, v, cur=None):
-    if v is None:
-        return None
     if isinstance(v, tuple):
         v = list(v)
     if not isinstance(v, list) or len(v) != 2:
@@ -77,16 +79,16 @@ def _travel(key, v, cur=None):
 
 
 ARM_TABLE = Table("arm", [
-    Key("extension", None, _extension, check=_extension, dump=lambda p: None if p is None else [list(x) for x in p],
+    Key("extension", None, _extension, check=_none_ok(_extension), dump=lambda p: None if p is None else [list(x) for x in p],
         doc="[t, d1] knots (s, m): the arm's CoM distance below the quadrotor's CoM, held before the first "
             "and after the last knot (default: held at the geometry's d1)"),
     Key("shape", "linear", lambda k, v, cur: choice(k, v, SHAPES), check=lambda k, v: choice(k, v, SHAPES),
         doc="between knots: linear, or minimum_jerk (rest to rest, smooth)"),
-    Key("max_speed", None, _optional_positive, check=_optional_positive,
+    Key("max_speed", None, _positive, check=_none_ok(_positive),
         doc="the arm's speed limit, m/s: a profile that needs more is refused"),
-    Key("max_acceleration", None, _optional_positive, check=_optional_positive,
+    Key("max_acceleration", None, _positive, check=_none_ok(_positive),
         doc="the arm's acceleration limit, m/s^2 (needs shape = minimum_jerk)"),
-    Key("travel", None, _travel, check=_travel, dump=lambda v: None if v is None else list(v),
+    Key("travel", None, _travel, check=_none_ok(_travel), dump=lambda v: None if v is None else list(v),
         doc="[lowest, highest] d1 the arm can reach, m (default [0, 2 L_r])"),
     Key("inertia", "printed", lambda k, v, cur: choice(k, v, INERTIA_MODES),
         check=lambda k, v: choice(k, v, INERTIA_MODES),
@@ -100,7 +102,7 @@ Arm = section_class("Arm", ARM_TABLE, __name__, (
 
 
 def _release(key, v, cur=None):
-    return None if v is None else number(key, v, *TIME_LIMITS)
+    return number(key, v, *TIME_LIMITS)
 
 
 def _required(key, v, **limits):
@@ -116,7 +118,7 @@ PAYLOAD_TABLE = Table("payload", [
         doc="kg, a point mass at the arm's tip"),
     Key("grasp_time", None, lambda k, v, cur: _required(k, v, **_TIME), check=lambda k, v: _required(k, v, **_TIME),
         doc="s"),
-    Key("release_time", None, _release, check=_release, doc="s (default: carried to the end)"),
+    Key("release_time", None, _release, check=_none_ok(_release), doc="s (default: carried to the end)"),
 ])
 Payload = section_class("Payload", PAYLOAD_TABLE, __name__, (
     "A payload grasped at ``grasp_time`` and released at ``release_time`` (None: kept), a point mass "

@@ -323,3 +323,39 @@ def test_feasibility_tolerance_matches_tuning():
     from qmadrc.tuning import FEASIBILITY_TOL
 
     assert plots._FEASIBILITY_TOL == FEASIBILITY_TOL
+
+
+def test_paper_figures_in_worker_processes_are_the_same_files(runs, tmp_path):
+    """Drawn by two worker processes (or in this one, returned pending), every file is the one
+    the serial drawing writes, byte for byte; a worker that fails leaves its figures to this
+    process."""
+    res, bounce = runs
+    serial = plots.paper_figures(res, bounce, tmp_path / "serial")
+    want = {p.name: p.read_bytes() for p in serial}
+    parallel = plots.paper_figures(res, bounce, tmp_path / "parallel", workers=2)
+    assert [p.name for p in parallel] == EXPECTED
+    assert {p.name: p.read_bytes() for p in parallel} == want
+    pending = plots.paper_figures(res, bounce, tmp_path / "pending", workers=2, wait=False)
+    assert isinstance(pending, plots.PendingFigures)
+    assert {p.name: p.read_bytes() for p in pending.wait()} == want
+    with pytest.raises(ValueError, match="workers"):
+        plots.paper_figures(res, bounce, tmp_path / "bad", workers=0)
+
+
+def test_a_failing_worker_leaves_its_figures_to_the_parent(runs, tmp_path, monkeypatch):
+    import os
+
+    res, bounce = runs
+    monkeypatch.setattr(plots, "_draw_in_child", lambda jobs, out: os._exit(3))
+    paths = plots.paper_figures(res, bounce, tmp_path / "figs", workers=2)
+    assert [p.name for p in paths] == EXPECTED
+    assert all(p.read_bytes()[:8] == PNG_SIGNATURE for p in paths)
+
+
+def test_split_balances_the_drawing_cost():
+    jobs = [(f"f{i}", None, c) for i, c in enumerate([1.5, 1, 1, 0.8, 1, 1, 0.8, 1, 1, 0.8, 1, 1, 0.8, 1, 8])]
+    groups = plots._split(jobs, 2)
+    loads = [sum(j[2] for j in g) for g in groups]
+    assert sorted(j for g in groups for j in g) == sorted(jobs)
+    assert max(loads) - min(loads) <= 1.5
+    assert all([j[0] for j in g] == sorted((j[0] for j in g), key=lambda n: int(n[1:])) for g in groups)

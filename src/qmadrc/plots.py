@@ -42,7 +42,7 @@ from .disturbances import G_MAX, GroundEffect, ground_effect_curve, ground_effec
 from .params import Vehicle
 
 __all__ = ["CHANNELS", "fig_ground_effect", "fig_bounce", "fig_state", "fig_disturbance", "fig_control",
-           "fig_overview", "paper_figures", "fig_requirements", "fig_convergence", "FIGSIZE", "DPI"]
+           "fig_overview", "paper_figures", "PendingFigures", "fig_requirements", "fig_convergence", "FIGSIZE", "DPI"]
 
 FIGSIZE = (7.0, 4.0)  # inches, single figures with one panel
 FIGSIZE_2 = (7.0, 4.8)  # single figures with a main panel and a difference panel below it
@@ -659,36 +659,156 @@ def fig_overview(result) -> Figure:
                        suptitle="Figs. 6-17: state, total disturbance and control input per channel")
 
 
-def paper_figures(result, bounce_result, outdir) -> list[Path]:
+def _paper_jobs(result, bounce_result) -> list:
+    """(file name, figure maker, relative drawing cost) of every figure, in the order written."""
+    jobs = [("fig02_ground_effect.png", lambda: fig_ground_effect(_scenario_of(result)), 1.5),
+            ("fig05_bounce.png", lambda: fig_bounce(bounce_result), 1.0)]
+    for ch in CHANNELS:
+        n_s, n_d, n_c = _CH[ch]["figs"]
+        jobs += [(f"fig{n_s:02d}_{ch}_state.png", lambda ch=ch: fig_state(result, ch), 1.0),
+                 (f"fig{n_d:02d}_{ch}_disturbance.png", lambda ch=ch: fig_disturbance(result, ch), 0.8),
+                 (f"fig{n_c:02d}_{ch}_control.png", lambda ch=ch: fig_control(result, ch), 1.0)]
+    jobs.append(("overview.png", lambda: fig_overview(result), 8.0))
+    return jobs
+
+
+def _save(fig: Figure, path: Path) -> None:
+    with _style():
+        # Saved at the dpi the figure was laid out at; zlib level 3 encodes about twice
+        # as fast as the default 6 for files a few per cent larger.
+        fig.savefig(path, dpi=fig.dpi, format="png", pil_kwargs={"compress_level": 3})
+
+
+def _draw(jobs, out: Path) -> None:
+    # The garbage collector is left alone (switching it off saves about a tenth of the drawing
+    # time, but it is process-wide state a library call must not touch).
+    for name, make, _ in jobs:
+        fig = make()
+        _save(fig, out / name)
+        del fig
+
+
+def _draw_in_child(jobs, out: Path) -> None:
+    """A worker process's part; any failure is only its exit status (the parent redraws)."""
+    import os
+
+    try:
+        _draw(jobs, out)
+    except BaseException:
+        os._exit(1)
+    os._exit(0)
+
+
+def _split(jobs, n: int) -> list:
+    """``jobs`` in ``n`` groups of about equal drawing cost (largest first to the lightest group);
+    each group keeps the order of ``jobs``."""
+    order = sorted(range(len(jobs)), key=lambda i: -jobs[i][2])
+    load = [0.0] * n
+    member = [[] for _ in range(n)]
+    for i in order:
+        k = min(range(n), key=load.__getitem__)
+        load[k] += jobs[i][2]
+        member[k].append(i)
+    return [[jobs[i] for i in sorted(m)] for m in member if m]
+
+
+def _worker_count(workers) -> int:
+    """Processes to draw in: 1 unless ``workers`` asks for more and fork is the safe, cheap way
+    to get them (Linux: the children inherit matplotlib, its font caches and the results)."""
+    import multiprocessing
+    import os
+    import sys
+
+    if workers is None:
+        try:
+            workers = len(os.sched_getaffinity(0))
+        except AttributeError:
+            workers = os.cpu_count() or 1
+        workers = min(workers, 4)
+    if not isinstance(workers, int) or isinstance(workers, bool) or workers < 1:
+        raise ValueError(f"workers must be a positive integer or None, got {workers!r}")
+    if workers > 1 and (not sys.platform.startswith("linux") or "fork" not in multiprocessing.get_all_start_methods()):
+        return 1
+    return workers
+
+
+def _warm_up() -> None:
+    """Load the fonts and build the mathtext parser once, before forking, so that every worker
+    inherits them instead of building its own."""
+    with _style():
+        fig = _figure((1.0, 1.0), dpi=10)
+        fig.text(0.5, 0.5, r"warm $\hat{\phi} - \phi$ [deg]")
+        fig.canvas.draw()
+
+
+class PendingFigures:
+    """Figures being drawn by worker processes; :meth:`wait` returns their paths once written."""
+
+    def __init__(self, paths, groups, procs, out):
+        self.paths, self._groups, self._procs, self._out = paths, groups, procs, out
+
+    def wait(self) -> list[Path]:
+        """Wait for the workers; a group a worker failed to write is drawn here (raising if
+        that fails too). Ctrl-C (or any exception) stops the workers."""
+        try:
+            for p in self._procs:
+                p.join()
+        finally:
+            self.stop()
+        for p, g in zip(self._procs, self._groups):
+            if p.exitcode != 0:
+                _draw(g, self._out)
+        self._procs = []
+        return self.paths
+
+    def stop(self) -> None:
+        for p in self._procs:
+            if p.is_alive():
+                p.terminate()
+                p.join()
+
+
+def paper_figures(result, bounce_result, outdir, workers: int | None = 1, wait: bool = True):
     """Write Figs. 2, 5-17 and ``overview.png`` into ``outdir`` (created); returns the paths in order.
 
     ``result`` is a closed-loop run (the paper's experiment: ``qmadrc.scenario.paper``);
     ``bounce_result`` the open-loop drop (``qmadrc.scenario.fig5``). Fig. 2 uses the
     vehicle and ground-effect parameters of ``result``'s scenario.
+
+    ``workers``: processes drawing at once (None: one per available core, at most 4). More
+    than one forks worker processes (Linux only; elsewhere the figures are drawn in this
+    process, one after the other); the files are the same whatever the count. A group of
+    figures a worker fails to write is redrawn here (raising if drawing fails here too).
+    ``wait=False`` returns at once a :class:`PendingFigures` (its ``wait()`` gives the paths),
+    so that the caller can do other work meanwhile; with one worker the figures are drawn
+    before it returns.
     """
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = [("fig02_ground_effect.png", lambda: fig_ground_effect(_scenario_of(result))),
-            ("fig05_bounce.png", lambda: fig_bounce(bounce_result))]
-    for ch in CHANNELS:
-        n_s, n_d, n_c = _CH[ch]["figs"]
-        jobs += [(f"fig{n_s:02d}_{ch}_state.png", lambda ch=ch: fig_state(result, ch)),
-                 (f"fig{n_d:02d}_{ch}_disturbance.png", lambda ch=ch: fig_disturbance(result, ch)),
-                 (f"fig{n_c:02d}_{ch}_control.png", lambda ch=ch: fig_control(result, ch))]
-    jobs.append(("overview.png", lambda: fig_overview(result)))
-    paths = []
-    # The garbage collector is left alone (switching it off saves about a tenth of the drawing
-    # time, but it is process-wide state a library call must not touch).
-    for name, make in jobs:
-        fig = make()
-        p = out / name
-        with _style():
-            # Saved at the dpi the figure was laid out at; zlib level 3 encodes about twice
-            # as fast as the default 6 for files a few per cent larger.
-            fig.savefig(p, dpi=fig.dpi, format="png", pil_kwargs={"compress_level": 3})
-        paths.append(p)
-        del fig
-    return paths
+    jobs = _paper_jobs(result, bounce_result)
+    paths = [out / name for name, _, _ in jobs]
+    n = _worker_count(workers)
+    if n == 1:
+        _draw(jobs, out)
+        return paths if wait else PendingFigures(paths, [], [], out)
+    import multiprocessing
+
+    groups = _split(jobs, n)
+    mine = [groups.pop(0)] if wait else []  # waiting anyway: this process draws a share too
+    _warm_up()
+    ctx = multiprocessing.get_context("fork")
+    pending = PendingFigures(paths, groups, [], out)
+    try:
+        for g in groups:
+            p = ctx.Process(target=_draw_in_child, args=(g, out), daemon=True)
+            p.start()
+            pending._procs.append(p)
+        for g in mine:
+            _draw(g, out)
+    except BaseException:
+        pending.stop()
+        raise
+    return pending.wait() if wait else pending
 
 
 # --- tuning ------------------------------------------------------------------------------------

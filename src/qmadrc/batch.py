@@ -86,8 +86,9 @@ class Stacked:
     def of(cls, problems: Sequence[engine.Compiled]) -> "Stacked":
         n = len(problems)
         K = max(p.ref_t.shape[1] for p in problems)
-        RT = np.empty((n, 4, K))
-        RV = np.empty((n, 4, K))
+        nr = problems[0].ref_t.shape[0]
+        RT = np.empty((n, nr, K))
+        RV = np.empty((n, nr, K))
         for i, p in enumerate(problems):
             k = p.ref_t.shape[1]
             RT[i, :, :k], RT[i, :, k:] = p.ref_t, p.ref_t[:, -1:]
@@ -116,6 +117,7 @@ class BatchResult:
     logs: np.ndarray | None  # (N, rows, columns) or None: the widest member's columns
     kinds: np.ndarray  # (N,) controller kind codes (a kind's own columns follow the common ones)
     arms: np.ndarray  # (N,) bool: a member with an arm or payloads logs the arm's columns
+    missions: np.ndarray  # (N,) bool: a member flying a mission logs the mission's columns
     rows: np.ndarray  # (N,) valid log rows per member
     scenarios: list | None
     wall_time: float
@@ -143,7 +145,7 @@ class BatchResult:
         if self.logs is None:
             raise ValueError("this batch logged metrics only (log='metrics'): no time series")
         sc = self.scenarios[i] if self.scenarios is not None else None
-        cols = engine.columns(int(self.kinds[i]), bool(self.arms[i]))
+        cols = engine.columns(int(self.kinds[i]), bool(self.arms[i]), bool(self.missions[i]))
         return Result(self.logs[i, : self.rows[i], : len(cols)].copy(), cols, scenario=sc)
 
 
@@ -251,7 +253,9 @@ def simulate_batch(members: Sequence[Scenario] | Stacked, *, log: str = "metrics
     R = int(rows.max()) if every else 0
     kinds = st.C[:, engine.C_KIND].astype(np.int64)
     arms = st.P[:, L.ARM_ON] != 0.0
-    ncol = max(len(engine.columns(int(k), bool(a))) for k, a in set(zip(kinds.tolist(), arms.tolist())))
+    missions = st.C[:, engine.C_MIS_ON] != 0.0
+    ncol = max(len(engine.columns(int(k), bool(a), bool(m)))
+               for k, a, m in set(zip(kinds.tolist(), arms.tolist(), missions.tolist())))
     need = n * R * ncol * 8
     if need > max_log_bytes:
         raise ParameterError("log", log, f"a log that fits in max_log_bytes = {max_log_bytes:,} B: this batch "
@@ -285,7 +289,7 @@ def simulate_batch(members: Sequence[Scenario] | Stacked, *, log: str = "metrics
     wall = time.perf_counter() - t0
     MET[STATUS != engine.OK] = np.nan
     return BatchResult(status=STATUS, info=INFO, metrics=MET, logs=LOG if every else None, rows=rows,
-                       kinds=kinds, arms=arms, scenarios=scenarios, wall_time=wall, steps=int(INFO[:, 0].sum()))
+                       kinds=kinds, arms=arms, missions=missions, scenarios=scenarios, wall_time=wall, steps=int(INFO[:, 0].sum()))
 
 
 __all__ = ["simulate_batch", "sweep", "BatchResult", "Stacked", "SimulationDiverged"]

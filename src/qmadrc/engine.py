@@ -23,7 +23,8 @@ from .channels import NAMES, SYMBOLS
 from .channels import STATE as _CH_STATE
 from .controllers import _dispatch as ctl
 from .controllers.base import (C_BSCALE, C_K, C_KIND, C_MAX_ANGLE, C_MAX_DIST, C_MAX_RATE, C_MAX_SPEED,  # noqa: F401
-                               C_NOISE, C_SIZE, C_USE_G, NEXTRA, NXC)  # (C_K, C_SIZE: the layout, re-exported)
+                               C_MIS_ON, C_NOISE, C_SIZE, C_USE_G, NEXTRA, NXC)  # (C_K, C_SIZE: the layout, re-exported)
+from .controllers import position
 from .disturbances import ground_effect_gain
 from .errors import SimulationDiverged
 from .metrics import NACC, NMET, acc_finish, acc_start, acc_update
@@ -44,7 +45,12 @@ NCOL = len(COLUMNS)
 # With a moving arm or a payload (qmadrc.arm) these follow the common columns, before the kind's.
 ARM_COLUMNS = ("d1", "mass", "z_G", "Ixx", "Iyy", "Izz", "payload")
 NARM = len(ARM_COLUMNS)
-NCOL_MAX = NCOL + NARM + NEXTRA
+# With a mission (qmadrc.missions) these follow, before the kind's.
+MISSION_COLUMNS = ("x_ref", "y_ref", "mission_leg")
+NMIS = len(MISSION_COLUMNS)
+NCOL_MAX = NCOL + NARM + NMIS + NEXTRA
+# Rows of the reference knots: the four channels', then the mission's x, y and leg index.
+NREF = 7
 _COL_EST = 13
 _COL_REF = _COL_EST + 16
 _COL_U = _COL_REF + 4
@@ -53,10 +59,11 @@ _COL_U = _COL_REF + 4
 KIND_NAMES = {code: name for name, code in KINDS.items()}
 
 
-def columns(kind, arm: bool = False) -> tuple:
-    """The logged columns of a run with controller ``kind`` (its name or its code), and with
-    the arm's columns if it has an arm or payloads."""
-    return COLUMNS + (ARM_COLUMNS if arm else ()) + controllers.columns(KIND_NAMES.get(kind, kind))
+def columns(kind, arm: bool = False, mission: bool = False) -> tuple:
+    """The logged columns of a run with controller ``kind`` (its name or its code), with the
+    arm's columns if it has an arm or payloads and the mission's if it flies one."""
+    return (COLUMNS + (ARM_COLUMNS if arm else ()) + (MISSION_COLUMNS if mission else ())
+            + controllers.columns(KIND_NAMES.get(kind, kind)))
 
 
 # Status codes returned by the kernel.
@@ -79,9 +86,9 @@ class Compiled:
     Phi: np.ndarray  # (4, 3, 3) discrete observers (see qmadrc.adrc.discretise)
     Gam: np.ndarray  # (4, 3, 3)
     x0: np.ndarray  # (12,)
-    ref_t: np.ndarray  # (4, K) piecewise-linear reference knots, padded
-    ref_v: np.ndarray  # (4, K)
-    ref_n: np.ndarray  # (4,) int64 knots used per channel
+    ref_t: np.ndarray  # (NREF, K) piecewise-linear reference knots, padded
+    ref_v: np.ndarray  # (NREF, K)
+    ref_n: np.ndarray  # (NREF,) int64 knots used per row
     n_steps: int  # control periods
     n_sub: int  # RK4 steps per control period
     Tc: float  # control period, s
@@ -94,8 +101,12 @@ class Compiled:
         return bool(self.P[L.ARM_ON])
 
     @property
+    def mission(self) -> bool:
+        return bool(self.C[C_MIS_ON])
+
+    @property
     def columns(self) -> tuple:
-        return columns(self.kind, self.arm)
+        return columns(self.kind, self.arm, self.mission)
 
 
 # --- small compiled helpers -------------------------------------------------------------
@@ -209,6 +220,19 @@ def closed_loop(P, Pn, C, Phi, Gam, x0, ref_t, ref_v, ref_n, n_steps, n_sub, Tc,
     piy0 = Pn[L.IYY]
     piz0 = Pn[L.IZZ]
     n_arm = NARM if arm else 0
+    mission = C[C_MIS_ON] != 0.0
+    n_mis = NMIS if mission else 0
+    XP = np.zeros((2, 3))
+    Pxy = np.zeros((2, 3, 3))
+    Gxy = np.zeros((2, 3, 3))
+    pos = np.zeros(4)
+    if mission:
+        position.load_observer(C, Pxy, Gxy)
+        XP[0, 0] = x[L.X]
+        XP[1, 0] = x[L.Y]
+    xr = 0.0
+    yr = 0.0
+    leg = 0.0
     K = np.empty(12)
     xh = np.zeros((4, 3))
     y = np.empty(4)
@@ -225,8 +249,8 @@ def closed_loop(P, Pn, C, Phi, Gam, x0, ref_t, ref_v, ref_n, n_steps, n_sub, Tc,
     u5 = np.empty(5)
     XC = np.zeros((4, NXC))
     extra = np.zeros(NEXTRA)
-    n_extra = min(log.shape[1] - NCOL - n_arm, NEXTRA)
-    ptr = np.zeros(4, dtype=np.int64)
+    n_extra = min(log.shape[1] - NCOL - n_arm - n_mis, NEXTRA)
+    ptr = np.zeros(NREF, dtype=np.int64)
     rng = np.empty(1, dtype=np.uint64)
     rng[0] = np.uint64(seed)
     A = np.empty((4, NACC))
@@ -277,6 +301,17 @@ def closed_loop(P, Pn, C, Phi, Gam, x0, ref_t, ref_v, ref_n, n_steps, n_sub, Tc,
         ib[3] = 1.0 / b[3]
         for ch in range(4):
             r[ch], dr[ch] = reference(ch, t, ref_t, ref_v, ref_n, ptr)
+        if mission:
+            # The position loop sets the roll and pitch references (their slopes taken as 0).
+            xr, vxr = reference(4, t, ref_t, ref_v, ref_n, ptr)
+            yr, vyr = reference(5, t, ref_t, ref_v, ref_n, ptr)
+            leg, _ = reference(6, t, ref_t, ref_v, ref_n, ptr)
+            position.command(C, XP, Pxy, Gxy, x, xr, vxr, yr, vyr, y[2], Pn[L.GRAV], pos)
+            r[0] = pos[0]
+            r[1] = pos[1]
+            dr[0] = 0.0
+            dr[1] = 0.0
+        for ch in range(4):
             eso_correct(xh, Gam, ch, y[ch])
         ctl.command(kind, C, XC, xh, y, x, r, dr, ib, Pn, Tc, Ucmd)
         # A non-finite command (an estimate gone to inf) would be clipped into a finite-looking
@@ -318,10 +353,14 @@ def closed_loop(P, Pn, C, Phi, Gam, x0, ref_t, ref_v, ref_n, n_steps, n_sub, Tc,
                 log[row, NCOL + 4] = P[L.IYY]
                 log[row, NCOL + 5] = P[L.IZZ]
                 log[row, NCOL + 6] = P[L.ARM_MP]
+            if mission:
+                log[row, NCOL + n_arm] = xr
+                log[row, NCOL + n_arm + 1] = yr
+                log[row, NCOL + n_arm + 2] = leg
             if n_extra > 0:
                 ctl.log(kind, XC, extra)
                 for i in range(n_extra):
-                    log[row, NCOL + n_arm + i] = extra[i]
+                    log[row, NCOL + n_arm + n_mis + i] = extra[i]
         for ch in range(4):
             fh[ch] = xh[ch, 2]
             yh[ch] = xh[ch, 0]

@@ -20,7 +20,7 @@ import tomli_w
 
 from . import _layout as L
 from . import arm as arm_
-from . import engine
+from . import engine, missions
 from .adrc import discretise
 from . import channels, controllers
 from .disturbances import Disturbances, Drag, GroundEffect, Wind
@@ -28,6 +28,7 @@ from .fields import Key, Table, channel_table, number_key, section_class, choice
 from .errors import ParameterError, ScenarioError, ScenarioWarning, show
 from .params import Geometry, Vehicle
 from .plant import pack
+from .controllers import position
 
 CHANNELS = channels.NAMES
 _REF_KEYS = channels.REFERENCES
@@ -241,6 +242,7 @@ class Scenario:
     simulation: Simulation = Simulation()
     arm: arm_.Arm | None = None  # [arm]: None for an arm held still
     payloads: tuple = ()  # [[payload]]: arm_.Payload events
+    mission: missions.Mission | None = None  # [mission]: waypoints flown by the position loop
 
     def __post_init__(self):
         for k in ("name", "description"):
@@ -259,6 +261,8 @@ class Scenario:
                                     "come from it (Eqs. 5, 7-10); build the vehicle with Vehicle.from_geometry")
         if self.arm is not None and not isinstance(self.arm, arm_.Arm):
             raise ScenarioError(f"arm must be an Arm or None, got {show(self.arm)}")
+        if self.mission is not None and not isinstance(self.mission, missions.Mission):
+            raise ScenarioError(f"mission must be a Mission or None, got {show(self.mission)}")
         if not isinstance(self.payloads, tuple) or not all(isinstance(p, arm_.Payload) for p in self.payloads):
             raise ScenarioError(f"payloads must be a tuple of Payload, got {show(self.payloads)}")
         if not isinstance(self.initial, (tuple, list)) or len(self.initial) != 12:
@@ -287,6 +291,8 @@ class Scenario:
             out["arm"] = arm_.ARM_TABLE.dump(asdict(self.arm))
         if self.payloads:
             out["payload"] = arm_.dump_payloads(self.payloads)
+        if self.mission is not None:
+            out["mission"] = missions.MISSION_TABLE.dump(asdict(self.mission))
         out = {k: out[k] for k in _TOP_KEYS_ORDER if k in out}
         return out
 
@@ -348,6 +354,13 @@ class Scenario:
         for i, ch in enumerate(CHANNELS):
             C[engine.C_BSCALE + i] = c.bhat_scale[ch]
         controllers.REGISTRY[c.kind].pack(c, C)
+        plan = None
+        if self.mission is not None:
+            plan = missions.check(self)
+            try:
+                position.pack(self.mission, Tc, C)
+            except ParameterError as e:
+                raise ScenarioError(str(e)) from None
         C[engine.C_NOISE:engine.C_NOISE + 4] = [getattr(self.sensors, f"noise_{s}") for s in _SENSED]
         s = self.simulation
         C[engine.C_MAX_ANGLE] = math.radians(s.max_angle_deg)
@@ -355,10 +368,15 @@ class Scenario:
         C[engine.C_MAX_SPEED] = s.max_speed
         C[engine.C_MAX_DIST] = s.max_distance
         knots = [self.reference.knots(k) for k in _REF_KEYS]
+        if plan is None:
+            knots += [(np.zeros(1), np.zeros(1))] * 3
+        else:  # roll and pitch from the position loop; yaw, altitude, x, y and the leg from the plan
+            px, py, pz, ppsi, pleg = plan.knots
+            knots = [(np.zeros(1), np.zeros(1))] * 2 + [ppsi, pz, px, py, pleg]
         K = max(len(t) for t, _ in knots)
-        ref_t = np.empty((4, K))
-        ref_v = np.empty((4, K))
-        ref_n = np.empty(4, dtype=np.int64)
+        ref_t = np.empty((engine.NREF, K))
+        ref_v = np.empty((engine.NREF, K))
+        ref_n = np.empty(engine.NREF, dtype=np.int64)
         for i, (t, v) in enumerate(knots):
             ref_t[i, :len(t)], ref_t[i, len(t):] = t, t[-1]
             ref_v[i, :len(v)], ref_v[i, len(v):] = v, v[-1]
@@ -366,7 +384,7 @@ class Scenario:
         n_steps = self.n_steps
         log_every = s.log_every if log_every is None else log_every
         rows = engine.log_rows(n_steps, log_every)
-        ncol = len(engine.columns(c.kind, arm_.active(self)))
+        ncol = len(engine.columns(c.kind, arm_.active(self), self.mission is not None))
         need = rows * ncol * 8
         if need > MAX_LOG_BYTES:
             fit = -(-n_steps * ncol * 8 // MAX_LOG_BYTES)
@@ -622,7 +640,7 @@ _FREE_VEHICLE = tuple(k for k in Vehicle.LIMITS if k not in _DERIVED_VEHICLE)
 _VEHICLE_KEYS = {f.name for f in fields(Vehicle)} | {"geometry"}
 _GEOMETRY_KEYS = {f.name for f in fields(Geometry)}
 _TOP_KEYS_ORDER = ("name", "description", "vehicle", "disturbances", "controller", "reference", "initial",
-                   "sensors", "simulation", "arm", "payload")
+                   "sensors", "simulation", "arm", "payload", "mission")
 _TOP_KEYS = set(_TOP_KEYS_ORDER)
 
 
@@ -679,6 +697,9 @@ def _from_dict(data: dict, base: Scenario) -> Scenario:
         changes["arm"] = arm_.Arm(**arm_.ARM_TABLE.parse(data["arm"], asdict(base.arm or arm_.Arm())))
     if "payload" in data:
         changes["payloads"] = arm_.parse_payloads(data["payload"])
+    if "mission" in data:
+        changes["mission"] = missions.Mission(**missions.MISSION_TABLE.parse(
+            data["mission"], asdict(base.mission or missions.Mission())))
 
     return replace(base, **changes)
 

@@ -40,7 +40,17 @@ C_MAX_SPEED = 12  # linear-speed limit, m/s
 C_MAX_DIST = 13  # position limit, m
 C_K = 14  # the kind's own block
 K_SIZE = 16
-C_SIZE = C_K + K_SIZE
+# The position outer loop of a mission (qmadrc.controllers.position, qmadrc.missions), after the
+# kind's block: a switch, its gains and tilt limit, and the x/y observer's discrete matrices.
+C_MIS = C_K + K_SIZE
+C_MIS_ON = C_MIS
+C_MIS_KP = C_MIS + 1  # 1/s^2
+C_MIS_KD = C_MIS + 2  # 1/s
+C_MIS_TILT = C_MIS + 3  # largest tilt, rad
+C_MIS_ESO = C_MIS + 4  # 1: an extended state observer per axis (ADRC), 0: PD on the measured position
+C_MIS_PHI = C_MIS + 8  # 9 slots: the x/y observer's Phi (row-major), then
+C_MIS_GAM = C_MIS + 17  # 9 slots: its Gam
+C_SIZE = C_MIS + 26
 NXC = 2  # controller state per channel
 NEXTRA = 4  # extra logged columns a kind may have
 

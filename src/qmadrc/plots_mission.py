@@ -228,7 +228,7 @@ def fig_trajectory_3d(result, waypoints=None, arm_instants=6) -> Figure:
         ax.set_xlim(*lim[0])
         ax.set_ylim(*lim[1])
         ax.set_zlim(*lim[2])
-        ax.set_box_aspect(tuple(lim[:, 1] - lim[:, 0]))
+        ax.set_box_aspect(tuple(lim[:, 1] - lim[:, 0]), zoom=1.15)
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
         ax.set_zlabel("z [m]")

@@ -29,12 +29,39 @@ def _say(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
-def _load(path: str | None, preset: str | None) -> Scenario:
+def _load(path: str | None, preset: str | None, sets=()) -> Scenario:
     if path and preset:
         raise ScenarioError("give a scenario file or --preset, not both")
-    if path:
-        return Scenario.load(path)
-    return PRESETS[preset or "paper"]()
+    s = Scenario.load(path) if path else PRESETS[preset or "paper"]()
+    if sets:
+        s = s.updated(_overrides(sets))
+    return s
+
+
+def _overrides(sets) -> dict:
+    """``--set KEY=VALUE`` options as a partial scenario: VALUE is a TOML value (a bare word is
+    taken as a string), KEY a dotted scenario key."""
+    import tomllib
+
+    out: dict = {}
+    for item in sets:
+        key, eq, text = item.partition("=")
+        key = key.strip()
+        if not eq or not key or any(not part.strip() for part in key.split(".")):
+            raise ScenarioError(f"--set {item!r}: expected KEY=VALUE with a dotted scenario key, e.g. "
+                                f"--set controller.kind=pd or --set vehicle.mass=2.4")
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text.strip()
+        d = out
+        parts = key.split(".")
+        for part in parts[:-1]:
+            d = d.setdefault(part, {})
+            if not isinstance(d, dict):
+                raise ScenarioError(f"--set {item!r}: {key} is set twice, as a value and as a table")
+        d[parts[-1]] = value
+    return out
 
 
 class _Progress:
@@ -65,7 +92,7 @@ def _run(scenario: Scenario):
 def cmd_simulate(args) -> int:
     from .metrics import channel_metrics
 
-    scenario = _load(args.scenario, args.preset)
+    scenario = _load(args.scenario, args.preset, args.set)
     check_out(args.out, args.force)
     _say(f"simulating '{scenario.name}' ({scenario.simulation.duration:g} s at "
          f"{scenario.controller.rate_hz:g} Hz, controller {scenario.controller.kind}) ...")
@@ -79,6 +106,7 @@ def cmd_simulate(args) -> int:
 
         events = arm.events(scenario)
         metrics["events"] = event_metrics(result, events)
+    metrics |= _landing_and_mission(scenario, result)
     metrics |= {
         "scenario": scenario.to_dict(),
         "run": {"wall_time_s": wall, "steps": len(result), "qmadrc_version": __version__,
@@ -101,12 +129,47 @@ def cmd_simulate(args) -> int:
                 from .plots_arm import arm_figures
 
                 arm_figures(result, events, metrics["events"], tmp / "figures")
+            if scenario.mission is not None:
+                from .plots_mission import mission_figures
+
+                mission_figures(result, [list(w) for w in scenario.mission.waypoints], tmp / "figures")
     _say(f"wrote {out}/timeseries.csv, metrics.json, scenario.toml"
          + ("" if args.no_figures else ", figures/"))
     _print_metrics(metrics["channels"])
     if events is not None:
         _print_events(metrics["events"])
+    for k in ("mission", "landing"):
+        if k in metrics:
+            print(f"{k}: " + ", ".join(f"{n} {_short(v)}" for n, v in metrics[k].items()))
     return 0
+
+
+def _short(v) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    if isinstance(v, list):
+        return "[" + ", ".join(_short(x) for x in v) + "]"
+    return "-" if v is None else str(v)
+
+
+def _landing_and_mission(scenario, result) -> dict:
+    """metrics.json's "landing" (when the run comes down to the ground) and "mission" parts."""
+    from . import missions
+    from .metrics import cushion_height, landing_metrics, mission_metrics
+
+    out = {}
+    plan = missions.check(scenario) if scenario.mission is not None else None
+    target = plan.landing_target if plan is not None else None
+    if target is None:
+        x0 = scenario.initial
+        target = (x0[8], x0[10])
+    landing = landing_metrics(result.t, result["z"], result["dz"], result["x"], result["y"], target,
+                              cushion=cushion_height(scenario))
+    if landing is not None:
+        out["landing"] = landing
+    if plan is not None:
+        out["mission"] = mission_metrics(result, plan, scenario.mission.acceptance_radius)
+    return out
 
 
 def _print_events(evs: list) -> None:
@@ -142,7 +205,7 @@ def cmd_figures(args) -> int:
     from . import plots
     from .scenario import fig5
 
-    scenario = _load(args.scenario, args.preset)
+    scenario = _load(args.scenario, args.preset, args.set)
     check_out(args.out, args.force)
     _say(f"simulating '{scenario.name}' and the Fig. 5 open-loop drop ...")
     result, _ = _run(scenario)
@@ -172,7 +235,7 @@ def cmd_assess(args) -> int:
     from .requirements import Requirements
     from .tuning import evaluate_design
 
-    scenario = _load(args.scenario, args.preset)
+    scenario = _load(args.scenario, args.preset, args.set)
     req = Requirements.load(args.requirements)
     ev, names, fails = evaluate_design(scenario, req)
     state = "feasible" if ev.feasible else "INFEASIBLE"
@@ -202,7 +265,7 @@ def cmd_tune(args) -> int:
     from .requirements import Requirements
     from .tuning import GENERIC_START, tune
 
-    scenario = _load(args.scenario, args.preset)
+    scenario = _load(args.scenario, args.preset, args.set)
     req = Requirements.load(args.requirements)
     check_out(args.out, args.force)
     start = GENERIC_START if args.start == "generic" else None
@@ -274,6 +337,12 @@ def cmd_scenario(args) -> int:
     return 0
 
 
+def _add_set(parser) -> None:
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="change one scenario key (a TOML value; a bare word is a string), e.g. "
+                             "--set controller.kind=pd; repeatable")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="qmadrc", description="Quadrotor-manipulator simulation with ADRC.")
     p.add_argument("--version", action="version", version=f"qmadrc {__version__}")
@@ -284,12 +353,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--preset", choices=sorted(PRESETS), help="a built-in scenario instead of a file")
     s.add_argument("--out", required=True, help="output directory")
     s.add_argument("--no-figures", action="store_true", help="skip the figures")
+    _add_set(s)
     s.add_argument("--force", action="store_true", help="replace --out even if it holds files qmadrc did not write")
     s.set_defaults(func=cmd_simulate)
 
     f = sub.add_parser("figures", help="reproduce the paper's figures (Figs. 2, 5-17)")
     f.add_argument("scenario", nargs="?", help="scenario TOML file (default: the paper's experiment)")
     f.add_argument("--preset", choices=sorted(PRESETS))
+    _add_set(f)
     f.add_argument("--out", required=True, help="output directory")
     f.add_argument("--force", action="store_true", help="replace --out even if it holds files qmadrc did not write")
     f.set_defaults(func=cmd_figures)
@@ -297,6 +368,7 @@ def build_parser() -> argparse.ArgumentParser:
     t = sub.add_parser("tune", help="tune the ADRC gains against requirements (response optimisation)")
     t.add_argument("scenario", nargs="?", help="scenario TOML file (default: the paper's experiment)")
     t.add_argument("--preset", choices=sorted(PRESETS))
+    _add_set(t)
     t.add_argument("--requirements", required=True, help="requirements TOML file, or a preset: paper, strict")
     t.add_argument("--out", required=True, help="output directory")
     t.add_argument("--solver", choices=["slsqp", "nelder-mead", "de"], default="slsqp")
@@ -314,6 +386,7 @@ def build_parser() -> argparse.ArgumentParser:
     a = sub.add_parser("assess", help="evaluate a scenario's gains against requirements")
     a.add_argument("scenario", nargs="?")
     a.add_argument("--preset", choices=sorted(PRESETS))
+    _add_set(a)
     a.add_argument("--requirements", required=True)
     a.set_defaults(func=cmd_assess)
 

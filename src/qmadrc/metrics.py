@@ -443,3 +443,116 @@ def event_metrics(result, events, window: float = EVENT_WINDOW, band: float = RE
                     "altitude_dip": float(ez[win].max()), "attitude_peak_deg": float(np.degrees(att[win].max())),
                     "recovery_time": rec, "peak_control": float(U1[win].max())})
     return out
+
+
+# --- landing and missions (qmadrc.missions) ------------------------------------------------------
+
+BOUNCE_HEIGHT = 0.01  # m: leaving the ground by more than this after the first contact is a bounce
+REST_HEIGHT = 1e-3  # m: at rest once the skids stay this close to the ground
+
+
+def landing_metrics(t, z, dz, x=None, y=None, target=None, cushion: float = 0.0) -> dict | None:
+    """Touchdown of a logged descent (z: skid height, 0 on the ground), or None if the run never
+    comes down after being above BOUNCE_HEIGHT.
+
+    The touchdown is the first instant, after the vehicle was last above BOUNCE_HEIGHT before it,
+    at which the skids touch the ground, or the descent turns back up below ``cushion`` (m; the
+    height under which the ground effect holds the vehicle up, as in Fig. 5, where it never
+    touches). ``contact``: whether it touched; ``touchdown_speed``: the descent speed (m/s,
+    positive down) at the sample before; ``bounce_count``: rises of more than BOUNCE_HEIGHT above
+    the lowest point before each (on the ground: leaving it by more than 1 cm) after the
+    touchdown; ``max_bounce_height``: the highest z after it minus z at the touchdown;
+    ``time_to_rest``: from the touchdown until the skids stay on the ground (z <= REST_HEIGHT) to
+    the end (None if they do not); ``landing_error``: the horizontal distance of the final
+    position from ``target`` (x, y), if given.
+    """
+    t, z, dz = (np.asarray(a, dtype=float) for a in (t, z, dz))
+    n = len(z)
+    air = np.flatnonzero(z > BOUNCE_HEIGHT)
+    if air.size == 0:
+        return None
+    k = None
+    for i in range(int(air[0]) + 1, n):
+        if z[i] <= 1e-9:
+            k = i
+            break
+        if z[i] < cushion and dz[i - 1] < 0.0 <= dz[i]:
+            k = i
+            break
+    if k is None:
+        return None
+    bounces, low, rising, high = 0, z[k], False, z[k]
+    for v in z[k + 1:]:
+        if not rising:
+            low = min(low, v)
+            if v > low + BOUNCE_HEIGHT:
+                bounces += 1
+                rising, high = True, v
+        else:
+            high = max(high, v)
+            if v < high - BOUNCE_HEIGHT:
+                rising, low = False, v
+    above = np.flatnonzero(z[k:] > REST_HEIGHT)
+    if above.size == 0:
+        rest = 0.0
+    elif above[-1] + k == n - 1:
+        rest = None
+    else:
+        rest = float(t[k + above[-1] + 1] - t[k])
+    err = None
+    if target is not None and x is not None and y is not None:
+        err = float(math.hypot(x[-1] - target[0], y[-1] - target[1]))
+    return {"touchdown_time": float(t[k]), "contact": bool(z[k] <= 1e-9),
+            "touchdown_speed": float(-dz[k - 1]), "bounce_count": bounces,
+            "max_bounce_height": float(z[k:].max() - z[k]), "time_to_rest": rest, "landing_error": err}
+
+
+def cushion_height(scenario, G: float = 1.05) -> float:
+    """Skid height below which the scenario's ground effect gives more than ``G`` (0 without it)."""
+    ge = scenario.disturbances.ground_effect
+    if not ge.enabled or ge.rho <= 0.0:
+        return 0.0
+    zr = scenario.vehicle.rotor_radius / 4.0 * math.sqrt(ge.rho / (1.0 - 1.0 / G))
+    return max(0.0, zr - ge.skid_height)
+
+
+def mission_metrics(result, plan, acceptance_radius: float) -> dict:
+    """How a mission was flown: ``waypoints_reached`` (how many came within
+    ``acceptance_radius``, 3D), ``leg_times`` (per waypoint leg, from its planned start to the
+    first time within the radius; None if never), ``max_cross_track_error`` (largest distance
+    from the current leg's straight segment, m) and ``rms_position_error`` (3D, against the
+    references, m)."""
+    t = result.t
+    P = np.column_stack([result["x"], result["y"], result["z"]])
+    R = np.column_stack([result["x_ref"], result["y_ref"], result["z_ref"]])
+    leg = np.rint(result["mission_leg"]).astype(int)
+    reached, times = 0, []
+    for lg in plan.legs:
+        if lg.kind != "waypoint":
+            continue
+        d = np.linalg.norm(P - np.asarray(lg.end[:3]), axis=1)
+        hit = np.flatnonzero((d <= acceptance_radius) & (t >= lg.t0 - 1e-9))
+        if hit.size:
+            reached += 1
+            times.append(float(t[hit[0]] - lg.t0))
+        else:
+            times.append(None)
+    cross = np.zeros(len(t))
+    for j, lg in enumerate(plan.legs):
+        sel = leg == j
+        if not sel.any():
+            continue
+        a = np.asarray(lg.start[:3])
+        b = np.asarray(lg.end[:3])
+        ab = b - a
+        L2 = float(ab @ ab)
+        q = P[sel] - a
+        if L2 > 0:
+            s = np.clip(q @ ab / L2, 0.0, 1.0)
+            cross[sel] = np.linalg.norm(q - s[:, None] * ab, axis=1)
+        else:
+            cross[sel] = np.linalg.norm(q, axis=1)
+    err = np.linalg.norm(P - R, axis=1)
+    return {"waypoints_reached": reached, "waypoints": sum(1 for lg in plan.legs if lg.kind == "waypoint"),
+            "leg_times": times, "max_cross_track_error": float(cross.max()),
+            "rms_position_error": float(np.sqrt(np.mean(err * err)))}

@@ -742,11 +742,20 @@ def fig5() -> Scenario:
     })
 
 
+def _shipped(name: str) -> Scenario:
+    path = Path(__file__).resolve().parent / "data" / f"{name}.toml"
+    return Scenario.from_toml(path.read_text(encoding="utf-8"), name)
+
+
 def pick_and_place() -> Scenario:
     """Take off, extend the arm, grasp 0.4 kg, carry it, release it, retract, land
     (``examples/pick_and_place.toml``, shipped as package data)."""
-    path = Path(__file__).resolve().parent / "data" / "pick_and_place.toml"
-    return Scenario.from_toml(path.read_text(encoding="utf-8"), "pick_and_place")
+    return _shipped("pick_and_place")
 
 
-PRESETS = {"paper": paper, "fig5": fig5, "pick_and_place": pick_and_place}
+def mission_square() -> Scenario:
+    """Take off, a 4 m square at 3 m with yaw turns, land (``examples/mission_square.toml``)."""
+    return _shipped("mission_square")
+
+
+PRESETS = {"paper": paper, "fig5": fig5, "pick_and_place": pick_and_place, "mission_square": mission_square}

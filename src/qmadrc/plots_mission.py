@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from .plots import FIGSIZE, _axes, _describe, _figure, _finish, _plot, _style, _title
+from .plots import FIGSIZE, _arrange, _axes, _describe, _figure, _finish, _plot, _style, _title
 
 __all__ = ["fig_trajectory_3d", "fig_top_view", "fig_position_error", "mission_figures", "vehicle_points",
            "rotation", "ARM_TIP_BEYOND_COM"]
@@ -296,7 +296,15 @@ def fig_top_view(result, waypoints=None, arm_instants=6) -> Figure:
         notes = _caption_scale(scale)
         if wp is not None and np.isfinite(wp[:, 3]).any():
             notes.append("Green ticks at the waypoints: their yaw.")
-        return _finish(fig, _describe(getattr(result, "scenario", None)), notes)
+        return equal_aspect(_finish(fig, _describe(getattr(result, "scenario", None)), notes), ax)
+
+
+def equal_aspect(fig, ax):
+    """Place a one-axes figure again after its equal aspect has set the limits (the tick labels
+    measured before may have been narrower than the final ones)."""
+    ax.apply_aspect()
+    _arrange(fig, [[[(ax, 1.0)]]], fig.texts[-1] if fig.texts else None)
+    return fig
 
 
 def _leg_changes(result):

@@ -1,0 +1,412 @@
+"""Several runs side by side: the same signals overlaid and their metrics in one table.
+
+A run directory is what ``qmadrc simulate SCENARIO --out DIR`` writes: ``timeseries.csv``
+(a header row of column names; ``t`` and the 12 states always, any other column possibly
+absent), ``metrics.json`` (``channels``, optionally ``landing`` and ``mission``) and
+``scenario.toml``. :func:`compare` reads each one, refuses (naming the path) anything that is
+not a run directory, and writes into its output folder:
+
+* ``figures/``: per channel (``roll.png``, ``pitch.png``, ``yaw.png``, ``altitude.png``) the
+  state with its reference above and the channel's input below; ``top_view.png`` (x-y paths,
+  with their references when logged); ``position_error.png`` (x, y, z against their references
+  where logged, else the positions).
+* ``metrics.md``: one table row per run for each channel's main metrics and, when any run has
+  them, the landing and mission metrics; the numbers exactly as in each run's metrics.json
+  (shortest round-trip decimal form; '-' for null or absent).
+* ``metrics.json``: the same numbers, by label.
+
+Labels default to the run directories' names, made unique by a ``-2``, ``-3``, ... suffix.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import _layout
+from .channels import BY_NAME, PAPER_ORDER
+from .errors import ScenarioError, show
+from .plots import FIGSIZE, _axes, _figure, _finish, _plot, _style, _title
+from .result import Result
+
+__all__ = ["compare", "load_run", "load_runs", "write_comparison", "check_out_not_a_run", "MAIN_METRICS", "Run"]
+
+RUN_FILES = ("timeseries.csv", "metrics.json")
+MAIN_METRICS = ("rise_time", "settling_time", "overshoot_pct", "steady_state_error", "iae", "max_error",
+                "state_rmse", "disturbance_rmse", "peak_control", "effort")
+SECTIONS = ("landing", "mission")
+
+
+@dataclass
+class Run:
+    path: Path
+    label: str
+    result: Result
+    metrics: dict = field(default_factory=dict)
+
+    @property
+    def scenario_dict(self) -> dict:
+        s = self.metrics.get("scenario")
+        return s if isinstance(s, dict) else {}
+
+    @property
+    def controller(self) -> str:
+        c = self.scenario_dict.get("controller")
+        return str(c.get("kind", "?")) if isinstance(c, dict) else "?"
+
+    @property
+    def name(self) -> str:
+        return str(self.scenario_dict.get("name", "?"))
+
+
+def _scenario(path: Path, metrics: dict):
+    """The run's Scenario (from scenario.toml, else metrics.json's copy), or None if neither reads."""
+    from .scenario import Scenario
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            return Scenario.load(path / "scenario.toml")
+        except Exception:
+            pass
+        try:
+            return Scenario.from_dict(metrics["scenario"])
+        except Exception:
+            return None
+
+
+def load_run(path, with_scenario: bool = True) -> tuple[Result, dict]:
+    """(Result, metrics dict) of a run directory; its ``scenario`` attached when it reads.
+
+    Refuses with a :class:`~qmadrc.errors.ScenarioError` naming the path: not a folder, no
+    timeseries.csv or metrics.json, an unreadable file, or a log without ``t`` and the states.
+    """
+    p = Path(path)
+    hint = "(a run directory is the folder qmadrc simulate SCENARIO --out DIR writes)"
+    if not p.is_dir():
+        raise ScenarioError(f"{str(path)!r} is not a run directory: {'not a folder' if p.exists() else 'no such folder'} "
+                            f"{hint}")
+    missing = [f for f in RUN_FILES if not (p / f).is_file()]
+    if missing:
+        raise ScenarioError(f"{str(path)!r} is not a run directory: no {' or '.join(missing)} {hint}")
+    try:
+        metrics = json.loads((p / "metrics.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError) as e:
+        raise ScenarioError(f"{str(p / 'metrics.json')!r} cannot be read as JSON ({e})") from None
+    if not isinstance(metrics, dict) or not isinstance(metrics.get("channels"), dict):
+        raise ScenarioError(f"{str(p / 'metrics.json')!r} is not a qmadrc metrics file (no \"channels\" table)")
+    try:
+        result = Result.read_csv(p / "timeseries.csv")
+    except (OSError, ValueError, StopIteration, UnicodeDecodeError) as e:
+        raise ScenarioError(f"{str(p / 'timeseries.csv')!r} cannot be read as a qmadrc time series ({e})") from None
+    need = ("t",) + _layout.STATE_NAMES
+    absent = [c for c in need if c not in result]
+    if absent:
+        raise ScenarioError(f"{str(p / 'timeseries.csv')!r} lacks the column(s) {', '.join(absent)}")
+    if len(result) == 0 or result.data.shape[1] != len(result.columns):
+        raise ScenarioError(f"{str(p / 'timeseries.csv')!r} has no rows or a row width unlike its header")
+    if with_scenario:
+        result.scenario = _scenario(p, metrics)
+    return result, metrics
+
+
+def _default_labels(paths) -> list[str]:
+    base = [Path(p).absolute().name or str(p) for p in paths]
+    out, seen = [], set()
+    for b in base:
+        lab, k = b, 1
+        while lab in seen:
+            k += 1
+            lab = f"{b}-{k}"
+        seen.add(lab)
+        out.append(lab)
+    return out
+
+
+def _check_labels(labels, n) -> list[str]:
+    labels = [str(s).strip() for s in labels]
+    if len(labels) != n:
+        raise ScenarioError(f"--labels: {len(labels)} label{'s' if len(labels) != 1 else ''} for {n} run "
+                            f"director{'ies' if n != 1 else 'y'}; give one per run, comma-separated")
+    for i, s in enumerate(labels):
+        if not s:
+            raise ScenarioError(f"--labels: label {i + 1} is empty")
+    dup = sorted({s for s in labels if labels.count(s) > 1})
+    if dup:
+        raise ScenarioError(f"--labels: {show(dup)} given more than once; labels must differ")
+    return labels
+
+
+def load_runs(run_dirs, labels=None) -> list[Run]:
+    """The runs, labelled, in the order given (refusals as :func:`load_run`; the labels' count
+    and uniqueness checked before anything is read)."""
+    run_dirs = list(run_dirs)
+    if not run_dirs:
+        raise ScenarioError("RUN_DIR: give at least one run directory")
+    labels = _default_labels(run_dirs) if labels is None else _check_labels(labels, len(run_dirs))
+    for d in run_dirs:  # every path checked before any log is read
+        p = Path(d)
+        if not p.is_dir() or any(not (p / f).is_file() for f in RUN_FILES):
+            load_run(d)  # raises, naming it
+    runs = []
+    for d, lab in zip(run_dirs, labels):
+        result, metrics = load_run(d)
+        runs.append(Run(Path(d), lab, result, metrics))
+    return runs
+
+
+def check_out_not_a_run(out, run_dirs) -> None:
+    """Refuse an output folder that is one of the runs or holds one (writing there would replace
+    it); a folder inside a run directory is fine."""
+    o = Path(out).expanduser().absolute().resolve()
+    for d in run_dirs:
+        r = Path(d).absolute().resolve()
+        if o == r or o in r.parents:
+            what = "is the run directory" if o == r else "contains the run directory"
+            raise ScenarioError(f"--out {str(out)!r} {what} {str(d)!r}, which writing the comparison would "
+                                f"replace; choose another folder (one inside a run directory is fine)")
+
+
+# --- numbers ------------------------------------------------------------------------------
+
+
+def _cell(v) -> str:
+    """A metric as text, exactly: shortest round-trip form for floats; '-' for null or absent."""
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else str(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_cell(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{k}: {_cell(x)}" for k, x in v.items()) + "}"
+    return str(v).replace("|", "\\|").replace("\n", " ")
+
+
+def _keys(dicts, order=None) -> list[str]:
+    seen = []
+    for d in dicts:
+        for k in (d or {}):
+            if k not in seen:
+                seen.append(k)
+    if order is not None:
+        return [k for k in order if k in seen]
+    return seen
+
+
+def _numbers(runs) -> dict:
+    """Per label: the run's folder, scenario, controller, main channel metrics and the landing
+    and mission sections it has (the values exactly as in its metrics.json)."""
+    out = {}
+    for r in runs:
+        ch = r.metrics.get("channels", {})
+        entry = {"run_dir": str(r.path), "scenario": r.name, "controller": r.controller,
+                 "duration_s": float(r.result.t[-1] - r.result.t[0]) if len(r.result) else None,
+                 "channels": {c: {m: ch[c][m] for m in MAIN_METRICS if isinstance(ch.get(c), dict) and m in ch[c]}
+                              for c in _channels(runs)}}
+        for sec in SECTIONS:
+            if isinstance(r.metrics.get(sec), dict):
+                entry[sec] = r.metrics[sec]
+        out[r.label] = entry
+    return out
+
+
+def _channels(runs) -> list[str]:
+    names = _keys([r.metrics.get("channels", {}) for r in runs])
+    return [c for c in ("roll", "pitch", "yaw", "altitude") if c in names] + [c for c in names if c not in BY_NAME]
+
+
+def _md_label(s: str) -> str:
+    return s.replace("|", "\\|")
+
+
+def _table(head, rows) -> list[str]:
+    lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return lines
+
+
+def _markdown(runs, numbers) -> str:
+    lines = [f"# Comparison of {len(runs)} run{'s' if len(runs) != 1 else ''}", "",
+             "Every number is the run's own metrics.json value, written in full (shortest round-trip decimal "
+             "form); '-' where it is null (undefined: never settled, no step, ...) or absent. Units as in "
+             "metrics.json: SI, so angles in rad (overshoot in %, times in s, altitude in m).", ""]
+    lines += _table(["run", "folder", "scenario", "controller", "duration [s]"],
+                    [[_md_label(r.label), _md_label(str(r.path)), _md_label(r.name), r.controller,
+                      _cell(numbers[r.label]["duration_s"])] for r in runs])
+    for ch in _channels(runs):
+        cols = _keys([numbers[r.label]["channels"].get(ch) for r in runs], MAIN_METRICS)
+        lines += ["", f"## {ch}", ""]
+        lines += _table(["run"] + cols, [[_md_label(r.label)] + [_cell(numbers[r.label]["channels"].get(ch, {}).get(m))
+                                                                  for m in cols] for r in runs])
+    for sec in SECTIONS:
+        have = [numbers[r.label].get(sec) for r in runs]
+        if not any(h is not None for h in have):
+            continue
+        cols = _keys(have)
+        lines += ["", f"## {sec}", ""]
+        lines += _table(["run"] + cols, [[_md_label(r.label)] + ([_cell(h.get(c)) for c in cols] if h is not None
+                                                                  else ["-"] * len(cols))
+                                         for r, h in zip(runs, have)])
+        missing = [r.label for r, h in zip(runs, have) if h is None]
+        if missing:
+            lines += ["", f"No {sec} metrics in: {', '.join(map(_md_label, missing))}."]
+    return "\n".join(lines) + "\n"
+
+
+# --- figures ------------------------------------------------------------------------------
+
+
+def _runs_caption(runs) -> str:
+    return "Runs: " + "; ".join(f"{r.label} = {r.path} ({r.controller}, scenario '{r.name}')" for r in runs) + "."
+
+
+def _same_curve(a_t, a, b_t, b) -> bool:
+    return len(a) == len(b) and np.array_equal(a_t, b_t) and np.allclose(a, b, rtol=0, atol=1e-12, equal_nan=True)
+
+
+def _references(runs, col, k):
+    """[(label, t, ref)] drawn once per distinct reference curve."""
+    refs = []
+    for r in runs:
+        if col not in r.result:
+            continue
+        t, v = r.result.t, r.result[col] * k
+        if not any(_same_curve(t, v, t2, v2) for _, t2, v2, _ in refs):
+            refs.append((r.label, t, v, [r.label]))
+        else:
+            for e in refs:
+                if _same_curve(t, v, e[1], e[2]):
+                    e[3].append(r.label)
+    return refs
+
+
+def fig_channel(runs, ch) -> "Figure":  # noqa: F821
+    """The channel's state of every run with its reference (top) and the channel's input (bottom)."""
+    c = BY_NAME[ch]
+    s, u = c.symbol, c.input_name
+    k = c.display_scale
+    with _style():
+        fig = _figure((FIGSIZE[0], FIGSIZE[1] * 1.4))
+        a1 = _axes(fig)
+        a2 = _axes(fig, sharex=a1)
+        refs = _references(runs, f"{s}_ref", k)
+        for i, (_, t, v, who) in enumerate(refs):
+            lab = "reference" + ("" if len(runs) == 1 else f" ({'all runs' if len(who) == len(runs) else ', '.join(who)})")
+            color = "k" if len(refs) == 1 else f"C{runs.index(next(r for r in runs if r.label == who[0])) % 10}"
+            _plot(a1, t, v, color=color, ls=":", lw=1.3, label=lab)
+        notes = []
+        for i, r in enumerate(runs):
+            _plot(a1, r.result.t, r.result[s] * k, color=f"C{i % 10}", label=r.label)
+            if u in r.result:
+                _plot(a2, r.result.t, r.result[u], color=f"C{i % 10}", label=r.label)
+            else:
+                notes.append(f"{r.label} logs no {u}.")
+        a1.set_ylabel(f"{c.noun} ${c.tex}$ [{c.display_unit}]")
+        a1.legend(loc="best", fontsize=7.5)
+        a1.tick_params(labelbottom=False)
+        _title(a1, f"{c.noun.capitalize()} ${c.tex}$ with its reference, and input {u}")
+        a2.set_ylabel(f"${u[0]}_{u[1]}$ [{c.input_unit}] (applied)")
+        a2.set_xlabel("time t [s]")
+        a2.legend(loc="best", fontsize=7.5)
+        missing = [r.label for r in runs if f"{s}_ref" not in r.result]
+        if missing:
+            notes.append(f"No {s}_ref logged in: {', '.join(missing)}.")
+        return _finish(fig, _runs_caption(runs), notes, grid=[[[(a1, 1.4), (a2, 1.0)]]])
+
+
+def fig_top_views(runs) -> "Figure":  # noqa: F821
+    """x-y paths of every run seen from above (equal scales), references dotted when logged."""
+    from .plots_mission import equal_aspect, path_index
+
+    with _style():
+        fig = _figure((FIGSIZE[0], FIGSIZE[0] * 0.8))
+        ax = _axes(fig)
+        for i, r in enumerate(runs):
+            res = r.result
+            idx = path_index(len(res))
+            color = f"C{i % 10}"
+            if "x_ref" in res and "y_ref" in res:
+                ax.plot(res["x_ref"][idx], res["y_ref"][idx], color=color, ls=":", lw=1.2,
+                        label=f"{r.label} reference")
+            ax.plot(res["x"][idx], res["y"][idx], color=color, lw=1.5, label=r.label)
+            ax.plot([res["x"][0]], [res["y"][0]], "o", color=color, ms=5)
+            ax.plot([res["x"][-1]], [res["y"][-1]], "s", color=color, ms=5)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.legend(loc="best", fontsize=7.5)
+        _title(ax, "Top view of the flight paths (circle: start, square: end)")
+        return equal_aspect(_finish(fig, _runs_caption(runs)), ax)
+
+
+def fig_position_errors(runs) -> "Figure":  # noqa: F821
+    """x, y, z of every run against its own reference where logged (else the position)."""
+    with _style():
+        fig = _figure((FIGSIZE[0], FIGSIZE[1] * 1.6))
+        axes = [_axes(fig)]
+        axes += [_axes(fig, sharex=axes[0]) for _ in range(2)]
+        notes = []
+        for ax, s in zip(axes, "xyz"):
+            plain = []
+            for i, r in enumerate(runs):
+                res = r.result
+                if f"{s}_ref" in res:
+                    _plot(ax, res.t, res[s] - res[f"{s}_ref"], color=f"C{i % 10}", label=f"{r.label}: {s} - {s}_ref")
+                else:
+                    _plot(ax, res.t, res[s], color=f"C{i % 10}", ls="--", label=f"{r.label}: {s} (no {s}_ref)")
+                    plain.append(r.label)
+            ax.set_ylabel(f"{s} error [m]" if not plain else f"{s} or its error [m]")
+            ax.legend(loc="best", fontsize=7)
+            if plain:
+                notes.append(f"Dashed: the {s} position itself (no {s}_ref logged) for {', '.join(plain)}.")
+        for ax in axes[:-1]:
+            ax.tick_params(labelbottom=False)
+        axes[-1].set_xlabel("time t [s]")
+        _title(axes[0], "Position error per axis")
+        return _finish(fig, _runs_caption(runs), notes, grid=[[[(ax, 1.0) for ax in axes]]])
+
+
+def _save(fig, path: Path) -> None:
+    with _style():
+        fig.savefig(path, dpi=fig.dpi, format="png", pil_kwargs={"compress_level": 3})
+
+
+def write_comparison(runs, out_dir) -> list[Path]:
+    """Write ``figures/``, ``metrics.md`` and ``metrics.json`` of ``runs`` into ``out_dir``."""
+    out = Path(out_dir)
+    figs = out / "figures"
+    figs.mkdir(parents=True, exist_ok=True)
+    numbers = _numbers(runs)
+    paths = [out / "metrics.md", out / "metrics.json"]
+    paths[0].write_text(_markdown(runs, numbers), encoding="utf-8")
+    paths[1].write_text(json.dumps({"runs": numbers, "metrics": list(MAIN_METRICS)}, indent=2), encoding="utf-8")
+    jobs = [(f"{ch}.png", lambda ch=ch: fig_channel(runs, ch)) for ch in PAPER_ORDER]
+    jobs += [("top_view.png", lambda: fig_top_views(runs)), ("position_error.png", lambda: fig_position_errors(runs))]
+    for name, make in jobs:
+        fig = make()
+        _save(fig, figs / name)
+        paths.append(figs / name)
+        del fig
+    return paths
+
+
+def compare(run_dirs, out_dir, labels=None) -> list[Path]:
+    """Read the run directories ``run_dirs`` and write their comparison into ``out_dir``
+    (created; files of the same names replaced). ``labels``: one per run (default: the
+    folders' names, made unique). Returns the paths written. Every refusal comes before
+    anything is written: not a run directory, a label count or duplicate, ``out_dir`` being a
+    run directory or holding one."""
+    run_dirs = list(run_dirs)
+    runs = load_runs(run_dirs, labels)
+    check_out_not_a_run(out_dir, run_dirs)
+    return write_comparison(runs, out_dir)

@@ -6,7 +6,8 @@ pyplot, no global backend). GIF through Pillow (a matplotlib dependency) by defa
 through ffmpeg when the file name ends in ``.mp4`` and ffmpeg is on the PATH. Frames are
 taken from the log at ``fps`` frames per second of the animation, ``speed`` seconds of the run
 per second of it: frame k shows the last logged sample at or before ``t0 + k * speed / fps``,
-so there are ``floor(duration * fps / speed) + 1`` frames (:func:`frame_count`). The drawing
+so there are ``floor(duration * fps / speed) + 1`` frames (:func:`frame_count`; each one
+carries its number, so no two are alike and a GIF encoder merges none). The drawing
 conventions are :mod:`qmadrc.plots_mission`'s (docs/tools.md).
 """
 
@@ -152,6 +153,8 @@ def _build(result, fps, speed):
     fig.text(0.01, 0.985, head, fontsize=9, va="top")
     clock = fig.text(0.99, 0.985, "", fontsize=9, va="top", ha="right", family="monospace")
     zg = lim[2, 0]
+    n = len(k)
+    w = len(str(n))
 
     def update(i):
         c = cut[i]
@@ -163,11 +166,11 @@ def _build(result, fps, speed):
             art.set_data_3d(p[:, 0], p[:, 1], p[:, 2])
         tip = pts["arm"][i, -1]
         load.set_data_3d([tip[0]] if held[i] else [], [tip[1]] if held[i] else [], [tip[2]] if held[i] else [])
-        clock.set_text(f"t = {t[j]:7.2f} s")
+        clock.set_text(f"t = {t[j]:7.2f} s   frame {i + 1:{w}d}/{n}")
         return ()
 
-    anim = FuncAnimation(fig, update, frames=len(k), blit=False, repeat=False, cache_frame_data=False)
-    return fig, anim, len(k)
+    anim = FuncAnimation(fig, update, frames=n, blit=False, repeat=False, cache_frame_data=False)
+    return fig, anim, n
 
 
 def animate(result, out_path, fps=20, speed=1.0, progress=None) -> Path:

@@ -278,3 +278,26 @@ def test_vehicle_drawing_follows_the_attitude_convention():
     # Positive roll tilts the body z axis toward -y, so the hanging arm swings toward +y.
     p = plots_mission.vehicle_points([0.0], [0.0], [0.0], [0.2], [0.0], [0.0], [d1])
     assert p["arm"][0, -1][1] > 0
+
+
+def test_mp4_goes_through_ffmpeg_when_it_exists(run_dirs, tmp_path, monkeypatch):
+    """With a stand-in ffmpeg that stores the raw frames it is piped: the frames arrive, at the
+    frame size and count expected, and the file is renamed into place."""
+    import sys
+
+    import matplotlib
+
+    fake = tmp_path / "bin" / "ffmpeg"
+    fake.parent.mkdir()
+    fake.write_text(f"#!{sys.executable}\nimport sys\nopen(sys.argv[-1], 'wb').write(sys.stdin.buffer.read())\n")
+    fake.chmod(0o755)
+    monkeypatch.setitem(matplotlib.rcParams, "animation.ffmpeg_path", str(fake))
+    res, _ = load_run(run_dirs["adrc"])
+    out = tmp_path / "out" / "run.mp4"
+    out.parent.mkdir()
+    anim.animate(res, out, fps=8, speed=1.0)
+    n = anim.frame_count(res.t[-1] - res.t[0], 8, 1.0)
+    w, h = (round(v * anim.DPI) for v in anim.FIGSIZE)
+    assert w % 2 == 0 and h % 2 == 0  # H.264 with yuv420p needs even sizes
+    assert out.stat().st_size == n * w * h * 4  # rgba frames
+    assert [p.name for p in out.parent.iterdir()] == ["run.mp4"]

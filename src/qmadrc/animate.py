@@ -27,7 +27,7 @@ from matplotlib.ticker import MaxNLocator
 from .errors import ScenarioError
 from .plots import _figure, _style
 from .plots_mission import (ARM_COLOR, FRAME_COLOR, FRONT_COLOR, PATH_COLOR, REF_COLOR, WAYPOINT_COLOR, _has_xy_ref,
-                            _span_limits, d1_of, geometry_of, path_index, vehicle_points, vehicle_scale, waypoints_of)
+                            _span_limits, box_zoom, d1_of, geometry_of, path_index, vehicle_points, vehicle_scale, waypoints_of)
 
 __all__ = ["animate", "frame_count", "frame_times", "FORMATS"]
 
@@ -128,7 +128,7 @@ def _build(result, fps, speed):
     ax.set_xlim(*lim[0])
     ax.set_ylim(*lim[1])
     ax.set_zlim(*lim[2])
-    ax.set_box_aspect(tuple(lim[:, 1] - lim[:, 0]), zoom=1.25)
+    ax.set_box_aspect(tuple(lim[:, 1] - lim[:, 0]), zoom=box_zoom(lim))
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")

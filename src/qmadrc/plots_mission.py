@@ -14,10 +14,12 @@ factor is said in the caption) so that it stays visible; its position is exact.
 from __future__ import annotations
 
 import math
+import textwrap
 from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 from .plots import FIGSIZE, _arrange, _axes, _describe, _figure, _finish, _plot, _style, _title
 
@@ -159,6 +161,13 @@ def _span_limits(lo, hi, min_span):
     return np.stack([mid - 0.5 * span, mid + 0.5 * span], axis=1)
 
 
+def box_zoom(lim) -> float:
+    """The 3D box's zoom: a flat box (the usual flight) fills the axes better enlarged; a tall
+    one (a mostly vertical flight) has to stay inside them."""
+    span = lim[:, 1] - lim[:, 0]
+    return 1.2 if span[2] <= 0.6 * max(span[0], span[1]) else 0.85 if span[2] > 1.5 * max(span[0], span[1]) else 1.0
+
+
 def _nanminmax(*arrays):
     a = np.concatenate([np.asarray(v, float).reshape(-1, 3) for v in arrays])
     return np.nanmin(a, axis=0), np.nanmax(a, axis=0)
@@ -228,14 +237,17 @@ def fig_trajectory_3d(result, waypoints=None, arm_instants=6) -> Figure:
         ax.set_xlim(*lim[0])
         ax.set_ylim(*lim[1])
         ax.set_zlim(*lim[2])
-        ax.set_box_aspect(tuple(lim[:, 1] - lim[:, 0]), zoom=1.15)
+        ax.set_box_aspect(tuple(lim[:, 1] - lim[:, 0]), zoom=box_zoom(lim))
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
         ax.set_zlabel("z [m]")
-        fig.legend(*ax.get_legend_handles_labels(), loc="upper right", fontsize=7, framealpha=0.85)
-        ax.set_title("Flight path with the vehicle and its arm at "
-                     + ", ".join(f"{t[i]:.3g}" for i in inst) + " s", fontsize=10)
-        fig.subplots_adjust(left=0.0, right=0.97, top=0.95, bottom=0.08)
+        for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+            axis.set_major_locator(MaxNLocator(5))
+        title = "Flight path, with the vehicle and its arm at t = " + ", ".join(f"{t[i]:.3g}" for i in inst) + " s"
+        fig.text(0.5, 0.99, "\n".join(textwrap.wrap(title, 80)), ha="center", va="top", fontsize=10)
+        fig.legend(*ax.get_legend_handles_labels(), loc="upper center", bbox_to_anchor=(0.5, 0.95), ncol=4,
+                   fontsize=7, framealpha=0.85)
+        fig.subplots_adjust(left=0.0, right=0.93, top=0.86, bottom=0.08)
         notes = _caption_scale(scale)
         if len(inst) != int(arm_instants) and arm_instants > 0:
             notes.append(f"{len(inst)} instants drawn (the log has only {len(t)} samples).")

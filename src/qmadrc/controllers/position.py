@@ -6,12 +6,14 @@ acceleration
     a = kp (p_ref - p) + kd (v_ref - v)                      (PD, the default), or
     a = kp (p_ref - p_hat) + kd (v_ref - v_hat) - f_hat      (an extended state observer per axis)
 
-is turned into tilt set-points through the measured yaw. The model's A_x, A_y of Eq. 11 are, for
-small angles and thrust T = g, g (theta cos psi + phi sin psi) and g (theta sin psi - phi cos psi), so
+is limited to |a| <= g tan(max_tilt) and turned into tilt set-points through the measured yaw:
+the thrust axis of Eq. 11, (c(phi) s(theta) c(psi) + s(phi) s(psi), c(phi) s(theta) s(psi) -
+s(phi) c(psi), c(phi) c(theta)), is pointed along (a_x, a_y, g) exactly, which in the yaw frame
+(forward f = a_x cos psi + a_y sin psi, left l = -a_x sin psi + a_y cos psi) gives
 
-    theta_ref = atan((a_x cos psi + a_y sin psi) / g),  phi_ref = atan((a_x sin psi - a_y cos psi) / g),
+    theta_ref = atan2(f, g),  phi_ref = asin(-l / |(a_x, a_y, g)|).
 
-scaled together so that sqrt(phi_ref^2 + theta_ref^2) <= max_tilt. The observer (with ``b = 1``:
+The altitude loop holds the vertical part. The observer (with ``b = 1``:
 its input is the acceleration asked for, after the tilt limit) takes the attitude loop's lag and
 drag and wind as its total disturbance. Altitude and yaw references come from the mission.
 """
@@ -68,23 +70,23 @@ def command(C, XP, Phi, Gam, x, xr, vxr, yr, vyr, psi, g, out):
     else:
         ax = kp * (xr - x[L.X]) + kd * (vxr - x[L.DX])
         ay = kp * (yr - x[L.Y]) + kd * (vyr - x[L.DY])
+    # The horizontal acceleration is limited to g tan(max_tilt), then the thrust axis is pointed
+    # along (a_x, a_y, g) exactly: in the yaw frame it is (c(phi) s(theta), -s(phi), c(phi) c(theta)).
+    gg = max(g, 1e-9)
+    amax = gg * math.tan(C[C_MIS_TILT])
+    a = math.sqrt(ax * ax + ay * ay)
+    if a > amax:
+        ax *= amax / a
+        ay *= amax / a
     c = math.cos(psi)
     s = math.sin(psi)
-    gg = max(g, 1e-9)
-    th = math.atan((ax * c + ay * s) / gg)
-    ph = math.atan((ax * s - ay * c) / gg)
-    tilt = math.sqrt(th * th + ph * ph)
-    lim = C[C_MIS_TILT]
-    if tilt > lim:
-        th *= lim / tilt
-        ph *= lim / tilt
-    out[0] = ph
-    out[1] = th
-    # The acceleration these tilts give (for the observer's input).
-    tb = gg * math.tan(th)
-    pb = gg * math.tan(ph)
-    out[2] = tb * c + pb * s
-    out[3] = tb * s - pb * c
+    fwd = ax * c + ay * s
+    left = -ax * s + ay * c
+    n = math.sqrt(ax * ax + ay * ay + gg * gg)
+    out[0] = math.asin(-left / n)
+    out[1] = math.atan2(fwd, gg)
+    out[2] = ax
+    out[3] = ay
     if eso:
-        eso_predict(XP, Phi, Gam, 0, out[2], x[L.X])
-        eso_predict(XP, Phi, Gam, 1, out[3], x[L.Y])
+        eso_predict(XP, Phi, Gam, 0, ax, x[L.X])
+        eso_predict(XP, Phi, Gam, 1, ay, x[L.Y])

@@ -301,3 +301,17 @@ def test_mp4_goes_through_ffmpeg_when_it_exists(run_dirs, tmp_path, monkeypatch)
     assert w % 2 == 0 and h % 2 == 0  # H.264 with yuv420p needs even sizes
     assert out.stat().st_size == n * w * h * 4  # rgba frames
     assert [p.name for p in out.parent.iterdir()] == ["run.mp4"]
+
+
+def test_waypoints_come_from_the_runs_mission_when_not_given(run_dirs, tmp_path):
+    d = tmp_path / "run"
+    shutil.copytree(run_dirs["pd"], d)
+    m = json.loads((d / "metrics.json").read_text())
+    wp = [[0.0, 0.0, 1.0, 0.0], [2.0, 1.0, 1.5, 45.0]]
+    m["scenario"]["mission"] = {"waypoints": wp}
+    (d / "metrics.json").write_text(json.dumps(m))
+    res, _ = load_run(d)
+    (line,) = [ln for ln in plots_mission.fig_top_view(res).axes[0].get_lines() if ln.get_label() == "waypoints"]
+    assert np.array_equal(line.get_xdata(), [0.0, 2.0]) and np.array_equal(line.get_ydata(), [0.0, 1.0])
+    assert not [ln for ln in plots_mission.fig_top_view(load_run(run_dirs["pd"])[0]).axes[0].get_lines()
+                if ln.get_label() == "waypoints"]

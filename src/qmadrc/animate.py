@@ -27,7 +27,8 @@ from matplotlib.ticker import MaxNLocator
 from .errors import ScenarioError
 from .plots import _figure, _style
 from .plots_mission import (ARM_COLOR, FRAME_COLOR, FRONT_COLOR, PATH_COLOR, REF_COLOR, WAYPOINT_COLOR, _has_xy_ref,
-                            _span_limits, box_zoom, d1_of, geometry_of, path_index, vehicle_points, vehicle_scale, waypoints_of)
+                            _span_limits, box_zoom, d1_of, geometry_of, path_index, vehicle_points, vehicle_scale,
+                            waypoints_of)
 
 __all__ = ["animate", "frame_count", "frame_times", "FORMATS"]
 
@@ -39,7 +40,7 @@ MAX_FPS = 60.0
 
 def frame_count(duration: float, fps: float, speed: float) -> int:
     """Frames of an animation of a ``duration`` s log: ``floor(duration * fps / speed) + 1``."""
-    return int(math.floor(float(duration) * fps / speed + 1e-9)) + 1
+    return math.floor(float(duration) * fps / speed + 1e-9) + 1
 
 
 def frame_times(t0: float, t1: float, fps: float, speed: float) -> np.ndarray:
@@ -187,7 +188,7 @@ def animate(result, out_path, fps=20, speed=1.0, progress=None) -> Path:
     suffix = out.suffix.lower()
     _check(fps, speed, suffix)
     with _style():
-        fig, anim, n = _build(result, float(fps), float(speed))
+        _, anim, _ = _build(result, float(fps), float(speed))
         writer = _writer(suffix, fps)
         fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}.qmadrc-tmp-", suffix=suffix, dir=out.parent or ".")
         os.close(fd)

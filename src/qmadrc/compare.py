@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from matplotlib.figure import Figure
 
 from . import _layout
 from .channels import BY_NAME, PAPER_ORDER
@@ -89,8 +90,8 @@ def load_run(path, with_scenario: bool = True) -> tuple[Result, dict]:
     p = Path(path)
     hint = "(a run directory is the folder qmadrc simulate SCENARIO --out DIR writes)"
     if not p.is_dir():
-        raise ScenarioError(f"{str(path)!r} is not a run directory: {'not a folder' if p.exists() else 'no such folder'} "
-                            f"{hint}")
+        why = "not a folder" if p.exists() else "no such folder"
+        raise ScenarioError(f"{str(path)!r} is not a run directory: {why} {hint}")
     missing = [f for f in RUN_FILES if not (p / f).is_file()]
     if missing:
         raise ScenarioError(f"{str(path)!r} is not a run directory: no {' or '.join(missing)} {hint}")
@@ -112,6 +113,9 @@ def load_run(path, with_scenario: bool = True) -> tuple[Result, dict]:
         raise ScenarioError(f"{str(p / 'timeseries.csv')!r} has no rows or a row width unlike its header")
     if with_scenario:
         result.scenario = _scenario(p, metrics)
+    mission = (metrics.get("scenario") or {}).get("mission") if isinstance(metrics.get("scenario"), dict) else None
+    if isinstance(mission, dict) and isinstance(mission.get("waypoints"), list):
+        result.waypoints = mission["waypoints"]  # read by plots_mission.waypoints_of
     return result, metrics
 
 
@@ -275,22 +279,21 @@ def _same_curve(a_t, a, b_t, b) -> bool:
 
 
 def _references(runs, col, k):
-    """[(label, t, ref)] drawn once per distinct reference curve."""
+    """[(t, ref, [labels of the runs sharing it])]: each distinct reference curve once."""
     refs = []
     for r in runs:
         if col not in r.result:
             continue
         t, v = r.result.t, r.result[col] * k
-        if not any(_same_curve(t, v, t2, v2) for _, t2, v2, _ in refs):
-            refs.append((r.label, t, v, [r.label]))
+        same = next((e for e in refs if _same_curve(t, v, e[0], e[1])), None)
+        if same is None:
+            refs.append((t, v, [r.label]))
         else:
-            for e in refs:
-                if _same_curve(t, v, e[1], e[2]):
-                    e[3].append(r.label)
+            same[2].append(r.label)
     return refs
 
 
-def fig_channel(runs, ch) -> "Figure":  # noqa: F821
+def fig_channel(runs, ch) -> Figure:
     """The channel's state of every run with its reference (top) and the channel's input (bottom)."""
     c = BY_NAME[ch]
     s, u = c.symbol, c.input_name
@@ -300,9 +303,11 @@ def fig_channel(runs, ch) -> "Figure":  # noqa: F821
         a1 = _axes(fig)
         a2 = _axes(fig, sharex=a1)
         refs = _references(runs, f"{s}_ref", k)
-        for i, (_, t, v, who) in enumerate(refs):
-            lab = "reference" + ("" if len(runs) == 1 else f" ({'all runs' if len(who) == len(runs) else ', '.join(who)})")
-            color = "k" if len(refs) == 1 else f"C{runs.index(next(r for r in runs if r.label == who[0])) % 10}"
+        labels = [r.label for r in runs]
+        for t, v, who in refs:
+            whose = "all runs" if len(who) == len(runs) else ", ".join(who)
+            lab = "reference" + ("" if len(runs) == 1 else f" ({whose})")
+            color = "k" if len(refs) == 1 else f"C{labels.index(who[0]) % 10}"
             _plot(a1, t, v, color=color, ls=":", lw=1.3, label=lab)
         notes = []
         for i, r in enumerate(runs):
@@ -324,7 +329,7 @@ def fig_channel(runs, ch) -> "Figure":  # noqa: F821
         return _finish(fig, _runs_caption(runs), notes, grid=[[[(a1, 1.4), (a2, 1.0)]]])
 
 
-def fig_top_views(runs) -> "Figure":  # noqa: F821
+def fig_top_views(runs) -> Figure:
     """x-y paths of every run seen from above (equal scales), references dotted when logged."""
     from .plots_mission import equal_aspect, path_index
 
@@ -349,7 +354,7 @@ def fig_top_views(runs) -> "Figure":  # noqa: F821
         return equal_aspect(_finish(fig, _runs_caption(runs)), ax)
 
 
-def fig_position_errors(runs) -> "Figure":  # noqa: F821
+def fig_position_errors(runs) -> Figure:
     """x, y, z of every run against its own reference where logged (else the position)."""
     with _style():
         fig = _figure((FIGSIZE[0], FIGSIZE[1] * 1.6))

@@ -79,7 +79,10 @@ def _body_shapes(d1, arm_length, rotor_radius):
     arm[:, 1, 2] = -(np.asarray(d1, float) + ARM_TIP_BEYOND_COM)
     com = np.zeros((n, 1, 3))
     com[:, 0, 2] = -np.asarray(d1, float)
-    tile = lambda s: np.broadcast_to(s, (n,) + s.shape)  # noqa: E731
+
+    def tile(s):
+        return np.broadcast_to(s, (n,) + s.shape)
+
     return {"frame": tile(frame), "rotors": tile(rear), "front": tile(front), "arm": arm, "arm_com": com}
 
 
@@ -97,7 +100,8 @@ def vehicle_points(x, y, z, phi, theta, psi, d1=None, arm_length=_ARM_LENGTH, ro
     d1 = np.full(n, _D1) if d1 is None else np.broadcast_to(np.asarray(d1, float), (n,))
     R = rotation(phi, theta, psi)
     p = np.stack([x, y, z], axis=1)[:, None, :]
-    return {k: p + scale * np.einsum("nij,nkj->nki", R, b) for k, b in _body_shapes(d1, arm_length, rotor_radius).items()}
+    shapes = _body_shapes(d1, arm_length, rotor_radius)
+    return {k: p + scale * np.einsum("nij,nkj->nki", R, b) for k, b in shapes.items()}
 
 
 def geometry_of(result) -> tuple[float, float]:
@@ -117,10 +121,12 @@ def vehicle_scale(span: float, arm_length: float) -> float:
 
 
 def waypoints_of(result, waypoints=None):
-    """``waypoints`` as an (n, 4) array [x, y, z, yaw_deg] (yaw NaN when not given), the
-    scenario's ``[mission] waypoints`` when None, or None."""
+    """``waypoints`` as an (n, 4) array [x, y, z, yaw_deg] (yaw NaN when not given); when None,
+    the result's scenario's ``mission.waypoints``, else its ``waypoints`` attribute, else None."""
     if waypoints is None:
         waypoints = getattr(getattr(getattr(result, "scenario", None), "mission", None), "waypoints", None)
+    if waypoints is None:
+        waypoints = getattr(result, "waypoints", None)  # compare.load_run: metrics.json's [mission] copy
     if waypoints is None:
         return None
     w = [list(map(float, p)) for p in waypoints]

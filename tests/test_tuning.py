@@ -266,3 +266,13 @@ def test_forward_and_central_differences_both_solve_the_known_closed_loop():
         assert res.scenario.controller.kd["roll"] == pytest.approx(2 * WC, rel=0.03), fd
     with pytest.raises(ParameterError, match="fd"):
         tuning.tune(s, req, fd="backward")
+
+
+def test_paper_set_from_the_generic_start_reaches_the_known_design():
+    """The search itself: SLSQP with central differences from the generic start ends on the
+    design found before gradients were taken lazily (the same path, fewer simulations)."""
+    res = tuning.tune(paper(), Requirements.load("paper"), start=tuning.GENERIC_START)
+    assert res.final.feasible
+    assert res.final.objective == pytest.approx(1.49254, abs=5e-5)
+    # 60 gradients of 22 runs and the line-search points, not a 23-run batch per point.
+    assert res.simulations < 1600

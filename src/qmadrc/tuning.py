@@ -430,9 +430,6 @@ class _Log:
                   file=sys.stderr, flush=True)
 
 
-_TR = [0.5, 4.0, 15]
-
-
 def _slsqp(problem: Problem, z0, log: _Log, maxiter: int, fd_step: float, ftol: float, fd: str = "central"):
     d = len(z0)
     lo = np.array([b[0] for b in problem.space.zbounds])
@@ -476,7 +473,7 @@ def _slsqp(problem: Problem, z0, log: _Log, maxiter: int, fd_step: float, ftol: 
     # round improves at its edge, shrunk when a round does not improve.
     f0 = value(z0)[0]
     scale = 1.0 / max(1.0, abs(f0)) if np.isfinite(f0) else 1.0
-    delta, used, z, msg = _TR[0], 0, np.array(z0, dtype=float), "trust region converged"
+    delta, used, z, msg = 0.5, 0, np.array(z0, dtype=float), "trust region converged"
     while used < maxiter:
         before = problem.best
         lo_k, hi_k = np.maximum(lo, z - delta), np.minimum(hi, z + delta)
@@ -484,7 +481,7 @@ def _slsqp(problem: Problem, z0, log: _Log, maxiter: int, fd_step: float, ftol: 
             lambda q: value(q)[0] * scale if np.isfinite(value(q)[0]) else 1e12, z,
             jac=lambda q: gradient(q)[0] * scale, method="SLSQP", bounds=list(zip(lo_k, hi_k)),
             constraints=[{"type": "ineq", "fun": lambda q: -value(q)[1], "jac": lambda q: -gradient(q)[1]}],
-            options={"maxiter": min(_TR[2], maxiter - used), "ftol": ftol * scale}, callback=log)
+            options={"maxiter": min(15, maxiter - used), "ftol": ftol * scale}, callback=log)
         used += max(1, res.nit)
         improved = problem.best is not before and _better(problem.best, before)
         zb = problem.best_z
@@ -494,7 +491,7 @@ def _slsqp(problem: Problem, z0, log: _Log, maxiter: int, fd_step: float, ftol: 
         if improved:
             z = zb.copy()
             if edge:
-                delta = min(2.0 * delta, _TR[1])
+                delta = min(2.0 * delta, 4.0)
             elif res.success:
                 msg = f"converged inside the trust region ({res.message})"
                 break

@@ -1,4 +1,4 @@
-"""Command line: ``qmadrc simulate | figures | tune | assess | scenario show | scenario check``.
+"""Command line: ``qmadrc simulate | figures | tune | assess | compare | animate | scenario show|check``.
 
 Exit codes: 0 done; 2 bad input (nothing written); 3 the simulation diverged (nothing
 written); 4 the design is infeasible (``tune`` still writes its best design, ``assess``
@@ -397,6 +397,9 @@ def build_parser() -> argparse.ArgumentParser:
     chk = csub.add_parser("check", help="validate a scenario file")
     chk.add_argument("file")
     c.set_defaults(func=cmd_scenario)
+    from . import cli_tools
+
+    cli_tools.register(sub)  # animate, compare
     return p
 
 

@@ -8,8 +8,8 @@ not a run directory, and writes into its output folder:
 
 * ``figures/``: per channel (``roll.png``, ``pitch.png``, ``yaw.png``, ``altitude.png``) the
   state with its reference above and the channel's input below; ``top_view.png`` (x-y paths,
-  with their references when logged); ``position_error.png`` (x, y, z against their references
-  where logged, else the positions).
+  with their references when logged and the missions' waypoints, each distinct set once);
+  ``position_error.png`` (x, y, z against their references where logged, else the positions).
 * ``metrics.md``: one table row per run for each channel's main metrics and, when any run has
   them, the landing and mission metrics; the numbers exactly as in each run's metrics.json
   (shortest round-trip decimal form; '-' for null or absent).
@@ -329,23 +329,52 @@ def fig_channel(runs, ch) -> Figure:
         return _finish(fig, _runs_caption(runs), notes, grid=[[[(a1, 1.4), (a2, 1.0)]]])
 
 
-def fig_top_views(runs) -> Figure:
-    """x-y paths of every run seen from above (equal scales), references dotted when logged."""
-    from .plots_mission import equal_aspect, path_index
+def _shared(runs, items, same):
+    """[(item, [labels])]: each distinct non-None item once, with the runs that have it."""
+    groups = []
+    for r, it in zip(runs, items):
+        if it is None:
+            continue
+        g = next((g for g in groups if same(g[0], it)), None)
+        if g is None:
+            groups.append((it, [r.label]))
+        else:
+            g[1].append(r.label)
+    return groups
 
+
+def _whose(who, runs) -> str:
+    return "" if len(runs) == 1 else " (all runs)" if len(who) == len(runs) else f" ({', '.join(who)})"
+
+
+def fig_top_views(runs) -> Figure:
+    """x-y paths of every run seen from above (equal scales); each distinct x-y reference and set
+    of mission waypoints drawn once."""
+    from .plots_mission import equal_aspect, path_index, waypoints_of
+
+    labels = [r.label for r in runs]
     with _style():
         fig = _figure((FIGSIZE[0], FIGSIZE[0] * 0.8))
         ax = _axes(fig)
+        refs = [(res["x_ref"], res["y_ref"]) if "x_ref" in res and "y_ref" in res else None
+                for res in (r.result for r in runs)]
+        groups = _shared(runs, refs, lambda a, b: np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1]))
+        for (xr, yr), who in groups:
+            idx = path_index(len(xr))
+            color = "k" if len(groups) == 1 else f"C{labels.index(who[0]) % 10}"
+            ax.plot(xr[idx], yr[idx], color=color, ls=":", lw=1.2, label="reference" + _whose(who, runs))
         for i, r in enumerate(runs):
             res = r.result
             idx = path_index(len(res))
             color = f"C{i % 10}"
-            if "x_ref" in res and "y_ref" in res:
-                ax.plot(res["x_ref"][idx], res["y_ref"][idx], color=color, ls=":", lw=1.2,
-                        label=f"{r.label} reference")
             ax.plot(res["x"][idx], res["y"][idx], color=color, lw=1.5, label=r.label)
             ax.plot([res["x"][0]], [res["y"][0]], "o", color=color, ms=5)
             ax.plot([res["x"][-1]], [res["y"][-1]], "s", color=color, ms=5)
+        wgroups = _shared(runs, [waypoints_of(r.result) for r in runs],
+                          lambda a, b: a.shape == b.shape and np.array_equal(a, b, equal_nan=True))
+        for wp, who in wgroups:
+            ax.plot(wp[:, 0], wp[:, 1], "D", color="0.3" if len(wgroups) == 1 else f"C{labels.index(who[0]) % 10}",
+                    ms=7, mfc="none", mew=1.4, label="waypoints" + _whose(who, runs))
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")

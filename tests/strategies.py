@@ -25,7 +25,8 @@ from hypothesis import strategies as st
 
 CHANNELS = ("roll", "pitch", "yaw", "altitude")
 STATE_NAMES = ("phi", "dphi", "theta", "dtheta", "psi", "dpsi", "z", "dz", "x", "dx", "y", "dy")
-SECTIONS = ("vehicle", "disturbances", "controller", "reference", "initial", "sensors", "simulation", "arm")
+SECTIONS = ("vehicle", "disturbances", "controller", "reference", "initial", "sensors", "simulation", "arm",
+            "mission")
 # [[payload]] is an array of tables: its keys are named as payload[i].mass (not broken one by one
 # by the generic machinery below, which breaks tables).
 PAYLOAD_KEYS = ("mass", "grasp_time", "release_time")
@@ -78,6 +79,11 @@ class Chan:
 @dataclass(frozen=True)
 class Gains:
     """Three ESO gains [p1, p2, p3], s^3 + p1 s^2 + p2 s + p3 Hurwitz."""
+
+
+@dataclass(frozen=True)
+class Waypoints:
+    """A list of at least one [x, y, z, yaw_deg] with z >= 0 (the ground)."""
 
 
 @dataclass(frozen=True)
@@ -177,6 +183,21 @@ SCHEMA: dict[str, object] = {
     "arm.reaction": Bool(),
     "arm.inertia_rate": Bool(),
     "arm.feedforward": Bool(),
+    "mission.waypoints": Waypoints(),
+    "mission.speed": Num(0.0, 100.0, lo_open=True),
+    "mission.max_acceleration": Num(0.0, 100.0, lo_open=True),
+    "mission.yaw_rate_deg": Num(0.0, 3600.0, lo_open=True),
+    "mission.acceptance_radius": Num(0.0, 1e3, lo_open=True),
+    "mission.hold": Num(0.0, 1e5),
+    "mission.takeoff": Bool(),
+    "mission.land": Bool(),
+    "mission.landing_speed": Num(0.0, 100.0, lo_open=True),
+    "mission.profile": Enum(("trapezoidal", "minimum_jerk")),
+    "mission.max_tilt_deg": Num(0.0, 60.0, lo_open=True),
+    "mission.position_controller": Enum(("pd", "adrc")),
+    "mission.position_kp": Num(0.0, 1e4, lo_open=True),
+    "mission.position_kd": Num(0.0, 1e4),
+    "mission.position_eso_bandwidth": Num(0.01, 1e3),
     "simulation.duration": Num(0.0, 1e6, lo_open=True),
     "simulation.substeps": Num(1, 1000, integer=True),
     "simulation.log_every": Num(1, 10**9, integer=True),
@@ -456,6 +477,21 @@ def valid_scenario_dicts(draw, short=True, wild=None):
                 p["release_time"] = p["grasp_time"] + draw(floats(0.01, 0.3))
             pls.append(p)
         d["payload"] = pls
+    # A mission: waypoints near the start, a run long enough for it (or refused by name when not).
+    if draw(st.integers(0, 4)) == 0:
+        wps = draw(st.lists(st.tuples(floats(-2.0, 2.0), floats(-2.0, 2.0), floats(0.0, 3.0), floats(-90.0, 90.0)),
+                            min_size=1, max_size=3))
+        ms = draw(st.fixed_dictionaries({}, optional={
+            "speed": val("mission.speed", floats(0.3, 3.0)),
+            "max_acceleration": val("mission.max_acceleration", floats(0.3, 5.0)),
+            "hold": floats(0.0, 1.0), "takeoff": st.booleans(), "land": st.booleans(),
+            "landing_speed": floats(0.2, 1.0), "profile": st.sampled_from(("trapezoidal", "minimum_jerk")),
+            "max_tilt_deg": floats(1.0, 60.0), "position_controller": st.sampled_from(("pd", "adrc")),
+            "position_kp": floats(0.1, 5.0), "position_kd": floats(0.0, 5.0)}))
+        ms["waypoints"] = [list(w) for w in wps]
+        d["mission"] = ms
+        if not short and draw(st.booleans()):
+            d.setdefault("simulation", {})["duration"] = draw(floats(5.0, 30.0))
     return d
 
 
@@ -717,6 +753,25 @@ def _bad_value(draw, key, spec):
         if isinstance(v, dict):  # a table is the per-channel form: make its key an unknown channel
             return {"zz": 1}, (f"{key}.zz",), "table of unknown channels"
         return v, (key,), "bad value for all channels"
+    if isinstance(spec, Waypoints):
+        form = draw(st.sampled_from(("type", "empty", "length", "element", "ground")))
+        good = [[0.0, 0.0, 2.0, 0.0], [1.0, 0.0, 2.0, 90.0]]
+        if form == "type":
+            return draw(st.one_of(st.floats(), TEXT, st.none(), TABLE_VALUE)), (key,), "waypoints not a list"
+        if form == "empty":
+            return [], (key,), "no waypoint"
+        i = draw(st.integers(0, 1))
+        if form == "length":
+            good[i] = good[i][:draw(st.sampled_from((0, 2, 3)))] + ([1.0] if draw(st.booleans()) else [])
+            if len(good[i]) == 4:
+                good[i].append(0.0)
+            return good, (f"{key}[{i}]",), "waypoint not four numbers"
+        if form == "element":
+            j = draw(st.integers(0, 3))
+            good[i][j] = draw(bad_number(Num(-1e4, 1e4) if j < 3 else Num(-3600.0, 3600.0), in_list=True))
+            return good, (f"{key}[{i}][{j}]", f"{key}[{i}]"), "bad waypoint coordinate"
+        good[i][2] = -draw(floats(1e-6, 1e4))
+        return good, (f"{key}[{i}][2]",), "waypoint below the ground"
     if isinstance(spec, Profile):
         form = draw(st.sampled_from(("type", "empty", "pair", "time", "value", "order")))
         good = [[0.0, 1.0], [0.1, 2.0], [0.2, 2.0]]

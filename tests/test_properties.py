@@ -213,7 +213,8 @@ def test_the_strategies_know_every_key():
         model = {}
     arm = Scenario.from_dict({"arm": {"extension": [[0.0, 0.4]], "max_speed": 1.0, "max_acceleration": 1.0,
                                       "travel": [0.0, 0.8]},
-                              "payload": [{"mass": 0.1, "grasp_time": 1.0, "release_time": 2.0}]}).to_dict()
+                              "payload": [{"mass": 0.1, "grasp_time": 1.0, "release_time": 2.0}],
+                              "mission": {}}).to_dict()
     for p in arm.pop("payload"):
         assert all(k in S.PAYLOAD_KEYS for k in p)
     keys = set(_flat_keys(shown) + _flat_keys(geo) + _flat_keys(model) + _flat_keys(arm))

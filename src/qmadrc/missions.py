@@ -139,8 +139,11 @@ def _s(tau: np.ndarray, T: float, L: float, m) -> np.ndarray:
     return np.clip(pos / L, 0.0, 1.0)
 
 
-def plan(m, start) -> Plan:
-    """The legs and reference knots of mission ``m`` from ``start`` = (x, y, z, yaw_rad)."""
+def plan(m, start, duration: float | None = None) -> Plan:
+    """The legs and reference knots of mission ``m`` from ``start`` = (x, y, z, yaw_rad).
+
+    With ``duration`` (the run's), a mission that takes longer is refused before it is sampled.
+    """
     legs = []
     t = 0.0
     here = tuple(float(v) for v in start)
@@ -166,6 +169,16 @@ def plan(m, start) -> Plan:
         legs.append(Leg(kind, t, t + T, here, goal, t + T + hold, idx))
         t += T + hold
         here = goal
+    end = legs[-1].hold_end
+    if duration is not None and not end <= duration + 1e-9:
+        if not math.isfinite(end) or end > 1e12:
+            raise ScenarioError(
+                f"the mission would take {end:.4g} s at mission.speed = {m.speed:g} m/s and "
+                f"mission.max_acceleration = {m.max_acceleration:g} m/s^2: raise them")
+        raise ScenarioError(
+            f"the mission takes {end:.4g} s (legs at mission.speed = {m.speed:g} m/s, "
+            f"mission.max_acceleration = {m.max_acceleration:g} m/s^2, holds of {m.hold:g} s), longer than "
+            f"simulation.duration = {duration:g} s: set simulation.duration >= {math.ceil(end * 10) / 10:g}")
     # Knots: two per rest, every KNOT_DT while moving.
     ts, vals, leg_t, leg_v = [0.0], [legs[0].start], [0.0], [0.0]
     for j, leg in enumerate(legs):
@@ -218,11 +231,4 @@ def check(scenario) -> Plan:
                             f"from its waypoints; remove one")
     if scenario.controller.kind == "off":
         raise ScenarioError("[mission] needs a controller: controller.kind = \"off\" flies no references")
-    p = plan(m, start_of(scenario))
-    T = scenario.simulation.duration
-    if p.end_time > T + 1e-9:
-        raise ScenarioError(
-            f"the mission takes {p.end_time:.4g} s (legs at mission.speed = {m.speed:g} m/s, "
-            f"mission.max_acceleration = {m.max_acceleration:g} m/s^2, holds of {m.hold:g} s), longer than "
-            f"simulation.duration = {T:g} s: set simulation.duration >= {math.ceil(p.end_time * 10) / 10:g}")
-    return p
+    return plan(m, start_of(scenario), scenario.simulation.duration)

@@ -83,11 +83,17 @@ class Segment:
         else:
             mid = self._normalise(Y[:, inside])
             tm = t[inside]
-        dm = self._signed(mid, tm)
         de = self._signed(self._normalise(ends), np.array([self.t0, self.t1]))
         out = np.maximum(de[:, 0], de[:, 1])
-        if dm.shape[1]:
-            out = np.maximum(dm.max(axis=1), out)
+        if mid.shape[1]:
+            if self.v0 == self.v1:
+                # A level bound: rounding is monotone, so max(y - v) = max(y) - v exactly (and
+                # max(v - y) = v - min(y)), without the (N, T) difference.
+                v = self.v0 + (self.v1 - self.v0) * 0.0
+                dmax = mid.max(axis=1) - v if self.kind == "upper" else v - mid.min(axis=1)
+            else:
+                dmax = self._signed(mid, tm).max(axis=1)
+            out = np.maximum(dmax, out)
         return out
 
     def _normalise(self, ys: np.ndarray) -> np.ndarray:

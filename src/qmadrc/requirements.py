@@ -71,7 +71,24 @@ class Segment:
         """
         inside = np.flatnonzero((t >= self.t0) & (t <= self.t1))
         ends = np.stack([_interp_rows(t, Y, self.t0), _interp_rows(t, Y, self.t1)], axis=1)
-        if inside.size and inside[-1] - inside[0] + 1 == inside.size:
+        de = self._signed(self._normalise(ends), np.array([self.t0, self.t1]))
+        out = np.maximum(de[:, 0], de[:, 1])
+        if not inside.size:
+            return out
+        contiguous = inside[-1] - inside[0] + 1 == inside.size
+        if self.v0 == self.v1 and contiguous and self.scale != 0:
+            # A level bound. Rounding is monotone, so the largest distance comes from the
+            # signal's extreme over the segment, normalised afterwards: max(y - v) = max(y) - v,
+            # max(v - y) = v - min(y), and (y - offset) / scale keeps (scale > 0) or reverses
+            # the order. The same value as normalising every sample, without the (N, T) passes.
+            raw = Y[:, inside[0]:inside[-1] + 1]
+            if self.use_abs:
+                raw = np.abs(raw)
+            e = raw.max(axis=1) if (self.kind == "upper") == (self.scale > 0) else raw.min(axis=1)
+            n = (e - self.offset) / self.scale
+            v = self.v0 + (self.v1 - self.v0) * 0.0
+            return np.maximum(n - v if self.kind == "upper" else v - n, out)
+        if contiguous:
             key = (id(Y), self.use_abs, self.offset, self.scale)
             full = _cache.get(key) if _cache is not None else None
             if full is None:
@@ -83,18 +100,7 @@ class Segment:
         else:
             mid = self._normalise(Y[:, inside])
             tm = t[inside]
-        de = self._signed(self._normalise(ends), np.array([self.t0, self.t1]))
-        out = np.maximum(de[:, 0], de[:, 1])
-        if mid.shape[1]:
-            if self.v0 == self.v1:
-                # A level bound: rounding is monotone, so max(y - v) = max(y) - v exactly (and
-                # max(v - y) = v - min(y)), without the (N, T) difference.
-                v = self.v0 + (self.v1 - self.v0) * 0.0
-                dmax = mid.max(axis=1) - v if self.kind == "upper" else v - mid.min(axis=1)
-            else:
-                dmax = self._signed(mid, tm).max(axis=1)
-            out = np.maximum(dmax, out)
-        return out
+        return np.maximum(self._signed(mid, tm).max(axis=1), out)
 
     def _normalise(self, ys: np.ndarray) -> np.ndarray:
         if self.use_abs:

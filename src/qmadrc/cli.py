@@ -1,4 +1,4 @@
-"""Command line: ``qmadrc simulate | figures | tune | assess | compare | animate | scenario show|check``.
+"""Command line: ``qmadrc simulate | figures | tune | assess | analyze | compare | animate | scenario show|check``.
 
 Exit codes: 0 done; 2 bad input (nothing written); 3 the simulation diverged (nothing
 written); 4 the design is infeasible (``tune`` still writes its best design, ``assess``
@@ -217,6 +217,47 @@ def cmd_figures(args) -> int:
     return 0
 
 
+def cmd_analyze(args) -> int:
+    try:
+        from . import analysis
+        import control  # noqa: F401
+    except ImportError as e:  # pragma: no cover - control is a dependency
+        raise ScenarioError(f"qmadrc analyze needs python-control ({e}); pip install control") from None
+    scenario = _load(args.scenario, args.preset, args.set)
+    if not (args.delay >= 0 and math.isfinite(args.delay)):
+        raise ScenarioError(f"--delay = {args.delay!r}: must be a finite number of seconds >= 0")
+    check_out(args.out, args.force)
+    _say(f"analysing the loops of '{scenario.name}' (controller {scenario.controller.kind}, "
+         f"{scenario.controller.rate_hz:g} Hz) ...")
+    lps = analysis.loops(scenario, args.delay)
+    margins = {ch: analysis.margins(lp) for ch, lp in lps.items()}
+    report = {"channels": margins, "delay_s": args.delay}
+    limit = None
+    if scenario.controller.kind == "adrc":
+        limit = analysis.gyro_stability_limit(scenario)
+        report["roll_pitch_gyro"] = {"omega_r_limit_rad_s": limit, "Jr": scenario.vehicle.Jr,
+                                     "note": "smallest |Omega_r| at which the coupled roll-pitch loop is unstable"}
+    report["scenario"] = scenario.to_dict()
+    with staged(args.out, args.force) as tmp:
+        (tmp / "margins.json").write_text(json.dumps(report, indent=2))
+        if not args.no_figures:
+            from .plots_analysis import analysis_figures
+
+            analysis_figures(scenario, lps, margins, tmp / "figures", limit)
+    _say(f"wrote {args.out}/margins.json" + ("" if args.no_figures else ", figures/"))
+    print(f"{'channel':<9} {'GM [dB]':>8} {'PM [deg]':>9} {'delay m. [ms]':>13} {'crossover':>10} "
+          f"{'bandwidth':>10} {'max|S|':>7} {'noise gain':>11}")
+    for ch, m in margins.items():
+        def f(v, scale=1.0, fmt="{:.2f}"):
+            return "inf" if v is None else fmt.format(v * scale)
+        print(f"{ch:<9} {f(m['gain_margin_db']):>8} {f(m['phase_margin_deg']):>9} "
+              f"{f(m['delay_margin_s'], 1e3, '{:.1f}'):>13} {f(m['crossover_rad_s']):>10} "
+              f"{f(m['bandwidth_rad_s']):>10} {f(m['sensitivity_peak']):>7} {f(m['noise_gain'], 1, '{:.4g}'):>11}")
+    if limit is not None:
+        print(f"roll-pitch loop unstable beyond |Omega_r| = {limit:.4g} rad/s (Jr = {scenario.vehicle.Jr:g})")
+    return 0
+
+
 def _margin_table(names, before, after=None, k=None) -> str:
     rows = sorted(range(len(names)), key=lambda i: -(after if after is not None else before)[i])
     if k:
@@ -389,6 +430,16 @@ def build_parser() -> argparse.ArgumentParser:
     _add_set(a)
     a.add_argument("--requirements", required=True)
     a.set_defaults(func=cmd_assess)
+
+    an = sub.add_parser("analyze", help="frequency analysis of the loops: margins, Bode, Nyquist (python-control)")
+    an.add_argument("scenario", nargs="?", help="scenario TOML file (default: the paper's experiment)")
+    an.add_argument("--preset", choices=sorted(PRESETS))
+    _add_set(an)
+    an.add_argument("--out", required=True, help="output directory")
+    an.add_argument("--delay", type=float, default=0.0, help="an extra input delay, s (whole control periods)")
+    an.add_argument("--no-figures", action="store_true")
+    an.add_argument("--force", action="store_true")
+    an.set_defaults(func=cmd_analyze)
 
     c = sub.add_parser("scenario", help="print the default scenario or check a file")
     csub = c.add_subparsers(dest="action", required=True)

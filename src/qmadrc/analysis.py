@@ -1,0 +1,272 @@
+"""Frequency-domain analysis of the loops as implemented, with python-control.
+
+Per channel, the controller that runs in the engine at ``rate_hz`` is written as one discrete
+linear system with inputs (y, r) and output u. For ``adrc`` it is the current-observer ESO
+(correct with ``Gam[:, 2]``, predict with ``Phi``, ``Gam[:, :2]``, :mod:`qmadrc.adrc`) and the law
+of Eq. 21. With the ESO's predicted state ``s`` (before the correction), ``K = [kp, kd, 1]``,
+``Ac = I - Lc e1'``:
+
+    xc = Ac s + Lc y,    u = (kp r - K xc) / b,    s+ = Phi xc + Gam0 b u + Gam1 y.
+
+For ``pd``, u = (kp (r - y) - kd dy) / b on the measured output and rate. The plant is the
+nominal double integrator ``b_true / s^2`` of the channel with a zero-order hold at the same
+rate (and an optional input delay of whole periods). ``b`` is the controller's model gain
+(``Pn``, with ``bhat_scale``) and ``b_true`` the true vehicle's, so a model mismatch shows in
+the margins. At hover the altitude gain includes G(z) at the altitude set-point. The reference
+slope term (``kd dr``) is left out: the prefilter is the response to a held set-point.
+
+:func:`loops` returns, per channel, the loop ``L = C P`` (negative feedback, ``C = -G_uy``), the
+sensitivity ``S``, the complementary sensitivity ``T``, the noise-to-input transfer ``C S`` and the
+(acceleration) disturbance-to-output transfer ``(P / b_true) S``, as python-control objects.
+:func:`margins` reads python-control's ``stability_margins`` and frequency responses.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import _layout as L
+from .channels import NAMES as CHANNELS
+from .errors import ScenarioError
+
+KINDS = ("adrc", "pd")
+MARGIN_KEYS = ("gain_margin_db", "phase_margin_deg", "delay_margin_s", "crossover_rad_s", "bandwidth_rad_s",
+               "sensitivity_peak", "noise_gain")
+
+
+def _ct():
+    import control
+
+    return control
+
+
+@dataclass
+class Loop:
+    """One channel's loop as implemented (discrete, python-control systems, dt = Tc)."""
+
+    channel: str
+    Tc: float
+    b: float  # the controller's model gain
+    b_true: float  # the true plant's gain
+    controller: object  # StateSpace, inputs (y, r), output u
+    plant: object  # b_true / s^2 with ZOH (and the delay)
+    L: object
+    S: object
+    T: object
+    noise_to_input: object  # C S: measurement noise to u
+    disturbance_to_output: object  # (P / b_true) S: an acceleration disturbance to y
+
+
+def gains_at_hover(scenario):
+    """(model gains b, true gains b_true) per channel at hover at the altitude set-point,
+    computed by the engine's own gain rule (``engine.bhat``) and the plant's parameters."""
+    from . import engine
+    from .disturbances import ground_effect_gain
+
+    cp = scenario.compile(log_every=0)
+    y = np.array([0.0, 0.0, 0.0, scenario.reference.altitude])
+    b = np.array([engine.bhat(ch, y, cp.Pn, cp.C) for ch in range(4)])
+    P = cp.P
+    bt = np.array([P[L.A1 + 5], P[L.A1 + 6], P[L.A1 + 7], ground_effect_gain(y[3], P) * P[L.INV_M]])
+    return b, bt, cp
+
+
+def controller_ss(scenario, channel: str, cp=None, b=None):
+    """The channel's discrete controller, inputs (y, r), output u (python-control StateSpace)."""
+    ct = _ct()
+    c = scenario.controller
+    if c.kind not in KINDS:
+        raise ScenarioError(f"controller.kind = {c.kind!r}: the frequency analysis covers {list(KINDS)} "
+                            f"(the loop it linearises is the observer and law of those kinds)")
+    if channel not in CHANNELS:
+        raise ScenarioError(f"unknown channel {channel!r}; channels are {list(CHANNELS)}")
+    if cp is None or b is None:
+        bb, _, cp = gains_at_hover(scenario)
+        b = bb[CHANNELS.index(channel)]
+    i = CHANNELS.index(channel)
+    Tc = cp.Tc
+    kp, kd = c.kp[channel], c.kd[channel]
+    if c.kind == "pd":  # static gain on (y, dy): the plant's state is needed, see _pd_loop
+        return None
+    Phi, Gam = cp.Phi[i], cp.Gam[i]
+    Lc = Gam[:, 2:3]
+    Ac = np.eye(3) - Lc @ np.array([[1.0, 0.0, 0.0]])
+    K = np.array([[kp, kd, 1.0]])
+    G0 = Gam[:, 0:1]
+    G1 = Gam[:, 1:2]
+    A = Phi @ Ac - G0 @ K @ Ac
+    By = Phi @ Lc - G0 @ K @ Lc + G1
+    Br = G0 * kp
+    C = -(K @ Ac) / b
+    Dy = -(K @ Lc) / b
+    Dr = np.array([[kp / b]])
+    return ct.ss(A, np.hstack([By, Br]), C, np.hstack([Dy, Dr]), Tc)
+
+
+def _plant(b_true: float, Tc: float, delay_steps: int = 0, states: bool = False):
+    ct = _ct()
+    A = np.array([[0.0, 1.0], [0.0, 0.0]])
+    B = np.array([[0.0], [b_true]])
+    C = np.eye(2) if states else np.array([[1.0, 0.0]])
+    D = np.zeros((C.shape[0], 1))
+    P = ct.c2d(ct.ss(A, B, C, D), Tc, "zoh")
+    if delay_steps:
+        z = ct.tf([1.0], [1.0] + [0.0] * delay_steps, Tc)  # z^-d
+        P = ct.series(ct.ss(z), P)
+    return P
+
+
+def loops(scenario, delay: float = 0.0) -> dict:
+    """{channel: Loop} of the scenario's controller and vehicle at hover; ``delay`` (s, rounded to
+    whole control periods) is an extra input delay."""
+    ct = _ct()
+    b, bt, cp = gains_at_hover(scenario)
+    Tc = cp.Tc
+    d = int(round(delay / Tc))
+    if delay < 0 or not math.isfinite(delay):
+        raise ScenarioError(f"delay = {delay!r}: must be a finite number of seconds >= 0")
+    out = {}
+    for i, ch in enumerate(CHANNELS):
+        c = scenario.controller
+        if c.kind == "pd":
+            # u = -(kp y + kd dy) / b + kp r / b: a static gain on the plant's state.
+            Px = _plant(bt[i], Tc, d, states=True)
+            Kfb = ct.ss([], [], [], [[c.kp[ch] / b[i], c.kd[ch] / b[i]]], Tc)
+            Lsys = ct.series(Px, Kfb)
+            P = _plant(bt[i], Tc, d)
+            ctrl = ct.ss([], [], [], [[-c.kp[ch] / b[i], c.kp[ch] / b[i]]], Tc)  # y-part ignores the rate
+            Cfb = None
+        else:
+            ctrl = controller_ss(scenario, ch, cp, b[i])
+            P = _plant(bt[i], Tc, d)
+            Cfb = -ctrl[0, 0]
+            Lsys = ct.series(P, Cfb)
+        S = ct.feedback(ct.ss([], [], [], [[1.0]], Tc), Lsys)
+        T = ct.feedback(Lsys, ct.ss([], [], [], [[1.0]], Tc))
+        # Noise to input: u = -C (y + n) -> C S (sign dropped); with the PD, the loop gain's
+        # controller part acting on the measured output.
+        if Cfb is not None:
+            N = ct.series(S, Cfb)
+        else:
+            N = ct.series(S, ct.ss([], [], [], [[c.kp[ch] / b[i]]], Tc))
+        Dist = ct.series(S, _plant(1.0, Tc, 0))  # an acceleration disturbance through 1/s^2 (sampled)
+        out[ch] = Loop(ch, Tc, float(b[i]), float(bt[i]), ctrl, P, Lsys, S, T, N, Dist)
+    return out
+
+
+def frequencies(Tc: float, n: int = 2000) -> np.ndarray:
+    """A log grid from 1e-2 rad/s to just below the Nyquist frequency pi / Tc."""
+    return np.logspace(-2, math.log10(0.999 * math.pi / Tc), n)
+
+
+def _mag(sys, w) -> np.ndarray:
+    ct = _ct()
+    return np.abs(np.asarray(ct.frequency_response(sys, w).complex).ravel())
+
+
+def margins(loop: Loop) -> dict:
+    """Gain margin upward (dB), phase margin (deg, the smallest over the gain crossovers), delay
+    margin (s, the phase margin over the highest crossover), crossover (rad/s), closed-loop
+    bandwidth (|T| first below -3 dB, rad/s), sensitivity peak max |S| and noise gain max |C S|
+    (input units per output unit) over the grid up to Nyquist. Infinite margins are None."""
+    import warnings
+
+    ct = _ct()
+    with warnings.catch_warnings():
+        # python-control falls back from its polynomial to its frequency-response method for
+        # high-order discrete loops and says so; either gives the margins read here.
+        warnings.simplefilter("ignore", UserWarning)
+        gms, pms, _, wpcs, wgcs, _ = ct.stability_margins(loop.L, returnall=True)
+    # The gain margin upward (a loop with an integrator also has a lower one, below 1, at low
+    # frequency); the phase margin at the highest gain crossover.
+    up = [(g, w) for g, w in zip(np.atleast_1d(gms), np.atleast_1d(wpcs)) if np.isfinite(g) and g > 1.0]
+    gm = min(up)[0] if up else None
+    pm, wgc = (None, None)
+    cross = [(w, p) for p, w in zip(np.atleast_1d(pms), np.atleast_1d(wgcs)) if np.isfinite(w)]
+    if cross:
+        wgc, pm = max(cross)
+        pm = min(p for _, p in cross)
+    w = frequencies(loop.Tc)
+    magT = _mag(loop.T, w)
+    below = np.flatnonzero(magT < 10 ** (-3.0 / 20.0))
+    bw = float(w[below[0]]) if below.size else None
+
+    def fin(v):
+        return float(v) if v is not None and np.isfinite(v) else None
+
+    gm_db = 20.0 * math.log10(gm) if gm is not None else None
+    pm_v = fin(pm)
+    wgc_v = fin(wgc)
+    delay = math.radians(pm_v) / wgc_v if pm_v is not None and wgc_v and pm_v > 0 else None
+    return {"gain_margin_db": gm_db, "phase_margin_deg": pm_v, "delay_margin_s": delay,
+            "crossover_rad_s": wgc_v, "bandwidth_rad_s": bw,
+            "sensitivity_peak": float(_mag(loop.S, w).max()), "noise_gain": float(_mag(loop.noise_to_input, w).max())}
+
+
+def all_margins(scenario, delay: float = 0.0) -> dict:
+    """{channel: margins} for every channel (margins.json's "channels")."""
+    return {ch: margins(lp) for ch, lp in loops(scenario, delay).items()}
+
+
+# --- the roll-pitch coupling through the gyroscopic term ---------------------------------------
+
+
+def roll_pitch_closed_loop(scenario, omega_r: float) -> np.ndarray:
+    """The discrete closed-loop matrix of roll and pitch coupled through Omega_r (Eq. 11's
+    -a2 dtheta Omega_r in roll and +a4 dphi Omega_r in pitch; linear drag as in the scenario),
+    each with its controller as implemented, at hover."""
+    ct = _ct()
+    b, bt, cp = gains_at_hover(scenario)
+    P = cp.P
+    a2, a4 = P[L.A1 + 1], P[L.A1 + 3]
+    kphi, kth = P[L.DRAG], P[L.DRAG + 1]
+    A = np.array([[0.0, 1.0, 0.0, 0.0],
+                  [0.0, -kphi, 0.0, -a2 * omega_r],
+                  [0.0, 0.0, 0.0, 1.0],
+                  [0.0, a4 * omega_r, 0.0, -kth]])
+    B = np.array([[0.0, 0.0], [bt[0], 0.0], [0.0, 0.0], [0.0, bt[1]]])
+    Pd = ct.c2d(ct.ss(A, B, np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]]), np.zeros((2, 2))), cp.Tc, "zoh")
+    Ap, Bp, Cp = (np.asarray(m) for m in (Pd.A, Pd.B, Pd.C))
+    ctr = [controller_ss(scenario, ch, cp, b[i]) for i, ch in enumerate(("roll", "pitch"))]
+    if any(c is None for c in ctr):
+        raise ScenarioError("the roll-pitch coupling analysis covers controller.kind = 'adrc'")
+    n = Ap.shape[0]
+    Acl = np.zeros((n + 6, n + 6))
+    Acl[:n, :n] = Ap
+    for j, c in enumerate(ctr):
+        Ac, By, Cc, Dy = (np.asarray(c.A), np.asarray(c.B)[:, 0:1], np.asarray(c.C), np.asarray(c.D)[0, 0])
+        o = n + 3 * j
+        # u_j = Cc s_j + Dy y_j, y_j = Cp[j] x
+        Acl[:n, :n] += Bp[:, j:j + 1] * Dy @ Cp[j:j + 1]
+        Acl[:n, o:o + 3] = Bp[:, j:j + 1] @ Cc
+        Acl[o:o + 3, :n] = By @ Cp[j:j + 1]
+        Acl[o:o + 3, o:o + 3] = Ac
+    return Acl
+
+
+def spectral_radius(scenario, omega_r: float) -> float:
+    return float(np.max(np.abs(np.linalg.eigvals(roll_pitch_closed_loop(scenario, omega_r)))))
+
+
+def gyro_stability_limit(scenario, hi: float = 1e5, tol: float = 1e-3) -> float | None:
+    """The smallest |Omega_r| (rad/s) at which the coupled roll-pitch loop loses stability, or None
+    if it is stable up to ``hi`` (found by a scan then bisection on the spectral radius)."""
+    if spectral_radius(scenario, 0.0) >= 1.0:
+        return 0.0
+    grid = np.concatenate([np.linspace(0.0, 1000.0, 201)[1:], np.geomspace(1000.0, hi, 60)[1:]])
+    prev = 0.0
+    for w in grid:
+        if spectral_radius(scenario, w) >= 1.0 or spectral_radius(scenario, -w) >= 1.0:
+            lo, up = prev, w
+            while up - lo > tol * max(1.0, up):
+                mid = 0.5 * (lo + up)
+                if spectral_radius(scenario, mid) >= 1.0 or spectral_radius(scenario, -mid) >= 1.0:
+                    up = mid
+                else:
+                    lo = mid
+            return 0.5 * (lo + up)
+        prev = w
+    return None

@@ -1,0 +1,144 @@
+"""Figures of the frequency analysis (qmadrc.analysis): Bode of each loop with its margins, |S|
+and |T|, Nyquist, and the roll-pitch loop's stability against the gyroscopic term. No pyplot."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from . import analysis
+from .plots import FIGSIZE, _axes, _describe, _figure, _finish, _style, _title
+
+__all__ = ["fig_loop", "fig_nyquist", "fig_gyro", "analysis_figures"]
+
+
+def _resp(sys, w):
+    import control
+
+    return np.asarray(control.frequency_response(sys, w).complex).ravel()
+
+
+def fig_loop(loop, m: dict, scenario=None) -> Figure:
+    """Bode magnitude and phase of L with the crossover, gain and phase margins marked, and
+    |S|, |T| below."""
+    w = analysis.frequencies(loop.Tc)
+    Lw = _resp(loop.L, w)
+    Sw = _resp(loop.S, w)
+    Tw = _resp(loop.T, w)
+    mag = 20 * np.log10(np.abs(Lw))
+    ph = np.degrees(np.unwrap(np.angle(Lw)))
+    # Shown in the band around -180 at the crossover (the unwrapped phase may start a turn off).
+    if m["crossover_rad_s"] is not None:
+        k = int(np.argmin(np.abs(w - m["crossover_rad_s"])))
+        ph += -360.0 * round((ph[k] + 180.0 - m["phase_margin_deg"]) / 360.0)
+    with _style():
+        fig = _figure((FIGSIZE[0], FIGSIZE[1] * 2.0))
+        a1 = _axes(fig)
+        a2 = _axes(fig, sharex=a1)
+        a3 = _axes(fig, sharex=a1)
+        a1.semilogx(w, mag, color="C0", label="|L|")
+        a1.axhline(0.0, color="k", lw=0.8)
+        a1.set_ylabel("|L| [dB]")
+        a2.semilogx(w, ph, color="C0", label="arg L")
+        a2.axhline(-180.0, color="k", lw=0.8)
+        a2.set_ylabel("arg L [deg]")
+        if m["crossover_rad_s"] is not None:
+            wc = m["crossover_rad_s"]
+            for ax in (a1, a2):
+                ax.axvline(wc, color="C2", ls="--", lw=0.9)
+            a2.annotate(f"phase margin {m['phase_margin_deg']:.1f} deg\nat {wc:.3g} rad/s", (wc, -180.0),
+                        xytext=(8, 18), textcoords="offset points", fontsize=8, color="C2")
+        if m["gain_margin_db"] is not None:
+            gm = m["gain_margin_db"]
+            k = np.flatnonzero(np.diff(np.sign(ph + 180.0)) != 0)
+            if k.size:
+                wp = w[k[-1]]
+                a1.vlines(wp, -gm, 0.0, color="C3", lw=2.0, label=f"gain margin {gm:.1f} dB")
+        a1.legend(loc="lower left")
+        a3.semilogx(w, 20 * np.log10(np.abs(Sw)), color="C1", label=f"|S| (peak {m['sensitivity_peak']:.2f})")
+        a3.semilogx(w, 20 * np.log10(np.abs(Tw)), color="C4", label="|T|")
+        if m["bandwidth_rad_s"] is not None:
+            a3.axvline(m["bandwidth_rad_s"], color="C4", ls=":", lw=0.9)
+        a3.axhline(0.0, color="k", lw=0.8)
+        a3.set_ylabel("[dB]")
+        a3.set_xlabel("frequency [rad/s]")
+        a3.legend(loc="lower left")
+        _title(a1, f"{loop.channel}: the loop as implemented at {1 / loop.Tc:g} Hz (b = {loop.b:.4g}, "
+                   f"true {loop.b_true:.4g})")
+        for ax in (a1, a2):
+            ax.tick_params(labelbottom=False)
+        return _finish(fig, _describe(scenario, loop.channel), [
+            "L = C P broken at the plant input; discrete, with the zero-order hold; up to the Nyquist "
+            "frequency."], grid=[[[(a1, 1.0), (a2, 1.0), (a3, 1.0)]]])
+
+
+def fig_nyquist(loops: dict, scenario=None) -> Figure:
+    """Nyquist plots of the four loops near -1, with the unit circle around -1 for scale."""
+    with _style():
+        fig = _figure((FIGSIZE[0] * 1.6, FIGSIZE[1] * 1.6))
+        cells = [[], []]
+        for i, (ch, lp) in enumerate(loops.items()):
+            ax = _axes(fig)
+            w = analysis.frequencies(lp.Tc, 4000)
+            Lw = _resp(lp.L, w)
+            ax.plot(Lw.real, Lw.imag, color="C0", lw=1.2, label="L(e^{jwT}), w > 0")
+            ax.plot(Lw.real, -Lw.imag, color="C0", lw=0.8, ls=":")
+            ax.plot([-1.0], [0.0], "r+", ms=10, label="-1")
+            th = np.linspace(0, 2 * math.pi, 200)
+            ax.plot(-1 + np.cos(th), np.sin(th), color="0.6", lw=0.7, ls="--")
+            ax.set_xlim(-3.0, 1.5)
+            ax.set_ylim(-2.25, 2.25)
+            ax.set_aspect("equal", adjustable="box")
+            ax.set_title(ch, fontsize=10)
+            ax.set_xlabel("Re L")
+            ax.set_ylabel("Im L")
+            if i == 0:
+                ax.legend(loc="lower left", fontsize=7)
+            cells[i // 2].append([(ax, 1.0)])
+        return _finish(fig, _describe(scenario), ["Near -1 only; the dashed circle has radius 1 around -1."],
+                       grid=cells, suptitle="Nyquist plots of the four loops", suptitle_size=11)
+
+
+def fig_gyro(scenario, omega_max: float | None = None, limit: float | None = None) -> Figure:
+    """The coupled roll-pitch loop's spectral radius against Omega_r, with the limit marked."""
+    if limit is None:
+        limit = analysis.gyro_stability_limit(scenario)
+    top = omega_max or (2.0 * limit if limit else 1000.0)
+    om = np.linspace(-top, top, 241)
+    rad = np.array([analysis.spectral_radius(scenario, o) for o in om])
+    with _style():
+        fig = _figure()
+        ax = _axes(fig)
+        ax.plot(om, rad, color="C0", label="largest |eigenvalue| of the closed loop")
+        ax.axhline(1.0, color="k", lw=0.8)
+        if limit:
+            for s in (-1, 1):
+                ax.axvline(s * limit, color="C3", ls="--", lw=0.9)
+            ax.text(limit, ax.get_ylim()[0], f"  |Omega_r| = {limit:.4g} rad/s", color="C3", fontsize=8,
+                    va="bottom")
+        ax.set_xlabel("rotor-speed sum Omega_r [rad/s]")
+        ax.set_ylabel("spectral radius")
+        ax.legend(loc="upper center")
+        _title(ax, f"Roll and pitch coupled by the gyroscopic term (Jr = {scenario.vehicle.Jr:g} kg m^2)")
+        return _finish(fig, _describe(scenario), [
+            "Linearised at hover: -a2 dtheta Omega_r in roll, +a4 dphi Omega_r in pitch, each channel's "
+            "ESO and PD at the control rate. Above 1: unstable."])
+
+
+def analysis_figures(scenario, loops: dict, margins: dict, outdir, limit=None) -> list[Path]:
+    out = Path(outdir)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = [(f"loop_{ch}.png", lambda ch=ch: fig_loop(loops[ch], margins[ch], scenario)) for ch in loops]
+    jobs.append(("nyquist.png", lambda: fig_nyquist(loops, scenario)))
+    if scenario.controller.kind == "adrc":
+        jobs.append(("gyro_coupling.png", lambda: fig_gyro(scenario, limit=limit)))
+    paths = []
+    for name, make in jobs:
+        fig = make()
+        with _style():
+            fig.savefig(out / name, dpi=fig.dpi, format="png", pil_kwargs={"compress_level": 3})
+        paths.append(out / name)
+    return paths

@@ -1,0 +1,145 @@
+"""Frequency analysis (qmadrc.analysis) against closed forms, the stepped observer and the
+full nonlinear engine."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+control = pytest.importorskip("control", reason="python-control is a dependency of qmadrc analyze")
+
+from qmadrc import analysis, engine  # noqa: E402
+from qmadrc.adrc import eso_correct, eso_predict  # noqa: E402
+from qmadrc.cli import main  # noqa: E402
+from qmadrc.scenario import paper  # noqa: E402
+
+QUIET = {"drag": False, "ground_effect": False, "wind": False, "com_coupling": False}
+
+
+@pytest.mark.parametrize("b, kp, kd", [(25.0, 90.0, 19.6), (1.0, 4.0, 1.0), (0.5, 10.0, 9.0)])
+def test_margins_of_a_continuous_pd_on_a_double_integrator_equal_the_closed_form(b, kp, kd):
+    L = control.tf([b * kd, b * kp], [1.0, 0.0, 0.0])
+    one = control.tf([1.0], [1.0])
+    loop = analysis.Loop("test", 1e-4, b, b, None, None, L, control.feedback(one, L), control.feedback(L, one),
+                         control.feedback(one, L), control.feedback(one, L))
+    m = analysis.margins(loop)
+    # |L(jw)| = 1: w^4 = b^2 (kp^2 + kd^2 w^2); phase margin = atan(kd wc / kp).
+    wc = math.sqrt((b * b * kd * kd + math.sqrt(b**4 * kd**4 + 4 * b * b * kp * kp)) / 2.0)
+    assert m["crossover_rad_s"] == pytest.approx(wc, rel=1e-6)
+    assert m["phase_margin_deg"] == pytest.approx(math.degrees(math.atan(kd * wc / kp)), rel=1e-6)
+    assert m["delay_margin_s"] == pytest.approx(math.atan(kd * wc / kp) / wc, rel=1e-6)
+    assert m["gain_margin_db"] is None  # the phase never reaches -180 again above 0
+
+
+def test_the_equivalent_controller_equals_the_observer_and_law_stepped_in_time():
+    s = paper().updated({"controller": {"eso_bandwidth": 40.0}})
+    b, _, cp = analysis.gains_at_hover(s)
+    rng = np.random.default_rng(3)
+    n = 400
+    y = np.cumsum(rng.normal(size=n)) * 1e-3
+    r = np.where(np.arange(n) > 50, 0.1, 0.0)
+    for i, ch in enumerate(("roll", "altitude")):
+        ctrl = analysis.controller_ss(s, ch, cp, b[i * 3])
+        u_ss = np.asarray(control.forced_response(ctrl, np.arange(n) * cp.Tc, np.vstack([y, r])).outputs).ravel()
+        # The engine's own observer kernels, stepped: correct, law (Eq. 21), predict with b u.
+        k = i * 3
+        xh = np.zeros((4, 3))
+        kp, kd = s.controller.kp[ch], s.controller.kd[ch]
+        u = np.empty(n)
+        for j in range(n):
+            eso_correct(xh, cp.Gam, k, y[j])
+            u[j] = (kp * (r[j] - xh[k, 0]) + kd * (0.0 - xh[k, 1]) - xh[k, 2]) / b[k]
+            eso_predict(xh, cp.Phi, cp.Gam, k, b[k] * u[j], y[j])
+        assert np.allclose(u_ss, u, rtol=1e-9, atol=1e-9 * np.abs(u).max())
+
+
+def test_the_disturbance_response_matches_a_sine_sweep_through_the_nonlinear_engine():
+    # A small sinusoidal roll acceleration (Eq. 4's wind on roll only) at hover with everything
+    # else off: the roll angle's amplitude and phase against S / (j w)^2 of the analysed loop.
+    base = paper().updated({"disturbances": {**QUIET, "wind": True, "wind_alpha": 0.0,
+                                             "wind_beta": [0.5, 0, 0, 0, 0, 0], "wind_phase": 0.0},
+                            "reference": {"roll_deg": 0.0, "pitch_deg": 0.0, "yaw_deg": 0.0, "altitude": 5.0},
+                            "initial": {"z": 5.0}, "simulation": {"duration": 14.0}})
+    lp = analysis.loops(base)["roll"]
+    m = analysis.margins(lp)
+    wc = m["crossover_rad_s"]
+    for w in np.geomspace(0.3 * wc, 3.0 * wc, 7):
+        s = base.updated({"disturbances": {"wind_frequency": float(w)}})
+        r = engine.run(s.compile(), s)
+        t, phi = r.t, r["phi"]
+        sel = t > 7.0
+        A = np.column_stack([np.sin(w * t[sel]), np.cos(w * t[sel]), np.ones(sel.sum())])
+        cs, cc, _ = np.linalg.lstsq(A, phi[sel], rcond=None)[0]
+        measured = complex(cs, cc) / 0.5  # phi = Im(H e^{jwt}) for w = sin(wt): H = cs + j cc
+        Sw = np.asarray(control.frequency_response(lp.S, [w]).complex).ravel()[0]
+        expected = Sw / (1j * w) ** 2
+        assert abs(20 * math.log10(abs(measured) / abs(expected))) < 1.0, w
+        dphase = math.degrees(np.angle(measured / expected))
+        assert abs(dphase) < 5.0, w
+
+
+def test_table2_margins_are_the_documented_ones():
+    m = analysis.all_margins(paper())
+    assert m["roll"]["phase_margin_deg"] == pytest.approx(58.4, abs=0.1)
+    assert m["roll"]["gain_margin_db"] == pytest.approx(8.31, abs=0.02)
+    assert m["altitude"]["phase_margin_deg"] == pytest.approx(71.9, abs=0.1)
+    for v in m.values():
+        assert 1.0 < v["sensitivity_peak"] < 2.0 and v["crossover_rad_s"] > 5.0
+
+
+def test_a_model_mismatch_shows_in_the_margins():
+    # The controller believing half the true roll inertia applies twice the gain it thinks.
+    nominal = analysis.all_margins(paper())["roll"]
+    s = paper().updated({"controller": {"model": {"Ixx": 0.009}}})
+    lp = analysis.loops(s)["roll"]
+    assert lp.b == pytest.approx(2.0 * lp.b_true)
+    m = analysis.margins(lp)
+    assert m["gain_margin_db"] == pytest.approx(nominal["gain_margin_db"] + 20 * math.log10(2.0), abs=0.05)
+
+
+def test_the_gyroscopic_stability_limit_is_near_107_rad_s_and_scales_with_1_over_Jr():
+    lim = analysis.gyro_stability_limit(paper())
+    assert 100.0 < lim < 115.0
+    small = analysis.gyro_stability_limit(paper().updated({"vehicle": {"Jr": 6e-5}}))
+    assert small / lim == pytest.approx(100.0, rel=0.02)
+
+
+def test_the_nonlinear_engine_loses_roll_and_pitch_past_the_gyroscopic_limit():
+    # A constant yaw disturbance makes the yaw loop hold a torque, hence a rotor-speed sum
+    # Omega_r; a small roll kick then decays below the limit and grows above it.
+    lim = analysis.gyro_stability_limit(paper())
+    out = {}
+    for alpha in (0.9, 1.4):
+        s = paper().updated({"disturbances": {**QUIET, "wind": True, "wind_beta": 0.0,
+                                              "wind_alpha": [0, 0, alpha, 0, 0, 0]},
+                             "reference": {"roll_deg": 0.0, "pitch_deg": 0.0, "yaw_deg": 0.0, "altitude": 5.0},
+                             "initial": {"z": 5.0, "dphi": 0.05}, "simulation": {"duration": 6.0}})
+        try:
+            r = engine.run(s.compile(), s)
+        except Exception:  # diverged
+            out[alpha] = (None, math.inf)
+            continue
+        wr = -r["omega1"] + r["omega2"] - r["omega3"] + r["omega4"]
+        late = r.t > 4.0
+        out[alpha] = (float(np.mean(np.abs(wr[late]))), float(np.max(np.abs(r["phi"][late]))))
+    below, above = out[0.9], out[1.4]
+    assert below[0] < lim and below[1] < 1e-3
+    assert above[1] > 10 * below[1] + 1e-3
+
+
+def test_analyze_writes_margins_and_figures_and_refuses_bad_input(tmp_path, capsys):
+    out = tmp_path / "an"
+    assert main(["analyze", "--out", str(out)]) == 0
+    m = json.loads((out / "margins.json").read_text())
+    assert set(m["channels"]) == {"roll", "pitch", "yaw", "altitude"}
+    assert set(m["channels"]["roll"]) == set(analysis.MARGIN_KEYS)
+    assert 100 < m["roll_pitch_gyro"]["omega_r_limit_rad_s"] < 115
+    for f in ("loop_roll.png", "nyquist.png", "gyro_coupling.png"):
+        assert (out / "figures" / f).stat().st_size > 10_000
+    assert main(["analyze", "--set", "controller.kind=pid", "--out", str(tmp_path / "x")]) == 2
+    assert "frequency analysis covers" in capsys.readouterr().err
+    assert main(["analyze", "--delay", "-1", "--out", str(tmp_path / "y")]) == 2
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()

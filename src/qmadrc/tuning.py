@@ -5,7 +5,9 @@ design is first checked for observer stability (Routh-Hurwitz, and the discrete 
 radius): an unstable design is never handed to the engine. Stable designs are simulated in
 parallel batches (all finite-difference perturbations of an SLSQP iterate, or a whole
 differential-evolution population, in one compiled call), and, in robust mode, on every
-uncertain-parameter sample, with the controller keeping its nominal model.
+uncertain-parameter sample, with the controller keeping its nominal model. SLSQP's gradients
+are taken only where it asks for them (a line-search point is one design), and a design is
+compiled once, its controller arrays combined with each sample's compiled plant.
 
 Solvers: ``slsqp`` (SDO's gradient descent / SQP, constraints kept apart), ``nelder-mead``
 (SDO's simplex, exact penalty) and ``de`` (differential evolution, exact penalty) for starts far

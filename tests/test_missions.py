@@ -223,6 +223,15 @@ def test_set_changes_one_key_and_bad_set_is_refused(tmp_path, capsys):
         assert not (tmp_path / "x").exists()
 
 
+def test_scenario_show_lists_the_mission_keys_commented():
+    from qmadrc.scenario import show_toml
+
+    text = show_toml(paper())
+    for k in missions.MISSION_TABLE.keys:
+        assert f"# {k.name} = " in text
+    assert Scenario.from_toml(text) == paper()
+
+
 def test_missions_round_trip_through_toml():
     s = mission_square().updated({"mission": {"profile": "minimum_jerk", "position_controller": "adrc"}})
     assert Scenario.from_toml(s.to_toml()) == s

@@ -567,6 +567,9 @@ def show_toml(scenario: Scenario) -> str:
             "# travel = [0.0, 0.8]  # optional, m (default [0, 2 L_r])"] + [
             "", "# [[payload]]  # one table per payload, a point mass at the arm's tip",
             "# mass = 0.4  # kg", "# grasp_time = 4.0  # s", "# release_time = 6.0  # s (omit: carried to the end)"]
+    if scenario.mission is None:
+        tail += ["", "# [mission]  # waypoints flown by a position loop (qmadrc.missions); defaults shown"] + [
+            f"# {k.name} = {_toml_value(k.dump(k.default_value()))}  # {k.doc}" for k in missions.MISSION_TABLE.keys]
     out, section = [], ""
     for line in scenario.to_toml().split("\n"):
         if line.startswith("["):

@@ -22,12 +22,11 @@ from pathlib import Path
 import matplotlib
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.ticker import MaxNLocator
 
 from .errors import ScenarioError
 from .plots import _figure, _style
 from .plots_mission import (ARM_COLOR, FRAME_COLOR, FRONT_COLOR, PATH_COLOR, REF_COLOR, WAYPOINT_COLOR, _has_xy_ref,
-                            _span_limits, box_zoom, d1_of, geometry_of, path_index, vehicle_points, vehicle_scale,
+                            _span_limits, box_3d, box_zoom, d1_of, geometry_of, path_index, vehicle_points, vehicle_scale,
                             waypoints_of)
 
 __all__ = ["animate", "frame_count", "frame_times", "FORMATS"]
@@ -126,15 +125,7 @@ def _build(result, fps, speed):
     _Canvas(fig)
     ax = fig.add_subplot(projection="3d")
     fig.subplots_adjust(left=0.0, right=1.0, top=0.93, bottom=0.02)
-    ax.set_xlim(*lim[0])
-    ax.set_ylim(*lim[1])
-    ax.set_zlim(*lim[2])
-    ax.set_box_aspect(tuple(lim[:, 1] - lim[:, 0]), zoom=box_zoom(lim))
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_zlabel("z [m]")
-    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
-        axis.set_major_locator(MaxNLocator(4))
+    box_3d(ax, lim, 4)
     if _has_xy_ref(result) and "z_ref" in result:
         ax.plot(result["x_ref"][tp], result["y_ref"][tp], result["z_ref"][tp], color=REF_COLOR, ls=":", lw=1.0,
                 alpha=0.6)

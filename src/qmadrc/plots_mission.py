@@ -187,6 +187,19 @@ def _caption_scale(scale):
              "exact)."] if scale > 1.0 else [])
 
 
+def box_3d(ax, lim, ticks: int) -> None:
+    """A 3D axes' limits (lim: 3 x 2), true-shape box, labels and tick count."""
+    ax.set_xlim(*lim[0])
+    ax.set_ylim(*lim[1])
+    ax.set_zlim(*lim[2])
+    ax.set_box_aspect(tuple(lim[:, 1] - lim[:, 0]), zoom=box_zoom(lim))
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+        axis.set_major_locator(MaxNLocator(ticks))
+
+
 def _draw_vehicle_3d(ax, pts, i, alpha=1.0, label=False):
     def line(key, **kw):
         p = pts[key][i]
@@ -240,15 +253,7 @@ def fig_trajectory_3d(result, waypoints=None, arm_instants=6) -> Figure:
             _draw_waypoints_3d(ax, wp)
         for j in range(len(inst)):
             _draw_vehicle_3d(ax, pts, j, alpha=0.45 + 0.55 * (j + 1) / len(inst), label=j == 0)
-        ax.set_xlim(*lim[0])
-        ax.set_ylim(*lim[1])
-        ax.set_zlim(*lim[2])
-        ax.set_box_aspect(tuple(lim[:, 1] - lim[:, 0]), zoom=box_zoom(lim))
-        ax.set_xlabel("x [m]")
-        ax.set_ylabel("y [m]")
-        ax.set_zlabel("z [m]")
-        for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
-            axis.set_major_locator(MaxNLocator(5))
+        box_3d(ax, lim, 5)
         title = "Flight path, with the vehicle and its arm at t = " + ", ".join(f"{t[i]:.3g}" for i in inst) + " s"
         fig.text(0.5, 0.99, "\n".join(textwrap.wrap(title, 80)), ha="center", va="top", fontsize=10)
         fig.legend(*ax.get_legend_handles_labels(), loc="upper center", bbox_to_anchor=(0.5, 0.95), ncol=4,

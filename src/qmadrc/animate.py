@@ -26,7 +26,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from .errors import ScenarioError
 from .plots import _figure, _style
 from .plots_mission import (ARM_COLOR, FRAME_COLOR, FRONT_COLOR, PATH_COLOR, REF_COLOR, WAYPOINT_COLOR, _has_xy_ref,
-                            _span_limits, box_3d, box_zoom, d1_of, geometry_of, path_index, vehicle_points, vehicle_scale,
+                            _span_limits, box_3d, d1_of, geometry_of, path_index, vehicle_points, vehicle_scale,
                             waypoints_of)
 
 __all__ = ["animate", "frame_count", "frame_times", "FORMATS"]

@@ -10,7 +10,6 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from qmadrc import _layout as L
 from qmadrc import engine, missions
 from qmadrc.batch import simulate_batch
 from qmadrc.cli import main

@@ -21,7 +21,7 @@ import numpy as np
 
 from . import _layout as L
 from .errors import ScenarioError, ScenarioWarning, show
-from .fields import Key, Table, choice, flag, flag_key, number, section_class
+from .fields import Key, Table, choice, flag_key, number, section_class
 from .params import MIN_COM_DETERMINANT, Geometry, Vehicle
 
 SHAPES = ("linear", "minimum_jerk")

@@ -1,20 +1,28 @@
 """qmadrc speed benchmark: prints a table and writes benchmarks/latest.json.
 
-    python benchmarks/run.py            # full (a few minutes on 2 cores)
-    python benchmarks/run.py --quick    # under a minute
+    python benchmarks/run.py            # full (about ten minutes on 2 cores)
+    python benchmarks/run.py --quick    # a few minutes
+    python benchmarks/run.py --waits    # only what a user waits for (commands, tuning)
 
 Everything is measured in this one run on this machine, baselines included:
 - compile time in a fresh process with an empty numba cache, and again with the cache warm;
 - one paper run (10 s at 1 kHz) with full logging and with metrics only;
 - batch throughput for N members on 1 and 2 cores, and its growth with N and duration;
 - the same paper scenario by scipy solve_ivp on a plain-Python closed-loop RHS
-  (benchmarks/reference_python.py), the speed ratio and the state agreement.
+  (benchmarks/reference_python.py), the speed ratio and the state agreement;
+- what a user waits for (issue 16): warm ``qmadrc simulate --out DIR`` with and without the
+  figures, ``qmadrc tune`` on the paper set and on the strict robust set from the generic
+  start, each against the same commands of a baseline commit (``--baseline``, default
+  BASELINE below: the release before the tuning and figure speed-ups), extracted with
+  ``git archive`` into a temporary directory and run here, in this run; and the paper figures
+  drawn in one process and in two.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import subprocess
@@ -36,6 +44,15 @@ engine.run(cp, s); t2 = time.perf_counter()
 from qmadrc.batch import simulate_batch; simulate_batch([s.updated({"simulation": {"duration": 0.01}})])
 t3 = time.perf_counter()
 print(t1 - t0, t2 - t1, t3 - t2)
+"""
+
+
+BASELINE = "5d1c3fe"  # before: eager finite-difference stencils, every (design, sample) compiled, serial figures
+REPO = HERE.parent
+
+WARM = """
+from qmadrc.scenario import paper; from qmadrc import engine; from qmadrc.batch import simulate_batch
+s = paper(); engine.run(s.compile(), s); simulate_batch([s.updated({"simulation": {"duration": 0.01}})])
 """
 
 
@@ -185,14 +202,121 @@ def reference_comparison(duration, rtols):
     return {"duration_s": duration, "engine_s": t_engine, "runs": rows}
 
 
+def _command(src: Path, args: list, out: Path) -> float:
+    """Wall time of ``python -m qmadrc ARGS --out OUT --force`` run on the package in ``src``."""
+    env = dict(os.environ, PYTHONPATH=str(src))
+    t = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "qmadrc", *args, "--out", str(out), "--force"], env=env, check=False,
+                   capture_output=True, text=True)
+    return time.perf_counter() - t
+
+
+def _tune(src: Path, requirements: str, out: Path) -> dict:
+    wall = _command(src, ["tune", "--requirements", requirements, "--start", "generic", "--quiet"], out)
+    rep = json.loads((out / "report.json").read_text())
+    return {"command_s": wall, "tune_s": rep["wall_time_s"], "simulations": rep["simulations"],
+            "objective": rep["final"]["objective"], "max_constraint": rep["final"]["max_constraint"],
+            "feasible": rep["final"]["feasible"], "message": rep["message"]}
+
+
+def _figures_in_process(repeat: int) -> dict:
+    from qmadrc import engine, plots
+    from qmadrc.scenario import fig5, paper
+
+    s, b = paper(), fig5()
+    res, bounce = engine.run(s.compile(), s), engine.run(b.compile(), b)
+    out = {}
+    with tempfile.TemporaryDirectory() as d:
+        for w in (1, 2):
+            out[f"workers_{w}_s"] = best_of(lambda: plots.paper_figures(res, bounce, Path(d) / str(w), workers=w),
+                                            repeat)
+    return out
+
+
+def user_waits(baseline: str = BASELINE, repeat: int = 3, strict: bool = True) -> dict:
+    """Warm CLI commands and tuning runs, this tree against ``baseline``, measured in this run.
+
+    Short commands: best of ``repeat``, the two trees alternating. Strict robust tuning (over a
+    minute on the baseline): once each. The baseline's numba cache is built first (not timed).
+    """
+    rows = {"baseline": baseline}
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        base = tmp / "baseline"
+        base.mkdir()
+        arc = subprocess.run(["git", "-C", str(REPO), "archive", baseline, "src"], capture_output=True, check=True)
+        subprocess.run(["tar", "-x", "-C", str(base)], input=arc.stdout, check=True)
+        trees = {"now": REPO / "src", "baseline": base / "src"}
+        for src in trees.values():  # compile (a cold baseline cache) or load: not timed
+            subprocess.run([sys.executable, "-c", WARM], env=dict(os.environ, PYTHONPATH=str(src)), check=True)
+        for label, args in (("simulate_figures", ["simulate"]), ("simulate_no_figures", ["simulate", "--no-figures"])):
+            best = {k: math.inf for k in trees}
+            for _ in range(repeat):
+                for k, src in trees.items():
+                    best[k] = min(best[k], _command(src, args, tmp / f"{label}-{k}"))
+            rows[label] = {"now_s": best["now"], "baseline_s": best["baseline"], "ratio": best["baseline"] / best["now"]}
+            print(f"  {label}: {best['now']:.2f} s, baseline {best['baseline']:.2f} s", flush=True)
+        sets = [("paper", repeat)] + ([("strict", 1)] if strict else [])
+        for req, n in sets:
+            runs = {k: [] for k in trees}
+            for _ in range(n):
+                for k, src in trees.items():
+                    runs[k].append(_tune(src, req, tmp / f"tune-{req}-{k}"))
+            now, was = (min(runs[k], key=lambda r: r["tune_s"]) for k in ("now", "baseline"))
+            rows[f"tune_{req}"] = {"now": now, "baseline": was, "ratio": was["tune_s"] / now["tune_s"],
+                                   "repeats": n}
+            print(f"  tune {req}: {now['tune_s']:.1f} s, {now['simulations']} simulations, objective "
+                  f"{now['objective']:.5g} ({'feasible' if now['feasible'] else 'INFEASIBLE'}); baseline "
+                  f"{was['tune_s']:.1f} s, {was['simulations']}, {was['objective']:.5g}", flush=True)
+    rows["figures_in_process"] = _figures_in_process(repeat)
+    return rows
+
+
+def _waits_table(w: dict) -> list:
+    out = []
+    for label, what in (("simulate_figures", "warm `simulate --out DIR`, all figures"),
+                        ("simulate_no_figures", "warm `simulate --out DIR --no-figures`")):
+        r = w[label]
+        out += [(f"{what} [s]", r["now_s"]), (f"  the same, baseline {w['baseline']} [s]", r["baseline_s"]),
+                ("  baseline / now [x]", r["ratio"])]
+    for req in ("paper", "strict"):
+        if f"tune_{req}" not in w:
+            continue
+        r = w[f"tune_{req}"]
+        out += [(f"tune {req} from generic: search [s]", r["now"]["tune_s"]),
+                (f"  simulations", r["now"]["simulations"]), (f"  objective", r["now"]["objective"]),
+                (f"  feasible (1 = yes)", float(r["now"]["feasible"])),
+                (f"  baseline search [s]", r["baseline"]["tune_s"]),
+                (f"  baseline simulations", r["baseline"]["simulations"]),
+                (f"  baseline objective", r["baseline"]["objective"]), ("  baseline / now [x]", r["ratio"])]
+    f = w["figures_in_process"]
+    out += [("15 paper figures, 1 process [s]", f["workers_1_s"]), ("15 paper figures, 2 processes [s]", f["workers_2_s"]),
+            ("  1 / 2 processes [x]", f["workers_1_s"] / f["workers_2_s"])]
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="smaller batches and a shorter reference run (< 1 min)")
+    ap.add_argument("--waits", action="store_true", help="only the user-facing waits (commands and tuning)")
+    ap.add_argument("--baseline", default=BASELINE, help="git commit the waits are compared with")
     ap.add_argument("--out", default=str(HERE / "latest.json"))
     args = ap.parse_args(argv)
     import numba
 
     quick = args.quick
+    if args.waits:
+        print("user waits (commands, tuning) against the baseline ...", flush=True)
+        waits = user_waits(args.baseline, repeat=3, strict=True)
+        out = Path(args.out)
+        report = json.loads(out.read_text()) if out.exists() else {}
+        report["user_waits"] = waits
+        out.write_text(json.dumps(report, indent=2))
+        print()
+        for name, v in _waits_table(waits):
+            print(f"{name:<52} {v:>14.6g}")
+        print(f"\nwrote {args.out} (user_waits)")
+        return
     cores = [c for c in (1, 2) if c <= numba.config.NUMBA_NUM_THREADS]
     print("compile (fresh processes) ...", flush=True)
     comp = compile_times()
@@ -208,6 +332,8 @@ def main(argv=None):
     print("solve_ivp reference ...", flush=True)
     ref = reference_comparison(2.0 if quick else 10.0, [1e-6, 1e-8, 1e-10])
     matching = ref["runs"][-1]
+    print("user waits (commands, tuning) against the baseline ...", flush=True)
+    waits = user_waits(args.baseline, repeat=1 if quick else 3, strict=not quick)
 
     steps = single["steps"]
     best_batch = max((r for r in batch if r["n"] >= 100), key=lambda r: r["steps_per_s"])
@@ -233,6 +359,7 @@ def main(argv=None):
         "solve_ivp_matching_rtol": matching["rtol"],
         "max_state_error_vs_reference": matching["max_state_error_1khz"],
         "reference": ref,
+        "user_waits": waits,
     }
     Path(args.out).write_text(json.dumps(report, indent=2))
 
@@ -268,6 +395,8 @@ def main(argv=None):
     rows.append(("max state error vs reference, engine at 10 kHz", matching["max_state_error_10khz"]))
     for name, v in rows:
         print(f"{name:<52} {v:>14.4g}")
+    for name, v in _waits_table(waits):
+        print(f"{name:<52} {v:>14.6g}")
     print(f"\nbest batch: {best_batch['steps_per_s'] / 1e6:.2f} M steps/s (N={best_batch['n']}, "
           f"{best_batch['cores']} cores); wrote {args.out}")
 

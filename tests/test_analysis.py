@@ -90,6 +90,23 @@ def test_table2_margins_are_the_documented_ones():
         assert 1.0 < v["sensitivity_peak"] < 2.0 and v["crossover_rad_s"] > 5.0
 
 
+def test_design_margins_agree_with_the_full_analysis_and_see_instability():
+    s = paper()
+    cp = s.compile(log_every=0)
+    full = analysis.all_margins(s)
+    for ch in ("roll", "altitude"):
+        d = analysis.design_margins(s, ch, cp)
+        assert d["gain_margin_db"] == pytest.approx(full[ch]["gain_margin_db"], rel=1e-3)
+        assert d["phase_margin_deg"] == pytest.approx(full[ch]["phase_margin_deg"], rel=1e-3)
+        assert d["sensitivity_peak"] == pytest.approx(full[ch]["sensitivity_peak"], rel=2e-3)
+    # A derivative gain of 1 instead of 19.6 leaves less phase and a higher sensitivity peak.
+    weak = analysis.design_margins(s, "roll", cp, {"kd": 1.0})
+    assert weak["phase_margin_deg"] < full["roll"]["phase_margin_deg"] - 10
+    assert weak["sensitivity_peak"] > full["roll"]["sensitivity_peak"]
+    bad = analysis.design_margins(s, "roll", cp, {"kp": 1e5})
+    assert bad["gain_margin_db"] == -math.inf
+
+
 def test_a_model_mismatch_shows_in_the_margins():
     # The controller believing half the true roll inertia applies twice the gain it thinks.
     nominal = analysis.all_margins(paper())["roll"]

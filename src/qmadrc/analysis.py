@@ -63,20 +63,11 @@ class Loop:
 def gains_at_hover(scenario):
     """(model gains b, true gains b_true) per channel at hover at the altitude set-point,
     computed by the engine's own gain rule (``engine.bhat``) and the plant's parameters."""
-    from . import engine
-    from .disturbances import ground_effect_gain
-
-    cp = scenario.compile(log_every=0)
-    y = np.array([0.0, 0.0, 0.0, scenario.reference.altitude])
-    b = np.array([engine.bhat(ch, y, cp.Pn, cp.C) for ch in range(4)])
-    P = cp.P
-    bt = np.array([P[L.A1 + 5], P[L.A1 + 6], P[L.A1 + 7], ground_effect_gain(y[3], P) * P[L.INV_M]])
-    return b, bt, cp
+    return _gains_from(scenario, scenario.compile(log_every=0))
 
 
 def controller_ss(scenario, channel: str, cp=None, b=None):
     """The channel's discrete controller, inputs (y, r), output u (python-control StateSpace)."""
-    ct = _ct()
     c = scenario.controller
     if c.kind not in KINDS:
         raise ScenarioError(f"controller.kind = {c.kind!r}: the frequency analysis covers {list(KINDS)} "
@@ -91,19 +82,7 @@ def controller_ss(scenario, channel: str, cp=None, b=None):
     kp, kd = c.kp[channel], c.kd[channel]
     if c.kind == "pd":  # static gain on (y, dy): the plant's state is needed, see _pd_loop
         return None
-    Phi, Gam = cp.Phi[i], cp.Gam[i]
-    Lc = Gam[:, 2:3]
-    Ac = np.eye(3) - Lc @ np.array([[1.0, 0.0, 0.0]])
-    K = np.array([[kp, kd, 1.0]])
-    G0 = Gam[:, 0:1]
-    G1 = Gam[:, 1:2]
-    A = Phi @ Ac - G0 @ K @ Ac
-    By = Phi @ Lc - G0 @ K @ Lc + G1
-    Br = G0 * kp
-    C = -(K @ Ac) / b
-    Dy = -(K @ Lc) / b
-    Dr = np.array([[kp / b]])
-    return ct.ss(A, np.hstack([By, Br]), C, np.hstack([Dy, Dr]), Tc)
+    return _ss_of(cp.Phi[i], cp.Gam[i], kp, kd, b, Tc)
 
 
 def _plant(b_true: float, Tc: float, delay_steps: int = 0, states: bool = False):
@@ -270,3 +249,73 @@ def gyro_stability_limit(scenario, hi: float = 1e5, tol: float = 1e-3) -> float 
             return 0.5 * (lo + up)
         prev = w
     return None
+
+
+# --- margins of candidate designs (the tuner's margin requirements) ---------------------------
+
+_GRID_POINTS = 600
+
+
+def design_margins(scenario, channel: str, cp=None, gains=None) -> dict:
+    """Gain margin upward (dB), phase margin (deg) and sensitivity peak of one channel's loop
+    for a candidate design, from python-control's frequency response on a fixed grid
+    (``stability_margins`` on the FRD: within about 0.1 % of :func:`margins`, much faster).
+
+    ``gains``: {"eso_gains": (p1, p2, p3), "kp": .., "kd": ..} for the channel (default: the
+    scenario's); ``cp``: the scenario compiled once (its input gains and rate are reused).
+    An unstable closed loop gives gain and phase margins of -inf.
+    """
+    import warnings
+
+    from .adrc import discretise
+
+    ct = _ct()
+    if cp is None:
+        cp = scenario.compile(log_every=0)
+    b, bt, _ = _gains_from(scenario, cp)
+    i = CHANNELS.index(channel)
+    c = scenario.controller
+    g = gains or {}
+    p = g.get("eso_gains", c.eso_gains[channel])
+    kp = g.get("kp", c.kp[channel])
+    kd = g.get("kd", c.kd[channel])
+    Phi, Gam = discretise(tuple(p), cp.Tc, c.discretisation, f"controller.eso_gains.{channel}")
+    ctrl = _ss_of(Phi, Gam, kp, kd, b[i], cp.Tc)
+    Lsys = ct.series(_plant(bt[i], cp.Tc), -ctrl[0, 0])
+    cl = ct.feedback(Lsys, ct.ss([], [], [], [[1.0]], cp.Tc))
+    if np.max(np.abs(np.linalg.eigvals(np.asarray(cl.A)))) >= 1.0:
+        return {"gain_margin_db": -math.inf, "phase_margin_deg": -math.inf, "sensitivity_peak": math.inf}
+    w = np.logspace(-2, math.log10(0.999 * math.pi / cp.Tc), _GRID_POINTS)
+    Lw = np.asarray(ct.frequency_response(Lsys, w).complex).ravel()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        gms, pms, _, wpcs, wgcs, _ = ct.stability_margins(ct.frd(Lw, w), returnall=True)
+    up = [gm for gm in np.atleast_1d(gms) if np.isfinite(gm) and gm > 1.0]
+    pm = [pv for pv, wv in zip(np.atleast_1d(pms), np.atleast_1d(wgcs)) if np.isfinite(wv)]
+    return {"gain_margin_db": 20.0 * math.log10(min(up)) if up else math.inf,
+            "phase_margin_deg": float(min(pm)) if pm else math.inf,
+            "sensitivity_peak": float(np.max(np.abs(1.0 / (1.0 + Lw))))}
+
+
+def _gains_from(scenario, cp):
+    from . import engine
+    from .disturbances import ground_effect_gain
+
+    y = np.array([0.0, 0.0, 0.0, scenario.reference.altitude])
+    b = np.array([engine.bhat(ch, y, cp.Pn, cp.C) for ch in range(4)])
+    P = cp.P
+    bt = np.array([P[L.A1 + 5], P[L.A1 + 6], P[L.A1 + 7], ground_effect_gain(y[3], P) * P[L.INV_M]])
+    return b, bt, cp
+
+
+def _ss_of(Phi, Gam, kp, kd, b, Tc):
+    """The ESO and Eq. 21 as one discrete system, inputs (y, r), output u (module docstring)."""
+    ct = _ct()
+    Lc = Gam[:, 2:3]
+    Ac = np.eye(3) - Lc @ np.array([[1.0, 0.0, 0.0]])
+    K = np.array([[kp, kd, 1.0]])
+    G0 = Gam[:, 0:1]
+    G1 = Gam[:, 1:2]
+    A = Phi @ Ac - G0 @ K @ Ac
+    By = Phi @ Lc - G0 @ K @ Lc + G1
+    return ct.ss(A, np.hstack([By, G0 * kp]), -(K @ Ac) / b, np.hstack([-(K @ Lc) / b, [[kp / b]]]), Tc)

@@ -1,0 +1,98 @@
+"""``qmadrc serve``: the interactive tuning page (:mod:`qmadrc.web`, the ``web`` extra).
+
+``register(sub)`` adds the subcommand to the CLI's argparse subparsers, as ``cli_tools`` does.
+Bad input (a scenario, the requirements, a port in use, the extra missing) raises
+:class:`~qmadrc.errors.ScenarioError`, which ``cli.main`` turns into exit 2. The server runs
+until Ctrl-C (exit 130) or SIGTERM (143); it writes no file.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import socket
+import sys
+
+from .errors import ScenarioError
+
+__all__ = ["register", "cmd_serve"]
+
+
+def _say(msg: str) -> None:  # as cli._say (not imported: cli imports this module)
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def _check_port(host: str, port: int) -> None:
+    if not 0 < port < 65536:
+        raise ScenarioError(f"--port {port}: must be from 1 to 65535")
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((host, port))
+        except OSError as e:
+            raise ScenarioError(f"cannot listen on {host}:{port}: {e.strerror or e} (another server there? "
+                                f"try --port)") from None
+
+
+def cmd_serve(args) -> int:
+    from .web import missing_dependencies
+
+    missing = missing_dependencies()
+    if missing:
+        raise ScenarioError(f"qmadrc serve needs the web extra ({', '.join(missing)} missing): "
+                            f"pip install 'qmadrc[web]'")
+    from .cli import _load
+    from .requirements import Requirements
+
+    scenario = _load(args.scenario, args.preset, args.set)
+    req = None if args.requirements == "none" else Requirements.load(args.requirements)
+    _check_port(args.host, args.port)
+    if not _loopback(args.host):
+        _say(f"qmadrc: warning: serving on {args.host}, not a loopback address: anyone who can reach this "
+             f"machine can use the page (and its CPU)")
+    import uvicorn
+
+    from .web.app import create_app
+
+    _say(f"compiling and running '{scenario.name}' once ...")
+    hosts = ["127.0.0.1", "localhost", "[::1]", args.host] + (["*"] if args.host in ("0.0.0.0", "::") else [])
+    app = create_app(scenario, req, hosts=hosts)
+    shown = f"[{args.host}]" if ":" in args.host else args.host
+    _say(f"serving http://{shown}:{args.port}/ (requirements: {req.name if req else 'none'}); Ctrl-C stops")
+    config = uvicorn.Config(app, host=args.host, port=args.port, log_level="warning", access_log=False,
+                            limit_concurrency=64, timeout_keep_alive=5, server_header=False)
+    uvicorn.Server(config).run()
+    job = app.state.jobs["current"]
+    if job is not None:
+        job.stop()
+    return 0
+
+
+def register(sub) -> None:
+    """Add ``serve`` to the CLI's subparsers action ``sub`` (once)."""
+    if "serve" in sub.choices:
+        return
+    from .scenario import PRESETS
+
+    s = sub.add_parser("serve", help="a local web page: gains on sliders, responses redrawn live, tuning "
+                                     "(needs the web extra)",
+                       description="Serve the interactive tuning page on http://127.0.0.1:8050/ (see docs/web.md).")
+    s.add_argument("scenario", nargs="?", metavar="SCN", help="scenario TOML file (default: the paper's experiment)")
+    s.add_argument("--preset", choices=sorted(PRESETS), help="a built-in scenario instead of a file")
+    s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="change one scenario key (as for simulate); repeatable")
+    s.add_argument("--requirements", default="paper", metavar="REQ",
+                   help="requirements TOML file, or a preset: paper (default), strict; 'none' for no requirements")
+    s.add_argument("--port", type=int, default=8050, help="TCP port (default 8050)")
+    s.add_argument("--host", default="127.0.0.1",
+                   help="address to listen on (default 127.0.0.1: this machine only)")
+    s.set_defaults(func=cmd_serve)

@@ -1,0 +1,660 @@
+"""The web application behind ``qmadrc serve``: one static page and a small JSON API.
+
+Routes (all JSON bodies are at most ``max_body`` bytes; every ``/api`` route is rate limited
+per client address):
+
+- ``GET /``, ``GET /static/<name>``: the page, its script and style sheet, and the ``plotly.min.js``
+  bundled in the installed ``plotly`` package (nothing is fetched from a CDN). Only these fixed
+  names are served; no path from a request ever reaches the file system.
+- ``GET /api/state``: the page's fields (key, label, group, value, slider range), the
+  requirements' name, and the limits.
+- ``POST /api/simulate`` ``{"fields": {dotted key: value}}``: the scenario with those changes,
+  run; the four channels' state, estimate, reference, total disturbance and its estimate and
+  input, decimated; the requirement bounds in the plots' units; each requirement's signed
+  distance and pass/fail; the objective.
+- ``POST /api/tune/start`` ``{"fields", "solver", "maxiter"}``, ``GET /api/tune/progress``,
+  ``POST /api/tune/stop``: one tuning job at a time, in a background thread.
+- ``POST /api/export/toml`` ``{"fields"}``: the scenario as TOML, which ``qmadrc simulate``
+  reruns exactly.
+
+Every value goes through :meth:`qmadrc.scenario.Scenario.updated`; a refusal is HTTP 422 with
+``{"error": message, "key": the field's dotted key}``, never a traceback.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import threading
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+from starlette.applications import Starlette
+from starlette.concurrency import run_in_threadpool
+from starlette.middleware import Middleware
+from starlette.middleware.trustedhost import TrustedHostMiddleware
+from starlette.requests import Request
+from starlette.responses import FileResponse, JSONResponse, Response
+from starlette.routing import Route
+
+from .. import engine, tuning
+from ..channels import CHANNELS
+from ..errors import ParameterError, ScenarioError, SimulationDiverged
+from ..requirements import Requirements
+from ..scenario import Scenario
+from . import STATIC
+
+# --- limits -----------------------------------------------------------------------------------
+
+MAX_BODY = 64 * 1024  # bytes of a request body
+RATE = 40.0  # sustained requests per second per client address, /api routes
+BURST = 80  # requests a client may make at once before the rate applies
+MAX_POINTS = 1000  # samples per curve sent to the browser
+LOG_EVERY = 5  # control periods per logged row: the tuner's decimation (tuning.Problem decimate=5)
+MAX_PERIODS = 2_000_000  # control periods x substeps a page run may take (the base scenario's cost)
+MAX_TUNE_ITER = 500
+TUNE_THREADS = None  # numba threads of the tuner (None: all cores)
+
+
+class WebError(Exception):
+    """A refused request: HTTP ``status`` with ``{"error": message, "key": key}``."""
+
+    def __init__(self, status: int, message: str, key: str | None = None):
+        super().__init__(message)
+        self.status, self.message, self.key = status, message, key
+
+
+# --- the fields of the page -------------------------------------------------------------------
+
+_GAIN_RANGE = {"p1": (1.0, 3.0e3), "p2": (1.0, 3.0e6), "p3": (1.0, 1.0e9), "kp": (0.1, 1.0e4), "kd": (0.1, 500.0),
+               "wo": (1.0, 1000.0), "wc": (0.3, 100.0)}
+SWITCHES = ("drag", "ground_effect", "wind", "com_coupling", "ground_contact")
+
+
+def fields_of(s: Scenario) -> list[dict]:
+    """The page's inputs with their values in scenario ``s``: dotted key (as the page sends it),
+    label, group, kind ('number' or 'bool'), mode ('gains', 'bandwidth' or None), slider range."""
+    c = s.controller
+    out = []
+
+    def num(key, label, group, value, lo, hi, log=False, mode=None, unit=""):
+        out.append({"key": key, "label": label, "group": group, "kind": "number", "value": float(value),
+                    "min": lo, "max": hi, "log": log, "mode": mode, "unit": unit})
+
+    p = c.eso_gains["roll"]
+    for i, name in enumerate(("p1", "p2", "p3")):
+        num(f"controller.eso_gains[{i}]", name, "observer (all channels)", p[i], *_GAIN_RANGE[name], log=True,
+            mode="gains")
+    for ch in CHANNELS:
+        n = ch.name
+        num(f"controller.kp.{n}", f"kp {n}", "controller", c.kp[n], *_GAIN_RANGE["kp"], log=True, mode="gains")
+        num(f"controller.kd.{n}", f"kd {n}", "controller", c.kd[n], *_GAIN_RANGE["kd"], log=True, mode="gains")
+    for ch in CHANNELS:
+        n = ch.name
+        num(f"controller.eso_bandwidth.{n}", f"wo {n}", "bandwidths", c.eso_gains[n][0] / 3.0, *_GAIN_RANGE["wo"],
+            log=True, mode="bandwidth", unit="rad/s")
+        num(f"controller.controller_bandwidth.{n}", f"wc {n}", "bandwidths", math.sqrt(c.kp[n]),
+            *_GAIN_RANGE["wc"], log=True, mode="bandwidth", unit="rad/s")
+    d = s.disturbances
+    flat = {"drag": d.drag.enabled, "ground_effect": d.ground_effect.enabled, "wind": d.wind.enabled,
+            "com_coupling": d.com_coupling, "ground_contact": d.ground_contact}
+    for k in SWITCHES:
+        out.append({"key": f"disturbances.{k}", "label": k.replace("_", " "), "group": "disturbances",
+                    "kind": "bool", "value": bool(flat[k]), "mode": None})
+    beta = d.wind.beta
+    num("disturbances.wind_beta", "wind amplitude", "disturbances", max(beta, key=abs), 0.0, 5.0)
+    v = s.vehicle
+    num("vehicle.mass", "mass", "vehicle", v.mass, round(0.5 * v.mass, 3), round(2.0 * v.mass, 3), unit="kg")
+    num("vehicle.z_G", "z_G", "vehicle", v.z_G, -0.2, 0.3, unit="m")
+    r = s.reference
+    for key, lo, hi, unit in (("roll_deg", -30.0, 30.0, "deg"), ("pitch_deg", -30.0, 30.0, "deg"),
+                              ("yaw_deg", -90.0, 90.0, "deg"), ("altitude", 0.0, 20.0, "m")):
+        num(f"reference.{key}", key.replace("_deg", ""), "set-points", getattr(r, key), lo, hi, unit=unit)
+    return out
+
+
+def _allowed_keys() -> set:
+    return {f["key"] for f in fields_of(Scenario())} | {"controller.eso_gains"}
+
+
+ALLOWED = _allowed_keys()
+
+
+def nest(flat: dict) -> dict:
+    """The page's flat ``{dotted key: value}`` as a partial scenario (``controller.eso_gains[i]``
+    collected into the list ``eso_gains``); a key the page may not set is refused."""
+    if not isinstance(flat, dict):
+        raise WebError(422, f"fields must be an object of dotted keys, got {type(flat).__name__}")
+    out: dict = {}
+    eso: dict = {}
+    for key, value in flat.items():
+        if not isinstance(key, str) or key not in ALLOWED:
+            raise WebError(422, f"{str(key)[:80]!r} cannot be set from the page; it accepts "
+                                f"{', '.join(sorted(ALLOWED))}", str(key)[:80])
+        if isinstance(value, (dict, list)) and key != "controller.eso_gains":
+            raise WebError(422, f"{key} must be a single value", key)
+        if key.startswith("controller.eso_gains["):
+            eso[int(key[len("controller.eso_gains["):-1])] = value
+            continue
+        parts = key.split(".")
+        d = out
+        for part in parts[:-1]:
+            d = d.setdefault(part, {})
+        d[parts[-1]] = value
+    if eso:
+        if set(eso) != {0, 1, 2}:
+            raise WebError(422, "controller.eso_gains needs p1, p2 and p3 together", "controller.eso_gains")
+        out.setdefault("controller", {})["eso_gains"] = [eso[0], eso[1], eso[2]]
+    c = out.get("controller", {})
+    if ("eso_gains" in c and "eso_bandwidth" in c) or (("kp" in c or "kd" in c) and "controller_bandwidth" in c):
+        raise WebError(422, "give gains or bandwidths, not both", "mode")
+    return out
+
+
+def _field_of_error(message: str, flat: dict) -> str | None:
+    """The page's field that a ScenarioError message names (the longest key it contains)."""
+    hits = [k for k in flat if isinstance(k, str) and k.split("[")[0] in message]
+    if not hits:
+        return None
+    best = max(hits, key=lambda k: len(k.split("[")[0]))
+    return best.split("[")[0] if "[" in best else best
+
+
+# --- the model: scenario, requirements, runs ---------------------------------------------------
+
+
+def _series_json(x: np.ndarray, scale: float = 1.0) -> str:
+    """A JSON array of 5 significant digits (non-finite values as null)."""
+    x = np.asarray(x, dtype=float) * scale
+    if not np.all(np.isfinite(x)):
+        return json.dumps([float(f"{v:.5g}") if math.isfinite(v) else None for v in x.tolist()])
+    return ("[" + ",".join(["%.5g"] * len(x)) + "]") % tuple(x.tolist())
+
+
+class Model:
+    """The base scenario (with the requirements' ``[scenario]`` overlay applied, as the tuner sees
+    it), the requirements, and runs of the base changed by the page's fields."""
+
+    def __init__(self, base: Scenario, requirements: Requirements | None):
+        self.requirements = requirements
+        self.base = base.updated(requirements.scenario_overlay) if requirements and requirements.scenario_overlay \
+            else base
+        cp = self.base.compile()
+        if cp.n_steps * cp.n_sub > MAX_PERIODS:
+            raise ScenarioError(f"the scenario runs {cp.n_steps * cp.n_sub} plant steps; the page re-simulates on "
+                                f"every change, so it takes at most {MAX_PERIODS} (shorten simulation.duration)")
+        if requirements is not None:
+            requirements.segments(self.base)  # refuses requirements that do not fit the scenario, here
+
+    def scenario(self, flat: dict) -> Scenario:
+        try:
+            return self.base.updated(nest(flat))
+        except (ScenarioError, ParameterError) as e:
+            raise WebError(422, str(e), _field_of_error(str(e), flat)) from None
+
+    def simulate(self, flat: dict) -> dict:
+        t0 = time.perf_counter()
+        s = self.scenario(flat)
+        try:
+            cp = s.compile()
+        except (ScenarioError, ParameterError) as e:
+            raise WebError(422, str(e), _field_of_error(str(e), flat)) from None
+        cp = replace(cp, log_every=LOG_EVERY)
+        try:
+            r = engine.run(cp, s)
+        except SimulationDiverged as e:
+            return {"ok": False, "diverged": str(e), "time": e.time, "state": e.state_name,
+                    "requirements": self._requirements_failed(s),
+                    "server_ms": 1e3 * (time.perf_counter() - t0)}
+        t_run = time.perf_counter()
+        out = self._payload(s, r)
+        out["server_ms"] = 1e3 * (time.perf_counter() - t0)
+        out["run_ms"] = 1e3 * (t_run - t0)
+        return out
+
+    def _rows(self, n: int) -> np.ndarray:
+        step = max(1, math.ceil(n / MAX_POINTS))
+        idx = np.arange(0, n, step)
+        return idx if idx[-1] == n - 1 else np.append(idx, n - 1)
+
+    def _payload(self, s: Scenario, r) -> dict:
+        t = np.arange(len(r)) * (LOG_EVERY / s.controller.rate_hz)
+        idx = self._rows(len(r))
+        req = self._evaluate(s, r, t)
+        chans = {}
+        parts = []
+        for ch in CHANNELS:
+            k = ch.display_scale
+            u = ch.input_name
+            series = {"state": (ch.symbol, k), "estimate": (f"{ch.symbol}_hat", k), "reference": (f"{ch.symbol}_ref", k),
+                      "f_true": (f"f_{ch.symbol}_true", 1.0), "f_hat": (f"f_{ch.symbol}_hat", 1.0),
+                      "input": (u, 1.0), "input_cmd": (f"{u}_cmd", 1.0)}
+            meta = {"label": ch.noun, "unit": ch.display_unit, "input_name": u, "input_unit": ch.input_unit,
+                    "disturbance_unit": ch.disturbance_unit.replace("$^2$", "²"), "symbol": ch.symbol,
+                    "bounds": [b for b in req.get("bounds", []) if b["channel"] == ch.name]}
+            chans[ch.name] = meta
+            parts.append(f'"{ch.name}":{{' + ",".join(f'"{name}":{_series_json(r[col][idx], sc)}'
+                                                       for name, (col, sc) in series.items()) + "}")
+        c = s.controller
+        meta = {"ok": True, "channels": chans, "requirements": {k: v for k, v in req.items() if k != "bounds"},
+                "controller": {"eso_gains": {n: list(c.eso_gains[n]) for n in c.eso_gains},
+                               "kp": dict(c.kp), "kd": dict(c.kd)}}
+        # The curves are written as text (5 significant digits), the rest by json: one JSON object.
+        return {"__raw__": '{"t":' + _series_json(t[idx]) + ',"series":{' + ",".join(parts) + "},"
+                + json.dumps(meta)[1:-1]}
+
+    def _evaluate(self, s: Scenario, r, t) -> dict:
+        req = self.requirements
+        if req is None:
+            return {"name": None, "rows": [], "bounds": []}
+        try:
+            segs = req.segments(s)
+        except ScenarioError as e:
+            return {"name": req.name, "error": str(e), "rows": [], "bounds": []}
+        sig = {n: r[n][None, :] for n in req.signals_needed(segs)}
+        obj, cons = req.evaluate(segs, t, sig, r.online_metrics[None])
+        tol = tuning.FEASIBILITY_TOL
+        rows = [{"name": seg.name, "signal": seg.signal, "distance": _finite(d), "pass": bool(d <= tol)}
+                for seg, d in zip(segs, cons[0])]
+        bounds = []
+        for seg, row in zip(segs, rows):
+            placed = _placement(seg.signal)
+            if placed is None:
+                continue
+            channel, panel, k = placed
+            v0, v1 = (seg.offset + seg.v0 * seg.scale) * k, (seg.offset + seg.v1 * seg.scale) * k
+            bounds.append({"channel": channel, "panel": panel, "name": seg.name, "kind": seg.kind,
+                           "t": [seg.t0, seg.t1], "v": [v0, v1], "abs": seg.use_abs, "pass": row["pass"]})
+        feasible = all(x["pass"] for x in rows) and math.isfinite(float(obj[0]))
+        return {"name": req.name, "description": req.description, "objective": _finite(obj[0]),
+                "feasible": feasible, "rows": rows, "bounds": bounds, "robust": req.robust is not None,
+                "tolerance": tol}
+
+    def _requirements_failed(self, s: Scenario) -> dict:
+        req = self.requirements
+        if req is None:
+            return {"name": None, "rows": []}
+        try:
+            segs = req.segments(s)
+        except ScenarioError as e:
+            return {"name": req.name, "error": str(e), "rows": []}
+        return {"name": req.name, "objective": None, "feasible": False, "robust": req.robust is not None,
+                "rows": [{"name": seg.name, "signal": seg.signal, "distance": None, "pass": False} for seg in segs]}
+
+    def export_toml(self, flat: dict) -> str:
+        s = self.scenario(flat)
+        try:
+            s.compile()
+        except (ScenarioError, ParameterError) as e:
+            raise WebError(422, str(e), _field_of_error(str(e), flat)) from None
+        return s.to_toml()
+
+
+def _finite(x) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _placement(signal: str):
+    """(channel, panel, display scale) of the plot a bounded signal is drawn on, or None."""
+    for ch in CHANNELS:
+        if signal in (ch.symbol, f"{ch.symbol}_hat", f"{ch.symbol}_ref"):
+            return ch.name, "state", ch.display_scale
+        if signal in (f"f_{ch.symbol}_true", f"f_{ch.symbol}_hat"):
+            return ch.name, "disturbance", 1.0
+        if signal in (ch.input_name, f"{ch.input_name}_cmd"):
+            return ch.name, "input", 1.0
+    return None
+
+
+# --- the tuning job ---------------------------------------------------------------------------
+
+
+class TuneJob:
+    """``tuning.tune`` in a background thread, with progress and a stop that keeps the best design.
+
+    ``tune`` has no callback and stops only on KeyboardInterrupt (Ctrl-C). So the job's thread
+    traces its own calls (``sys.settrace``, that thread only): each return from the tuner's
+    per-iteration logger (``tuning._Log.__call__``) records the iteration and the best design so
+    far (``problem.best_z``, as a [controller] overlay), and a stop request raises
+    KeyboardInterrupt at the next Python call inside the solver, which ``tune`` turns into
+    "best design so far kept". A compiled batch is never interrupted: the stop takes effect
+    when it returns (tens of milliseconds).
+    """
+
+    _LOG_CODE = getattr(getattr(tuning, "_Log", None), "__call__", None)
+
+    def __init__(self, model: Model, flat: dict, solver: str, maxiter: int, variables: str):
+        self.model = model
+        self.base = model.scenario(flat)
+        self.solver, self.maxiter, self.variables = solver, maxiter, variables
+        self.state = "running"
+        self.message = ""
+        self.iteration = 0
+        self.simulations = 0
+        self.best = None  # {"controller": overlay, "objective", "max_constraint", "feasible"}
+        self.best_version = 0
+        self.history: list = []
+        self.t0 = time.perf_counter()
+        self.elapsed = 0.0
+        self._stop = threading.Event()
+        self._in_solver = False
+        self._lock = threading.Lock()
+        self.thread = threading.Thread(target=self._work, name="qmadrc-web-tune", daemon=True)
+
+    def start(self) -> None:
+        self.thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    @property
+    def running(self) -> bool:
+        return self.thread.is_alive() or self.state == "running"
+
+    def _record(self, log) -> None:
+        p = log.problem
+        row = log.rows[-1] if log.rows else {}
+        with self._lock:
+            self.iteration = len(log.rows)
+            self.simulations = p.simulations
+            if row:
+                self.history.append({"iteration": row["iteration"], "objective": _finite(row["objective"]),
+                                     "max_constraint": _finite(row["max_constraint"]),
+                                     "best_objective": _finite(row["best_objective"])})
+                del self.history[:-200]
+            if p.best_z is not None:
+                ev = p.best
+                best = {"controller": _plain(p.space.overlay(p.best_z)), "objective": _finite(ev.objective),
+                        "max_constraint": _finite(np.max(ev.constraints)), "feasible": bool(ev.feasible)}
+                if self.best is None or best["controller"] != self.best["controller"]:
+                    self.best = best
+                    self.best_version += 1
+        self._in_solver = True
+
+    def _trace(self, frame, event, arg):
+        if event != "call":
+            return None
+        if self._stop.is_set() and (self._in_solver or self._LOG_CODE is None):
+            raise KeyboardInterrupt
+        if self._LOG_CODE is not None and frame.f_code is self._LOG_CODE.__code__:
+            return self._local
+        return None
+
+    def _local(self, frame, event, arg):
+        if event == "return":
+            log = frame.f_locals.get("self")
+            if log is not None and hasattr(log, "problem"):
+                self._record(log)
+        return self._local
+
+    def _work(self) -> None:
+        sys.settrace(self._trace)
+        try:
+            res = tuning.tune(self.base, self.model.requirements, variables=self.variables, solver=self.solver,
+                              maxiter=self.maxiter, threads=TUNE_THREADS)
+        except KeyboardInterrupt:
+            sys.settrace(None)
+            self._finish("stopped", "stopped before the first design was evaluated")
+            return
+        except (ScenarioError, ParameterError, SimulationDiverged) as e:
+            sys.settrace(None)
+            self._finish("failed", str(e))
+            return
+        except Exception as e:  # noqa: BLE001 - reported to the page, not as a traceback
+            sys.settrace(None)
+            self._finish("failed", f"the tuner failed: {type(e).__name__}: {e}")
+            return
+        sys.settrace(None)
+        c = res.scenario.controller
+        if self.variables == "bandwidth":
+            overlay = {"eso_bandwidth": {n: c.eso_gains[n][0] / 3.0 for n in c.eso_gains},
+                       "controller_bandwidth": {n: math.sqrt(c.kp[n]) for n in c.kp}}
+        else:
+            overlay = {"eso_gains": list(c.eso_gains["roll"]), "kp": dict(c.kp), "kd": dict(c.kd)}
+        with self._lock:
+            self.best = {"controller": _plain(overlay), "objective": _finite(res.final.objective),
+                         "max_constraint": _finite(np.max(res.final.constraints)),
+                         "feasible": bool(res.final.feasible)}
+            self.best_version += 1
+            self.simulations = res.simulations
+        self._finish("stopped" if res.interrupted or self._stop.is_set() else "done", res.message)
+
+    def _finish(self, state: str, message: str) -> None:
+        with self._lock:
+            self.state, self.message = state, message
+            self.elapsed = time.perf_counter() - self.t0
+
+    def progress(self) -> dict:
+        with self._lock:
+            return {"state": self.state, "message": self.message, "iteration": self.iteration,
+                    "simulations": self.simulations, "solver": self.solver, "variables": self.variables,
+                    "elapsed_s": (time.perf_counter() - self.t0) if self.state == "running" else self.elapsed,
+                    "best": self.best, "best_version": self.best_version, "history": self.history[-50:]}
+
+
+def _plain(x):
+    """Nested dicts/lists/tuples of numpy or Python numbers as JSON-ready Python values."""
+    if isinstance(x, dict):
+        return {k: _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple, np.ndarray)):
+        return [_plain(v) for v in x]
+    return float(x)
+
+
+# --- limits: request size, rate, security headers ------------------------------------------
+
+
+class _Limits:
+    """Pure ASGI middleware: a body larger than ``max_body`` is refused (413) whatever its
+    Content-Length says, a client over its rate is refused (429), and every response carries a
+    Content-Security-Policy that allows this origin only."""
+
+    HEADERS = [(b"content-security-policy", b"default-src 'self'; script-src 'self'; style-src 'self' "
+                b"'unsafe-inline'; img-src 'self' data: blob:; connect-src 'self'; frame-ancestors 'none'; "
+                b"base-uri 'none'; form-action 'none'"),
+               (b"x-content-type-options", b"nosniff"), (b"referrer-policy", b"no-referrer"),
+               (b"cache-control", b"no-store")]
+
+    def __init__(self, app, max_body: int = MAX_BODY, rate: float = RATE, burst: int = BURST):
+        self.app, self.max_body, self.rate, self.burst = app, max_body, rate, burst
+        self.buckets: dict = {}
+        self.lock = threading.Lock()
+
+    def _allow(self, client: str) -> bool:
+        now = time.monotonic()
+        with self.lock:
+            tokens, last = self.buckets.get(client, (float(self.burst), now))
+            tokens = min(float(self.burst), tokens + (now - last) * self.rate)
+            if len(self.buckets) > 10_000:
+                self.buckets.clear()
+            if tokens < 1.0:
+                self.buckets[client] = (tokens, now)
+                return False
+            self.buckets[client] = (tokens - 1.0, now)
+            return True
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+
+        async def send_headers(message):
+            if message["type"] == "http.response.start":
+                message = {**message, "headers": list(message.get("headers", [])) + self.HEADERS}
+            await send(message)
+
+        if scope["path"].startswith("/api/"):
+            client = (scope.get("client") or ("?", 0))[0]
+            if not self._allow(client):
+                return await _error(429, f"too many requests: at most {self.rate:g} per second "
+                                         f"(bursts of {self.burst}); retry shortly",
+                                    extra=[(b"retry-after", b"1")])(scope, receive, send_headers)
+        length = dict(scope.get("headers") or []).get(b"content-length")
+        if length is not None and (not length.isdigit() or int(length) > self.max_body):
+            return await _error(413, f"request body larger than {self.max_body} bytes")(scope, receive, send_headers)
+        seen = 0
+
+        async def counted():
+            nonlocal seen
+            message = await receive()
+            if message["type"] == "http.request":
+                seen += len(message.get("body", b""))
+                if seen > self.max_body:
+                    raise WebError(413, f"request body larger than {self.max_body} bytes")
+            return message
+
+        return await self.app(scope, counted, send_headers)
+
+
+def _error(status: int, message: str, key: str | None = None, extra=()) -> JSONResponse:
+    r = JSONResponse({"error": message, "key": key}, status_code=status)
+    for k, v in extra:
+        r.headers[k.decode()] = v.decode()
+    return r
+
+
+async def _json_body(request: Request) -> dict:
+    if request.headers.get("content-type", "").split(";")[0].strip() != "application/json":
+        raise WebError(415, "send the request body as application/json")
+    body = await request.body()
+    try:
+        data = json.loads(body or b"{}")
+    except (ValueError, RecursionError):
+        raise WebError(400, "the request body is not valid JSON") from None
+    if not isinstance(data, dict):
+        raise WebError(422, "the request body must be a JSON object")
+    return data
+
+
+# --- the application ----------------------------------------------------------------------------
+
+
+def plotly_js() -> Path:
+    import plotly
+
+    return Path(plotly.__file__).resolve().parent / "package_data" / "plotly.min.js"
+
+
+def create_app(scenario: Scenario | None = None, requirements: Requirements | str | None = "paper", *,
+               hosts=("127.0.0.1", "localhost", "testserver"), max_body: int = MAX_BODY, rate: float = RATE,
+               burst: int = BURST, warm: bool = True) -> Starlette:
+    """The web application for ``scenario`` (default: the paper's) against ``requirements`` (a
+    :class:`Requirements`, a preset name or file, or None). ``hosts``: the Host headers accepted
+    (guards against DNS rebinding). ``warm`` runs the scenario once (compiles the kernels)."""
+    if isinstance(requirements, (str, Path)):
+        requirements = Requirements.load(requirements)
+    model = Model(scenario or Scenario(), requirements)
+    if warm:
+        model.simulate({})
+    jobs = {"current": None}
+    jobs_lock = threading.Lock()
+    files = {"index.html": (STATIC / "index.html", "text/html; charset=utf-8"),
+             "app.js": (STATIC / "app.js", "text/javascript; charset=utf-8"),
+             "app.css": (STATIC / "app.css", "text/css; charset=utf-8"),
+             "plotly.min.js": (plotly_js(), "text/javascript; charset=utf-8")}
+
+    def handled(fn):
+        async def endpoint(request: Request):
+            try:
+                return await fn(request)
+            except WebError as e:
+                return _error(e.status, e.message, e.key)
+            except Exception as e:  # noqa: BLE001 - a message, never a traceback
+                return _error(500, f"internal error: {type(e).__name__}")
+        return endpoint
+
+    async def index(request):
+        return FileResponse(files["index.html"][0], media_type=files["index.html"][1])
+
+    async def static(request):
+        name = request.path_params["name"]
+        if name not in files:
+            raise WebError(404, "not found")
+        path, media = files[name]
+        return FileResponse(path, media_type=media)
+
+    async def state(request):
+        req = model.requirements
+        return JSONResponse({
+            "scenario": {"name": model.base.name, "description": model.base.description},
+            "requirements": None if req is None else {"name": req.name, "description": req.description,
+                                                      "robust": req.robust is not None,
+                                                      "overlay": req.scenario_overlay},
+            "fields": fields_of(model.base), "solvers": list(tuning.SOLVERS),
+            "limits": {"max_body": max_body, "rate": rate, "burst": burst, "max_tune_iter": MAX_TUNE_ITER}})
+
+    async def simulate(request):
+        data = await _json_body(request)
+        out = await run_in_threadpool(model.simulate, data.get("fields", {}))
+        if "__raw__" in out:
+            raw = out.pop("__raw__")
+            extra = json.dumps({k: v for k, v in out.items()})[1:-1]
+            text = raw + ("," + extra if extra else "") + "}"
+            return Response(text, media_type="application/json",
+                            headers={"server-timing": f"sim;dur={out.get('server_ms', 0):.1f}"})
+        return JSONResponse(out)
+
+    async def tune_start(request):
+        data = await _json_body(request)
+        if model.requirements is None:
+            raise WebError(409, "no requirements: start qmadrc serve with --requirements to tune")
+        solver = data.get("solver", "slsqp")
+        if solver not in tuning.SOLVERS:
+            raise WebError(422, f"solver = {str(solver)[:40]!r}: must be one of {list(tuning.SOLVERS)}", "solver")
+        maxiter = data.get("maxiter", 60)
+        if isinstance(maxiter, bool) or not isinstance(maxiter, int) or not 1 <= maxiter <= MAX_TUNE_ITER:
+            raise WebError(422, f"maxiter must be a whole number from 1 to {MAX_TUNE_ITER}", "maxiter")
+        mode = data.get("mode", "gains")
+        if mode not in ("gains", "bandwidth"):
+            raise WebError(422, "mode must be 'gains' or 'bandwidth'", "mode")
+        flat = data.get("fields", {})
+        with jobs_lock:
+            job = jobs["current"]
+            if job is not None and job.running:
+                raise WebError(409, "a tuning job is already running: stop it first (one job at a time)")
+            job = TuneJob(model, flat, solver, maxiter, "bandwidth" if mode == "bandwidth" else "paper")
+            jobs["current"] = job
+            job.start()
+        return JSONResponse(job.progress(), status_code=202)
+
+    async def tune_progress(request):
+        job = jobs["current"]
+        return JSONResponse({"state": "idle"} if job is None else job.progress())
+
+    async def tune_stop(request):
+        job = jobs["current"]
+        if job is None or not job.running:
+            return JSONResponse({"state": "idle" if job is None else job.state})
+        job.stop()
+        return JSONResponse({"state": "stopping"})
+
+    async def export_toml(request):
+        data = await _json_body(request)
+        text = await run_in_threadpool(model.export_toml, data.get("fields", {}))
+        return Response(text, media_type="application/toml",
+                        headers={"content-disposition": 'attachment; filename="scenario.toml"'})
+
+    routes = [Route("/", handled(index)), Route("/static/{name}", handled(static)),
+              Route("/api/state", handled(state)),
+              Route("/api/simulate", handled(simulate), methods=["POST"]),
+              Route("/api/tune/start", handled(tune_start), methods=["POST"]),
+              Route("/api/tune/progress", handled(tune_progress)),
+              Route("/api/tune/stop", handled(tune_stop), methods=["POST"]),
+              Route("/api/export/toml", handled(export_toml), methods=["POST"])]
+
+    async def not_found(request, exc):
+        return _error(getattr(exc, "status_code", 404), "not found")
+
+    app = Starlette(routes=routes, middleware=[
+        Middleware(_Limits, max_body=max_body, rate=rate, burst=burst),
+        Middleware(TrustedHostMiddleware, allowed_hosts=list(hosts))],
+        exception_handlers={404: not_found, 405: not_found})
+    app.state.model = model
+    app.state.jobs = jobs
+    return app
+
+
+__all__ = ["create_app", "Model", "TuneJob", "WebError", "fields_of", "nest", "MAX_BODY", "RATE", "BURST"]

@@ -302,6 +302,7 @@ class Problem:
             other = self.scenario(z1)
             direct = [(other.updated(d) if d else other).compile() for d in self.samples]
             self._C0 = tpl[0].C
+            self._ctrl_fields = {f.name: getattr(self.base.controller, f.name) for f in fields(self.base.controller)}
             for fast in ((True, False) if self.space.kind in ("paper", "per_channel") else (False,)):
                 self._fast = fast
                 try:
@@ -325,7 +326,7 @@ class Problem:
             eso = {ch: (v["p1"], v["p2"], v["p3"]) for ch in CHANNELS}
         else:
             eso = {ch: (v[f"p1_{ch}"], v[f"p2_{ch}"], v[f"p3_{ch}"]) for ch in CHANNELS}
-        ctrl = SimpleNamespace(**{f.name: getattr(c, f.name) for f in fields(c)})
+        ctrl = SimpleNamespace(**self._ctrl_fields)
         ctrl.eso_gains = eso
         ctrl.kp = {ch: v[f"kp_{ch}"] for ch in CHANNELS}
         ctrl.kd = {ch: v[f"kd_{ch}"] for ch in CHANNELS}
@@ -334,8 +335,11 @@ class Problem:
         Tc = 1.0 / c.rate_hz
         Phi = np.empty((4, 3, 3))
         Gam = np.empty((4, 3, 3))
+        done = {}
         for i, ch in enumerate(CHANNELS):
-            Phi[i], Gam[i] = discretise(eso[ch], Tc, c.discretisation, f"controller.eso_gains.{ch}")
+            if eso[ch] not in done:  # the paper space shares one triple between the four observers
+                done[eso[ch]] = discretise(eso[ch], Tc, c.discretisation, f"controller.eso_gains.{ch}")
+            Phi[i], Gam[i] = done[eso[ch]]
         return C, Phi, Gam
 
     def _combine(self, z, templates) -> list:

@@ -20,6 +20,8 @@ built from the run's own scenario (name, controller, gains, disturbances, sensor
 Speed: each curve is drawn from at most ``_MAX_POINTS`` points (min/max decimation per bucket,
 so spikes stay), and the axes are placed by :func:`_arrange` from the measured extents of their
 labels, which is one text-measuring pass instead of ``tight_layout``'s full extra layout.
+``paper_figures(..., workers=N)`` draws the figures in N forked processes (Linux), split by
+their drawing cost; the files are the same bytes as drawn in one process.
 """
 
 from __future__ import annotations

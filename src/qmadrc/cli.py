@@ -80,12 +80,27 @@ class _Progress:
         _say(f"  ... {100.0 * done / total:.0f} % of the run, about {left:.0f} s left")
 
 
+_COMPILE_NOTICE = ("compiling the simulation kernels (the first run after an install or an update; about "
+                   "6 s here, then cached on disk) ...")
+_noticed = []
+
+
 def _run(scenario: Scenario):
     from . import engine
 
     t0 = time.perf_counter()
     problem = scenario.compile()
-    result = engine.run(problem, scenario, progress=_Progress())
+    # A first run waits for numba to compile the kernels: say so once, if it is slow to start.
+    timer = None
+    if not _noticed and not engine.closed_loop.signatures:  # nothing compiled or loaded yet
+        timer = threading.Timer(1.0, lambda: (_noticed.append(True), _say(_COMPILE_NOTICE)))
+        timer.daemon = True
+        timer.start()
+    try:
+        result = engine.run(problem, scenario, progress=_Progress())
+    finally:
+        if timer is not None:
+            timer.cancel()
     return result, time.perf_counter() - t0
 
 

@@ -139,7 +139,7 @@ def cmd_simulate(args) -> int:
 
             _say("drawing figures ...")
             bounce, _ = _run(fig5())
-            plots.paper_figures(result, bounce, tmp / "figures")
+            plots.paper_figures(result, bounce, tmp / "figures", workers=None)
             if events is not None:
                 from .plots_arm import arm_figures
 
@@ -227,7 +227,7 @@ def cmd_figures(args) -> int:
     bounce, _ = _run(fig5())
     out = args.out
     with staged(out, args.force) as tmp:
-        paths = plots.paper_figures(result, bounce, tmp)
+        paths = plots.paper_figures(result, bounce, tmp, workers=None)
     _say(f"wrote {len(paths)} figures to {out}/")
     return 0
 

@@ -206,7 +206,7 @@ class Model:
         try:
             r = engine.run(cp, s)
         except SimulationDiverged as e:
-            return {"ok": False, "diverged": str(e), "time": e.time, "state": e.state_name,
+            return {"ok": False, "diverged": str(e).replace("; nothing was written", ""), "time": e.time, "state": e.state_name,
                     "requirements": self._requirements_failed(s),
                     "server_ms": 1e3 * (time.perf_counter() - t0)}
         t_run = time.perf_counter()
@@ -421,7 +421,9 @@ class TuneJob:
                          "feasible": bool(res.final.feasible)}
             self.best_version += 1
             self.simulations = res.simulations
-        self._finish("stopped" if res.interrupted or self._stop.is_set() else "done", res.message)
+        stopped = res.interrupted or self._stop.is_set()
+        self._finish("stopped" if stopped else "done",
+                     "stopped from the page: best design so far kept" if stopped else res.message)
 
     def _finish(self, state: str, message: str) -> None:
         with self._lock:
@@ -646,7 +648,8 @@ def create_app(scenario: Scenario | None = None, requirements: Requirements | st
               Route("/api/export/toml", handled(export_toml), methods=["POST"])]
 
     async def not_found(request, exc):
-        return _error(getattr(exc, "status_code", 404), "not found")
+        code = getattr(exc, "status_code", 404)
+        return _error(code, "method not allowed" if code == 405 else "not found")
 
     app = Starlette(routes=routes, middleware=[
         Middleware(_Limits, max_body=max_body, rate=rate, burst=burst),

@@ -98,7 +98,7 @@ function setField(key, value) {
   const f = S.fields.find((x) => x.key === key);
   if (!f) return;
   if (f.kind === "bool") f.input.checked = !!value;
-  else { f.input.value = Number(Number(value).toPrecision(6)); f.slider.value = toSlider(f, Number(value)); }
+  else { f.input.value = Number(value); f.slider.value = toSlider(f, Number(value)); }  // full precision: the design itself
 }
 
 function showMode() {
@@ -156,6 +156,7 @@ function changed() {
 
 async function simulate() {
   S.inflight = true;
+  S.pending = false;
   const t0 = performance.now();
   let res;
   try {
@@ -166,6 +167,9 @@ async function simulate() {
     return;
   }
   const rtt = performance.now() - t0;
+  S.inflight = false;
+  // A change made meanwhile goes to the server now, and runs there while this answer is drawn.
+  if (S.pending) simulate();
   clearErrors();
   if (res.status !== 200) {
     S.lastError = res.data;
@@ -178,13 +182,12 @@ async function simulate() {
   } else {
     S.lastError = null;
     S.last = res.data;
+    const t1 = performance.now();
     draw(res.data);
-    const drawn = performance.now() - t0;
-    S.latency.push({server: res.data.server_ms, roundtrip: rtt, drawn});
-    status(`server ${res.data.server_ms.toFixed(1)} ms, answer ${rtt.toFixed(0)} ms, drawn ${drawn.toFixed(0)} ms`);
+    const t2 = performance.now();
+    S.latency.push({server: res.data.server_ms, roundtrip: rtt, draw: t2 - t1, total: t2 - t0});
+    status(`server ${res.data.server_ms.toFixed(1)} ms, answer ${rtt.toFixed(0)} ms, drawn ${(t2 - t0).toFixed(0)} ms`);
   }
-  S.inflight = false;
-  if (S.pending) { S.pending = false; simulate(); }
 }
 
 function status(text, bad) {
@@ -193,49 +196,45 @@ function status(text, bad) {
   el.classList.toggle("bad", !!bad);
 }
 
-function boundTraces(bounds, panel, yaxis) {
+// Bounds as layout shapes (dashed: green where met, red where violated): far cheaper to redraw
+// than extra traces. Hover readouts and Plotly's legends are off for the same reason (the legend
+// is the page's own, above the plots): a redraw of the four figures stays near 100 ms even in a
+// software-rendered headless browser (docs/web.md, measurements).
+const YREF = {state: "y", disturbance: "y2", input: "y3"};
+
+function boundShapes(bounds) {
   const out = [];
-  for (const pass of [true, false]) {
-    const x = [], y = [], names = [];
-    for (const b of bounds) {
-      if (b.panel !== panel || b.pass !== pass) continue;
-      x.push(b.t[0], b.t[1], null); y.push(b.v[0], b.v[1], null); names.push(b.name);
-      if (b.abs) { x.push(b.t[0], b.t[1], null); y.push(-b.v[0], -b.v[1], null); }
-    }
-    if (!x.length) continue;
-    out.push({x, y, yaxis, mode: "lines", hoverinfo: "skip", showlegend: false,
-      name: pass ? "bound (met)" : "bound (violated)",
-      line: {color: pass ? "rgba(0,140,0,0.75)" : "rgba(220,0,0,0.9)", width: pass ? 1.5 : 2.5, dash: "dash"}});
+  for (const b of bounds) {
+    const line = {color: b.pass ? "rgba(0,140,0,0.8)" : "rgba(220,0,0,0.9)", width: b.pass ? 1.5 : 2.5, dash: "dash"};
+    out.push({type: "line", xref: "x", yref: YREF[b.panel], x0: b.t[0], x1: b.t[1], y0: b.v[0], y1: b.v[1], line});
+    if (b.abs) out.push({type: "line", xref: "x", yref: YREF[b.panel], x0: b.t[0], x1: b.t[1], y0: -b.v[0], y1: -b.v[1], line});
   }
   return out;
 }
 
+const STYLE = {
+  state: {color: "#1f77b4", width: 1.6}, estimate: {color: "#ff7f0e", width: 1.2, dash: "dash"},
+  reference: {color: "#555", width: 1.2, dash: "dot"}, f_true: {color: "#2ca02c", width: 1.2},
+  f_hat: {color: "#d62728", width: 1.2, dash: "dash"}, input: {color: "#9467bd", width: 1.2},
+  input_cmd: {color: "#8c564b", width: 1, dash: "dot"},
+};
+const AXIS = {state: "y", estimate: "y", reference: "y", f_true: "y2", f_hat: "y2", input: "y3", input_cmd: "y3"};
+
 function draw(d) {
   const t = d.t;
+  const tEnd = t[t.length - 1];
   for (const name of CH) {
     const c = d.channels[name], s = d.series[name];
-    const traces = [
-      {x: t, y: s.state, name: c.symbol, line: {color: "#1f77b4", width: 1.6}},
-      {x: t, y: s.estimate, name: c.symbol + " estimate", line: {color: "#ff7f0e", width: 1.2, dash: "dash"}},
-      {x: t, y: s.reference, name: "reference", line: {color: "#555", width: 1.2, dash: "dot"}},
-      {x: t, y: s.f_true, yaxis: "y2", name: "f true", line: {color: "#2ca02c", width: 1.2}},
-      {x: t, y: s.f_hat, yaxis: "y2", name: "f estimate", line: {color: "#d62728", width: 1.2, dash: "dash"}},
-      {x: t, y: s.input, yaxis: "y3", name: c.input_name + " applied", line: {color: "#9467bd", width: 1.2}},
-      {x: t, y: s.input_cmd, yaxis: "y3", name: c.input_name + " commanded",
-        line: {color: "#8c564b", width: 1, dash: "dot"}},
-    ].map((tr) => Object.assign({type: "scatter", mode: "lines", hoverlabel: {namelength: -1}}, tr));
-    for (const [panel, ax] of [["state", "y"], ["disturbance", "y2"], ["input", "y3"]]) {
-      traces.push(...boundTraces(c.bounds, panel, ax));
-    }
+    const traces = Object.keys(STYLE).map((k) => ({type: "scatter", mode: "lines", x: t, y: s[k], yaxis: AXIS[k],
+      name: k, line: STYLE[k]}));
     const layout = {
       title: {text: `${name}: ${c.label}`, font: {size: 14}, x: 0.02},
-      margin: {l: 62, r: 10, t: 30, b: 36}, showlegend: true,
-      legend: {orientation: "h", y: -0.1, font: {size: 10}},
-      xaxis: {title: {text: "t (s)"}, anchor: "y3"},
-      yaxis: {domain: [0.58, 1], title: {text: `${c.symbol} (${c.unit})`}},
-      yaxis2: {domain: [0.31, 0.53], title: {text: `f (${c.disturbance_unit})`}},
-      yaxis3: {domain: [0, 0.26], title: {text: `${c.input_name} (${c.input_unit})`}},
-      uirevision: name,
+      margin: {l: 62, r: 10, t: 30, b: 36}, showlegend: false, hovermode: false,
+      xaxis: {title: {text: "t (s)"}, anchor: "y3", range: [0, tEnd]},
+      yaxis: {domain: [0.6, 1], title: {text: `${c.symbol} (${c.unit})`}},
+      yaxis2: {domain: [0.32, 0.55], title: {text: `f (${c.disturbance_unit})`}},
+      yaxis3: {domain: [0, 0.27], title: {text: `${c.input_name} (${c.input_unit})`}},
+      shapes: boundShapes(c.bounds), uirevision: name,
     };
     const div = document.getElementById("plot-" + name);
     Plotly.react(div, traces, layout, {displaylogo: false, responsive: true});

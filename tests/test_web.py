@@ -1,0 +1,526 @@
+"""qmadrc serve (src/qmadrc/web): the JSON API through Starlette's TestClient, and the page in a
+real headless browser (Debian's chromium driven by Selenium).
+
+The API tests need the ``web`` extra; the browser test also needs selenium, ``/usr/bin/chromium``
+(or ``chromium`` on PATH) and ``chromedriver`` (Debian: ``apt-get install chromium chromium-driver``).
+Each skips with the reason when its part is missing.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import shutil
+import socket
+import statistics
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import pytest
+
+pytest.importorskip("starlette", reason="the web extra is not installed (pip install '.[web]')")
+pytest.importorskip("plotly", reason="the web extra is not installed (pip install '.[web]'): plotly")
+
+from starlette.testclient import TestClient  # noqa: E402
+
+from qmadrc import engine, tuning  # noqa: E402
+from qmadrc.requirements import Requirements  # noqa: E402
+from qmadrc.scenario import Scenario  # noqa: E402
+from qmadrc.web import app as web  # noqa: E402
+
+ALT_RISE = "step altitude: 80% rise by 4 s"
+
+
+@pytest.fixture(scope="module")
+def app():
+    return web.create_app()
+
+
+@pytest.fixture()
+def client(app):
+    app.state.jobs["current"] = None
+    with TestClient(app) as c:
+        yield c
+    job = app.state.jobs["current"]
+    if job is not None:
+        job.stop()
+        job.thread.join(30)
+
+
+def sim(client, fields=None):
+    r = client.post("/api/simulate", json={"fields": fields or {}})
+    return r, (r.json() if r.headers.get("content-type", "").startswith("application/json") else None)
+
+
+def rows(d):
+    return {x["name"]: x for x in d["requirements"]["rows"]}
+
+
+# --- the API ----------------------------------------------------------------------------------
+
+
+def test_state_lists_the_fields_of_the_page(client):
+    st = client.get("/api/state").json()
+    keys = [f["key"] for f in st["fields"]]
+    gains = [f for f in st["fields"] if f["mode"] == "gains"]
+    assert len(gains) == 11  # p1, p2, p3 and kp, kd of four channels
+    assert len([f for f in st["fields"] if f["mode"] == "bandwidth"]) == 8
+    for k in ("disturbances.wind", "disturbances.ground_effect", "disturbances.drag", "disturbances.com_coupling",
+              "disturbances.wind_beta", "vehicle.mass", "vehicle.z_G", "reference.altitude", "reference.roll_deg"):
+        assert k in keys
+    kp = {f["key"]: f["value"] for f in st["fields"]}
+    assert kp["controller.kp.roll"] == Scenario().controller.kp["roll"]
+    assert st["requirements"]["name"] == "paper"
+
+
+def test_simulate_returns_four_channels_bounds_and_the_tuners_numbers(client):
+    r, d = sim(client)
+    assert r.status_code == 200 and d["ok"]
+    n = len(d["t"])
+    assert 500 <= n <= web.MAX_POINTS + 1 and d["t"][0] == 0.0
+    for ch in ("roll", "pitch", "yaw", "altitude"):
+        s = d["series"][ch]
+        assert set(s) == {"state", "estimate", "reference", "f_true", "f_hat", "input", "input_cmd"}
+        assert all(len(v) == n for v in s.values())
+        assert any(b["panel"] == "state" for b in d["channels"][ch]["bounds"])
+    assert abs(d["series"]["altitude"]["reference"][-1] - 5.0) < 1e-9
+    assert abs(d["series"]["roll"]["reference"][-1] - 5.0) < 1e-6  # degrees on the page
+    # The same objective and signed distances as the tuner (and qmadrc assess) compute.
+    req = Requirements.load("paper")
+    ev, names, _ = tuning.evaluate_design(Scenario(), req, "per_channel")
+    assert d["requirements"]["objective"] == pytest.approx(ev.objective, rel=1e-9)
+    got = rows(d)
+    for name, c in zip(names, ev.constraints):
+        if name in got:
+            assert got[name]["distance"] == pytest.approx(float(c), abs=1e-9)
+            assert got[name]["pass"] == (c <= tuning.FEASIBILITY_TOL)
+    assert len(got) == len(req.segments(Scenario().updated(req.scenario_overlay)))
+
+
+def test_a_gain_change_redraws_and_flips_a_requirement(client):
+    _, before = sim(client)
+    _, after = sim(client, {"controller.kp.altitude": 0.2})
+    assert rows(before)[ALT_RISE]["pass"] and not rows(after)[ALT_RISE]["pass"]
+    assert before["series"]["altitude"]["state"] != after["series"]["altitude"]["state"]
+
+
+def test_simulate_answers_within_100_ms(client):
+    sim(client)
+    times, server = [], []
+    for i in range(12):
+        t0 = time.perf_counter()
+        r, d = sim(client, {"controller.kp.roll": 80.0 + i, "vehicle.mass": 2.0 + 0.01 * i})
+        times.append(1e3 * (time.perf_counter() - t0))
+        server.append(d["server_ms"])
+        assert r.status_code == 200
+    assert statistics.median(times) < 100.0, times
+    assert max(server) < 100.0, server
+
+
+def test_bandwidth_mode_sets_the_gains_from_the_bandwidths(client):
+    f = {f"controller.eso_bandwidth.{ch}": 40.0 for ch in ("roll", "pitch", "yaw", "altitude")}
+    f |= {f"controller.controller_bandwidth.{ch}": 5.0 for ch in ("roll", "pitch", "yaw", "altitude")}
+    r, d = sim(client, f)
+    assert r.status_code == 200 and d["ok"]
+    assert d["controller"]["eso_gains"]["yaw"] == pytest.approx([120.0, 4800.0, 64000.0])
+    assert d["controller"]["kp"]["roll"] == pytest.approx(25.0) and d["controller"]["kd"]["roll"] == pytest.approx(10.0)
+
+
+def test_switches_set_points_and_vehicle_reach_the_run(client):
+    _, d0 = sim(client)
+    _, d1 = sim(client, {"disturbances.wind": False, "disturbances.wind_beta": 0.0, "reference.altitude": 3.0,
+                         "vehicle.mass": 2.3, "vehicle.z_G": 0.0, "reference.yaw_deg": -10.0})
+    assert d1["series"]["altitude"]["reference"][-1] == pytest.approx(3.0)
+    assert d1["series"]["yaw"]["reference"][-1] == pytest.approx(-10.0)
+    assert d1["series"]["roll"]["f_true"] != d0["series"]["roll"]["f_true"]
+
+
+@pytest.mark.parametrize("fields, key", [
+    ({"vehicle.mass": -1}, "vehicle.mass"),
+    ({"vehicle.mass": "heavy"}, "vehicle.mass"),
+    ({"vehicle.z_G": float("nan")}, "vehicle.z_G"),
+    ({"controller.kp.roll": 0}, "controller.kp.roll"),
+    ({"controller.kd.yaw": True}, "controller.kd.yaw"),
+    ({"controller.eso_gains[0]": 1, "controller.eso_gains[1]": 1, "controller.eso_gains[2]": 1e6},
+     "controller.eso_gains"),
+    ({"controller.eso_bandwidth.roll": 1e9}, "controller.eso_bandwidth.roll"),
+    ({"disturbances.wind": "yes"}, "disturbances.wind"),
+    ({"disturbances.wind_beta": 1e9}, "disturbances.wind_beta"),
+    ({"reference.roll_deg": 120}, "reference.roll_deg"),
+    ({"reference.altitude": [1, 2]}, "reference.altitude"),
+    ({"simulation.duration": 1e6}, "simulation.duration"),
+    ({"__class__": 1}, "__class__"),
+    ({"controller.kp.roll": 50, "controller.controller_bandwidth.roll": 5}, "mode"),
+    ({"controller.eso_gains[0]": 30}, "controller.eso_gains"),
+])
+def test_a_bad_value_is_a_422_naming_its_field(client, fields, key):
+    r = client.post("/api/simulate", content=json.dumps({"fields": fields}, allow_nan=True),
+                    headers={"content-type": "application/json"})
+    assert r.status_code == 422, r.text
+    d = r.json()
+    assert d["key"] == key and d["error"]
+    assert "Traceback" not in r.text and 'File "' not in r.text
+    r2 = client.post("/api/export/toml", content=json.dumps({"fields": fields}, allow_nan=True),
+                     headers={"content-type": "application/json"})
+    assert r2.status_code == 422 and r2.json()["key"] == key
+
+
+def test_malformed_requests_are_refused_without_a_traceback(client):
+    cases = [
+        (client.post("/api/simulate", content=b"{not json", headers={"content-type": "application/json"}), 400),
+        (client.post("/api/simulate", content=b"[1, 2]", headers={"content-type": "application/json"}), 422),
+        (client.post("/api/simulate", content=b'{"fields": 5}', headers={"content-type": "application/json"}), 422),
+        (client.post("/api/simulate", content=b"[" * 5000 + b"]" * 5000,
+                     headers={"content-type": "application/json"}), 400),
+        (client.post("/api/simulate", content=b"fields=1", headers={"content-type": "application/x-www-form-urlencoded"}),
+         415),
+        (client.get("/api/simulate"), 405),
+        (client.get("/static/../app.py"), 404),
+        (client.get("/static/%2e%2e%2fapp.py"), 404),
+        (client.get("/etc/passwd"), 404),
+        (client.get("/static/index.html?x=../../"), 200),
+    ]
+    for r, code in cases:
+        assert r.status_code == code, (r.status_code, r.text[:200])
+        assert "Traceback" not in r.text
+        if code != 200:
+            assert "error" in r.json()
+
+
+def test_a_diverging_design_is_reported_not_raised(client):
+    r, d = sim(client, {"controller.kd.roll": 0.1, "controller.kp.roll": 1e4})
+    assert r.status_code == 200 and d["ok"] is False
+    assert "diverged" in d["diverged"] and d["time"] > 0
+    assert d["requirements"]["rows"] and not any(x["pass"] for x in d["requirements"]["rows"])
+
+
+def test_request_size_is_limited(client):
+    big = json.dumps({"fields": {"vehicle.mass": 2.0}, "pad": "x" * (web.MAX_BODY + 10)})
+    r = client.post("/api/simulate", content=big, headers={"content-type": "application/json"})
+    assert r.status_code == 413 and "larger than" in r.json()["error"]
+
+    def chunks():  # no Content-Length: counted as it arrives
+        for _ in range(40):
+            yield b" " * 4096
+        yield b"{}"
+
+    r = client.post("/api/simulate", content=chunks(), headers={"content-type": "application/json"})
+    assert r.status_code == 413
+
+
+def test_requests_are_rate_limited_per_client():
+    app = web.create_app(rate=2.0, burst=3, warm=False)
+    with TestClient(app) as c:
+        codes = [c.get("/api/tune/progress").status_code for _ in range(5)]
+        assert codes[:3] == [200, 200, 200] and codes[3] == 429
+        r = c.get("/api/tune/progress")
+        assert r.status_code == 429 and r.headers["retry-after"] == "1" and "too many" in r.json()["error"]
+        assert c.get("/").status_code == 200  # the page itself is not an /api route
+        time.sleep(0.6)
+        assert c.get("/api/tune/progress").status_code == 200
+
+
+def test_security_headers_and_host_check(client):
+    r = client.get("/")
+    assert r.status_code == 200 and "plotly.min.js" in r.text
+    csp = r.headers["content-security-policy"]
+    assert "default-src 'self'" in csp and "script-src 'self'" in csp
+    assert r.headers["x-content-type-options"] == "nosniff"
+    js = client.get("/static/plotly.min.js")
+    assert js.status_code == 200 and len(js.content) > 1_000_000  # the bundled Plotly.js, no CDN
+    assert "https://cdn" not in client.get("/").text
+    assert client.get("/", headers={"host": "evil.example"}).status_code == 400  # DNS rebinding
+
+
+def test_concurrent_requests_get_their_own_answers(client):
+    fields = [{"controller.kp.altitude": 5.0 + i, "vehicle.mass": 1.8 + 0.05 * i} for i in range(8)]
+    alone = [sim(client, f)[1] for f in fields]
+    with ThreadPoolExecutor(8) as ex:
+        together = list(ex.map(lambda f: sim(client, f)[1], fields * 2))
+    for i, d in enumerate(together):
+        ref = alone[i % 8]
+        assert d["series"] == ref["series"] and d["requirements"] == ref["requirements"]
+
+
+def test_export_toml_is_the_scenario_simulate_reruns_exactly(client, tmp_path):
+    from qmadrc import cli
+    from qmadrc.result import Result
+
+    fields = {"controller.kp.altitude": 7.5, "vehicle.mass": 2.2, "disturbances.drag": False,
+              "reference.pitch_deg": -3.0}
+    r = client.post("/api/export/toml", json={"fields": fields})
+    assert r.status_code == 200 and "attachment" in r.headers["content-disposition"]
+    s = Scenario.from_toml(r.text)
+    req = Requirements.load("paper")
+    expect = Scenario().updated(req.scenario_overlay).updated(
+        {"controller": {"kp": {"altitude": 7.5}}, "vehicle": {"mass": 2.2}, "disturbances": {"drag": False},
+         "reference": {"pitch_deg": -3.0}})
+    assert s == expect
+    (tmp_path / "s.toml").write_text(r.text)
+    assert cli.main(["simulate", str(tmp_path / "s.toml"), "--out", str(tmp_path / "run"), "--no-figures"]) == 0
+    rerun = Result.read_csv(tmp_path / "run" / "timeseries.csv")
+    direct = engine.run(expect.compile(), expect)
+    assert np.array_equal(rerun.data, direct.data)
+    # ... and the page's curves are that run's, every LOG_EVERY-th period, to 5 digits.
+    _, d = sim(client, fields)
+    page = np.array(d["series"]["altitude"]["state"])
+    t = np.array(d["t"])
+    k = np.rint(t * expect.controller.rate_hz).astype(int)
+    assert np.allclose(page, direct["z"][k], rtol=5.1e-5, atol=1e-9)  # %.5g
+
+
+def _wait(client, until, timeout=60.0):
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < timeout:
+        p = client.get("/api/tune/progress").json()
+        if until(p):
+            return p
+        time.sleep(0.1)
+    raise AssertionError(f"tuning progress did not get there in {timeout} s: {p}")
+
+
+def test_one_tuning_job_at_a_time_progress_and_stop_keeps_the_best(client):
+    start = {k: v for k, v in (("controller.eso_gains[0]", 30.0), ("controller.eso_gains[1]", 300.0),
+                               ("controller.eso_gains[2]", 1000.0))}
+    start |= {f"controller.{g}.{ch}": v for g, v in (("kp", 10.0), ("kd", 5.0))
+              for ch in ("roll", "pitch", "yaw", "altitude")}
+    r = client.post("/api/tune/start", json={"fields": start, "solver": "slsqp", "maxiter": 200})
+    assert r.status_code == 202 and r.json()["state"] == "running"
+    r2 = client.post("/api/tune/start", json={"fields": start})
+    assert r2.status_code == 409 and "one job at a time" in r2.json()["error"]
+    p = _wait(client, lambda p: p["iteration"] >= 3 and p["best"] is not None)
+    assert p["state"] == "running" and p["simulations"] > 0 and p["history"]
+    # The page stays answerable while the tuner runs.
+    assert sim(client, start)[0].status_code == 200
+    assert client.post("/api/tune/stop").json()["state"] == "stopping"
+    p = _wait(client, lambda p: p["state"] != "running", timeout=30)
+    assert p["state"] == "stopped" and p["message"] == "stopped from the page: best design so far kept"
+    best = p["best"]
+    # The best design, drawn: the page's simulate of its gains gives the tuner's objective.
+    c = best["controller"]
+    f = {f"controller.eso_gains[{i}]": v for i, v in enumerate(c["eso_gains"])}
+    f |= {f"controller.{g}.{ch}": v for g in ("kp", "kd") for ch, v in c[g].items()}
+    _, d = sim(client, f)
+    assert d["requirements"]["objective"] == pytest.approx(best["objective"], rel=1e-9)
+    # A new job may start once the last one ended.
+    r3 = client.post("/api/tune/start", json={"fields": {}, "maxiter": 1, "solver": "nelder-mead"})
+    assert r3.status_code == 202
+    p = _wait(client, lambda p: p["state"] != "running")
+    assert p["state"] == "done" and p["best"] is not None
+
+
+def test_tune_start_refuses_bad_options(client):
+    for body, key in (({"solver": "magic"}, "solver"), ({"maxiter": 0}, "maxiter"), ({"maxiter": 1e9}, "maxiter"),
+                      ({"maxiter": "5"}, "maxiter"), ({"mode": "x"}, "mode"),
+                      ({"fields": {"vehicle.mass": -2}}, "vehicle.mass")):
+        r = client.post("/api/tune/start", json=body)
+        assert r.status_code == 422 and r.json()["key"] == key, (body, r.text)
+    assert client.get("/api/tune/progress").json()["state"] == "idle"
+
+
+def test_without_requirements_the_page_simulates_and_refuses_to_tune():
+    app = web.create_app(requirements=None, warm=False)
+    with TestClient(app) as c:
+        r, d = sim(c)
+        assert r.status_code == 200 and d["requirements"]["rows"] == []
+        assert c.post("/api/tune/start", json={}).status_code == 409
+
+
+def test_serve_subcommand_parses_and_refuses_a_busy_port():
+    import argparse
+
+    from qmadrc import cli_web
+    from qmadrc.errors import ScenarioError
+
+    p = argparse.ArgumentParser()
+    sub = p.add_subparsers(dest="command")
+    cli_web.register(sub)
+    cli_web.register(sub)  # once only
+    a = p.parse_args(["serve"])
+    assert (a.host, a.port, a.requirements) == ("127.0.0.1", 8050, "paper")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        a = p.parse_args(["serve", "--port", str(s.getsockname()[1]), "--requirements", "none"])
+        with pytest.raises(ScenarioError, match="cannot listen"):
+            cli_web.cmd_serve(a)
+
+
+# --- the page in a real browser ----------------------------------------------------------------
+
+
+def _chromium():
+    for path in ("/usr/bin/chromium", shutil.which("chromium") or "", shutil.which("chromium-browser") or ""):
+        if path and shutil.which(path):
+            return path
+    return None
+
+
+@pytest.fixture()
+def browser():
+    webdriver = pytest.importorskip("selenium.webdriver", reason="selenium is not installed (pip install selenium)")
+    binary = _chromium()
+    if binary is None:
+        pytest.skip("no chromium browser (Debian: apt-get install chromium)")
+    driver_path = shutil.which("chromedriver")
+    if driver_path is None:
+        pytest.skip("no chromedriver (Debian: apt-get install chromium-driver); selenium would download one")
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = binary
+    for a in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--disable-gpu", "--window-size=1600,1300"):
+        opts.add_argument(a)
+    opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+    from selenium.webdriver.chrome.service import Service
+
+    try:
+        drv = webdriver.Chrome(options=opts, service=Service(executable_path=driver_path))
+    except Exception as e:  # noqa: BLE001 - a browser that cannot start is a skip, with the reason
+        pytest.skip(f"chromium did not start under chromedriver: {type(e).__name__}: {str(e)[:200]}")
+    yield drv
+    drv.quit()
+
+
+@pytest.fixture()
+def server(app):
+    uvicorn = pytest.importorskip("uvicorn", reason="the web extra is not installed (pip install '.[web]'): uvicorn")
+    app.state.jobs["current"] = None
+    sock = socket.socket()
+    sock.bind(("127.0.0.1", 0))
+    port = sock.getsockname()[1]
+    srv = uvicorn.Server(uvicorn.Config(app, log_level="warning", access_log=False))
+    th = threading.Thread(target=srv.run, kwargs={"sockets": [sock]}, daemon=True)
+    th.start()
+    t0 = time.perf_counter()
+    while not srv.started and time.perf_counter() - t0 < 20:
+        time.sleep(0.02)
+    assert srv.started
+    yield f"http://127.0.0.1:{port}"
+    srv.should_exit = True
+    th.join(10)
+    sock.close()
+
+
+def _settled(drv, renders_above, timeout=20.0):
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < timeout:
+        st = drv.execute_script("const S = window.qmadrc; return S ? [S.renders, S.inflight, S.pending] : null;")
+        if st and st[0] > renders_above and not st[1] and not st[2]:
+            return st[0]
+        time.sleep(0.05)
+    raise AssertionError(f"the page did not redraw within {timeout} s: {st}")
+
+
+def _verdicts(drv) -> dict:
+    return drv.execute_script(
+        "const o = {}; for (const tr of document.querySelectorAll('#req-table tbody tr')) "
+        "o[tr.dataset.name] = tr.classList.contains('pass'); return o;")
+
+
+def _curve(drv, channel="altitude"):
+    return drv.execute_script(f"return Array.from(document.getElementById('plot-{channel}').data[0].y);")
+
+
+def test_the_page_redraws_when_a_gain_moves_and_a_requirement_flips(browser, server, tmp_path):
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.common.keys import Keys
+
+    drv = browser
+    drv.get(server + "/")
+    n = _settled(drv, 0, timeout=30)
+    assert n >= 4  # four channel figures drawn
+    before = _verdicts(drv)
+    assert before[ALT_RISE] is True
+    curve0 = _curve(drv)
+    drv.save_screenshot(str(tmp_path / "1_loaded.png"))
+
+    # Move the altitude kp slider to its lowest value: the climb is too slow for the rise bound.
+    slider = drv.find_element(By.ID, "f-controller_kp_altitude-slider")
+    slider.send_keys(Keys.HOME)
+    n = _settled(drv, n)
+    after = _verdicts(drv)
+    assert after[ALT_RISE] is False
+    assert _curve(drv) != curve0
+    num = drv.find_element(By.ID, "f-controller_kp_altitude")
+    assert float(num.get_attribute("value")) == pytest.approx(0.1)
+    assert "FAIL" in drv.find_element(By.CSS_SELECTOR, f'#req-table tr[data-name="{ALT_RISE}"]').text
+    drv.save_screenshot(str(tmp_path / "2_gain_moved.png"))
+
+    # Typing the gain back restores the design and the verdict.
+    num.clear()
+    num.send_keys("10.5246")
+    n = _settled(drv, n)
+    assert _verdicts(drv)[ALT_RISE] is True
+    assert _curve(drv) == pytest.approx(curve0)
+
+    # A bad value is shown next to its field, and nothing is redrawn.
+    mass = drv.find_element(By.ID, "f-vehicle_mass")
+    mass.clear()
+    mass.send_keys("-3")
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < 10:
+        msg = drv.execute_script(
+            "return document.querySelector('.field[data-key=\"vehicle.mass\"] .err').textContent;")
+        if msg:
+            break
+        time.sleep(0.05)
+    assert "vehicle.mass" in msg and "not allowed" in msg
+    assert "invalid" in drv.find_element(By.CSS_SELECTOR, '.field[data-key="vehicle.mass"]').get_attribute("class")
+    drv.save_screenshot(str(tmp_path / "3_bad_value.png"))
+    mass.clear()
+    mass.send_keys("2")
+    n = _settled(drv, n)
+    assert drv.execute_script("return document.querySelectorAll('.field.invalid').length;") == 0
+
+    # The latencies the page measured: the server's answer, the round trip and the drawing.
+    lat = drv.execute_script("return window.qmadrc.latency;")
+    assert lat and statistics.median(x["server"] for x in lat) < 100.0, lat
+
+    # Figures export: Plotly renders a PNG in the page (no server round trip, no file access).
+    url = drv.execute_async_script(
+        "const done = arguments[arguments.length - 1];"
+        "Plotly.toImage(document.getElementById('plot-altitude'), {format: 'png', width: 900, height: 700})"
+        ".then(done, (e) => done('error: ' + e));")
+    assert url.startswith("data:image/png;base64,"), url[:80]
+    png = base64.b64decode(url.split(",", 1)[1])
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    (tmp_path / "altitude_export.png").write_bytes(png)
+    for shot in ("1_loaded.png", "2_gain_moved.png", "3_bad_value.png"):
+        assert (tmp_path / shot).stat().st_size > 10_000
+
+    # No script errors, no Content-Security-Policy refusals (the 422s of the bad value are expected).
+    severe = [e for e in drv.get_log("browser") if e["level"] == "SEVERE" and "favicon" not in e["message"]
+              and "status of 422" not in e["message"]]
+    assert not severe, severe
+
+
+def test_the_tune_button_draws_the_best_design_and_stop_keeps_it(browser, server, tmp_path):
+    from selenium.webdriver.common.by import By
+
+    drv = browser
+    drv.get(server + "/")
+    n = _settled(drv, 0, timeout=30)
+    kp0 = drv.find_element(By.ID, "f-controller_kp_roll").get_attribute("value")
+    drv.find_element(By.ID, "tune-start").click()
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < 60:
+        if drv.execute_script("return window.qmadrc.bestVersion;") >= 2:
+            break
+        time.sleep(0.1)
+    assert drv.execute_script("return window.qmadrc.bestVersion;") >= 2
+    drv.find_element(By.ID, "tune-stop").click()
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < 30:
+        text = drv.find_element(By.ID, "tune-progress").text
+        if not text.startswith("running") and drv.find_element(By.ID, "tune-start").is_enabled():
+            break
+        time.sleep(0.1)
+    assert text.startswith(("stopped", "done")), text
+    n = _settled(drv, 0)
+    kp1 = drv.find_element(By.ID, "f-controller_kp_roll").get_attribute("value")
+    assert kp1 != kp0  # the fields hold the best design ...
+    drv.save_screenshot(str(tmp_path / "4_tuned.png"))
+    best = drv.execute_script("return fetch('/api/tune/progress').then(r => r.json());")["best"]
+    page_obj = drv.execute_script("return window.qmadrc.last.requirements.objective;")
+    assert page_obj == pytest.approx(best["objective"], rel=1e-9)  # ... and its run is drawn

@@ -160,3 +160,40 @@ def test_analyze_writes_margins_and_figures_and_refuses_bad_input(tmp_path, caps
     assert "frequency analysis covers" in capsys.readouterr().err
     assert main(["analyze", "--delay", "-1", "--out", str(tmp_path / "y")]) == 2
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+def test_margin_requirements_are_met_by_the_tuner_as_the_full_analysis_measures_them():
+    from qmadrc.requirements import Requirements
+    from qmadrc.tuning import tune
+
+    req = Requirements.from_dict({"objective": {"iae": {"roll": 1.0}},
+                                  "margin": [{"channel": "roll", "gain_margin_db": 10.0, "phase_margin_deg": 60.0}]})
+    base = paper().updated({"simulation": {"duration": 3.0}, "disturbances": {"wind": False}})
+    assert analysis.all_margins(base)["roll"]["gain_margin_db"] < 10.0  # Table 2 misses it
+    res = tune(base, req, free=["kp_roll", "kd_roll"], maxiter=30)
+    assert res.final.feasible
+    names = dict(res.margins())
+    assert "margin roll: gain margin >= 10 dB" in names and "margin roll: phase margin >= 60 deg" in names
+    m = analysis.all_margins(res.scenario)["roll"]
+    assert m["gain_margin_db"] >= 10.0 - 1e-3 and m["phase_margin_deg"] >= 60.0 - 1e-2
+    # The margins bind: without them the same search ends with less gain margin.
+    free = tune(base, Requirements.from_dict({"objective": {"iae": {"roll": 1.0}}}), free=["kp_roll", "kd_roll"],
+                maxiter=30)
+    assert analysis.all_margins(free.scenario)["roll"]["gain_margin_db"] < 10.0
+
+
+@pytest.mark.parametrize("margin, needle", [
+    ({"gain_margin_db": 6.0}, "margin[0].channel"),
+    ({"channel": "roll"}, "margin[0] needs at least one of"),
+    ({"channel": "rol", "gain_margin_db": 6.0}, "margin[0].channel"),
+    ({"channel": "roll", "phase_margin_deg": 200.0}, "margin[0].phase_margin_deg"),
+    ({"channel": "roll", "sensitivity_peak": 0.5}, "margin[0].sensitivity_peak"),
+    ({"channel": "roll", "delay": 0.1}, "margin[0].delay"),
+])
+def test_bad_margin_requirements_are_refused_by_name(margin, needle):
+    from qmadrc.errors import ScenarioError
+    from qmadrc.requirements import Requirements
+
+    with pytest.raises(ScenarioError) as e:
+        Requirements.from_dict({"objective": {"iae": 1.0}, "margin": [margin]})
+    assert needle in str(e.value)

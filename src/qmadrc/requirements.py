@@ -15,6 +15,10 @@ A requirements file (TOML) holds an objective and constraints:
   (added to the objective).
 - ``[scenario]``: an overlay applied to the scenario being tuned (e.g. sensor noise).
 - ``[robust]``: uncertain parameters; every requirement must hold on each sample.
+- ``[[margin]]``: stability margins of a channel's loop as implemented (``channel``,
+  ``gain_margin_db`` and ``phase_margin_deg`` at least, ``sensitivity_peak`` at most), from
+  :func:`qmadrc.analysis.design_margins` on the nominal vehicle; each is a constraint relative to
+  the required value, (need - have) / need, beside the signal bounds.
 
 Each bound segment becomes one constraint: the largest signed distance of the signal above an
 upper bound (below a lower bound) over the segment's time span, feasible when <= 0, as SDO does.
@@ -45,6 +49,46 @@ OBJECTIVE_METRICS = ("disturbance_rmse", "state_rmse", "iae", "ise", "itae", "ef
 _ANGLE = {c.name for c in CHANNEL_TABLE if c.angle}
 DATA = Path(__file__).resolve().parent / "data"
 PRESETS = {"paper": DATA / "requirements_paper.toml", "strict": DATA / "requirements_strict.toml"}
+
+
+# [[margin]] keys: the requirement's range (low, high, low excluded). Gain and phase margins are
+# lower limits, the sensitivity peak max |S| an upper one (qmadrc.analysis.design_margins).
+MARGIN_LIMITS = {"gain_margin_db": (0.0, 100.0, True), "phase_margin_deg": (0.0, 180.0, True),
+                 "sensitivity_peak": (1.0, 100.0, True)}
+
+
+@dataclass(frozen=True)
+class MarginSpec:
+    """``[[margin]]``: stability margins of one channel's loop as implemented, at hover."""
+
+    channel: str
+    gain_margin_db: float | None = None
+    phase_margin_deg: float | None = None
+    sensitivity_peak: float | None = None
+
+    def names(self) -> list[str]:
+        out = []
+        if self.gain_margin_db is not None:
+            out.append(f"margin {self.channel}: gain margin >= {self.gain_margin_db:g} dB")
+        if self.phase_margin_deg is not None:
+            out.append(f"margin {self.channel}: phase margin >= {self.phase_margin_deg:g} deg")
+        if self.sensitivity_peak is not None:
+            out.append(f"margin {self.channel}: max |S| <= {self.sensitivity_peak:g}")
+        return out
+
+    def constraints(self, m: dict) -> list[float]:
+        """Signed, feasible <= 0, relative to the required value (an unstable loop: 1e3)."""
+        out = []
+        for k, sign in (("gain_margin_db", 1.0), ("phase_margin_deg", 1.0), ("sensitivity_peak", -1.0)):
+            need = getattr(self, k)
+            if need is None:
+                continue
+            have = m[k]
+            if not np.isfinite(have):
+                out.append(-1.0 if (have > 0) == (sign > 0) else 1e3)
+            else:
+                out.append(sign * (need - have) / need)
+        return out
 
 
 @dataclass(frozen=True)
@@ -165,6 +209,7 @@ class Requirements:
     steps: list = field(default_factory=list)
     bounds: list = field(default_factory=list)  # (signal, use_abs, upper knots, lower knots, scale)
     tracks: list = field(default_factory=list)  # (signal, times, values, weight)
+    margins: list = field(default_factory=list)  # MarginSpec: stability margins of a channel's loop
     scenario_overlay: dict = field(default_factory=dict)
     robust: dict | None = None
     source: str = "<dict>"
@@ -187,7 +232,7 @@ class Requirements:
         if not isinstance(d, dict):
             raise ScenarioError(f"requirements must be a table, got {show(d)}")
         _keys("requirements", d, {"name", "description", "objective", "step", "bound", "track", "scenario",
-                                  "robust"})
+                                  "robust", "margin"})
         for k in ("name", "description"):
             if k in d and not isinstance(d[k], str):
                 raise ScenarioError(f"{k} must be a string, got {show(d[k])}")
@@ -254,6 +299,14 @@ class Requirements:
                 raise ScenarioError(f"{key}.times must be non-decreasing")
             req.tracks.append((sig, np.array(ts), np.array([_num(f"{key}.values[{j}]", v) for j, v in enumerate(vs)]),
                                _num(f"{key}.weight", tr.get("weight", 1.0), 0.0)))
+        for i, mg in enumerate(_tables("margin", d.get("margin", []))):
+            key = f"margin[{i}]"
+            _keys(key, mg, {"channel", *MARGIN_LIMITS})
+            _choice(f"{key}.channel", mg.get("channel"), CHANNELS)
+            given = {k: _num(f"{key}.{k}", mg[k], *MARGIN_LIMITS[k]) for k in MARGIN_LIMITS if k in mg}
+            if not given:
+                raise ScenarioError(f"{key} needs at least one of {', '.join(MARGIN_LIMITS)}")
+            req.margins.append(MarginSpec(mg["channel"], **given))
         overlay = d.get("scenario", {})
         if not isinstance(overlay, dict):
             raise ScenarioError("[scenario] must be a table (a partial scenario, as in a scenario file)")

@@ -217,7 +217,11 @@ class Problem:
         self.z0 = space.bind(self.base)
         n_stab = len(space.stability(self.z0, self.base.controller.rate_hz, self.base.controller.discretisation))
         self.names = ([f"observer stability {i // 2} ({'Routh' if i % 2 == 0 else 'discrete radius'})"
-                       for i in range(n_stab)] + [s.name for s in self.segments])
+                       for i in range(n_stab)] + [s.name for s in self.segments]
+                      + [n for mg in requirements.margins for n in mg.names()])
+        self.n_margins = sum(len(mg.names()) for mg in requirements.margins)
+        # The loops' input gains and rate come from the nominal design, compiled once.
+        self._margin_cp = self.base.compile(log_every=0) if requirements.margins else None
         self.n_stab = n_stab
         self.simulations = 0
         self.designs = 0
@@ -275,7 +279,7 @@ class Problem:
             self._simulate(todo, stab)
         for key, s in stab.items():
             if key not in self._cache:
-                cons = np.concatenate([s, np.full(len(self.segments), _FAIL)])
+                cons = np.concatenate([s, np.full(len(self.segments) + self.n_margins, _FAIL)])
                 self._cache[key] = Evaluation(math.inf, cons, False, False)
         out = [self._cache[z.tobytes()] for z in Z]
         for z, ev in zip(Z, out):
@@ -379,9 +383,21 @@ class Problem:
         for i, z in enumerate(designs):
             o = obj[i * S:(i + 1) * S]
             f = float(agg(o)) if np.all(np.isfinite(o)) else math.inf
-            cc = np.concatenate([stab[z.tobytes()], cons[i * S:(i + 1) * S].max(axis=0)])
+            cc = np.concatenate([stab[z.tobytes()], cons[i * S:(i + 1) * S].max(axis=0), self._margins(z)])
             self._cache[z.tobytes()] = Evaluation(f, cc, bool(np.all(cc <= FEASIBILITY_TOL) and math.isfinite(f)),
                                                   True)
+
+    def _margins(self, z) -> np.ndarray:
+        """The [[margin]] constraints of design z (analysis.design_margins on the nominal vehicle)."""
+        if not self.req.margins:
+            return np.zeros(0)
+        from . import analysis
+
+        sc = self.scenario(z)
+        out = []
+        for mg in self.req.margins:
+            out += mg.constraints(analysis.design_margins(sc, mg.channel, self._margin_cp))
+        return np.array(out)
 
     def _track(self, z, ev: Evaluation):
         if self.best is None or _better(ev, self.best):

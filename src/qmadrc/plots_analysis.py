@@ -103,29 +103,46 @@ def fig_nyquist(loops: dict, scenario=None) -> Figure:
 
 
 def fig_gyro(scenario, omega_max: float | None = None, limit: float | None = None) -> Figure:
-    """The coupled roll-pitch loop's spectral radius against Omega_r, with the limit marked."""
+    """The coupled roll-pitch loop against Omega_r: its spectral radius (with the limit marked)
+    and its eigenvalues in the z plane, coloured by Omega_r."""
     if limit is None:
         limit = analysis.gyro_stability_limit(scenario)
     top = omega_max or (2.0 * limit if limit else 1000.0)
     om = np.linspace(-top, top, 241)
-    rad = np.array([analysis.spectral_radius(scenario, o) for o in om])
+    eig = [np.linalg.eigvals(analysis.roll_pitch_closed_loop(scenario, o)) for o in om]
+    rad = np.array([np.max(np.abs(e)) for e in eig])
     with _style():
-        fig = _figure()
+        fig = _figure((FIGSIZE[0], FIGSIZE[1] * 2.1))
         ax = _axes(fig)
+        ax2 = _axes(fig)
         ax.plot(om, rad, color="C0", label="largest |eigenvalue| of the closed loop")
         ax.axhline(1.0, color="k", lw=0.8)
         if limit:
             for s in (-1, 1):
                 ax.axvline(s * limit, color="C3", ls="--", lw=0.9)
-            ax.text(limit, ax.get_ylim()[0], f"  |Omega_r| = {limit:.4g} rad/s", color="C3", fontsize=8,
-                    va="bottom")
+            ax.text(limit, 1.0, f"  |Omega_r| = {limit:.4g} rad/s", color="C3", fontsize=8, va="top")
         ax.set_xlabel("rotor-speed sum Omega_r [rad/s]")
         ax.set_ylabel("spectral radius")
         ax.legend(loc="upper center")
         _title(ax, f"Roll and pitch coupled by the gyroscopic term (Jr = {scenario.vehicle.Jr:g} kg m^2)")
+        th = np.linspace(0, 2 * math.pi, 400)
+        ax2.plot(np.cos(th), np.sin(th), color="k", lw=0.8)
+        pts = np.concatenate(eig)
+        col = np.repeat(np.abs(om), [len(e) for e in eig])
+        ax2.scatter(pts.real, pts.imag, c=col, s=4, cmap="viridis")
+        # The eigenvalues that leave the circle come from near z = 1 (the slow poles): zoom there.
+        near = pts[np.abs(pts - 1.0) < 0.2]
+        if near.size:
+            ax2.set_xlim(min(near.real.min(), 0.95) - 0.01, max(near.real.max(), 1.0) + 0.02)
+            h = max(abs(near.imag).max(), 0.02) * 1.2
+            ax2.set_ylim(-h, h)
+        ax2.set_xlabel("Re z")
+        ax2.set_ylabel("Im z")
+        ax2.set_title(f"closed-loop eigenvalues near z = 1 and the unit circle;\ncoloured by |Omega_r| from 0 "
+                      f"(dark) to {top:.3g} rad/s (light)", fontsize=9)
         return _finish(fig, _describe(scenario), [
             "Linearised at hover: -a2 dtheta Omega_r in roll, +a4 dphi Omega_r in pitch, each channel's "
-            "ESO and PD at the control rate. Above 1: unstable."])
+            "ESO and PD at the control rate. Above 1: unstable."], grid=[[[(ax, 1.0)]], [[(ax2, 1.0)]]])
 
 
 def analysis_figures(scenario, loops: dict, margins: dict, outdir, limit=None) -> list[Path]:

@@ -130,6 +130,22 @@ def single_run(repeat):
         ck = sk.compile()
         engine.run(ck, sk)
         out[f"{kind}_full_log_s"] = best_of(lambda: engine.run(ck, sk), repeat)
+    # Issue 15: a moving arm (minimum jerk, reaction and rate-of-inertia terms on) with a payload
+    # grasped and released, so arm_update runs at every RK4 stage; issue 10: a mission (the
+    # position loop and three more reference rows): mission_square, 40 s at 1 kHz.
+    from qmadrc.scenario import mission_square
+
+    cases = {
+        "arm": s.updated({"arm": {"extension": [[0.0, 0.4], [3.0, 0.6], [5.0, 0.6], [6.0, 0.3]],
+                                  "shape": "minimum_jerk", "reaction": True, "inertia_rate": True},
+                          "payload": [{"mass": 0.3, "grasp_time": 4.0, "release_time": 7.0}]}),
+        "mission": mission_square().updated({"simulation": {"duration": 40.0}}),
+    }
+    for name, sk in cases.items():
+        ck = sk.compile()
+        engine.run(ck, sk)
+        out[f"{name}_full_log_s"] = best_of(lambda: engine.run(ck, sk), repeat)
+        out[f"{name}_steps"] = ck.n_steps
     return out
 
 
@@ -348,6 +364,8 @@ def main(argv=None):
         "us_per_step_metrics_only": single["metrics_only_s"] / steps * 1e6,
         "us_per_step_pd": single["pd_full_log_s"] / steps * 1e6,
         "us_per_step_pid": single["pid_full_log_s"] / steps * 1e6,
+        "us_per_step_arm": single["arm_full_log_s"] / single["arm_steps"] * 1e6,
+        "us_per_step_mission": single["mission_full_log_s"] / single["mission_steps"] * 1e6,
         "paper_run_ms": single["full_log_s"] * 1e3,
         "paper_run_metrics_only_ms": single["metrics_only_s"] * 1e3,
         "compile_s": comp["cold"]["first_run_s"],
@@ -375,6 +393,10 @@ def main(argv=None):
         ("one closed-loop step, PD, full logging [us]", report["us_per_step_pd"]),
         ("one closed-loop step, PID, full logging [us]", report["us_per_step_pid"]),
         ("PID step / ADRC step [x]", report["us_per_step_pid"] / report["us_per_step_single"]),
+        ("one step, moving arm + payload, full logging [us] (<= 0.45)", report["us_per_step_arm"]),
+        ("arm step / ADRC step [x]", report["us_per_step_arm"] / report["us_per_step_single"]),
+        ("one step, flying a mission, full logging [us] (<= 0.45)", report["us_per_step_mission"]),
+        ("mission step / ADRC step [x]", report["us_per_step_mission"] / report["us_per_step_single"]),
         ("paper run 10 s @ 1 kHz, full logging [ms]", report["paper_run_ms"]),
         ("paper run, metrics only [ms]", report["paper_run_metrics_only_ms"]),
         ("first run, empty cache (compile) [s]", comp["cold"]["first_run_s"]),

@@ -50,8 +50,8 @@ from . import STATIC
 # --- limits -----------------------------------------------------------------------------------
 
 MAX_BODY = 64 * 1024  # bytes of a request body
-RATE = 40.0  # sustained requests per second per client address, /api routes
-BURST = 80  # requests a client may make at once before the rate applies
+RATE = 50.0  # sustained requests per second per client address, /api routes
+BURST = 100  # requests a client may make at once before the rate applies
 MAX_POINTS = 1000  # samples per curve sent to the browser
 LOG_EVERY = 5  # control periods per logged row: the tuner's decimation (tuning.Problem decimate=5)
 MAX_PERIODS = 2_000_000  # control periods x substeps a page run may take (the base scenario's cost)

@@ -171,7 +171,10 @@ async function simulate() {
   // A change made meanwhile goes to the server now, and runs there while this answer is drawn.
   if (S.pending) simulate();
   clearErrors();
-  if (res.status !== 200) {
+  if (res.status === 429) {
+    status("too many requests: retrying in a second", true);
+    setTimeout(changed, 1000);
+  } else if (res.status !== 200) {
     S.lastError = res.data;
     showError(res.data && res.data.key, (res.data && res.data.error) || ("HTTP " + res.status));
     status(`refused (HTTP ${res.status})`, true);

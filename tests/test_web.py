@@ -477,6 +477,28 @@ def test_the_page_redraws_when_a_gain_moves_and_a_requirement_flips(browser, ser
     n = _settled(drv, n)
     assert drv.execute_script("return document.querySelectorAll('.field.invalid').length;") == 0
 
+    # Bandwidth mode: its fields replace the gains, carrying the design over (wo = p1 / 3, wc = sqrt(kp)).
+    # Table 2's p1 as a bandwidth (all three observer poles at -9.9 rad/s) is too slow an observer:
+    # the run diverges, and the page says so instead of drawing.
+    drv.find_element(By.CSS_SELECTOR, 'input[name="mode"][value="bandwidth"]').click()
+    wo = drv.find_element(By.ID, "f-controller_eso_bandwidth_altitude")
+    assert wo.is_displayed() and not drv.find_element(By.ID, "f-controller_kp_altitude").is_displayed()
+    assert float(wo.get_attribute("value")) == pytest.approx(Scenario().controller.eso_gains["altitude"][0] / 3)
+    t0 = time.perf_counter()
+    while "diverged" not in drv.find_element(By.ID, "status").text and time.perf_counter() - t0 < 10:
+        time.sleep(0.05)
+    assert "diverged" in drv.find_element(By.ID, "status").text
+    for ch in ("roll", "pitch", "yaw", "altitude"):
+        f = drv.find_element(By.ID, f"f-controller_eso_bandwidth_{ch}")
+        f.clear()
+        f.send_keys("60")
+    n = _settled(drv, n)
+    assert drv.execute_script("return window.qmadrc.last.controller.eso_gains.altitude;") == pytest.approx(
+        [180.0, 10800.0, 216000.0])
+    drv.find_element(By.CSS_SELECTOR, 'input[name="mode"][value="gains"]').click()
+    n = _settled(drv, n)
+    assert float(drv.find_element(By.ID, "f-controller_eso_gains_1_").get_attribute("value")) == pytest.approx(10800.0)
+
     # The latencies the page measured: the server's answer, the round trip and the drawing.
     lat = drv.execute_script("return window.qmadrc.latency;")
     assert lat and statistics.median(x["server"] for x in lat) < 100.0, lat
@@ -494,8 +516,7 @@ def test_the_page_redraws_when_a_gain_moves_and_a_requirement_flips(browser, ser
         assert (tmp_path / shot).stat().st_size > 10_000
 
     # No script errors, no Content-Security-Policy refusals (the 422s of the bad value are expected).
-    severe = [e for e in drv.get_log("browser") if e["level"] == "SEVERE" and "favicon" not in e["message"]
-              and "status of 422" not in e["message"]]
+    severe = [e for e in drv.get_log("browser") if e["level"] == "SEVERE" and "status of 422" not in e["message"]]
     assert not severe, severe
 
 

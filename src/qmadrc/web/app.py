@@ -639,7 +639,11 @@ def create_app(scenario: Scenario | None = None, requirements: Requirements | st
         return Response(text, media_type="application/toml",
                         headers={"content-disposition": 'attachment; filename="scenario.toml"'})
 
+    async def favicon(request):
+        return Response(status_code=204)
+
     routes = [Route("/", handled(index)), Route("/static/{name}", handled(static)),
+              Route("/favicon.ico", favicon),
               Route("/api/state", handled(state)),
               Route("/api/simulate", handled(simulate), methods=["POST"]),
               Route("/api/tune/start", handled(tune_start), methods=["POST"]),

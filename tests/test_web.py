@@ -332,6 +332,30 @@ def test_without_requirements_the_page_simulates_and_refuses_to_tune():
         assert c.post("/api/tune/start", json={}).status_code == 409
 
 
+@pytest.mark.parametrize("name", ["paper", "fig5", "pick_and_place", "mission_square", "geometry"])
+def test_the_pages_own_fields_simulate_for_every_preset(name):
+    from qmadrc.scenario import PRESETS
+
+    s = PRESETS[name]() if name != "geometry" else Scenario().updated({"vehicle": {"geometry": {"d1": 0.5}}})
+    req = None if name == "pick_and_place" else "paper"  # its altitude starts and ends at 0: no step
+    app = web.create_app(s, req, warm=False)
+    with TestClient(app) as c:
+        fields = c.get("/api/state").json()["fields"]
+        sent = {f["key"]: f["value"] for f in fields if f["mode"] in (None, "gains") and not f.get("disabled")}
+        r, d = sim(c, sent)
+        assert r.status_code == 200, r.text
+        off = {f["key"] for f in fields if f.get("disabled")}
+        if name == "mission_square":
+            assert {k for k in off if k.startswith("reference.")} == {
+                "reference.roll_deg", "reference.pitch_deg", "reference.yaw_deg", "reference.altitude"}
+        if name == "paper":
+            assert not off
+        if name == "geometry":
+            assert {f["key"] for f in fields if f.get("disabled")} == {"vehicle.mass", "vehicle.z_G"}
+            r, d = sim(c, {"vehicle.mass": 2.0})
+            assert r.status_code == 422 and d["key"] == "vehicle.mass" and "geometry" in d["error"]
+
+
 def test_serve_subcommand_parses_and_refuses_a_busy_port():
     import argparse
 

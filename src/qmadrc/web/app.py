@@ -109,10 +109,17 @@ def fields_of(s: Scenario) -> list[dict]:
     v = s.vehicle
     num("vehicle.mass", "mass", "vehicle", v.mass, round(0.5 * v.mass, 3), round(2.0 * v.mass, 3), unit="kg")
     num("vehicle.z_G", "z_G", "vehicle", v.z_G, -0.2, 0.3, unit="m")
+    if s.geometry is not None:  # derived from [vehicle.geometry] (Eqs. 5, 7-10): shown, not sent
+        for f in out[-2:]:
+            f["disabled"] = "given by [vehicle.geometry] in the scenario file"
     r = s.reference
     for key, lo, hi, unit in (("roll_deg", -30.0, 30.0, "deg"), ("pitch_deg", -30.0, 30.0, "deg"),
                               ("yaw_deg", -90.0, 90.0, "deg"), ("altitude", 0.0, 20.0, "m")):
         num(f"reference.{key}", key.replace("_deg", ""), "set-points", getattr(r, key), lo, hi, unit=unit)
+        if s.mission is not None:
+            out[-1]["disabled"] = "the scenario flies a [mission]: its plan gives the references"
+        elif getattr(r, f"{key}_profile") is not None:
+            out[-1]["disabled"] = f"the scenario follows reference.{key}_profile"
     return out
 
 

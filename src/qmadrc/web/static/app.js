@@ -85,6 +85,12 @@ function buildFields(fields) {
       });
       row.append(lab, sl, num);
       f.input = num; f.slider = sl;
+      if (f.disabled) { num.disabled = sl.disabled = true; row.title = f.disabled; }
+    }
+    if (f.disabled) {
+      const why = document.createElement("div");
+      why.className = "hint"; why.textContent = f.disabled;
+      row.appendChild(why);
     }
     const err = document.createElement("div");
     err.className = "err"; err.dataset.for = f.key;
@@ -118,7 +124,7 @@ function valueOf(f) {
 function collect() {
   const out = {};
   for (const f of S.fields) {
-    if (f.mode && f.mode !== S.mode) continue;
+    if ((f.mode && f.mode !== S.mode) || f.disabled) continue;
     out[f.key] = valueOf(f);
   }
   return out;

@@ -103,6 +103,27 @@ def test_simulate_returns_four_channels_bounds_and_the_tuners_numbers(client):
     assert len(got) == len(req.segments(Scenario().updated(req.scenario_overlay)))
 
 
+def test_margin_requirements_are_the_tuners_too():
+    pytest.importorskip("control", reason="python-control is not installed")
+    data = {"objective": {"disturbance_rmse": 1.0},
+            "margin": [{"channel": "roll", "gain_margin_db": 6.0, "phase_margin_deg": 40.0},
+                       {"channel": "altitude", "sensitivity_peak": 1.5}]}
+    req = Requirements.from_dict(data)
+    if not getattr(req, "margins", None):
+        pytest.skip("this qmadrc's requirements have no [[margin]] tables")
+    app = web.create_app(Scenario(), req, warm=False)
+    with TestClient(app) as c:
+        r, d = sim(c)
+    ev, names, _ = tuning.evaluate_design(Scenario(), req, "per_channel")
+    got = rows(d)
+    margin_names = [n for n in names if n.startswith("margin ")]
+    assert len(margin_names) == 3 and all(n in got for n in margin_names)
+    for name, cval in zip(names, ev.constraints):
+        if name in got:
+            assert got[name]["distance"] == pytest.approx(float(cval), rel=1e-6, abs=1e-9)
+    assert d["requirements"]["feasible"] == ev.feasible
+
+
 def test_a_gain_change_redraws_and_flips_a_requirement(client):
     _, before = sim(client)
     _, after = sim(client, {"controller.kp.altitude": 0.2})

@@ -217,7 +217,7 @@ class Model:
                     "requirements": self._requirements_failed(s),
                     "server_ms": 1e3 * (time.perf_counter() - t0)}
         t_run = time.perf_counter()
-        out = self._payload(s, r)
+        out = self._payload(s, r, cp)
         out["server_ms"] = 1e3 * (time.perf_counter() - t0)
         out["run_ms"] = 1e3 * (t_run - t0)
         return out
@@ -227,10 +227,10 @@ class Model:
         idx = np.arange(0, n, step)
         return idx if idx[-1] == n - 1 else np.append(idx, n - 1)
 
-    def _payload(self, s: Scenario, r) -> dict:
+    def _payload(self, s: Scenario, r, cp) -> dict:
         t = np.arange(len(r)) * (LOG_EVERY / s.controller.rate_hz)
         idx = self._rows(len(r))
-        req = self._evaluate(s, r, t)
+        req = self._evaluate(s, r, t, cp)
         chans = {}
         parts = []
         for ch in CHANNELS:
@@ -253,7 +253,7 @@ class Model:
         return {"__raw__": '{"t":' + _series_json(t[idx]) + ',"series":{' + ",".join(parts) + "},"
                 + json.dumps(meta)[1:-1]}
 
-    def _evaluate(self, s: Scenario, r, t) -> dict:
+    def _evaluate(self, s: Scenario, r, t, cp) -> dict:
         req = self.requirements
         if req is None:
             return {"name": None, "rows": [], "bounds": []}
@@ -266,6 +266,7 @@ class Model:
         tol = tuning.FEASIBILITY_TOL
         rows = [{"name": seg.name, "signal": seg.signal, "distance": _finite(d), "pass": bool(d <= tol)}
                 for seg, d in zip(segs, cons[0])]
+        margin_rows = _margin_rows(req, s, cp)
         bounds = []
         for seg, row in zip(segs, rows):
             placed = _placement(seg.signal)
@@ -275,12 +276,13 @@ class Model:
             v0, v1 = (seg.offset + seg.v0 * seg.scale) * k, (seg.offset + seg.v1 * seg.scale) * k
             bounds.append({"channel": channel, "panel": panel, "name": seg.name, "kind": seg.kind,
                            "t": [seg.t0, seg.t1], "v": [v0, v1], "abs": seg.use_abs, "pass": row["pass"]})
+        rows += margin_rows
         feasible = all(x["pass"] for x in rows) and math.isfinite(float(obj[0]))
         return {"name": req.name, "description": req.description, "objective": _finite(obj[0]),
                 "feasible": feasible, "rows": rows, "bounds": bounds, "robust": req.robust is not None,
                 "tolerance": tol}
 
-    def _requirements_failed(self, s: Scenario) -> dict:
+    def _requirements_failed(self, s: Scenario, cp) -> dict:
         req = self.requirements
         if req is None:
             return {"name": None, "rows": []}
@@ -289,7 +291,8 @@ class Model:
         except ScenarioError as e:
             return {"name": req.name, "error": str(e), "rows": []}
         return {"name": req.name, "objective": None, "feasible": False, "robust": req.robust is not None,
-                "rows": [{"name": seg.name, "signal": seg.signal, "distance": None, "pass": False} for seg in segs]}
+                "rows": [{"name": seg.name, "signal": seg.signal, "distance": None, "pass": False} for seg in segs]
+                + _margin_rows(req, s, cp)}
 
     def export_toml(self, flat: dict) -> str:
         s = self.scenario(flat)
@@ -298,6 +301,22 @@ class Model:
         except (ScenarioError, ParameterError) as e:
             raise WebError(422, str(e), _field_of_error(str(e), flat)) from None
         return s.to_toml()
+
+
+def _margin_rows(req: Requirements, s: Scenario, cp) -> list[dict]:
+    """The ``[[margin]]`` requirements' rows: the tuner's constraints (``tuning.Problem._margins``),
+    from ``analysis.design_margins`` of the design shown (no simulation)."""
+    specs = getattr(req, "margins", None) or []
+    if not specs:
+        return []
+    from .. import analysis
+
+    tol = tuning.FEASIBILITY_TOL
+    out = []
+    for mg in specs:
+        for name, d in zip(mg.names(), mg.constraints(analysis.design_margins(s, mg.channel, cp))):
+            out.append({"name": name, "signal": None, "distance": _finite(d), "pass": bool(d <= tol)})
+    return out
 
 
 def _finite(x) -> float | None:

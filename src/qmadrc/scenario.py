@@ -394,7 +394,7 @@ class Scenario:
                 f"simulation.log_every >= {fit} to keep every {fit}-th period, or run metrics only "
                 f"(Scenario.compile(log_every=0), or qmadrc.batch with log='metrics')")
         x0 = np.array(self.initial, dtype=float)
-        return engine.Compiled(P=P, Pn=self.model.pack(), C=C, Phi=Phi, Gam=Gam, x0=x0, ref_t=ref_t,
+        return engine.Compiled(P=P, Pn=self._model(P).pack(), C=C, Phi=Phi, Gam=Gam, x0=x0, ref_t=ref_t,
                                ref_v=ref_v, ref_n=ref_n, n_steps=n_steps, n_sub=s.substeps, Tc=Tc,
                                seed=self.sensors.seed, log_every=log_every, kind=c.kind)
 
@@ -409,11 +409,15 @@ class Scenario:
     def model(self) -> ControllerModel:
         """The controller's model of the vehicle: ``[controller.model]``, or the vehicle itself
         (with an arm or payloads: as it is at t = 0)."""
+        return self._model()
+
+    def _model(self, P: np.ndarray | None = None) -> ControllerModel:
+        """:attr:`model`, from the packed vehicle ``P`` if the caller has it already."""
         if self.controller.model is not None:
             return self.controller.model
         vehicle = self.vehicle
         if arm_.active(self):
-            vehicle = arm_.vehicle_at(self, self._packed(), 0.0)
+            vehicle = arm_.vehicle_at(self, self._packed() if P is None else P, 0.0)
         return ControllerModel.of(vehicle, self.disturbances)
 
     def pinned(self) -> "Scenario":

@@ -214,7 +214,7 @@ class Model:
             r = engine.run(cp, s)
         except SimulationDiverged as e:
             return {"ok": False, "diverged": str(e).replace("; nothing was written", ""), "time": e.time, "state": e.state_name,
-                    "requirements": self._requirements_failed(s),
+                    "requirements": self._requirements_failed(s, cp),
                     "server_ms": 1e3 * (time.perf_counter() - t0)}
         t_run = time.perf_counter()
         out = self._payload(s, r, cp)

@@ -455,8 +455,8 @@ def landing_metrics(t, z, dz, x=None, y=None, target=None, cushion: float = 0.0)
     """Touchdown of a logged descent (z: skid height, 0 on the ground), or None if the run never
     comes down after being above BOUNCE_HEIGHT.
 
-    The touchdown is the first instant, after the vehicle was last above BOUNCE_HEIGHT before it,
-    at which the skids touch the ground, or the descent turns back up below ``cushion`` (m; the
+    The touchdown is the first instant, after the vehicle first rose above BOUNCE_HEIGHT, at which
+    the skids touch the ground, or the descent turns back up below ``cushion`` (m; the
     height under which the ground effect holds the vehicle up, as in Fig. 5, where it never
     touches). ``contact``: whether it touched; ``touchdown_speed``: the descent speed (m/s,
     positive down) at the sample before; ``bounce_count``: rises of more than BOUNCE_HEIGHT above

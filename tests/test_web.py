@@ -114,6 +114,7 @@ def test_margin_requirements_are_the_tuners_too():
     app = web.create_app(Scenario(), req, warm=False)
     with TestClient(app) as c:
         r, d = sim(c)
+    assert r.status_code == 200
     ev, names, _ = tuning.evaluate_design(Scenario(), req, "per_channel")
     got = rows(d)
     margin_names = [n for n in names if n.startswith("margin ")]
@@ -199,8 +200,8 @@ def test_malformed_requests_are_refused_without_a_traceback(client):
         (client.post("/api/simulate", content=b'{"fields": 5}', headers={"content-type": "application/json"}), 422),
         (client.post("/api/simulate", content=b"[" * 5000 + b"]" * 5000,
                      headers={"content-type": "application/json"}), 400),
-        (client.post("/api/simulate", content=b"fields=1", headers={"content-type": "application/x-www-form-urlencoded"}),
-         415),
+        (client.post("/api/simulate", content=b"fields=1",
+                     headers={"content-type": "application/x-www-form-urlencoded"}), 415),
         (client.get("/api/simulate"), 405),
         (client.get("/static/../app.py"), 404),
         (client.get("/static/%2e%2e%2fapp.py"), 404),
@@ -570,7 +571,7 @@ def test_the_tune_button_draws_the_best_design_and_stop_keeps_it(browser, server
 
     drv = browser
     drv.get(server + "/")
-    n = _settled(drv, 0, timeout=30)
+    _settled(drv, 0, timeout=30)
     kp0 = drv.find_element(By.ID, "f-controller_kp_roll").get_attribute("value")
     drv.find_element(By.ID, "tune-start").click()
     t0 = time.perf_counter()
@@ -587,7 +588,7 @@ def test_the_tune_button_draws_the_best_design_and_stop_keeps_it(browser, server
             break
         time.sleep(0.1)
     assert text.startswith(("stopped", "done")), text
-    n = _settled(drv, 0)
+    _settled(drv, 0)
     kp1 = drv.find_element(By.ID, "f-controller_kp_roll").get_attribute("value")
     assert kp1 != kp0  # the fields hold the best design ...
     drv.save_screenshot(str(tmp_path / "4_tuned.png"))

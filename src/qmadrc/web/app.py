@@ -213,8 +213,8 @@ class Model:
         try:
             r = engine.run(cp, s)
         except SimulationDiverged as e:
-            return {"ok": False, "diverged": str(e).replace("; nothing was written", ""), "time": e.time, "state": e.state_name,
-                    "requirements": self._requirements_failed(s, cp),
+            return {"ok": False, "diverged": str(e).replace("; nothing was written", ""), "time": e.time,
+                    "state": e.state_name, "requirements": self._requirements_failed(s, cp),
                     "server_ms": 1e3 * (time.perf_counter() - t0)}
         t_run = time.perf_counter()
         out = self._payload(s, r, cp)
@@ -236,8 +236,8 @@ class Model:
         for ch in CHANNELS:
             k = ch.display_scale
             u = ch.input_name
-            series = {"state": (ch.symbol, k), "estimate": (f"{ch.symbol}_hat", k), "reference": (f"{ch.symbol}_ref", k),
-                      "f_true": (f"f_{ch.symbol}_true", 1.0), "f_hat": (f"f_{ch.symbol}_hat", 1.0),
+            series = {"state": (ch.symbol, k), "estimate": (f"{ch.symbol}_hat", k),
+                      "reference": (f"{ch.symbol}_ref", k), "f_true": (f"f_{ch.symbol}_true", 1.0), "f_hat": (f"f_{ch.symbol}_hat", 1.0),
                       "input": (u, 1.0), "input_cmd": (f"{u}_cmd", 1.0)}
             meta = {"label": ch.noun, "unit": ch.display_unit, "input_name": u, "input_unit": ch.input_unit,
                     "disturbance_unit": ch.disturbance_unit.replace("$^2$", "²"), "symbol": ch.symbol,
@@ -351,7 +351,7 @@ class TuneJob:
     when it returns (tens of milliseconds).
     """
 
-    _LOG_CODE = getattr(getattr(tuning, "_Log", None), "__call__", None)
+    _LOG_CODE = tuning._Log.__call__.__code__ if isinstance(getattr(tuning, "_Log", None), type) else None
 
     def __init__(self, model: Model, flat: dict, solver: str, maxiter: int, variables: str):
         self.model = model
@@ -406,7 +406,7 @@ class TuneJob:
             return None
         if self._stop.is_set() and (self._in_solver or self._LOG_CODE is None):
             raise KeyboardInterrupt
-        if self._LOG_CODE is not None and frame.f_code is self._LOG_CODE.__code__:
+        if frame.f_code is self._LOG_CODE:
             return self._local
         return None
 

@@ -1,4 +1,5 @@
-"""Command line: ``qmadrc simulate | figures | tune | assess | analyze | compare | animate | scenario show|check``.
+"""Command line: ``qmadrc simulate | figures | tune | assess | analyze | compare | animate | serve | scenario
+show|check``.
 
 Exit codes: 0 done; 2 bad input (nothing written); 3 the simulation diverged (nothing
 written); 4 the design is infeasible (``tune`` still writes its best design, ``assess``
@@ -466,6 +467,9 @@ def build_parser() -> argparse.ArgumentParser:
     from . import cli_tools
 
     cli_tools.register(sub)  # animate, compare
+    from . import cli_web
+
+    cli_web.register(sub)  # serve
     return p
 
 

@@ -94,7 +94,6 @@ class Leg:
     start: tuple  # (x, y, z, yaw_rad)
     end: tuple
     hold_end: float  # departure of the next leg
-    target: int  # waypoint index reached at t1 (-1 for take-off and landing)
 
 
 @dataclass(frozen=True)
@@ -150,13 +149,13 @@ def plan(m, start, duration: float | None = None) -> Plan:
     targets = []
     if m.takeoff:
         w = m.waypoints[0]
-        targets.append(("takeoff", (here[0], here[1], w[2], here[3]), -1))
-    for i, w in enumerate(m.waypoints):
-        targets.append(("waypoint", (w[0], w[1], w[2], math.radians(w[3])), i))
+        targets.append(("takeoff", (here[0], here[1], w[2], here[3])))
+    for w in m.waypoints:
+        targets.append(("waypoint", (w[0], w[1], w[2], math.radians(w[3]))))
     if m.land:
         last = targets[-1][1]
-        targets.append(("land", (last[0], last[1], 0.0, last[3]), -1))
-    for kind, goal, idx in targets:
+        targets.append(("land", (last[0], last[1], 0.0, last[3])))
+    for kind, goal in targets:
         L = math.dist(here[:3], goal[:3])
         dpsi = abs(goal[3] - here[3])
         yaw_T = MJ_SPEED * dpsi / math.radians(m.yaw_rate_deg) if dpsi > 0 else 0.0
@@ -166,7 +165,7 @@ def plan(m, start, duration: float | None = None) -> Plan:
         else:
             T = _duration(L, m, yaw_T)
         hold = m.hold if kind == "waypoint" else 0.0
-        legs.append(Leg(kind, t, t + T, here, goal, t + T + hold, idx))
+        legs.append(Leg(kind, t, t + T, here, goal, t + T + hold))
         t += T + hold
         here = goal
     end = legs[-1].hold_end

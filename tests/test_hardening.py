@@ -217,9 +217,15 @@ def test_stale_staging_folders_of_dead_processes_are_removed(tmp_path, capsys, s
     assert not stale.exists() and live.exists()
 
 
+def _restore_sigint():
+    # A suite started in the background by a non-interactive shell inherits SIGINT ignored, and
+    # Python then leaves it ignored: give the child the default, as a terminal would.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _cli_process(args, cwd):
     return subprocess.Popen([sys.executable, "-m", "qmadrc", *args], cwd=cwd, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True, preexec_fn=_restore_sigint)
 
 
 @pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])

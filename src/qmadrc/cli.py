@@ -92,13 +92,22 @@ def _run(scenario: Scenario):
     t0 = time.perf_counter()
     problem = scenario.compile()
     # A first run waits for numba to compile the kernels: say so once, if it is slow to start.
+    # (Loading them from the cache takes well under the delay; a long run reports progress as
+    # soon as the kernel runs, which cancels the notice.)
     timer = None
     if not _noticed and not engine.closed_loop.signatures:  # nothing compiled or loaded yet
-        timer = threading.Timer(1.0, lambda: (_noticed.append(True), _say(_COMPILE_NOTICE)))
+        timer = threading.Timer(1.5, lambda: (_noticed.append(True), _say(_COMPILE_NOTICE)))
         timer.daemon = True
         timer.start()
+    report = _Progress()
+
+    def progress(done, total):
+        if done > 0 and timer is not None:
+            timer.cancel()
+        report(done, total)
+
     try:
-        result = engine.run(problem, scenario, progress=_Progress())
+        result = engine.run(problem, scenario, progress=progress)
     finally:
         if timer is not None:
             timer.cancel()

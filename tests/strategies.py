@@ -198,6 +198,7 @@ SCHEMA: dict[str, object] = {
     "mission.position_kp": Num(0.0, 1e4, lo_open=True),
     "mission.position_kd": Num(0.0, 1e4),
     "mission.position_eso_bandwidth": Num(0.01, 1e3),
+    "simulation.validity_angle_deg": Num(0.0, 180.0, lo_open=True),
     "simulation.duration": Num(0.0, 1e6, lo_open=True),
     "simulation.substeps": Num(1, 1000, integer=True),
     "simulation.log_every": Num(1, 10**9, integer=True),
@@ -444,6 +445,7 @@ def valid_scenario_dicts(draw, short=True, wild=None):
         "max_rate": val(S_ + "max_rate", floats(10.0, 1000.0)),
         "max_speed": val(S_ + "max_speed", floats(10.0, 1000.0)),
         "max_distance": val(S_ + "max_distance", floats(10.0, 1e4)),
+        "validity_angle_deg": val(S_ + "validity_angle_deg", floats(5.0, 90.0)),
     }
     if S_ + "max_steps" in SCHEMA:
         sim_opt["max_steps"] = val(S_ + "max_steps", st.integers(10**6, 10**9))

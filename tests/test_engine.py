@@ -274,3 +274,23 @@ def test_cli_assess_reports_each_requirement(tmp_path, capsys):
     code, printed, ev = assess(100.0)
     assert ev.feasible and code == 0
     assert printed["U1_cmd upper bound [0, 2] s"] == float(f"{first / 100.0 - 1.0:.4g}") == -0.276
+
+
+def test_leaving_the_euler_models_validity_range_draws_a_warning_with_the_largest_angle():
+    import warnings
+
+    from qmadrc import engine as eng
+    from qmadrc.errors import ScenarioWarning
+    from qmadrc.scenario import paper
+
+    s = paper().updated({"reference": {"roll_deg": 25.0}, "simulation": {"duration": 3.0}})
+    with pytest.warns(ScenarioWarning, match=r"\|phi\| reached .* simulation.validity_angle_deg = 15") as rec:
+        r = eng.run(s.compile(), s)
+    peak = float(np.degrees(np.max(np.abs(r["phi"]))))
+    assert f"{peak:.3g} deg" in str(rec[0].message)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        p = paper().updated({"simulation": {"duration": 3.0}})
+        eng.run(p.compile(), p)  # the paper run stays under 15 deg (9.2 deg of roll)
+        loose = s.updated({"simulation": {"validity_angle_deg": 60.0}})
+        eng.run(loose.compile(), loose)

@@ -595,3 +595,11 @@ def test_the_tune_button_draws_the_best_design_and_stop_keeps_it(browser, server
     best = drv.execute_script("return fetch('/api/tune/progress').then(r => r.json());")["best"]
     page_obj = drv.execute_script("return window.qmadrc.last.requirements.objective;")
     assert page_obj == pytest.approx(best["objective"], rel=1e-9)  # ... and its run is drawn
+
+
+def test_a_run_beyond_the_models_validity_angle_is_flagged_in_the_answer(client):
+    r, d = sim(client, {"reference.roll_deg": 25.0})
+    assert r.status_code == 200 and d["ok"]
+    assert any("simulation.validity_angle_deg" in w for w in d["warnings"])
+    r, d = sim(client, {})
+    assert d["warnings"] == []

@@ -429,7 +429,33 @@ def run(problem: Compiled, scenario=None, progress=None):
         status = _run_in_thread(args, info, cp.n_steps, progress)
     if status == DIVERGED:
         raise diverged_error(info)
+    if scenario is not None and nrow:
+        msg = validity_message(log, scenario)
+        if msg:
+            import warnings
+
+            from .errors import ScenarioWarning
+
+            warnings.warn(msg, ScenarioWarning, stacklevel=2)
     return Result(log, cols, scenario=scenario, metrics=met if online else None)
+
+
+def validity_message(log, scenario) -> str | None:
+    """The warning for a run whose attitude left the range where the paper's Euler-rate model
+    holds (``simulation.validity_angle_deg``), with the largest angle reached (at the log's rate),
+    or None."""
+    if len(log) == 0:
+        return None
+    lim = scenario.simulation.validity_angle_deg
+    peak = float(np.max(np.abs(log[:, 1 + L.PHI]))), float(np.max(np.abs(log[:, 1 + L.THETA])))
+    worst = max(peak)
+    if not math.degrees(worst) > lim:
+        return None
+    which = "phi" if peak[0] >= peak[1] else "theta"
+    k = int(np.argmax(np.abs(log[:, 1 + (L.PHI if which == "phi" else L.THETA)])))
+    return (f"|{which}| reached {math.degrees(worst):.3g} deg at t = {log[k, 0]:.4g} s, beyond "
+            f"simulation.validity_angle_deg = {lim:g}: the paper's Euler-rate model (Eq. 11) drifts "
+            f"from a rigid body there (about 2 deg of attitude error at 15 deg, 8 deg at 30)")
 
 
 def _run_in_thread(args, info, n_steps, progress):

@@ -221,6 +221,9 @@ SIMULATION_TABLE = Table("simulation", [
     number_key("max_distance", 1.0e4, "divergence limit on |x|, |y|, |z|, m", lo=0.0, hi=1e6, lo_open=True),
     number_key("max_steps", 100_000_000, "plant RK4 steps a run may take (about 0.3 us each here)",
                lo=1, hi=10**13, integer=True),
+    number_key("validity_angle_deg", 15.0, "a run whose |phi| or |theta| passes this draws a warning: the "
+               "Euler-rate model of Eq. 11 is off a rigid body by about 2 deg at 15 deg, 8 deg at 30", lo=0.0,
+               hi=180.0, lo_open=True),
 ])
 Simulation = section_class("Simulation", SIMULATION_TABLE, __name__,
                            "Run length, logging and divergence limits: the keys of SIMULATION_TABLE.")

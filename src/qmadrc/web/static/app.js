@@ -195,7 +195,9 @@ async function simulate() {
     draw(res.data);
     const t2 = performance.now();
     S.latency.push({server: res.data.server_ms, roundtrip: rtt, draw: t2 - t1, total: t2 - t0});
-    status(`server ${res.data.server_ms.toFixed(1)} ms, answer ${rtt.toFixed(0)} ms, drawn ${(t2 - t0).toFixed(0)} ms`);
+    const warn = (res.data.warnings || []).join("; ");
+    status(`server ${res.data.server_ms.toFixed(1)} ms, answer ${rtt.toFixed(0)} ms, drawn ${(t2 - t0).toFixed(0)} ms`
+      + (warn ? ` -- warning: ${warn}` : ""), !!warn);
   }
 }
 

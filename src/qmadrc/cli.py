@@ -197,22 +197,28 @@ def _landing_and_mission(scenario, result) -> dict:
     return out
 
 
+def _fmt(v, scale=1.0, fmt="{:.3f}", none="-") -> str:
+    """A table cell: ``v * scale`` formatted, or ``none`` for an undefined (None) value."""
+    return none if v is None else fmt.format(v * scale)
+
+
 def _print_events(evs: list) -> None:
     if not evs:
         return
     print(f"{'event':<24} {'time [s]':>8} {'altitude dip [cm]':>17} {'attitude peak [deg]':>19} "
           f"{'recovery [s]':>12} {'peak U1 [N]':>11}")
+
+    def f(v, scale=1.0, fmt="{:.2f}"):
+        return _fmt(v, scale, fmt)
+
     for e in evs:
-        def f(v, scale=1.0, fmt="{:.2f}"):
-            return "-" if v is None else fmt.format(v * scale)
         rec = "not back" if e["recovery_time"] is None else f(e["recovery_time"])
         print(f"{e['kind'] + ' ' + e['what'].split(' ')[0]:<24} {e['time']:>8.2f} {f(e['altitude_dip'], 100):>17} "
               f"{f(e['attitude_peak_deg']):>19} {rec:>12} {f(e['peak_control'], 1, '{:.1f}'):>11}")
 
 
 def _print_metrics(ch: dict) -> None:
-    def f(v, scale=1.0, fmt="{:.3f}"):
-        return "-" if v is None else fmt.format(v * scale)
+    f = _fmt
 
     print(f"{'channel':<9} {'rise s':>8} {'settle s':>9} {'overshoot %':>12} {'ss error':>10} "
           f"{'IAE':>8} {'max error':>10} {'dist. RMSE':>11} {'peak U':>8}")
@@ -272,9 +278,10 @@ def cmd_analyze(args) -> int:
     _say(f"wrote {args.out}/margins.json" + ("" if args.no_figures else ", figures/"))
     print(f"{'channel':<9} {'GM [dB]':>8} {'PM [deg]':>9} {'delay m. [ms]':>13} {'crossover':>10} "
           f"{'bandwidth':>10} {'max|S|':>7} {'noise gain':>11}")
+    def f(v, scale=1.0, fmt="{:.2f}"):
+        return _fmt(v, scale, fmt, none="inf")
+
     for ch, m in margins.items():
-        def f(v, scale=1.0, fmt="{:.2f}"):
-            return "inf" if v is None else fmt.format(v * scale)
         print(f"{ch:<9} {f(m['gain_margin_db']):>8} {f(m['phase_margin_deg']):>9} "
               f"{f(m['delay_margin_s'], 1e3, '{:.1f}'):>13} {f(m['crossover_rad_s']):>10} "
               f"{f(m['bandwidth_rad_s']):>10} {f(m['sensitivity_peak']):>7} {f(m['noise_gain'], 1, '{:.4g}'):>11}")

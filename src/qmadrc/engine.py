@@ -429,15 +429,14 @@ def run(problem: Compiled, scenario=None, progress=None):
         status = _run_in_thread(args, info, cp.n_steps, progress)
     if status == DIVERGED:
         raise diverged_error(info)
-    if scenario is not None and nrow:
-        msg = validity_message(log, scenario)
-        if msg:
-            import warnings
+    msg = validity_message(log, scenario) if scenario is not None else None
+    if msg:
+        import warnings
 
-            from .errors import ScenarioWarning
+        from .errors import ScenarioWarning
 
-            warnings.warn(msg, ScenarioWarning, stacklevel=2)
-    return Result(log, cols, scenario=scenario, metrics=met if online else None)
+        warnings.warn(msg, ScenarioWarning, stacklevel=2)
+    return Result(log, cols, scenario=scenario, metrics=met if online else None, warnings=[msg] if msg else ())
 
 
 def validity_message(log, scenario) -> str | None:

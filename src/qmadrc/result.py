@@ -11,8 +11,9 @@ import numpy as np
 class Result:
     """Logged closed-loop signals. ``result["z"]`` is a column; ``result.t`` the time."""
 
-    def __init__(self, data: np.ndarray, columns, scenario=None, metrics=None):
+    def __init__(self, data: np.ndarray, columns, scenario=None, metrics=None, warnings=()):
         self.data = data
+        self.warnings = list(warnings)  # what engine.run warned of (e.g. leaving the model's validity range)
         self.online_metrics = metrics  # (4, NMET) accumulated at full rate, or None
         self.columns = tuple(columns)
         self._index = {c: i for i, c in enumerate(self.columns)}

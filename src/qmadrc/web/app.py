@@ -218,8 +218,7 @@ class Model:
                     "server_ms": 1e3 * (time.perf_counter() - t0)}
         t_run = time.perf_counter()
         out = self._payload(s, r, cp)
-        msg = engine.validity_message(r.data, s)
-        out["warnings"] = [msg] if msg else []
+        out["warnings"] = r.warnings
         out["server_ms"] = 1e3 * (time.perf_counter() - t0)
         out["run_ms"] = 1e3 * (t_run - t0)
         return out

@@ -95,7 +95,7 @@ def _run(scenario: Scenario):
     # (Loading them from the cache takes well under the delay; a long run reports progress as
     # soon as the kernel runs, which cancels the notice.)
     timer = None
-    if not _noticed and not engine.closed_loop.signatures:  # nothing compiled or loaded yet
+    if not _noticed and not engine.any_loaded():  # nothing compiled or loaded yet
         timer = threading.Timer(1.5, lambda: (_noticed.append(True), _say(_COMPILE_NOTICE)))
         timer.daemon = True
         timer.start()

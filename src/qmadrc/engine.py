@@ -29,7 +29,7 @@ from . import faults, wind
 from .disturbances import ground_effect_gain
 from .errors import SimulationDiverged
 from .metrics import NACC, NMET, acc_finish, acc_start, acc_update
-from .plant import arm_update, derive_inertial, mix, rk4_step
+from .plant import arm_update, derive_inertial, mix, rk4_step, rk4_step_no_arm
 from . import rigid as _rigid
 
 # The controller vector's common layout is qmadrc.controllers.base's; each kind has its block.
@@ -190,261 +190,328 @@ def diverged(x, C):
     return -1
 
 
-@njit(cache=True, error_model="numpy", nogil=True)
-def closed_loop(P, Pn, C, Phi, Gam, x0, ref_t, ref_v, ref_n, n_steps, n_sub, Tc, seed,
-                log_every, log, want_metrics, met, info):
-    """Run the loop; rows of ``log`` every ``log_every`` periods (0: no log).
+@dataclass(frozen=True)
+class Features:
+    """What a closed-loop kernel is compiled with: each flag a compile-time constant.
 
-    With ``want_metrics`` the channel metrics are accumulated online at every period into
-    ``met`` (4, NMET). The log's columns beyond NCOL hold the controller kind's own columns.
-    Returns the status; ``info`` (INFO_SIZE) receives the periods done, the
-    offending state index and the time at which the run stopped; a non-zero ``info[INFO_STOP]``
-    (set from another thread) stops the run within POLL periods.
+    A flag that is off removes its code before numba types it (its callees are never
+    compiled); a flag that is on still reads the run's own switch, so the kernel with
+    everything on (:data:`closed_loop`, used by the batch and tuner kernels) runs any problem.
+    ``kind`` is a controller code, or ``ANY`` (the run's ``C[C_KIND]`` chooses).
     """
-    x = x0.copy()
-    arm = P[L.ARM_ON] != 0.0
-    ff = arm and P[L.ARM_FF] != 0.0
-    gusts = P[L.GUST_N] > 0.0
-    turb = P[L.TURB_ON] != 0.0
-    rotor_fault = P[L.FAULT_ON] != 0.0
-    sensor_fault = C[C_SF] > 0.0
-    if arm or gusts or turb:
-        P = P.copy()  # the arm updates its mass terms in place, the wind its velocity
-    if arm:
-        P[L.ARM_T] = math.nan
-        arm_update(0.0, P)
-    TS = np.zeros((3, 2))  # the turbulence filters' states
-    wv = np.zeros(3)
-    nrm = np.zeros(6)
-    trng = np.empty(1, dtype=np.uint64)
-    if turb:
-        # a stream of its own, apart from the sensor noise's even when the two seeds are equal
-        trng[0] = np.uint64(int(P[L.TURB_SEED])) ^ np.uint64(0x5851F42D4C957F2D)
-        for i in range(6):
-            nrm[i] = _gauss(trng)
-        wind.turbulence_start(P, TS, nrm)
-    y_last = np.empty(4)
-    for ch in range(4):
-        y_last[ch] = x[_CH_STATE[ch]]
-    # Feed-forward: the controller's model follows the true changes since t = 0.
-    m0 = P[L.M]
-    zg0 = P[L.ZG_TRUE]
-    ix0 = P[L.IXX]
-    iy0 = P[L.IYY]
-    iz0 = P[L.IZZ]
-    if ff:
-        Pn = Pn.copy()
-    pm0 = Pn[L.M]
-    pzg0 = Pn[L.ZG_TRUE]
-    pix0 = Pn[L.IXX]
-    piy0 = Pn[L.IYY]
-    piz0 = Pn[L.IZZ]
-    n_arm = NARM if arm else 0
-    # The rigid-body plant (qmadrc.rigid) keeps its own state beside x and writes x back.
-    rigid = P[L.RIGID_ON] != 0.0
-    S = np.zeros(_rigid.NS)
-    if rigid:
-        _rigid.from_euler(x, S)
-    mission = C[C_MIS_ON] != 0.0
-    n_mis = NMIS if mission else 0
-    XP = np.zeros((2, 3))
-    Pxy = np.zeros((2, 3, 3))
-    Gxy = np.zeros((2, 3, 3))
-    pos = np.zeros(4)
-    if mission:
-        position.load_observer(C, Pxy, Gxy)
-        XP[0, 0] = x[L.X]
-        XP[1, 0] = x[L.Y]
-    xr = 0.0
-    yr = 0.0
-    leg = 0.0
-    K = np.empty(12)
-    xh = np.zeros((4, 3))
-    y = np.empty(4)
-    ytr = np.empty(4)
-    r = np.empty(4)
-    dr = np.empty(4)
-    b = np.empty(4)
-    fh = np.empty(4)
-    yh = np.empty(4)
-    ft = np.empty(4)
-    Ucmd = np.empty(4)
-    Ua = np.empty(4)
-    omega = np.empty(4)
-    u5 = np.empty(5)
-    XC = np.zeros((4, NXC))
-    extra = np.zeros(NEXTRA)
-    n_extra = min(log.shape[1] - NCOL - n_arm - n_mis, NEXTRA)
-    ptr = np.zeros(NREF, dtype=np.int64)
-    rng = np.empty(1, dtype=np.uint64)
-    rng[0] = np.uint64(seed)
-    A = np.empty((4, NACC))
-    kind = int(C[C_KIND])
-    h = Tc / n_sub
-    noisy = C[C_NOISE] != 0.0 or C[C_NOISE + 1] != 0.0 or C[C_NOISE + 2] != 0.0 or C[C_NOISE + 3] != 0.0
-    t_last = (n_steps - 1) * Tc
-    ib = np.empty(4)
-    # Channel and row numbers as int64 values, not literals: a literal argument compiles a callee
-    # once more per value (4 copies of reference, 2 of bhat), seconds of the first run's compile.
-    ALT = np.int64(3)
-    ROW_X = np.int64(4)
-    for ch in range(4):
-        y[ch] = x[_CH_STATE[ch]]
-    for ch in range(3):  # constant gains; altitude's is recomputed every period
-        b[ch] = bhat(ch, y, Pn, C)
-        ib[ch] = 1.0 / b[ch]
-    for ch in range(4):
-        xh[ch, 0] = x[_CH_STATE[ch]]
-        if want_metrics:
-            ptr_end = np.zeros(4, dtype=np.int64)
-            r_final, _ = reference(ch, t_last, ref_t, ref_v, ref_n, ptr_end)
-            acc_start(A, ch, x[_CH_STATE[ch]], r_final, 0.0, t_last)
-    row = 0
-    for k in range(n_steps):
-        t = k * Tc
-        if k % POLL == 0:
-            info[INFO_DONE] = k
-            if info[INFO_STOP] != 0.0:
-                info[INFO_BAD] = -1
-                info[INFO_TIME] = t
-                return INTERRUPTED
+
+    arm: bool = True
+    wind: bool = True  # gusts and turbulence (qmadrc.wind); the paper's Eq. 12 wind is always in
+    faults: bool = True
+    rigid: bool = True
+    mission: bool = True
+    metrics: bool = True
+    kind: int = ctl.ANY
+
+    @classmethod
+    def of(cls, P, C, metrics: bool) -> "Features":
+        """The least a run of packed arrays ``P``, ``C`` needs."""
+        return cls(arm=bool(P[L.ARM_ON] != 0.0), wind=bool(P[L.GUST_N] > 0.0 or P[L.TURB_ON] != 0.0),
+                   faults=bool(P[L.FAULT_ON] != 0.0 or C[C_SF] > 0.0), rigid=bool(P[L.RIGID_ON] != 0.0),
+                   mission=bool(C[C_MIS_ON] != 0.0), metrics=bool(metrics), kind=int(C[C_KIND]))
+
+
+ALL = Features()
+_kernels: dict = {}
+
+
+def features_for(P, C, metrics: bool) -> Features:
+    """The kernel a run of ``P``, ``C`` gets: a plain run (no arm, gusts, turbulence, faults,
+    rigid body or mission; the paper's experiment) one compiled for its controller kind and
+    metrics only, any other :data:`ALL`. Every variant is a compile of its own on a
+    cold cache (4-5 s plain, 11 s all), so the extras share one rather than one per
+    combination."""
+    f = Features.of(P, C, metrics)
+    if f.arm or f.wind or f.faults or f.rigid or f.mission:
+        return ALL
+    return f
+
+
+def kernel(features: Features = ALL):
+    """The closed-loop kernel compiled with ``features`` (built once per process, compiled on
+    its first call and cached on disk per variant)."""
+    if features not in _kernels:
+        _kernels[features] = _build(features)
+    return _kernels[features]
+
+
+def _build(F: Features):
+    # Closure constants: numba reads them at compile time and prunes the branches they close.
+    ARM, WIND, FAULTS, RIGID, MISSION, METRICS = (bool(F.arm), bool(F.wind), bool(F.faults), bool(F.rigid),
+                                                 bool(F.mission), bool(F.metrics))
+    command, after, log_extra = ctl.make(F.kind)
+    plant_step = rk4_step if ARM else rk4_step_no_arm
+
+    @njit(cache=True, error_model="numpy", nogil=True)
+    def closed_loop(P, Pn, C, Phi, Gam, x0, ref_t, ref_v, ref_n, n_steps, n_sub, Tc, seed,
+                    log_every, log, want_metrics, met, info):
+        """Run the loop; rows of ``log`` every ``log_every`` periods (0: no log).
+
+        With ``want_metrics`` the channel metrics are accumulated online at every period into
+        ``met`` (4, NMET). The log's columns beyond NCOL hold the controller kind's own columns.
+        Returns the status; ``info`` (INFO_SIZE) receives the periods done, the
+        offending state index and the time at which the run stopped; a non-zero ``info[INFO_STOP]``
+        (set from another thread) stops the run within POLL periods.
+        """
+        x = x0.copy()
+        arm = P[L.ARM_ON] != 0.0
+        ff = ARM and arm and P[L.ARM_FF] != 0.0
+        gusts = P[L.GUST_N] > 0.0
+        turb = P[L.TURB_ON] != 0.0
+        rotor_fault = P[L.FAULT_ON] != 0.0
+        sensor_fault = C[C_SF] > 0.0
+        if (ARM and arm) or (WIND and (gusts or turb)):
+            P = P.copy()  # the arm updates its mass terms in place, the wind its velocity
+        if ARM and arm:
+            P[L.ARM_T] = math.nan
+            arm_update(0.0, P)
+        TS = np.zeros((3, 2))  # the turbulence filters' states
+        wv = np.zeros(3)
+        nrm = np.zeros(6)
+        trng = np.empty(1, dtype=np.uint64)
+        if WIND and turb:
+            # a stream of its own, apart from the sensor noise's even when the two seeds are equal
+            trng[0] = np.uint64(int(P[L.TURB_SEED])) ^ np.uint64(0x5851F42D4C957F2D)
+            for i in range(6):
+                nrm[i] = _gauss(trng)
+            wind.turbulence_start(P, TS, nrm)
+        y_last = np.empty(4)
+        for ch in range(4):
+            y_last[ch] = x[_CH_STATE[ch]]
+        # Feed-forward: the controller's model follows the true changes since t = 0.
+        m0 = P[L.M]
+        zg0 = P[L.ZG_TRUE]
+        ix0 = P[L.IXX]
+        iy0 = P[L.IYY]
+        iz0 = P[L.IZZ]
+        if ARM and ff:
+            Pn = Pn.copy()
+        pm0 = Pn[L.M]
+        pzg0 = Pn[L.ZG_TRUE]
+        pix0 = Pn[L.IXX]
+        piy0 = Pn[L.IYY]
+        piz0 = Pn[L.IZZ]
+        n_arm = NARM if arm else 0
+        # The rigid-body plant (qmadrc.rigid) keeps its own state beside x and writes x back.
+        rigid = P[L.RIGID_ON] != 0.0
+        S = np.zeros(_rigid.NS)
+        if RIGID and rigid:
+            _rigid.from_euler(x, S)
+        mission = C[C_MIS_ON] != 0.0
+        n_mis = NMIS if mission else 0
+        XP = np.zeros((2, 3))
+        Pxy = np.zeros((2, 3, 3))
+        Gxy = np.zeros((2, 3, 3))
+        pos = np.zeros(4)
+        if MISSION and mission:
+            position.load_observer(C, Pxy, Gxy)
+            XP[0, 0] = x[L.X]
+            XP[1, 0] = x[L.Y]
+        xr = 0.0
+        yr = 0.0
+        leg = 0.0
+        K = np.empty(12)
+        xh = np.zeros((4, 3))
+        y = np.empty(4)
+        ytr = np.empty(4)
+        r = np.empty(4)
+        dr = np.empty(4)
+        b = np.empty(4)
+        fh = np.empty(4)
+        yh = np.empty(4)
+        ft = np.empty(4)
+        Ucmd = np.empty(4)
+        Ua = np.empty(4)
+        omega = np.empty(4)
+        u5 = np.empty(5)
+        XC = np.zeros((4, NXC))
+        extra = np.zeros(NEXTRA)
+        n_extra = min(log.shape[1] - NCOL - n_arm - n_mis, NEXTRA)
+        ptr = np.zeros(NREF, dtype=np.int64)
+        rng = np.empty(1, dtype=np.uint64)
+        rng[0] = np.uint64(seed)
+        A = np.empty((4, NACC))
+        kind = int(C[C_KIND])
+        h = Tc / n_sub
+        noisy = C[C_NOISE] != 0.0 or C[C_NOISE + 1] != 0.0 or C[C_NOISE + 2] != 0.0 or C[C_NOISE + 3] != 0.0
+        t_last = (n_steps - 1) * Tc
+        ib = np.empty(4)
+        # Channel and row numbers as int64 values, not literals: a literal argument compiles a callee
+        # once more per value (4 copies of reference, 2 of bhat), seconds of the first run's compile.
+        ALT = np.int64(3)
+        ROW_X = np.int64(4)
         for ch in range(4):
             y[ch] = x[_CH_STATE[ch]]
-        if noisy:
+        for ch in range(3):  # constant gains; altitude's is recomputed every period
+            b[ch] = bhat(ch, y, Pn, C)
+            ib[ch] = 1.0 / b[ch]
+        for ch in range(4):
+            xh[ch, 0] = x[_CH_STATE[ch]]
+            if METRICS and want_metrics:
+                ptr_end = np.zeros(4, dtype=np.int64)
+                r_final, _ = reference(ch, t_last, ref_t, ref_v, ref_n, ptr_end)
+                acc_start(A, ch, x[_CH_STATE[ch]], r_final, 0.0, t_last)
+        row = 0
+        for k in range(n_steps):
+            t = k * Tc
+            if k % POLL == 0:
+                info[INFO_DONE] = k
+                if info[INFO_STOP] != 0.0:
+                    info[INFO_BAD] = -1
+                    info[INFO_TIME] = t
+                    return INTERRUPTED
             for ch in range(4):
-                if C[C_NOISE + ch] != 0.0:
-                    y[ch] += C[C_NOISE + ch] * _gauss(rng)
-        if sensor_fault:
-            faults.sensors(t, C, y, y_last, xh)
-        if gusts or turb:
-            wv[0] = 0.0
-            wv[1] = 0.0
-            wv[2] = 0.0
-            if gusts:
-                wind.gust_velocity(t, P, wv)
-            if turb:
-                wind.turbulence_output(P, TS, wv)
-                for i in range(6):
-                    nrm[i] = _gauss(trng)
-                wind.turbulence_advance(P, TS, nrm)
-            P[L.WV_X] = wv[0]
-            P[L.WV_Y] = wv[1]
-            P[L.WV_Z] = wv[2]
-        if ff:
-            Pn[L.M] = pm0 + (P[L.M] - m0)
-            Pn[L.ZG_TRUE] = pzg0 + (P[L.ZG_TRUE] - zg0)
-            Pn[L.IXX] = pix0 + (P[L.IXX] - ix0)
-            Pn[L.IYY] = piy0 + (P[L.IYY] - iy0)
-            Pn[L.IZZ] = piz0 + (P[L.IZZ] - iz0)
-            derive_inertial(Pn)
-            for ch in range(3):
-                b[ch] = bhat(ch, y, Pn, C)
-                ib[ch] = 1.0 / b[ch]
-        # Roll, pitch and yaw have constant input gains (set before the loop, or just above
-        # with feed-forward); altitude's depends on G(z) and the tilt.
-        b[3] = bhat(ALT, y, Pn, C)
-        ib[3] = 1.0 / b[3]
-        for ch in range(4):
-            r[ch], dr[ch] = reference(ch, t, ref_t, ref_v, ref_n, ptr)
-        if mission:
-            # The position loop sets the roll and pitch references (their slopes taken as 0).
-            xr, vxr = reference(ROW_X, t, ref_t, ref_v, ref_n, ptr)
-            yr, vyr = reference(ROW_X + 1, t, ref_t, ref_v, ref_n, ptr)
-            leg, _ = reference(ROW_X + 2, t, ref_t, ref_v, ref_n, ptr)
-            position.command(C, XP, Pxy, Gxy, x, xr, vxr, yr, vyr, y[2], Pn[L.GRAV], pos)
-            r[0] = pos[0]
-            r[1] = pos[1]
-            dr[0] = 0.0
-            dr[1] = 0.0
-        for ch in range(4):
-            eso_correct(xh, Gam, ch, y[ch])
-        ctl.command(kind, C, XC, xh, y, x, r, dr, ib, Pn, Tc, Ucmd)
-        # A non-finite command (an estimate gone to inf) would be clipped into a finite-looking
-        # rotor speed: stop here and report it.
-        if not (abs(Ucmd[0]) < math.inf and abs(Ucmd[1]) < math.inf and abs(Ucmd[2]) < math.inf
-                and abs(Ucmd[3]) < math.inf):
-            for i in range(4):
-                if not abs(Ucmd[i]) < math.inf:
-                    info[INFO_BAD] = 12 + i
-            info[INFO_DONE] = k
-            info[INFO_TIME] = t
-            return DIVERGED
-        wr = mix(Ucmd, P, omega, Ua)
-        for i in range(4):
-            u5[i] = Ua[i]
-        u5[4] = wr
-        if rotor_fault:  # the plant gets what the rotors give; the controller keeps its belief Ua
-            faults.rotor_inputs(t, omega, P, u5)
-        ctl.after(kind, C, XC, y, r, dr, x, Ucmd, Ua, b, Tc)
-        logging = log_every > 0 and k % log_every == 0
-        if logging:
-            # Indexed writes, not a row view: a view costs a reference-count update per row.
-            log[row, 0] = t
-            for i in range(12):
-                log[row, 1 + i] = x[i]
-            for ch in range(4):
-                j = _COL_EST + 4 * ch
-                log[row, j] = xh[ch, 0]
-                log[row, j + 1] = xh[ch, 1]
-                log[row, j + 2] = xh[ch, 2]
-                log[row, _COL_REF + ch] = r[ch]
-            for i in range(4):
-                log[row, _COL_U + i] = Ua[i]
-                log[row, _COL_U + 4 + i] = Ucmd[i]
-                log[row, _COL_U + 8 + i] = omega[i]
-            if arm:
-                log[row, NCOL] = P[L.ARM_D1]
-                log[row, NCOL + 1] = P[L.M]
-                log[row, NCOL + 2] = P[L.ZG_TRUE]
-                log[row, NCOL + 3] = P[L.IXX]
-                log[row, NCOL + 4] = P[L.IYY]
-                log[row, NCOL + 5] = P[L.IZZ]
-                log[row, NCOL + 6] = P[L.ARM_MP]
-            if mission:
-                log[row, NCOL + n_arm] = xr
-                log[row, NCOL + n_arm + 1] = yr
-                log[row, NCOL + n_arm + 2] = leg
-            if n_extra > 0:
-                ctl.log(kind, XC, extra)
-                for i in range(n_extra):
-                    log[row, NCOL + n_arm + n_mis + i] = extra[i]
-        for ch in range(4):
-            fh[ch] = xh[ch, 2]
-            yh[ch] = xh[ch, 0]
-            ytr[ch] = x[_CH_STATE[ch]]
-            eso_predict(xh, Phi, Gam, ch, b[ch] * Ua[_CH_U[ch]], y[ch])
-        for j in range(n_sub):
-            if rigid:
-                _rigid.step(t + j * h, S, u5, P, h, K)
-            else:
-                rk4_step(t + j * h, x, u5, P, h, K)
-            if j == 0:
-                # The first RK4 stage is the acceleration at the tick with the applied input:
-                # the true total disturbance is that minus bhat * u.
+                y[ch] = x[_CH_STATE[ch]]
+            if noisy:
                 for ch in range(4):
-                    ft[ch] = K[_CH_STATE[ch] + 1] - b[ch] * Ua[_CH_U[ch]]
-        if rigid:
-            _rigid.to_euler(S, x)
-        if logging:
+                    if C[C_NOISE + ch] != 0.0:
+                        y[ch] += C[C_NOISE + ch] * _gauss(rng)
+            if FAULTS and sensor_fault:
+                faults.sensors(t, C, y, y_last, xh)
+            if WIND and (gusts or turb):
+                wv[0] = 0.0
+                wv[1] = 0.0
+                wv[2] = 0.0
+                if gusts:
+                    wind.gust_velocity(t, P, wv)
+                if turb:
+                    wind.turbulence_output(P, TS, wv)
+                    for i in range(6):
+                        nrm[i] = _gauss(trng)
+                    wind.turbulence_advance(P, TS, nrm)
+                P[L.WV_X] = wv[0]
+                P[L.WV_Y] = wv[1]
+                P[L.WV_Z] = wv[2]
+            if ARM and ff:
+                Pn[L.M] = pm0 + (P[L.M] - m0)
+                Pn[L.ZG_TRUE] = pzg0 + (P[L.ZG_TRUE] - zg0)
+                Pn[L.IXX] = pix0 + (P[L.IXX] - ix0)
+                Pn[L.IYY] = piy0 + (P[L.IYY] - iy0)
+                Pn[L.IZZ] = piz0 + (P[L.IZZ] - iz0)
+                derive_inertial(Pn)
+                for ch in range(3):
+                    b[ch] = bhat(ch, y, Pn, C)
+                    ib[ch] = 1.0 / b[ch]
+            # Roll, pitch and yaw have constant input gains (set before the loop, or just above
+            # with feed-forward); altitude's depends on G(z) and the tilt.
+            b[3] = bhat(ALT, y, Pn, C)
+            ib[3] = 1.0 / b[3]
             for ch in range(4):
-                log[row, _COL_EST + 4 * ch + 3] = ft[ch]
-            row += 1
-        if want_metrics:
+                r[ch], dr[ch] = reference(ch, t, ref_t, ref_v, ref_n, ptr)
+            if MISSION and mission:
+                # The position loop sets the roll and pitch references (their slopes taken as 0).
+                xr, vxr = reference(ROW_X, t, ref_t, ref_v, ref_n, ptr)
+                yr, vyr = reference(ROW_X + 1, t, ref_t, ref_v, ref_n, ptr)
+                leg, _ = reference(ROW_X + 2, t, ref_t, ref_v, ref_n, ptr)
+                position.command(C, XP, Pxy, Gxy, x, xr, vxr, yr, vyr, y[2], Pn[L.GRAV], pos)
+                r[0] = pos[0]
+                r[1] = pos[1]
+                dr[0] = 0.0
+                dr[1] = 0.0
             for ch in range(4):
-                acc_update(A, ch, k, t, ytr[ch], r[ch], yh[ch], fh[ch], ft[ch], Ua[_CH_U[ch]])
-        bad = diverged(x, C)
-        if bad >= 0:
-            info[INFO_DONE] = k + 1
-            info[INFO_BAD] = bad
-            info[INFO_TIME] = (k + 1) * Tc
-            return DIVERGED
-    if want_metrics:
-        for ch in range(4):
-            acc_finish(A, ch, met[ch])
-    info[INFO_DONE] = n_steps
-    info[INFO_BAD] = -1
-    info[INFO_TIME] = n_steps * Tc
-    return OK
+                eso_correct(xh, Gam, ch, y[ch])
+            command(kind, C, XC, xh, y, x, r, dr, ib, Pn, Tc, Ucmd)
+            # A non-finite command (an estimate gone to inf) would be clipped into a finite-looking
+            # rotor speed: stop here and report it.
+            if not (abs(Ucmd[0]) < math.inf and abs(Ucmd[1]) < math.inf and abs(Ucmd[2]) < math.inf
+                    and abs(Ucmd[3]) < math.inf):
+                for i in range(4):
+                    if not abs(Ucmd[i]) < math.inf:
+                        info[INFO_BAD] = 12 + i
+                info[INFO_DONE] = k
+                info[INFO_TIME] = t
+                return DIVERGED
+            wr = mix(Ucmd, P, omega, Ua)
+            for i in range(4):
+                u5[i] = Ua[i]
+            u5[4] = wr
+            if FAULTS and rotor_fault:  # the plant gets what the rotors give; the controller keeps its belief Ua
+                faults.rotor_inputs(t, omega, P, u5)
+            after(kind, C, XC, y, r, dr, x, Ucmd, Ua, b, Tc)
+            logging = log_every > 0 and k % log_every == 0
+            if logging:
+                # Indexed writes, not a row view: a view costs a reference-count update per row.
+                log[row, 0] = t
+                for i in range(12):
+                    log[row, 1 + i] = x[i]
+                for ch in range(4):
+                    j = _COL_EST + 4 * ch
+                    log[row, j] = xh[ch, 0]
+                    log[row, j + 1] = xh[ch, 1]
+                    log[row, j + 2] = xh[ch, 2]
+                    log[row, _COL_REF + ch] = r[ch]
+                for i in range(4):
+                    log[row, _COL_U + i] = Ua[i]
+                    log[row, _COL_U + 4 + i] = Ucmd[i]
+                    log[row, _COL_U + 8 + i] = omega[i]
+                if ARM and arm:
+                    log[row, NCOL] = P[L.ARM_D1]
+                    log[row, NCOL + 1] = P[L.M]
+                    log[row, NCOL + 2] = P[L.ZG_TRUE]
+                    log[row, NCOL + 3] = P[L.IXX]
+                    log[row, NCOL + 4] = P[L.IYY]
+                    log[row, NCOL + 5] = P[L.IZZ]
+                    log[row, NCOL + 6] = P[L.ARM_MP]
+                if MISSION and mission:
+                    log[row, NCOL + n_arm] = xr
+                    log[row, NCOL + n_arm + 1] = yr
+                    log[row, NCOL + n_arm + 2] = leg
+                if n_extra > 0:
+                    log_extra(kind, XC, extra)
+                    for i in range(n_extra):
+                        log[row, NCOL + n_arm + n_mis + i] = extra[i]
+            for ch in range(4):
+                fh[ch] = xh[ch, 2]
+                yh[ch] = xh[ch, 0]
+                ytr[ch] = x[_CH_STATE[ch]]
+                eso_predict(xh, Phi, Gam, ch, b[ch] * Ua[_CH_U[ch]], y[ch])
+            for j in range(n_sub):
+                if RIGID and rigid:
+                    _rigid.step(t + j * h, S, u5, P, h, K)
+                else:
+                    plant_step(t + j * h, x, u5, P, h, K)
+                if j == 0:
+                    # The first RK4 stage is the acceleration at the tick with the applied input:
+                    # the true total disturbance is that minus bhat * u.
+                    for ch in range(4):
+                        ft[ch] = K[_CH_STATE[ch] + 1] - b[ch] * Ua[_CH_U[ch]]
+            if RIGID and rigid:
+                _rigid.to_euler(S, x)
+            if logging:
+                for ch in range(4):
+                    log[row, _COL_EST + 4 * ch + 3] = ft[ch]
+                row += 1
+            if METRICS and want_metrics:
+                for ch in range(4):
+                    acc_update(A, ch, k, t, ytr[ch], r[ch], yh[ch], fh[ch], ft[ch], Ua[_CH_U[ch]])
+            bad = diverged(x, C)
+            if bad >= 0:
+                info[INFO_DONE] = k + 1
+                info[INFO_BAD] = bad
+                info[INFO_TIME] = (k + 1) * Tc
+                return DIVERGED
+        if METRICS and want_metrics:
+            for ch in range(4):
+                acc_finish(A, ch, met[ch])
+        info[INFO_DONE] = n_steps
+        info[INFO_BAD] = -1
+        info[INFO_TIME] = n_steps * Tc
+        return OK
+
+    return closed_loop
+
+
+closed_loop = kernel(ALL)
+
+
+def any_loaded() -> bool:
+    """Whether this process has compiled or loaded a closed-loop kernel yet."""
+    return any(k.signatures for k in _kernels.values())
 
 
 def log_rows(n_steps: int, log_every: int) -> int:
@@ -476,10 +543,11 @@ def run(problem: Compiled, scenario=None, progress=None, online_metrics: bool | 
     info = np.zeros(INFO_SIZE)
     args = (cp.P, cp.Pn, cp.C, cp.Phi, cp.Gam, cp.x0, cp.ref_t, cp.ref_v, cp.ref_n,
             cp.n_steps, cp.n_sub, cp.Tc, cp.seed, cp.log_every, log, online, met, info)
+    loop = kernel(features_for(cp.P, cp.C, online))
     if cp.n_steps * cp.n_sub < _THREAD_STEPS:
-        status = closed_loop(*args)
+        status = loop(*args)
     else:
-        status = _run_in_thread(args, info, cp.n_steps, progress)
+        status = _run_in_thread(loop, args, info, cp.n_steps, progress)
     if status == DIVERGED:
         raise diverged_error(info, cp.P, cp.C)
     msg = validity_message(log, scenario) if scenario is not None else None
@@ -510,14 +578,14 @@ def validity_message(log, scenario) -> str | None:
             f"from a rigid body there (about 2 deg of attitude error at 15 deg, 8 deg at 30)")
 
 
-def _run_in_thread(args, info, n_steps, progress):
+def _run_in_thread(loop, args, info, n_steps, progress):
     import threading
 
     box = []
 
     def work():
         try:
-            box.append(closed_loop(*args))
+            box.append(loop(*args))
         except BaseException as e:  # noqa: BLE001 - handed to the caller's thread
             box.append(e)
 

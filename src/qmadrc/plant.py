@@ -321,103 +321,118 @@ def ground_projection(x, P):
             x[L.DZ] = 0.0
 
 
-@njit(cache=True, error_model="numpy")
-def rk4_step(t, x, u, P, h, K):
-    """One classical RK4 step of length h in place on ``x``, input held constant.
+def _make_rk4_step(with_arm: bool):
+    """The RK4 step below, with the moving arm's updates (``with_arm``) or without them.
 
-    The stages live in local scalars (registers, not arrays: 12 % faster); ``K`` (12)
-    receives the first stage's derivative, from which the engine logs the accelerations at
-    the tick.
+    ``with_arm`` is a compile-time constant: without it numba prunes the arm's branches before
+    typing them, so a kernel that needs no arm compiles none of its code. Both variants
+    give the same numbers on a run without an arm (bit for bit, tested).
     """
-    p0 = x[0]
-    v0 = x[1]
-    p1 = x[2]
-    v1 = x[3]
-    p2 = x[4]
-    v2 = x[5]
-    p3 = x[6]
-    v3 = x[7]
-    p4 = x[8]
-    v4 = x[9]
-    p5 = x[10]
-    v5 = x[11]
-    hh = 0.5 * h
-    arm = P[L.ARM_ON] != 0.0
-    # stage 1
-    if arm:
-        arm_update(t, P)
-    n = P[L.WIND_N]
-    a0, a1, a2, a3, a4, a5 = _accelerations(math.sin(n * t), math.cos(n * t), p0, v0, p1, v1, p2, v2, p3, v3,
-                                            v4, v5, u, P)
-    K[0] = v0
-    K[1] = a0
-    K[2] = v1
-    K[3] = a1
-    K[4] = v2
-    K[5] = a2
-    K[6] = v3
-    K[7] = a3
-    K[8] = v4
-    K[9] = a4
-    K[10] = v5
-    K[11] = a5
-    # stage 2 at x + h/2 k1
-    q0 = p0 + hh * v0
-    w0 = v0 + hh * a0
-    q1 = p1 + hh * v1
-    w1 = v1 + hh * a1
-    q2 = p2 + hh * v2
-    w2 = v2 + hh * a2
-    q3 = p3 + hh * v3
-    w3 = v3 + hh * a3
-    w4 = v4 + hh * a4
-    w5 = v5 + hh * a5
-    sm = math.sin(n * (t + hh))
-    cm = math.cos(n * (t + hh))
-    if arm:  # the two middle stages share their time
-        arm_update(t + hh, P)
-    b0, b1, b2, b3, b4, b5 = _accelerations(sm, cm, q0, w0, q1, w1, q2, w2, q3, w3, w4, w5, u, P)
-    # stage 3 at x + h/2 k2
-    r0 = p0 + hh * w0
-    s0 = v0 + hh * b0
-    r1 = p1 + hh * w1
-    s1 = v1 + hh * b1
-    r2 = p2 + hh * w2
-    s2 = v2 + hh * b2
-    r3 = p3 + hh * w3
-    s3 = v3 + hh * b3
-    s4 = v4 + hh * b4
-    s5 = v5 + hh * b5
-    c0, c1, c2, c3, c4, c5 = _accelerations(sm, cm, r0, s0, r1, s1, r2, s2, r3, s3, s4, s5, u, P)
-    # stage 4 at x + h k3
-    e0 = p0 + h * s0
-    f0 = v0 + h * c0
-    e1 = p1 + h * s1
-    f1 = v1 + h * c1
-    e2 = p2 + h * s2
-    f2 = v2 + h * c2
-    e3 = p3 + h * s3
-    f3 = v3 + h * c3
-    f4 = v4 + h * c4
-    f5 = v5 + h * c5
-    if arm:
-        arm_update(t + h, P)
-    d0, d1, d2, d3, d4, d5 = _accelerations(math.sin(n * (t + h)), math.cos(n * (t + h)), e0, f0, e1, f1, e2, f2,
-                                            e3, f3, f4, f5, u, P)
-    g = h / 6.0
-    x[0] = p0 + g * (v0 + 2.0 * w0 + 2.0 * s0 + f0)
-    x[1] = v0 + g * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
-    x[2] = p1 + g * (v1 + 2.0 * w1 + 2.0 * s1 + f1)
-    x[3] = v1 + g * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
-    x[4] = p2 + g * (v2 + 2.0 * w2 + 2.0 * s2 + f2)
-    x[5] = v2 + g * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
-    x[6] = p3 + g * (v3 + 2.0 * w3 + 2.0 * s3 + f3)
-    x[7] = v3 + g * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
-    x[8] = p4 + g * (v4 + 2.0 * w4 + 2.0 * s4 + f4)
-    x[9] = v4 + g * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
-    x[10] = p5 + g * (v5 + 2.0 * w5 + 2.0 * s5 + f5)
-    x[11] = v5 + g * (a5 + 2.0 * b5 + 2.0 * c5 + d5)
-    ground_projection(x, P)
+    ARM = bool(with_arm)
+
+    @njit(cache=True, error_model="numpy")
+    def rk4_step(t, x, u, P, h, K):
+        """One classical RK4 step of length h in place on ``x``, input held constant.
+
+        The stages live in local scalars (registers, not arrays: 12 % faster); ``K`` (12)
+        receives the first stage's derivative, from which the engine logs the accelerations at
+        the tick.
+        """
+        p0 = x[0]
+        v0 = x[1]
+        p1 = x[2]
+        v1 = x[3]
+        p2 = x[4]
+        v2 = x[5]
+        p3 = x[6]
+        v3 = x[7]
+        p4 = x[8]
+        v4 = x[9]
+        p5 = x[10]
+        v5 = x[11]
+        hh = 0.5 * h
+        arm = P[L.ARM_ON] != 0.0  # ARM: compiled in; arm: this run has one
+        # stage 1
+        if ARM and arm:
+            arm_update(t, P)
+        n = P[L.WIND_N]
+        a0, a1, a2, a3, a4, a5 = _accelerations(math.sin(n * t), math.cos(n * t), p0, v0, p1, v1, p2, v2, p3, v3,
+                                                v4, v5, u, P)
+        K[0] = v0
+        K[1] = a0
+        K[2] = v1
+        K[3] = a1
+        K[4] = v2
+        K[5] = a2
+        K[6] = v3
+        K[7] = a3
+        K[8] = v4
+        K[9] = a4
+        K[10] = v5
+        K[11] = a5
+        # stage 2 at x + h/2 k1
+        q0 = p0 + hh * v0
+        w0 = v0 + hh * a0
+        q1 = p1 + hh * v1
+        w1 = v1 + hh * a1
+        q2 = p2 + hh * v2
+        w2 = v2 + hh * a2
+        q3 = p3 + hh * v3
+        w3 = v3 + hh * a3
+        w4 = v4 + hh * a4
+        w5 = v5 + hh * a5
+        sm = math.sin(n * (t + hh))
+        cm = math.cos(n * (t + hh))
+        if ARM and arm:  # the two middle stages share their time
+            arm_update(t + hh, P)
+        b0, b1, b2, b3, b4, b5 = _accelerations(sm, cm, q0, w0, q1, w1, q2, w2, q3, w3, w4, w5, u, P)
+        # stage 3 at x + h/2 k2
+        r0 = p0 + hh * w0
+        s0 = v0 + hh * b0
+        r1 = p1 + hh * w1
+        s1 = v1 + hh * b1
+        r2 = p2 + hh * w2
+        s2 = v2 + hh * b2
+        r3 = p3 + hh * w3
+        s3 = v3 + hh * b3
+        s4 = v4 + hh * b4
+        s5 = v5 + hh * b5
+        c0, c1, c2, c3, c4, c5 = _accelerations(sm, cm, r0, s0, r1, s1, r2, s2, r3, s3, s4, s5, u, P)
+        # stage 4 at x + h k3
+        e0 = p0 + h * s0
+        f0 = v0 + h * c0
+        e1 = p1 + h * s1
+        f1 = v1 + h * c1
+        e2 = p2 + h * s2
+        f2 = v2 + h * c2
+        e3 = p3 + h * s3
+        f3 = v3 + h * c3
+        f4 = v4 + h * c4
+        f5 = v5 + h * c5
+        if ARM and arm:
+            arm_update(t + h, P)
+        d0, d1, d2, d3, d4, d5 = _accelerations(math.sin(n * (t + h)), math.cos(n * (t + h)), e0, f0, e1, f1, e2, f2,
+                                                e3, f3, f4, f5, u, P)
+        g = h / 6.0
+        x[0] = p0 + g * (v0 + 2.0 * w0 + 2.0 * s0 + f0)
+        x[1] = v0 + g * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
+        x[2] = p1 + g * (v1 + 2.0 * w1 + 2.0 * s1 + f1)
+        x[3] = v1 + g * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+        x[4] = p2 + g * (v2 + 2.0 * w2 + 2.0 * s2 + f2)
+        x[5] = v2 + g * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+        x[6] = p3 + g * (v3 + 2.0 * w3 + 2.0 * s3 + f3)
+        x[7] = v3 + g * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
+        x[8] = p4 + g * (v4 + 2.0 * w4 + 2.0 * s4 + f4)
+        x[9] = v4 + g * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
+        x[10] = p5 + g * (v5 + 2.0 * w5 + 2.0 * s5 + f5)
+        x[11] = v5 + g * (a5 + 2.0 * b5 + 2.0 * c5 + d5)
+        ground_projection(x, P)
+
+    return rk4_step
+
+
+rk4_step = _make_rk4_step(True)
+rk4_step_no_arm = _make_rk4_step(False)
 
 
 @njit(cache=True, error_model="numpy")

@@ -1,5 +1,5 @@
 """The closed-loop kernel's compiled variants (qmadrc.engine.Features): a plain run gets one
-compiled for its controller kind without the extras' code, which must change no number and
+compiled without the extras' code, which must change no number and
 must really leave that code uncompiled."""
 
 import os
@@ -31,7 +31,7 @@ def test_a_plain_runs_kernel_gives_the_general_kernels_numbers_bit_for_bit(kind,
     cp = s.compile(log_every=log_every)
     online = log_every != 1
     f = engine.features_for(cp.P, cp.C, online)
-    assert f == engine.Features(False, False, False, False, False, online, engine.KINDS[kind])
+    assert f == engine.Features(False, False, False, False, False, online)
     a, b = _raw(engine.kernel(f), cp, online), _raw(engine.closed_loop, cp, online)
     assert a[0] == b[0]  # "off" falls to its divergence limit: at the same period in both
     for x, y in zip(a[1:], b[1:]):
@@ -48,8 +48,7 @@ def test_a_run_with_extras_gets_the_general_kernel_and_a_variant_with_them_agree
     cm = m.compile()
     assert engine.features_for(cm.P, cm.C, False) is engine.ALL
     # A variant with exactly the arm compiled in still reads the run's switches.
-    f = engine.Features(arm=True, wind=False, faults=False, rigid=False, mission=False, metrics=False,
-                        kind=engine.KINDS["adrc"])
+    f = engine.Features(arm=True, wind=False, faults=False, rigid=False, mission=False, metrics=False)
     a, b = _raw(engine.kernel(f), cp, False), _raw(engine.closed_loop, cp, False)
     assert a[0] == b[0] == engine.OK
     np.testing.assert_array_equal(a[1], b[1])
@@ -58,23 +57,36 @@ def test_a_run_with_extras_gets_the_general_kernel_and_a_variant_with_them_agree
 
 COLD = """
 from qmadrc import engine, plant, rigid, wind, faults, metrics
-from qmadrc.controllers import pid, pd, position
+from qmadrc.controllers import position
 from qmadrc.scenario import paper
 s = paper()
 engine.run(s.compile(), s)
 untouched = {name: f.signatures for name, f in {
     "rigid.step": rigid.step, "plant.arm_update": plant.arm_update, "wind.turbulence_output": wind.turbulence_output,
     "wind.gust_velocity": wind.gust_velocity, "faults.sensors": faults.sensors, "faults.rotor_inputs": faults.rotor_inputs,
-    "position.command": position.command, "pid.command": pid.command, "pd.command": pd.command,
-    "metrics.acc_update": metrics.acc_update, "engine.closed_loop": engine.closed_loop}.items()}
+    "position.command": position.command, "metrics.acc_update": metrics.acc_update, "engine.closed_loop": engine.closed_loop}.items()}
 assert not any(untouched.values()), {k: v for k, v in untouched.items() if v}
 assert plant.rk4_step_no_arm.signatures and not plant.rk4_step.signatures
 print("ok")
 """
 
 
-def test_the_papers_first_run_compiles_none_of_the_extras_code(tmp_path):
+WARM = """
+from qmadrc import engine
+from qmadrc.scenario import paper
+s = paper()
+cp = s.compile()
+engine.run(cp, s)
+st = engine.kernel(engine.features_for(cp.P, cp.C, False)).stats
+print(len(st.cache_hits), len(st.cache_misses))
+"""
+
+
+def test_the_papers_first_run_compiles_none_of_the_extras_code_and_the_next_process_loads_it(tmp_path):
     # An empty cache: every function the run needs is compiled (and so typed) in this process.
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
     r = subprocess.run([sys.executable, "-c", COLD], env=env, capture_output=True, text=True)
     assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr[-3000:]
+    # The variant is keyed on its closure's constants: a new process must find it on disk.
+    r = subprocess.run([sys.executable, "-c", WARM], env=env, capture_output=True, text=True)
+    assert r.returncode == 0 and r.stdout.split() == ["1", "0"], (r.stdout, r.stderr[-3000:])

@@ -197,7 +197,6 @@ class Features:
     A flag that is off removes its code before numba types it (its callees are never
     compiled); a flag that is on still reads the run's own switch, so the kernel with
     everything on (:data:`closed_loop`, used by the batch and tuner kernels) runs any problem.
-    ``kind`` is a controller code, or ``ANY`` (the run's ``C[C_KIND]`` chooses).
     """
 
     arm: bool = True
@@ -206,14 +205,13 @@ class Features:
     rigid: bool = True
     mission: bool = True
     metrics: bool = True
-    kind: int = ctl.ANY
 
     @classmethod
     def of(cls, P, C, metrics: bool) -> "Features":
         """The least a run of packed arrays ``P``, ``C`` needs."""
         return cls(arm=bool(P[L.ARM_ON] != 0.0), wind=bool(P[L.GUST_N] > 0.0 or P[L.TURB_ON] != 0.0),
                    faults=bool(P[L.FAULT_ON] != 0.0 or C[C_SF] > 0.0), rigid=bool(P[L.RIGID_ON] != 0.0),
-                   mission=bool(C[C_MIS_ON] != 0.0), metrics=bool(metrics), kind=int(C[C_KIND]))
+                   mission=bool(C[C_MIS_ON] != 0.0), metrics=bool(metrics))
 
 
 ALL = Features()
@@ -222,10 +220,11 @@ _kernels: dict = {}
 
 def features_for(P, C, metrics: bool) -> Features:
     """The kernel a run of ``P``, ``C`` gets: a plain run (no arm, gusts, turbulence, faults,
-    rigid body or mission; the paper's experiment) one compiled for its controller kind and
-    metrics only, any other :data:`ALL`. Every variant is a compile of its own on a
-    cold cache (4-5 s plain, 11 s all), so the extras share one rather than one per
-    combination."""
+    rigid body or mission: the paper's experiment and its open-loop drop) one without the
+    extras' code, any other :data:`ALL`. Every variant is a compile of its own on a cold
+    cache (about 5 s plain, 11 s all), so the extras share one rather than one per combination,
+    and the controller kinds share theirs (0.7 s of the plain compile; a variant per kind would
+    compile the paper's experiment and its open-loop drop twice)."""
     f = Features.of(P, C, metrics)
     if f.arm or f.wind or f.faults or f.rigid or f.mission:
         return ALL
@@ -242,10 +241,10 @@ def kernel(features: Features = ALL):
 
 def _build(F: Features):
     # Closure constants: numba reads them at compile time and prunes the branches they close.
+    # Plain values only: the cache keys a closure on its pickled constants, and a captured
+    # dispatcher pickles differently in every process (the variant would never load).
     ARM, WIND, FAULTS, RIGID, MISSION, METRICS = (bool(F.arm), bool(F.wind), bool(F.faults), bool(F.rigid),
                                                  bool(F.mission), bool(F.metrics))
-    command, after, log_extra = ctl.make(F.kind)
-    plant_step = rk4_step if ARM else rk4_step_no_arm
 
     @njit(cache=True, error_model="numpy", nogil=True)
     def closed_loop(P, Pn, C, Phi, Gam, x0, ref_t, ref_v, ref_n, n_steps, n_sub, Tc, seed,
@@ -415,7 +414,7 @@ def _build(F: Features):
                 dr[1] = 0.0
             for ch in range(4):
                 eso_correct(xh, Gam, ch, y[ch])
-            command(kind, C, XC, xh, y, x, r, dr, ib, Pn, Tc, Ucmd)
+            ctl.command(kind, C, XC, xh, y, x, r, dr, ib, Pn, Tc, Ucmd)
             # A non-finite command (an estimate gone to inf) would be clipped into a finite-looking
             # rotor speed: stop here and report it.
             if not (abs(Ucmd[0]) < math.inf and abs(Ucmd[1]) < math.inf and abs(Ucmd[2]) < math.inf
@@ -432,7 +431,7 @@ def _build(F: Features):
             u5[4] = wr
             if FAULTS and rotor_fault:  # the plant gets what the rotors give; the controller keeps its belief Ua
                 faults.rotor_inputs(t, omega, P, u5)
-            after(kind, C, XC, y, r, dr, x, Ucmd, Ua, b, Tc)
+            ctl.after(kind, C, XC, y, r, dr, x, Ucmd, Ua, b, Tc)
             logging = log_every > 0 and k % log_every == 0
             if logging:
                 # Indexed writes, not a row view: a view costs a reference-count update per row.
@@ -462,7 +461,7 @@ def _build(F: Features):
                     log[row, NCOL + n_arm + 1] = yr
                     log[row, NCOL + n_arm + 2] = leg
                 if n_extra > 0:
-                    log_extra(kind, XC, extra)
+                    ctl.log(kind, XC, extra)
                     for i in range(n_extra):
                         log[row, NCOL + n_arm + n_mis + i] = extra[i]
             for ch in range(4):
@@ -473,8 +472,10 @@ def _build(F: Features):
             for j in range(n_sub):
                 if RIGID and rigid:
                     _rigid.step(t + j * h, S, u5, P, h, K)
+                elif ARM:
+                    rk4_step(t + j * h, x, u5, P, h, K)
                 else:
-                    plant_step(t + j * h, x, u5, P, h, K)
+                    rk4_step_no_arm(t + j * h, x, u5, P, h, K)
                 if j == 0:
                     # The first RK4 stage is the acceleration at the tick with the applied input:
                     # the true total disturbance is that minus bhat * u.

@@ -43,6 +43,27 @@ def test_batch_members_equal_single_runs_bit_for_bit():
         assert out.metrics_of(i) == channel_metrics(single)
 
 
+def test_members_sharing_their_noise_read_it_drawn_once_and_equal_single_runs_bit_for_bit():
+    # Two pairs share seed, noisy channels and length (pre-drawn tables); the fifth member has a
+    # seed of its own, the sixth the first pair's seed on other channels: both draw their own.
+    noisy = BASE.updated({"sensors": {"noise_phi": 2e-4, "noise_z": 1e-3}})
+    ms = sweep(noisy, {"controller.kp.roll": [60.0, 120.0, 75.0, 90.0, 80.0, 70.0],
+                       "sensors.seed": [3, 3, 9, 9, 4, 3],
+                       "sensors.noise_phi": [2e-4, 4e-4, 2e-4, 2e-4, 2e-4, 0.0]})
+    st = Stacked.of([m.compile() for m in ms])
+    NT, TI = st.noise_tables()
+    assert TI.tolist() == [0, 0, 1, 1, -1, -1] and NT.shape == (2, st.NS[0], 4)
+    np.testing.assert_array_equal(NT[0, :, 1:3], 0.0)  # no draws for pitch and yaw
+    assert np.std(NT[0, :, 0]) == pytest.approx(1.0, abs=0.05)
+    out = simulate_batch(ms, log="full")
+    assert out.ok.all()
+    for i, s in enumerate(ms):
+        single = engine.run(s.compile(), s)  # draws its noise in the kernel
+        assert np.array_equal(out.result(i).data, single.data)
+    # distinct seeds (a campaign's members) share nothing: no table is drawn
+    assert (Stacked.of([m.compile() for m in members()]).noise_tables()[1] == -1).all()
+
+
 @pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="needs two numba threads")
 def test_results_do_not_depend_on_the_thread_count():
     ms = members()

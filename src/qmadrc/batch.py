@@ -26,7 +26,9 @@ import math
 import numbers
 import sys
 import time
+from collections import Counter
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Sequence
 
 import numba
@@ -35,6 +37,7 @@ from numba import njit, prange
 
 from . import _layout as L
 from . import engine
+from .controllers.base import C_NOISE, C_SIZE
 from .errors import ParameterError, ScenarioError, SimulationDiverged
 from .metrics import METRIC_NAMES, NMET, metrics_dict
 from .result import Result
@@ -45,11 +48,21 @@ DEFAULT_MAX_LOG_BYTES = 2 * 1024**3
 
 
 @njit(cache=True, parallel=True, nogil=True)  # nogil: a campaign builds its next chunk meanwhile
-def _batch_kernel(P, Pn, C, Phi, Gam, X0, RT, RV, RN, NS, NSUB, TC, SEED, LE, LOG, want_metrics, MET, INFO,
+def _batch_kernel(P, Pn, C, Phi, Gam, X0, RT, RV, RN, NS, NSUB, TC, SEED, NT, TI, LE, LOG, want_metrics, MET, INFO,
                   STATUS):
     for i in prange(P.shape[0]):
+        G = NT[TI[i]] if TI[i] >= 0 else NT[0, :0]
         STATUS[i] = engine.closed_loop(P[i], Pn[i], C[i], Phi[i], Gam[i], X0[i], RT[i], RV[i], RN[i], NS[i],
-                                       NSUB[i], TC[i], SEED[i], LE[i], LOG[i], want_metrics, MET[i], INFO[i])
+                                       NSUB[i], TC[i], SEED[i], G, LE[i], LOG[i], want_metrics, MET[i], INFO[i])
+
+
+@lru_cache(maxsize=32)  # 320 kB each at 10,000 periods
+def _noise_table(seed: int, mask: tuple, n_steps: int) -> np.ndarray:
+    C = np.zeros(C_SIZE)
+    C[C_NOISE:C_NOISE + 4] = mask
+    G = engine.noise_table(C, seed, n_steps)
+    G.flags.writeable = False
+    return G
 
 
 def _pad(rows) -> np.ndarray:
@@ -105,6 +118,27 @@ class Stacked:
 
     def take(self, sl: slice) -> "Stacked":
         return Stacked(**{k: getattr(self, k)[sl] for k in self.__dataclass_fields__})
+
+    def noise_tables(self) -> tuple:
+        """Sensor noise drawn once for the members that share it: ``(NT, TI)``, the tables
+        (k, periods, 4) and each member's row of them (-1: it draws its own in the kernel).
+
+        Members share their draws when they have the same seed, noisy channels and length (a
+        tuner's designs, a gain sweep); a campaign's members, each with its own seed, share
+        none. Tables stay cached for the next call with the same members (a tuner's next
+        iteration).
+        """
+        mask = self.C[:, C_NOISE:C_NOISE + 4] != 0.0
+        keys = [(int(s), tuple(m), int(k)) for s, m, k in zip(self.SEED, mask.tolist(), self.NS)]
+        count = Counter(keys)
+        shared = {key: j for j, key in enumerate(k for k, c in count.items() if c > 1 and any(k[1]))}
+        TI = np.array([shared.get(key, -1) for key in keys], dtype=np.int64)
+        if not shared:
+            return np.zeros((1, 0, 4)), TI
+        NT = np.zeros((len(shared), max(key[2] for key in shared), 4))
+        for key, j in shared.items():
+            NT[j, :key[2]] = _noise_table(*key)
+        return NT, TI
 
 
 @dataclass
@@ -280,7 +314,8 @@ def simulate_batch(members: Sequence[Scenario] | Stacked, *, log: str = "metrics
         for a in range(0, n, chunk):
             sl = slice(a, min(n, a + chunk))
             s = st.take(sl)
-            _batch_kernel(s.P, s.Pn, s.C, s.Phi, s.Gam, s.X0, s.RT, s.RV, s.RN, s.NS, s.NSUB, s.TC, s.SEED,
+            NT, TI = s.noise_tables()
+            _batch_kernel(s.P, s.Pn, s.C, s.Phi, s.Gam, s.X0, s.RT, s.RV, s.RN, s.NS, s.NSUB, s.TC, s.SEED, NT, TI,
                           LE[sl], LOG[sl], True, MET[sl], INFO[sl], STATUS[sl])
             if progress:
                 _progress(sl.stop, n, t0)

@@ -132,6 +132,31 @@ def _gauss(state):
 
 
 @njit(cache=True, error_model="numpy")
+def noise_draws(C, rng, g):
+    """One period's standard normals into ``g`` (4): one for each noisy channel, in channel order."""
+    for ch in range(4):
+        if C[C_NOISE + ch] != 0.0:
+            g[ch] = _gauss(rng)
+
+
+@njit(cache=True, error_model="numpy")
+def noise_table(C, seed, n_steps):
+    """The draws a run with controller vector ``C`` and ``seed`` makes, period by period
+    (n_steps, 4; zeros for a channel without noise). Members of a batch that share seed, noisy
+    channels and length (a tuner's designs, a gain sweep) read it instead of drawing: 4
+    normals per period are a quarter of a noisy closed-loop step. Bit for bit the same."""
+    rng = np.empty(1, dtype=np.uint64)
+    rng[0] = np.uint64(seed)
+    G = np.zeros((n_steps, 4))
+    for k in range(n_steps):
+        noise_draws(C, rng, G[k])
+    return G
+
+
+NO_TABLE = np.zeros((0, 4))  # closed_loop's G when the run draws its own noise
+
+
+@njit(cache=True, error_model="numpy")
 def reference(ch, t, ref_t, ref_v, ref_n, ptr):
     """Piecewise-linear reference value and slope of channel ch at t; ptr[ch] only moves forward."""
     n = ref_n[ch]
@@ -247,10 +272,12 @@ def _build(F: Features):
                                                  bool(F.mission), bool(F.metrics))
 
     @njit(cache=True, error_model="numpy", nogil=True)
-    def closed_loop(P, Pn, C, Phi, Gam, x0, ref_t, ref_v, ref_n, n_steps, n_sub, Tc, seed,
+    def closed_loop(P, Pn, C, Phi, Gam, x0, ref_t, ref_v, ref_n, n_steps, n_sub, Tc, seed, G,
                     log_every, log, want_metrics, met, info):
         """Run the loop; rows of ``log`` every ``log_every`` periods (0: no log).
 
+        ``G``: the run's sensor-noise draws (:func:`noise_table`), or fewer than ``n_steps``
+        rows (:data:`NO_TABLE`) to draw them from ``seed`` here.
         With ``want_metrics`` the channel metrics are accumulated online at every period into
         ``met`` (4, NMET). The log's columns beyond NCOL hold the controller kind's own columns.
         Returns the status; ``info`` (INFO_SIZE) receives the periods done, the
@@ -338,6 +365,8 @@ def _build(F: Features):
         kind = int(C[C_KIND])
         h = Tc / n_sub
         noisy = C[C_NOISE] != 0.0 or C[C_NOISE + 1] != 0.0 or C[C_NOISE + 2] != 0.0 or C[C_NOISE + 3] != 0.0
+        drawn = G.shape[0] >= n_steps  # the noise drawn beforehand (noise_table), else here
+        g = np.empty(4)
         t_last = (n_steps - 1) * Tc
         ib = np.empty(4)
         # Channel and row numbers as int64 values, not literals: a literal argument compiles a callee
@@ -367,9 +396,14 @@ def _build(F: Features):
             for ch in range(4):
                 y[ch] = x[_CH_STATE[ch]]
             if noisy:
+                if drawn:
+                    for ch in range(4):
+                        g[ch] = G[k, ch]
+                else:
+                    noise_draws(C, rng, g)
                 for ch in range(4):
                     if C[C_NOISE + ch] != 0.0:
-                        y[ch] += C[C_NOISE + ch] * _gauss(rng)
+                        y[ch] += C[C_NOISE + ch] * g[ch]
             if FAULTS and sensor_fault:
                 faults.sensors(t, C, y, y_last, xh)
             if WIND and (gusts or turb):
@@ -543,7 +577,7 @@ def run(problem: Compiled, scenario=None, progress=None, online_metrics: bool | 
     online = cp.log_every != 1 if online_metrics is None else bool(online_metrics)
     info = np.zeros(INFO_SIZE)
     args = (cp.P, cp.Pn, cp.C, cp.Phi, cp.Gam, cp.x0, cp.ref_t, cp.ref_v, cp.ref_n,
-            cp.n_steps, cp.n_sub, cp.Tc, cp.seed, cp.log_every, log, online, met, info)
+            cp.n_steps, cp.n_sub, cp.Tc, cp.seed, NO_TABLE, cp.log_every, log, online, met, info)
     loop = kernel(features_for(cp.P, cp.C, online))
     if cp.n_steps * cp.n_sub < _THREAD_STEPS:
         status = loop(*args)

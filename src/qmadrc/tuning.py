@@ -172,8 +172,8 @@ class DesignSpace:
 
 
 @njit(cache=True, parallel=True)
-def _tune_kernel(P, Pn, C, Phi, Gam, X0, RT, RV, RN, NS, NSUB, TC, SEED, LE, MET, INFO, STATUS, BUF, SIG, COLS,
-                 TAB, TCOL, TREF, CONS, ISE):
+def _tune_kernel(P, Pn, C, Phi, Gam, X0, RT, RV, RN, NS, NSUB, TC, SEED, NT, TI, LE, MET, INFO, STATUS, BUF, SIG,
+                 COLS, TAB, TCOL, TREF, CONS, ISE):
     """Simulate every member and evaluate its requirements on its own log, in one parallel call.
 
     Each thread slot w runs members w, w + slots, ... into its own log buffer BUF[w], copies
@@ -188,8 +188,9 @@ def _tune_kernel(P, Pn, C, Phi, Gam, X0, RT, RV, RN, NS, NSUB, TC, SEED, LE, MET
         sig = SIG[w]
         t = np.empty(log.shape[0])
         for i in range(w, n, nth):
+            G = NT[TI[i]] if TI[i] >= 0 else NT[0, :0]
             STATUS[i] = engine.closed_loop(P[i], Pn[i], C[i], Phi[i], Gam[i], X0[i], RT[i], RV[i], RN[i], NS[i],
-                                           NSUB[i], TC[i], SEED[i], LE[i], log, True, MET[i], INFO[i])
+                                           NSUB[i], TC[i], SEED[i], G, LE[i], log, True, MET[i], INFO[i])
             if STATUS[i] == engine.OK:
                 rows = (NS[i] + LE[i] - 1) // LE[i]
                 for r in range(rows):
@@ -221,8 +222,9 @@ def run_stacked(st: Stacked, every: int, tables: tuple, BUF=None, SIG=None) -> t
     STATUS = np.zeros(n, dtype=np.int64)
     CONS = np.full((n, ncons), np.nan)
     ISE = np.zeros((n, ntrack))
+    NT, TI = st.noise_tables()
     _tune_kernel(st.P, st.Pn, st.C, st.Phi, st.Gam, st.X0, st.RT, st.RV, st.RN, st.NS, st.NSUB, st.TC,
-                 st.SEED, np.full(n, every, dtype=np.int64), MET, INFO, STATUS, BUF, SIG, cols, tab, tcol, tref,
+                 st.SEED, NT, TI, np.full(n, every, dtype=np.int64), MET, INFO, STATUS, BUF, SIG, cols, tab, tcol, tref,
                  CONS, ISE)
     return MET, INFO, STATUS, CONS, ISE
 

@@ -90,3 +90,27 @@ def test_the_papers_first_run_compiles_none_of_the_extras_code_and_the_next_proc
     # The variant is keyed on its closure's constants: a new process must find it on disk.
     r = subprocess.run([sys.executable, "-c", WARM], env=env, capture_output=True, text=True)
     assert r.returncode == 0 and r.stdout.split() == ["1", "0"], (r.stdout, r.stderr[-3000:])
+
+
+AFTER_PRECOMPILE = """
+import time
+from qmadrc import engine, _precompile
+from qmadrc.scenario import paper
+s = paper()
+engine.run(s.compile(), s)
+for fn, sig in _precompile.callees():
+    st = fn.stats
+    assert st.cache_hits and not st.cache_misses, (fn.py_func.__qualname__, st)
+print(_precompile.needed())
+"""
+
+
+def test_the_precompiling_process_leaves_every_callee_the_kernel_needs_on_disk(tmp_path):
+    # Its signatures must be the ones the kernel's compilation asks for: a stale one would be
+    # compiled in vain and the kernel would compile that callee again (a cache miss here).
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    pre = subprocess.run([sys.executable, "-c", "from qmadrc import _precompile; print(_precompile.needed()); "
+                          "_precompile.main(); print(_precompile.needed())"], env=env, capture_output=True, text=True)
+    assert pre.returncode == 0 and pre.stdout.split() == ["True", "False"], pre.stderr[-3000:]
+    r = subprocess.run([sys.executable, "-c", AFTER_PRECOMPILE], env=env, capture_output=True, text=True)
+    assert r.returncode == 0 and r.stdout.split() == ["False"], r.stderr[-3000:]

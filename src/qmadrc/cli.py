@@ -84,6 +84,26 @@ class _Progress:
 _COMPILE_NOTICE = ("compiling the simulation kernels (the first run after an install or an update; about "
                    "10 s on 2 cores, then cached on disk) ...")
 _noticed = []
+_helper = []  # the process compiling the kernel's callees on a cold cache (qmadrc._precompile)
+
+
+def _start_precompiling() -> None:
+    """On a cold cache a second process compiles the kernel's callees meanwhile (on 2 cores:
+    a first run's compile in half the time); the first run ends it."""
+    from . import _cache, _precompile
+
+    _cache.ensure_fresh_cache()
+    if not _helper and _precompile.needed():
+        _helper.append(_precompile.start())
+
+
+def _stop_precompiling() -> None:
+    """Once the kernel ran (what the process has not compiled yet, the kernel did), or the
+    command ended before it (bad input)."""
+    if _helper:
+        from . import _precompile
+
+        _precompile.stop(_helper.pop())
 
 
 def _run(scenario: Scenario):
@@ -111,12 +131,14 @@ def _run(scenario: Scenario):
     finally:
         if timer is not None:
             timer.cancel()
+        _stop_precompiling()
     return result, time.perf_counter() - t0
 
 
 def cmd_simulate(args) -> int:
     from .metrics import channel_metrics
 
+    _start_precompiling()
     scenario = _load(args.scenario, args.preset, args.set)
     check_out(args.out, args.force)
     _say(f"simulating '{scenario.name}' ({scenario.simulation.duration:g} s at "
@@ -544,6 +566,7 @@ def main(argv=None) -> int:
         _say("qmadrc: interrupted; nothing was written")
         return 130
     finally:
+        _stop_precompiling()
         if in_main:
             signal.signal(signal.SIGTERM, old_term)
 

@@ -222,9 +222,12 @@ def reference_comparison(duration, rtols):
     return {"duration_s": duration, "engine_s": t_engine, "runs": rows}
 
 
-def _command(src: Path, args: list, out: Path) -> float:
-    """Wall time of ``python -m qmadrc ARGS --out OUT --force`` run on the package in ``src``."""
+def _command(src: Path, args: list, out: Path, cold: bool = False) -> float:
+    """Wall time of ``python -m qmadrc ARGS --out OUT --force`` run on the package in ``src``
+    (``cold``: with an empty numba cache of its own)."""
     env = dict(os.environ, PYTHONPATH=str(src))
+    if cold:
+        env["NUMBA_CACHE_DIR"] = tempfile.mkdtemp(dir=out.parent)
     t = time.perf_counter()
     subprocess.run([sys.executable, "-m", "qmadrc", *args, "--out", str(out), "--force"], env=env, check=False,
                    capture_output=True, text=True)
@@ -305,6 +308,15 @@ def user_waits(baseline: str = BASELINE, repeat: int = 3, strict: bool = True) -
                     best[k] = min(best[k], _command(src, args, tmp / f"{label}-{k}"))
             rows[label] = {"now_s": best["now"], "baseline_s": best["baseline"], "ratio": best["baseline"] / best["now"]}
             print(f"  {label}: {best['now']:.2f} s, baseline {best['baseline']:.2f} s", flush=True)
+        # The first simulate after an install: an empty cache in a fresh process.
+        for label, args in (("cold_simulate_figures", ["simulate"]),
+                            ("cold_simulate_no_figures", ["simulate", "--no-figures"])):
+            best = {k: math.inf for k in trees}
+            for _ in range(repeat):
+                for k, src in trees.items():
+                    best[k] = min(best[k], _command(src, args, tmp / f"{label}-{k}", cold=True))
+            rows[label] = {"now_s": best["now"], "baseline_s": best["baseline"], "ratio": best["baseline"] / best["now"]}
+            print(f"  {label}: {best['now']:.2f} s, baseline {best['baseline']:.2f} s", flush=True)
         sets = [("paper", repeat)] + ([("strict", 1)] if strict else [])
         for req, n in sets:
             runs = {k: [] for k in trees}
@@ -324,7 +336,11 @@ def user_waits(baseline: str = BASELINE, repeat: int = 3, strict: bool = True) -
 def _waits_table(w: dict) -> list:
     out = []
     for label, what in (("simulate_figures", "warm `simulate --out DIR`, all figures"),
-                        ("simulate_no_figures", "warm `simulate --out DIR --no-figures`")):
+                        ("simulate_no_figures", "warm `simulate --out DIR --no-figures`"),
+                        ("cold_simulate_figures", "first `simulate --out DIR`, empty cache"),
+                        ("cold_simulate_no_figures", "first `simulate --no-figures`, empty cache")):
+        if label not in w:
+            continue
         r = w[label]
         out += [(f"{what} [s]", r["now_s"]), (f"  the same, baseline {w['baseline']} [s]", r["baseline_s"]),
                 ("  baseline / now [x]", r["ratio"])]

@@ -96,8 +96,9 @@ AFTER_PRECOMPILE = """
 import time
 from qmadrc import engine, _precompile
 from qmadrc.scenario import paper
+from qmadrc.metrics import channel_metrics
 s = paper()
-engine.run(s.compile(), s)
+channel_metrics(engine.run(s.compile(), s))
 for fn, sig in _precompile.callees():
     st = fn.stats
     assert st.cache_hits and not st.cache_misses, (fn.py_func.__qualname__, st)

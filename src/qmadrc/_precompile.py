@@ -28,12 +28,14 @@ _AFTER = (_A1, _A2, _A1, _A1, _A1, _A1, _A1, _A1, _A1, _F)
 
 def callees() -> list:
     """(dispatcher, signature) of the plain kernel's direct callees, the last it needs first
-    (each compiles its own callees into the cache as it goes)."""
-    from . import engine, plant
+    (each compiles its own callees into the cache as it goes), after the offline metrics that
+    ``simulate`` computes once the run is done."""
+    from . import engine, metrics, plant
     from .adrc import eso_correct, eso_predict
     from .controllers import _dispatch
 
     return [
+        (metrics._series_metrics, (_A1,) + (_A2,) * 7),  # the offline metrics, after the run
         (engine.diverged, (_A1, _A1)),
         (plant.rk4_step_no_arm, (_F, _A1, _A1, _A1, _F, _A1)),
         (eso_predict, (_A2, _A3, _A3, _I, _F, _F)),

@@ -421,6 +421,13 @@ def campaigns(n: int = 10_000, dask: bool = True) -> dict:
     return out
 
 
+def _compile_table(comp: dict) -> list:
+    return [("first run, empty cache (compile) [s]", comp["cold"]["first_run_s"]),
+            ("first run, warm cache, new process [s]", comp["warm"]["first_run_s"]),
+            ("first batch call, empty cache [s]", comp["cold"]["first_batch_s"]),
+            ("first batch call, warm cache [s]", comp["warm"]["first_batch_s"])]
+
+
 def _campaign_table(c: dict) -> list:
     rows = [(f"campaign {c['n']:,} x 10 s, local, 2 cores [s] (<= 30)", c["local_s"])]
     if "dask_s" in c:
@@ -438,6 +445,7 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="smaller batches and a shorter reference run (< 1 min)")
     ap.add_argument("--waits", action="store_true", help="only the user-facing waits (commands and tuning)")
     ap.add_argument("--campaigns", action="store_true", help="only the campaign rows (issue 12)")
+    ap.add_argument("--compile", action="store_true", help="only the first-run (compile) rows")
     ap.add_argument("--baseline", default=BASELINE, help="git commit the waits are compared with")
     ap.add_argument("--out", default=str(HERE / "latest.json"))
     args = ap.parse_args(argv)
@@ -447,7 +455,8 @@ def main(argv=None):
     for flag, key, what, measure, table in (
             (args.waits, "user_waits", "user waits (commands, tuning) against the baseline",
              lambda: user_waits(args.baseline, repeat=3, strict=True), _waits_table),
-            (args.campaigns, "campaigns", "campaigns", campaigns, _campaign_table)):
+            (args.campaigns, "campaigns", "campaigns", campaigns, _campaign_table),
+            (args.compile, "compile", "compile (fresh processes)", compile_times, _compile_table)):
         if flag:  # only these rows, merged into the report file
             print(f"{what} ...", flush=True)
             rows = measure()
@@ -538,11 +547,7 @@ def main(argv=None):
         ("  the same on every 5th sample (before issue 17) [ms cpu]", reqcost["every_5th_ms"]),
         ("  the same without requirements (metrics only) [ms cpu]", reqcost["none_ms"]),
         ("paper run, metrics only [ms]", report["paper_run_metrics_only_ms"]),
-        ("first run, empty cache (compile) [s]", comp["cold"]["first_run_s"]),
-        ("first run, warm cache, new process [s]", comp["warm"]["first_run_s"]),
-        ("first batch call, empty cache [s]", comp["cold"]["first_batch_s"]),
-        ("first batch call, warm cache [s]", comp["warm"]["first_batch_s"]),
-    ]
+    ] + _compile_table(comp)
     for n in ns:
         for c in cores:
             rows.append((f"batch N={n}, {c} core(s) [M steps/s]", by[(n, c)] / 1e6))

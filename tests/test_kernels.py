@@ -93,25 +93,40 @@ def test_the_papers_first_run_compiles_none_of_the_extras_code_and_the_next_proc
 
 
 AFTER_PRECOMPILE = """
-import time
+import sys
 from qmadrc import engine, _precompile
-from qmadrc.scenario import paper
 from qmadrc.metrics import channel_metrics
-s = paper()
+from qmadrc.scenario import paper, pick_and_place
+s = paper() if sys.argv[1] == "plain" else pick_and_place()
 channel_metrics(engine.run(s.compile(), s))
-for fn, sig in _precompile.callees():
+for fn, sig in _precompile.callees(sys.argv[1]):
     st = fn.stats
     assert st.cache_hits and not st.cache_misses, (fn.py_func.__qualname__, st)
 print(_precompile.needed())
 """
 
 
-def test_the_precompiling_process_leaves_every_callee_the_kernel_needs_on_disk(tmp_path):
+@pytest.mark.parametrize("variant", ["plain", "all"])
+def test_the_precompiling_process_leaves_every_callee_the_kernel_needs_on_disk(tmp_path, variant):
     # Its signatures must be the ones the kernel's compilation asks for: a stale one would be
-    # compiled in vain and the kernel would compile that callee again (a cache miss here).
+    # compiled in vain and the kernel would compile that callee again (a cache miss here). It
+    # waits for the variant on its standard input, as the CLI tells it.
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
     pre = subprocess.run([sys.executable, "-c", "from qmadrc import _precompile; print(_precompile.needed()); "
-                          "_precompile.main(); print(_precompile.needed())"], env=env, capture_output=True, text=True)
+                          "_precompile.main(); print(_precompile.needed())"], env=env, capture_output=True,
+                         text=True, input=variant + "\n")
     assert pre.returncode == 0 and pre.stdout.split() == ["True", "False"], pre.stderr[-3000:]
-    r = subprocess.run([sys.executable, "-c", AFTER_PRECOMPILE], env=env, capture_output=True, text=True)
+    r = subprocess.run([sys.executable, "-c", AFTER_PRECOMPILE, variant], env=env, capture_output=True, text=True)
     assert r.returncode == 0 and r.stdout.split() == ["False"], r.stderr[-3000:]
+
+
+def test_a_cold_first_simulate_with_its_compiling_process_writes_what_a_warm_one_writes(tmp_path):
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    outs = []
+    for label in ("cold", "warm"):
+        out = tmp_path / label
+        r = subprocess.run([sys.executable, "-m", "qmadrc", "simulate", "--no-figures", "--out", str(out)], env=env,
+                           capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr[-3000:]
+        outs.append(out)
+    assert (outs[0] / "timeseries.csv").read_bytes() == (outs[1] / "timeseries.csv").read_bytes()

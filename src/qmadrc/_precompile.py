@@ -1,13 +1,14 @@
-"""Compile a plain run's callees in a second process while the first compiles the kernel.
+"""Compile a run's callees in a second process while the first compiles the kernel.
 
 On a cold cache the first run waits for numba to compile the closed-loop kernel, one function
 after the other on one core. ``python -m qmadrc._precompile`` compiles the kernel's callees
 into the on-disk cache, in the reverse of the order the kernel's compilation reaches them, so
 that the two processes meet in the middle: the kernel then loads each callee that is already
-on disk instead of compiling it. The signatures are the plain variant's
-(``engine.features_for``); a test checks that the kernel finds every one of them on disk, so
-a stale entry is caught. The CLI starts it (:func:`start`) when the cache was empty; nothing
-here changes a result.
+on disk instead of compiling it. The CLI starts it (:func:`start`) when the cache lacks them;
+it imports the package while the CLI reads its scenario, and compiles the callees of the
+variant the run needs once told (:func:`tell`: a plain run's or ``engine.closed_loop``'s). The
+signatures are explicit; a test checks that the kernel finds every one of them on disk, so a
+stale entry is caught. Nothing here changes a result.
 """
 
 from __future__ import annotations
@@ -26,28 +27,59 @@ _CTL = (_A1, _A2, _A2, _A1, _A1, _A1, _A1, _A1, _A1, _F, _A1)  # a kind's comman
 _AFTER = (_A1, _A2, _A1, _A1, _A1, _A1, _A1, _A1, _A1, _F)
 
 
-def callees() -> list:
-    """(dispatcher, signature) of the plain kernel's direct callees, the last it needs first
-    (each compiles its own callees into the cache as it goes), after the offline metrics that
+def callees(variant: str = "plain") -> list:
+    """(dispatcher, signature) of a kernel variant's direct callees ("plain": a plain run's,
+    ``engine.features_for``; "all": ``engine.closed_loop``'s), the last it needs first (each
+    compiles its own callees into the cache as it goes), after the offline metrics that
     ``simulate`` computes once the run is done."""
-    from . import engine, metrics, plant
+    from . import engine, faults, metrics, plant, rigid, wind
     from .adrc import eso_correct, eso_predict
-    from .controllers import _dispatch
+    from .controllers import _dispatch, position
 
-    return [
-        (metrics._series_metrics, (_A1,) + (_A2,) * 7),  # the offline metrics, after the run
-        (engine.diverged, (_A1, _A1)),
-        (plant.rk4_step_no_arm, (_F, _A1, _A1, _A1, _F, _A1)),
-        (eso_predict, (_A2, _A3, _A3, _I, _F, _F)),
+    shared_late = [
         (_dispatch.log, (_I, _A2, _A1)),
         (_dispatch.after, (_I,) + _AFTER),
+    ]
+    shared_early = [
         (plant.mix, (_A1, _A1, _A1, _A1)),
         (_dispatch.command, (_I,) + _CTL),
+    ]
+    shared_first = [
         (eso_correct, (_A2, _A3, _I, _F)),
         (engine.reference, (_I, _F, _A2, _A2, _I1, _I1)),
         (engine.noise_draws, (_A1, _U1, _A1)),
         (engine.bhat, (_I, _A1, _A1, _A1)),
     ]
+    step = (_F, _A1, _A1, _A1, _F, _A1)
+    if variant == "plain":
+        return ([(metrics._series_metrics, (_A1,) + (_A2,) * 7),
+                 (engine.diverged, (_A1, _A1)),
+                 (plant.rk4_step_no_arm, step),
+                 (eso_predict, (_A2, _A3, _A3, _I, _F, _F))]
+                + shared_late + shared_early + shared_first)
+    return ([(metrics.acc_finish, (_A2, _I, _A1)),
+             (engine.diverged, (_A1, _A1)),
+             (metrics.acc_update, (_A2, _I, _I) + (_F,) * 7),
+             (rigid.to_euler, (_A1, _A1)),
+             (plant.rk4_step, step),
+             (rigid.step, step),
+             (eso_predict, (_A2, _A3, _A3, _I, _F, _F))]
+            + shared_late
+            + [(faults.rotor_inputs, (_F, _A1, _A1, _A1))]
+            + shared_early
+            + [(position.command, (_A1, _A2, _A3, _A3, _A1) + (_F,) * 6 + (_A1,)),
+               (wind.turbulence_advance, (_A1, _A2, _A1)),
+               (wind.turbulence_output, (_A1, _A2, _A1)),
+               (wind.gust_velocity, (_F, _A1, _A1)),
+               (faults.sensors, (_F, _A1, _A1, _A1, _A2)),
+               (metrics.acc_start, (_A2, _I, _F, _F, _F, _F))]
+            + shared_first
+            + [(plant.derive_inertial, (_A1,)),
+               (plant.arm_update, (_F, _A1)),
+               (position.load_observer, (_A1, _A3, _A3)),
+               (rigid.from_euler, (_A1, _A1)),
+               (wind.turbulence_start, (_A1, _A2, _A1)),
+               (engine._gauss, (_U1,))])
 
 
 def needed() -> bool:
@@ -62,34 +94,57 @@ def needed() -> bool:
 
 
 def start():
-    """Start the compiling process (None where it cannot help: a single core)."""
+    """Start the compiling process (None where it cannot help: a single core). It imports the
+    package meanwhile and waits for :func:`tell` to name the variant."""
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
     if cores < 2:
         return None
     try:
-        return subprocess.Popen([sys.executable, "-m", "qmadrc._precompile"], stdin=subprocess.DEVNULL,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        return subprocess.Popen([sys.executable, "-m", "qmadrc._precompile"], stdin=subprocess.PIPE,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, text=True)
     except OSError:
         return None
 
 
+def tell(proc, variant: str) -> None:
+    """Name the variant the run needs ("plain" or "all")."""
+    if proc is not None and proc.poll() is None:
+        try:
+            proc.stdin.write(variant + "\n")
+            proc.stdin.close()
+        except OSError:
+            pass
+
+
 def stop(proc) -> None:
     """End it once the kernel runs: whatever it has not compiled yet, the kernel did."""
-    if proc is not None and proc.poll() is None:
+    if proc is None:
+        return
+    if proc.poll() is None:
         proc.terminate()
         try:
             proc.wait(5)
         except subprocess.TimeoutExpired:
             proc.kill()
+            proc.wait()
+    if proc.stdin is not None and not proc.stdin.closed:
+        try:
+            proc.stdin.close()
+        except OSError:
+            pass
 
 
-def main() -> None:
+def main(variant: str | None = None) -> None:
     from ._cache import ensure_fresh_cache
 
+    todo = callees("plain"), callees("all")  # imports what compiling needs, while the CLI loads its scenario
     ensure_fresh_cache()  # a no-op after the CLI's own check; first, when run by hand
-    for fn, sig in callees():
-        fn.compile(sig)
+    if variant is None:
+        variant = sys.stdin.readline().strip()
+    if variant in ("plain", "all"):
+        for fn, sig in todo[variant == "all"]:
+            fn.compile(sig)
 
 
 if __name__ == "__main__":
-    main()
+    main(sys.argv[1] if len(sys.argv) > 1 else None)

@@ -111,6 +111,11 @@ def _run(scenario: Scenario):
 
     t0 = time.perf_counter()
     problem = scenario.compile()
+    if _helper:
+        from . import _precompile
+
+        plain = engine.features_for(problem.P, problem.C, False) is not engine.ALL
+        _precompile.tell(_helper[0], "plain" if plain else "all")
     # A first run waits for numba to compile the kernels: say so once, if it is slow to start.
     # (Loading them from the cache takes well under the delay; a long run reports progress as
     # soon as the kernel runs, which cancels the notice.)

@@ -81,8 +81,11 @@ class _Progress:
         _say(f"  ... {100.0 * done / total:.0f} % of the run, about {left:.0f} s left")
 
 
-_COMPILE_NOTICE = ("compiling the simulation kernels (the first run after an install or an update; about "
-                   "10 s on 2 cores, then cached on disk) ...")
+# Measured on 2 cores with the compiling process (qmadrc._precompile): a plain run's kernel, the
+# kernel with everything (an arm, wind additions, faults, the rigid body or a mission).
+_COMPILE_SECONDS = {True: 3, False: 7}
+_COMPILE_NOTICE = ("compiling the simulation kernel (the first run after an install or an update; about "
+                   "{} s on 2 cores, then cached on disk) ...")
 _noticed = []
 _helper = []  # the process compiling the kernel's callees on a cold cache (qmadrc._precompile)
 
@@ -110,18 +113,20 @@ def _run(scenario: Scenario):
     from . import engine
 
     t0 = time.perf_counter()
+    _start_precompiling()  # (simulate starts it before reading its scenario)
     problem = scenario.compile()
+    plain = engine.features_for(problem.P, problem.C, False) is not engine.ALL
     if _helper:
         from . import _precompile
 
-        plain = engine.features_for(problem.P, problem.C, False) is not engine.ALL
         _precompile.tell(_helper[0], "plain" if plain else "all")
     # A first run waits for numba to compile the kernels: say so once, if it is slow to start.
     # (Loading them from the cache takes well under the delay; a long run reports progress as
     # soon as the kernel runs, which cancels the notice.)
     timer = None
     if not _noticed and not engine.any_loaded():  # nothing compiled or loaded yet
-        timer = threading.Timer(1.5, lambda: (_noticed.append(True), _say(_COMPILE_NOTICE)))
+        notice = _COMPILE_NOTICE.format(_COMPILE_SECONDS[plain])
+        timer = threading.Timer(1.5, lambda: (_noticed.append(True), _say(notice)))
         timer.daemon = True
         timer.start()
     report = _Progress()

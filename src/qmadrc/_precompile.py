@@ -108,11 +108,11 @@ def start():
 
 def tell(proc, variant: str) -> None:
     """Name the variant the run needs ("plain" or "all")."""
-    if proc is not None and proc.poll() is None:
+    if proc is not None and proc.poll() is None and not proc.stdin.closed:  # told once
         try:
             proc.stdin.write(variant + "\n")
             proc.stdin.close()
-        except OSError:
+        except (OSError, ValueError):
             pass
 
 

@@ -90,14 +90,17 @@ _noticed = []
 _helper = []  # the process compiling the kernel's callees on a cold cache (qmadrc._precompile)
 
 
-def _start_precompiling() -> None:
+def _start_precompiling(variant: str | None = None) -> None:
     """On a cold cache a second process compiles the kernel's callees meanwhile (on 2 cores:
-    a first run's compile in half the time); the first run ends it."""
+    a first run's compile in half the time); the first run ends it. ``variant``: the kernel
+    variant, if known now ("all" for the batch and tuner kernels); else ``_run`` names it."""
     from . import _cache, _precompile
 
     _cache.ensure_fresh_cache()
     if not _helper and _precompile.needed():
         _helper.append(_precompile.start())
+        if variant is not None:
+            _precompile.tell(_helper[0], variant)
 
 
 def _stop_precompiling() -> None:
@@ -370,6 +373,8 @@ def cmd_tune(args) -> int:
     from .requirements import Requirements
     from .tuning import GENERIC_START, tune
 
+    if not args.scheduler:  # (a cluster's workers compile in their own processes)
+        _start_precompiling("all")  # the tuner's kernel calls engine.closed_loop
     scenario = _load(args.scenario, args.preset, args.set)
     req = Requirements.load(args.requirements)
     check_out(args.out, args.force)

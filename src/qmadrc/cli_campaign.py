@@ -66,6 +66,10 @@ def cmd_campaign(args) -> int:
 
     from .campaign.spec import preset_path
 
+    if not args.scheduler:  # the batch kernel calls engine.closed_loop (a cluster compiles on its workers)
+        from .cli import _start_precompiling
+
+        _start_precompiling("all")
     if bool(args.file) == bool(args.preset):
         raise ScenarioError("give a campaign file or --preset, one of the two")
     c = Campaign.load(args.file or preset_path(args.preset))

@@ -548,5 +548,16 @@ def main(argv=None) -> int:
             signal.signal(signal.SIGTERM, old_term)
 
 
+def console() -> int:
+    """The ``qmadrc`` program (``python -m qmadrc``): :func:`main` in a process of its own."""
+    rc = main()
+    # Exiting, the interpreter collects garbage over every object still alive (numba's and
+    # matplotlib's: about 0.2 s of a 1 s command). Frozen, they are only freed.
+    import gc
+
+    gc.freeze()
+    return rc
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(console())

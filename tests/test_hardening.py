@@ -228,12 +228,14 @@ def _cli_process(args, cwd):
                             stderr=subprocess.PIPE, text=True, preexec_fn=_restore_sigint)
 
 
+@pytest.mark.parametrize("figures", [False, True])
 @pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
-def test_a_signal_during_a_long_run_stops_it_and_writes_nothing(tmp_path, sig, code):
-    # About 30 s of simulation if it were not stopped.
+def test_a_signal_during_a_long_run_stops_it_and_writes_nothing(tmp_path, sig, code, figures):
+    # About 30 s of simulation if it were not stopped. With figures, the process forked to draw
+    # them is waiting meanwhile: it must end too (it holds stderr, so communicate() waits for it).
     write(tmp_path / "long.toml", "[reference]\nroll_deg = 0.0\npitch_deg = 0.0\n"
           "[simulation]\nduration = 1e5\nlog_every = 100000\nmax_distance = 1e6\n")
-    p = _cli_process(["simulate", "long.toml", "--out", "out", "--no-figures"], tmp_path)
+    p = _cli_process(["simulate", "long.toml", "--out", "out"] + ([] if figures else ["--no-figures"]), tmp_path)
     line = p.stderr.readline()
     assert "simulating" in line
     time.sleep(1.5)

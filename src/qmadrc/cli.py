@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import platform
 import signal
 import sys
@@ -114,13 +115,33 @@ def _run(scenario: Scenario):
     return result, time.perf_counter() - t0
 
 
-def cmd_simulate(args) -> int:
-    from .metrics import channel_metrics
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
 
+
+def cmd_simulate(args) -> int:
     scenario = _load(args.scenario, args.preset, args.set)
     check_out(args.out, args.force)
     _say(f"simulating '{scenario.name}' ({scenario.simulation.duration:g} s at "
          f"{scenario.controller.rate_hz:g} Hz, controller {scenario.controller.kind}) ...")
+    drawer = None
+    if not args.no_figures:
+        from ._figproc import FigureProcess
+
+        drawer = FigureProcess()  # imports matplotlib while this process simulates
+    try:
+        return _simulate(args, scenario, drawer)
+    finally:
+        if drawer is not None:
+            drawer.stop()
+
+
+def _simulate(args, scenario, drawer) -> int:
+    from .metrics import channel_metrics
+
     result, wall = _run(scenario)
     metrics = {
         "channels": channel_metrics(result),
@@ -140,16 +161,17 @@ def cmd_simulate(args) -> int:
     }
     out = args.out
     with staged(out, args.force) as tmp:
-        result.to_csv(tmp / "timeseries.csv")
-        (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2))
-        scenario.save(tmp / "scenario.toml")
-        if not args.no_figures:
-            from . import plots
+        if drawer is not None:
             from .scenario import fig5
 
             _say("drawing figures ...")
             bounce, _ = _run(fig5())
-            plots.paper_figures(result, bounce, tmp / "figures", workers=None)
+            (tmp / "figures").mkdir()
+            drawer.draw(result, bounce, tmp / "figures")  # drawn there while this process writes the rest
+        result.to_csv(tmp / "timeseries.csv", processes=1 if drawer is not None else _cores())
+        (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2))
+        scenario.save(tmp / "scenario.toml")
+        if drawer is not None:
             if events is not None:
                 from .plots_arm import arm_figures
 
@@ -158,6 +180,7 @@ def cmd_simulate(args) -> int:
                 from .plots_mission import mission_figures
 
                 mission_figures(result, [list(w) for w in scenario.mission.waypoints], tmp / "figures")
+            drawer.wait()
     _say(f"wrote {out}/timeseries.csv, metrics.json, scenario.toml"
          + ("" if args.no_figures else ", figures/"))
     _print_metrics(metrics["channels"])

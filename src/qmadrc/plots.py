@@ -692,8 +692,12 @@ def _draw(jobs, out: Path) -> None:
 
 def _draw_in_child(jobs, out: Path) -> None:
     """A worker process's part; any failure is only its exit status (the parent redraws)."""
+    import gc
     import os
 
+    # What the worker inherited lives until it exits: collections that skip it are several
+    # times shorter (a full one took 0.2 s). The parent's collector is not touched.
+    gc.freeze()
     try:
         _draw(jobs, out)
     except BaseException:

@@ -100,6 +100,13 @@ def test_a_negative_spread_and_a_missing_argument_are_refused_by_name():
         camp(n=24, extra='[sensitivity]\nmethod = "sobol"\nmetric = "altitude.iae"\n')
 
 
+def test_the_command_line_offers_the_shipped_campaigns():
+    from qmadrc import cli_campaign
+    from qmadrc.campaign.spec import PRESETS
+
+    assert sorted(cli_campaign.PRESET_NAMES) == sorted(PRESETS)
+
+
 # --- distributions and plans -----------------------------------------------------------------
 
 

@@ -216,6 +216,70 @@ def test_cli_bad_input_fails_cleanly_and_writes_nothing(tmp_path, capsys):
     assert list(tmp_path.glob(".qmadrc-*")) == []
 
 
+def test_csv_is_what_csv_writer_writes_in_any_number_of_processes(tmp_path, monkeypatch):
+    """repr-exact floats (NaN, infinities, -0.0, subnormals), the same bytes however many
+    processes format the rows; a process that fails leaves its rows to this one."""
+    import csv
+    import io
+    import os
+
+    from qmadrc import result as result_mod
+    from qmadrc.result import Result
+
+    rng = np.random.default_rng(1)
+    data = rng.standard_normal((4321, 7)) * 10.0 ** rng.integers(-30, 30, (4321, 7))
+    data[::5, 0] = 49.0
+    data[1:10, 1] = [np.nan, np.inf, -np.inf, -0.0, 5e-324, 1e22, 1 / 3, 2.5, 0.0]
+    res = Result(data, ["t", "a", "b_c", "d", "e", "f", "g"])
+    want = io.StringIO(newline="")
+    w = csv.writer(want)
+    w.writerow(res.columns)
+    w.writerows(data.tolist())
+    want = want.getvalue().encode()
+    for n in (1, 2, 3):
+        res.to_csv(tmp_path / f"{n}.csv", processes=n)
+        assert (tmp_path / f"{n}.csv").read_bytes() == want, n
+    parent, rows = os.getpid(), result_mod._rows
+
+    def failing_in_a_child(d):
+        if os.getpid() != parent:
+            raise RuntimeError("a child fails")
+        return rows(d)
+
+    monkeypatch.setattr(result_mod, "_rows", failing_in_a_child)
+    res.to_csv(tmp_path / "fallback.csv", processes=3)
+    assert (tmp_path / "fallback.csv").read_bytes() == want
+    with pytest.raises(ValueError, match="processes"):
+        res.to_csv(tmp_path / "bad.csv", processes=0)
+
+
+_IMPORTS = """
+import sys
+from qmadrc.cli import main
+assert main(sys.argv[1:]) == 0
+print(",".join(sorted(m for m in ("matplotlib", "scipy.optimize", "qmadrc.plots", "qmadrc.campaign",
+                                 "qmadrc.tuning") if m in sys.modules)))
+"""
+
+
+def test_simulate_imports_only_what_it_needs(tmp_path):
+    """Without figures nothing imports matplotlib; with them, the process forked to draw them
+    does, not this one (or it fell back to drawing here)."""
+    import subprocess
+    import sys
+
+    sc = tmp_path / "short.toml"
+    sc.write_text("[simulation]\nduration = 0.5\n")
+    for extra in (["--no-figures"], []):
+        out = tmp_path / f"out{len(extra)}"
+        p = subprocess.run([sys.executable, "-c", _IMPORTS, "simulate", str(sc), "--out", str(out), *extra],
+                           capture_output=True, text=True, timeout=300)
+        assert p.returncode == 0, p.stderr
+        assert p.stdout.splitlines()[-1] == "", (extra, p.stdout.splitlines()[-1])
+        if not extra:
+            assert len(list((out / "figures").glob("*.png"))) == 15
+
+
 def test_cli_figures_and_scenario_show(tmp_path, capsys):
     sc = tmp_path / "short.toml"
     sc.write_text("[simulation]\nduration = 1.0\n")

@@ -352,6 +352,32 @@ def test_a_failing_worker_leaves_its_figures_to_the_parent(runs, tmp_path, monke
     assert all(p.read_bytes()[:8] == PNG_SIGNATURE for p in paths)
 
 
+def test_the_figure_process_draws_the_same_files_or_leaves_them_to_this_one(runs, tmp_path, monkeypatch):
+    """qmadrc simulate's process forked before the runs: the same bytes as drawn here; if it
+    fails, wait() draws them here; stopped before the runs, it ends and writes nothing."""
+    import os
+
+    from qmadrc import _figproc
+
+    res, bounce = runs
+    want = {p.name: p.read_bytes() for p in plots.paper_figures(res, bounce, tmp_path / "serial")}
+    for name, serve in (("forked", _figproc._serve), ("failed", lambda go, f: os._exit(1))):
+        monkeypatch.setattr(_figproc, "_serve", serve)
+        proc = _figproc.FigureProcess()
+        try:
+            proc.draw(res, bounce, tmp_path / name)
+            proc.wait()
+        finally:
+            proc.stop()
+        assert {p.name: p.read_bytes() for p in (tmp_path / name).iterdir()} == want, name
+    monkeypatch.undo()
+    proc = _figproc.FigureProcess()
+    pid = proc._pid
+    proc.stop()
+    with pytest.raises(ChildProcessError):
+        os.waitpid(pid, 0)
+
+
 def test_split_balances_the_drawing_cost():
     jobs = [(f"f{i}", None, c) for i, c in enumerate([1.5, 1, 1, 0.8, 1, 1, 0.8, 1, 1, 0.8, 1, 1, 0.8, 1, 8])]
     groups = plots._split(jobs, 2)

@@ -14,6 +14,10 @@ from .errors import ScenarioError
 
 __all__ = ["register", "cmd_campaign"]
 
+# qmadrc.campaign.spec.PRESETS' names: not imported from there, since every command builds this
+# parser and the campaign package takes a while to import (tests check the two agree).
+PRESET_NAMES = ("payload_wind",)
+
 
 def _say(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
@@ -109,10 +113,8 @@ def register(sub) -> None:
     p = sub.add_parser("campaign", help="Monte Carlo, sensitivity and fault campaigns over many runs",
                        description="Run a campaign file (docs/campaigns.md): members drawn from its "
                                    "distributions, simulated in chunks here or on a Dask cluster.")
-    from .campaign.spec import PRESETS
-
     p.add_argument("file", nargs="?", metavar="CAMPAIGN.toml")
-    p.add_argument("--preset", choices=sorted(PRESETS), help="a shipped campaign instead of a file")
+    p.add_argument("--preset", choices=PRESET_NAMES, help="a shipped campaign instead of a file")
     p.add_argument("--out", required=True, help="output folder (replaced whole when the campaign is done)")
     p.add_argument("--workers", type=int, help="threads here (default: all cores), or Dask worker processes "
                                                 "with --scheduler local")

@@ -112,6 +112,7 @@ def _run(scenario: Scenario):
     finally:
         if timer is not None:
             timer.cancel()
+            timer.join()  # one thread again before simulate forks (the CSV's and figures' processes)
     return result, time.perf_counter() - t0
 
 

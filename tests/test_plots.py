@@ -354,18 +354,26 @@ def test_a_failing_worker_leaves_its_figures_to_the_parent(runs, tmp_path, monke
 
 def test_the_figure_process_draws_the_same_files_or_leaves_them_to_this_one(runs, tmp_path, monkeypatch):
     """qmadrc simulate's process forked before the runs: the same bytes as drawn here; if it
-    fails, wait() draws them here; stopped before the runs, it ends and writes nothing."""
+    fails, or the runs cannot be handed over, wait() draws them here; stopped before the runs,
+    it ends."""
     import os
 
     from qmadrc import _figproc
 
     res, bounce = runs
     want = {p.name: p.read_bytes() for p in plots.paper_figures(res, bounce, tmp_path / "serial")}
-    for name, serve in (("forked", _figproc._serve), ("failed", lambda go, f: os._exit(1))):
+    class Unpicklable:
+        def __reduce__(self):
+            raise TypeError("not picklable")
+
+    odd = Result(res.data, res.columns, res.scenario)
+    odd.extra = Unpicklable()
+    for name, serve, run in (("forked", _figproc._serve, res), ("failed", lambda go, f: os._exit(1), res),
+                             ("unpicklable", _figproc._serve, odd)):
         monkeypatch.setattr(_figproc, "_serve", serve)
         proc = _figproc.FigureProcess()
         try:
-            proc.draw(res, bounce, tmp_path / name)
+            proc.draw(run, bounce, tmp_path / name)
             proc.wait()
         finally:
             proc.stop()

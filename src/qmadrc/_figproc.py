@@ -55,8 +55,12 @@ class FigureProcess:
         self._job = (result, bounce_result, outdir)
         if self._pid is None:
             return
-        pickle.dump(self._job, self._file, protocol=pickle.HIGHEST_PROTOCOL)
-        self._file.flush()
+        try:
+            pickle.dump(self._job, self._file, protocol=pickle.HIGHEST_PROTOCOL)
+            self._file.flush()
+        except Exception:  # a run that cannot be handed over (or no room for it): wait() draws here
+            self.stop()
+            return
         os.write(self._go, b"1")
         os.close(self._go)
         self._go = None

@@ -91,7 +91,7 @@ def _processes(n) -> int:
 
 def _chunks(m: int, n: int) -> list:
     """``n`` contiguous (start, stop) row ranges covering ``m`` rows (fewer if rows are few)."""
-    n = max(1, min(n, m // 1000))  # a fork costs about what formatting 1000 rows does
+    n = max(1, min(n, m // 1000))  # for fewer rows per process a fork saves next to nothing
     edges = [m * k // n for k in range(n + 1)]
     return list(zip(edges[:-1], edges[1:]))
 

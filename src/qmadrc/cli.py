@@ -257,18 +257,24 @@ def _print_metrics(ch: dict) -> None:
 
 
 def cmd_figures(args) -> int:
-    from . import plots
+    from ._figproc import FigureProcess
     from .scenario import fig5
 
     scenario = _load(args.scenario, args.preset, args.set)
     check_out(args.out, args.force)
     _say(f"simulating '{scenario.name}' and the Fig. 5 open-loop drop ...")
-    result, _ = _run(scenario)
-    bounce, _ = _run(fig5())
-    out = args.out
-    with staged(out, args.force) as tmp:
-        paths = plots.paper_figures(result, bounce, tmp, workers=None)
-    _say(f"wrote {len(paths)} figures to {out}/")
+    drawer = FigureProcess()  # imports matplotlib while this process simulates
+    try:
+        result, _ = _run(scenario)
+        bounce, _ = _run(fig5())
+        out = args.out
+        with staged(out, args.force) as tmp:
+            drawer.draw(result, bounce, tmp)
+            drawer.wait()
+            n = len(list(tmp.glob("*.png")))
+    finally:
+        drawer.stop()
+    _say(f"wrote {n} figures to {out}/")
     return 0
 
 

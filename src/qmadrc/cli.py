@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import platform
 import signal
 import sys
@@ -144,18 +145,40 @@ def _run(scenario: Scenario):
     finally:
         if timer is not None:
             timer.cancel()
+            timer.join()  # one thread again before simulate forks (the CSV's and figures' processes)
         _stop_precompiling()
     return result, time.perf_counter() - t0
 
 
-def cmd_simulate(args) -> int:
-    from .metrics import channel_metrics
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
 
+
+
+def cmd_simulate(args) -> int:
     _start_precompiling()
     scenario = _load(args.scenario, args.preset, args.set)
     check_out(args.out, args.force)
     _say(f"simulating '{scenario.name}' ({scenario.simulation.duration:g} s at "
          f"{scenario.controller.rate_hz:g} Hz, controller {scenario.controller.kind}) ...")
+    drawer = None
+    if not args.no_figures:
+        from ._figproc import FigureProcess
+
+        drawer = FigureProcess()  # imports matplotlib while this process simulates
+    try:
+        return _simulate(args, scenario, drawer)
+    finally:
+        if drawer is not None:
+            drawer.stop()
+
+
+def _simulate(args, scenario, drawer) -> int:
+    from .metrics import channel_metrics
+
     result, wall = _run(scenario)
     metrics = {
         "channels": channel_metrics(result),
@@ -175,16 +198,17 @@ def cmd_simulate(args) -> int:
     }
     out = args.out
     with staged(out, args.force) as tmp:
-        result.to_csv(tmp / "timeseries.csv")
-        (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2))
-        scenario.save(tmp / "scenario.toml")
-        if not args.no_figures:
-            from . import plots
+        if drawer is not None:
             from .scenario import fig5
 
             _say("drawing figures ...")
             bounce, _ = _run(fig5())
-            plots.paper_figures(result, bounce, tmp / "figures", workers=None)
+            (tmp / "figures").mkdir()
+            drawer.draw(result, bounce, tmp / "figures")  # drawn there while this process writes the rest
+        result.to_csv(tmp / "timeseries.csv", processes=1 if drawer is not None else _cores())
+        (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2))
+        scenario.save(tmp / "scenario.toml")
+        if drawer is not None:
             if events is not None:
                 from .plots_arm import arm_figures
 
@@ -193,6 +217,7 @@ def cmd_simulate(args) -> int:
                 from .plots_mission import mission_figures
 
                 mission_figures(result, [list(w) for w in scenario.mission.waypoints], tmp / "figures")
+            drawer.wait()
     _say(f"wrote {out}/timeseries.csv, metrics.json, scenario.toml"
          + ("" if args.no_figures else ", figures/"))
     _print_metrics(metrics["channels"])
@@ -268,18 +293,24 @@ def _print_metrics(ch: dict) -> None:
 
 
 def cmd_figures(args) -> int:
-    from . import plots
+    from ._figproc import FigureProcess
     from .scenario import fig5
 
     scenario = _load(args.scenario, args.preset, args.set)
     check_out(args.out, args.force)
     _say(f"simulating '{scenario.name}' and the Fig. 5 open-loop drop ...")
-    result, _ = _run(scenario)
-    bounce, _ = _run(fig5())
-    out = args.out
-    with staged(out, args.force) as tmp:
-        paths = plots.paper_figures(result, bounce, tmp, workers=None)
-    _say(f"wrote {len(paths)} figures to {out}/")
+    drawer = FigureProcess()  # imports matplotlib while this process simulates
+    try:
+        result, _ = _run(scenario)
+        bounce, _ = _run(fig5())
+        out = args.out
+        with staged(out, args.force) as tmp:
+            drawer.draw(result, bounce, tmp)
+            drawer.wait()
+            n = len(list(tmp.glob("*.png")))
+    finally:
+        drawer.stop()
+    _say(f"wrote {n} figures to {out}/")
     return 0
 
 
@@ -586,5 +617,16 @@ def main(argv=None) -> int:
             signal.signal(signal.SIGTERM, old_term)
 
 
+def console() -> int:
+    """The ``qmadrc`` program (``python -m qmadrc``): :func:`main` in a process of its own."""
+    rc = main()
+    # Exiting, the interpreter collects garbage over every object still alive (numba's and
+    # matplotlib's: about 0.2 s of a 1 s command). Frozen, they are only freed.
+    import gc
+
+    gc.freeze()
+    return rc
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(console())

@@ -84,7 +84,7 @@ class _Progress:
 
 # Measured on 2 cores with the compiling process (qmadrc._precompile): a plain run's kernel, the
 # kernel with everything (an arm, wind additions, faults, the rigid body or a mission).
-_COMPILE_SECONDS = {True: 3, False: 7}
+_COMPILE_SECONDS = {True: 5, False: 10}
 _COMPILE_NOTICE = ("compiling the simulation kernel (the first run after an install or an update; about "
                    "{} s on 2 cores, then cached on disk) ...")
 _noticed = []

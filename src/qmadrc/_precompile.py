@@ -13,12 +13,13 @@ stale entry is caught. Nothing here changes a result.
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 from numba import types as T
+
+from ._machine import cores
 
 _A1, _A2, _A3 = T.float64[::1], T.float64[:, ::1], T.float64[:, :, ::1]
 _I1, _U1 = T.int64[::1], T.uint64[::1]
@@ -96,8 +97,7 @@ def needed() -> bool:
 def start():
     """Start the compiling process (None where it cannot help: a single core). It imports the
     package meanwhile and waits for :func:`tell` to name the variant."""
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-    if cores < 2:
+    if cores() < 2:
         return None
     try:
         return subprocess.Popen([sys.executable, "-m", "qmadrc._precompile"], stdin=subprocess.PIPE,

@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import platform
 import signal
 import sys
@@ -22,6 +21,7 @@ import warnings
 
 from . import __version__, arm
 from .channels import BY_NAME
+from ._machine import cores
 from ._output import check_out, staged
 from .errors import ParameterError, ScenarioError, ScenarioWarning, SimulationDiverged
 from .scenario import PRESETS, Scenario, show_toml
@@ -150,13 +150,6 @@ def _run(scenario: Scenario):
     return result, time.perf_counter() - t0
 
 
-def _cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:
-        return os.cpu_count() or 1
-
-
 
 def cmd_simulate(args) -> int:
     _start_precompiling()
@@ -205,7 +198,7 @@ def _simulate(args, scenario, drawer) -> int:
             bounce, _ = _run(fig5())
             (tmp / "figures").mkdir()
             drawer.draw(result, bounce, tmp / "figures")  # drawn there while this process writes the rest
-        result.to_csv(tmp / "timeseries.csv", processes=1 if drawer is not None else _cores())
+        result.to_csv(tmp / "timeseries.csv", processes=1 if drawer is not None else cores())
         (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2))
         scenario.save(tmp / "scenario.toml")
         if drawer is not None:

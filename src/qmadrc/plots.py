@@ -722,15 +722,12 @@ def _worker_count(workers) -> int:
     """Processes to draw in: 1 unless ``workers`` asks for more and fork is the safe, cheap way
     to get them (Linux: the children inherit matplotlib, its font caches and the results)."""
     import multiprocessing
-    import os
     import sys
 
     if workers is None:
-        try:
-            workers = len(os.sched_getaffinity(0))
-        except AttributeError:
-            workers = os.cpu_count() or 1
-        workers = min(workers, 4)
+        from ._machine import cores
+
+        workers = min(cores(), 4)
     if not isinstance(workers, int) or isinstance(workers, bool) or workers < 1:
         raise ValueError(f"workers must be a positive integer or None, got {workers!r}")
     if workers > 1 and (not sys.platform.startswith("linux") or "fork" not in multiprocessing.get_all_start_methods()):

@@ -17,7 +17,9 @@ Everything is measured in this one run on this machine, baselines included:
   ``git archive`` into a temporary directory and run here, in this run; and the paper figures
   drawn in one process and in two;
 - campaigns (issue 12): 10,000 members x 10 s metrics only, locally and on a two-process Dask
-  LocalCluster, and the peak memory at 1,000 and at 10,000 members (``--campaigns`` for only these).
+  LocalCluster, and the peak memory at 1,000 and at 10,000 members (``--campaigns`` for only these);
+- the browser page's latencies (issue 14, benchmarks/web_latency.py; ``--web`` for only these): a slider
+  step in headless Chromium until the next painted frame, against a bare run of the same design.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
+import web_latency as web  # noqa: E402  (the browser page's latencies)
 
 COLD = """
 import time; t0 = time.perf_counter()
@@ -446,6 +449,7 @@ def main(argv=None):
     ap.add_argument("--waits", action="store_true", help="only the user-facing waits (commands and tuning)")
     ap.add_argument("--campaigns", action="store_true", help="only the campaign rows (issue 12)")
     ap.add_argument("--compile", action="store_true", help="only the first-run (compile) rows")
+    ap.add_argument("--web", action="store_true", help="only the browser page's latencies (issue 14)")
     ap.add_argument("--baseline", default=BASELINE, help="git commit the waits are compared with")
     ap.add_argument("--out", default=str(HERE / "latest.json"))
     args = ap.parse_args(argv)
@@ -456,10 +460,13 @@ def main(argv=None):
             (args.waits, "user_waits", "user waits (commands, tuning) against the baseline",
              lambda: user_waits(args.baseline, repeat=3, strict=True), _waits_table),
             (args.campaigns, "campaigns", "campaigns", campaigns, _campaign_table),
-            (args.compile, "compile", "compile (fresh processes)", compile_times, _compile_table)):
+            (args.compile, "compile", "compile (fresh processes)", compile_times, _compile_table),
+            (args.web, "web", "the browser page's latencies", web.measure, web.table)):
         if flag:  # only these rows, merged into the report file
             print(f"{what} ...", flush=True)
             rows = measure()
+            if isinstance(rows, dict) and "skipped" in rows:
+                print(f"skipped: {rows['skipped']}")
             out = Path(args.out)
             report = json.loads(out.read_text()) if out.exists() else {}
             report[key] = rows
@@ -490,6 +497,8 @@ def main(argv=None):
     waits = user_waits(args.baseline, repeat=1 if quick else 3, strict=not quick)
     print("campaigns ...", flush=True)
     camp = campaigns(1000 if quick else 10_000)
+    print("the browser page's latencies ...", flush=True)
+    page = web.measure(10 if quick else web.CHANGES)
 
     steps = single["steps"]
     best_batch = max((r for r in batch if r["n"] >= 100), key=lambda r: r["steps_per_s"])
@@ -520,6 +529,7 @@ def main(argv=None):
         "reference": ref,
         "user_waits": waits,
         "campaigns": camp,
+        "web": page,
         "tuner_run_cpu_ms": reqcost,
     }
     Path(args.out).write_text(json.dumps(report, indent=2))
@@ -565,6 +575,10 @@ def main(argv=None):
         print(f"{name:<52} {v:>14.6g}")
     for name, v in _campaign_table(camp):
         print(f"{name:<52} {v:>14.6g}")
+    for name, v in web.table(page):
+        print(f"{name:<52} {v:>14.6g}")
+    if "skipped" in page:
+        print(f"the browser page's latencies: skipped ({page['skipped']})")
     print(f"\nbest batch: {best_batch['steps_per_s'] / 1e6:.2f} M steps/s (N={best_batch['n']}, "
           f"{best_batch['cores']} cores); wrote {args.out}")
 

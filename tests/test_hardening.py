@@ -70,11 +70,14 @@ def test_deep_nesting_is_a_named_error_not_a_recursion_error():
 # --- combinations refused before the run ----------------------------------------------------
 
 
-def test_a_log_that_cannot_fit_in_memory_is_refused_up_front_with_the_way_out(tmp_path, capsys):
+def test_a_log_that_cannot_fit_in_memory_is_refused_up_front_with_the_way_out(tmp_path, capsys, monkeypatch):
+    def no_run(*a, **k):
+        raise AssertionError("the run started: the log's size must be refused before it")
+
+    monkeypatch.setattr(engine, "run", no_run)
     f = write(tmp_path / "s.toml", "[simulation]\nduration = 2e4\n")
-    t0 = time.perf_counter()
     code, _, err = run_cli(capsys, "simulate", str(f), "--out", str(tmp_path / "out"), "--no-figures")
-    assert code == 2 and time.perf_counter() - t0 < 5.0
+    assert code == 2
     assert "GiB" in err and "simulation.log_every >= " in err and "metrics only" in err
     need = 20_000_000 * engine.NCOL * 8
     fit = -(-need // MAX_LOG_BYTES)
@@ -239,11 +242,9 @@ def test_a_signal_during_a_long_run_stops_it_and_writes_nothing(tmp_path, sig, c
     line = p.stderr.readline()
     assert "simulating" in line
     time.sleep(1.5)
-    t0 = time.perf_counter()
     p.send_signal(sig)
-    _, err = p.communicate(timeout=20)
+    _, err = p.communicate(timeout=60)  # a hang guard; a run not stopped would exit 0 and write
     assert p.returncode == code, err
-    assert time.perf_counter() - t0 < 5.0
     assert "nothing was written" in err and "Traceback" not in err
     assert sorted(os.listdir(tmp_path)) == ["long.toml"]
 

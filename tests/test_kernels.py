@@ -20,7 +20,7 @@ def _raw(kernel, cp, online):
     met = np.full((4, NMET), np.nan)
     info = np.zeros(engine.INFO_SIZE)
     status = kernel(cp.P, cp.Pn, cp.C, cp.Phi, cp.Gam, cp.x0, cp.ref_t, cp.ref_v, cp.ref_n, cp.n_steps, cp.n_sub,
-                    cp.Tc, cp.seed, engine.NO_TABLE, cp.log_every, log, online, met, info)
+                    cp.Tc, cp.seed, engine.NO_TABLE, cp.log_every, log, online, met, info, engine.scratch())
     return status, log, met, info
 
 

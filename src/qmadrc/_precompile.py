@@ -31,8 +31,8 @@ _AFTER = (_A1, _A2, _A1, _A1, _A1, _A1, _A1, _A1, _A1, _F)
 def callees(variant: str = "plain") -> list:
     """(dispatcher, signature) of a kernel variant's direct callees ("plain": a plain run's,
     ``engine.features_for``; "all": ``engine.closed_loop``'s), the last it needs first (each
-    compiles its own callees into the cache as it goes), after the offline metrics that
-    ``simulate`` computes once the run is done."""
+    compiles its own callees into the cache as it goes); for a plain run, then the offline
+    metrics that ``simulate`` computes once the run is done."""
     from . import engine, faults, metrics, plant, rigid, wind
     from .adrc import eso_correct, eso_predict
     from .controllers import _dispatch, position
@@ -53,11 +53,13 @@ def callees(variant: str = "plain") -> list:
     ]
     step = (_F, _A1, _A1, _A1, _F, _A1)
     if variant == "plain":
-        return ([(metrics._series_metrics, (_A1,) + (_A2,) * 7),
-                 (engine.diverged, (_A1, _A1)),
+        # The offline metrics last: needed only after the run, they compile while the kernel's
+        # own compile (a second or more, after its callees) still runs in the other process.
+        return ([(engine.diverged, (_A1, _A1)),
                  (plant.rk4_step_no_arm, step),
                  (eso_predict, (_A2, _A3, _A3, _I, _F, _F))]
-                + shared_late + shared_early + shared_first)
+                + shared_late + shared_early + shared_first
+                + [(metrics._series_metrics, (_A1,) + (_A2,) * 7)])
     return ([(metrics.acc_finish, (_A2, _I, _A1)),
              (engine.diverged, (_A1, _A1)),
              (metrics.acc_update, (_A2, _I, _I) + (_F,) * 7),
@@ -139,6 +141,13 @@ def main(variant: str | None = None) -> None:
 
     todo = callees("plain"), callees("all")  # imports what compiling needs, while the CLI loads its scenario
     ensure_fresh_cache()  # a no-op after the CLI's own check; first, when run by hand
+    try:  # numba loads its typing and lowering registries on a first compile (0.5 s): now, while waiting
+        from numba.core.registry import cpu_target
+
+        cpu_target.typing_context.refresh()
+        cpu_target.target_context.refresh()
+    except Exception:  # noqa: BLE001 - an internal of numba's; the first compile would load them anyway
+        pass
     if variant is None:
         variant = sys.stdin.readline().strip()
     if variant in ("plain", "all"):

@@ -215,6 +215,24 @@ def diverged(x, C):
     return -1
 
 
+def scratch():
+    """The closed loop's scratch arrays, fresh for each run (zeros): allocated by the caller, so
+    that a kernel's compile does not type numba's allocation overloads (which numba does not
+    cache: 0.7 s of every first run's compile). Called as is by :func:`run`, compiled
+    (:data:`scratch_compiled`) by the batch and tuner kernels, once per member."""
+    return (np.zeros((3, 2)), np.zeros(3), np.zeros(6), np.zeros(1, dtype=np.uint64),  # TS, wv, nrm, trng
+            np.zeros(4), np.zeros(_rigid.NS), np.zeros((2, 3)), np.zeros((2, 3, 3)),  # y_last, S, XP, Pxy
+            np.zeros((2, 3, 3)), np.zeros(4), np.zeros(12), np.zeros((4, 3)),  # Gxy, pos, K, xh
+            np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(4),  # y, ytr, r, dr, b, fh
+            np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(4),  # yh, ft, Ucmd, Ua, omega
+            np.zeros(5), np.zeros((4, NXC)), np.zeros(NEXTRA), np.zeros(NREF, dtype=np.int64),  # u5, XC, extra, ptr
+            np.zeros(1, dtype=np.uint64), np.zeros((4, NACC)), np.zeros(4), np.zeros(4),  # rng, A, g, ib
+            np.zeros(4, dtype=np.int64))  # ptr_end
+
+
+scratch_compiled = njit(cache=True, error_model="numpy")(scratch)
+
+
 @dataclass(frozen=True)
 class Features:
     """What a closed-loop kernel is compiled with: each flag a compile-time constant.
@@ -273,8 +291,10 @@ def _build(F: Features):
 
     @njit(cache=True, error_model="numpy", nogil=True)
     def closed_loop(P, Pn, C, Phi, Gam, x0, ref_t, ref_v, ref_n, n_steps, n_sub, Tc, seed, G,
-                    log_every, log, want_metrics, met, info):
+                    log_every, log, want_metrics, met, info, W):
         """Run the loop; rows of ``log`` every ``log_every`` periods (0: no log).
+
+        ``W``: the loop's scratch arrays, fresh (:func:`scratch`; :data:`scratch_compiled` in a kernel).
 
         ``G``: the run's sensor-noise draws (:func:`noise_table`), or fewer than ``n_steps``
         rows (:data:`NO_TABLE`) to draw them from ``seed`` here.
@@ -296,17 +316,14 @@ def _build(F: Features):
         if ARM and arm:
             P[L.ARM_T] = math.nan
             arm_update(0.0, P)
-        TS = np.zeros((3, 2))  # the turbulence filters' states
-        wv = np.zeros(3)
-        nrm = np.zeros(6)
-        trng = np.empty(1, dtype=np.uint64)
+        (TS, wv, nrm, trng, y_last, S, XP, Pxy, Gxy, pos, K, xh, y, ytr, r, dr, b, fh, yh, ft, Ucmd, Ua, omega,
+         u5, XC, extra, ptr, rng, A, g, ib, ptr_end) = W
         if WIND and turb:
             # a stream of its own, apart from the sensor noise's even when the two seeds are equal
             trng[0] = np.uint64(int(P[L.TURB_SEED])) ^ np.uint64(0x5851F42D4C957F2D)
             for i in range(6):
                 nrm[i] = _gauss(trng)
             wind.turbulence_start(P, TS, nrm)
-        y_last = np.empty(4)
         for ch in range(4):
             y_last[ch] = x[_CH_STATE[ch]]
         # Feed-forward: the controller's model follows the true changes since t = 0.
@@ -325,15 +342,10 @@ def _build(F: Features):
         n_arm = NARM if arm else 0
         # The rigid-body plant (qmadrc.rigid) keeps its own state beside x and writes x back.
         rigid = P[L.RIGID_ON] != 0.0
-        S = np.zeros(_rigid.NS)
         if RIGID and rigid:
             _rigid.from_euler(x, S)
         mission = C[C_MIS_ON] != 0.0
         n_mis = NMIS if mission else 0
-        XP = np.zeros((2, 3))
-        Pxy = np.zeros((2, 3, 3))
-        Gxy = np.zeros((2, 3, 3))
-        pos = np.zeros(4)
         if MISSION and mission:
             position.load_observer(C, Pxy, Gxy)
             XP[0, 0] = x[L.X]
@@ -341,34 +353,15 @@ def _build(F: Features):
         xr = 0.0
         yr = 0.0
         leg = 0.0
-        K = np.empty(12)
-        xh = np.zeros((4, 3))
-        y = np.empty(4)
-        ytr = np.empty(4)
-        r = np.empty(4)
-        dr = np.empty(4)
-        b = np.empty(4)
-        fh = np.empty(4)
-        yh = np.empty(4)
-        ft = np.empty(4)
-        Ucmd = np.empty(4)
-        Ua = np.empty(4)
-        omega = np.empty(4)
-        u5 = np.empty(5)
-        XC = np.zeros((4, NXC))
-        extra = np.zeros(NEXTRA)
-        n_extra = min(log.shape[1] - NCOL - n_arm - n_mis, NEXTRA)
-        ptr = np.zeros(NREF, dtype=np.int64)
-        rng = np.empty(1, dtype=np.uint64)
+        n_extra = log.shape[1] - NCOL - n_arm - n_mis
+        if n_extra > NEXTRA:
+            n_extra = NEXTRA
         rng[0] = np.uint64(seed)
-        A = np.empty((4, NACC))
         kind = int(C[C_KIND])
         h = Tc / n_sub
         noisy = C[C_NOISE] != 0.0 or C[C_NOISE + 1] != 0.0 or C[C_NOISE + 2] != 0.0 or C[C_NOISE + 3] != 0.0
         drawn = G.shape[0] >= n_steps  # the noise drawn beforehand (noise_table), else here
-        g = np.empty(4)
         t_last = (n_steps - 1) * Tc
-        ib = np.empty(4)
         # Channel and row numbers as int64 values, not literals: a literal argument compiles a callee
         # once more per value (4 copies of reference, 2 of bhat), seconds of the first run's compile.
         ALT = np.int64(3)
@@ -381,7 +374,8 @@ def _build(F: Features):
         for ch in range(4):
             xh[ch, 0] = x[_CH_STATE[ch]]
             if METRICS and want_metrics:
-                ptr_end = np.zeros(4, dtype=np.int64)
+                for i in range(4):
+                    ptr_end[i] = 0
                 r_final, _ = reference(ch, t_last, ref_t, ref_v, ref_n, ptr_end)
                 acc_start(A, ch, x[_CH_STATE[ch]], r_final, 0.0, t_last)
         row = 0
@@ -577,7 +571,7 @@ def run(problem: Compiled, scenario=None, progress=None, online_metrics: bool | 
     online = cp.log_every != 1 if online_metrics is None else bool(online_metrics)
     info = np.zeros(INFO_SIZE)
     args = (cp.P, cp.Pn, cp.C, cp.Phi, cp.Gam, cp.x0, cp.ref_t, cp.ref_v, cp.ref_n,
-            cp.n_steps, cp.n_sub, cp.Tc, cp.seed, NO_TABLE, cp.log_every, log, online, met, info)
+            cp.n_steps, cp.n_sub, cp.Tc, cp.seed, NO_TABLE, cp.log_every, log, online, met, info, scratch())
     loop = kernel(features_for(cp.P, cp.C, online))
     if cp.n_steps * cp.n_sub < _THREAD_STEPS:
         status = loop(*args)

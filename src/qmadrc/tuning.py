@@ -190,7 +190,8 @@ def _tune_kernel(P, Pn, C, Phi, Gam, X0, RT, RV, RN, NS, NSUB, TC, SEED, NT, TI,
         for i in range(w, n, nth):
             G = NT[TI[i]] if TI[i] >= 0 else NT[0, :0]
             STATUS[i] = engine.closed_loop(P[i], Pn[i], C[i], Phi[i], Gam[i], X0[i], RT[i], RV[i], RN[i], NS[i],
-                                           NSUB[i], TC[i], SEED[i], G, LE[i], log, True, MET[i], INFO[i])
+                                           NSUB[i], TC[i], SEED[i], G, LE[i], log, True, MET[i], INFO[i],
+                                           engine.scratch_compiled())
             if STATUS[i] == engine.OK:
                 rows = (NS[i] + LE[i] - 1) // LE[i]
                 for r in range(rows):

@@ -288,6 +288,19 @@ def requirement_costs(repeat: int = 5, runs: int = 20) -> dict:
     return {f"{k}_ms": v for k, v in best.items()}
 
 
+FLOOR = """
+from numba import njit
+
+
+@njit(cache=True, error_model="numpy")
+def f(a):
+    s = 0.0
+    for i in range(a.shape[0]):
+        s += a[i]
+    return s
+"""
+
+
 def user_waits(baseline: str = BASELINE, repeat: int = 3, strict: bool = True) -> dict:
     """Warm CLI commands and tuning runs, this tree against ``baseline``, measured in this run.
 
@@ -311,6 +324,20 @@ def user_waits(baseline: str = BASELINE, repeat: int = 3, strict: bool = True) -
                     best[k] = min(best[k], _command(src, args, tmp / f"{label}-{k}"))
             rows[label] = {"now_s": best["now"], "baseline_s": best["baseline"], "ratio": best["baseline"] / best["now"]}
             print(f"  {label}: {best['now']:.2f} s, baseline {best['baseline']:.2f} s", flush=True)
+        # The floor under a warm command: a fresh Python that imports numba and calls one cached
+        # njit function (numba's start and its first cache load, which loads its registries).
+        (tmp / "floor").mkdir()
+        (tmp / "floor" / "nbfloor.py").write_text(FLOOR)
+        env = dict(os.environ, PYTHONPATH=str(tmp / "floor"))
+        call = [sys.executable, "-c", "import numpy as np, nbfloor; nbfloor.f(np.ones(3))"]
+        subprocess.run(call, env=env, check=True)
+        best = math.inf
+        for _ in range(2 * repeat):
+            t = time.perf_counter()
+            subprocess.run(call, env=env, check=True)
+            best = min(best, time.perf_counter() - t)
+        rows["numba_floor_s"] = best
+        print(f"  numba floor: {best:.2f} s", flush=True)
         # The first simulate after an install: an empty cache in a fresh process.
         for label, args in (("cold_simulate_figures", ["simulate"]),
                             ("cold_simulate_no_figures", ["simulate", "--no-figures"])):
@@ -347,11 +374,14 @@ def _waits_table(w: dict) -> list:
         r = w[label]
         out += [(f"{what} [s]", r["now_s"]), (f"  the same, baseline {w['baseline']} [s]", r["baseline_s"]),
                 ("  baseline / now [x]", r["ratio"])]
+        if label == "simulate_no_figures" and "numba_floor_s" in w:
+            out.append(("  floor: fresh Python, numba, one cached njit call [s]", w["numba_floor_s"]))
     for req in ("paper", "strict"):
         if f"tune_{req}" not in w:
             continue
         r = w[f"tune_{req}"]
         out += [(f"tune {req} from generic: search [s]", r["now"]["tune_s"]),
+                (f"  the command, its files and figures [s]", r["now"]["command_s"]),
                 (f"  simulations", r["now"]["simulations"]), (f"  objective", r["now"]["objective"]),
                 (f"  feasible (1 = yes)", float(r["now"]["feasible"])),
                 (f"  baseline search [s]", r["baseline"]["tune_s"]),

@@ -28,7 +28,6 @@ import numba
 import numpy as np
 from numba import njit, prange
 from scipy import optimize
-from scipy.stats import qmc
 
 from . import engine
 from . import controllers
@@ -322,6 +321,8 @@ class Problem:
             grid = np.array(np.meshgrid(*[[0.0, 1.0]] * len(keys))).reshape(len(keys), -1).T
             u = grid[:n] if n < len(grid) else grid
         elif rb["method"] == "lhs":
+            from scipy.stats import qmc  # here: scipy.stats costs 0.1-0.3 s a search without LHS samples need not pay
+
             u = qmc.LatinHypercube(d=len(keys), seed=rb["seed"]).random(n)
         else:
             u = np.random.default_rng(rb["seed"]).random((n, len(keys)))

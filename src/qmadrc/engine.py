@@ -10,6 +10,7 @@ the inputs held. Python objects stay outside: :func:`run` takes a :class:`Compil
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 from dataclasses import dataclass
 
 import numpy as np
@@ -215,19 +216,24 @@ def diverged(x, C):
     return -1
 
 
+Scratch = namedtuple("Scratch", "TS wv nrm trng y_last S XP Pxy Gxy pos K xh y ytr r dr b fh yh ft Ucmd Ua omega u5 "
+                                 "XC extra ptr rng A g ib ptr_end")
+
+
 def scratch():
-    """The closed loop's scratch arrays, fresh for each run (zeros): allocated by the caller, so
-    that a kernel's compile does not type numba's allocation overloads (which numba does not
-    cache: 0.7 s of every first run's compile). Called as is by :func:`run`, compiled
-    (:data:`scratch_compiled`) by the batch and tuner kernels, once per member."""
-    return (np.zeros((3, 2)), np.zeros(3), np.zeros(6), np.zeros(1, dtype=np.uint64),  # TS, wv, nrm, trng
-            np.zeros(4), np.zeros(_rigid.NS), np.zeros((2, 3)), np.zeros((2, 3, 3)),  # y_last, S, XP, Pxy
-            np.zeros((2, 3, 3)), np.zeros(4), np.zeros(12), np.zeros((4, 3)),  # Gxy, pos, K, xh
-            np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(4),  # y, ytr, r, dr, b, fh
-            np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(4),  # yh, ft, Ucmd, Ua, omega
-            np.zeros(5), np.zeros((4, NXC)), np.zeros(NEXTRA), np.zeros(NREF, dtype=np.int64),  # u5, XC, extra, ptr
-            np.zeros(1, dtype=np.uint64), np.zeros((4, NACC)), np.zeros(4), np.zeros(4),  # rng, A, g, ib
-            np.zeros(4, dtype=np.int64))  # ptr_end
+    """The closed loop's scratch arrays (:class:`Scratch`, zeros), fresh for each run: allocated by
+    the caller, so that a kernel's compile does not type numba's allocation overloads, which
+    numba compiles anew in every process (0.7 s of compile, 0.4-0.5 s of a first run's wall
+    time). Called as is by :func:`run`, compiled (:data:`scratch_compiled`) by the batch and
+    tuner kernels, once per member."""
+    return Scratch(TS=np.zeros((3, 2)), wv=np.zeros(3), nrm=np.zeros(6), trng=np.zeros(1, dtype=np.uint64),
+                   y_last=np.zeros(4), S=np.zeros(_rigid.NS), XP=np.zeros((2, 3)), Pxy=np.zeros((2, 3, 3)),
+                   Gxy=np.zeros((2, 3, 3)), pos=np.zeros(4), K=np.zeros(12), xh=np.zeros((4, 3)), y=np.zeros(4),
+                   ytr=np.zeros(4), r=np.zeros(4), dr=np.zeros(4), b=np.zeros(4), fh=np.zeros(4), yh=np.zeros(4),
+                   ft=np.zeros(4), Ucmd=np.zeros(4), Ua=np.zeros(4), omega=np.zeros(4), u5=np.zeros(5),
+                   XC=np.zeros((4, NXC)), extra=np.zeros(NEXTRA), ptr=np.zeros(NREF, dtype=np.int64),
+                   rng=np.zeros(1, dtype=np.uint64), A=np.zeros((4, NACC)), g=np.zeros(4), ib=np.zeros(4),
+                   ptr_end=np.zeros(4, dtype=np.int64))
 
 
 scratch_compiled = njit(cache=True, error_model="numpy")(scratch)
@@ -294,7 +300,8 @@ def _build(F: Features):
                     log_every, log, want_metrics, met, info, W):
         """Run the loop; rows of ``log`` every ``log_every`` periods (0: no log).
 
-        ``W``: the loop's scratch arrays, fresh (:func:`scratch`; :data:`scratch_compiled` in a kernel).
+        ``W``: the loop's scratch arrays, fresh (a :class:`Scratch` from :func:`scratch`; from
+        :data:`scratch_compiled` in a kernel).
 
         ``G``: the run's sensor-noise draws (:func:`noise_table`), or fewer than ``n_steps``
         rows (:data:`NO_TABLE`) to draw them from ``seed`` here.
@@ -316,8 +323,14 @@ def _build(F: Features):
         if ARM and arm:
             P[L.ARM_T] = math.nan
             arm_update(0.0, P)
-        (TS, wv, nrm, trng, y_last, S, XP, Pxy, Gxy, pos, K, xh, y, ytr, r, dr, b, fh, yh, ft, Ucmd, Ua, omega,
-         u5, XC, extra, ptr, rng, A, g, ib, ptr_end) = W
+        TS, wv, nrm, trng = W.TS, W.wv, W.nrm, W.trng
+        y_last, S, XP, Pxy = W.y_last, W.S, W.XP, W.Pxy
+        Gxy, pos, K, xh = W.Gxy, W.pos, W.K, W.xh
+        y, ytr, r, dr = W.y, W.ytr, W.r, W.dr
+        b, fh, yh, ft = W.b, W.fh, W.yh, W.ft
+        Ucmd, Ua, omega, u5 = W.Ucmd, W.Ua, W.omega, W.u5
+        XC, extra, ptr, rng = W.XC, W.extra, W.ptr, W.rng
+        A, g, ib, ptr_end = W.A, W.g, W.ib, W.ptr_end
         if WIND and turb:
             # a stream of its own, apart from the sensor noise's even when the two seeds are equal
             trng[0] = np.uint64(int(P[L.TURB_SEED])) ^ np.uint64(0x5851F42D4C957F2D)

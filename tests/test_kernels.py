@@ -9,9 +9,10 @@ import sys
 import numpy as np
 import pytest
 
-from qmadrc import engine
+from qmadrc import _layout as L
+from qmadrc import engine, plant
 from qmadrc.metrics import NMET
-from qmadrc.scenario import mission_square, paper, pick_and_place
+from qmadrc.scenario import PRESETS, mission_square, paper, pick_and_place
 
 
 def _raw(kernel, cp, online):
@@ -64,7 +65,8 @@ engine.run(s.compile(), s)
 untouched = {name: f.signatures for name, f in {
     "rigid.step": rigid.step, "plant.arm_update": plant.arm_update, "wind.turbulence_output": wind.turbulence_output,
     "wind.gust_velocity": wind.gust_velocity, "faults.sensors": faults.sensors, "faults.rotor_inputs": faults.rotor_inputs,
-    "position.command": position.command, "metrics.acc_update": metrics.acc_update, "engine.closed_loop": engine.closed_loop}.items()}
+    "position.command": position.command, "metrics.acc_update": metrics.acc_update, "engine.closed_loop": engine.closed_loop,
+    "plant.derive_inertial": plant.derive_inertial, "engine.scratch_compiled": engine.scratch_compiled}.items()}
 assert not any(untouched.values()), {k: v for k, v in untouched.items() if v}
 assert plant.rk4_step_no_arm.signatures and not plant.rk4_step.signatures
 print("ok")
@@ -130,3 +132,24 @@ def test_a_cold_first_simulate_with_its_compiling_process_writes_what_a_warm_one
         assert r.returncode == 0, r.stderr[-3000:]
         outs.append(out)
     assert (outs[0] / "timeseries.csv").read_bytes() == (outs[1] / "timeseries.csv").read_bytes()
+
+
+@pytest.mark.parametrize("preset", sorted(PRESETS))
+def test_the_packing_derives_what_the_compiled_loop_derives_bit_for_bit(preset):
+    # The packing runs plant.derive interpreted (a plain run compiles none of it); the loop
+    # re-derives the inertial terms compiled (arm_update, feed-forward): the two must agree.
+    s = PRESETS[preset]().updated({"disturbances": {"wind_beta": [2.0] * 6,
+                                                    "wind_phase": [0.3, 1.1, -2.0, 0.7, 2.9, -0.4]}})
+    cp = s.compile()
+    for P in (cp.P, cp.Pn):
+        again = P.copy()
+        plant.derive_inertial(again)
+        assert np.array_equal(again, P, equal_nan=True)
+        # ... and a vehicle changed in place re-derives to what packing that vehicle gives.
+        heavier = P.copy()
+        heavier[L.M] *= 1.25
+        heavier[L.IXX] *= 1.1
+        plant.derive_inertial(heavier)
+        ref = s.updated({"vehicle": {"mass": float(P[L.M] * 1.25), "Ixx": float(P[L.IXX] * 1.1)}})
+        if P is cp.P and P[L.ARM_ON] == 0.0:
+            assert np.array_equal(heavier, ref.compile().P, equal_nan=True)

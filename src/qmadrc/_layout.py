@@ -1,11 +1,11 @@
 """Index layout of the flat float64 plant-parameter vector used by the compiled kernels.
 
 One vector ``P`` per simulated vehicle. :func:`qmadrc.plant.pack` writes the *primary*
-parameters (what a scenario states: mass, inertias, lengths, coefficients, switches) and the
-compiled :func:`qmadrc.plant.derive` computes every *derived* term from them (a1..a8 of
-Eq. 11, reciprocals, the ground-effect pole, the wind's sin/cos split). A kernel that changes a
-primary parameter during a run (a moving arm, a payload) calls ``derive`` again; nothing about
-the vehicle is computed in Python. Kernels read ``P`` by these module-level integer constants
+parameters (what a scenario states: mass, inertias, lengths, coefficients, switches) and
+:func:`qmadrc.plant.derive` computes every *derived* term from them (a1..a8 of Eq. 11,
+reciprocals, the ground-effect pole, the wind's sin/cos split). A kernel that changes a
+primary parameter during a run (a moving arm, a payload) calls the compiled
+``derive_inertial`` again, the same code ``derive`` runs when packing. Kernels read ``P`` by these module-level integer constants
 (numba freezes them at compile time). Disturbances that are switched off are packed as zeros
 (drag, wind) or by a flag (ground effect, CoM coupling, ground contact).
 """

@@ -59,10 +59,13 @@ def pack(vehicle: Vehicle = Vehicle(), disturbances: Disturbances = Disturbances
     return P
 
 
-@njit(cache=True, error_model="numpy")
 def derive(P):
-    """Every derived term of ``P`` from its primary parameters, in place (see qmadrc._layout)."""
-    derive_inertial(P)
+    """Every derived term of ``P`` from its primary parameters, in place (see qmadrc._layout).
+
+    Called by the packing only, so interpreted: a plain run then compiles neither this nor
+    :func:`derive_inertial` (0.3 s of its first run). The loop re-derives with the compiled
+    :func:`derive_inertial`, which gives the same numbers bit for bit (tested)."""
+    derive_inertial.py_func(P)
     r = P[L.ROTOR_R]
     P[L.GE_ZSTAR2] = P[L.GE_RHO] * (r * r) / 16.0  # this order: bit for bit the value packed before
     for i in range(6):

@@ -32,7 +32,8 @@ def test_a_plain_runs_kernel_gives_the_general_kernels_numbers_bit_for_bit(kind,
     cp = s.compile(log_every=log_every)
     online = log_every != 1
     f = engine.features_for(cp.P, cp.C, online)
-    assert f == engine.Features(False, False, False, False, False, online)
+    # The paper's kinds (adrc, and off for its open-loop drop) get a variant with only theirs.
+    assert f == engine.Features(False, False, False, False, False, online, kinds=kind in ("pd", "pid"))
     a, b = _raw(engine.kernel(f), cp, online), _raw(engine.closed_loop, cp, online)
     assert a[0] == b[0]  # "off" falls to its divergence limit: at the same period in both
     for x, y in zip(a[1:], b[1:]):
@@ -58,7 +59,7 @@ def test_a_run_with_extras_gets_the_general_kernel_and_a_variant_with_them_agree
 
 COLD = """
 from qmadrc import engine, plant, rigid, wind, faults, metrics
-from qmadrc.controllers import position
+from qmadrc.controllers import _dispatch, pd, pid, position
 from qmadrc.scenario import paper
 s = paper()
 engine.run(s.compile(), s)
@@ -66,7 +67,9 @@ untouched = {name: f.signatures for name, f in {
     "rigid.step": rigid.step, "plant.arm_update": plant.arm_update, "wind.turbulence_output": wind.turbulence_output,
     "wind.gust_velocity": wind.gust_velocity, "faults.sensors": faults.sensors, "faults.rotor_inputs": faults.rotor_inputs,
     "position.command": position.command, "metrics.acc_update": metrics.acc_update, "engine.closed_loop": engine.closed_loop,
-    "plant.derive_inertial": plant.derive_inertial, "engine.scratch_compiled": engine.scratch_compiled}.items()}
+    "plant.derive_inertial": plant.derive_inertial, "engine.scratch_compiled": engine.scratch_compiled,
+    "_dispatch.command": _dispatch.command, "pd.command": pd.command, "pid.command": pid.command,
+    "_dispatch.after": _dispatch.after}.items()}
 assert not any(untouched.values()), {k: v for k, v in untouched.items() if v}
 assert plant.rk4_step_no_arm.signatures and not plant.rk4_step.signatures
 print("ok")
@@ -99,7 +102,8 @@ import sys
 from qmadrc import engine, _precompile
 from qmadrc.metrics import channel_metrics
 from qmadrc.scenario import paper, pick_and_place
-s = paper() if sys.argv[1] == "plain" else pick_and_place()
+s = {"plain": paper(), "kinds": paper().updated({"controller": {"kind": "pid"}}), "all": pick_and_place()}[sys.argv[1]]
+assert _precompile.variant(engine.features_for(*(lambda cp: (cp.P, cp.C))(s.compile()), False)) == sys.argv[1]
 channel_metrics(engine.run(s.compile(), s))
 for fn, sig in _precompile.callees(sys.argv[1]):
     st = fn.stats
@@ -108,7 +112,7 @@ print(_precompile.needed())
 """
 
 
-@pytest.mark.parametrize("variant", ["plain", "all"])
+@pytest.mark.parametrize("variant", ["plain", "kinds", "all"])
 def test_the_precompiling_process_leaves_every_callee_the_kernel_needs_on_disk(tmp_path, variant):
     # Its signatures must be the ones the kernel's compilation asks for: a stale one would be
     # compiled in vain and the kernel would compile that callee again (a cache miss here). It

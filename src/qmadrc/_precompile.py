@@ -28,14 +28,25 @@ _CTL = (_A1, _A2, _A2, _A1, _A1, _A1, _A1, _A1, _A1, _F, _A1)  # a kind's comman
 _AFTER = (_A1, _A2, _A1, _A1, _A1, _A1, _A1, _A1, _A1, _F)
 
 
+VARIANTS = ("plain", "kinds", "all")
+
+
+def variant(features) -> str:
+    """The name :func:`callees` knows a kernel variant by (``engine.features_for``'s answer)."""
+    from . import engine
+
+    return "all" if features == engine.ALL else "kinds" if features.kinds else "plain"
+
+
 def callees(variant: str = "plain") -> list:
-    """(dispatcher, signature) of a kernel variant's direct callees ("plain": a plain run's,
-    ``engine.features_for``; "all": ``engine.closed_loop``'s), the last it needs first (each
-    compiles its own callees into the cache as it goes); for a plain run, then the offline
-    metrics that ``simulate`` computes once the run is done."""
+    """(dispatcher, signature) of a kernel variant's direct callees, the last it needs first
+    (each compiles its own callees into the cache as it goes): "plain", a plain run of the
+    paper's kinds (``engine.features_for``); "kinds", a plain run of another kind; "all",
+    ``engine.closed_loop``'s. For a plain run, then the offline metrics that ``simulate``
+    computes once the run is done."""
     from . import engine, faults, metrics, plant, rigid, wind
     from .adrc import eso_correct, eso_predict
-    from .controllers import _dispatch, position
+    from .controllers import _dispatch, adrc, off, position
 
     shared_late = [
         (_dispatch.log, (_I, _A2, _A1)),
@@ -52,13 +63,15 @@ def callees(variant: str = "plain") -> list:
         (engine.bhat, (_I, _A1, _A1, _A1)),
     ]
     step = (_F, _A1, _A1, _A1, _F, _A1)
-    if variant == "plain":
+    if variant in ("plain", "kinds"):
         # The offline metrics last: needed only after the run, they compile while the kernel's
         # own compile (a second or more, after its callees) still runs in the other process.
+        control = ([(plant.mix, (_A1, _A1, _A1, _A1)), (off.command, _CTL), (adrc.command, _CTL)]
+                   if variant == "plain" else shared_late + shared_early)
         return ([(engine.diverged, (_A1, _A1)),
                  (plant.rk4_step_no_arm, step),
                  (eso_predict, (_A2, _A3, _A3, _I, _F, _F))]
-                + shared_late + shared_early + shared_first
+                + control + shared_first
                 + [(metrics._series_metrics, (_A1,) + (_A2,) * 7)])
     return ([(metrics.acc_finish, (_A2, _I, _A1)),
              (engine.diverged, (_A1, _A1)),
@@ -109,7 +122,7 @@ def start():
 
 
 def tell(proc, variant: str) -> None:
-    """Name the variant the run needs ("plain" or "all")."""
+    """Name the variant the run needs (one of :data:`VARIANTS`)."""
     if proc is not None and proc.poll() is None and not proc.stdin.closed:  # told once
         try:
             proc.stdin.write(variant + "\n")
@@ -139,7 +152,7 @@ def stop(proc) -> None:
 def main(variant: str | None = None) -> None:
     from ._cache import ensure_fresh_cache
 
-    todo = callees("plain"), callees("all")  # imports what compiling needs, while the CLI loads its scenario
+    todo = {v: callees(v) for v in VARIANTS}  # imports what compiling needs, while the CLI loads its scenario
     ensure_fresh_cache()  # a no-op after the CLI's own check; first, when run by hand
     try:  # numba loads its typing and lowering registries on a first compile (0.5 s): now, while waiting
         from numba.core.registry import cpu_target
@@ -150,9 +163,8 @@ def main(variant: str | None = None) -> None:
         pass
     if variant is None:
         variant = sys.stdin.readline().strip()
-    if variant in ("plain", "all"):
-        for fn, sig in todo[variant == "all"]:
-            fn.compile(sig)
+    for fn, sig in todo.get(variant, ()):
+        fn.compile(sig)
 
 
 if __name__ == "__main__":

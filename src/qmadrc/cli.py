@@ -119,11 +119,12 @@ def _run(scenario: Scenario):
     t0 = time.perf_counter()
     _start_precompiling()  # (simulate starts it before reading its scenario)
     problem = scenario.compile()
-    plain = engine.features_for(problem.P, problem.C, False) is not engine.ALL
+    features = engine.features_for(problem.P, problem.C, False)
+    plain = features is not engine.ALL
     if _helper:
         from . import _precompile
 
-        _precompile.tell(_helper[0], "plain" if plain else "all")
+        _precompile.tell(_helper[0], _precompile.variant(features))
     # A first run waits for numba to compile the kernels: say so once, if it is slow to start.
     # (Loading them from the cache takes well under the delay; a long run reports progress as
     # soon as the kernel runs, which cancels the notice.)

@@ -23,6 +23,8 @@ from .channels import INPUT as _CH_U
 from .channels import NAMES, SYMBOLS
 from .channels import STATE as _CH_STATE
 from .controllers import _dispatch as ctl
+from .controllers import adrc as _adrc_kind
+from .controllers import off as _off_kind
 from .controllers.base import (C_BSCALE, C_K, C_KIND, C_MAX_ANGLE, C_MAX_DIST, C_MAX_RATE, C_MAX_SPEED,  # noqa: F401
                                C_MIS_ON, C_NOISE, C_SF, C_SIZE, C_USE_G, NEXTRA, NXC)  # (C_K, C_SIZE: the layout, re-exported)
 from .controllers import position
@@ -254,13 +256,15 @@ class Features:
     rigid: bool = True
     mission: bool = True
     metrics: bool = True
+    kinds: bool = True  # every controller kind (controllers._dispatch); off: only the paper's adrc and off
 
     @classmethod
     def of(cls, P, C, metrics: bool) -> "Features":
         """The least a run of packed arrays ``P``, ``C`` needs."""
         return cls(arm=bool(P[L.ARM_ON] != 0.0), wind=bool(P[L.GUST_N] > 0.0 or P[L.TURB_ON] != 0.0),
                    faults=bool(P[L.FAULT_ON] != 0.0 or C[C_SF] > 0.0), rigid=bool(P[L.RIGID_ON] != 0.0),
-                   mission=bool(C[C_MIS_ON] != 0.0), metrics=bool(metrics))
+                   mission=bool(C[C_MIS_ON] != 0.0), metrics=bool(metrics),
+                   kinds=int(C[C_KIND]) not in (_adrc_kind.CODE, _off_kind.CODE))
 
 
 ALL = Features()
@@ -271,9 +275,9 @@ def features_for(P, C, metrics: bool) -> Features:
     """The kernel a run of ``P``, ``C`` gets: a plain run (no arm, gusts, turbulence, faults,
     rigid body or mission: the paper's experiment and its open-loop drop) one without the
     extras' code, any other :data:`ALL`. Every variant is a compile of its own on a cold
-    cache (about 5 s plain, 11 s all), so the extras share one rather than one per combination,
-    and the controller kinds share theirs (0.7 s of the plain compile; a variant per kind would
-    compile the paper's experiment and its open-loop drop twice)."""
+    cache (about 5 s plain, 11 s all), so the extras share one rather than one per combination.
+    A plain run of the paper's two kinds (adrc, and off for its open-loop drop) compiles only
+    those two (PD and PID are a second of the plain compile); of any other kind, all of them."""
     f = Features.of(P, C, metrics)
     if f.arm or f.wind or f.faults or f.rigid or f.mission:
         return ALL
@@ -292,8 +296,9 @@ def _build(F: Features):
     # Closure constants: numba reads them at compile time and prunes the branches they close.
     # Plain values only: the cache keys a closure on its pickled constants, and a captured
     # dispatcher pickles differently in every process (the variant would never load).
-    ARM, WIND, FAULTS, RIGID, MISSION, METRICS = (bool(F.arm), bool(F.wind), bool(F.faults), bool(F.rigid),
-                                                 bool(F.mission), bool(F.metrics))
+    ARM, WIND, FAULTS, RIGID, MISSION, METRICS, KINDS = (bool(F.arm), bool(F.wind), bool(F.faults), bool(F.rigid),
+                                                        bool(F.mission), bool(F.metrics), bool(F.kinds))
+    ADRC, OFF = _adrc_kind.CODE, _off_kind.CODE
 
     @njit(cache=True, error_model="numpy", nogil=True)
     def closed_loop(P, Pn, C, Phi, Gam, x0, ref_t, ref_v, ref_n, n_steps, n_sub, Tc, seed, G,
@@ -455,7 +460,12 @@ def _build(F: Features):
                 dr[1] = 0.0
             for ch in range(4):
                 eso_correct(xh, Gam, ch, y[ch])
-            ctl.command(kind, C, XC, xh, y, x, r, dr, ib, Pn, Tc, Ucmd)
+            if KINDS:
+                ctl.command(kind, C, XC, xh, y, x, r, dr, ib, Pn, Tc, Ucmd)
+            elif kind == ADRC:  # the paper's two kinds, called directly: neither has after() or log()
+                _adrc_kind.command(C, XC, xh, y, x, r, dr, ib, Pn, Tc, Ucmd)
+            else:
+                _off_kind.command(C, XC, xh, y, x, r, dr, ib, Pn, Tc, Ucmd)
             # A non-finite command (an estimate gone to inf) would be clipped into a finite-looking
             # rotor speed: stop here and report it.
             if not (abs(Ucmd[0]) < math.inf and abs(Ucmd[1]) < math.inf and abs(Ucmd[2]) < math.inf
@@ -472,7 +482,8 @@ def _build(F: Features):
             u5[4] = wr
             if FAULTS and rotor_fault:  # the plant gets what the rotors give; the controller keeps its belief Ua
                 faults.rotor_inputs(t, omega, P, u5)
-            ctl.after(kind, C, XC, y, r, dr, x, Ucmd, Ua, b, Tc)
+            if KINDS:
+                ctl.after(kind, C, XC, y, r, dr, x, Ucmd, Ua, b, Tc)
             logging = log_every > 0 and k % log_every == 0
             if logging:
                 # Indexed writes, not a row view: a view costs a reference-count update per row.
@@ -501,7 +512,7 @@ def _build(F: Features):
                     log[row, NCOL + n_arm] = xr
                     log[row, NCOL + n_arm + 1] = yr
                     log[row, NCOL + n_arm + 2] = leg
-                if n_extra > 0:
+                if KINDS and n_extra > 0:
                     ctl.log(kind, XC, extra)
                     for i in range(n_extra):
                         log[row, NCOL + n_arm + n_mis + i] = extra[i]

@@ -1,5 +1,8 @@
 """The one place the compiled loop switches on the controller kind (a new kind: one branch in
-each of the three functions below, after its registration in ``__init__``).
+each of the three functions below, after its registration in ``__init__``). The exception is
+the loop variant of a plain run of the paper's two kinds (``engine.Features.kinds`` off), which
+calls ``adrc.command`` and ``off.command`` itself, so that its first compile leaves PD and PID out;
+a new kind runs through here.
 
 Like every kernel of the package these are plain ``njit`` functions, inlined by LLVM, not by
 numba (``inline="always"``): numba's IR-level inlining binds each array argument to a new

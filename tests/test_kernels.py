@@ -103,7 +103,7 @@ from qmadrc import engine, _precompile
 from qmadrc.metrics import channel_metrics
 from qmadrc.scenario import paper, pick_and_place
 s = {"plain": paper(), "kinds": paper().updated({"controller": {"kind": "pid"}}), "all": pick_and_place()}[sys.argv[1]]
-assert _precompile.variant(engine.features_for(*(lambda cp: (cp.P, cp.C))(s.compile()), False)) == sys.argv[1]
+assert _precompile.variant_of(engine.features_for(*(lambda cp: (cp.P, cp.C))(s.compile()), False)) == sys.argv[1]
 channel_metrics(engine.run(s.compile(), s))
 for fn, sig in _precompile.callees(sys.argv[1]):
     st = fn.stats

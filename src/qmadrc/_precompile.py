@@ -31,7 +31,7 @@ _AFTER = (_A1, _A2, _A1, _A1, _A1, _A1, _A1, _A1, _A1, _F)
 VARIANTS = ("plain", "kinds", "all")
 
 
-def variant(features) -> str:
+def variant_of(features) -> str:
     """The name :func:`callees` knows a kernel variant by (``engine.features_for``'s answer)."""
     from . import engine
 

@@ -124,7 +124,7 @@ def _run(scenario: Scenario):
     if _helper:
         from . import _precompile
 
-        _precompile.tell(_helper[0], _precompile.variant(features))
+        _precompile.tell(_helper[0], _precompile.variant_of(features))
     # A first run waits for numba to compile the kernels: say so once, if it is slow to start.
     # (Loading them from the cache takes well under the delay; a long run reports progress as
     # soon as the kernel runs, which cancels the notice.)

@@ -298,7 +298,7 @@ def _build(F: Features):
     # dispatcher pickles differently in every process (the variant would never load).
     ARM, WIND, FAULTS, RIGID, MISSION, METRICS, KINDS = (bool(F.arm), bool(F.wind), bool(F.faults), bool(F.rigid),
                                                         bool(F.mission), bool(F.metrics), bool(F.kinds))
-    ADRC, OFF = _adrc_kind.CODE, _off_kind.CODE
+    ADRC = _adrc_kind.CODE
 
     @njit(cache=True, error_model="numpy", nogil=True)
     def closed_loop(P, Pn, C, Phi, Gam, x0, ref_t, ref_v, ref_n, n_steps, n_sub, Tc, seed, G,

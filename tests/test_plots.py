@@ -368,10 +368,10 @@ def test_the_figure_process_draws_the_same_files_or_leaves_them_to_this_one(runs
 
     odd = Result(res.data, res.columns, res.scenario)
     odd.extra = Unpicklable()
-    for name, serve, run in (("forked", _figproc._serve, res), ("failed", lambda go, f: os._exit(1), res),
+    for name, serve, run in (("forked", _figproc._serve, res), ("failed", lambda go, f, sc: os._exit(1), res),
                              ("unpicklable", _figproc._serve, odd)):
         monkeypatch.setattr(_figproc, "_serve", serve)
-        proc = _figproc.FigureProcess()
+        proc = _figproc.FigureProcess(res.scenario)  # gets Fig. 2 and the frames ready meanwhile
         try:
             proc.draw(run, bounce, tmp_path / name)
             proc.wait()
@@ -384,6 +384,32 @@ def test_the_figure_process_draws_the_same_files_or_leaves_them_to_this_one(runs
     proc.stop()
     with pytest.raises(ChildProcessError):
         os.waitpid(pid, 0)
+
+
+def test_figures_prepared_before_the_runs_are_the_same_files(runs, tmp_path):
+    """Frames built and Fig. 2 drawn ahead of the runs (all of it, or only the first steps),
+    then drawn here or by two workers: the same bytes as drawn without. Every frame is taken,
+    once; a Fig. 2 prepared from another scenario is not used."""
+    res, bounce = runs
+    want = {p.name: p.read_bytes() for p in plots.paper_figures(res, bounce, tmp_path / "plain")}
+    axes = sum(len(plots._FRAMES[kind][2]) for name, kind, *_ in plots._paper_specs()
+               if not name.startswith("fig02"))
+    for steps, workers in ((None, 1), (3, 1), (None, 2)):
+        prep = plots.PreparedFigures(res.scenario)
+        n = 0
+        while (steps is None or n < steps) and prep.step():
+            n += 1
+        assert n == (1 + axes if steps is None else steps)
+        got = plots.paper_figures(res, bounce, tmp_path / f"prep{steps}-{workers}", workers=workers, prepared=prep)
+        assert {p.name: p.read_bytes() for p in got} == want, (steps, workers)
+        assert prep._frames == {} and prep.frame("overview.png") is None
+    other = res.scenario.updated({"disturbances": {"ground_effect_rho": 4.0}})
+    prep = plots.PreparedFigures(other)
+    while prep.step():
+        pass
+    assert prep._png["fig02_ground_effect.png"] != want["fig02_ground_effect.png"]
+    got = plots.paper_figures(res, bounce, tmp_path / "other", prepared=prep)
+    assert {p.name: p.read_bytes() for p in got} == want
 
 
 def test_split_balances_the_drawing_cost():

@@ -1,7 +1,8 @@
 """The paper's figures drawn by a process forked before the runs they show.
 
 ``qmadrc simulate`` forks it first thing: while this process simulates, it imports matplotlib
-(a quarter of a second) and gets its fonts ready; handed the runs, it draws them with
+(a quarter of a second), gets its fonts ready and does the figures' work that needs no run
+(:class:`qmadrc.plots.PreparedFigures`: every frame, and Fig. 2); handed the runs, it draws them with
 :func:`qmadrc.plots.paper_figures` (which forks its own workers) while this process writes the
 other files. This module imports neither matplotlib nor :mod:`qmadrc.plots`.
 """
@@ -11,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import os
 import pickle
+import select
 import signal
 import sys
 import tempfile
@@ -22,7 +24,7 @@ class FigureProcess:
     """A process waiting to draw the paper's figures (Linux; elsewhere, or if forking fails,
     :meth:`wait` draws them in this process)."""
 
-    def __init__(self):
+    def __init__(self, scenario=None):
         self._pid = None
         self._go = None
         self._file = None
@@ -42,7 +44,7 @@ class FigureProcess:
             return
         if pid == 0:
             os.close(w)
-            _serve(r, self._file)  # does not return
+            _serve(r, self._file, scenario)  # does not return
         os.close(r)
         # Its own process group, so that stop() ends it and the workers it forks, all at once
         # (set on both sides of the fork: whichever runs first).
@@ -99,8 +101,9 @@ class FigureProcess:
             self._file = None
 
 
-def _serve(go: int, file) -> None:
-    """The forked process: get ready, wait for the runs, draw, exit (0: every figure written)."""
+def _serve(go: int, file, scenario=None) -> None:
+    """The forked process: get ready (the figures' work that needs no run, ``scenario``'s
+    Fig. 2 included), wait for the runs, draw, exit (0: every figure written)."""
     code = 1
     try:
         with contextlib.suppress(OSError):
@@ -113,10 +116,13 @@ def _serve(go: int, file) -> None:
         from . import plots
 
         plots._warm_up()
+        prepared = plots.PreparedFigures(scenario)
+        while not select.select([go], [], [], 0)[0] and prepared.step():
+            pass
         if os.read(go, 1):  # nothing (end of file): the parent stopped before the runs
             file.seek(0)
             result, bounce, outdir = pickle.load(file)
-            plots.paper_figures(result, bounce, outdir, workers=None)
+            plots.paper_figures(result, bounce, outdir, workers=None, prepared=prepared)
             code = 0
     finally:
         os._exit(code)

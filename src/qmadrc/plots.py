@@ -21,12 +21,16 @@ Speed: each curve is drawn from at most ``_MAX_POINTS`` points (min/max decimati
 so spikes stay), and the axes are placed by :func:`_arrange` from the measured extents of their
 labels, which is one text-measuring pass instead of ``tight_layout``'s full extra layout.
 ``paper_figures(..., workers=N)`` draws the figures in N forked processes (Linux), split by
-their drawing cost; the files are the same bytes as drawn in one process.
+their drawing cost; the files are the same bytes as drawn in one process. A
+:class:`PreparedFigures` does, before the runs exist, the part that needs none of them (every
+figure's frame: figure, axes and ticks; Fig. 2 whole), which ``paper_figures(..., prepared=)``
+then takes: ``qmadrc simulate``'s figure process does it while the kernel compiles or runs.
 """
 
 from __future__ import annotations
 
 import contextlib
+import io
 import math
 import textwrap
 from pathlib import Path
@@ -44,7 +48,8 @@ from .disturbances import G_MAX, GroundEffect, ground_effect_curve, ground_effec
 from .params import Vehicle
 
 __all__ = ["CHANNELS", "fig_ground_effect", "fig_bounce", "fig_state", "fig_disturbance", "fig_control",
-           "fig_overview", "paper_figures", "PendingFigures", "fig_requirements", "fig_convergence", "FIGSIZE", "DPI"]
+           "fig_overview", "paper_figures", "PendingFigures", "PreparedFigures", "fig_requirements", "fig_convergence",
+           "FIGSIZE", "DPI"]
 
 FIGSIZE = (7.0, 4.0)  # inches, single figures with one panel
 FIGSIZE_2 = (7.0, 4.8)  # single figures with a main panel and a difference panel below it
@@ -106,6 +111,55 @@ def _figure(figsize=FIGSIZE, dpi=DPI) -> Figure:
 def _axes(fig, sharex=None):
     """A new axes; :func:`_arrange` places it."""
     return fig.add_axes((0.1, 0.1, 0.8, 0.8), sharex=sharex)
+
+
+def _overview_sharing():
+    # Per channel, in the order made: state, disturbance, control, then the state's and the
+    # control's difference panels (sharing x with the first and the third).
+    out = []
+    for i in range(len(CHANNELS)):
+        out += [None, None, None, 5 * i, 5 * i + 2]
+    return tuple(out)
+
+
+# Frame kind -> (figsize, dpi, per axes in the order made: the index of the axes it shares x
+# with, or None). A frame is a figure with its axes, before any data.
+_FRAMES = {
+    "one": (FIGSIZE, DPI, (None,)),
+    "pair": (FIGSIZE_2, DPI, (None, 0)),
+    "bounce": ((FIGSIZE[0], FIGSIZE[1] * 1.25), DPI, (None, 0)),
+    "overview": ((16.0, 15.0), OVERVIEW_DPI, _overview_sharing()),
+}
+# Ticks made per axis of a frame built ahead of its data (a draw makes more if it needs them,
+# and leaves unused ones undrawn): the paper's figures use 6 to 9.
+_AHEAD_TICKS = 8
+
+
+def _frame_steps(kind: str, ticks: int = 0):
+    """Build a frame, yielding after each axes; returns ``(fig, axes)``."""
+    figsize, dpi, share = _FRAMES[kind]
+    with _style():  # the ticks take their label sizes from the style
+        fig = _figure(figsize, dpi)
+        axes = []
+        for s in share:
+            axes.append(_axes(fig, sharex=None if s is None else axes[s]))
+            if ticks:
+                axes[-1].xaxis.get_major_ticks(ticks)
+                axes[-1].yaxis.get_major_ticks(ticks)
+            yield
+    return fig, axes
+
+
+def _frame(kind: str, frame=None):
+    """``frame`` if one was built ahead, else a new ``(fig, axes)`` of ``kind``."""
+    if frame is not None:
+        return frame
+    steps = _frame_steps(kind)
+    while True:
+        try:
+            next(steps)
+        except StopIteration as done:
+            return done.value
 
 
 def _decimate(t, y, n: int = _MAX_POINTS):
@@ -517,11 +571,14 @@ def _draw_control(ax, ax_diff, result, ch, compact=False, legend_fs=None, npts=_
 
 def fig_ground_effect(scenario=None) -> Figure:
     """Fig. 2: Eq. 3's G versus rotor height z_r (0-5 m), with the pole and the landed height."""
+    return _ground_effect(scenario)
+
+
+def _ground_effect(scenario, frame=None) -> Figure:
     veh, ge = _vehicle_ge(scenario)
     r, rho, h = veh.rotor_radius, ge.rho, ge.skid_height
     with _style():
-        fig = _figure()
-        ax = _axes(fig)
+        fig, (ax,) = _frame("one", frame)
         zp = ground_effect_pole(r, rho)
         zr = np.concatenate([np.linspace(1e-4, 1.0, 4000), np.linspace(1.0, 5.0, 800)[1:]])
         G = ground_effect_curve(zr, r, rho)
@@ -558,15 +615,17 @@ def fig_ground_effect(scenario=None) -> Figure:
 
 def fig_bounce(result) -> Figure:
     """Fig. 5: altitude of the open-loop drop and the ground-effect gain G(z(t)) along it."""
+    return _bounce(result)
+
+
+def _bounce(result, frame=None) -> Figure:
     sc = _scenario_of(result)
     veh, ge = _vehicle_ge(sc)
     t, z = result.t, result["z"]
     zr = np.maximum(z, 0.0) + ge.skid_height
     G = ground_effect_curve(zr, veh.rotor_radius, ge.rho) if (sc is None or ge.enabled) else np.ones_like(z)
     with _style():
-        fig = _figure((FIGSIZE[0], FIGSIZE[1] * 1.25))
-        ax = _axes(fig)
-        ax2 = _axes(fig, sharex=ax)
+        fig, (ax, ax2) = _frame("bounce", frame)
         ax.axhspan(min(-0.05, z.min() - 0.05), 0.0, color="0.8", label="ground (skids touching, z = 0)")
         ax.axhline(0.0, color="k", lw=1.0)
         _plot(ax, t, z, color="C0", lw=1.6, label="skid height z")
@@ -597,19 +656,16 @@ def fig_bounce(result) -> Figure:
         return _finish(fig, _describe(sc), notes, grid=[[[(ax, 2.0), (ax2, 1.0)]]])
 
 
-def _single(kind, result, channel) -> Figure:
+def _single(kind, result, channel, frame=None) -> Figure:
     _channel(channel)
     ch = channel.strip().lower()
     with _style():
         if kind == "disturbance":
-            fig = _figure()
-            ax = _axes(fig)
+            fig, (ax,) = _frame("one", frame)
             notes = _draw_disturbance(ax, result, ch)
             grid = [[[(ax, 1.0)]]]
         else:
-            fig = _figure(FIGSIZE_2)
-            ax = _axes(fig)
-            sub = _axes(fig, sharex=ax)
+            fig, (ax, sub) = _frame("pair", frame)
             notes = (_draw_state if kind == "state" else _draw_control)(ax, sub, result, ch)
             grid = [[[(ax, _SUB_RATIO), (sub, 1.0)]]]
         return _finish(fig, _describe(_scenario_of(result), ch), notes, grid=grid)
@@ -639,16 +695,17 @@ def fig_control(result, channel: str) -> Figure:
 
 def fig_overview(result) -> Figure:
     """A 4x3 grid: rows altitude, roll, pitch, yaw; columns state, total disturbance, control."""
+    return _overview(result)
+
+
+def _overview(result, frame=None) -> Figure:
     with _style():
-        fig = _figure((16.0, 15.0), dpi=OVERVIEW_DPI)
         # All axes first, then the drawing: an axes added to a figure full of artists is slow.
+        fig, axes = _frame("overview", frame)
         grid = []
-        for _ in CHANNELS:
-            a = _axes(fig)
-            d = _axes(fig)
-            b = _axes(fig)
-            grid.append([[(a, _SUB_RATIO), (_axes(fig, sharex=a), 1.0)], [(d, 1.0)],
-                         [(b, _SUB_RATIO), (_axes(fig, sharex=b), 1.0)]])
+        for i in range(len(CHANNELS)):
+            a, d, b, sa, sb = axes[5 * i: 5 * i + 5]
+            grid.append([[(a, _SUB_RATIO), (sa, 1.0)], [(d, 1.0)], [(b, _SUB_RATIO), (sb, 1.0)]])
         notes = []
         for ch, (st, (dc,), co) in zip(CHANNELS, grid):
             kw = dict(compact=True, legend_fs=7.5, npts=_MAX_POINTS_OVERVIEW)
@@ -661,20 +718,90 @@ def fig_overview(result) -> Figure:
                        suptitle="Figs. 6-17: state, total disturbance and control input per channel")
 
 
-def _paper_jobs(result, bounce_result) -> list:
-    """(file name, figure maker, relative drawing cost) of every figure, in the order written."""
-    jobs = [("fig02_ground_effect.png", lambda: fig_ground_effect(_scenario_of(result)), 1.5),
-            ("fig05_bounce.png", lambda: fig_bounce(bounce_result), 1.0)]
+def _paper_specs() -> list:
+    """(file name, frame kind, drawing cost, the frame's part of it, maker(result, bounce, frame))
+    of every paper figure, in the order written. Costs are relative (1: about 0.12 s here, the
+    best of five draws of each figure)."""
+    specs = [("fig02_ground_effect.png", "one", 1.0, 0.1, lambda r, b, f: _ground_effect(_scenario_of(r), f)),
+             ("fig05_bounce.png", "bounce", 0.95, 0.2, lambda r, b, f: _bounce(b, f))]
     for ch in CHANNELS:
         n_s, n_d, n_c = _CH[ch]["figs"]
-        jobs += [(f"fig{n_s:02d}_{ch}_state.png", lambda ch=ch: fig_state(result, ch), 1.0),
-                 (f"fig{n_d:02d}_{ch}_disturbance.png", lambda ch=ch: fig_disturbance(result, ch), 0.8),
-                 (f"fig{n_c:02d}_{ch}_control.png", lambda ch=ch: fig_control(result, ch), 1.0)]
-    jobs.append(("overview.png", lambda: fig_overview(result), 8.0))
+        specs += [(f"fig{n_s:02d}_{ch}_state.png", "pair", 1.0, 0.2,
+                   lambda r, b, f, ch=ch: _single("state", r, ch, f)),
+                  (f"fig{n_d:02d}_{ch}_disturbance.png", "one", 0.8, 0.1,
+                   lambda r, b, f, ch=ch: _single("disturbance", r, ch, f)),
+                  (f"fig{n_c:02d}_{ch}_control.png", "pair", 1.1, 0.2,
+                   lambda r, b, f, ch=ch: _single("control", r, ch, f))]
+    specs.append(("overview.png", "overview", 9.0, 2.4, lambda r, b, f: _overview(r, f)))
+    return specs
+
+
+def _paper_jobs(result, bounce_result, prepared=None) -> list:
+    """(file name, maker, relative drawing cost left) of every figure, in the order written. A
+    maker returns a Figure, or the PNG bytes of a figure ``prepared`` drew ahead."""
+    jobs = []
+    for name, _, cost, frame_cost, make in _paper_specs():
+        png = prepared.png(name, result) if prepared is not None else None
+        if png is not None:
+            jobs.append((name, lambda png=png: png, 0.05))
+            continue
+        frame = prepared.frame(name) if prepared is not None else None
+        jobs.append((name, lambda make=make, frame=frame: make(result, bounce_result, frame),
+                     cost - (frame_cost if frame is not None else 0.0)))
     return jobs
 
 
-def _save(fig: Figure, path: Path) -> None:
+class PreparedFigures:
+    """The part of the paper's figures that needs no run, done ahead by the process that will
+    draw them while another one simulates: every figure's frame (figure, axes and their ticks),
+    and Fig. 2 whole, which needs only the scenario.
+
+    Call :meth:`step` until it returns False (or the runs arrive), then pass this to
+    :func:`paper_figures`, which takes what is done; the files are the same bytes either way.
+    Fig. 2 drawn ahead is used only for a result of an equal scenario.
+    """
+
+    def __init__(self, scenario=None):
+        self._scenario = scenario
+        self._frames = {}
+        self._png = {}
+        self._steps = self._work()
+
+    def _work(self):
+        specs = {spec[0]: spec for spec in _paper_specs()}
+        fig2 = "fig02_ground_effect.png"
+        if self._scenario is not None:
+            buf = io.BytesIO()
+            _save(_ground_effect(self._scenario), buf)
+            self._png[fig2] = buf.getvalue()
+            yield
+        # The overview's frame first: the largest, and its figure the longest to draw.
+        order = ["overview.png"] + [n for n in specs if n not in ("overview.png", fig2)]
+        for name in order:
+            self._frames[name] = yield from _frame_steps(specs[name][1], _AHEAD_TICKS)
+
+    def step(self) -> bool:
+        """Do the next piece of the work (one axes' worth, or Fig. 2: up to about 0.3 s);
+        False once all is done."""
+        try:
+            next(self._steps)
+        except StopIteration:
+            return False
+        return True
+
+    def frame(self, name: str):
+        """The frame built for figure ``name`` (taken: a frame is drawn once), or None."""
+        return self._frames.pop(name, None)
+
+    def png(self, name: str, result):
+        """The PNG bytes of figure ``name`` drawn ahead from ``result``'s scenario, or None."""
+        png = self._png.get(name)
+        if png is None or _scenario_of(result) != self._scenario:
+            return None
+        return png
+
+
+def _save(fig: Figure, path) -> None:
     with _style():
         # Saved at the dpi the figure was laid out at; zlib level 3 encodes about twice
         # as fast as the default 6 for files a few per cent larger.
@@ -686,7 +813,10 @@ def _draw(jobs, out: Path) -> None:
     # time, but it is process-wide state a library call must not touch).
     for name, make, _ in jobs:
         fig = make()
-        _save(fig, out / name)
+        if isinstance(fig, bytes):
+            (out / name).write_bytes(fig)
+        else:
+            _save(fig, out / name)
         del fig
 
 
@@ -771,7 +901,8 @@ class PendingFigures:
                 p.join()
 
 
-def paper_figures(result, bounce_result, outdir, workers: int | None = 1, wait: bool = True):
+def paper_figures(result, bounce_result, outdir, workers: int | None = 1, wait: bool = True,
+                  prepared: PreparedFigures | None = None):
     """Write Figs. 2, 5-17 and ``overview.png`` into ``outdir`` (created); returns the paths in order.
 
     ``result`` is a closed-loop run (the paper's experiment: ``qmadrc.scenario.paper``);
@@ -784,11 +915,11 @@ def paper_figures(result, bounce_result, outdir, workers: int | None = 1, wait: 
     figures a worker fails to write is redrawn here (raising if drawing fails here too).
     ``wait=False`` returns at once a :class:`PendingFigures` (its ``wait()`` gives the paths),
     so that the caller can do other work meanwhile; with one worker the figures are drawn
-    before it returns.
+    before it returns. ``prepared``: the work a :class:`PreparedFigures` did ahead, taken.
     """
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = _paper_jobs(result, bounce_result)
+    jobs = _paper_jobs(result, bounce_result, prepared)
     paths = [out / name for name, _, _ in jobs]
     n = _worker_count(workers)
     if n == 1:

@@ -57,6 +57,31 @@ def test_a_run_with_extras_gets_the_general_kernel_and_a_variant_with_them_agree
     assert np.ptp(a[1][:, cp.columns.index("mass")]) > 0.3  # the payload was really grasped
 
 
+@pytest.mark.parametrize("make", [lambda: pick_and_place().updated({"controller": {"kind": "pid"}}),
+                                  mission_square], ids=["arm-pid", "mission"])
+def test_a_lean_log_holds_the_full_logs_columns_bit_for_bit(make):
+    """The tuner's lean log (engine.scratch's keep: a few columns, in any order): each of its
+    columns is that column of the full log, and the run's other outputs are unchanged; on runs
+    with an arm's, a mission's and a kind's own columns."""
+    cp = make().compile()
+    full = _raw(engine.closed_loop, cp, True)
+    width = len(cp.columns)
+    keep = np.array([0, width - 1, cp.columns.index("U1_cmd"), 1,
+                     cp.columns.index("mass" if "mass" in cp.columns else "x_ref")], dtype=np.int64)
+    nrow = engine.log_rows(cp.n_steps, cp.log_every)
+    log = np.full((nrow, len(keep)), np.nan)
+    met = np.full((4, NMET), np.nan)
+    info = np.zeros(engine.INFO_SIZE)
+    status = engine.closed_loop(cp.P, cp.Pn, cp.C, cp.Phi, cp.Gam, cp.x0, cp.ref_t, cp.ref_v, cp.ref_n, cp.n_steps,
+                                cp.n_sub, cp.Tc, cp.seed, engine.NO_TABLE, cp.log_every, log, True, met, info,
+                                engine.scratch(width, keep))
+    assert status == full[0] == engine.OK
+    np.testing.assert_array_equal(log, full[1][:, keep])
+    np.testing.assert_array_equal(met, full[2])
+    np.testing.assert_array_equal(info, full[3])
+    assert np.ptp(log[:, -1]) > 0.0 and np.ptp(log[:, 1]) > 0.0  # columns that move, not zeros
+
+
 COLD = """
 from qmadrc import engine, plant, rigid, wind, faults, metrics
 from qmadrc.controllers import _dispatch, pd, pid, position
@@ -95,6 +120,42 @@ def test_the_papers_first_run_compiles_none_of_the_extras_code_and_the_next_proc
     # The variant is keyed on its closure's constants: a new process must find it on disk.
     r = subprocess.run([sys.executable, "-c", WARM], env=env, capture_output=True, text=True)
     assert r.returncode == 0 and r.stdout.split() == ["1", "0"], (r.stdout, r.stderr[-3000:])
+
+
+VARIANT = """
+import itertools, json, sys
+from numba.core import bytecode
+from qmadrc import engine
+from qmadrc.scenario import paper
+s = paper().updated({"simulation": {"duration": 1.0}})
+cp = s.compile()
+out = {}
+for online in sys.argv[1:]:
+    # Every process numbers the functions it compiles from the same value, as two fresh ones may.
+    bytecode.FunctionIdentity._unique_ids = itertools.count(10**6)
+    r = engine.run(cp, s, online_metrics=online == "online")
+    out[online] = None if r.online_metrics is None else r.online_metrics.tolist()
+print(json.dumps(out))
+"""
+
+
+def test_variants_compiled_in_two_processes_stay_apart_when_one_loads_both(tmp_path):
+    """Two kernel variants (the plain run's, and one with online metrics) compiled in two fresh
+    processes whose function counters agree, then both loaded by a third: each runs its own
+    code (numba names a compiled function by qualified name and counter: under one name the
+    third process ran the plain loop for both, and the metrics stayed NaN)."""
+    import json
+
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    runs = []
+    for args in (["plain"], ["online"], ["plain", "online"]):
+        r = subprocess.run([sys.executable, "-c", VARIANT, *args], env=env, capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr[-3000:]
+        runs.append(json.loads(r.stdout))
+    want = np.array(runs[1]["online"], dtype=float)
+    assert np.isfinite(want).all(axis=0).sum() >= 5  # metrics every channel has (IAE, RMSE, ...)
+    assert runs[2]["plain"] is None
+    np.testing.assert_array_equal(np.array(runs[2]["online"], dtype=float), want)
 
 
 AFTER_PRECOMPILE = """

@@ -368,7 +368,7 @@ def test_the_figure_process_draws_the_same_files_or_leaves_them_to_this_one(runs
 
     odd = Result(res.data, res.columns, res.scenario)
     odd.extra = Unpicklable()
-    for name, serve, run in (("forked", _figproc._serve, res), ("failed", lambda go, f, sc: os._exit(1), res),
+    for name, serve, run in (("forked", _figproc._serve, res), ("failed", lambda *args: os._exit(1), res),
                              ("unpicklable", _figproc._serve, odd)):
         monkeypatch.setattr(_figproc, "_serve", serve)
         proc = _figproc.FigureProcess(res.scenario)  # gets Fig. 2 and the frames ready meanwhile
@@ -392,6 +392,7 @@ def test_figures_prepared_before_the_runs_are_the_same_files(runs, tmp_path):
     once; a Fig. 2 prepared from another scenario is not used."""
     res, bounce = runs
     want = {p.name: p.read_bytes() for p in plots.paper_figures(res, bounce, tmp_path / "plain")}
+    rc = dict(matplotlib.rcParams)
     axes = sum(len(plots._FRAMES[kind][2]) for name, kind, *_ in plots._paper_specs()
                if not name.startswith("fig02"))
     for steps, workers in ((None, 1), (3, 1), (None, 2)):
@@ -400,6 +401,7 @@ def test_figures_prepared_before_the_runs_are_the_same_files(runs, tmp_path):
         while (steps is None or n < steps) and prep.step():
             n += 1
         assert n == (1 + axes if steps is None else steps)
+        assert dict(matplotlib.rcParams) == rc  # a half-done preparation leaves no style in force
         got = plots.paper_figures(res, bounce, tmp_path / f"prep{steps}-{workers}", workers=workers, prepared=prep)
         assert {p.name: p.read_bytes() for p in got} == want, (steps, workers)
         assert prep._frames == {} and prep.frame("overview.png") is None

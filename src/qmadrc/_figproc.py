@@ -22,9 +22,14 @@ __all__ = ["FigureProcess"]
 
 class FigureProcess:
     """A process waiting to draw the paper's figures (Linux; elsewhere, or if forking fails,
-    :meth:`wait` draws them in this process)."""
+    :meth:`wait` draws them in this process).
 
-    def __init__(self, scenario=None):
+    ``prepare``: meanwhile do the figures' work that needs no run (Fig. 2 from ``scenario``).
+    Worth it while this process runs a loaded kernel on one core; not while both cores compile
+    one, whose compile it would slow by more than it saves.
+    """
+
+    def __init__(self, scenario=None, prepare: bool = True):
         self._pid = None
         self._go = None
         self._file = None
@@ -44,7 +49,7 @@ class FigureProcess:
             return
         if pid == 0:
             os.close(w)
-            _serve(r, self._file, scenario)  # does not return
+            _serve(r, self._file, scenario, prepare)  # does not return
         os.close(r)
         # Its own process group, so that stop() ends it and the workers it forks, all at once
         # (set on both sides of the fork: whichever runs first).
@@ -101,9 +106,9 @@ class FigureProcess:
             self._file = None
 
 
-def _serve(go: int, file, scenario=None) -> None:
-    """The forked process: get ready (the figures' work that needs no run, ``scenario``'s
-    Fig. 2 included), wait for the runs, draw, exit (0: every figure written)."""
+def _serve(go: int, file, scenario=None, prepare: bool = True) -> None:
+    """The forked process: get ready (with ``prepare``, the figures' work that needs no run,
+    ``scenario``'s Fig. 2 included), wait for the runs, draw, exit (0: every figure written)."""
     code = 1
     try:
         with contextlib.suppress(OSError):
@@ -116,8 +121,8 @@ def _serve(go: int, file, scenario=None) -> None:
         from . import plots
 
         plots._warm_up()
-        prepared = plots.PreparedFigures(scenario)
-        while not select.select([go], [], [], 0)[0] and prepared.step():
+        prepared = plots.PreparedFigures(scenario) if prepare else None
+        while prepared is not None and not select.select([go], [], [], 0)[0] and prepared.step():
             pass
         if os.read(go, 1):  # nothing (end of file): the parent stopped before the runs
             file.seek(0)

@@ -138,15 +138,18 @@ _AHEAD_TICKS = 8
 def _frame_steps(kind: str, ticks: int = 0):
     """Build a frame, yielding after each axes; returns ``(fig, axes)``."""
     figsize, dpi, share = _FRAMES[kind]
+    # The style is entered for each piece, never across a yield: a suspended generator would
+    # leave it in force for everyone (and restore it whenever the generator is collected).
     with _style():  # the ticks take their label sizes from the style
         fig = _figure(figsize, dpi)
-        axes = []
-        for s in share:
+    axes = []
+    for s in share:
+        with _style():
             axes.append(_axes(fig, sharex=None if s is None else axes[s]))
             if ticks:
                 axes[-1].xaxis.get_major_ticks(ticks)
                 axes[-1].yaxis.get_major_ticks(ticks)
-            yield
+        yield
     return fig, axes
 
 

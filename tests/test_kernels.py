@@ -124,38 +124,64 @@ def test_the_papers_first_run_compiles_none_of_the_extras_code_and_the_next_proc
 
 VARIANT = """
 import itertools, json, sys
+import numpy as np
 from numba.core import bytecode
 from qmadrc import engine
+from qmadrc.batch import simulate_batch
+from qmadrc.metrics import NMET
 from qmadrc.scenario import paper
+
 s = paper().updated({"simulation": {"duration": 1.0}})
 cp = s.compile()
 out = {}
-for online in sys.argv[1:]:
+for what in sys.argv[1:]:
     # Every process numbers the functions it compiles from the same value, as two fresh ones may.
     bytecode.FunctionIdentity._unique_ids = itertools.count(10**6)
-    r = engine.run(cp, s, online_metrics=online == "online")
-    out[online] = None if r.online_metrics is None else r.online_metrics.tolist()
+    if what == "plain":  # the plain run's variant (no online metrics)
+        out[what] = engine.run(cp, s).online_metrics
+    elif what == "all":  # the kernel with everything, compiled first, then linked into the batch kernel
+        met = np.full((4, NMET), np.nan)
+        engine.closed_loop(cp.P, cp.Pn, cp.C, cp.Phi, cp.Gam, cp.x0, cp.ref_t, cp.ref_v, cp.ref_n, cp.n_steps,
+                           cp.n_sub, cp.Tc, cp.seed, engine.NO_TABLE, cp.log_every,
+                           np.zeros((engine.log_rows(cp.n_steps, cp.log_every), len(cp.columns))), True, met,
+                           np.zeros(engine.INFO_SIZE), engine.scratch())
+        out[what] = met.tolist()
+    else:
+        out[what] = simulate_batch([s]).metrics[0].tolist()
 print(json.dumps(out))
 """
 
 
 def test_variants_compiled_in_two_processes_stay_apart_when_one_loads_both(tmp_path):
-    """Two kernel variants (the plain run's, and one with online metrics) compiled in two fresh
-    processes whose function counters agree, then both loaded by a third: each runs its own
-    code (numba names a compiled function by qualified name and counter: under one name the
-    third process ran the plain loop for both, and the metrics stayed NaN)."""
+    """The plain run's kernel variant and the kernel with everything (linked into the batch
+    kernel) compiled in two fresh processes whose function counters agree, then both loaded by
+    a third: each runs its own code. numba names a compiled function by its qualified name and
+    a per-process counter; under one name (numba issue #10486) the third process's batch ran the
+    plain loop, and every metric of the batch was NaN."""
     import json
 
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
     runs = []
-    for args in (["plain"], ["online"], ["plain", "online"]):
+    for args in (["plain"], ["all", "batch"], ["plain", "batch"]):
         r = subprocess.run([sys.executable, "-c", VARIANT, *args], env=env, capture_output=True, text=True)
         assert r.returncode == 0, r.stderr[-3000:]
         runs.append(json.loads(r.stdout))
-    want = np.array(runs[1]["online"], dtype=float)
+    want = np.array(runs[1]["all"], dtype=float)
     assert np.isfinite(want).all(axis=0).sum() >= 5  # metrics every channel has (IAE, RMSE, ...)
+    np.testing.assert_array_equal(np.array(runs[1]["batch"], dtype=float), want)
     assert runs[2]["plain"] is None
-    np.testing.assert_array_equal(np.array(runs[2]["online"], dtype=float), want)
+    np.testing.assert_array_equal(np.array(runs[2]["batch"], dtype=float), want)
+
+
+def test_every_kernel_variant_has_a_name_of_its_own():
+    """The guard against the collision above: two variants of one factory-built function never
+    share a qualified name, so their compiled symbols differ whatever the counters."""
+    from itertools import product
+
+    names = {engine.kernel(engine.Features(*flags)).py_func.__qualname__ for flags in product([False, True], repeat=7)}
+    assert len(names) == 2 ** 7
+    assert engine.closed_loop.py_func.__qualname__ == "closed_loop_all"
+    assert plant.rk4_step.py_func.__qualname__ != plant.rk4_step_no_arm.py_func.__qualname__
 
 
 AFTER_PRECOMPILE = """

@@ -62,3 +62,22 @@ def refresh() -> None:
     except OSError:
         # A read-only install: numba then caches elsewhere or not at all; nothing to keep in step.
         pass
+
+
+def njit_variant(name: str, **options):
+    """``numba.njit(cache=True, **options)`` for one of the variants a factory builds of a
+    function, under a qualified name of its own (``name``, one per variant).
+
+    numba names a compiled function by its qualified name and a per-process counter, not by
+    its closure's constants: two variants compiled in two processes can get the same symbol,
+    and a process that then loads both from the cache runs one body for both (numba issue
+    #10486; a plain run's loop served a batch with everything, online metrics included).
+    """
+    from numba import njit
+
+    def wrap(fn):
+        fn.__qualname__ = name
+        fn.__name__ = name
+        return njit(cache=True, **options)(fn)
+
+    return wrap

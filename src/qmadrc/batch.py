@@ -54,7 +54,7 @@ def _batch_kernel(P, Pn, C, Phi, Gam, X0, RT, RV, RN, NS, NSUB, TC, SEED, NT, TI
         G = NT[TI[i]] if TI[i] >= 0 else NT[0, :0]
         STATUS[i] = engine.closed_loop(P[i], Pn[i], C[i], Phi[i], Gam[i], X0[i], RT[i], RV[i], RN[i], NS[i],
                                        NSUB[i], TC[i], SEED[i], G, LE[i], LOG[i], want_metrics, MET[i], INFO[i],
-                                       engine.scratch_compiled())
+                                       engine.scratch_compiled(0, TI[:0]))  # (no columns kept: the full log)
 
 
 @lru_cache(maxsize=32)  # 320 kB each at 10,000 periods

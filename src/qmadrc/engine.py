@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import math
 from collections import namedtuple
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 from numba import njit
 
 from . import _layout as L
+from ._cache import njit_variant
 from . import controllers
 from .adrc import eso_correct, eso_predict
 from .channels import INPUT as _CH_U
@@ -219,15 +220,24 @@ def diverged(x, C):
 
 
 Scratch = namedtuple("Scratch", "TS wv nrm trng y_last S XP Pxy Gxy pos K xh y ytr r dr b fh yh ft Ucmd Ua omega u5 "
-                                 "XC extra ptr rng A g ib ptr_end")
+                                 "XC extra ptr rng A g ib ptr_end row keep")
 
 
-def scratch():
+def scratch(width: int = 0, keep=None):
     """The closed loop's scratch arrays (:class:`Scratch`, zeros), fresh for each run: allocated by
     the caller, so that a kernel's compile does not type numba's allocation overloads, which
     numba compiles anew in every process (0.7 s of compile, 0.4-0.5 s of a first run's wall
-    time). Called as is by :func:`run`, compiled (:data:`scratch_compiled`) by the batch and
-    tuner kernels, once per member."""
+    time). Called by :func:`run`; the batch and tuner kernels call :data:`scratch_compiled`
+    once per member, with both arguments.
+
+    ``keep`` (int64 array, not empty): a lean log, of only these columns of the full log (``width``
+    wide), in this order; each row is assembled in ``row`` first. The tuner's (its requirements
+    read a few columns): a 10 s run's log is then a tenth of 3.6 MB and stays in the core's cache.
+    """
+    return _scratch(width, np.zeros(0, dtype=np.int64) if keep is None else keep)
+
+
+def _scratch(width, keep):
     return Scratch(TS=np.zeros((3, 2)), wv=np.zeros(3), nrm=np.zeros(6), trng=np.zeros(1, dtype=np.uint64),
                    y_last=np.zeros(4), S=np.zeros(_rigid.NS), XP=np.zeros((2, 3)), Pxy=np.zeros((2, 3, 3)),
                    Gxy=np.zeros((2, 3, 3)), pos=np.zeros(4), K=np.zeros(12), xh=np.zeros((4, 3)), y=np.zeros(4),
@@ -235,10 +245,10 @@ def scratch():
                    ft=np.zeros(4), Ucmd=np.zeros(4), Ua=np.zeros(4), omega=np.zeros(4), u5=np.zeros(5),
                    XC=np.zeros((4, NXC)), extra=np.zeros(NEXTRA), ptr=np.zeros(NREF, dtype=np.int64),
                    rng=np.zeros(1, dtype=np.uint64), A=np.zeros((4, NACC)), g=np.zeros(4), ib=np.zeros(4),
-                   ptr_end=np.zeros(4, dtype=np.int64))
+                   ptr_end=np.zeros(4, dtype=np.int64), row=np.zeros((1, width)), keep=keep)
 
 
-scratch_compiled = njit(cache=True, error_model="numpy")(scratch)
+scratch_compiled = njit(cache=True, error_model="numpy")(_scratch)
 
 
 @dataclass(frozen=True)
@@ -257,6 +267,13 @@ class Features:
     mission: bool = True
     metrics: bool = True
     kinds: bool = True  # every controller kind (controllers._dispatch); off: only the paper's adrc and off
+
+    @property
+    def tag(self) -> str:
+        """The variant's name: "all", or a 0/1 per flag in field order ("0000000": plain)."""
+        if self == Features():
+            return "all"
+        return "".join("1" if getattr(self, f.name) else "0" for f in fields(self))
 
     @classmethod
     def of(cls, P, C, metrics: bool) -> "Features":
@@ -300,7 +317,7 @@ def _build(F: Features):
                                                         bool(F.mission), bool(F.metrics), bool(F.kinds))
     ADRC = _adrc_kind.CODE
 
-    @njit(cache=True, error_model="numpy", nogil=True)
+    @njit_variant(f"closed_loop_{F.tag}", error_model="numpy", nogil=True)
     def closed_loop(P, Pn, C, Phi, Gam, x0, ref_t, ref_v, ref_n, n_steps, n_sub, Tc, seed, G,
                     log_every, log, want_metrics, met, info, W):
         """Run the loop; rows of ``log`` every ``log_every`` periods (0: no log).
@@ -371,7 +388,10 @@ def _build(F: Features):
         xr = 0.0
         yr = 0.0
         leg = 0.0
-        n_extra = log.shape[1] - NCOL - n_arm - n_mis
+        keep = W.keep
+        lean = keep.shape[0] > 0
+        out = W.row if lean else log  # where a row is written: the log itself, or a lean log's row
+        n_extra = (W.row.shape[1] if lean else log.shape[1]) - NCOL - n_arm - n_mis
         if n_extra > NEXTRA:
             n_extra = NEXTRA
         rng[0] = np.uint64(seed)
@@ -485,37 +505,38 @@ def _build(F: Features):
             if KINDS:
                 ctl.after(kind, C, XC, y, r, dr, x, Ucmd, Ua, b, Tc)
             logging = log_every > 0 and k % log_every == 0
+            o = 0 if lean else row
             if logging:
                 # Indexed writes, not a row view: a view costs a reference-count update per row.
-                log[row, 0] = t
+                out[o, 0] = t
                 for i in range(12):
-                    log[row, 1 + i] = x[i]
+                    out[o, 1 + i] = x[i]
                 for ch in range(4):
                     j = _COL_EST + 4 * ch
-                    log[row, j] = xh[ch, 0]
-                    log[row, j + 1] = xh[ch, 1]
-                    log[row, j + 2] = xh[ch, 2]
-                    log[row, _COL_REF + ch] = r[ch]
+                    out[o, j] = xh[ch, 0]
+                    out[o, j + 1] = xh[ch, 1]
+                    out[o, j + 2] = xh[ch, 2]
+                    out[o, _COL_REF + ch] = r[ch]
                 for i in range(4):
-                    log[row, _COL_U + i] = Ua[i]
-                    log[row, _COL_U + 4 + i] = Ucmd[i]
-                    log[row, _COL_U + 8 + i] = omega[i]
+                    out[o, _COL_U + i] = Ua[i]
+                    out[o, _COL_U + 4 + i] = Ucmd[i]
+                    out[o, _COL_U + 8 + i] = omega[i]
                 if ARM and arm:
-                    log[row, NCOL] = P[L.ARM_D1]
-                    log[row, NCOL + 1] = P[L.M]
-                    log[row, NCOL + 2] = P[L.ZG_TRUE]
-                    log[row, NCOL + 3] = P[L.IXX]
-                    log[row, NCOL + 4] = P[L.IYY]
-                    log[row, NCOL + 5] = P[L.IZZ]
-                    log[row, NCOL + 6] = P[L.ARM_MP]
+                    out[o, NCOL] = P[L.ARM_D1]
+                    out[o, NCOL + 1] = P[L.M]
+                    out[o, NCOL + 2] = P[L.ZG_TRUE]
+                    out[o, NCOL + 3] = P[L.IXX]
+                    out[o, NCOL + 4] = P[L.IYY]
+                    out[o, NCOL + 5] = P[L.IZZ]
+                    out[o, NCOL + 6] = P[L.ARM_MP]
                 if MISSION and mission:
-                    log[row, NCOL + n_arm] = xr
-                    log[row, NCOL + n_arm + 1] = yr
-                    log[row, NCOL + n_arm + 2] = leg
+                    out[o, NCOL + n_arm] = xr
+                    out[o, NCOL + n_arm + 1] = yr
+                    out[o, NCOL + n_arm + 2] = leg
                 if KINDS and n_extra > 0:
                     ctl.log(kind, XC, extra)
                     for i in range(n_extra):
-                        log[row, NCOL + n_arm + n_mis + i] = extra[i]
+                        out[o, NCOL + n_arm + n_mis + i] = extra[i]
             for ch in range(4):
                 fh[ch] = xh[ch, 2]
                 yh[ch] = xh[ch, 0]
@@ -537,7 +558,10 @@ def _build(F: Features):
                 _rigid.to_euler(S, x)
             if logging:
                 for ch in range(4):
-                    log[row, _COL_EST + 4 * ch + 3] = ft[ch]
+                    out[o, _COL_EST + 4 * ch + 3] = ft[ch]
+                if lean:
+                    for c in range(keep.shape[0]):
+                        log[row, c] = out[0, keep[c]]
                 row += 1
             if METRICS and want_metrics:
                 for ch in range(4):

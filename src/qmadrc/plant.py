@@ -17,7 +17,7 @@ from numba import njit
 
 from . import _layout as L
 from .disturbances import Disturbances, ground_effect_gain, wind_from_phase
-from ._cache import ensure_fresh_cache
+from ._cache import ensure_fresh_cache, njit_variant
 from .params import Vehicle
 
 def pack(vehicle: Vehicle = Vehicle(), disturbances: Disturbances = Disturbances()) -> np.ndarray:
@@ -333,7 +333,7 @@ def _make_rk4_step(with_arm: bool):
     """
     ARM = bool(with_arm)
 
-    @njit(cache=True, error_model="numpy")
+    @njit_variant("rk4_step" if ARM else "rk4_step_no_arm", error_model="numpy")
     def rk4_step(t, x, u, P, h, K):
         """One classical RK4 step of length h in place on ``x``, input held constant.
 

@@ -172,13 +172,14 @@ class DesignSpace:
 
 @njit(cache=True, parallel=True)
 def _tune_kernel(P, Pn, C, Phi, Gam, X0, RT, RV, RN, NS, NSUB, TC, SEED, NT, TI, LE, MET, INFO, STATUS, BUF, SIG,
-                 COLS, TAB, TCOL, TREF, CONS, ISE):
+                 WIDTH, KEEP, TAB, TCOL, TREF, CONS, ISE):
     """Simulate every member and evaluate its requirements on its own log, in one parallel call.
 
-    Each thread slot w runs members w, w + slots, ... into its own log buffer BUF[w], copies
-    the signals the requirements read (log columns COLS) into SIG[w], one signal per row, and
-    reads the constraints and tracking integrals off them at once (requirements._distances,
-    _tracks): a batch keeps one run's log per thread, not every run's.
+    Each thread slot w runs members w, w + slots, ... into its own log buffer BUF[w], a lean
+    log of the time and the signals the requirements read (KEEP: 0, then their columns of the
+    full log, WIDTH wide), copies those into SIG[w], one signal per row, and reads the
+    constraints and tracking integrals off them at once (requirements._distances, _tracks): a
+    batch keeps one run's log per thread, not every run's.
     """
     nth = BUF.shape[0]
     n = P.shape[0]
@@ -190,15 +191,22 @@ def _tune_kernel(P, Pn, C, Phi, Gam, X0, RT, RV, RN, NS, NSUB, TC, SEED, NT, TI,
             G = NT[TI[i]] if TI[i] >= 0 else NT[0, :0]
             STATUS[i] = engine.closed_loop(P[i], Pn[i], C[i], Phi[i], Gam[i], X0[i], RT[i], RV[i], RN[i], NS[i],
                                            NSUB[i], TC[i], SEED[i], G, LE[i], log, True, MET[i], INFO[i],
-                                           engine.scratch_compiled())
+                                           engine.scratch_compiled(WIDTH, KEEP))
             if STATUS[i] == engine.OK:
                 rows = (NS[i] + LE[i] - 1) // LE[i]
                 for r in range(rows):
                     t[r] = log[r, 0]
-                    for c in range(COLS.shape[0]):
-                        sig[c, r] = log[r, COLS[c]]
+                    for c in range(KEEP.shape[0] - 1):
+                        sig[c, r] = log[r, 1 + c]
                 _distances(t, sig, rows, TAB, CONS[i])
                 _tracks(t, sig, rows, TCOL, TREF, ISE[i])
+
+
+def log_width(st: Stacked) -> int:
+    """Columns of the widest full log among the members of ``st`` (the kinds' own columns)."""
+    return max(len(engine.columns(int(k), bool(a), bool(m))) for k, a, m in
+               set(zip(st.C[:, engine.C_KIND].astype(int).tolist(), (st.P[:, engine.L.ARM_ON] != 0).tolist(),
+                       (st.C[:, engine.C_MIS_ON] != 0).tolist())))
 
 
 def run_stacked(st: Stacked, every: int, tables: tuple, BUF=None, SIG=None) -> tuple:
@@ -211,11 +219,8 @@ def run_stacked(st: Stacked, every: int, tables: tuple, BUF=None, SIG=None) -> t
     cols, tab, tcol, tref, ncons, ntrack = tables
     n = len(st)
     if BUF is None:
-        ncol = max(len(engine.columns(int(k), bool(a), bool(m))) for k, a, m in
-                   set(zip(st.C[:, engine.C_KIND].astype(int).tolist(), (st.P[:, engine.L.ARM_ON] != 0).tolist(),
-                           (st.C[:, engine.C_MIS_ON] != 0).tolist())))
         nth = min(numba.get_num_threads(), n)
-        BUF = np.empty((nth, engine.log_rows(int(st.NS.max()), every), ncol))
+        BUF = np.empty((nth, engine.log_rows(int(st.NS.max()), every), 1 + len(cols)))
         SIG = np.empty((nth, max(1, len(cols)), BUF.shape[1]))
     MET = np.full((n, 4, NMET), np.nan)
     INFO = np.zeros((n, engine.INFO_SIZE))
@@ -223,9 +228,10 @@ def run_stacked(st: Stacked, every: int, tables: tuple, BUF=None, SIG=None) -> t
     CONS = np.full((n, ncons), np.nan)
     ISE = np.zeros((n, ntrack))
     NT, TI = st.noise_tables()
+    keep = np.concatenate([[0], cols]).astype(np.int64)
     _tune_kernel(st.P, st.Pn, st.C, st.Phi, st.Gam, st.X0, st.RT, st.RV, st.RN, st.NS, st.NSUB, st.TC,
-                 st.SEED, NT, TI, np.full(n, every, dtype=np.int64), MET, INFO, STATUS, BUF, SIG, cols, tab, tcol, tref,
-                 CONS, ISE)
+                 st.SEED, NT, TI, np.full(n, every, dtype=np.int64), MET, INFO, STATUS, BUF, SIG, log_width(st), keep,
+                 tab, tcol, tref, CONS, ISE)
     return MET, INFO, STATUS, CONS, ISE
 
 
@@ -447,9 +453,7 @@ class Problem:
         n, S = len(problems), len(self.samples)
         every = self.decimate
         rows = engine.log_rows(int(st.NS.max()), every)
-        ncol = max(len(engine.columns(int(k), bool(a), bool(m))) for k, a, m in
-                   set(zip(st.C[:, engine.C_KIND].astype(int).tolist(), (st.P[:, engine.L.ARM_ON] != 0).tolist(),
-                           (st.C[:, engine.C_MIS_ON] != 0).tolist())))
+        ncol = 1 + len(self._cols)  # the lean log: the time and the columns the requirements read
         if self._tref is None or self._tref.shape[1] != rows:
             tl = np.arange(rows) * (every * float(st.TC[0]))
             self._tref = np.array([np.interp(tl, ts, vs) for _, ts, vs, _, _ in self.req.tracks]).reshape(-1, rows)

@@ -213,6 +213,46 @@ def test_the_precompiling_process_leaves_every_callee_the_kernel_needs_on_disk(t
     assert r.returncode == 0 and r.stdout.split() == ["False"], r.stderr[-3000:]
 
 
+FORKED = """
+import os, sys, threading
+from qmadrc import _precompile
+assert _precompile._forkable()
+p = _precompile.start()
+assert isinstance(p, _precompile._Forked)
+if sys.argv[1] == "stop":  # stopped before it is told: it ends, and has compiled nothing
+    pid = p.pid
+    _precompile.stop(p)
+    try:
+        os.waitpid(pid, 0)
+        raise SystemExit("not reaped")
+    except ChildProcessError:
+        pass
+    print(_precompile.needed())
+else:
+    _precompile.tell(p, "plain")
+    _, status = os.waitpid(p.pid, 0)
+    p.pid = None
+    print(status, _precompile.needed())
+t = threading.Thread(target=threading.Event().wait, args=(30,), daemon=True)
+t.start()
+print(_precompile._forkable())  # a second thread: a new interpreter instead
+"""
+
+
+@pytest.mark.parametrize("how", ["told", "stop"])
+def test_the_forked_compiling_process_compiles_what_it_is_told_or_ends_when_stopped(tmp_path, how):
+    """Forked from the CLI's process (one thread, numba's workers not started), it shares that
+    process's imports; told the variant, it leaves every callee on disk (the kernel then loads
+    each one) and exits 0; stopped first, it ends at once."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    r = subprocess.run([sys.executable, "-c", FORKED, how], env=env, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert r.stdout.split() == (["0", "False", "False"] if how == "told" else ["True", "False"]), r.stdout
+    if how == "told":
+        r = subprocess.run([sys.executable, "-c", AFTER_PRECOMPILE, "plain"], env=env, capture_output=True, text=True)
+        assert r.returncode == 0 and r.stdout.split() == ["False"], r.stderr[-3000:]
+
+
 def test_a_cold_first_simulate_with_its_compiling_process_writes_what_a_warm_one_writes(tmp_path):
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
     outs = []

@@ -4,17 +4,24 @@ On a cold cache the first run waits for numba to compile the closed-loop kernel,
 after the other on one core. ``python -m qmadrc._precompile`` compiles the kernel's callees
 into the on-disk cache, in the reverse of the order the kernel's compilation reaches them, so
 that the two processes meet in the middle: the kernel then loads each callee that is already
-on disk instead of compiling it. The CLI starts it (:func:`start`) when the cache lacks them;
-it imports the package while the CLI reads its scenario, and compiles the callees of the
-variant the run needs once told (:func:`tell`: a plain run's or ``engine.closed_loop``'s). The
+on disk instead of compiling it. The CLI starts it (:func:`start`) when the cache lacks them:
+forked from the CLI's process where that is safe (one thread, numba's workers not started), so
+that it shares the imports and numba's registries, else a new interpreter that imports the
+package while the CLI reads its scenario. It compiles the callees of the variant the run needs
+once told (:func:`tell`: a plain run's or ``engine.closed_loop``'s). The
 signatures are explicit; a test checks that the kernel finds every one of them on disk, so a
 stale entry is caught. Nothing here changes a result.
 """
 
 from __future__ import annotations
 
+import contextlib
+import gc
+import os
+import signal
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 from numba import types as T
@@ -109,11 +116,89 @@ def needed() -> bool:
         return False
 
 
+class _Forked:
+    """The compiling process forked from this one: it shares this process's imports and numba's
+    registries instead of loading its own (about 1 s of CPU on a machine busy compiling)."""
+
+    def __init__(self, pid: int, w: int):
+        self.pid, self._w = pid, w
+
+    def tell(self, variant: str) -> None:
+        if self._w is not None:
+            with contextlib.suppress(OSError):
+                os.write(self._w, variant.encode() + b"\n")
+            os.close(self._w)
+            self._w = None
+
+    def stop(self) -> None:
+        if self._w is not None:
+            os.close(self._w)
+            self._w = None
+        if self.pid is None:
+            return
+        with contextlib.suppress(ProcessLookupError):
+            if os.waitpid(self.pid, os.WNOHANG) == (0, 0):
+                os.kill(self.pid, signal.SIGTERM)
+                os.waitpid(self.pid, 0)
+        self.pid = None
+
+
+def _forkable() -> bool:
+    # Forking is safe while this process runs one thread and numba has started no worker threads
+    # (the CLI's state when it starts; a test or a notebook calling it may have more).
+    if not (sys.platform.startswith("linux") and hasattr(os, "fork")) or threading.active_count() != 1:
+        return False
+    try:
+        from numba.np.ufunc import parallel
+    except ImportError:  # pragma: no cover - an internal of numba's moved: spawn instead
+        return False
+    return not getattr(parallel, "_is_initialized", True)
+
+
+def _refresh() -> None:
+    try:  # numba loads its typing and lowering registries on a first compile (0.5 s)
+        from numba.core.registry import cpu_target
+
+        cpu_target.typing_context.refresh()
+        cpu_target.target_context.refresh()
+    except Exception:  # noqa: BLE001 - an internal of numba's; the first compile would load them anyway
+        pass
+
+
+def _fork():
+    _refresh()  # loaded once, for both processes: this one needs them for its own compile anyway
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: compile the variant's callees, then exit without running this process's exit code
+        code = 1
+        try:
+            os.close(w)
+            gc.freeze()  # the inherited heap stays shared: no collection writes to it
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+            signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C: this process's parent stops it
+            null = os.open(os.devnull, os.O_RDWR)
+            for fd in (0, 1, 2):
+                os.dup2(null, fd)
+            with os.fdopen(r, "rb") as f:
+                variant = f.readline().decode().strip()
+            for fn, sig in callees(variant) if variant in VARIANTS else ():
+                fn.compile(sig)
+            code = 0
+        finally:
+            os._exit(code)
+    os.close(r)
+    return _Forked(pid, w)
+
+
 def start():
-    """Start the compiling process (None where it cannot help: a single core). It imports the
-    package meanwhile and waits for :func:`tell` to name the variant."""
+    """Start the compiling process (None where it cannot help: a single core): forked from this
+    one where that is safe, else a new interpreter that imports the package meanwhile. It
+    waits for :func:`tell` to name the variant."""
     if cores() < 2:
         return None
+    if _forkable():
+        with contextlib.suppress(OSError):
+            return _fork()
     try:
         return subprocess.Popen([sys.executable, "-m", "qmadrc._precompile"], stdin=subprocess.PIPE,
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, text=True)
@@ -123,7 +208,9 @@ def start():
 
 def tell(proc, variant: str) -> None:
     """Name the variant the run needs (one of :data:`VARIANTS`)."""
-    if proc is not None and proc.poll() is None and not proc.stdin.closed:  # told once
+    if isinstance(proc, _Forked):
+        proc.tell(variant)
+    elif proc is not None and proc.poll() is None and not proc.stdin.closed:  # told once
         try:
             proc.stdin.write(variant + "\n")
             proc.stdin.close()
@@ -134,6 +221,9 @@ def tell(proc, variant: str) -> None:
 def stop(proc) -> None:
     """End it once the kernel runs: whatever it has not compiled yet, the kernel did."""
     if proc is None:
+        return
+    if isinstance(proc, _Forked):
+        proc.stop()
         return
     if proc.poll() is None:
         proc.terminate()
@@ -154,13 +244,7 @@ def main(variant: str | None = None) -> None:
 
     todo = {v: callees(v) for v in VARIANTS}  # imports what compiling needs, while the CLI loads its scenario
     ensure_fresh_cache()  # a no-op after the CLI's own check; first, when run by hand
-    try:  # numba loads its typing and lowering registries on a first compile (0.5 s): now, while waiting
-        from numba.core.registry import cpu_target
-
-        cpu_target.typing_context.refresh()
-        cpu_target.target_context.refresh()
-    except Exception:  # noqa: BLE001 - an internal of numba's; the first compile would load them anyway
-        pass
+    _refresh()  # now, while waiting
     if variant is None:
         variant = sys.stdin.readline().strip()
     for fn, sig in todo.get(variant, ()):

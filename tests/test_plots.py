@@ -1,5 +1,7 @@
 """Tests for qmadrc.plots: every paper figure is written as a real PNG, channels are checked."""
 
+import os
+
 import matplotlib
 import numpy as np
 import pytest
@@ -412,6 +414,21 @@ def test_figures_prepared_before_the_runs_are_the_same_files(runs, tmp_path):
     assert prep._png["fig02_ground_effect.png"] != want["fig02_ground_effect.png"]
     got = plots.paper_figures(res, bounce, tmp_path / "other", prepared=prep)
     assert {p.name: p.read_bytes() for p in got} == want
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_getscheduler"), reason="scheduling policies are Linux's")
+def test_the_idle_priority_probe_leaves_the_callers_policy_alone():
+    """The figure process prepares at the idle priority only if it may come back from it (tried
+    on a thread of its own): the calling thread's policy is the same after the probe, and
+    where the probe says yes, the round trip works on the caller too."""
+    from qmadrc import _figproc
+
+    before = os.sched_getscheduler(0)
+    ok = _figproc._can_idle()
+    assert os.sched_getscheduler(0) == before
+    if ok:
+        assert _figproc._idle(True) and os.sched_getscheduler(0) == os.SCHED_IDLE
+        assert _figproc._idle(False) and os.sched_getscheduler(0) == os.SCHED_OTHER
 
 
 def test_split_balances_the_drawing_cost():

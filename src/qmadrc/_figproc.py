@@ -24,12 +24,14 @@ class FigureProcess:
     """A process waiting to draw the paper's figures (Linux; elsewhere, or if forking fails,
     :meth:`wait` draws them in this process).
 
-    ``prepare``: meanwhile do the figures' work that needs no run (Fig. 2 from ``scenario``).
-    Worth it while this process runs a loaded kernel on one core; not while both cores compile
-    one, whose compile it would slow by more than it saves.
+    ``prepare``: meanwhile do the figures' work that needs no run (Fig. 2 from ``scenario``),
+    at the idle scheduling priority (Linux's SCHED_IDLE: only on a core nothing else wants)
+    where this process may return from it. ``busy``: this process compiles the kernel on both
+    cores meanwhile; without the idle priority the work is then left for later, since it would
+    slow the compile by more than it saves.
     """
 
-    def __init__(self, scenario=None, prepare: bool = True):
+    def __init__(self, scenario=None, prepare: bool = True, busy: bool = False):
         self._pid = None
         self._go = None
         self._file = None
@@ -49,7 +51,7 @@ class FigureProcess:
             return
         if pid == 0:
             os.close(w)
-            _serve(r, self._file, scenario, prepare)  # does not return
+            _serve(r, self._file, scenario, prepare, busy)  # does not return
         os.close(r)
         # Its own process group, so that stop() ends it and the workers it forks, all at once
         # (set on both sides of the fork: whichever runs first).
@@ -106,7 +108,29 @@ class FigureProcess:
             self._file = None
 
 
-def _serve(go: int, file, scenario=None, prepare: bool = True) -> None:
+def _idle(on: bool) -> bool:
+    """The calling thread to the idle scheduling priority (or back): whether it could."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE if on else os.SCHED_OTHER, os.sched_param(0))
+    except (AttributeError, OSError):
+        return False
+    return True
+
+
+def _can_idle() -> bool:
+    """Whether this process may go to the idle priority and come back: coming back takes root,
+    CAP_SYS_NICE or a RLIMIT_NICE that allows it. Tried on a thread of its own (a thread's
+    policy is its own), which ends either way."""
+    import threading
+
+    ok = []
+    probe = threading.Thread(target=lambda: ok.append(_idle(True) and _idle(False)))
+    probe.start()
+    probe.join()
+    return bool(ok and ok[0])
+
+
+def _serve(go: int, file, scenario=None, prepare: bool = True, busy: bool = False) -> None:
     """The forked process: get ready (with ``prepare``, the figures' work that needs no run,
     ``scenario``'s Fig. 2 included), wait for the runs, draw, exit (0: every figure written)."""
     code = 1
@@ -121,9 +145,12 @@ def _serve(go: int, file, scenario=None, prepare: bool = True) -> None:
         from . import plots
 
         plots._warm_up()
-        prepared = plots.PreparedFigures(scenario) if prepare else None
+        idle = prepare and _can_idle() and _idle(True)
+        prepared = plots.PreparedFigures(scenario) if prepare and (idle or not busy) else None
         while prepared is not None and not select.select([go], [], [], 0)[0] and prepared.step():
             pass
+        if idle:  # the drawing itself at the usual priority (the runs arrived, or all is done)
+            _idle(False)
         if os.read(go, 1):  # nothing (end of file): the parent stopped before the runs
             file.seek(0)
             result, bounce, outdir = pickle.load(file)

@@ -162,7 +162,7 @@ def cmd_simulate(args) -> int:
     if not args.no_figures:
         from ._figproc import FigureProcess
 
-        drawer = FigureProcess(scenario, prepare=not _helper)  # gets ready while this process simulates
+        drawer = FigureProcess(scenario, busy=bool(_helper))  # gets ready while this process simulates
     try:
         return _simulate(args, scenario, drawer)
     finally:
@@ -294,7 +294,7 @@ def cmd_figures(args) -> int:
     scenario = _load(args.scenario, args.preset, args.set)
     check_out(args.out, args.force)
     _say(f"simulating '{scenario.name}' and the Fig. 5 open-loop drop ...")
-    drawer = FigureProcess(scenario, prepare=not _helper)  # gets ready while this process simulates
+    drawer = FigureProcess(scenario, busy=bool(_helper))  # gets ready while this process simulates
     try:
         result, _ = _run(scenario)
         bounce, _ = _run(fig5())

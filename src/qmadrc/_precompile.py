@@ -136,7 +136,7 @@ class _Forked:
             self._w = None
         if self.pid is None:
             return
-        with contextlib.suppress(ProcessLookupError):
+        with contextlib.suppress(ProcessLookupError, ChildProcessError):  # (ended, or reaped already)
             if os.waitpid(self.pid, os.WNOHANG) == (0, 0):
                 os.kill(self.pid, signal.SIGTERM)
                 os.waitpid(self.pid, 0)

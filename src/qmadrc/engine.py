@@ -232,7 +232,8 @@ def scratch(width: int = 0, keep=None):
 
     ``keep`` (int64 array, not empty): a lean log, of only these columns of the full log (``width``
     wide), in this order; each row is assembled in ``row`` first. The tuner's (its requirements
-    read a few columns): a 10 s run's log is then a tenth of 3.6 MB and stays in the core's cache.
+    read a few columns): a 10 s run's log is then 0.7 MB instead of 3.6 MB (the paper set's 9 of 45
+    columns), which stays in the core's cache.
     """
     return _scratch(width, np.zeros(0, dtype=np.int64) if keep is None else keep)
 

@@ -339,6 +339,39 @@ def test_the_tuner_checks_every_control_sample():
     assert ev.objective == pytest.approx(float(obj[0]), rel=1e-12)
 
 
+def test_a_plain_batch_takes_the_plain_loop_and_gets_the_general_loops_numbers(monkeypatch):
+    """Members without an arm, wind additions, faults, rigid body or mission run in the tuner
+    kernel compiled on the plain loop (engine.Features); it gives the kernel with everything's
+    objectives and constraints bit for bit. A batch with one member that needs more takes the
+    general kernel."""
+    s = paper().updated({"controller": tuning.GENERIC_START, "simulation": {"duration": 4.0}})
+    req = Requirements.from_dict({"objective": {"disturbance_rmse": 1.0, "iae": {"altitude": 1.0}},
+                                  "bound": [{"signal": "U1_cmd", "upper": [[0, 45.0], [4, 45.0]]},
+                                            {"signal": "phi", "upper": [[1, 0.2], [4, 0.2]], "abs": True}]})
+    used = []
+
+    def spy(name):
+        kernel = getattr(tuning, name)
+        monkeypatch.setattr(tuning, name, lambda *a: (used.append(name), kernel(*a))[1])
+
+    spy("_tune_kernel")
+    spy("_tune_kernel_plain")
+    rng = np.random.default_rng(3)
+    prob = tuning.Problem(s, req, tuning.DesignSpace.make())
+    Z = [prob.z0 + rng.normal(0.0, 0.05, len(prob.z0)) for _ in range(3)]
+    plain = prob.evaluate(Z)
+    assert used == ["_tune_kernel_plain"]
+    monkeypatch.setattr(tuning, "_tune_kernel_plain", tuning._tune_kernel)  # the general kernel for all
+    general = tuning.Problem(s, req, tuning.DesignSpace.make()).evaluate(Z)
+    assert used[-1] == "_tune_kernel"
+    for a, b in zip(plain, general):
+        assert a.objective == b.objective and np.array_equal(a.constraints, b.constraints)
+    assert len({e.objective for e in plain}) == 3  # three different designs, not one
+    used.clear()
+    tuning.Problem(s.updated({"plant": {"model": "rigid_body"}}), req, tuning.DesignSpace.make()).evaluate(Z[:1])
+    assert used == ["_tune_kernel"]
+
+
 def test_paper_set_from_the_generic_start_reaches_a_feasible_design():
     """The search itself, on the shipped paper set in SDO's semantics, from the generic start:
     feasible, and better than Table 2's design (11.24) by far."""

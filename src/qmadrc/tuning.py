@@ -26,10 +26,11 @@ from types import SimpleNamespace
 
 import numba
 import numpy as np
-from numba import njit, prange
+from numba import prange
 from scipy import optimize
 
 from . import engine
+from ._cache import njit_variant
 from . import controllers
 from .adrc import PAPER_ESO_GAINS, _discretise, check_eso_gains, discretise
 from .batch import Stacked
@@ -170,36 +171,53 @@ class DesignSpace:
         return np.array(out)
 
 
-@njit(cache=True, parallel=True)
-def _tune_kernel(P, Pn, C, Phi, Gam, X0, RT, RV, RN, NS, NSUB, TC, SEED, NT, TI, LE, MET, INFO, STATUS, BUF, SIG,
-                 WIDTH, KEEP, TAB, TCOL, TREF, CONS, ISE):
-    """Simulate every member and evaluate its requirements on its own log, in one parallel call.
+# The loop of a batch whose members are all plain (no arm, wind additions, faults, rigid body or
+# mission; the paper's kinds), with online metrics: about 4 % faster a run than the loop with
+# everything, with the same numbers, and half its compile on a first tune.
+PLAIN_LOOP = engine.Features(False, False, False, False, False, True, False)
+_plain_loop = engine.kernel(PLAIN_LOOP)
 
-    Each thread slot w runs members w, w + slots, ... into its own log buffer BUF[w], a lean
-    log of the time and the signals the requirements read (KEEP: 0, then their columns of the
-    full log, WIDTH wide), copies those into SIG[w], one signal per row, and reads the
-    constraints and tracking integrals off them at once (requirements._distances, _tracks): a
-    batch keeps one run's log per thread, not every run's.
-    """
-    nth = BUF.shape[0]
-    n = P.shape[0]
-    for w in prange(nth):
-        log = BUF[w]
-        sig = SIG[w]
-        t = np.empty(log.shape[0])
-        for i in range(w, n, nth):
-            G = NT[TI[i]] if TI[i] >= 0 else NT[0, :0]
-            STATUS[i] = engine.closed_loop(P[i], Pn[i], C[i], Phi[i], Gam[i], X0[i], RT[i], RV[i], RN[i], NS[i],
-                                           NSUB[i], TC[i], SEED[i], G, LE[i], log, True, MET[i], INFO[i],
-                                           engine.scratch_compiled(WIDTH, KEEP))
-            if STATUS[i] == engine.OK:
-                rows = (NS[i] + LE[i] - 1) // LE[i]
-                for r in range(rows):
-                    t[r] = log[r, 0]
-                    for c in range(KEEP.shape[0] - 1):
-                        sig[c, r] = log[r, 1 + c]
-                _distances(t, sig, rows, TAB, CONS[i])
-                _tracks(t, sig, rows, TCOL, TREF, ISE[i])
+
+def _make_tune_kernel(plain: bool):
+    PLAIN = bool(plain)  # a closure constant: numba compiles only the loop it picks
+
+    @njit_variant("tune_kernel_plain" if PLAIN else "tune_kernel", parallel=True)
+    def tune_kernel(P, Pn, C, Phi, Gam, X0, RT, RV, RN, NS, NSUB, TC, SEED, NT, TI, LE, MET, INFO, STATUS, BUF, SIG,
+                    WIDTH, KEEP, TAB, TCOL, TREF, CONS, ISE):
+        """Simulate every member and evaluate its requirements on its own log, in one parallel call.
+
+        Each thread slot w runs members w, w + slots, ... into its own log buffer BUF[w], a lean
+        log of the time and the signals the requirements read (KEEP: 0, then their columns of
+        the full log, WIDTH wide), copies those into SIG[w], one signal per row, and reads the
+        constraints and tracking integrals off them at once (requirements._distances, _tracks):
+        a batch keeps one run's log per thread, not every run's.
+        """
+        nth = BUF.shape[0]
+        n = P.shape[0]
+        for w in prange(nth):
+            log = BUF[w]
+            sig = SIG[w]
+            t = np.empty(log.shape[0])
+            for i in range(w, n, nth):
+                G = NT[TI[i]] if TI[i] >= 0 else NT[0, :0]
+                loop = _plain_loop if PLAIN else engine.closed_loop
+                STATUS[i] = loop(P[i], Pn[i], C[i], Phi[i], Gam[i], X0[i], RT[i], RV[i], RN[i], NS[i], NSUB[i],
+                                 TC[i], SEED[i], G, LE[i], log, True, MET[i], INFO[i],
+                                 engine.scratch_compiled(WIDTH, KEEP))
+                if STATUS[i] == engine.OK:
+                    rows = (NS[i] + LE[i] - 1) // LE[i]
+                    for r in range(rows):
+                        t[r] = log[r, 0]
+                        for c in range(KEEP.shape[0] - 1):
+                            sig[c, r] = log[r, 1 + c]
+                    _distances(t, sig, rows, TAB, CONS[i])
+                    _tracks(t, sig, rows, TCOL, TREF, ISE[i])
+
+    return tune_kernel
+
+
+_tune_kernel = _make_tune_kernel(False)
+_tune_kernel_plain = _make_tune_kernel(True)
 
 
 def log_width(st: Stacked) -> int:
@@ -229,9 +247,11 @@ def run_stacked(st: Stacked, every: int, tables: tuple, BUF=None, SIG=None) -> t
     ISE = np.zeros((n, ntrack))
     NT, TI = st.noise_tables()
     keep = np.concatenate([[0], cols]).astype(np.int64)
-    _tune_kernel(st.P, st.Pn, st.C, st.Phi, st.Gam, st.X0, st.RT, st.RV, st.RN, st.NS, st.NSUB, st.TC,
-                 st.SEED, NT, TI, np.full(n, every, dtype=np.int64), MET, INFO, STATUS, BUF, SIG, log_width(st), keep,
-                 tab, tcol, tref, CONS, ISE)
+    plain = all(engine.features_for(st.P[i], st.C[i], True) == PLAIN_LOOP for i in range(n))
+    kernel = _tune_kernel_plain if plain else _tune_kernel
+    kernel(st.P, st.Pn, st.C, st.Phi, st.Gam, st.X0, st.RT, st.RV, st.RN, st.NS, st.NSUB, st.TC,
+           st.SEED, NT, TI, np.full(n, every, dtype=np.int64), MET, INFO, STATUS, BUF, SIG, log_width(st), keep,
+           tab, tcol, tref, CONS, ISE)
     return MET, INFO, STATUS, CONS, ISE
 
 

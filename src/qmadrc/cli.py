@@ -397,16 +397,16 @@ def cmd_tune(args) -> int:
 
     from . import plots
     from .requirements import Requirements
-    from .tuning import GENERIC_START, PLAIN_LOOP, tune
+    from .tuning import GENERIC_START, takes_plain_loop, tune
 
     if not args.scheduler:  # (a cluster's workers compile in their own processes)
         _start_precompiling()  # told the tuner kernel's loop once the scenario is read
     scenario = _load(args.scenario, args.preset, args.set)
     if _helper:
-        from . import _precompile, engine
+        from . import _precompile
 
         cp = scenario.compile()  # a plain scenario's batches run on the plain loop (tuning.PLAIN_LOOP)
-        _precompile.tell(_helper[0], "plain" if engine.features_for(cp.P, cp.C, True) == PLAIN_LOOP else "all")
+        _precompile.tell(_helper[0], "plain" if takes_plain_loop(cp.P, cp.C) else "all")
     req = Requirements.load(args.requirements)
     check_out(args.out, args.force)
     start = GENERIC_START if args.start == "generic" else None

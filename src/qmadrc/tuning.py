@@ -178,6 +178,11 @@ PLAIN_LOOP = engine.Features(False, False, False, False, False, True, False)
 _plain_loop = engine.kernel(PLAIN_LOOP)
 
 
+def takes_plain_loop(P, C) -> bool:
+    """Whether a member of packed arrays ``P``, ``C`` can run on the plain loop (:data:`PLAIN_LOOP`)."""
+    return engine.features_for(P, C, True) == PLAIN_LOOP
+
+
 def _make_tune_kernel(plain: bool):
     PLAIN = bool(plain)  # a closure constant: numba compiles only the loop it picks
 
@@ -247,7 +252,7 @@ def run_stacked(st: Stacked, every: int, tables: tuple, BUF=None, SIG=None) -> t
     ISE = np.zeros((n, ntrack))
     NT, TI = st.noise_tables()
     keep = np.concatenate([[0], cols]).astype(np.int64)
-    plain = all(engine.features_for(st.P[i], st.C[i], True) == PLAIN_LOOP for i in range(n))
+    plain = all(takes_plain_loop(st.P[i], st.C[i]) for i in range(n))
     kernel = _tune_kernel_plain if plain else _tune_kernel
     kernel(st.P, st.Pn, st.C, st.Phi, st.Gam, st.X0, st.RT, st.RV, st.RN, st.NS, st.NSUB, st.TC,
            st.SEED, NT, TI, np.full(n, every, dtype=np.int64), MET, INFO, STATUS, BUF, SIG, log_width(st), keep,

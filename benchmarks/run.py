@@ -3,6 +3,7 @@
     python benchmarks/run.py            # full (about ten minutes on 2 cores)
     python benchmarks/run.py --quick    # a few minutes
     python benchmarks/run.py --waits    # only what a user waits for (commands, tuning)
+    python benchmarks/run.py --waits --fresh-venv   # the same in a new venv with only `pip install .`
 
 Everything is measured in this one run on this machine, baselines included:
 - compile time in a fresh process with an empty numba cache, and again with the cache warm;
@@ -20,6 +21,12 @@ Everything is measured in this one run on this machine, baselines included:
   LocalCluster, and the peak memory at 1,000 and at 10,000 members (``--campaigns`` for only these);
 - the browser page's latencies (issue 14, benchmarks/web_latency.py; ``--web`` for only these): a slider
   step in headless Chromium until the next painted frame, against a bare run of the same design.
+
+Each report records the environment it ran in (``environment``). ``--fresh-venv`` runs in a new
+virtual environment holding only what ``pip install .`` brings (the README's quick start; the extras
+too for rows that need them): what a newcomer waits. A fuller environment is slower to start: numba
+imports cffi when it is installed, and numpy.f2py (which scipy's import pulls in) imports
+charset_normalizer; both are on the way of every warm command.
 """
 
 from __future__ import annotations
@@ -223,6 +230,32 @@ def reference_comparison(duration, rtols):
                      "max_altitude_error_1khz_m": float(np.max(np.abs(X[1000][:n, 6] - ref[:, 6])))})
         print(f"  solve_ivp rtol={rtol:g}: {wall:.3f} s, {sol.nfev} RHS calls, ratio {wall / t_engine:.0f}x", flush=True)
     return {"duration_s": duration, "engine_s": t_engine, "runs": rows}
+
+
+IN_VENV = "QMADRC_BENCH_FRESH_VENV"  # set in the run that --fresh-venv starts
+
+
+def environment() -> dict:
+    """The Python environment the rows were measured in."""
+    from importlib import metadata, util
+
+    return {"python": sys.executable, "venv": sys.prefix != sys.base_prefix,
+            "fresh_venv": bool(os.environ.get(IN_VENV)),
+            "distributions": len({d.metadata["Name"].lower() for d in metadata.distributions()}),
+            "optional_imports_found": [m for m in ("cffi", "charset_normalizer") if util.find_spec(m)]}
+
+
+def _in_fresh_venv(argv: list, extras: str) -> int:
+    """Run this script with ``argv`` in a new virtual environment with ``pip install .[extras]``."""
+    with tempfile.TemporaryDirectory(prefix="qmadrc-bench-venv-") as d:
+        py = Path(d) / "bin" / "python"
+        print(f"a fresh virtual environment in {d}: pip install .{extras} ...", flush=True)
+        subprocess.run([sys.executable, "-m", "venv", d], check=True)
+        pkgs = [f"{REPO}{extras}"] + (["selenium>=4.51"] if "web" in extras else [])
+        subprocess.run([str(py), "-m", "pip", "install", "--quiet", *pkgs], check=True)
+        env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+        env[IN_VENV] = "1"
+        return subprocess.run([str(py), str(Path(__file__).resolve()), *argv], env=env).returncode
 
 
 def _command(src: Path, args: list, out: Path, cold: bool = False) -> float:
@@ -482,7 +515,15 @@ def main(argv=None):
     ap.add_argument("--web", action="store_true", help="only the browser page's latencies (issue 14)")
     ap.add_argument("--baseline", default=BASELINE, help="git commit the waits are compared with")
     ap.add_argument("--out", default=str(HERE / "latest.json"))
+    ap.add_argument("--fresh-venv", action="store_true",
+                    help="run in a new virtual environment with only the package installed (and the extras the "
+                         "chosen rows need); --waits and the other row modes store their rows as KEY_fresh_venv")
     args = ap.parse_args(argv)
+    if args.fresh_venv and not os.environ.get(IN_VENV):
+        rest = [a for a in (sys.argv[1:] if argv is None else argv) if a != "--fresh-venv"]
+        extras = "" if (args.waits or args.compile) else "[dask,web]"
+        raise SystemExit(_in_fresh_venv(rest + ["--out", str(Path(args.out).resolve())], extras))
+    suffix = "_fresh_venv" if os.environ.get(IN_VENV) else ""
     import numba
 
     quick = args.quick
@@ -495,16 +536,18 @@ def main(argv=None):
         if flag:  # only these rows, merged into the report file
             print(f"{what} ...", flush=True)
             rows = measure()
+            if isinstance(rows, dict):
+                rows["environment"] = environment()
             if isinstance(rows, dict) and "skipped" in rows:
                 print(f"skipped: {rows['skipped']}")
             out = Path(args.out)
             report = json.loads(out.read_text()) if out.exists() else {}
-            report[key] = rows
+            report[key + suffix] = rows
             out.write_text(json.dumps(report, indent=2))
             print()
             for name, v in table(rows):
                 print(f"{name:<52} {v:>14.6g}")
-            print(f"\nwrote {args.out} ({key})")
+            print(f"\nwrote {args.out} ({key + suffix})")
             return
     cores = [c for c in (1, 2) if c <= numba.config.NUMBA_NUM_THREADS]
     print("compile (fresh processes) ...", flush=True)
@@ -536,7 +579,7 @@ def main(argv=None):
     report = {
         "machine": {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(),
                     "python": platform.python_version(), "numpy": np.__version__, "numba": numba.__version__,
-                    "quick": quick},
+                    "quick": quick, "environment": environment()},
         "rhs_ns": kern["rhs_ns"],
         "rk4_step_ns": kern["rk4_step_ns"],
         "us_per_step_single": single["full_log_s"] / steps * 1e6,

@@ -77,9 +77,19 @@ def best_of(fn, repeat):
     return best
 
 
+def _bytecode(src: Path) -> None:
+    """Byte-compile the package in ``src``, as ``pip install`` does: otherwise, where
+    PYTHONDONTWRITEBYTECODE is set, every timed command would compile its modules from source
+    (about 50 ms of each warm command), which an installed package never does."""
+    subprocess.run([sys.executable, "-m", "compileall", "-q", str(src)], check=True, capture_output=True)
+
+
 def compile_times():
     """First-call times in fresh processes: empty cache, then the cache that run left."""
     out = {}
+    import qmadrc
+
+    _bytecode(Path(qmadrc.__file__).parent)
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
         for label in ("cold", "warm"):
@@ -349,6 +359,7 @@ def user_waits(baseline: str = BASELINE, repeat: int = 3, strict: bool = True) -
         subprocess.run(["tar", "-x", "-C", str(base)], input=arc.stdout, check=True)
         trees = {"now": REPO / "src", "baseline": base / "src"}
         for src in trees.values():  # compile (a cold baseline cache) or load: not timed
+            _bytecode(src)
             subprocess.run([sys.executable, "-c", WARM], env=dict(os.environ, PYTHONPATH=str(src)), check=True)
         for label, args in (("simulate_figures", ["simulate"]), ("simulate_no_figures", ["simulate", "--no-figures"])):
             best = {k: math.inf for k in trees}

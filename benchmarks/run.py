@@ -425,12 +425,12 @@ def _waits_table(w: dict) -> list:
             continue
         r = w[f"tune_{req}"]
         out += [(f"tune {req} from generic: search [s]", r["now"]["tune_s"]),
-                (f"  the command, its files and figures [s]", r["now"]["command_s"]),
-                (f"  simulations", r["now"]["simulations"]), (f"  objective", r["now"]["objective"]),
-                (f"  feasible (1 = yes)", float(r["now"]["feasible"])),
-                (f"  baseline search [s]", r["baseline"]["tune_s"]),
-                (f"  baseline simulations", r["baseline"]["simulations"]),
-                (f"  baseline objective", r["baseline"]["objective"]), ("  baseline / now [x]", r["ratio"])]
+                ("  the command, its files and figures [s]", r["now"]["command_s"]),
+                ("  simulations", r["now"]["simulations"]), ("  objective", r["now"]["objective"]),
+                ("  feasible (1 = yes)", float(r["now"]["feasible"])),
+                ("  baseline search [s]", r["baseline"]["tune_s"]),
+                ("  baseline simulations", r["baseline"]["simulations"]),
+                ("  baseline objective", r["baseline"]["objective"]), ("  baseline / now [x]", r["ratio"])]
     f = w["figures_in_process"]
     out += [("15 paper figures, 1 process [s]", f["workers_1_s"]), ("15 paper figures, 2 processes [s]", f["workers_2_s"]),
             ("  1 / 2 processes [x]", f["workers_1_s"] / f["workers_2_s"])]

@@ -1,5 +1,5 @@
 import sys
 
-from .cli import console
+from ._program import main
 
-sys.exit(console())
+sys.exit(main())

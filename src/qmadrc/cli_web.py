@@ -66,6 +66,9 @@ def cmd_serve(args) -> int:
     _say(f"compiling and running '{scenario.name}' once ...")
     hosts = ["127.0.0.1", "localhost", "[::1]", args.host] + (["*"] if args.host in ("0.0.0.0", "::") else [])
     app = create_app(scenario, req, hosts=hosts)
+    from ._program import settle
+
+    settle()  # started: from here short collections, for the page's latency
     shown = f"[{args.host}]" if ":" in args.host else args.host
     _say(f"serving http://{shown}:{args.port}/ (requirements: {req.name if req else 'none'}); Ctrl-C stops")
     config = uvicorn.Config(app, host=args.host, port=args.port, log_level="warning", access_log=False,

@@ -1,0 +1,42 @@
+"""The ``qmadrc`` program (the console script and ``python -m qmadrc``): its process's
+garbage-collection policy, then the command line.
+
+Starting, the program allocates objects that live as long as it does: modules, numba's type and
+implementation registries (about 170,000 containers before a warm ``simulate`` has its result).
+Under Python's default first-generation threshold (700) the collector ran 266 times over them
+in such a command, two of the runs full, 85-100 ms of about 0.8 s, and found next to nothing to
+free. So the program raises that threshold for its life. Objects freed by reference counting
+(nearly all) are freed as before; only cyclic garbage waits for a collection, and a collection
+comes once the live containers have grown by ``THRESHOLD``. A long-lived process whose start-up
+is over (``qmadrc serve``) calls :func:`settle`.
+
+Only the program's entry sets this: importing or calling the library leaves the collector alone.
+"""
+
+from __future__ import annotations
+
+import gc
+
+THRESHOLD = 200_000
+_default: tuple | None = None  # the thresholds main() replaced, while its policy is in force
+
+
+def main() -> int:
+    """Run the command line under the program's collection policy; its exit code."""
+    global _default
+    _default = gc.get_threshold()
+    gc.set_threshold(THRESHOLD, *_default[1:])
+    from .cli import console  # (after the policy: this import is most of the start-up)
+
+    return console()
+
+
+def settle() -> None:
+    """Start-up over: freeze what it made (never examined again) and bring back the default
+    thresholds, so that later collections are short and frequent, as a server's latency wants.
+    Does nothing outside :func:`main` (a library call changes no process-wide state)."""
+    global _default
+    if _default is not None:
+        gc.freeze()
+        gc.set_threshold(*_default)
+        _default = None

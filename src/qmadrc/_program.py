@@ -2,10 +2,10 @@
 garbage-collection policy, then the command line.
 
 Starting, the program allocates objects that live as long as it does: modules, numba's type and
-implementation registries (about 170,000 containers before a warm ``simulate`` has its result).
+implementation registries (about 110,000 tracked containers at the end of a warm ``simulate``).
 Under Python's default first-generation threshold (700) the collector ran 266 times over them
-in such a command, two of the runs full, 85-100 ms of about 0.8 s, and found next to nothing to
-free. So the program raises that threshold for its life. Objects freed by reference counting
+in such a command, two of the runs full, 85-100 ms of about 0.8 s, and freed 1,885 objects in
+all. So the program raises that threshold for its life. Objects freed by reference counting
 (nearly all) are freed as before; only cyclic garbage waits for a collection, and a collection
 comes once the live containers have grown by ``THRESHOLD``. A long-lived process whose start-up
 is over (``qmadrc serve``) calls :func:`settle`.

@@ -372,6 +372,35 @@ def test_a_plain_batch_takes_the_plain_loop_and_gets_the_general_loops_numbers(m
     assert used == ["_tune_kernel"]
 
 
+@pytest.mark.parametrize("extra, name", [({}, "_tune_kernel_plain"), ({"plant": {"model": "rigid_body"}}, "_tune_kernel")],
+                         ids=["plain", "with-everything"])
+def test_the_tuners_loop_is_the_one_a_run_with_online_metrics_calls(extra, name, monkeypatch):
+    """qmadrc tune draws its figures from runs with online metrics, so that they call the loop
+    its batches compiled (a literal True for want_metrics would make a second compile of the
+    loop on a cold cache, about 2 s plain or with everything); their log is the one a
+    run without online metrics writes, bit for bit."""
+    import numba
+
+    from qmadrc import engine
+
+    # Compiled here rather than loaded from the cache, so that typing its call gives the loop
+    # the overload the tuner's batches use.
+    monkeypatch.setattr(tuning, name, numba.njit(parallel=True)(getattr(tuning, name).py_func))
+    s = paper().updated({"controller": tuning.GENERIC_START, "simulation": {"duration": 0.5}, **extra})
+    prob = tuning.Problem(s, Requirements.from_dict({"objective": {"iae": {"altitude": 1.0}}}),
+                          tuning.DesignSpace.make())
+    prob.evaluate([prob.z0 + 0.01])
+    cp = s.compile()
+    loop = engine.kernel(engine.features_for(cp.P, cp.C, True))
+    tuned = set(loop.signatures)
+    assert tuned
+    with_metrics = engine.run(cp, s, online_metrics=True)
+    assert set(loop.signatures) == tuned  # no overload of its own: the run called the tuner's
+    assert with_metrics.online_metrics is not None
+    without = engine.run(cp, s)
+    assert np.array_equal(without.data.view(np.uint64), with_metrics.data.view(np.uint64))
+
+
 def test_paper_set_from_the_generic_start_reaches_a_feasible_design():
     """The search itself, on the shipped paper set in SDO's semantics, from the generic start:
     feasible, and better than Table 2's design (11.24) by far."""

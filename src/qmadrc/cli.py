@@ -113,13 +113,13 @@ def _stop_precompiling() -> None:
         _precompile.stop(_helper.pop())
 
 
-def _run(scenario: Scenario):
+def _run(scenario: Scenario, online_metrics: bool | None = None):
     from . import engine
 
     t0 = time.perf_counter()
     _start_precompiling()  # (simulate starts it before reading its scenario)
     problem = scenario.compile()
-    features = engine.features_for(problem.P, problem.C, False)
+    features = engine.features_for(problem.P, problem.C, False)  # (plain or not: metrics don't change it)
     plain = features is not engine.ALL
     if _helper:
         from . import _precompile
@@ -142,7 +142,7 @@ def _run(scenario: Scenario):
         report(done, total)
 
     try:
-        result = engine.run(problem, scenario, progress=progress)
+        result = engine.run(problem, scenario, progress=progress, online_metrics=online_metrics)
     finally:
         if timer is not None:
             timer.cancel()
@@ -383,9 +383,13 @@ def cmd_assess(args) -> int:
 
 
 def _run_or_none(scenario):
-    """The nominal run of a design for the figures; None (drawn as missing) if it diverges."""
+    """The nominal run of a design for the figures; None (drawn as missing) if it diverges.
+
+    With online metrics: the kernel variant the tuner's batches ran on (a plain scenario's
+    plain loop with them), so a first tune compiles no other loop for its figures (about 2 s);
+    the log is the same bit for bit."""
     try:
-        return _run(scenario)[0]
+        return _run(scenario, online_metrics=True)[0]
     except SimulationDiverged as e:
         _say(f"note: the nominal run of '{scenario.name}' diverged ({e.state_name} at t = {e.time:.3g} s); "
              f"it is left out of the figure")

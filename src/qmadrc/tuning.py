@@ -187,8 +187,8 @@ def _make_tune_kernel(plain: bool):
     PLAIN = bool(plain)  # a closure constant: numba compiles only the loop it picks
 
     @njit_variant("tune_kernel_plain" if PLAIN else "tune_kernel", parallel=True)
-    def tune_kernel(P, Pn, C, Phi, Gam, X0, RT, RV, RN, NS, NSUB, TC, SEED, NT, TI, LE, MET, INFO, STATUS, BUF, SIG,
-                    WIDTH, KEEP, TAB, TCOL, TREF, CONS, ISE):
+    def tune_kernel(P, Pn, C, Phi, Gam, X0, RT, RV, RN, NS, NSUB, TC, SEED, NT, TI, LE, want_metrics, MET, INFO,
+                    STATUS, BUF, SIG, WIDTH, KEEP, TAB, TCOL, TREF, CONS, ISE):
         """Simulate every member and evaluate its requirements on its own log, in one parallel call.
 
         Each thread slot w runs members w, w + slots, ... into its own log buffer BUF[w], a lean
@@ -196,6 +196,10 @@ def _make_tune_kernel(plain: bool):
         the full log, WIDTH wide), copies those into SIG[w], one signal per row, and reads the
         constraints and tracking integrals off them at once (requirements._distances, _tracks):
         a batch keeps one run's log per thread, not every run's.
+
+        ``want_metrics`` comes in as an argument, not the literal True: numba types a literal
+        argument as a type of its own, and the loop would be a second compile beside the one
+        ``engine.run`` calls with online metrics (as ``qmadrc tune`` does for its figures).
         """
         nth = BUF.shape[0]
         n = P.shape[0]
@@ -207,7 +211,7 @@ def _make_tune_kernel(plain: bool):
                 G = NT[TI[i]] if TI[i] >= 0 else NT[0, :0]
                 loop = _plain_loop if PLAIN else engine.closed_loop
                 STATUS[i] = loop(P[i], Pn[i], C[i], Phi[i], Gam[i], X0[i], RT[i], RV[i], RN[i], NS[i], NSUB[i],
-                                 TC[i], SEED[i], G, LE[i], log, True, MET[i], INFO[i],
+                                 TC[i], SEED[i], G, LE[i], log, want_metrics, MET[i], INFO[i],
                                  engine.scratch_compiled(WIDTH, KEEP))
                 if STATUS[i] == engine.OK:
                     rows = (NS[i] + LE[i] - 1) // LE[i]
@@ -255,7 +259,7 @@ def run_stacked(st: Stacked, every: int, tables: tuple, BUF=None, SIG=None) -> t
     plain = all(takes_plain_loop(st.P[i], st.C[i]) for i in range(n))
     kernel = _tune_kernel_plain if plain else _tune_kernel
     kernel(st.P, st.Pn, st.C, st.Phi, st.Gam, st.X0, st.RT, st.RV, st.RN, st.NS, st.NSUB, st.TC,
-           st.SEED, NT, TI, np.full(n, every, dtype=np.int64), MET, INFO, STATUS, BUF, SIG, log_width(st), keep,
+           st.SEED, NT, TI, np.full(n, every, dtype=np.int64), True, MET, INFO, STATUS, BUF, SIG, log_width(st), keep,
            tab, tcol, tref, CONS, ISE)
     return MET, INFO, STATUS, CONS, ISE
 

@@ -11,8 +11,8 @@ Everything is measured in this one run on this machine, baselines included:
 - batch throughput for N members on 1 and 2 cores, and its growth with N and duration;
 - the same paper scenario by scipy solve_ivp on a plain-Python closed-loop RHS
   (benchmarks/reference_python.py), the speed ratio and the state agreement;
-- what a user waits for (issue 16): warm ``qmadrc simulate --out DIR`` with and without the
-  figures, ``qmadrc tune`` on the paper set and on the strict robust set from the generic
+- what a user waits for (issue 16): the first ``qmadrc simulate --out DIR`` and ``qmadrc tune``
+  on an empty cache, warm ``qmadrc simulate --out DIR`` with and without the figures, ``qmadrc tune`` on the paper set and on the strict robust set from the generic
   start, each against the same commands of a baseline commit (``--baseline``, default
   BASELINE below: the release before the tuning and figure speed-ups), extracted with
   ``git archive`` into a temporary directory and run here, in this run; and the paper figures
@@ -382,11 +382,14 @@ def user_waits(baseline: str = BASELINE, repeat: int = 3, strict: bool = True) -
             best = min(best, time.perf_counter() - t)
         rows["numba_floor_s"] = best
         print(f"  numba floor: {best:.2f} s", flush=True)
-        # The first simulate after an install: an empty cache in a fresh process.
-        for label, args in (("cold_simulate_figures", ["simulate"]),
-                            ("cold_simulate_no_figures", ["simulate", "--no-figures"])):
+        # The first simulate and the first tune after an install: an empty cache in a fresh
+        # process (the tune once each: the baseline's takes about half a minute).
+        for label, args, n in (("cold_simulate_figures", ["simulate"], repeat),
+                               ("cold_simulate_no_figures", ["simulate", "--no-figures"], repeat),
+                               ("cold_tune_paper", ["tune", "--requirements", "paper", "--start", "generic",
+                                                    "--quiet"], 1)):
             best = {k: math.inf for k in trees}
-            for _ in range(repeat):
+            for _ in range(n):
                 for k, src in trees.items():
                     best[k] = min(best[k], _command(src, args, tmp / f"{label}-{k}", cold=True))
             rows[label] = {"now_s": best["now"], "baseline_s": best["baseline"], "ratio": best["baseline"] / best["now"]}
@@ -412,7 +415,8 @@ def _waits_table(w: dict) -> list:
     for label, what in (("simulate_figures", "warm `simulate --out DIR`, all figures"),
                         ("simulate_no_figures", "warm `simulate --out DIR --no-figures`"),
                         ("cold_simulate_figures", "first `simulate --out DIR`, empty cache"),
-                        ("cold_simulate_no_figures", "first `simulate --no-figures`, empty cache")):
+                        ("cold_simulate_no_figures", "first `simulate --no-figures`, empty cache"),
+                        ("cold_tune_paper", "first `tune` (paper set, generic start), empty cache")):
         if label not in w:
             continue
         r = w[label]

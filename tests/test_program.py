@@ -4,6 +4,7 @@ by the program's entry only, never by a library call; qmadrc serve settles it on
 from __future__ import annotations
 
 import gc
+import json
 import subprocess
 import sys
 import tomllib
@@ -29,8 +30,6 @@ print(json.dumps({"code": code, "default": default, "during": during, "settled":
 
 
 def test_python_m_qmadrc_runs_under_the_raised_threshold_and_settle_restores_the_default():
-    import json
-
     p = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True, check=True)
     r = json.loads(p.stdout.strip().splitlines()[-1])
     assert r["code"] == 0

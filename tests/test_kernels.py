@@ -189,9 +189,16 @@ import sys
 from qmadrc import engine, _precompile
 from qmadrc.metrics import channel_metrics
 from qmadrc.scenario import paper, pick_and_place
-s = {"plain": paper(), "kinds": paper().updated({"controller": {"kind": "pid"}}), "all": pick_and_place()}[sys.argv[1]]
-assert _precompile.variant_of(engine.features_for(*(lambda cp: (cp.P, cp.C))(s.compile()), False)) == sys.argv[1]
-channel_metrics(engine.run(s.compile(), s))
+if sys.argv[1] == "tune":  # the tuner's batch on the plain loop (qmadrc tune on the paper's scenario)
+    from qmadrc import tuning
+    from qmadrc.requirements import Requirements
+    prob = tuning.Problem(paper().updated({"controller": tuning.GENERIC_START}), Requirements.load("paper"),
+                          tuning.DesignSpace.make())
+    prob.evaluate([prob.z0])
+else:
+    s = {"plain": paper(), "kinds": paper().updated({"controller": {"kind": "pid"}}), "all": pick_and_place()}[sys.argv[1]]
+    assert _precompile.variant_of(engine.features_for(*(lambda cp: (cp.P, cp.C))(s.compile()), False)) == sys.argv[1]
+    channel_metrics(engine.run(s.compile(), s))
 for fn, sig in _precompile.callees(sys.argv[1]):
     st = fn.stats
     assert st.cache_hits and not st.cache_misses, (fn.py_func.__qualname__, st)
@@ -199,7 +206,7 @@ print(_precompile.needed())
 """
 
 
-@pytest.mark.parametrize("variant", ["plain", "kinds", "all"])
+@pytest.mark.parametrize("variant", ["plain", "kinds", "all", "tune"])
 def test_the_precompiling_process_leaves_every_callee_the_kernel_needs_on_disk(tmp_path, variant):
     # Its signatures must be the ones the kernel's compilation asks for: a stale one would be
     # compiled in vain and the kernel would compile that callee again (a cache miss here). It

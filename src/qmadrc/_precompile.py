@@ -35,7 +35,7 @@ _CTL = (_A1, _A2, _A2, _A1, _A1, _A1, _A1, _A1, _A1, _F, _A1)  # a kind's comman
 _AFTER = (_A1, _A2, _A1, _A1, _A1, _A1, _A1, _A1, _A1, _F)
 
 
-VARIANTS = ("plain", "kinds", "all")
+VARIANTS = ("plain", "kinds", "all", "tune")
 
 
 def variant_of(features) -> str:
@@ -49,9 +49,10 @@ def callees(variant: str = "plain") -> list:
     """(dispatcher, signature) of a kernel variant's direct callees, the last it needs first
     (each compiles its own callees into the cache as it goes): "plain", a plain run of the
     paper's kinds (``engine.features_for``); "kinds", a plain run of another kind; "all",
-    ``engine.closed_loop``'s. For a plain run, then the offline metrics that ``simulate``
+    ``engine.closed_loop``'s; "tune", the tuner kernel's on the plain loop
+    (``tuning.PLAIN_LOOP``). For a plain run, then the offline metrics that ``simulate``
     computes once the run is done."""
-    from . import engine, faults, metrics, plant, rigid, wind
+    from . import engine, faults, metrics, plant, requirements, rigid, wind
     from .adrc import eso_correct, eso_predict
     from .controllers import _dispatch, adrc, off, position
 
@@ -70,6 +71,15 @@ def callees(variant: str = "plain") -> list:
         (engine.bhat, (_I, _A1, _A1, _A1)),
     ]
     step = (_F, _A1, _A1, _A1, _F, _A1)
+    acc = [(metrics.acc_finish, (_A2, _I, _A1)),
+           (metrics.acc_update, (_A2, _I, _I) + (_F,) * 7),
+           (metrics.acc_start, (_A2, _I, _F, _F, _F, _F))]
+    if variant == "tune":
+        # The requirements first: the tuner kernel reads them after the loop, whose callees (the
+        # online metrics', then a plain run's) the kernel's compile reaches in turn.
+        return ([(requirements._tracks, (_A1, _A2, _I, _I1, _A2, _A1)),
+                 (requirements._distances, (_A1, _A2, _I, _A2, _A1))]
+                + acc + [c for c in callees("plain") if c[0] is not metrics._series_metrics])
     if variant in ("plain", "kinds"):
         # The offline metrics last: needed only after the run, they compile while the kernel's
         # own compile (a second or more, after its callees) still runs in the other process.

@@ -410,7 +410,7 @@ def cmd_tune(args) -> int:
         from . import _precompile
 
         cp = scenario.compile()  # a plain scenario's batches run on the plain loop (tuning.PLAIN_LOOP)
-        _precompile.tell(_helper[0], "plain" if takes_plain_loop(cp.P, cp.C) else "all")
+        _precompile.tell(_helper[0], "tune" if takes_plain_loop(cp.P, cp.C) else "all")
     req = Requirements.load(args.requirements)
     check_out(args.out, args.force)
     start = GENERIC_START if args.start == "generic" else None

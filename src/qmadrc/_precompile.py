@@ -90,9 +90,10 @@ def callees(variant: str = "plain") -> list:
                  (eso_predict, (_A2, _A3, _A3, _I, _F, _F))]
                 + control + shared_first
                 + [(metrics._series_metrics, (_A1,) + (_A2,) * 7)])
-    return ([(metrics.acc_finish, (_A2, _I, _A1)),
+    acc_finish, acc_update, acc_start = acc
+    return ([acc_finish,
              (engine.diverged, (_A1, _A1)),
-             (metrics.acc_update, (_A2, _I, _I) + (_F,) * 7),
+             acc_update,
              (rigid.to_euler, (_A1, _A1)),
              (plant.rk4_step, step),
              (rigid.step, step),
@@ -105,7 +106,7 @@ def callees(variant: str = "plain") -> list:
                (wind.turbulence_output, (_A1, _A2, _A1)),
                (wind.gust_velocity, (_F, _A1, _A1)),
                (faults.sensors, (_F, _A1, _A1, _A1, _A2)),
-               (metrics.acc_start, (_A2, _I, _F, _F, _F, _F))]
+               acc_start]
             + shared_first
             + [(plant.derive_inertial, (_A1,)),
                (plant.arm_update, (_F, _A1)),

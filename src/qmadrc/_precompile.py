@@ -74,22 +74,22 @@ def callees(variant: str = "plain") -> list:
     acc = [(metrics.acc_finish, (_A2, _I, _A1)),
            (metrics.acc_update, (_A2, _I, _I) + (_F,) * 7),
            (metrics.acc_start, (_A2, _I, _F, _F, _F, _F))]
-    if variant == "tune":
-        # The requirements first: the tuner kernel reads them after the loop, whose callees (the
-        # online metrics', then a plain run's) the kernel's compile reaches in turn.
-        return ([(requirements._tracks, (_A1, _A2, _I, _I1, _A2, _A1)),
-                 (requirements._distances, (_A1, _A2, _I, _A2, _A1))]
-                + acc + [c for c in callees("plain") if c[0] is not metrics._series_metrics])
-    if variant in ("plain", "kinds"):
-        # The offline metrics last: needed only after the run, they compile while the kernel's
-        # own compile (a second or more, after its callees) still runs in the other process.
+    if variant in ("plain", "kinds", "tune"):
         control = ([(plant.mix, (_A1, _A1, _A1, _A1)), (off.command, _CTL), (adrc.command, _CTL)]
-                   if variant == "plain" else shared_late + shared_early)
-        return ([(engine.diverged, (_A1, _A1)),
+                   if variant != "kinds" else shared_late + shared_early)
+        loop = ([(engine.diverged, (_A1, _A1)),
                  (plant.rk4_step_no_arm, step),
                  (eso_predict, (_A2, _A3, _A3, _I, _F, _F))]
-                + control + shared_first
-                + [(metrics._series_metrics, (_A1,) + (_A2,) * 7)])
+                + control + shared_first)
+        if variant == "tune":
+            # The requirements first: the tuner kernel reads them after the loop, whose callees
+            # (the online metrics', then a plain run's) the kernel's compile reaches in turn.
+            return ([(requirements._tracks, (_A1, _A2, _I, _I1, _A2, _A1)),
+                     (requirements._distances, (_A1, _A2, _I, _A2, _A1))]
+                    + acc + loop)
+        # The offline metrics last: needed only after the run, they compile while the kernel's
+        # own compile (a second or more, after its callees) still runs in the other process.
+        return loop + [(metrics._series_metrics, (_A1,) + (_A2,) * 7)]
     acc_finish, acc_update, acc_start = acc
     return ([acc_finish,
              (engine.diverged, (_A1, _A1)),

@@ -235,3 +235,27 @@ def test_missions_round_trip_through_toml():
     s = mission_square().updated({"mission": {"profile": "minimum_jerk", "position_controller": "adrc"}})
     assert Scenario.from_toml(s.to_toml()) == s
     assert "[mission]" not in paper().to_toml()
+
+
+def test_the_shipped_take_off_hover_land_example_holds_its_position_in_the_wind_and_lands():
+    """examples/heavier_arm_landing.toml says: take off to 2 m, hover, land, near its start, in the
+    paper's wind. Without the mission's position loop the same profile drifts away (the README's
+    snippet says by how much): this is what keeps the example's description true."""
+    import re
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    s = Scenario.load(root / "examples" / "heavier_arm_landing.toml")
+    assert s.disturbances.wind  # the paper's wind is on: the claim is about flying in it
+    r = engine.run(s.compile(), s)
+    x, y, z = r["x"], r["y"], r["z"]
+    assert 1.9 < z.max() < 2.15 and z[-1] < 0.01  # climbed to the waypoint, back on the ground
+    assert np.hypot(x, y).max() < 1.6 and np.hypot(x[-1], y[-1]) < 1.2
+
+    readme = (root / "README.md").read_text()
+    block = re.search(r"```toml\n(\[vehicle\]\nmass = 2\.4\nz_G = 0\.12.*?)```", readme, re.S).group(1)
+    free = Scenario.from_toml(block, "README.md")  # the same profile with no position loop
+    rf = engine.run(free.compile(), free)
+    drift = np.hypot(rf["x"], rf["y"]).max()
+    assert 7.7 < drift < 8.7  # "carries it 8.2 m sideways"
+    assert np.abs(rf["phi"]).max() < math.radians(3)  # level set-points, not the paper's 5 deg

@@ -208,16 +208,82 @@ def test_output_folders_follow_the_umask(tmp_path, capsys, short):
     assert (tmp_path / "o" / "metrics.json").stat().st_mode & 0o777 == 0o640
 
 
-def test_stale_staging_folders_of_dead_processes_are_removed(tmp_path, capsys, short):
+def _staging(folder: Path, name: str, pid: int, dest: str = "o") -> Path:
+    """A staging folder as qmadrc makes one: its name, and the mark naming its process."""
+    d = folder / name
+    (d / "figures").mkdir(parents=True)
+    write(d / "timeseries.csv", "partial")
+    write(d / ".qmadrc-staging.json", json.dumps({"pid": pid, "dest": dest}))
+    return d
+
+
+def _dead_pid() -> int:
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()
-    stale = tmp_path / f".qmadrc-stage-{dead.pid}-abcd"
-    (stale / "figures").mkdir(parents=True)
-    write(stale / "timeseries.csv", "partial")
-    live = tmp_path / f".qmadrc-stage-{os.getppid()}-efgh"  # a running process's: kept
-    live.mkdir()
+    return dead.pid
+
+
+def test_stale_staging_folders_of_dead_processes_are_removed(tmp_path, capsys, short):
+    pid = _dead_pid()
+    stale = _staging(tmp_path, f".qmadrc-stage-{pid}-abcd", pid)
+    live = _staging(tmp_path, f".qmadrc-stage-{os.getppid()}-efgh", os.getppid())  # a running process's: kept
     assert run_cli(capsys, "simulate", str(short), "--out", str(tmp_path / "o"), "--no-figures")[0] == 0
     assert not stale.exists() and live.exists()
+
+
+def test_cleanup_never_touches_a_folder_qmadrc_did_not_make(tmp_path, capsys, short):
+    # Named like qmadrc's folders, old, of a dead process, but without the mark qmadrc puts in its own.
+    pid = _dead_pid()
+    mine = [tmp_path / ".qmadrc-mydata", tmp_path / f".qmadrc-stage-{pid}-mine", tmp_path / f".qmadrc-old-{pid}-x"]
+    for d in mine:
+        d.mkdir()
+        write(d / "data.txt", "keep me")
+        os.utime(d, (time.time() - 86400, time.time() - 86400))
+    assert run_cli(capsys, "simulate", str(short), "--out", str(tmp_path / "o"), "--no-figures")[0] == 0
+    assert all((d / "data.txt").read_text() == "keep me" for d in mine)
+
+
+def test_a_previous_output_caught_mid_swap_is_put_back_not_deleted(tmp_path, capsys, short):
+    # Killed between moving the previous output aside and moving the new one in: "prev" is gone
+    # from its place, and lies in the old folder.
+    pid = _dead_pid()
+    old = tmp_path / f".qmadrc-old-{pid}-abcd"
+    (old / "out").mkdir(parents=True)
+    write(old / "out" / "metrics.json", "{}")
+    write(old / ".qmadrc-staging.json", json.dumps({"pid": pid, "dest": "prev"}))
+    assert run_cli(capsys, "simulate", str(short), "--out", str(tmp_path / "o"), "--no-figures")[0] == 0
+    assert (tmp_path / "prev" / "metrics.json").read_text() == "{}" and not old.exists()
+
+
+def test_out_a_link_to_an_earlier_output_is_written_through_and_the_link_stays(tmp_path, capsys, short):
+    run1 = tmp_path / "runs" / "r1"
+    assert run_cli(capsys, "simulate", str(short), "--out", str(run1), "--no-figures")[0] == 0
+    latest = tmp_path / "latest"
+    latest.symlink_to(Path("runs") / "r1", target_is_directory=True)
+    write(tmp_path / "longer.toml", "[simulation]\nduration = 0.3\n")
+    assert run_cli(capsys, "simulate", str(tmp_path / "longer.toml"), "--out", str(latest), "--no-figures")[0] == 0
+    assert latest.is_symlink() and os.readlink(latest) == os.path.join("runs", "r1")
+    assert Scenario.load(run1 / "scenario.toml").simulation.duration == 0.3
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["latest", "longer.toml", "runs", "short.toml"]
+    assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == ["r1"]
+
+
+def test_out_a_dangling_link_is_created_where_it_points(tmp_path, capsys, short):
+    link = tmp_path / "latest"
+    link.symlink_to(tmp_path / "runs" / "r2")
+    code, _, err = run_cli(capsys, "simulate", str(short), "--out", str(link), "--no-figures")
+    assert code == 0, err
+    assert link.is_symlink() and (link / "metrics.json").is_file()
+    assert (tmp_path / "runs" / "r2" / "metrics.json").is_file()
+
+
+def test_out_a_loop_of_links_is_refused_before_the_run(tmp_path, capsys, short, monkeypatch):
+    (tmp_path / "a").symlink_to(tmp_path / "b")
+    (tmp_path / "b").symlink_to(tmp_path / "a")
+    ran = []
+    monkeypatch.setattr(engine, "run", lambda *a, **k: ran.append(1))
+    code, _, err = run_cli(capsys, "simulate", str(short), "--out", str(tmp_path / "a"), "--no-figures")
+    assert code == 2 and "loop of symbolic links" in err and ran == []
 
 
 def _restore_sigint():

@@ -4,6 +4,15 @@ A command writes into a hidden staging folder beside ``--out`` and, only when ev
 written, swaps it into place. Every output carries a marker listing the files qmadrc wrote,
 so a previous output can be told from a user's folder: a previous output is replaced whole;
 a folder holding anything else is refused (``--force`` replaces it anyway).
+
+``--out`` a symbolic link (to an earlier output, or dangling) is resolved: the output is written
+where the link points and the link itself stays, so a ``latest -> runs/r12`` link a user keeps
+goes on pointing at the new output. Replacing the link by a real folder would lose it, and
+refusing would make such links useless.
+
+A staging folder carries a mark naming the process that made it (:data:`STAGING_MARK`): only a
+folder with that mark, whose process is gone, is ever cleaned up; a user's folder of a similar
+name is never touched.
 """
 
 from __future__ import annotations
@@ -19,6 +28,7 @@ from pathlib import Path
 from .errors import ScenarioError
 
 MARKER = ".qmadrc-output.json"
+STAGING_MARK = ".qmadrc-staging.json"  # inside a staging folder while it is one: {"pid", "dest"}
 _STAGE = ".qmadrc-stage-"
 _OLD = ".qmadrc-old-"
 
@@ -41,8 +51,11 @@ def check_out(out: str, force: bool = False) -> Path:
     """Refuse an unusable ``--out`` before any work is done; returns it as an absolute path."""
     if not out or not out.strip():
         raise ScenarioError("--out is empty: give the output folder")
-    p = Path(out).expanduser().absolute()
-    cwd = Path.cwd().absolute()
+    try:
+        p = Path(out).expanduser().resolve()  # a symbolic link: where it points (the module's docstring)
+    except (RuntimeError, OSError) as e:  # a loop of links (RuntimeError before Python 3.13)
+        raise ScenarioError(f"--out {out!r} cannot be resolved ({e}): it is a loop of symbolic links") from None
+    cwd = Path.cwd().resolve()
     if p == cwd or p in cwd.parents or p.parent == p:
         raise ScenarioError(f"--out {out!r} is the current folder or one above it: give the output a folder "
                             f"of its own (it is replaced whole)")
@@ -73,21 +86,31 @@ def _alive(pid: int) -> bool:
     return True
 
 
+def _mark(folder: Path, dest: Path) -> None:
+    (folder / STAGING_MARK).write_text(json.dumps({"pid": os.getpid(), "dest": dest.name}))
+
+
 def clean_stale(folder: Path) -> None:
-    """Remove staging folders left by qmadrc processes that were killed (SIGKILL cannot be caught)."""
+    """Remove staging folders left by qmadrc processes that were killed (SIGKILL cannot be caught).
+
+    Only a folder named as qmadrc names them and holding its :data:`STAGING_MARK`, whose process
+    is no longer alive, is touched. A previous output caught mid-swap (in a ``.qmadrc-old-``
+    folder, its destination gone) is put back rather than deleted.
+    """
     for d in folder.glob(".qmadrc-*"):
-        if not d.is_dir():
+        if d.is_symlink() or not d.is_dir() or not d.name.startswith((_STAGE, _OLD)):
             continue
-        name = d.name
-        if name.startswith((_STAGE, _OLD)):
-            try:
-                pid = int(name.split("-")[2])
-            except (IndexError, ValueError):
-                continue
-            if pid != os.getpid() and not _alive(pid):
-                shutil.rmtree(d, ignore_errors=True)
-        elif time.time() - d.stat().st_mtime > 3600:
-            shutil.rmtree(d, ignore_errors=True)  # an older version's staging folder (.qmadrc-XXXX)
+        try:
+            mark = json.loads((d / STAGING_MARK).read_text())
+            pid, dest = int(mark["pid"]), folder / str(mark["dest"])
+        except (OSError, ValueError, KeyError, TypeError):
+            continue  # not a folder qmadrc made: never touched
+        if pid == os.getpid() or _alive(pid):
+            continue
+        if d.name.startswith(_OLD) and (d / "out").is_dir() and dest.parent == folder and not os.path.lexists(dest):
+            with contextlib.suppress(OSError):
+                os.rename(d / "out", dest)
+        shutil.rmtree(d, ignore_errors=True)
 
 
 def _umask() -> int:
@@ -104,12 +127,15 @@ def staged(out: str, force: bool = False):
     clean_stale(dest.parent)
     tmp = Path(tempfile.mkdtemp(prefix=f"{_STAGE}{os.getpid()}-", dir=dest.parent))
     try:
+        _mark(tmp, dest)
         yield tmp
+        (tmp / STAGING_MARK).unlink(missing_ok=True)  # the output's own files only (a killed swap leaves tmp behind)
         (tmp / MARKER).write_text(json.dumps({"files": sorted(_files(tmp))}, indent=1))
         tmp.chmod(0o777 & ~_umask())  # mkdtemp makes it 0700
         check_out(out, force)  # again: something may have appeared there meanwhile
         if dest.exists():
             old = Path(tempfile.mkdtemp(prefix=f"{_OLD}{os.getpid()}-", dir=dest.parent))
+            _mark(old, dest)
             os.rename(dest, old / "out")
             os.rename(tmp, dest)
             shutil.rmtree(old, ignore_errors=True)

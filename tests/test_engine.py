@@ -2,13 +2,14 @@
 
 import json
 import math
+import warnings
 
 import numpy as np
 import pytest
 
 from qmadrc import engine
 from qmadrc.cli import main
-from qmadrc.errors import ScenarioError, SimulationDiverged
+from qmadrc.errors import ScenarioError, ScenarioWarning, SimulationDiverged
 from qmadrc.metrics import channel_metrics
 from qmadrc.scenario import Scenario, fig5, paper
 
@@ -73,6 +74,32 @@ def test_diverging_run_is_reported_not_returned():
     with pytest.raises(SimulationDiverged, match="phi") as e:
         engine.run(s.compile(), s)
     assert 0 < e.value.time < 10
+
+
+@pytest.mark.parametrize("log_every", [1, 7])
+def test_a_diverged_run_carries_its_log_up_to_the_divergence(log_every):
+    import pickle
+
+    s = paper().updated({"controller": {"kind": "off", "open_loop_U": [19.62, 0.3, 0.0, 0.0]},
+                         "initial": {"z": 50.0}, "simulation": {"log_every": log_every}})
+    with pytest.raises(SimulationDiverged) as e:
+        engine.run(s.compile(), s)
+    d = e.value
+    part = d.result
+    assert d.state_name == "phi" and abs(d.value) > math.radians(s.simulation.max_angle_deg)
+    assert part.columns == s.compile().columns and part.scenario is s
+    assert part.t[-1] < d.time <= part.t[-1] + log_every * 1e-3 + 1e-12
+    assert np.isfinite(part.data).all()
+    # The rows of a run that stops at the last logged period (before the step that diverged):
+    # the log is the run's own.
+    short = s.updated({"simulation": {"duration": part.t[-1]}})
+    with warnings.catch_warnings():  # (it passes simulation.validity_angle_deg: a warning, as it should)
+        warnings.simplefilter("ignore", ScenarioWarning)
+        rows = engine.run(short.compile(), short).data
+    assert len(rows) == len(part) - 1 and np.array_equal(rows, part.data[:-1])
+    back = pickle.loads(pickle.dumps(d))
+    assert (str(back), back.time, back.state_name, back.value) == (str(d), d.time, d.state_name, d.value)
+    assert np.array_equal(back.result.data, part.data)
 
 
 def test_zoh_and_euler_observers_converge_together_as_the_rate_grows():
@@ -161,6 +188,48 @@ def test_scenario_toml_round_trip():
     assert back.to_toml() == s.to_toml()
 
 
+def test_a_scenario_file_names_the_preset_it_changes_as_its_base(tmp_path, capsys):
+    from dataclasses import replace
+
+    from qmadrc.scenario import paper_corrected
+
+    f = tmp_path / "s.toml"
+    f.write_text('base = "paper-corrected"\n[simulation]\nduration = 0.5\n')
+    pc = paper_corrected()
+    assert Scenario.load(f) == replace(pc, simulation=replace(pc.simulation, duration=0.5))
+    assert main(["scenario", "check", str(f)]) == 0
+    f.write_text('base = "paper_corected"\n')
+    with pytest.raises(ScenarioError, match=r"s\.toml: base = 'paper_corected': must be one of \[.*'paper-corrected'"):
+        Scenario.load(f)
+    # Not in a change to a scenario already given (it would replace it): --set, a campaign's [base].
+    with pytest.raises(ScenarioError, match="names its preset only at the top of a file"):
+        paper().updated({"base": "fig5"})
+    assert main(["simulate", "--set", "base=fig5", "--out", str(tmp_path / "o")]) == 2
+    assert "names its preset only at the top of a file" in capsys.readouterr().err
+
+
+def test_the_compile_notice_says_why_it_compiles(monkeypatch, capsys):
+    import time
+
+    from qmadrc import _precompile, cli
+
+    monkeypatch.setattr(engine, "run", lambda *a, **k: time.sleep(0.5))
+    monkeypatch.setattr(engine, "any_loaded", lambda: False)
+    monkeypatch.setattr(cli, "_NOTICE_DELAY", 0.05)
+    said = {}
+    for cold in (True, False):
+        monkeypatch.setattr(_precompile, "needed", lambda: cold)
+        monkeypatch.setattr(cli, "_noticed", [])
+        monkeypatch.setattr(cli, "_cold", [])
+        monkeypatch.setattr(cli, "_helper", [None])  # (no compiling process started)
+        cli._run(paper())
+        said[cold] = capsys.readouterr().err
+    assert "the first run after an install or an update" in said[True]
+    # A warm cache that lacks only this variant: not "the first run after an install".
+    assert "compiling the simulation kernel for plain runs (the first such run" in said[False]
+    assert "the first run after" not in said[False]
+
+
 @pytest.mark.parametrize("text,key", [
     ("[controller]\nfoo = 1\n", "controller.foo"),
     ("[vehicle]\nmass = 'heavy'\n", "vehicle.mass"),
@@ -199,6 +268,50 @@ def test_cli_simulate_writes_results(tmp_path, capsys):
     assert Scenario.load(out / "scenario.toml").simulation.duration == 2.0
 
 
+# A 3 kg geometry vehicle grasping 0.5 kg the controller does not know of (issue 26): theta
+# passes 90 deg at 2.383 s.
+GRASP_DIVERGES = """[vehicle.geometry]
+m_q = 2.4
+m_r = 0.6
+[simulation]
+duration = 3.0
+[[payload]]
+mass = 0.5
+grasp_time = 2.0
+"""
+
+
+@pytest.mark.parametrize("figures", [False, True])
+def test_a_diverged_simulate_writes_the_run_up_to_it_beside_out_and_leaves_out_alone(tmp_path, capsys, figures):
+    short = tmp_path / "short.toml"
+    short.write_text("[simulation]\nduration = 0.2\n")
+    out = tmp_path / "out"
+    assert main(["simulate", str(short), "--out", str(out), "--no-figures"]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    capsys.readouterr()
+    div = tmp_path / "grasp.toml"
+    div.write_text(GRASP_DIVERGES)
+    assert main(["simulate", str(div), "--out", str(out)] + ([] if figures else ["--no-figures"])) == 3
+    err = capsys.readouterr().err
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # --out as it was
+    d = tmp_path / "out.diverged"
+    assert f"the run up to it is in {d}/" in err and "--out is left as it was" in err
+    m = json.loads((d / "metrics.json").read_text())
+    dv = m["diverged"]
+    assert dv["state"] == "theta" and dv["time"] == pytest.approx(2.383)
+    assert dv["value"] > math.pi / 2 and dv["limit"] == {"key": "simulation.max_angle_deg", "value": 90.0}
+    assert dv["likely_causes"] == ["the 0.5 kg payload[0] grasped at 2 s"]
+    rows = (d / "timeseries.csv").read_text().splitlines()
+    assert len(rows) == 1 + 2383 and float(rows[-1].split(",")[0]) == pytest.approx(2.382)
+    assert m["events"][0]["kind"] == "grasp" and m["events"][0]["altitude_dip"] is not None
+    assert Scenario.load(d / "scenario.toml") == Scenario.load(div)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["grasp.toml", "out", "out.diverged", "short.toml"]
+    if figures:
+        assert {"overview.png", "events.png", "arm.png"} <= {p.name for p in (d / "figures").glob("*.png")}
+    else:
+        assert not (d / "figures").exists()
+
+
 def test_cli_bad_input_fails_cleanly_and_writes_nothing(tmp_path, capsys):
     bad = tmp_path / "bad.toml"
     bad.write_text("[controller]\nkp = {roll = -1}\n")
@@ -210,7 +323,7 @@ def test_cli_bad_input_fails_cleanly_and_writes_nothing(tmp_path, capsys):
     diverge.write_text("[controller]\nkind = 'off'\nopen_loop_U = [19.62, 0.3, 0, 0]\n[initial]\nz = 50.0\n")
     assert main(["simulate", str(diverge), "--out", str(out), "--no-figures"]) == 3
     assert "diverged" in capsys.readouterr().err
-    assert not out.exists()
+    assert not out.exists()  # (the run up to it is in out.diverged/)
     assert main(["simulate", str(tmp_path / "missing.toml"), "--out", str(out)]) == 2
     assert not out.exists()
     assert list(tmp_path.glob(".qmadrc-*")) == []

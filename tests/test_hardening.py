@@ -472,3 +472,91 @@ def test_a_long_run_reports_progress_and_matches_the_direct_kernel_call():
                                 cp.n_sub, cp.Tc, cp.seed, engine.NO_TABLE, 0, np.empty((0, engine.NCOL)), True, met, info,
                                 engine.scratch())
     assert status == engine.OK and np.array_equal(met, r.online_metrics, equal_nan=True)
+
+
+def test_scenario_show_has_the_controller_model_commented_and_it_reads_back_as_the_pinned_model(capsys):
+    code, out, _ = run_cli(capsys, "scenario", "show", "--preset", "pick_and_place")
+    assert code == 0 and "# [controller.model]" in out
+    lines = out.splitlines()
+    i = lines.index(next(line for line in lines if line.startswith("# [controller.model]")))
+    block = ["[controller.model]"]
+    for line in lines[i + 1:]:
+        if not line.startswith("#"):
+            break
+        if not line.startswith("#  "):  # the keys, not the comment's continuation lines
+            block.append(line[2:])
+    from qmadrc.scenario import pick_and_place
+
+    # Uncommented, the block is the model the controller had: the vehicle with the arm as at t = 0.
+    assert Scenario.from_toml(out + "\n" + "\n".join(block) + "\n") == pick_and_place().pinned()
+    assert len(block) == 1 + 15
+
+
+# --- --set and integers past what Python reads -------------------------------------------------
+
+
+def test_set_takes_the_indexed_keys_a_campaign_takes(tmp_path, capsys):
+    from qmadrc.cli import _load
+    from qmadrc.scenario import pick_and_place
+
+    s = _load(None, "pick_and_place", ["payload[0].mass=0.3", "disturbances.wind_beta[3]=0.25",
+                                        "controller.kp.roll=80"])
+    base = pick_and_place()
+    assert s.payloads[0].mass == 0.3 and s.payloads[0].grasp_time == base.payloads[0].grasp_time
+    assert s.disturbances.wind.beta == (1.0, 1.0, 1.0, 0.25, 1.0, 1.0) and s.controller.kp["roll"] == 80
+    out = tmp_path / "o"
+    code, _, err = run_cli(capsys, "simulate", "--set", "simulation.duration=0.1", "--set",
+                           "disturbances.wind_beta[3]=0.5", "--out", str(out), "--no-figures")
+    assert code == 0, err
+    assert Scenario.load(out / "scenario.toml").disturbances.wind.beta == (1.0, 1.0, 1.0, 0.5, 1.0, 1.0)
+
+
+@pytest.mark.parametrize("bad, needle", [
+    ("payload[0].mass=0.3", "the scenario has no list at payload to index"),
+    ("disturbances.wind_beta[6]=1", "index 6 is past the end of disturbances.wind_beta (6 items)"),
+    ("vehicle.mass[0]=1", "no list at vehicle.mass"),
+    ("vehicle..mass=1", "expected KEY=VALUE"),
+])
+def test_set_refuses_a_bad_index_by_name(tmp_path, capsys, bad, needle):
+    code, _, err = run_cli(capsys, "simulate", "--set", bad, "--out", str(tmp_path / "o"), "--no-figures")
+    assert code == 2 and needle in err and not (tmp_path / "o").exists()
+
+
+def test_set_with_a_line_break_is_refused_not_cut(tmp_path, capsys, short):
+    code, _, err = run_cli(capsys, "simulate", str(short), "--set", "controller.kind=pd\nsimulation.duration=0.1",
+                           "--out", str(tmp_path / "o"), "--no-figures")
+    assert code == 2 and "line break" in err and not (tmp_path / "o").exists()
+
+
+BIG = "1" * 5000
+
+
+@pytest.mark.parametrize("text, key", [
+    (f"[vehicle]\nmass = {BIG}\n", "vehicle.mass"),
+    (f"[[payload]]\nmass = -{BIG}\ngrasp_time = 1.0\n", "payload[0].mass"),
+    (f"description = \"{BIG}\"\n[disturbances]\nwind_beta = [1, 2, 3_{BIG}, 4, 5, 6]\n", "disturbances.wind_beta[2]"),
+])
+def test_an_integer_too_long_to_read_is_refused_naming_its_key(tmp_path, capsys, text, key):
+    f = write(tmp_path / "s.toml", text)
+    code, _, err = run_cli(capsys, "simulate", str(f), "--out", str(tmp_path / "o"), "--no-figures")
+    assert code == 2 and f"{key} = <an integer of 5,00" in err and "digits" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_an_integer_too_long_to_read_in_set_or_python_is_refused_naming_its_key(tmp_path, capsys):
+    for item, key in ((f"vehicle.mass={BIG}", "vehicle.mass"), (f"controller.kp={{roll = {BIG}}}", "controller.kp.roll")):
+        code, _, err = run_cli(capsys, "simulate", "--set", item, "--out", str(tmp_path / "o"), "--no-figures")
+        assert code == 2 and f"--set {key} = <an integer of 5,000 digits>" in err
+    with pytest.raises(ScenarioError, match=r"vehicle\.mass = <an integer of 5,001 digits> is not allowed"):
+        paper().updated({"vehicle": {"mass": 10**5000}})
+
+
+@pytest.mark.parametrize("command", ["simulate", "figures"])
+@pytest.mark.parametrize("bad, needle", [("simulation.duration=1e-5", "shorter than one control period"),
+                                         ("reference.altitude=-1", "below the ground")])
+def test_a_bad_set_is_refused_before_anything_is_said_or_run(tmp_path, capsys, monkeypatch, command, bad, needle):
+    ran = []
+    monkeypatch.setattr(engine, "run", lambda *a, **k: ran.append(1))
+    code, _, err = run_cli(capsys, command, "--set", bad, "--out", str(tmp_path / "o"))
+    assert code == 2 and needle in err
+    assert "simulating" not in err and ran == [] and not (tmp_path / "o").exists()

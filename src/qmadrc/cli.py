@@ -1,8 +1,9 @@
 """Command line: ``qmadrc simulate | figures | tune | assess | analyze | compare | animate | serve | scenario
 show|check``.
 
-Exit codes: 0 done; 2 bad input (nothing written); 3 the simulation diverged (nothing
-written); 4 the design is infeasible (``tune`` still writes its best design, ``assess``
+Exit codes: 0 done; 2 bad input (nothing written); 3 the simulation diverged (``simulate``
+writes the run up to it into ``<out>.diverged/``, leaving ``--out`` alone; the others write
+nothing); 4 the design is infeasible (``tune`` still writes its best design, ``assess``
 reports it); 130 interrupted by Ctrl-C, 143 by SIGTERM (nothing written, except that an
 interrupted ``tune`` writes the best design so far).
 """
@@ -23,7 +24,7 @@ from . import __version__, arm
 from .channels import BY_NAME
 from ._machine import cores
 from ._output import check_out, staged
-from .errors import ParameterError, ScenarioError, ScenarioWarning, SimulationDiverged
+from .errors import ParameterError, ScenarioError, ScenarioWarning, SimulationDiverged, show
 from .scenario import PRESETS, Scenario, show_toml
 
 
@@ -33,36 +34,80 @@ def _say(msg: str) -> None:
 
 def _load(path: str | None, preset: str | None, sets=()) -> Scenario:
     if path and preset:
-        raise ScenarioError("give a scenario file or --preset, not both")
+        raise ScenarioError("give a scenario file or --preset, not both (a file names its preset itself: "
+                            "base = \"paper-corrected\" at its top)")
     s = Scenario.load(path) if path else PRESETS[preset or "paper"]()
     if sets:
-        s = s.updated(_overrides(sets))
+        s = s.updated(_overrides(sets, s))
     return s
 
 
-def _overrides(sets) -> dict:
-    """``--set KEY=VALUE`` options as a partial scenario: VALUE is a TOML value (a bare word is
-    taken as a string), KEY a dotted scenario key."""
+_SET_EXAMPLES = ("e.g. --set controller.kind=pd, --set vehicle.mass=2.4, --set disturbances.wind_beta[3]=0.1 "
+                 "or --set payload[0].mass=0.5")
+
+
+def _overrides(sets, base: Scenario) -> dict:
+    """``--set KEY=VALUE`` options as a partial scenario over ``base``: VALUE is a TOML value (a
+    bare word is taken as a string), KEY a dotted scenario key with list indexes, as a
+    campaign's parameters take them (``payload[0].mass``: the list is copied from ``base``, then
+    the element changed)."""
+    import copy
     import tomllib
 
+    from .fields import key_tokens
+    from .scenario import long_integer
+
     out: dict = {}
+    full = None
     for item in sets:
+        if "\n" in item or "\r" in item:
+            raise ScenarioError(f"--set {show(item)}: holds a line break; give one KEY=VALUE per --set")
         key, eq, text = item.partition("=")
         key = key.strip()
-        if not eq or not key or any(not part.strip() for part in key.split(".")):
-            raise ScenarioError(f"--set {item!r}: expected KEY=VALUE with a dotted scenario key, e.g. "
-                                f"--set controller.kind=pd or --set vehicle.mass=2.4")
+        try:
+            tokens = key_tokens(key) if eq else None
+        except ScenarioError:
+            tokens = None
+        if tokens is None:
+            raise ScenarioError(f"--set {item!r}: expected KEY=VALUE with a dotted scenario key, {_SET_EXAMPLES}")
         try:
             value = tomllib.loads(f"v = {text}")["v"]
         except tomllib.TOMLDecodeError:
             value = text.strip()
-        d = out
-        parts = key.split(".")
-        for part in parts[:-1]:
-            d = d.setdefault(part, {})
-            if not isinstance(d, dict):
-                raise ScenarioError(f"--set {item!r}: {key} is set twice, as a value and as a table")
-        d[parts[-1]] = value
+        except ValueError:  # an integer past what Python reads from text
+            raise ScenarioError(f"--set {long_integer(f'v = {text}', key)}") from None
+        if full is None and any(isinstance(t, int) for t in tokens):
+            full = base.to_dict()
+        d, f, at = out, full or {}, ""
+        for head, nxt in zip(tokens, tokens[1:]):
+            at = f"{at}[{head}]" if isinstance(head, int) else f"{at}.{head}" if at else head
+            if isinstance(head, int):
+                if head >= len(d):
+                    raise ScenarioError(f"--set {item!r}: index {head} is past the end of {at[:at.rindex('[')]} "
+                                        f"({len(d)} items)")
+                if isinstance(nxt, int) and not isinstance(d[head], list) or (
+                        isinstance(nxt, str) and not isinstance(d[head], dict)):
+                    raise ScenarioError(f"--set {item!r}: {at} is not a {'list' if isinstance(nxt, int) else 'table'}")
+                d = f = d[head]
+            elif isinstance(nxt, int):
+                if head not in d:
+                    if not isinstance(f.get(head), list):
+                        raise ScenarioError(f"--set {item!r}: the scenario has no list at {at} to index "
+                                            f"(give the whole list: --set {at}=[...])")
+                    d[head] = copy.deepcopy(f[head])
+                if not isinstance(d[head], list):
+                    raise ScenarioError(f"--set {item!r}: {at} is set twice, as a value and as a list")
+                d = f = d[head]
+            else:
+                d = d.setdefault(head, {})
+                if not isinstance(d, dict):
+                    raise ScenarioError(f"--set {item!r}: {at} is set twice, as a value and as a table")
+                f = f.get(head) if isinstance(f.get(head), dict) else {}
+        last = tokens[-1]
+        if isinstance(last, int):
+            if last >= len(d):
+                raise ScenarioError(f"--set {item!r}: index {last} is past the end of {at} ({len(d)} items)")
+        d[last] = value
     return out
 
 
@@ -87,7 +132,14 @@ class _Progress:
 _COMPILE_SECONDS = {True: 5, False: 10}
 _COMPILE_NOTICE = ("compiling the simulation kernel (the first run after an install or an update; about "
                    "{} s on 2 cores, then cached on disk) ...")
+# With the cache warm but for this variant (a first run with an arm after plain ones, say).
+_VARIANT_NOTICE = ("compiling the simulation kernel for {} (the first such run after an install or an update; "
+                   "about {} s on 2 cores, then cached on disk) ...")
+_VARIANTS = {"plain": "plain runs", "kinds": "plain runs of the controller kinds beyond adrc",
+             "all": "runs with an arm, payloads, gusts, turbulence, faults, the rigid body or a mission"}
+_NOTICE_DELAY = 1.5  # s: loading the kernels from the cache takes well under this
 _noticed = []
+_cold = []  # [whether the cache lacked the kernels when the command began], once known
 _helper = []  # the process compiling the kernel's callees on a cold cache (qmadrc._precompile)
 
 
@@ -98,7 +150,10 @@ def _start_precompiling(variant: str | None = None) -> None:
     from . import _cache, _precompile
 
     _cache.ensure_fresh_cache()
-    if not _helper and _precompile.needed():
+    cold = _precompile.needed()
+    if not _cold:
+        _cold.append(cold)
+    if not _helper and cold:
         _helper.append(_precompile.start())
         if variant is not None:
             _precompile.tell(_helper[0], variant)
@@ -113,25 +168,29 @@ def _stop_precompiling() -> None:
         _precompile.stop(_helper.pop())
 
 
-def _run(scenario: Scenario, online_metrics: bool | None = None):
+def _run(scenario: Scenario, online_metrics: bool | None = None, problem=None):
+    """Run ``scenario`` (``problem``: its compile, if done already); (result, wall time)."""
     from . import engine
 
     t0 = time.perf_counter()
     _start_precompiling()  # (simulate starts it before reading its scenario)
-    problem = scenario.compile()
+    problem = scenario.compile() if problem is None else problem
     features = engine.features_for(problem.P, problem.C, False)  # (plain or not: metrics don't change it)
     plain = features is not engine.ALL
     if _helper:
         from . import _precompile
 
         _precompile.tell(_helper[0], _precompile.variant_of(features))
-    # A first run waits for numba to compile the kernels: say so once, if it is slow to start.
-    # (Loading them from the cache takes well under the delay; a long run reports progress as
-    # soon as the kernel runs, which cancels the notice.)
+    # A first run waits for numba to compile the kernels: say so once, if it is slow to start,
+    # and why: a cold cache, or this variant's first run. (A long run reports progress as soon
+    # as the kernel runs, which cancels the notice.)
     timer = None
     if not _noticed and not engine.any_loaded():  # nothing compiled or loaded yet
-        notice = _COMPILE_NOTICE.format(_COMPILE_SECONDS[plain])
-        timer = threading.Timer(1.5, lambda: (_noticed.append(True), _say(notice)))
+        from ._precompile import variant_of
+
+        notice = (_COMPILE_NOTICE.format(_COMPILE_SECONDS[plain]) if not _cold or _cold[0] else
+                  _VARIANT_NOTICE.format(_VARIANTS[variant_of(features)], _COMPILE_SECONDS[plain]))
+        timer = threading.Timer(_NOTICE_DELAY, lambda: (_noticed.append(True), _say(notice)))
         timer.daemon = True
         timer.start()
     report = _Progress()
@@ -156,6 +215,7 @@ def cmd_simulate(args) -> int:
     _start_precompiling()
     scenario = _load(args.scenario, args.preset, args.set)
     check_out(args.out, args.force)
+    problem = scenario.compile()  # its refusals (e.g. of a --set) before anything is said or started
     _say(f"simulating '{scenario.name}' ({scenario.simulation.duration:g} s at "
          f"{scenario.controller.rate_hz:g} Hz, controller {scenario.controller.kind}) ...")
     drawer = None
@@ -164,45 +224,104 @@ def cmd_simulate(args) -> int:
 
         drawer = FigureProcess(scenario, busy=bool(_helper))  # gets ready while this process simulates
     try:
-        return _simulate(args, scenario, drawer)
+        return _simulate(args, scenario, drawer, problem)
     finally:
         if drawer is not None:
             drawer.stop()
 
 
-def _simulate(args, scenario, drawer) -> int:
+def _simulate(args, scenario, drawer, problem) -> int:
+    t0 = time.perf_counter()
+    try:
+        result, wall = _run(scenario, problem=problem)
+    except SimulationDiverged as e:
+        if e.result is not None:
+            args.diverged = _write_diverged(args, scenario, drawer, e, time.perf_counter() - t0)
+        raise
+    metrics, events = _write(args.out, args, scenario, drawer, result, wall)
+    _say(f"wrote {args.out}/timeseries.csv, metrics.json, scenario.toml"
+         + ("" if args.no_figures else ", figures/"))
+    _print_metrics(metrics["channels"])
+    if events is not None:
+        _print_events(metrics["events"])
+    for k in ("mission", "landing"):
+        if k in metrics:
+            print(f"{k}: " + ", ".join(f"{n} {_short(v)}" for n, v in metrics[k].items()))
+    return 0
+
+
+# The limit each state is held to (engine.diverged): the [simulation] key, or None for psi's fixed 1e6 rad.
+_LIMITS = {"phi": "max_angle_deg", "theta": "max_angle_deg", "psi": None, "dphi": "max_rate",
+           "dtheta": "max_rate", "dpsi": "max_rate", "z": "max_distance", "x": "max_distance",
+           "y": "max_distance", "dz": "max_speed", "dx": "max_speed", "dy": "max_speed"}
+
+
+def _write_diverged(args, scenario, drawer, e, wall) -> str | None:
+    """Write the run up to the divergence ``e`` into ``<out>.diverged/`` like a finished run, with
+    what diverged in metrics.json's "diverged"; --out is left alone. Returns what was written
+    (for the message), or None if it could not be."""
+    where = args.out.rstrip("/") + ".diverged"
+    try:
+        check_out(where, args.force)
+    except ScenarioError as err:
+        _say(f"qmadrc: the run up to the divergence is not written: {err}")
+        return None
+    limit = None
+    if e.state_name in _LIMITS:
+        key = _LIMITS[e.state_name]
+        limit = ({"key": f"simulation.{key}", "value": getattr(scenario.simulation, key)} if key else
+                 {"key": None, "value": 1e6})
+    v = e.value
+    diverged = {
+        "time": e.time, "state": e.state_name,
+        "value": v if v is None or math.isfinite(v) else str(v),  # JSON has no nan or inf: "nan", "inf"
+        "limit": limit,
+        "likely_causes": e.causes or [
+            "the gains or the controller's model of the vehicle ([controller], [controller.model] against "
+            "[vehicle]): no fault, gust, turbulence or payload event came before the stop"],
+        "logged_until": float(e.result.t[-1]) if len(e.result) else None,
+        "message": str(e),
+    }
+    _write(where, args, scenario, drawer, e.result, wall, diverged)
+    return f"{where}/ (timeseries.csv up to t = {e.time:.4g} s, metrics.json, scenario.toml" + (
+        "" if args.no_figures or len(e.result) < 2 else ", figures/") + ")"
+
+
+def _write(out, args, scenario, drawer, result, wall, diverged=None):
+    """metrics.json, timeseries.csv, scenario.toml and the figures of a run into ``out``, whole;
+    (metrics, events). ``diverged``: what diverged, for a run that stopped there (its first key)."""
     from .metrics import channel_metrics
 
-    result, wall = _run(scenario)
-    metrics = {
-        "channels": channel_metrics(result),
-    }
+    drawn = drawer is not None and len(result) >= 2  # (a run diverged on its first period has nothing to draw)
+    summary = len(result) >= 2
+    metrics = {} if diverged is None else {"diverged": diverged}
+    metrics["channels"] = channel_metrics(result) if summary else {}
     events = None
     if arm.active(scenario):
         from .metrics import event_metrics
 
         events = arm.events(scenario)
-        metrics["events"] = event_metrics(result, events)
-    metrics |= _landing_and_mission(scenario, result)
+        metrics["events"] = event_metrics(result, events) if summary else []
+    if summary:
+        metrics |= _landing_and_mission(scenario, result)
     metrics |= {
         "scenario": scenario.to_dict(),
         "run": {"wall_time_s": wall, "steps": len(result), "qmadrc_version": __version__,
                 "python": platform.python_version(), "note": "wall time includes compilation on a cold cache"},
         "warnings": list(args.warnings),
     }
-    out = args.out
     with staged(out, args.force) as tmp:
-        if drawer is not None:
+        if drawn:
             from .scenario import fig5
 
             _say("drawing figures ...")
             bounce, _ = _run(fig5())
             (tmp / "figures").mkdir()
             drawer.draw(result, bounce, tmp / "figures")  # drawn there while this process writes the rest
-        result.to_csv(tmp / "timeseries.csv", processes=1 if drawer is not None else cores())
+        result.to_csv(tmp / "timeseries.csv", processes=1 if drawn else cores())
         (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2))
         scenario.save(tmp / "scenario.toml")
-        if drawer is not None:
+        if drawn:
             if events is not None:
                 from .plots_arm import arm_figures
 
@@ -212,15 +331,7 @@ def _simulate(args, scenario, drawer) -> int:
 
                 mission_figures(result, [list(w) for w in scenario.mission.waypoints], tmp / "figures")
             drawer.wait()
-    _say(f"wrote {out}/timeseries.csv, metrics.json, scenario.toml"
-         + ("" if args.no_figures else ", figures/"))
-    _print_metrics(metrics["channels"])
-    if events is not None:
-        _print_events(metrics["events"])
-    for k in ("mission", "landing"):
-        if k in metrics:
-            print(f"{k}: " + ", ".join(f"{n} {_short(v)}" for n, v in metrics[k].items()))
-    return 0
+    return metrics, events
 
 
 def _short(v) -> str:
@@ -293,10 +404,11 @@ def cmd_figures(args) -> int:
     _start_precompiling()
     scenario = _load(args.scenario, args.preset, args.set)
     check_out(args.out, args.force)
+    problem = scenario.compile()  # its refusals before anything is said or started
     _say(f"simulating '{scenario.name}' and the Fig. 5 open-loop drop ...")
     drawer = FigureProcess(scenario, busy=bool(_helper))  # gets ready while this process simulates
     try:
-        result, _ = _run(scenario)
+        result, _ = _run(scenario, problem=problem)
         bounce, _ = _run(fig5())
         out = args.out
         with staged(out, args.force) as tmp:
@@ -406,10 +518,13 @@ def cmd_tune(args) -> int:
     if not args.scheduler:  # (a cluster's workers compile in their own processes)
         _start_precompiling()  # told the tuner kernel's loop once the scenario is read
     scenario = _load(args.scenario, args.preset, args.set)
+    with warnings.catch_warnings():  # (the search warns of them once it begins)
+        warnings.simplefilter("ignore", ScenarioWarning)
+        cp = scenario.compile()  # its refusals before anything is said or started
     if _helper:
         from . import _precompile
 
-        cp = scenario.compile()  # a plain scenario's batches run on the plain loop (tuning.PLAIN_LOOP)
+        # a plain scenario's batches run on the plain loop (tuning.PLAIN_LOOP)
         _precompile.tell(_helper[0], "tune" if takes_plain_loop(cp.P, cp.C) else "all")
     req = Requirements.load(args.requirements)
     check_out(args.out, args.force)
@@ -607,7 +722,9 @@ def main(argv=None) -> int:
         _say(f"qmadrc: error: {e}")
         return 2
     except SimulationDiverged as e:
-        _say(f"qmadrc: {e}")
+        wrote = getattr(args, "diverged", None)
+        _say(f"qmadrc: {e}; " + (f"the run up to it is in {wrote}; --out is left as it was" if wrote else
+                                 "nothing was written"))
         return 3
     except Terminated:
         _say("qmadrc: terminated (SIGTERM); nothing was written")

@@ -77,8 +77,8 @@ OK, DIVERGED, INTERRUPTED = 0, 1, 2
 # The kernel's info vector: periods done (updated every POLL periods while running), index of
 # the offending state (12 + i for a non-finite command U{i+1}_cmd; -1 if none), stop time,
 # and a stop request the caller may set from another thread.
-INFO_DONE, INFO_BAD, INFO_TIME, INFO_STOP = 0, 1, 2, 3
-INFO_SIZE = 4
+INFO_DONE, INFO_BAD, INFO_TIME, INFO_STOP, INFO_VALUE = 0, 1, 2, 3, 4  # INFO_VALUE: what diverged, its value
+INFO_SIZE = 5
 POLL = 4096
 
 
@@ -494,6 +494,7 @@ def _build(F: Features):
                 for i in range(4):
                     if not abs(Ucmd[i]) < math.inf:
                         info[INFO_BAD] = 12 + i
+                        info[INFO_VALUE] = Ucmd[i]
                 info[INFO_DONE] = k
                 info[INFO_TIME] = t
                 return DIVERGED
@@ -571,6 +572,7 @@ def _build(F: Features):
             if bad >= 0:
                 info[INFO_DONE] = k + 1
                 info[INFO_BAD] = bad
+                info[INFO_VALUE] = x[bad]
                 info[INFO_TIME] = (k + 1) * Tc
                 return DIVERGED
         if METRICS and want_metrics:
@@ -626,8 +628,9 @@ def run(problem: Compiled, scenario=None, progress=None, online_metrics: bool | 
         status = loop(*args)
     else:
         status = _run_in_thread(loop, args, info, cp.n_steps, progress)
-    if status == DIVERGED:
-        raise diverged_error(info, cp.P, cp.C)
+    if status == DIVERGED:  # with the log up to it (the rows the kernel wrote: every period it finished)
+        raise diverged_error(info, cp.P, cp.C, Result(log[:log_rows(int(info[INFO_DONE]), cp.log_every)], cols,
+                                                      scenario=scenario))
     msg = validity_message(log, scenario) if scenario is not None else None
     if msg:
         import warnings
@@ -686,8 +689,8 @@ def _run_in_thread(loop, args, info, n_steps, progress):
 
 
 def likely_causes(t: float, P=None, C=None) -> list[str]:
-    """Faults and wind additions at work before ``t`` in the packed arrays: what a divergence
-    report names first (a run with none of them points at the gains and the model)."""
+    """Faults, wind additions and payload events at work before ``t`` in the packed arrays: what a
+    divergence report names first (a run with none of them points at the gains and the model)."""
     out = []
     if P is not None:
         for i in range(4):
@@ -700,6 +703,13 @@ def likely_causes(t: float, P=None, C=None) -> list[str]:
                 out.append(f"a {P[j + 1]:g} m/s gust along {'xyz'[int(P[j])]} from {P[j + 2]:g} s")
         if P[L.TURB_ON]:
             out.append("Dryden turbulence")
+        if P[L.ARM_ON]:  # payloads grasped (and released) before t: a mass the controller may not know of
+            nk = int(P[L.ARM_NK])
+            for j in range(int(P[L.ARM_NPL])):
+                m, grasp, release = P[L.ARM_PROGRAM + 2 * nk + 3 * j:L.ARM_PROGRAM + 2 * nk + 3 * j + 3]
+                if grasp <= t:
+                    out.append(f"the {m:g} kg payload[{j}] grasped at {grasp:g} s"
+                               + (f" and released at {release:g} s" if release <= t else ""))
     if C is not None:
         for j in range(int(C[C_SF])):
             b = C_SF + 1 + 4 * j
@@ -709,17 +719,21 @@ def likely_causes(t: float, P=None, C=None) -> list[str]:
     return out
 
 
-def diverged_error(info, P=None, C=None) -> SimulationDiverged:
+def diverged_error(info, P=None, C=None, result=None) -> SimulationDiverged:
+    """The :class:`SimulationDiverged` of a run that stopped with ``info`` (INFO_SIZE), with the
+    likely causes found in the packed ``P`` and ``C`` and the log up to the divergence
+    (``result``), if given."""
     i = int(info[INFO_BAD])
     t = float(info[INFO_TIME])
+    value = float(info[INFO_VALUE])
     causes = likely_causes(t, P, C)
     cause = f"; likely cause: {', '.join(causes)}" if causes else ""
     if i >= 12:
         return SimulationDiverged(
             f"simulation diverged at t = {t:.4g} s: the command U{i - 11}_cmd is non-finite (the controller's "
-            f"estimate or gain blew up: check the controller gains and the vehicle's model){cause}; "
-            f"nothing was written", t, f"U{i - 11}_cmd")
+            f"estimate or gain blew up: check the controller gains and the vehicle's model){cause}",
+            t, f"U{i - 11}_cmd", value=value, causes=causes, result=result)
     return SimulationDiverged(
         f"simulation diverged at t = {t:.4g} s: state '{L.STATE_NAMES[i]}' is non-finite "
-        f"or beyond its limit (see [simulation] divergence limits){cause}; nothing was written",
-        t, L.STATE_NAMES[i])
+        f"or beyond its limit (see [simulation] divergence limits){cause}",
+        t, L.STATE_NAMES[i], value=value, causes=causes, result=result)

@@ -12,8 +12,19 @@ _repr.maxlevel = 3
 def show(value) -> str:
     """A short repr of a user's value for messages (a 20 kB list is not echoed whole)."""
     if isinstance(value, int) and not isinstance(value, bool) and abs(value) > 10**30:
-        return f"<an integer of {len(str(abs(value)))} digits>"
+        return f"<an integer of {digits(abs(value)):,} digits>"
     return _repr.repr(value)
+
+
+def digits(n: int) -> int:
+    """Decimal digits of ``n`` >= 0, counted without ``str(n)`` (which Python refuses past 4300
+    digits)."""
+    d = max(1, int(n.bit_length() * 0.30102999566398120))  # log10(2): within one of the answer
+    while d > 1 and 10 ** (d - 1) > n:
+        d -= 1
+    while 10**d <= n:
+        d += 1
+    return d
 
 
 class ParameterError(ValueError):
@@ -35,9 +46,33 @@ class ScenarioWarning(UserWarning):
 
 
 class SimulationDiverged(RuntimeError):
-    """The closed loop left the physically meaningful region (non-finite or absurd states)."""
+    """The closed loop left the physically meaningful region (non-finite or absurd states).
 
-    def __init__(self, message: str, time: float, state_name: str = ""):
+    Attributes
+    ----------
+    time : float
+        When the run stopped, s.
+    state_name : str
+        The state that left its limits (one of the 12, e.g. ``"theta"``), or the command that went
+        non-finite (``"U2_cmd"``).
+    value : float or None
+        Its value then (SI units: rad, rad/s, m, m/s; ``nan`` or ``inf`` for a non-finite one).
+    causes : list of str
+        Faults, gusts, turbulence and payload events at work before ``time`` (empty: look at the
+        gains and the controller's model).
+    result : qmadrc.result.Result or None
+        The run's log up to the divergence (every period before it; from :func:`qmadrc.engine.run`,
+        None from a batch), to plot or write like a finished run's.
+    """
+
+    def __init__(self, message: str, time: float, state_name: str = "", value: float | None = None,
+                 causes=(), result=None):
         self.time = time
         self.state_name = state_name
+        self.value = value
+        self.causes = list(causes)
+        self.result = result
         super().__init__(message)
+
+    def __reduce__(self):  # picklable (to and from a worker process) with its attributes
+        return (type(self), (str(self), self.time, self.state_name, self.value, self.causes, self.result))

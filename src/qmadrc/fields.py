@@ -10,6 +10,7 @@ of the scenario layer.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field, make_dataclass
 from typing import Any, Callable
 
@@ -24,6 +25,28 @@ def number(key, v, lo=-math.inf, hi=math.inf, lo_open=False, integer=False):
         return check_number(key, v, lo, hi, lo_open, integer)
     except ParameterError as e:
         raise ScenarioError(str(e)) from None
+
+
+_TOKEN = re.compile(r"([A-Za-z_]\w*)|\[(\d+)\]")
+
+
+def key_tokens(key: str) -> list:
+    """"fault[0].efficiency" -> ["fault", 0, "efficiency"]; refuses a malformed key."""
+    if not isinstance(key, str) or not key:
+        raise ScenarioError(f"a parameter key must be a dotted scenario key, got {show(key)}")
+    out, pos = [], 0
+    while pos < len(key):
+        if key[pos] == "." and out and pos + 1 < len(key):
+            pos += 1
+        m = _TOKEN.match(key, pos)
+        if not m:
+            raise ScenarioError(f"{key!r} is not a dotted scenario key (e.g. vehicle.mass, "
+                                f"disturbances.wind_beta[3], fault[0].efficiency)")
+        out.append(m.group(1) if m.group(1) else int(m.group(2)))
+        pos = m.end()
+    if not isinstance(out[0], str):
+        raise ScenarioError(f"{key!r} must start with a section name")
+    return out
 
 
 def required(key, v, what: str, **limits):

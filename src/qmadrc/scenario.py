@@ -9,6 +9,8 @@ a scenario into the flat arrays the engine runs (:class:`qmadrc.engine.Compiled`
 from __future__ import annotations
 
 import math
+import re
+import sys
 import textwrap
 import tomllib
 import warnings
@@ -352,8 +354,19 @@ class Scenario:
 
     @classmethod
     def from_dict(cls, data: dict, base: "Scenario | None" = None, source: str | None = None) -> "Scenario":
-        """Overlay ``data`` (a partial scenario) on ``base`` (default: the paper's experiment)."""
+        """Overlay ``data`` (a partial scenario) on ``base`` (default: the paper's experiment).
+
+        Without ``base``, a top-level ``base`` key names the preset ``data`` changes (``base =
+        "paper-corrected"``, one of :data:`PRESETS`); with one it is refused, since the scenario
+        it would replace was given."""
         try:
+            if isinstance(data, dict) and "base" in data:
+                data = dict(data)
+                name = data.pop("base")
+                if base is not None:
+                    raise ScenarioError(f"base = {show(name)}: a scenario names its preset only at the top of a file "
+                                        f"(or of a dict read as one), not in a change to another scenario")
+                base = PRESETS[_choice("base", name, sorted(PRESETS))]()
             return _from_dict(data, base or cls())
         except (ParameterError, ScenarioError) as e:
             raise ScenarioError(f"{source}: {e}" if source else str(e)) from None
@@ -533,13 +546,65 @@ def read_text(path, what: str = "file") -> str:
 
 
 def parse_toml(text: str, source: str = "<string>") -> dict:
-    """TOML text to a dict; every failure (syntax, absurd nesting) is a ScenarioError."""
+    """TOML text to a dict; every failure (syntax, absurd nesting, an integer too long for
+    Python to read) is a ScenarioError."""
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"{source}: not valid TOML: {e}") from None
     except RecursionError:
         raise ScenarioError(f"{source}: not valid TOML for a scenario: nested too deeply") from None
+    except ValueError:  # tomllib's int() past sys.get_int_max_str_digits(), not a TOMLDecodeError
+        raise ScenarioError(f"{source}: {long_integer(text)}") from None
+
+
+# A decimal TOML integer (not part of a float, a date or a bare key); hex, octal and binary
+# ones have no length limit in Python.
+_DECIMAL = re.compile(r"(?<![\w.+-])[+-]?\d(?:_?\d)*(?![\w.:])")
+_MARK = "\0qmadrc-long-integer"
+
+
+def long_integer(text: str, key: str | None = None) -> str:
+    """The refusal of the first integer in the TOML ``text`` longer than Python reads from text:
+    naming its key, dotted with list indexes (``payload[0].mass``; ``key`` in place of a
+    top-level ``v``), else its line."""
+    limit = sys.get_int_max_str_digits()
+    found = [m for m in _DECIMAL.finditer(text) if len(m.group().lstrip("+-").replace("_", "")) > limit]
+
+    def refusal(n):
+        return (f"<an integer of {n:,} digits> is beyond any allowed value (integers are read up to "
+                f"{limit:,} digits)")
+
+    if not found:
+        return refusal(limit + 1)
+
+    def where(v, at):
+        if v == _MARK:
+            return at
+        items = v.items() if isinstance(v, dict) else enumerate(v) if isinstance(v, list) else ()
+        for k, x in items:
+            hit = where(x, f"{at}[{k}]" if isinstance(k, int) else f"{at}.{k}" if at else k)
+            if hit is not None:
+                return hit
+        return None
+
+    # Each candidate in turn is the mark, the others 0: one inside a string leaves the string
+    # a string with 0 and breaks it with the mark, so the one that parses is the integer.
+    for m in found[:20]:
+        out, pos = [], 0
+        for o in found:
+            out += [text[pos:o.start()], '"\\u0000qmadrc-long-integer"' if o is m else "0"]
+            pos = o.end()
+        try:
+            at = where(tomllib.loads("".join(out) + text[pos:]), "")
+        except (ValueError, RecursionError):
+            continue
+        if at is not None:
+            if key is not None and (at == "v" or at[1] in "[."):  # the value of ``v = VALUE``
+                at = key + at[1:]
+            return f"{at} = {refusal(len(m.group().lstrip('+-').replace('_', '')))}"
+    m = found[0]
+    return f"line {text.count(chr(10), 0, m.start()) + 1}: {refusal(len(m.group().lstrip('+-').replace('_', '')))}"
 
 
 def _toml_value(v) -> str:
@@ -628,13 +693,24 @@ def show_toml(scenario: Scenario) -> str:
     if scenario.turbulence is None:
         tail += ["", "# [turbulence]  # Dryden turbulence (qmadrc.wind); defaults shown"] + [
             f"# {k.name} = {_toml_value(k.dump(k.default_value()))}  # {k.doc}" for k in wind_.TURBULENCE_TABLE.keys]
+    model = []
+    if scenario.controller.model is None:
+        model = [
+            "# [controller.model]  # the vehicle the controller believes it flies (its input gains, gravity",
+            "#     feed-forward and ground effect); by default the [vehicle] itself (with an arm: as it is at",
+            "#     t = 0), the values shown"] + [
+            f"# {k} = {_toml_value(v)}" for k, v in scenario.model.to_dict().items()] + [""]
     out, section = [], ""
     for line in scenario.to_toml().split("\n"):
         if line.startswith("["):
+            if model and section.startswith("controller") and not line.startswith("[controller"):
+                out.extend(model)  # after the controller's own tables
+                model = []
             section = line.strip("[]")
         elif not line and section in alternatives:  # the end of the section's own keys
             out.extend(alternatives.pop(section))
         out.append(line)
+    out.extend([""] + model[:-1] if model else [])
     return "# qmadrc scenario: every key with its value; a file needs only what differs from this.\n" + \
         "\n".join(out).rstrip("\n") + "\n" + "\n".join(tail) + ("\n" if tail else "")
 
@@ -703,7 +779,7 @@ _VEHICLE_KEYS = {f.name for f in fields(Vehicle)} | {"geometry"}
 _GEOMETRY_KEYS = {f.name for f in fields(Geometry)}
 _TOP_KEYS_ORDER = ("name", "description", "vehicle", "disturbances", "controller", "reference", "initial",
                    "sensors", "simulation", "plant", "arm", "payload", "mission", "fault", "gust", "turbulence")
-_TOP_KEYS = set(_TOP_KEYS_ORDER)
+_TOP_KEYS = set(_TOP_KEYS_ORDER) | {"base"}  # base: the preset a file changes (Scenario.from_dict)
 
 
 def _from_dict(data: dict, base: Scenario) -> Scenario:

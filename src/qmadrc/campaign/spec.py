@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import copy
 import math
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -44,7 +43,7 @@ import numpy as np
 
 from ..channels import NAMES as CHANNELS
 from ..errors import ParameterError, ScenarioError, show
-from ..fields import choice, flag, number, take
+from ..fields import choice, flag, key_tokens, number, take
 from ..metrics import METRIC_NAMES
 from ..scenario import PRESETS as SCENARIO_PRESETS, Scenario, parse_toml, read_text
 
@@ -183,28 +182,6 @@ class Campaign:
 
 
 # --- keys of a scenario, with list indexes ---------------------------------------------------
-
-_TOKEN = re.compile(r"([A-Za-z_]\w*)|\[(\d+)\]")
-
-
-def key_tokens(key: str) -> list:
-    """"fault[0].efficiency" -> ["fault", 0, "efficiency"]; refuses a malformed key."""
-    if not isinstance(key, str) or not key:
-        raise ScenarioError(f"a parameter key must be a dotted scenario key, got {show(key)}")
-    out, pos = [], 0
-    while pos < len(key):
-        if key[pos] == "." and out and pos + 1 < len(key):
-            pos += 1
-        m = _TOKEN.match(key, pos)
-        if not m:
-            raise ScenarioError(f"{key!r} is not a dotted scenario key (e.g. vehicle.mass, "
-                                f"disturbances.wind_beta[3], fault[0].efficiency)")
-        out.append(m.group(1) if m.group(1) else int(m.group(2)))
-        pos = m.end()
-    if not isinstance(out[0], str):
-        raise ScenarioError(f"{key!r} must start with a section name")
-    return out
-
 
 def assign(update: dict, full: dict, tokens: list, value, key: str) -> None:
     """Put ``value`` at ``tokens`` in the partial scenario ``update``; a list (or a list of

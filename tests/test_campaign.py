@@ -190,6 +190,8 @@ def test_an_interrupt_keeps_finished_chunks_and_resume_runs_only_the_rest(tmp_pa
     real = execute.simulate_prepared  # the kernel's part of a chunk (its members are built ahead)
 
     def flaky(task, prepared):
+        if task.index < 0:  # the base scenario, run before any member
+            return real(task, prepared)
         calls.append(task.index)
         if len(calls) == 3:
             raise KeyboardInterrupt
@@ -207,7 +209,7 @@ def test_an_interrupt_keeps_finished_chunks_and_resume_runs_only_the_rest(tmp_pa
     calls.clear()
     monkeypatch.setattr(execute, "simulate_prepared", lambda t, p: (calls.append(t.index), real(t, p))[1])
     again = run(camp(), out, resume=True, quiet=True)
-    assert calls == [2] and again.resumed == 16 and full.resumed == 0
+    assert calls == [-1, 2] and again.resumed == 16 and full.resumed == 0
     assert np.array_equal(again.metrics, full.metrics, equal_nan=True)
 
 

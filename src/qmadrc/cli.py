@@ -403,6 +403,10 @@ def cmd_tune(args) -> int:
     from .requirements import Requirements
     from .tuning import GENERIC_START, takes_plain_loop, tune
 
+    if args.scheduler is not None:  # a malformed address is refused before anything starts
+        from .campaign.execute import check_scheduler
+
+        check_scheduler(args.scheduler)
     if not args.scheduler:  # (a cluster's workers compile in their own processes)
         _start_precompiling()  # told the tuner kernel's loop once the scenario is read
     scenario = _load(args.scenario, args.preset, args.set)

@@ -1,13 +1,13 @@
 """``qmadrc campaign``: Monte Carlo, sensitivity and fault campaigns (:mod:`qmadrc.campaign`).
 
-Bad input (the campaign file, ``--out``, an unreachable scheduler) is refused before anything
-is written (exit 2). The outputs appear whole at ``--out`` when the last member is done; until
-then finished chunks are kept in ``<out>.partial``, which Ctrl-C leaves for ``--resume``.
+Bad input (the campaign file, ``--out``, an unreachable scheduler, a base scenario that is
+refused) is refused before anything is written (exit 2); a base scenario that diverges, with
+exit 3. The outputs appear whole at ``--out`` when the last member is done; until then
+finished chunks are kept in ``<out>.partial``, which Ctrl-C leaves for ``--resume``.
 """
 
 from __future__ import annotations
 
-import shutil
 import sys
 
 from .errors import ScenarioError
@@ -59,7 +59,8 @@ def _print(s: dict) -> None:
             print(f"  {'parameter':<32}" + "".join(f"{c:>13}" for c in cols))
             for k, v in sens["indices"].items():
                 print(f"  {k:<32}" + "".join(f"{(x if x is not None else float('nan')):>13.4g}" for x in v.values()))
-    print("worst: " + ", ".join(f"member {w['member']}" for w in s["worst"]) + " (scenario files in worst/)")
+    print("worst: " + (", ".join(f"member {w['member']}" for w in s["worst"]) + " (scenario files in worst/)"
+                       if s["worst"] else "none (no member ran: samples.csv gives each one's reason)"))
     resumed = f"; {s['resumed_members']:,} members were done before --resume" if s.get("resumed_members") else ""
     print(f"{s['steps']:,} closed-loop periods, {s['wall_time_s']:.1f} s in this run ({s['backend']}){resumed}")
 
@@ -68,8 +69,11 @@ def cmd_campaign(args) -> int:
     from . import _output
     from .campaign import Campaign, report, run
 
+    from .campaign.execute import check_scheduler
     from .campaign.spec import preset_path
 
+    if args.scheduler is not None:
+        check_scheduler(args.scheduler)
     if not args.scheduler:  # the batch kernel calls engine.closed_loop (a cluster compiles on its workers)
         from .cli import _start_precompiling
 
@@ -94,20 +98,40 @@ def cmd_campaign(args) -> int:
         n = c.samples * (d + 2 if c.sensitivity.method == "sobol" else d + 1)
     _say(f"campaign {c.name!r}: {n:,} members of {c.base.simulation.duration:g} s"
          f"{' on ' + args.scheduler if args.scheduler else ''} ...")
+    from .cli import Terminated
+
+    part = out.parent / f"{out.name}.partial"
+    r = None
     try:
         r = run(c, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume, chunk=args.chunk,
-                quiet=args.quiet)
-    except KeyboardInterrupt:
-        part = out.parent / f"{out.name}.partial"
-        if part.exists():
-            _say(f"qmadrc: interrupted; the finished chunks are kept in {part}: rerun with --resume to continue")
-        raise
-    with _output.staged(args.out, args.force) as tmp:
-        s = report.write(r, tmp, figures=not args.no_figures)
-    shutil.rmtree(out.parent / f"{out.name}.partial", ignore_errors=True)  # the outputs are in place
+                quiet=args.quiet, keep=True)
+        with _output.staged(args.out, args.force) as tmp:
+            s = report.write(r, tmp, figures=not args.no_figures)
+        r.partial.remove()  # the outputs are in place
+    except (KeyboardInterrupt, Terminated) as e:
+        # said here, whole: the program's own "nothing was written" would contradict the kept chunks
+        how, code = ("terminated (SIGTERM)", 143) if isinstance(e, Terminated) else ("interrupted", 130)
+        kept = len(list(part.glob("chunk_*.npz"))) if part.is_dir() else 0
+        if kept:
+            _say(f"qmadrc: {how}; {args.out!r} was not written; {kept} finished chunk(s) are kept in "
+                 f"{_as_given(args.out, part)}: rerun with --resume to continue")
+        else:
+            _say(f"qmadrc: {how}; nothing was written")
+        return code
+    finally:
+        if r is not None and r.partial is not None:
+            r.partial.close()
     _print(s)
-    _say(f"wrote {out}")
+    _say(f"wrote {args.out}")
     return 0
+
+
+def _as_given(given: str, path) -> str:
+    """``path`` beside the user's ``--out``, spelt as they spelt it (relative stays relative)."""
+    import os
+
+    head, _ = os.path.split(given.rstrip("/" + os.sep))
+    return os.path.join(head, path.name) if head else path.name
 
 
 def register(sub) -> None:

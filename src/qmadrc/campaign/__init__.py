@@ -28,6 +28,7 @@ or a Dask cluster, kept as they finish) -> :class:`CampaignResult` -> :mod:`.rep
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,7 +36,7 @@ import numpy as np
 
 from ..metrics import METRIC_NAMES
 from . import execute, sampling
-from .execute import OK, STATUS_NAMES
+from .execute import OK, REFUSED, STATUS_NAMES
 from .spec import Campaign
 
 __all__ = ["Campaign", "CampaignResult", "run", "wilson"]
@@ -67,13 +68,19 @@ class CampaignResult:
     constraint_names: list | None = None
     tolerances: np.ndarray | None = None
     resumed: int = 0  # members taken from <out>.partial (--resume): not part of wall_time
+    extras: np.ndarray | None = None  # (n, len(extra_names)): mission, landing and arm-event values
+    extra_names: list | None = None
+    partial: "execute.Store | None" = None  # <out>.partial, still locked (run(..., keep=True))
 
     @property
     def n(self) -> int:
         return len(self.status)
 
     def metric(self, name: str) -> np.ndarray:
-        """One metric ("altitude.iae") of every member, NaN where it did not run."""
+        """One metric ("altitude.iae", "mission.waypoints_reached") of every member, NaN where it
+        did not run or has no such value."""
+        if self.extra_names and name in self.extra_names:
+            return self.extras[:, self.extra_names.index(name)]
         ch, _, m = name.partition(".")
         return self.metrics[:, list(("roll", "pitch", "yaw", "altitude")).index(ch), METRIC_NAMES.index(m)]
 
@@ -96,7 +103,8 @@ class CampaignResult:
             if self.status[i] != OK:
                 out.append(f"{STATUS_NAMES[int(self.status[i])]}: {self.messages[i]}")
                 continue
-            bad = [f"{c.metric} = {v[i]:.4g} (needs {c.describe().split(' ', 1)[1]})" for c, v in crit
+            bad = [f"{c.metric} = {v[i]:.4g} (needs {c.describe().split(' ', 1)[1]})" if math.isfinite(v[i])
+                   else f"{c.metric} undefined (needs {c.describe().split(' ', 1)[1]})" for c, v in crit
                    if not c.check(v[i])]
             if self.constraints is not None:
                 over = self.constraints[i] - self.tolerances
@@ -127,7 +135,11 @@ class CampaignResult:
         return m
 
     def worst(self, k: int = 5) -> list[int]:
-        return [int(i) for i in np.argsort(self.margin(), kind="stable")[:k]]
+        """The ``k`` members that ran (to the end or until they diverged) with the smallest margin.
+        A refused member is not among them: it has no scenario to rerun (samples.csv and
+        summary.json's failures give it with the reason)."""
+        order = np.argsort(self.margin(), kind="stable")
+        return [int(i) for i in order[self.status[order] != REFUSED][:k]]
 
     def member_scenario(self, i: int):
         """Member i as a scenario (``simulate`` reruns it exactly)."""
@@ -138,8 +150,9 @@ class CampaignResult:
                    None if self.seeds is None else int(self.seeds[i]))
         from dataclasses import replace
 
+        # the file's name only: a scenario that is handed on should not carry this machine's folders
         return replace(s, name=f"{c.name}-member-{i}",
-                       description=f"member {i} of campaign {c.name!r} ({c.source}): " + ", ".join(
+                       description=f"member {i} of campaign {c.name!r} ({Path(c.source).name}): " + ", ".join(
                            f"{p.key} = {_fmt(v[i])}" for p, v in zip(c.parameters, self.values)))
 
 
@@ -148,37 +161,64 @@ def _fmt(v) -> str:
 
 
 def run(c: Campaign, out: Path | None = None, *, workers: int | None = None, scheduler: str | None = None,
-        resume: bool = False, chunk: int | None = None, quiet: bool = False) -> CampaignResult:
+        resume: bool = False, chunk: int | None = None, quiet: bool = False, keep: bool = False) -> CampaignResult:
     """Run every member of ``c``: locally (the batch kernel on ``workers`` threads, default all
     cores) or on Dask (``scheduler`` = "local" for a LocalCluster of ``workers`` processes, or an
-    address). With ``out``, finished chunks are kept in ``<out>.partial`` until the caller has
-    written the outputs (:func:`qmadrc.campaign.report.write` removes it)."""
+    address). The base scenario runs first: if it diverges (SimulationDiverged) or is refused
+    (ScenarioError), no member runs. With ``out``, finished chunks are kept in ``<out>.partial``,
+    locked against a second campaign into it while this one runs; the caller removes it once
+    the outputs are written. ``keep=True`` keeps the lock after the return, in
+    :attr:`CampaignResult.partial` (``r.partial.remove()`` removes the folder and releases it)."""
     import time
 
     U, seeds = execute.plan(c)
     size = chunk or c.chunk
     tasks = execute.chunks(c, U, seeds, size)
-    store = execute.Store(Path(out), c, U, size, resume) if out is not None else None
-    done = store.done() if store is not None else {}
-    todo = [t for t in tasks if t.index not in done]
-    progress = execute.Progress(len(U), sum(len(r["status"]) for r in done.values()), quiet)
-    t0 = time.perf_counter()
-    if scheduler:
-        results = execute.run_dask(todo, store, progress, scheduler, workers)
-        backend = f"dask ({scheduler})"
-    else:
-        results = execute.run_local(todo, store, progress, workers)
-        backend = "local"
-    wall = time.perf_counter() - t0
+    client = cluster = None
+    store = None
+    try:
+        if scheduler:  # before anything is written: an unreachable cluster leaves nothing behind
+            client, cluster = execute.connect(scheduler, workers)
+        execute.check_base(c, client)
+        store = execute.Store(Path(out), c, U, size, resume) if out is not None else None
+        done = store.done(tasks) if store is not None else {}
+        if store is not None and store.damaged and not quiet:
+            print(f"campaign: {len(store.damaged)} kept chunk(s) could not be read whole ({', '.join(store.damaged[:3])}"
+                  f"{', ...' if len(store.damaged) > 3 else ''}): running them again", file=sys.stderr, flush=True)
+        todo = [t for t in tasks if t.index not in done]
+        progress = execute.Progress(len(U), sum(len(r["status"]) for r in done.values()), quiet)
+        t0 = time.perf_counter()
+        if client is not None:
+            results = execute.run_dask(todo, store, progress, client)
+            backend = f"dask ({scheduler})"
+        else:
+            results = execute.run_local(todo, store, progress, workers)
+            backend = "local"
+        wall = time.perf_counter() - t0
+    except BaseException:
+        if store is not None:
+            store.discard_if_empty()
+            store.close()
+        raise
+    finally:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+    if store is not None and not keep:
+        store.close()
     by = {**done, **{r["index"]: r for r in results}}
     parts = [by[t.index] for t in tasks]
     names = tols = cons = None
     if c.requirements is not None:
         names, tols = execute.requirement_names(c.base, c.requirements)
         cons = np.concatenate([p["constraints"] for p in parts])
+    extra = c.extra_metrics
     return CampaignResult(
         campaign=c, U=U, values=sampling.values(c.parameters, U), seeds=seeds,
         metrics=np.concatenate([p["metrics"] for p in parts]), status=np.concatenate([p["status"] for p in parts]),
         messages=[m for p in parts for m in p["messages"]], wall_time=wall,
         steps=int(sum(p["steps"] for p in parts)), backend=backend, constraints=cons, constraint_names=names,
-        tolerances=tols, resumed=int(sum(len(r["status"]) for r in done.values())))
+        tolerances=tols, resumed=int(sum(len(r["status"]) for r in done.values())),
+        extras=np.concatenate([p["extras"] for p in parts]) if extra else None, extra_names=extra or None,
+        partial=store if keep else None)

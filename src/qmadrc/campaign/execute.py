@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import shutil
 import sys
 import time
@@ -21,14 +22,22 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ParameterError, ScenarioError
+from ..errors import ParameterError, ScenarioError, SimulationDiverged
 from ..metrics import NMET
 from . import sampling, spec
+
+try:
+    import fcntl
+except ImportError:  # not on Windows: the partial folder is not locked there
+    fcntl = None
 
 # Member status codes (samples.csv writes the names).
 OK, DIVERGED, REFUSED = 0, 1, 3
 STATUS_NAMES = {OK: "ok", DIVERGED: "diverged", REFUSED: "refused"}
 CONNECT_TIMEOUT = 10.0  # s, for a Dask scheduler
+# Dask's address schemes that reach another process ("inproc" lives inside one).
+SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
+LOG_BUDGET = 256 * 1024**2  # bytes of time series held at once when criteria need a logged run
 
 
 @dataclass
@@ -41,6 +50,7 @@ class Chunk:
     seeds: np.ndarray | None  # (m,) or None (the base's own seeds for every member)
     threads: int | None = None
     requirements: tuple | None = None  # (parsed requirements file, its name), or None
+    extras: tuple = ()  # metrics read off a logged run (mission.*, landing.*, events[i].*)
 
 
 def evaluate_chunk(task: Chunk) -> dict:
@@ -61,44 +71,56 @@ def prepare(task: Chunk) -> tuple:
     m = len(task.U)
     status = np.full(m, OK, dtype=np.int64)
     messages = [""] * m
-    problems, where = [], []
+    problems, where, scenarios = [], [], []
     for i in range(m):
         seed = None if task.seeds is None else int(task.seeds[i])
         try:
             s = spec.member(base, full, task.params, [c[i] for c in cols], seed)
             problems.append(s.compile(log_every=0))
             where.append(i)
+            if task.extras:
+                scenarios.append(s)
         except (ScenarioError, ParameterError) as e:
             status[i] = REFUSED
             messages[i] = str(e)
-    return base, problems, where, status, messages, time.perf_counter() - t0
+    return base, problems, where, status, messages, time.perf_counter() - t0, scenarios
 
 
 def simulate_prepared(task: Chunk, prepared: tuple) -> dict:
     from .. import engine
     from ..batch import Stacked, simulate_batch
 
-    base, problems, where, status, messages, t_prep = prepared
+    base, problems, where, status, messages, t_prep, scenarios = prepared
     t0 = time.perf_counter() - t_prep
     m = len(task.U)
     metrics = np.full((m, 4, NMET), np.nan)
+    extras = np.full((m, len(task.extras)), np.nan) if task.extras else None
     steps = 0
     cons = None
     if problems:
         st = Stacked.of(problems)
-        if task.requirements is None:
+        ex = None
+        if task.requirements is None and task.extras:  # one logged run gives both
+            met, info, stat, ex = _logged(st, scenarios, task.extras, task.threads)
+        elif task.requirements is None:
             out = simulate_batch(st, log="metrics", threads=task.threads)
             met, info, stat = out.metrics, out.info, out.status
         else:  # every requirement on every control sample, by the tuner's kernel
             met, info, stat, c, _ = _with_requirements(st, base, task.requirements, task.threads)
             cons = np.full((m, c.shape[1]), np.nan)
+            if task.extras:
+                ex = _logged(st, scenarios, task.extras, task.threads)[3]
         steps = int(info[:, 0].sum())
         for j, i in enumerate(where):
             metrics[i] = met[j]
             if cons is not None:
                 cons[i] = c[j]
+            if ex is not None:
+                extras[i] = ex[j]
             if stat[j] != engine.OK:
                 metrics[i] = np.nan
+                if extras is not None:
+                    extras[i] = np.nan
                 status[i] = DIVERGED
                 messages[i] = str(engine.diverged_error(info[j], problems[j].P, problems[j].C)).replace(
                     "; nothing was written", "")
@@ -106,7 +128,73 @@ def simulate_prepared(task: Chunk, prepared: tuple) -> dict:
            "messages": messages, "steps": steps, "seconds": time.perf_counter() - t0}
     if task.requirements is not None:
         out["constraints"] = cons if cons is not None else np.full((m, len(requirement_names(base, task.requirements)[0])), np.nan)
+    if extras is not None:
+        out["extras"] = extras
     return out
+
+
+def _logged(st, scenarios, names, threads) -> tuple:
+    """(metrics, info, status, extras) of members run with their own log (simulation.log_every,
+    as ``simulate`` runs them), a slice at a time so that the time series held stay within
+    LOG_BUDGET; ``extras`` (members, len(names)) are the metrics.json values named."""
+    from .. import engine
+    from ..batch import simulate_batch
+
+    n = len(st)
+    met = np.full((n, 4, NMET), np.nan)
+    info = np.zeros((n, engine.INFO_SIZE))
+    stat = np.zeros(n, dtype=np.int64)
+    ex = np.full((n, len(names)), np.nan)
+    every = np.array([s.simulation.log_every for s in scenarios])
+    for e in np.unique(every):
+        idx = np.flatnonzero(every == e)
+        per = engine.log_rows(int(st.NS[idx].max()), int(e)) * 100 * 8  # about 100 columns at most
+        size = max(1, LOG_BUDGET // max(per, 1))
+        for a in range(0, len(idx), size):
+            sel = idx[a:a + size]
+            out = simulate_batch(st.take(sel), log="decimated", decimate=int(e), threads=threads)
+            met[sel], info[sel], stat[sel] = out.metrics, out.info, out.status
+            for j, i in enumerate(sel):
+                if out.status[j] == engine.OK:
+                    ex[i] = spec.extra_values(scenarios[i], _result(out, j, scenarios[i]), names)
+    return met, info, stat, ex
+
+
+def _result(out, j: int, scenario):
+    from .. import engine
+    from ..result import Result
+
+    cols = engine.columns(int(out.kinds[j]), bool(out.arms[j]), bool(out.missions[j]))
+    return Result(out.logs[j, : out.rows[j], : len(cols)], cols, scenario=scenario)
+
+
+def check_base(c: "spec.Campaign", client=None) -> None:
+    """Run the campaign's base scenario once (metrics only), before any member.
+
+    Parameters
+    ----------
+    c : Campaign
+        The campaign whose base is run.
+    client : distributed.Client, optional
+        Run it on this Dask cluster (as the members would be); here without one.
+
+    Raises
+    ------
+    SimulationDiverged
+        The base itself diverges: every member would start from a run that does not hold.
+    ScenarioError
+        The scenario layer refuses the base.
+    """
+    task = Chunk(-1, 0, c.base.to_toml(), [], np.zeros((1, 0)), None)
+    r = evaluate_chunk(task) if client is None else client.submit(evaluate_chunk, task, pure=False).result()
+    st, msg = int(r["status"][0]), str(r["messages"][0])
+    if st == DIVERGED:
+        m = re.search(r"at t = ([-+0-9.eE]+) s", msg)
+        raise SimulationDiverged(f"campaign {c.name!r}: the base scenario itself diverges ({msg}); no member was "
+                                 f"run and nothing was written: make the base hold first (its scenario file or "
+                                 f"[base])", float(m.group(1)) if m else float("nan"))
+    if st == REFUSED:
+        raise ScenarioError(f"campaign {c.name!r}: the base scenario is refused ({msg}); no member was run")
 
 
 def requirement_names(base, requirements: tuple) -> tuple[list, np.ndarray]:
@@ -163,63 +251,219 @@ def chunks(c: "spec.Campaign", U, seeds, chunk: int | None = None, threads: int 
     size = chunk or c.chunk
     base = c.base.to_toml()
     return [Chunk(k, a, base, c.parameters, U[a:a + size], None if seeds is None else seeds[a:a + size], threads,
-                  c.requirements) for k, a in enumerate(range(0, len(U), size))]
+                  c.requirements, tuple(c.extra_metrics)) for k, a in enumerate(range(0, len(U), size))]
 
 
 # --- the partial folder ---------------------------------------------------------------------
 
 
 class Store:
-    """Finished chunks of one campaign, kept beside ``--out`` until the outputs are written."""
+    """Finished chunks of one campaign, kept beside ``--out`` until the outputs are written.
+
+    The folder is locked (``flock`` on its ``.lock``) for as long as this object holds it: a
+    second campaign into the same ``--out`` is refused by name rather than running every chunk
+    again beside the first and removing its files. :meth:`close` (or the end of the process,
+    whatever the cause) releases it.
+    """
 
     def __init__(self, out: Path, c: "spec.Campaign", U: np.ndarray, size: int, resume: bool):
         self.dir = out.parent / f"{out.name}.partial"
+        self.damaged: list[str] = []
+        self._lock = None
         key = hashlib.sha256(c.text.encode() + c.base.to_toml().encode() + U.tobytes()
                              + str(size).encode()).hexdigest()
-        stamp = self.dir / "campaign.json"
-        if self.dir.exists():
+        if not self.dir.exists() and self._create(key, c):
+            return
+        try:
+            self._lock = _lock(self.dir)
+            stamp = self.dir / "campaign.json"
             try:
-                old = json.loads(stamp.read_text())["key"]
-            except (OSError, ValueError, KeyError, TypeError):
-                old = None
+                old, why = json.loads(stamp.read_text())["key"], None
+            except (OSError, ValueError, KeyError, TypeError) as e:
+                old, why = None, e
             if not resume:
                 raise ScenarioError(f"{self.dir} holds an unfinished campaign: rerun with --resume to continue it, "
                                     f"or remove that folder to start again")
+            if why is not None:
+                raise ScenarioError(f"--resume: {stamp} is unreadable ({type(why).__name__}: {why}), so its chunks "
+                                    f"cannot be matched to this campaign; remove {self.dir} to start again")
             if old != key:
                 raise ScenarioError(f"--resume: {self.dir} holds a different campaign (another file, sample plan "
                                     f"or chunk size); remove it to start again")
-        else:
-            self.dir.mkdir(parents=True)
-            stamp.write_text(json.dumps({"key": key, "source": c.source}))
+        except BaseException:
+            self.close()
+            raise
+
+    def _create(self, key: str, c) -> bool:
+        """Make the folder whole (stamp and lock inside) under a temporary name, then rename it
+        into place; False if another process made it first."""
+        parent = self.dir.parent
+        parent.mkdir(parents=True, exist_ok=True)
+        for old in parent.glob(f".{self.dir.name}-new-*"):  # left by a process that was killed
+            try:
+                if not _alive(int(old.name.rsplit("-", 1)[1])):
+                    shutil.rmtree(old, ignore_errors=True)
+            except ValueError:
+                pass
+        tmp = parent / f".{self.dir.name}-new-{os.getpid()}"
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir()
+        try:
+            self._lock = _lock(tmp)
+            _write(tmp / "campaign.json", json.dumps({"key": key, "source": c.source}).encode())
+            os.rename(tmp, self.dir)
+        except OSError:
+            if not self.dir.exists():
+                raise
+            self.close()
+            shutil.rmtree(tmp, ignore_errors=True)
+            return False
+        _sync_dir(parent)
+        return True
 
     def path(self, k: int) -> Path:
         return self.dir / f"chunk_{k:06d}.npz"
 
-    def done(self) -> dict:
+    def done(self, tasks=None) -> dict:
+        """The chunks kept so far, by index. A chunk that cannot be read whole, or whose content
+        does not match its task (``tasks``: the campaign's chunks), is left out, and so run
+        again; its name is added to :attr:`damaged`."""
+        want = None if tasks is None else {t.index: t for t in tasks}
         out = {}
         for p in sorted(self.dir.glob("chunk_*.npz")):
             try:
-                with np.load(p, allow_pickle=False) as z:
-                    out[int(z["index"])] = {"index": int(z["index"]), "start": int(z["start"]),
-                                            "metrics": z["metrics"], "status": z["status"],
-                                            "messages": list(z["messages"]), "steps": int(z["steps"]),
-                                            "seconds": float(z["seconds"])}
-                    if "constraints" in z:
-                        out[int(z["index"])]["constraints"] = z["constraints"]
-            except (OSError, ValueError, KeyError):
-                continue  # a chunk cut off while being written: run it again
+                r = _read_chunk(p)
+                t = None if want is None else want.get(r["index"])
+                if p != self.path(r["index"]) or (want is not None and (
+                        t is None or r["start"] != t.start or len(r["status"]) != len(t.U)
+                        or ("extras" in r) != bool(t.extras) or ("constraints" in r) != (t.requirements is not None))):
+                    raise ValueError("its content is not the chunk its name says")
+            except Exception:  # cut off, emptied or altered (zip, npy and digest errors): run it again
+                self.damaged.append(p.name)
+                continue
+            out[r["index"]] = r
         return out
 
     def save(self, r: dict) -> None:
+        """Keep a finished chunk: written whole, synced to the disk, then renamed into place."""
+        import io
+
+        arrays = _arrays(r)
+        buf = io.BytesIO()
+        np.savez(buf, digest=np.array(_digest(arrays)), **arrays)
         tmp = self.dir / f".tmp_{r['index']:06d}.npz"
-        with open(tmp, "wb") as f:
-            extra = {"constraints": r["constraints"]} if "constraints" in r else {}
-            np.savez(f, index=r["index"], start=r["start"], metrics=r["metrics"], status=r["status"],
-                     messages=np.array(r["messages"], dtype=str), steps=r["steps"], seconds=r["seconds"], **extra)
-        os.replace(tmp, self.path(r["index"]))
+        _write(tmp, buf.getvalue(), then=self.path(r["index"]))
+
+    def discard_if_empty(self) -> None:
+        """Remove the folder if no chunk was kept in it (a run stopped before its first chunk
+        leaves nothing behind to block the next one)."""
+        if self._lock is not None and not any(self.dir.glob("chunk_*.npz")):
+            shutil.rmtree(self.dir, ignore_errors=True)
+
+    def close(self) -> None:
+        """Release the folder's lock (the folder stays)."""
+        if self._lock is not None:
+            os.close(self._lock)
+            self._lock = None
 
     def remove(self) -> None:
+        """Remove the folder (the outputs are in place), then release its lock."""
         shutil.rmtree(self.dir, ignore_errors=True)
+        self.close()
+
+
+def _arrays(r: dict) -> dict:
+    out = {"index": np.asarray(r["index"]), "start": np.asarray(r["start"]), "metrics": np.asarray(r["metrics"]),
+           "status": np.asarray(r["status"]), "messages": np.array(r["messages"], dtype=str),
+           "steps": np.asarray(r["steps"]), "seconds": np.asarray(r["seconds"])}
+    for k in ("constraints", "extras"):
+        if k in r:
+            out[k] = np.asarray(r[k])
+    return out
+
+
+def _digest(arrays: dict) -> str:
+    """SHA-256 of a chunk's arrays (names, dtypes, shapes and bytes), so that a byte changed
+    anywhere in a kept chunk is found, whatever the zip format checks or not."""
+    h = hashlib.sha256()
+    for k in sorted(arrays):
+        a = np.ascontiguousarray(arrays[k])
+        h.update(f"{k}:{a.dtype.str}:{a.shape};".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def _read_chunk(p: Path) -> dict:
+    with np.load(p, allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files if k != "digest"}
+        if "digest" not in z.files or str(z["digest"]) != _digest(arrays):
+            raise ValueError("its digest does not match its content")
+    r = {"index": int(arrays["index"]), "start": int(arrays["start"]), "metrics": arrays["metrics"],
+         "status": arrays["status"], "messages": [str(m) for m in arrays["messages"]],
+         "steps": int(arrays["steps"]), "seconds": float(arrays["seconds"])}
+    if r["metrics"].shape != (len(r["status"]), 4, NMET) or len(r["messages"]) != len(r["status"]):
+        raise ValueError("its arrays do not have one row per member")
+    for k in ("constraints", "extras"):
+        if k in arrays:
+            if len(arrays[k]) != len(r["status"]):
+                raise ValueError(f"its {k} do not have one row per member")
+            r[k] = arrays[k]
+    return r
+
+
+def _write(path: Path, data: bytes, then: Path | None = None) -> None:
+    """Write ``data`` to ``path`` and fsync it; with ``then``, rename it there and fsync the
+    folder, so that a kept file is whole on the disk even after a power cut."""
+    with open(path, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    if then is not None:
+        os.replace(path, then)
+        _sync_dir(then.parent)
+
+
+def _sync_dir(folder: Path) -> None:
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:  # (a platform without folder descriptors)
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError):
+        return True
+    return True
+
+
+def _lock(folder: Path) -> int | None:
+    """Take ``folder/.lock`` for this process, or refuse naming the process that holds it."""
+    if fcntl is None:
+        return None
+    fd = os.open(folder / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        try:
+            pid = os.pread(fd, 32, 0).decode().strip() or "?"
+        except OSError:
+            pid = "?"
+        os.close(fd)
+        raise ScenarioError(f"{folder} is in use by another qmadrc campaign (process {pid}) writing the same --out: "
+                            f"wait for it to finish, or stop it and rerun with --resume") from None
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, str(os.getpid()).encode(), 0)
+    return fd
 
 
 # --- progress ---------------------------------------------------------------------------------
@@ -272,30 +516,86 @@ def run_local(tasks, store: Store | None, progress: Progress, threads: int | Non
     return out
 
 
+def check_scheduler(address) -> str:
+    """Refuse a ``--scheduler`` that names no reachable kind of Dask scheduler, before anything
+    starts (shared by ``qmadrc campaign`` and ``qmadrc tune``).
+
+    Parameters
+    ----------
+    address : str
+        ``local`` (a LocalCluster here) or ``SCHEME://HOST:PORT`` with SCHEME one of
+        :data:`SCHEMES` and PORT from 1 to 65535.
+
+    Returns
+    -------
+    str
+        ``address`` unchanged.
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``--scheduler`` and what it takes.
+    """
+    from urllib.parse import urlsplit
+
+    form = "give 'local' or an address such as tcp://HOST:8786"
+    if not isinstance(address, str) or not address.strip():
+        raise ScenarioError(f"--scheduler is empty: {form}")
+    if address == "local":
+        return address
+    scheme, sep, rest = address.partition("://")
+    if not sep:
+        raise ScenarioError(f"--scheduler {address!r}: {form}")
+    if scheme not in SCHEMES:
+        raise ScenarioError(f"--scheduler {address!r}: unknown protocol {scheme!r}; Dask's are "
+                            f"{', '.join(SCHEMES)} ({form})")
+    try:
+        u = urlsplit(f"//{rest}")
+        port = u.port
+    except ValueError:
+        u, port = None, None
+    if u is None or not u.hostname or port is None or u.path or u.query or u.fragment or "@" in rest:
+        raise ScenarioError(f"--scheduler {address!r}: needs a host and a port from 1 to 65535 ({form})")
+    if not 1 <= port <= 65535:
+        raise ScenarioError(f"--scheduler {address!r}: the port must be from 1 to 65535 ({form})")
+    return address
+
+
+def _quiet_dask() -> None:
+    """Dask's own log lines (a nanny's "worker process still alive ... killing" at every close, a
+    busy dashboard port) say nothing a campaign's user can act on: errors only."""
+    import logging
+
+    os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "error")  # the worker processes read it
+    for name in ("distributed", "distributed.nanny", "distributed.scheduler", "distributed.worker"):
+        logging.getLogger(name).setLevel(logging.ERROR)
+
+
 def connect(scheduler: str, workers: int | None):
     """A Dask client: ``local`` starts a LocalCluster of ``workers`` processes (one thread each);
     an address must answer within CONNECT_TIMEOUT seconds."""
+    check_scheduler(scheduler)
     try:
         from distributed import Client, LocalCluster
     except ImportError as e:
         raise ScenarioError(f"--scheduler needs Dask distributed ({e}): pip install 'qmadrc[dask]'") from None
+    _quiet_dask()
     if scheduler == "local":
+        # No dashboard; its HTTP server (Dask starts one regardless) on a free port, not 8787.
         cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                               dashboard_address=None)
+                               dashboard_address=None, scheduler_kwargs={"dashboard_address": ":0"})
         return Client(cluster), cluster
-    if "://" not in scheduler:
-        raise ScenarioError(f"--scheduler {scheduler!r}: give 'local' or an address such as tcp://HOST:8786")
     try:
         return Client(scheduler, timeout=CONNECT_TIMEOUT), None
-    except (OSError, TimeoutError) as e:
+    except (OSError, TimeoutError, ValueError) as e:
         raise ScenarioError(f"--scheduler {scheduler}: no Dask scheduler answered within {CONNECT_TIMEOUT:g} s "
                             f"({type(e).__name__}: {e}); nothing was written") from None
 
 
-def run_dask(tasks, store: Store | None, progress: Progress, scheduler: str, workers: int | None) -> list[dict]:
+def run_dask(tasks, store: Store | None, progress: Progress, client) -> list[dict]:
+    """The chunks on a connected Dask ``client``, kept as they finish."""
     from distributed import as_completed
 
-    client, cluster = connect(scheduler, workers)
     futures = []
     try:
         for t in tasks:
@@ -312,9 +612,6 @@ def run_dask(tasks, store: Store | None, progress: Progress, scheduler: str, wor
     finally:
         for f in futures:
             f.cancel()
-        client.close()
-        if cluster is not None:
-            cluster.close()
 
 
 # --- the tuner's batches on a cluster -------------------------------------------------------------

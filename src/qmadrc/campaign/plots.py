@@ -8,9 +8,9 @@ from matplotlib.figure import Figure
 
 from ..plots import _figure, _style
 from . import CampaignResult
-from .execute import OK
+from .execute import DIVERGED, OK
 
-PASS, FAIL = "#1f77b4", "#d62728"
+PASS, FAIL, GONE = "#1f77b4", "#d62728", "#7f007f"
 MAX_METRICS, MAX_PARAMS = 3, 6
 
 
@@ -71,6 +71,14 @@ def scatter(r: CampaignResult) -> Figure:
             x = np.asarray(x, dtype=float)
             for mask, col, lab in ((passed, PASS, "pass"), (~passed, FAIL, "fail")):
                 ax.scatter(x[mask], y[mask], s=4, color=col, alpha=0.6, lw=0, label=lab)
+            gone = r.status == DIVERGED
+            if gone.any():  # no metric to place them by: a row of crosses along the top, at their values
+                fin = y[np.isfinite(y)]
+                top = (fin.max() + 0.08 * (np.ptp(fin) or abs(fin.max()) or 1.0)) if len(fin) else 0.0
+                ax.scatter(x[gone], np.full(int(gone.sum()), top), s=14, marker="x", color=GONE, lw=0.8,
+                           label=f"diverged ({int(gone.sum())})", clip_on=False)
+                if a == 0 and b == 0:
+                    ax.legend(fontsize=6, loc="lower right")
             for lo, hi in _limits(r, name):
                 for lim in (lo, hi):
                     if lim is not None:
@@ -80,45 +88,61 @@ def scatter(r: CampaignResult) -> Figure:
             if b == 0:
                 ax.set_ylabel(name, fontsize=7)
             ax.tick_params(labelsize=6)
-    fig.suptitle("each metric against each parameter (red: fails)", fontsize=10)
+    gone = int((r.status == DIVERGED).sum())
+    fig.suptitle("each metric against each parameter (red: fails"
+                 + (f"; purple crosses along the top: the {gone} diverged members, which have no metric)" if gone else ")"),
+                 fontsize=10)
     fig.tight_layout()
     return fig
 
 
-def worst(r: CampaignResult, k: int = 4) -> Figure:
-    """The worst members' altitude, roll and pitch, rerun with a log, beside the base scenario."""
+def _logged_run(s):
+    """A scenario's log and, if it diverged, its stop time: a diverged run is kept up to the
+    last logged period before it stopped."""
     from .. import engine
-    from ..errors import SimulationDiverged
+    from ..batch import simulate_batch
+    from .execute import _result
 
+    every = max(1, s.n_steps // 2000)
+    out = simulate_batch([s], log="decimated", decimate=every, threads=1)
+    res = _result(out, 0, s)
+    if out.status[0] == engine.OK:
+        return res, None
+    rows = int(np.ceil(out.info[0, engine.INFO_DONE] / every))
+    kept = res.data[:rows]
+    kept = kept[np.all(np.isfinite(kept), axis=1)]
+    from ..result import Result
+
+    return Result(kept, res.columns, scenario=s), float(out.info[0, engine.INFO_TIME])
+
+
+def worst(r: CampaignResult, k: int = 4) -> Figure:
+    """The worst members' altitude, roll and pitch, rerun with a log, beside the base scenario; a
+    diverged member is drawn up to where it stopped (marked there)."""
     fig = _figure((9.0, 6.0))
     axes = [fig.add_subplot(3, 1, i + 1) for i in range(3)]
     runs = [("base scenario", r.campaign.base, "k")]
     colours = ["#d62728", "#ff7f0e", "#9467bd", "#8c564b"]
     for j, i in enumerate(r.worst(k)):
-        runs.append((f"member {i}" + ("" if r.status[i] == OK else " (diverged)"), r.member_scenario(i),
-                     colours[j % len(colours)]))
+        runs.append((f"member {i}", r.member_scenario(i), colours[j % len(colours)]))
     for label, s, col in runs:
-        s = s.updated({"simulation": {"log_every": max(1, s.n_steps // 2000)}})
-        try:
-            res = engine.run(s.compile(), None)
-        except SimulationDiverged as e:
-            res = None
-            label += f" (stops at {e.time:.2f} s)"
-        except Exception:  # a refused member has no response to draw
-            continue
-        if res is None:
-            axes[0].plot([], [], color=col, label=label)
-            continue
+        res, stop = _logged_run(s)
+        if stop is not None:
+            label += f" (diverged at {stop:.2f} s)"
         for ax, (sig, ref, scale) in zip(axes, (("z", "z_ref", 1.0), ("phi", "phi_ref", 57.29577951308232),
                                                 ("theta", "theta_ref", 57.29577951308232))):
-            ax.plot(res.t, res[sig] * scale, color=col, lw=1.0 if col != "k" else 1.5, label=label)
+            y = res[sig] * scale
+            ax.plot(res.t, y, color=col, lw=1.0 if col != "k" else 1.5, label=label)
+            if stop is not None and len(y):
+                ax.plot(res.t[-1], y[-1], marker="x", color=col, ms=7, mew=1.5)
             if col == "k":
                 ax.plot(res.t, res[ref] * scale, color="0.6", ls=":", lw=1)
     for ax, lab in zip(axes, ("z, m", "roll, deg", "pitch, deg")):
         ax.set_ylabel(lab)
     axes[-1].set_xlabel("t, s")
     axes[0].legend(fontsize=7, ncol=3)
-    axes[0].set_title("the worst members (smallest criterion margin) and the base scenario", fontsize=10)
+    axes[0].set_title("the worst members (smallest criterion margin) and the base scenario; x: where a diverged "
+                      "run stopped", fontsize=10)
     fig.tight_layout()
     return fig
 

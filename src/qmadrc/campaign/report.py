@@ -33,7 +33,7 @@ def summary(r: CampaignResult, sens: dict | None = None) -> dict:
         key = reasons[int(i)].split(":", 1)[0] if r.status[i] != OK else "criteria"
         failures.setdefault(key, []).append(int(i))
     stats = {}
-    for name in METRICS:
+    for name in list(METRICS) + list(r.extra_names or ()):
         v = r.metric(name)
         v = v[np.isfinite(v)]
         if len(v):
@@ -106,10 +106,12 @@ def write_csv(r: CampaignResult, path: Path) -> None:
     with open(path, "w", newline="", encoding="utf-8") as f:
         w = csv.writer(f)
         req = [] if r.constraints is None else [f"requirement: {n}" for n in r.constraint_names]
-        w.writerow(["member"] + keys + ["seed", "status", "pass", "reason"] + list(METRICS) + req)
+        extra = list(r.extra_names or ())  # after every other column: their places stay where they were
+        w.writerow(["member"] + keys + ["seed", "status", "pass", "reason"] + list(METRICS) + req + extra)
         M = r.metrics.reshape(r.n, -1)
         for i in range(r.n):
-            cons = [] if r.constraints is None else list(r.constraints[i])
+            cons = ([] if r.constraints is None else list(r.constraints[i])) + (
+                [] if r.extras is None else list(r.extras[i]))
             w.writerow([i] + [_cell(v[i]) for v in r.values]
                        + ["" if r.seeds is None else int(r.seeds[i]), STATUS_NAMES[int(r.status[i])],
                           "true" if passed[i] else "false", reasons[i]]

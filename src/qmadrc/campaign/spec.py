@@ -19,8 +19,8 @@ low = 1.8
 high = 2.6
 
 [[criterion]]
-metric = "altitude.overshoot_pct"   # <channel>.<metric> (qmadrc.metrics.METRIC_NAMES)
-max = 20.0
+metric = "altitude.overshoot_pct"   # <channel>.<metric> (qmadrc.metrics.METRIC_NAMES), or one of
+max = 20.0                          #   metrics.json's mission.*, landing.*, events[i].* values
 
 [sensitivity]                 # optional (SALib): replaces the plan with SALib's own design
 method = "sobol"              # sobol | morris
@@ -59,6 +59,11 @@ DISTRIBUTIONS = {
 OPTIONAL = {"choice": ("weights",)}
 METHODS = ("sobol", "morris")
 METRICS = tuple(f"{ch}.{m}" for ch in CHANNELS for m in METRIC_NAMES)
+# metrics.json's other numbers (``qmadrc simulate``): read off a logged run of each member.
+MISSION_METRICS = ("waypoints_reached", "waypoints", "max_cross_track_error", "rms_position_error")
+LANDING_METRICS = ("touchdown_time", "contact", "touchdown_speed", "bounce_count", "max_bounce_height",
+                   "time_to_rest", "landing_error")
+EVENT_METRICS = ("altitude_dip", "attitude_peak_deg", "recovery_time", "peak_control")
 MAX_SAMPLES = 10_000_000
 SEED_MAX = 2**53 - 1
 
@@ -165,6 +170,13 @@ class Campaign:
     def dimension(self) -> int:
         return len(self.parameters)
 
+    @property
+    def extra_metrics(self) -> list[str]:
+        """The criteria's (and the sensitivity's) metrics that are not channel metrics: mission,
+        landing and arm-event values, each member run with a log to get them."""
+        names = [c.metric for c in self.criteria] + ([self.sensitivity.metric] if self.sensitivity else [])
+        return list(dict.fromkeys(n for n in names if n not in METRICS))
+
     @classmethod
     def load(cls, path) -> "Campaign":
         text = read_text(path, "campaign file")
@@ -252,6 +264,81 @@ def _plain(v):
     return v
 
 
+def extra_values(scenario: Scenario, result, names) -> np.ndarray:
+    """The values ``names`` (``mission.waypoints_reached``, ``landing.contact``,
+    ``events[0].altitude_dip``, ...) of one logged run, as ``qmadrc simulate`` writes them to
+    metrics.json; NaN where metrics.json has none (null, or no landing), 1/0 for true/false.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The member that ran.
+    result : Result
+        Its log (at its own ``simulation.log_every``).
+    names : sequence of str
+        Validated extra metric names (:func:`_metric`).
+
+    Returns
+    -------
+    numpy.ndarray
+        One float per name.
+    """
+    from .. import arm
+    from ..cli import _landing_and_mission
+    from ..metrics import event_metrics
+
+    d = _landing_and_mission(scenario, result)
+    if any(n.startswith("events[") for n in names):
+        d["events"] = event_metrics(result, arm.events(scenario))
+    out = np.full(len(names), np.nan)
+    for j, n in enumerate(names):
+        v = d
+        for t in key_tokens(n):
+            if isinstance(v, dict) and t in v:
+                v = v[t]
+            elif isinstance(v, list) and isinstance(t, int) and t < len(v):
+                v = v[t]
+            else:
+                v = None
+                break
+        if isinstance(v, (bool, int, float)):
+            out[j] = float(v)
+    return out
+
+
+def _where(base: Scenario, full: dict, key: str) -> None:
+    """Refuse a key under a table the base does not have (setting it would add the table, with
+    its defaults, to every member) or under a feature the base has switched off (it would change
+    nothing: every member alike): ``turbulence.w20`` with ``turbulence.enabled = false``,
+    ``disturbances.wind_beta[3]`` with ``disturbances.wind = false``."""
+    tokens = key_tokens(key)
+    d, here = full, ""
+    for j, t in enumerate(tokens):
+        last = j == len(tokens) - 1
+        if isinstance(d, dict) and isinstance(t, str):
+            for name, on in d.items():
+                if on is False and t.startswith(name + "_"):
+                    f = f"{here}.{name}" if here else name
+                    raise ScenarioError(f"{key!r}: {f} = false in the base scenario, so this key would change nothing "
+                                        f"(every member alike); set {f} = true in [base], or vary {f} itself")
+            if not last and t not in d:
+                f = f"{here}.{t}" if here else t
+                raise ScenarioError(f"{key!r}: the base scenario has no [{f}], so this key would give every member a "
+                                    f"default [{f}]; give [{f}] in [base] (or in the scenario file) first")
+        if last:
+            return
+        if isinstance(t, str):
+            d = d.get(t) if isinstance(d, dict) else None
+            here = f"{here}.{t}" if here else t
+        else:
+            d = d[t] if isinstance(d, list) and t < len(d) else None
+            here = f"{here}[{t}]"
+        if isinstance(d, dict) and d.get("enabled") is False and tokens[j + 1] != "enabled":
+            raise ScenarioError(f"{key!r}: {here}.enabled = false in the base scenario, so this key would change "
+                                f"nothing (every member alike); set {here}.enabled = true in [base], or vary "
+                                f"{here}.enabled itself")
+
+
 # --- parsing -----------------------------------------------------------------------------------
 
 _TOP = {"campaign", "base", "parameter", "criterion", "sensitivity"}
@@ -302,6 +389,10 @@ def _from_dict(d: dict, source: str, root: Path, text: str) -> Campaign:
         if prm.key in seen:
             raise ScenarioError(f"parameter[{i}].key = {prm.key!r} is already parameter[{seen[prm.key]}]")
         seen[prm.key] = i
+        try:
+            _where(base, full, prm.key)
+        except ScenarioError as e:
+            raise ScenarioError(f"parameter[{i}].key = {e}") from None
         _probe(base, full, prm, f"parameter[{i}]")
         params.append(prm)
 
@@ -312,7 +403,7 @@ def _from_dict(d: dict, source: str, root: Path, text: str) -> Campaign:
     for i, cr in enumerate(crits):
         k = f"criterion[{i}]"
         take(k, cr, {"metric", "max", "min"})
-        metric = _metric(f"{k}.metric", cr.get("metric"))
+        metric = _metric(f"{k}.metric", cr.get("metric"), base)
         lo = number(f"{k}.min", cr["min"]) if "min" in cr else None
         hi = number(f"{k}.max", cr["max"]) if "max" in cr else None
         if lo is None and hi is None:
@@ -328,7 +419,7 @@ def _from_dict(d: dict, source: str, root: Path, text: str) -> Campaign:
     if "sensitivity" in d:
         s = take("sensitivity", d["sensitivity"], {"method", "metric", "levels"})
         method = choice("sensitivity.method", s.get("method", "sobol"), METHODS)
-        metric = _metric("sensitivity.metric", s.get("metric"))
+        metric = _metric("sensitivity.metric", s.get("metric"), base)
         levels = number("sensitivity.levels", s.get("levels", 4), 2, 100, integer=True)
         if method == "sobol" and samples & (samples - 1):
             raise ScenarioError(f"campaign.samples = {samples} with sensitivity.method = 'sobol': Saltelli's "
@@ -369,13 +460,49 @@ def _requirements(v, root: Path, base: Scenario, params) -> tuple:
     return (data, str(path))
 
 
-def _metric(key, v) -> str:
+def _metric(key, v, base: Scenario | None = None) -> str:
+    """A criterion's or the sensitivity's metric: a channel metric, or one of metrics.json's
+    mission, landing and arm-event values that the base scenario has."""
     if v is None:
         raise ScenarioError(f"{key} is required: <channel>.<metric>, e.g. altitude.iae")
-    if not isinstance(v, str) or v not in METRICS:
-        ch = [c for c in CHANNELS if isinstance(v, str) and v.startswith(c + ".")]
-        hint = (f"the metrics are {', '.join(METRIC_NAMES)}" if ch else f"the channels are {', '.join(CHANNELS)}")
-        raise ScenarioError(f"{key} = {show(v)} is not a metric: <channel>.<metric>; {hint}")
+    if isinstance(v, str) and v in METRICS:
+        return v
+    what = (f"<channel>.<metric> (the channels are {', '.join(CHANNELS)}), mission.<{'|'.join(MISSION_METRICS)}> "
+            f"or mission.leg_times[i], landing.<{'|'.join(LANDING_METRICS)}>, events[i].<{'|'.join(EVENT_METRICS)}>")
+    try:
+        tokens = key_tokens(v) if isinstance(v, str) else None
+    except ScenarioError:
+        tokens = None
+    head = tokens[0] if tokens else None
+    if head in CHANNELS:
+        raise ScenarioError(f"{key} = {show(v)} is not a metric: the metrics of a channel are {', '.join(METRIC_NAMES)}")
+    ok = False
+    if head == "mission" and len(tokens) in (2, 3):
+        ok = (len(tokens) == 2 and tokens[1] in MISSION_METRICS) or (
+            tokens[1] == "leg_times" and len(tokens) == 3 and isinstance(tokens[2], int))
+    elif head == "landing":
+        ok = len(tokens) == 2 and tokens[1] in LANDING_METRICS
+    elif head == "events":
+        ok = len(tokens) == 3 and isinstance(tokens[1], int) and tokens[2] in EVENT_METRICS
+    if not ok:
+        raise ScenarioError(f"{key} = {show(v)} is not a metric: give {what}")
+    if base is not None and head == "mission":
+        if base.mission is None:
+            raise ScenarioError(f"{key} = {v!r}: the base scenario flies no [mission]")
+        if len(tokens) == 3:
+            n = len(base.mission.waypoints)
+            if tokens[2] >= n:
+                raise ScenarioError(f"{key} = {v!r}: the base's mission has {n} waypoints (leg_times[0] to "
+                                    f"leg_times[{n - 1}])")
+    if base is not None and head == "events":
+        from .. import arm
+
+        evs = arm.events(base) if arm.active(base) else []
+        if tokens[1] >= len(evs):
+            raise ScenarioError(f"{key} = {v!r}: the base scenario has {len(evs)} arm events"
+                                + (f" (events[0] to events[{len(evs) - 1}]: "
+                                   + ", ".join(f"{e['kind']} at {e['time']:g} s" for e in evs) + ")" if evs else
+                                   " (no [arm] profile or [[payload]])"))
     return v
 
 
@@ -416,17 +543,28 @@ def _parameter(p: dict, k: str) -> Parameter:
     return Parameter(key, dist, args)
 
 
+# Interior quantiles tried besides the ends: a key that takes whole numbers only (sensors.seed)
+# accepts a uniform's integer ends and refuses every draw in between.
+PROBE_QUANTILES = (0.25, 0.3819660112501051, 0.5, 0.75)
+
+
 def _probe(base: Scenario, full: dict, p: Parameter, k: str) -> None:
     """Refuse a parameter whose key or range the scenario would refuse, before anything runs:
-    the ends of its support (or its 0.1 % and 99.9 % points), each applied to the base."""
+    the ends of its support (or its 0.1 % and 99.9 % points) and points inside it, each applied
+    to the base. A member beyond the probed ends (a normal's far tail) can still be refused at
+    run time: it is reported as refused, and the campaign goes on."""
     if p.distribution == "choice":
         probes = p.args["values"]
     else:
-        probes = list(p.ppf(np.array([0.001, 0.999])))
-        if "low" in p.args:
-            probes = [p.args["low"], p.args["high"]]
+        ends = [p.args["low"], p.args["high"]] if "low" in p.args else list(p.ppf(np.array([0.001, 0.999])))
+        probes = ends + list(p.ppf(np.array(PROBE_QUANTILES)))
     for v in probes:
         try:
             member(base, full, [p], [v], None)
         except ScenarioError as e:
-            raise ScenarioError(f"{k} ({p.key} = {show(_plain(v))}): {e}") from None
+            hint = ""
+            x = _plain(v)
+            if p.distribution != "choice" and isinstance(x, float) and x != round(x) and "integer" in str(e):
+                hint = (f"; a {p.distribution} distribution draws every value in between, and this key takes whole "
+                        f"numbers only: give distribution = \"choice\" with the integers to draw")
+            raise ScenarioError(f"{k} ({p.key} = {show(x)}): {e}{hint}") from None

@@ -387,3 +387,363 @@ def test_morris_elementary_effects_rank_the_altitude_gain_first(tmp_path):
     assert s["controller.kp.altitude"]["mu"] < 0
     assert (report.write(r, tmp_path)["sensitivity"]["method"] == "morris"
             and (tmp_path / "figures" / "sensitivity.png").exists())
+
+
+# --- members the scenario refuses, keys that would do nothing, metrics beyond the channels --------
+
+
+def _far_tail(monkeypatch, member=3, u=1e-7):
+    """Put one member of every plan in the far lower tail (where a normal's draw can be refused)."""
+    from qmadrc.campaign import sampling
+
+    real = sampling.unit_plan
+
+    def plan(*a, **k):
+        U = real(*a, **k)
+        U[member, 0] = u
+        return U
+
+    monkeypatch.setattr(sampling, "unit_plan", plan)
+
+
+TAIL = BASE.replace('key = "sensors.noise_z"\ndistribution = "uniform"\nlow = 0.0\nhigh = 0.01',
+                    'key = "vehicle.mass"\ndistribution = "uniform"\nlow = 1.8\nhigh = 2.4', 1).replace(
+    'key = "vehicle.mass"\ndistribution = "uniform"\nlow = 1.8\nhigh = 2.4',
+    'key = "sensors.noise_z"\ndistribution = "normal"\nmean = 0.0031\nstd = 0.001', 1)
+
+
+def test_a_member_the_scenario_refuses_is_reported_and_the_campaign_still_finishes(tmp_path, monkeypatch, capsys):
+    # noise_z ~ normal(0.0031, 0.001): its 0.1 % point is positive (the probe accepts it), but a
+    # member drawn below about 0.1 % gets a negative noise level, which the scenario refuses
+    _far_tail(monkeypatch)
+    f = tmp_path / "c.toml"
+    f.write_text(TAIL.format(n=16, chunk=8, plan="sobol"))
+    out = tmp_path / "out"
+    assert main(["campaign", str(f), "--out", str(out), "--quiet"]) == 0
+    rows = list(csv.DictReader(open(out / "samples.csv")))
+    assert rows[3]["status"] == "refused" and "sensors.noise_z" in rows[3]["reason"]
+    assert [r["status"] for i, r in enumerate(rows) if i != 3] == ["ok"] * 15
+    s = json.loads((out / "summary.json").read_text())
+    assert s["failures"]["by_reason"]["refused"]["members"] == [3]
+    # the worst members are those that ran: each has its scenario file, and the refused one none
+    assert 3 not in [w["member"] for w in s["worst"]] and len(s["worst"]) == 5
+    assert sorted(os.listdir(out / "worst")) == sorted(f"member_{w['member']}.toml" for w in s["worst"])
+    assert not (tmp_path / "out.partial").exists()
+
+
+def test_every_member_refused_still_writes_the_outputs(tmp_path, monkeypatch, capsys):
+    from qmadrc.campaign import report
+
+    c = Campaign.from_toml(TAIL.format(n=4, chunk=4, plan="random"))
+    r = run(c, quiet=True)
+    r.status[:] = execute.REFUSED  # as if the scenario had refused every draw
+    r.metrics[:] = np.nan
+    s = report.write(r, tmp_path / "o", figures=True) if (tmp_path / "o").mkdir() is None else None
+    assert s["worst"] == [] and os.listdir(tmp_path / "o" / "worst") == []
+
+
+def test_a_continuous_draw_on_a_whole_number_key_is_refused_up_front():
+    text = BASE.format(n=8, chunk=8, plan="lhs").replace(
+        'key = "sensors.noise_z"\ndistribution = "uniform"\nlow = 0.0\nhigh = 0.01',
+        'key = "sensors.seed"\ndistribution = "uniform"\nlow = 0\nhigh = 10')
+    # the ends (0 and 10) are whole numbers: only a point inside shows that every draw is refused
+    with pytest.raises(ScenarioError, match=r"parameter\[1\] \(sensors\.seed = 2\.5\).*whole numbers only.*choice"):
+        Campaign.from_toml(text)
+    Campaign.from_toml(text.replace('distribution = "uniform"\nlow = 0\nhigh = 10', 'distribution = "choice"\n'
+                                    'values = [0, 1, 2]'))
+
+
+@pytest.mark.parametrize("base, key, msg", [
+    ("", "mission.speed", r"parameter\[0\]\.key = 'mission\.speed': the base scenario has no \[mission\]"),
+    ("arm = { extension = [[0.0, 0.3]] }\n", "payload[0].mass", r"no \[payload\]"),
+    ("turbulence = { enabled = false }\n", "turbulence.w20",
+     r"'turbulence\.w20': turbulence\.enabled = false in the base scenario, so this key would change nothing"),
+    ("disturbances = { wind = false }\n", "disturbances.wind_beta[3]", r"disturbances\.wind = false"),
+    ("disturbances = { ground_effect = false }\n", "disturbances.ground_effect_rho", r"disturbances\.ground_effect = false"),
+])
+def test_a_key_under_a_table_the_base_lacks_or_has_off_is_refused_by_name(base, key, msg):
+    text = f"""
+[campaign]
+samples = 4
+[base]
+simulation = {{ duration = 1.0 }}
+{base}[[parameter]]
+key = "{key}"
+distribution = "uniform"
+low = 1.0
+high = 2.0
+"""
+    with pytest.raises(ScenarioError, match=msg):
+        Campaign.from_toml(text)
+    if "enabled = false" in base:  # on, the same key is a study of it
+        Campaign.from_toml(text.replace("enabled = false", "enabled = true"))
+
+
+# --- the partial folder: damage, locking, sync ----------------------------------------------------
+
+
+def _counting(monkeypatch, calls):
+    real = execute.simulate_prepared
+    monkeypatch.setattr(execute, "simulate_prepared", lambda t, p: (calls.append(t.index), real(t, p))[1])
+
+
+def test_damaged_chunks_are_run_again_on_resume(tmp_path, monkeypatch, capsys):
+    out = tmp_path / "out"
+    full = run(camp(), out, quiet=True)  # the API keeps <out>.partial: the caller removes it
+    part = tmp_path / "out.partial"
+    c0, c1, c2 = (part / f"chunk_00000{k}.npz" for k in range(3))
+    c0.write_bytes(c0.read_bytes()[: c0.stat().st_size // 2])  # cut off
+    c1.write_bytes(b"")  # emptied
+    b = bytearray(c2.read_bytes())
+    b[len(b) // 2] ^= 0x10  # one bit of one byte
+    c2.write_bytes(bytes(b))
+    calls = []
+    _counting(monkeypatch, calls)
+    again = run(camp(), out, resume=True)
+    assert calls == [-1, 0, 1, 2]  # the base, then each damaged chunk again
+    assert np.array_equal(again.metrics, full.metrics, equal_nan=True)
+    assert "3 kept chunk(s) could not be read whole" in capsys.readouterr().err
+    calls.clear()
+    run(camp(), out, resume=True, quiet=True)  # now whole, and kept
+    assert calls == [-1]
+
+
+def test_a_kept_chunk_is_synced_to_the_disk_before_it_is_renamed_into_place(tmp_path, monkeypatch):
+    events = []
+    real_fsync, real_replace = os.fsync, os.replace
+    monkeypatch.setattr(os, "fsync", lambda fd: (events.append("fsync"), real_fsync(fd))[1])
+    monkeypatch.setattr(os, "replace", lambda a, b: (events.append(("replace", os.path.basename(b))),
+                                                     real_replace(a, b))[1])
+    run(camp(), tmp_path / "out", quiet=True)
+    renames = [i for i, e in enumerate(events) if isinstance(e, tuple) and e[1].startswith("chunk_")]
+    assert len(renames) == 3
+    assert all(events[i - 1] == "fsync" for i in renames)  # the file's data, then its name
+    assert all(events[i + 1] == "fsync" for i in renames)  # and the folder's entry
+
+
+def test_a_cut_off_campaign_stamp_is_called_unreadable(tmp_path):
+    out = tmp_path / "out"
+    run(camp(), out, quiet=True)
+    stamp = tmp_path / "out.partial" / "campaign.json"
+    stamp.write_text(stamp.read_text()[:20])
+    with pytest.raises(ScenarioError, match=r"campaign\.json is unreadable \(JSONDecodeError"):
+        run(camp(), out, resume=True, quiet=True)
+
+
+def test_a_second_campaign_into_the_same_out_is_refused_while_the_first_runs(tmp_path, monkeypatch):
+    out = tmp_path / "out"
+    c = camp()
+    U, _ = execute.plan(c)
+    first = execute.Store(out, c, U, c.chunk, resume=False)  # as a running campaign holds it
+    try:
+        calls = []
+        _counting(monkeypatch, calls)
+        with pytest.raises(ScenarioError, match=rf"out\.partial is in use by another qmadrc campaign "
+                                                rf"\(process {os.getpid()}\) writing the same --out"):
+            run(c, out, resume=True, quiet=True)
+        assert calls == [-1]  # refused before any member ran
+        assert main(["campaign", "--preset", "payload_wind", "--out", str(out), "--resume", "--chunk", "8"]) == 2
+    finally:
+        first.close()
+    run(c, out, resume=True, quiet=True)  # released: it continues
+
+
+# --- the base first, schedulers, interrupts and messages -------------------------------------------
+
+
+def test_a_base_that_diverges_is_refused_before_any_member_runs(tmp_path, monkeypatch, capsys):
+    f = tmp_path / "c.toml"
+    f.write_text(BASE.format(n=16, chunk=8, plan="sobol").replace(
+        "efficiency = 0.95, start = 0.5", "efficiency = 0.0, start = 0.1"))
+    calls = []
+    _counting(monkeypatch, calls)
+    assert main(["campaign", str(f), "--out", str(tmp_path / "out")]) == 3
+    assert calls == [-1]
+    err = capsys.readouterr().err
+    assert "the base scenario itself diverges (simulation diverged at t = 0.2" in err and "no member was run" in err
+    assert not (tmp_path / "out").exists() and not (tmp_path / "out.partial").exists()
+
+
+@pytest.mark.parametrize("address, msg", [
+    ("tcp://", r"--scheduler 'tcp://': needs a host and a port"),
+    ("tcp://127.0.0.1", r"needs a host and a port"),
+    ("tcp://127.0.0.1:99999", r"needs a host and a port"),
+    ("foo://127.0.0.1:8786", r"--scheduler 'foo://127\.0\.0\.1:8786': unknown protocol 'foo'; Dask's are tcp"),
+    ("127.0.0.1:8786", r"give 'local' or an address such as tcp://HOST:8786"),
+    ("", r"--scheduler is empty"),
+])
+def test_a_malformed_scheduler_address_is_refused_by_name_in_campaign_and_tune(tmp_path, capsys, address, msg):
+    import re
+
+    f = tmp_path / "c.toml"
+    f.write_text(BASE.format(n=16, chunk=8, plan="sobol"))
+    assert main(["campaign", str(f), "--out", str(tmp_path / "out"), "--scheduler", address]) == 2
+    assert re.search(msg, capsys.readouterr().err)
+    assert main(["tune", "--preset", "paper", "--requirements", "paper", "--out", str(tmp_path / "t"),
+                 "--scheduler", address]) == 2
+    assert re.search(msg, capsys.readouterr().err)
+    assert not any(tmp_path.glob("out*")) and not (tmp_path / "t").exists()
+
+
+def test_ctrl_c_says_what_was_kept_and_nothing_else(tmp_path, monkeypatch, capsys):
+    f = tmp_path / "c.toml"
+    f.write_text(BASE.format(n=24, chunk=8, plan="sobol"))
+    real = execute.simulate_prepared
+    stop_at = [1]
+
+    def flaky(task, prepared):
+        if task.index == stop_at[0]:
+            raise KeyboardInterrupt
+        return real(task, prepared)
+
+    monkeypatch.setattr(execute, "simulate_prepared", flaky)
+    monkeypatch.chdir(tmp_path)
+    assert main(["campaign", "c.toml", "--out", "out", "--quiet"]) == 130
+    err = capsys.readouterr().err
+    assert "1 finished chunk(s) are kept in out.partial: rerun with --resume" in err
+    assert "nothing was written" not in err
+    # stopped before the first chunk: nothing is kept, and no folder is left to block the next run
+    stop_at[0] = 0
+    assert main(["campaign", "c.toml", "--out", "out2", "--quiet"]) == 130
+    err = capsys.readouterr().err
+    assert "interrupted; nothing was written" in err and not (tmp_path / "out2.partial").exists()
+
+
+def test_wrote_names_the_folder_as_given_and_member_files_name_no_folder(tmp_path, monkeypatch, capsys):
+    f = tmp_path / "c.toml"
+    f.write_text(BASE.format(n=16, chunk=8, plan="sobol"))
+    monkeypatch.chdir(tmp_path)
+    assert main(["campaign", str(f), "--out", "out", "--quiet", "--no-figures"]) == 0
+    assert capsys.readouterr().err.splitlines()[-1] == "wrote out"
+    for p in (tmp_path / "out" / "worst").iterdir():
+        text = p.read_text()
+        assert str(tmp_path) not in text and "(c.toml)" in text
+
+
+@pytest.mark.skipif(not HAVE_DASK, reason="the dask extra is not installed (pip install '.[dask]')")
+def test_a_local_cluster_campaign_prints_no_dask_chatter(tmp_path, capfd):
+    import socket
+
+    f = tmp_path / "c.toml"
+    f.write_text(BASE.format(n=16, chunk=8, plan="sobol"))
+    busy = socket.socket()
+    try:
+        try:  # Dask's default HTTP port taken, as by another cluster on the machine
+            busy.bind(("", 8787))
+            busy.listen()
+        except OSError:
+            pass  # already taken
+        assert main(["campaign", str(f), "--out", str(tmp_path / "out"), "--scheduler", "local", "--workers", "2",
+                     "--quiet"]) == 0
+    finally:
+        busy.close()
+    err = capfd.readouterr().err
+    assert "distributed." not in err and "warning" not in err.lower() and "8787" not in err, err
+
+
+# --- metrics beyond the channels ---------------------------------------------------------------------
+
+MISSION = """
+[campaign]
+preset = "mission_square"
+samples = 3
+seed = 2
+chunk = 2
+[[parameter]]
+key = "vehicle.mass"
+distribution = "uniform"
+low = 1.9
+high = 2.2
+[[criterion]]
+metric = "mission.waypoints_reached"
+min = 5
+[[criterion]]
+metric = "landing.contact"
+min = 1
+[[criterion]]
+metric = "altitude.max_error"
+max = 10.0
+"""
+
+
+def test_criteria_on_mission_and_landing_metrics_are_those_of_simulate(tmp_path):
+    from qmadrc.cli import _landing_and_mission
+
+    r = run(Campaign.from_toml(MISSION), quiet=True)
+    assert r.extra_names == ["mission.waypoints_reached", "landing.contact"]
+    for i in range(3):
+        s = r.member_scenario(i)
+        res = engine.run(s.compile(), s)
+        d = _landing_and_mission(s, res)  # what simulate writes to metrics.json
+        assert r.metric("mission.waypoints_reached")[i] == d["mission"]["waypoints_reached"]
+        assert r.metric("landing.contact")[i] == float(d["landing"]["contact"])
+        # the logged run gives the channel metrics of a metrics-only run, bit for bit
+        assert np.array_equal(r.metrics[i], engine.run(s.compile(log_every=0)).online_metrics, equal_nan=True)
+    assert r.passed.all() == bool(np.all(r.metric("mission.waypoints_reached") >= 5))
+    from qmadrc.campaign import report
+
+    (tmp_path / "o").mkdir()
+    s = report.write(r, tmp_path / "o", figures=False)
+    rows = list(csv.DictReader(open(tmp_path / "o" / "samples.csv")))
+    assert list(rows[0])[-2:] == ["mission.waypoints_reached", "landing.contact"]
+    assert s["metrics"]["mission.waypoints_reached"]["n"] == 3
+
+
+@pytest.mark.parametrize("preset, metric, msg", [
+    ("paper", "mission.waypoints_reached", r"criterion\[0\]\.metric = 'mission\.waypoints_reached': the base "
+                                           r"scenario flies no \[mission\]"),
+    ("paper", "events[0].altitude_dip", r"has 0 arm events \(no \[arm\]"),
+    ("pick_and_place", "events[4].altitude_dip", r"has 4 arm events \(events\[0\] to events\[3\]: extend at 6 s"),
+    ("mission_square", "mission.leg_times[5]", r"has 5 waypoints"),
+    ("paper", "mission.wobble", r"is not a metric: give <channel>\.<metric>.*mission\.<waypoints_reached"),
+    ("paper", "landing.speed", r"is not a metric.*landing\.<touchdown_time"),
+])
+def test_a_criterion_on_a_metric_the_base_cannot_have_is_refused_by_name(preset, metric, msg):
+    text = (f'[campaign]\npreset = "{preset}"\nsamples = 2\n[[parameter]]\nkey = "vehicle.mass"\n'
+            f'distribution = "uniform"\nlow = 1.9\nhigh = 2.1\n[[criterion]]\nmetric = "{metric}"\nmax = 1.0\n')
+    with pytest.raises(ScenarioError, match=msg):
+        Campaign.from_toml(text)
+
+
+def test_the_campaign_knows_every_number_of_metrics_json():
+    # the names a criterion may take are the keys simulate writes (a short mission and an arm event)
+    from qmadrc import arm
+    from qmadrc.campaign import spec
+    from qmadrc.cli import _landing_and_mission
+    from qmadrc.metrics import event_metrics
+    from qmadrc.scenario import PRESETS
+
+    s = PRESETS["mission_square"]()
+    d = _landing_and_mission(s, engine.run(s.compile(), s))
+    assert set(d["mission"]) - {"leg_times"} == set(spec.MISSION_METRICS)
+    assert set(d["landing"]) == set(spec.LANDING_METRICS)
+    p = PRESETS["pick_and_place"]()
+    ev = event_metrics(engine.run(p.compile(), p), arm.events(p))
+    assert set(ev[0]) - {"time", "kind", "what"} == set(spec.EVENT_METRICS)
+
+
+# --- figures show the failures ----------------------------------------------------------------------
+
+DIVERGING = BASE.replace('values = [0.9, 0.95, 1.0]', 'values = [0.3, 1.0]').replace("start = 0.5", "start = 0.1")
+
+
+def test_the_figures_show_diverged_members():
+    from qmadrc.campaign import plots
+
+    r = run(Campaign.from_toml(DIVERGING.format(n=16, chunk=8, plan="sobol")), quiet=True)
+    gone = np.flatnonzero(r.status == execute.DIVERGED)
+    assert 0 < len(gone) < 16
+    fig = plots.scatter(r)
+    for ax in fig.axes:
+        marks = [c for c in ax.collections if c.get_label().startswith("diverged")]
+        assert len(marks) == 1 and len(marks[0].get_offsets()) == len(gone)
+    fig = plots.worst(r)
+    worst = r.worst(4)
+    assert all(r.status[i] == execute.DIVERGED for i in worst)  # the diverged ones are the worst
+    for ax in fig.axes:
+        lines = {ln.get_label(): ln for ln in ax.get_lines()}
+        for i in worst:
+            (ln,) = [v for k, v in lines.items() if k.startswith(f"member {i} (diverged at")]
+            t = ln.get_xdata()
+            stop = float(ln.get_label().split("at ")[1].split(" s")[0])
+            assert len(t) > 10 and stop - 0.05 < t[-1] <= stop + 0.005  # (the label rounds to 10 ms)

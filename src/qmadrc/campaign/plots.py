@@ -89,8 +89,8 @@ def scatter(r: CampaignResult) -> Figure:
                 ax.set_ylabel(name, fontsize=7)
             ax.tick_params(labelsize=6)
     gone = int((r.status == DIVERGED).sum())
-    fig.suptitle("each metric against each parameter (red: fails"
-                 + (f"; purple crosses along the top: the {gone} diverged members, which have no metric)" if gone else ")"),
+    fig.suptitle("each metric against each parameter (red: fails)"
+                 + (f"\npurple crosses along the top: the {gone} diverged members (no metric)" if gone else ""),
                  fontsize=10)
     fig.tight_layout()
     return fig

@@ -260,8 +260,9 @@ def test_an_unreachable_scheduler_is_a_clear_error_within_the_timeout(tmp_path, 
     t = time.perf_counter()
     assert main(["campaign", str(f), "--out", str(out), "--scheduler", "tcp://127.0.0.1:9"]) == 2
     assert time.perf_counter() - t < execute.CONNECT_TIMEOUT + 20
-    assert "no Dask scheduler answered" in capsys.readouterr().err
-    assert not out.exists()
+    err = capsys.readouterr().err
+    assert "no Dask scheduler answered" in err and "nothing was written" in err
+    assert not out.exists() and not (tmp_path / "out.partial").exists()  # nothing blocks the next run
 
 
 # --- sensitivity ---------------------------------------------------------------------------------
@@ -431,15 +432,14 @@ def test_a_member_the_scenario_refuses_is_reported_and_the_campaign_still_finish
     assert not (tmp_path / "out.partial").exists()
 
 
-def test_every_member_refused_still_writes_the_outputs(tmp_path, monkeypatch, capsys):
+def test_every_member_refused_still_writes_the_outputs(tmp_path):
     from qmadrc.campaign import report
 
-    c = Campaign.from_toml(TAIL.format(n=4, chunk=4, plan="random"))
-    r = run(c, quiet=True)
+    r = run(Campaign.from_toml(TAIL.format(n=4, chunk=4, plan="random")), quiet=True)
     r.status[:] = execute.REFUSED  # as if the scenario had refused every draw
     r.metrics[:] = np.nan
-    s = report.write(r, tmp_path / "o", figures=True) if (tmp_path / "o").mkdir() is None else None
-    assert s["worst"] == [] and os.listdir(tmp_path / "o" / "worst") == []
+    s = report.write(r, tmp_path, figures=True)
+    assert s["worst"] == [] and os.listdir(tmp_path / "worst") == [] and s["failures"]["count"] == 4
 
 
 def test_a_continuous_draw_on_a_whole_number_key_is_refused_up_front():

@@ -73,7 +73,9 @@ def scatter(r: CampaignResult) -> Figure:
                 ax.scatter(x[mask], y[mask], s=4, color=col, alpha=0.6, lw=0, label=lab)
             gone = r.status == DIVERGED
             if gone.any():  # no metric to place them by: a row of crosses along the top, at their values
-                fin = y[np.isfinite(y)]
+                # above every member and every limit drawn, so that no cross reads as a value
+                fin = np.concatenate([y[np.isfinite(y)], [v for lims in _limits(r, name) for v in lims
+                                                          if v is not None]])
                 top = (fin.max() + 0.08 * (np.ptp(fin) or abs(fin.max()) or 1.0)) if len(fin) else 0.0
                 ax.scatter(x[gone], np.full(int(gone.sum()), top), s=14, marker="x", color=GONE, lw=0.8,
                            label=f"diverged ({int(gone.sum())})", clip_on=False)

@@ -541,7 +541,7 @@ def test_a_second_campaign_into_the_same_out_is_refused_while_the_first_runs(tmp
         with pytest.raises(ScenarioError, match=rf"out\.partial is in use by another qmadrc campaign "
                                                 rf"\(process {os.getpid()}\) writing the same --out"):
             run(c, out, resume=True, quiet=True)
-        assert calls == [-1]  # refused before any member ran
+        assert calls == []  # refused before anything ran, the base included
         assert main(["campaign", "--preset", "payload_wind", "--out", str(out), "--resume", "--chunk", "8"]) == 2
     finally:
         first.close()

@@ -179,8 +179,10 @@ def run(c: Campaign, out: Path | None = None, *, workers: int | None = None, sch
     try:
         if scheduler:  # before anything is written: an unreachable cluster leaves nothing behind
             client, cluster = execute.connect(scheduler, workers)
-        execute.check_base(c, client)
+        # the folder first: a second campaign into it is refused at once, and one whose base
+        # fails leaves it as it was (a new, empty one is removed below)
         store = execute.Store(Path(out), c, U, size, resume) if out is not None else None
+        execute.check_base(c, client)
         done = store.done(tasks) if store is not None else {}
         if store is not None and store.damaged and not quiet:
             print(f"campaign: {len(store.damaged)} kept chunk(s) could not be read whole ({', '.join(store.damaged[:3])}"

@@ -284,7 +284,7 @@ def extra_values(scenario: Scenario, result, names) -> np.ndarray:
         One float per name.
     """
     from .. import arm
-    from ..cli import _landing_and_mission
+    from ..cli import _landing_and_mission  # the very code simulate writes metrics.json with
     from ..metrics import event_metrics
 
     d = _landing_and_mission(scenario, result)

@@ -220,8 +220,6 @@ BAD = [
     ({"payload": [{"mass": 0.0, "grasp_time": 1.0}]}, "payload[0].mass"),
     ({"payload": [{"mass": math.nan, "grasp_time": 1.0}]}, "payload[0].mass"),
     ({"payload": [{"grasp_time": 1.0}]}, "payload[0].mass is required"),
-    ({"payload": [{"mass": 0.2, "grasp_time": 11.0}]}, "payload[0].grasp_time = 11"),
-    ({"payload": [{"mass": 0.2, "grasp_time": 2.0, "release_time": 12.0}]}, "payload[0].release_time = 12"),
     ({"payload": [{"mass": 0.2, "grasp_time": 2.0, "release_time": 1.0}]}, "must be after its grasp_time"),
     ({"payload": [{"mass": 0.2, "grasp_time": 1.0, "release_time": 5.0}, {"mass": 0.1, "grasp_time": 4.0}]},
      "payload[1].grasp_time = 4 s: the tip still holds payload[0]"),
@@ -244,6 +242,30 @@ def test_bad_arm_and_payload_input_is_refused_by_name(data, needle):
     with pytest.raises(ScenarioError, match=None) as e:
         paper().updated(data).compile()
     assert needle in str(e.value)
+
+
+def test_payload_events_after_the_end_warn_like_every_setting_without_effect_and_change_nothing():
+    import warnings
+
+    from qmadrc.errors import ScenarioWarning
+
+    base = paper().updated({"simulation": {"duration": 3.0}, "arm": {"extension": [[0.0, 0.4], [2.0, 0.6]]}})
+    carried = base.updated({"payload": [{"mass": 0.2, "grasp_time": 1.0}]})
+    cases = [(carried, carried.updated({"payload": [{"mass": 0.2, "grasp_time": 1.0, "release_time": 3.5}]}),
+              r"payload\[0\]\.release_time = 3\.5 s is after the end of the run .* carried to the end"),
+             (carried, carried.updated({"payload": [{"mass": 0.2, "grasp_time": 1.0},
+                                                    {"mass": 0.3, "grasp_time": 4.0}]}),
+              r"payload\[1\]\.grasp_time = 4 s is after the end of the run .* never grasped")]
+    for a, b, message in cases:
+        with pytest.warns(ScenarioWarning, match=message):
+            rb = engine.run(b.compile(), b)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", ScenarioWarning)
+            ra = engine.run(a.compile(), a)
+        assert np.array_equal(ra.data, rb.data)
+        # The events listed (and measured in metrics.json) are those that happen.
+        assert arm.events(b) == arm.events(a) == [{"time": 0.0, "kind": "extend", "what": "arm 0.4 -> 0.6 m by 2 s"},
+                                                  {"time": 1.0, "kind": "grasp", "what": "payload[0] 0.2 kg"}]
 
 
 def test_the_com_determinant_is_checked_over_the_whole_run_naming_the_time():

@@ -221,3 +221,48 @@ def test_turbulence_is_seeded_and_its_own_stream():
     assert not np.array_equal(a["x"], c["x"])
     calm = run(paper().updated({"simulation": {"duration": 2.0}}))
     assert np.abs(a["x"] - calm["x"]).max() > 1e-3
+
+
+# --- settings that have no effect: warned of, and the run is the same as without them --------
+
+_RIGID = {"model": "rigid_body"}
+_NOCOM = {"com_coupling": False}
+# (the base, the base with the setting, the warning, the setting where it acts: no warning)
+NO_EFFECT = [
+    ({}, {"fault": [{"kind": "rotor_efficiency", "rotor": 1, "efficiency": 0.5, "start": 2.0}]},
+     r"fault\[0\]\.start = 2 s is at or after the end of the run .* never acts",
+     {"fault": [{"kind": "rotor_efficiency", "rotor": 1, "efficiency": 0.5, "start": 1.9}]}),
+    ({}, {"fault": [{"kind": "sensor_dropout", "channel": "roll", "start": 2.5, "end": 3.0}]},
+     r"fault\[0\]\.start = 2\.5 s .* the roll sensor never acts",
+     {"fault": [{"kind": "sensor_dropout", "channel": "roll", "start": 1.5, "end": 3.0}]}),
+    ({}, {"gust": [{"axis": "x", "amplitude": 2.0, "start": 2.0, "duration": 1.0}]},
+     r"gust\[0\]\.start = 2 s is at or after the end of the run .* never blows",
+     {"gust": [{"axis": "x", "amplitude": 2.0, "start": 1.5, "duration": 1.0}]}),
+    ({}, {"plant": {"aero_at": "hub"}}, r"plant\.aero_at = 'hub' has no effect on plant\.model = 'paper'",
+     {"plant": {**_RIGID, "aero_at": "hub"}}),
+    ({"plant": _RIGID}, {"plant": {**_RIGID, "com_form": "printed"}},
+     r"plant\.com_form = 'printed' has no effect on plant\.model = 'rigid_body'", {"plant": {"com_form": "printed"}}),
+    ({"disturbances": _NOCOM}, {"disturbances": _NOCOM, "plant": {"com_form": "printed"}},
+     r"plant\.com_form = 'printed' has no effect with disturbances\.com_coupling = false",
+     {"plant": {"com_form": "printed"}}),
+    ({"disturbances": _NOCOM, "plant": _RIGID}, {"disturbances": _NOCOM, "plant": {**_RIGID, "aero_at": "hub"}},
+     r"plant\.aero_at = 'hub' has no effect with disturbances\.com_coupling = false",
+     {"plant": {**_RIGID, "aero_at": "hub"}}),
+]
+
+
+@pytest.mark.parametrize("without, with_, message, acting", NO_EFFECT)
+def test_a_setting_that_has_no_effect_warns_by_name_and_changes_nothing(without, with_, message, acting):
+    import warnings
+
+    from qmadrc.errors import ScenarioWarning
+
+    base = paper().updated({"simulation": {"duration": 2.0}})
+    a, b = base.updated(without), base.updated(with_)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ScenarioWarning)
+        ra = run(a)
+        base.updated(acting).compile()  # where it acts, no warning
+    with pytest.warns(ScenarioWarning, match=message):
+        rb = run(b)
+    assert ra.columns == rb.columns and np.array_equal(ra.data, rb.data)

@@ -146,6 +146,21 @@ def test_a_profile_running_past_the_end_warns_and_is_recorded(tmp_path, capsys):
         paper().compile()
 
 
+def test_settings_without_effect_are_printed_and_recorded_as_warnings(tmp_path, capsys):
+    # One rule for every setting the run never uses: valid, warned of, listed in metrics.json.
+    f = write(tmp_path / "s.toml", "[simulation]\nduration = 0.5\n[plant]\naero_at = \"hub\"\n"
+              "[[gust]]\naxis = \"x\"\namplitude = 1.0\nstart = 0.6\nduration = 1.0\n"
+              "[[fault]]\nkind = \"rotor_efficiency\"\nrotor = 2\nefficiency = 0.5\nstart = 0.5\n"
+              "[[payload]]\nmass = 0.1\ngrasp_time = 0.2\nrelease_time = 0.7\n")
+    code, _, err = run_cli(capsys, "simulate", str(f), "--out", str(tmp_path / "out"), "--no-figures")
+    assert code == 0
+    m = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    heads = sorted(w.split(" ")[0] for w in m["warnings"])
+    assert heads == ["fault[0].start", "gust[0].start", "payload[0].release_time", "plant.aero_at"]
+    for w in m["warnings"]:
+        assert f"qmadrc: warning: {w}" in err
+
+
 # --- output folders ----------------------------------------------------------------------------
 
 

@@ -784,6 +784,21 @@ class TestPhasePlaneAndMonotonic:
             Requirements.from_dict({"phase_plane": [{"x": "z", "y": "dz", "lower": [[1.0, 0.0], [1.0, 1.0]]}]})
 
 
+    def test_an_empty_band_is_refused_by_name_with_the_allowed_relation(self):
+        """The lower edge crosses the upper one at z = 2 (both piecewise linear): above it the band
+        is empty; touching bounds (a band of no width) and disjoint x spans are accepted."""
+        pp = {"x": "z", "y": "dz", "upper": [[0.0, 0.0], [5.0, 0.0]]}
+        with pytest.raises(ScenarioError) as e:
+            Requirements.from_dict({"phase_plane": [{**pp, "lower": [[0.0, -1.0], [1.0, -0.5], [4.0, 1.0]]}]})
+        assert str(e.value) == ("phase_plane[0]: the band is empty at z = 4, where the lower bound (1) is above the "
+                                "upper bound (0); the lower bound must be <= the upper bound wherever both are given")
+        with pytest.raises(ScenarioError, match=r"phase_plane\[0\]: the band is empty at z = 3\b"):
+            Requirements.from_dict({"phase_plane": [{**pp, "upper": [[3.0, 0.0], [9.0, 3.0]],
+                                                     "lower": [[0.0, 0.0], [4.0, 0.1]]}]})
+        Requirements.from_dict({"phase_plane": [{**pp, "lower": [[0.0, -1.0], [5.0, 0.0]]}]})
+        Requirements.from_dict({"phase_plane": [{**pp, "lower": [[6.0, 1.0], [7.0, 1.0]]}]})
+
+
 def test_the_cli_refuses_a_bad_envelope_by_name(tmp_path, capsys):
     from qmadrc.cli import main
 

@@ -225,7 +225,8 @@ def vehicle_at(scenario, P: np.ndarray, t: float) -> Vehicle:
 
 def events(scenario) -> list[dict]:
     """The run's events in time order: {"time", "kind", "what"} with kind grasp, release, extend
-    or retract (the start of each arm movement)."""
+    or retract (the start of each arm movement); those after the end of the run never happen and
+    are left out."""
     out = []
     kn = knots(scenario)
     for (t0, d0), (t1, d1) in zip(kn, kn[1:]):
@@ -236,7 +237,8 @@ def events(scenario) -> list[dict]:
         out.append({"time": p.grasp_time, "kind": "grasp", "what": f"payload[{i}] {p.mass:g} kg"})
         if p.release_time is not None:
             out.append({"time": p.release_time, "kind": "release", "what": f"payload[{i}] {p.mass:g} kg"})
-    return sorted(out, key=lambda e: e["time"])
+    T = scenario.simulation.duration
+    return sorted((e for e in out if e["time"] <= T), key=lambda e: e["time"])
 
 
 # --- validation over the whole run ---------------------------------------------------------
@@ -288,16 +290,20 @@ def check(scenario, P: np.ndarray) -> None:
                     f"{math.sqrt(MJ_PEAK_ACC * dd / arm.max_acceleration):.4g} s")
     spans = []
     for i, p in enumerate(scenario.payloads):
+        if p.release_time is not None and p.release_time <= p.grasp_time:
+            raise ScenarioError(f"payload[{i}].release_time = {p.release_time:g} s must be after its "
+                                f"grasp_time = {p.grasp_time:g} s")
+        # An event after the end is a setting with no effect, warned of like every other one
+        # (arm.extension, faults, gusts): valid, and never happens.
         if p.grasp_time > T:
-            raise ScenarioError(f"payload[{i}].grasp_time = {p.grasp_time:g} s is after the end of the run "
-                                f"(simulation.duration = {T:g} s)")
-        if p.release_time is not None:
-            if p.release_time <= p.grasp_time:
-                raise ScenarioError(f"payload[{i}].release_time = {p.release_time:g} s must be after its "
-                                    f"grasp_time = {p.grasp_time:g} s")
-            if p.release_time > T:
-                raise ScenarioError(f"payload[{i}].release_time = {p.release_time:g} s is after the end of the "
-                                    f"run (simulation.duration = {T:g} s)")
+            warnings.warn(f"payload[{i}].grasp_time = {p.grasp_time:g} s is after the end of the run "
+                          f"(simulation.duration = {T:g} s): the payload is never grasped", ScenarioWarning,
+                          stacklevel=4)
+            continue
+        if p.release_time is not None and p.release_time > T:
+            warnings.warn(f"payload[{i}].release_time = {p.release_time:g} s is after the end of the run "
+                          f"(simulation.duration = {T:g} s): the payload is carried to the end, never released",
+                          ScenarioWarning, stacklevel=4)
         spans.append((p.grasp_time, math.inf if p.release_time is None else p.release_time, i))
     spans.sort()
     for (a0, a1, i), (b0, b1, j) in zip(spans, spans[1:]):

@@ -17,6 +17,7 @@ vertical speed) are not affected.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import asdict
 
 import numpy as np
@@ -25,7 +26,7 @@ from numba import njit
 from . import _layout as L
 from .channels import NAMES as CHANNELS
 from .controllers.base import C_SF, NSF
-from .errors import ScenarioError, show
+from .errors import ScenarioError, ScenarioWarning, show
 from .fields import Key, Table, choice, number, optional, section_class
 from .plant import forward
 
@@ -98,6 +99,17 @@ def check_all(faults) -> None:
     n = sum(f.kind != "rotor_efficiency" for f in faults)
     if n > NSF:
         raise ScenarioError(f"fault: {n} sensor faults given, at most {NSF}")
+
+
+def check(scenario) -> None:
+    """Warn (:class:`~qmadrc.errors.ScenarioWarning`) of a fault that starts at or after the end of
+    the run: it is valid, and does nothing."""
+    T = scenario.simulation.duration
+    for i, f in enumerate(scenario.faults):
+        if f.start >= T:
+            what = f"rotor {f.rotor}" if f.kind == "rotor_efficiency" else f"the {f.channel} sensor"
+            warnings.warn(f"fault[{i}].start = {f.start:g} s is at or after the end of the run (simulation.duration "
+                          f"= {T:g} s): the {f.kind} fault of {what} never acts", ScenarioWarning, stacklevel=3)
 
 
 def dump_faults(faults) -> list:

@@ -386,6 +386,22 @@ def _xy_knots(key, v):
     return out
 
 
+def _band(key, x, upper, lower) -> None:
+    """Refuse a phase-plane band that is empty somewhere: both bounds are piecewise linear in x,
+    so comparing them at every knot of either over their common span decides."""
+    if not upper or not lower:
+        return
+    ux, uy = np.array(upper).T
+    lx, ly = np.array(lower).T
+    a, b = max(ux[0], lx[0]), min(ux[-1], lx[-1])
+    for xq in sorted({a, b} | {v for v in np.concatenate([ux, lx]) if a <= v <= b}) if a <= b else ():
+        up, lo = float(np.interp(xq, ux, uy)), float(np.interp(xq, lx, ly))
+        if lo > up:
+            raise ScenarioError(f"{key}: the band is empty at {x} = {xq:g}, where the lower bound ({lo:g}) is above "
+                                f"the upper bound ({up:g}); the lower bound must be <= the upper bound wherever both "
+                                f"are given")
+
+
 @dataclass
 class Requirements:
     """Objective weights, constraint specs and tracking terms (see the module docstring)."""
@@ -533,9 +549,10 @@ class Requirements:
             x, y = _signal(f"{key}.x", pp.get("x")), _signal(f"{key}.y", pp.get("y"))
             if "upper" not in pp and "lower" not in pp:
                 raise ScenarioError(f"{key} needs upper and/or lower [x, y] knots")
-            req.phase_planes.append(PhasePlaneSpec(
-                x, y, _xy_knots(f"{key}.upper", pp["upper"]) if "upper" in pp else [],
-                _xy_knots(f"{key}.lower", pp["lower"]) if "lower" in pp else [], tol_of(key, pp)))
+            up = _xy_knots(f"{key}.upper", pp["upper"]) if "upper" in pp else []
+            lo = _xy_knots(f"{key}.lower", pp["lower"]) if "lower" in pp else []
+            _band(key, x, up, lo)
+            req.phase_planes.append(PhasePlaneSpec(x, y, up, lo, tol_of(key, pp)))
         for i, mo in enumerate(_tables("monotonic", d.get("monotonic", []))):
             key = f"monotonic[{i}]"
             _keys(key, mo, {"signal", "direction", "start", "end", "tolerance"})

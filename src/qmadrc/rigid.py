@@ -29,11 +29,13 @@ their rates) after every period, so the controllers, logging and metrics are unc
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 from numba import njit
 
 from . import _layout as L
+from .errors import ScenarioWarning
 from .disturbances import ground_effect_gain, wind_from_phase
 from .plant import arm_update, derive
 
@@ -54,6 +56,31 @@ def apply(P: np.ndarray, model: str = "paper", com_form: str = "model", aero_at:
     P[L.AERO_HUB] = 1.0 if aero_at == "hub" else 0.0
     derive(P)
     return P
+
+
+def check(scenario) -> None:
+    """Warn (:class:`~qmadrc.errors.ScenarioWarning`) of a ``[plant]`` switch that the chosen model
+    does not read: ``com_form`` is the paper plant's, ``aero_at`` the rigid body's, and both act
+    only through z_G (nothing with ``disturbances.com_coupling = false``)."""
+    pl = scenario.plant
+    coupled = scenario.disturbances.com_coupling
+    unused = []
+    if pl.com_form != "model":
+        if pl.model == "rigid_body":
+            unused.append(f"plant.com_form = {pl.com_form!r} has no effect on plant.model = 'rigid_body' (its "
+                          f"coupling follows from the mechanics; com_form selects the paper plant's Eq. 6)")
+        elif not coupled:
+            unused.append(f"plant.com_form = {pl.com_form!r} has no effect with disturbances.com_coupling = false "
+                          f"(Eq. 6's coupling is off)")
+    if pl.aero_at != "com":
+        if pl.model == "paper":
+            unused.append(f"plant.aero_at = {pl.aero_at!r} has no effect on plant.model = 'paper' (its drag and "
+                          f"wind are accelerations at the CoM; aero_at applies to plant.model = 'rigid_body')")
+        elif not coupled:
+            unused.append(f"plant.aero_at = {pl.aero_at!r} has no effect with disturbances.com_coupling = false "
+                          f"(the CoM is then at the hub)")
+    for msg in unused:
+        warnings.warn(msg, ScenarioWarning, stacklevel=4)
 
 
 @njit(cache=True, error_model="numpy")

@@ -370,8 +370,10 @@ class Scenario:
         ``log_every`` overrides ``simulation.log_every`` (0: no log, metrics only). Refused here,
         before anything runs: a run shorter than one control period or beyond
         ``simulation.max_steps``, a log larger than 2 GiB, a closed-loop vehicle whose rotors
-        cannot lift it, a set-point below the ground. A reference profile running past the
-        end of the run draws a :class:`~qmadrc.errors.ScenarioWarning`.
+        cannot lift it, a set-point below the ground. A setting that has no effect draws a
+        :class:`~qmadrc.errors.ScenarioWarning` instead: a reference profile, arm profile or
+        payload event past the end of the run, a fault or gust starting after it, a ``[plant]``
+        switch the chosen plant does not read.
         """
         self.check()
         P = self._packed()
@@ -379,6 +381,8 @@ class Scenario:
         c = self.controller
         Tc = 1.0 / c.rate_hz
         wind_.check(self)
+        faults_.check(self)
+        rigid.check(self)
         faults_.pack_plant(P, self.faults)
         wind_.pack(P, self, Tc)
         Phi = np.empty((4, 3, 3))

@@ -25,14 +25,14 @@ started in its stationary distribution, from a seeded stream of its own.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import asdict
 
 import numpy as np
 from numba import njit
 
 from . import _layout as L
-from .errors import ScenarioError
-from .errors import show
+from .errors import ScenarioError, ScenarioWarning, show
 from .fields import Key, Table, choice, flag_key, number_key, required, section_class
 
 AXES = ("x", "y", "z")
@@ -172,7 +172,8 @@ def pack(P: np.ndarray, scenario, Tc: float) -> None:
 
 
 def check(scenario) -> None:
-    """Gusts and turbulence act through the drag: refuse them on an axis without drag."""
+    """Gusts and turbulence act through the drag: refuse them on an axis without drag. Warn
+    (:class:`~qmadrc.errors.ScenarioWarning`) of a gust that starts at or after the end of the run."""
     k = scenario.disturbances.drag.effective
     drag = {"x": k[4], "y": k[5], "z": k[3]}
     name = {"x": "disturbances.drag_k[4] (x)", "y": "disturbances.drag_k[5] (y)", "z": "disturbances.drag_k[3] (z)"}
@@ -180,6 +181,11 @@ def check(scenario) -> None:
         if drag[g.axis] <= 0.0:
             raise ScenarioError(f"gust[{i}] blows along {g.axis}, but the wind acts through the drag (Eq. 1) and "
                                 f"{name[g.axis]} is 0 or disturbances.drag is off: enable the drag")
+    T = scenario.simulation.duration
+    for i, g in enumerate(scenario.gusts):
+        if g.start >= T:
+            warnings.warn(f"gust[{i}].start = {g.start:g} s is at or after the end of the run (simulation.duration = "
+                          f"{T:g} s): the gust never blows", ScenarioWarning, stacklevel=3)
     t = scenario.turbulence
     if t is not None and t.enabled and min(drag.values()) <= 0.0:
         ax = min(drag, key=drag.get)

@@ -141,6 +141,92 @@ def test_batch_members_with_and_without_a_mission_equal_their_single_runs():
         assert np.array_equal(out.result(i).data, single.data)
 
 
+def _log(t, x, z=2.0):
+    """A logged flight along x at height z, the references at the origin, leg 0 throughout."""
+    from qmadrc.result import Result
+
+    cols = ("t", "x", "y", "z", "x_ref", "y_ref", "z_ref", "mission_leg")
+    zero = np.zeros_like(t)
+    return Result(np.column_stack([t, x, zero, zero + z, zero, zero, zero + z, zero]), cols)
+
+
+def test_a_waypoint_counts_as_reached_only_once_the_vehicle_stays_within_the_radius():
+    from qmadrc.metrics import mission_metrics
+
+    m = missions.Mission(waypoints=((0.0, 0.0, 2.0, 0.0),), takeoff=False, hold=1.0)
+    plan = missions.plan(m, (0.0, 0.0, 2.0, 0.0), 10.0)
+    t = np.linspace(0.0, 10.0, 1001)
+    # Starting at the waypoint and sliding 6 m away: never reached, though within 0.2 m at t = 0.
+    slide = mission_metrics(_log(t, 0.6 * t), plan, 0.2)
+    assert slide["waypoints_reached"] == 0 and slide["leg_times"] == [None]
+    # Out to 0.5 m and back: reached once it is back for good (x = 0.2 at t = 2.75 s on the way back).
+    back = mission_metrics(_log(t, np.interp(t, [0.0, 2.0, 3.5, 10.0], [0.0, 0.5, -0.1, 0.0])), plan, 0.2)
+    assert back["waypoints_reached"] == 1 and back["leg_times"][0] == pytest.approx(2.75, abs=1e-9)
+    # Two waypoints: the first is left when the second leg starts, and a late arrival, after
+    # that, counts as it passes.
+    m2 = missions.Mission(waypoints=((0.0, 0.0, 2.0, 0.0), (4.0, 0.0, 2.0, 0.0)), takeoff=False, hold=1.0)
+    p2 = missions.plan(m2, (-2.0, 0.0, 2.0, 0.0), 20.0)
+    assert p2.legs[1].t0 == pytest.approx(p2.legs[0].hold_end) and p2.legs[0].t1 > 1.0
+    t = np.linspace(0.0, 20.0, 2001)
+    x = np.interp(t, [0.0, p2.legs[1].t0 + 1.0, p2.legs[1].t0 + 7.0, 20.0], [-2.0, -0.1, 4.0, 4.0])
+    late = mission_metrics(_log(t, x), p2, 0.2)
+    assert late["waypoints_reached"] == 2
+    first = float(t[np.flatnonzero(np.abs(x) <= 0.2)[0]])
+    assert late["leg_times"][0] == pytest.approx(first - p2.legs[0].t0)
+
+
+def test_a_vehicle_pushed_off_its_starting_waypoint_reaches_it_when_back():
+    # Hovering at the waypoint at t = 0 with 2 m/s along x: out of the radius at once; the
+    # position loop brings it back.
+    s = paper().updated({"disturbances": QUIET, "initial": {"z": 2.0, "dx": 2.0}, "simulation": {"duration": 15.0},
+                         "mission": {"waypoints": [[0.0, 0.0, 2.0, 0.0]], "takeoff": False, "hold": 14.0}})
+    from qmadrc.metrics import mission_metrics
+
+    r = run(s)
+    m = mission_metrics(r, missions.check(s), 0.2)
+    d = np.hypot(np.hypot(r["x"], r["y"]), r["z"] - 2.0)
+    assert d.max() > 1.0 and m["waypoints_reached"] == 1
+    k = np.flatnonzero(d > 0.2)[-1] + 1  # back inside for good
+    assert m["leg_times"][0] == pytest.approx(r.t[k]) and r.t[k] > 2.0
+
+
+def test_a_mission_that_never_leaves_the_ground_and_a_landing_without_ground_are_refused(tmp_path, capsys):
+    for data, needle in (
+            ({"mission": {"waypoints": [[0.0, 0.0, 0.0, 0.0]], "takeoff": False}},
+             "mission.waypoints: the only waypoint is on the ground (z = 0) and so is the start (initial.z = 0)"),
+            ({"mission": {"waypoints": [[0.0, 0.0, 0.0, 0.0], [3.0, 0.0, 0.0, 0.0]]}},
+             "every waypoint is on the ground"),
+            ({"mission": {"land": True}, "disturbances": {"ground_contact": False}},
+             "mission.land = true needs disturbances.ground_contact = true")):
+        with pytest.raises(ScenarioError) as e:
+            paper().updated(data).compile()
+        assert needle in str(e.value)
+    f = tmp_path / "s.toml"
+    f.write_text("[disturbances]\nground_contact = false\n[initial]\nz = 2.0\n[mission]\n"
+                 "waypoints = [[0.0, 0.0, 2.0, 0.0]]\ntakeoff = false\nland = true\n")
+    assert main(["simulate", str(f), "--out", str(tmp_path / "o"), "--no-figures"]) == 2
+    assert "mission.land = true needs disturbances.ground_contact" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+    # A ground waypoint the vehicle descends to from the air, or one without a ground, is flown.
+    paper().updated({"initial": {"z": 2.0}, "mission": {"waypoints": [[0.0, 0.0, 0.0, 0.0]], "takeoff": False}}
+                    ).compile()
+    paper().updated({"disturbances": {"ground_contact": False},
+                     "mission": {"waypoints": [[0.0, 0.0, 0.0, 0.0]], "takeoff": False}}).compile()
+
+
+def test_without_ground_contact_no_landing_metrics_are_reported(tmp_path):
+    # The run descends through z = 0 (there is no ground): no touchdown, no bounces to report.
+    f = tmp_path / "s.toml"
+    f.write_text("[disturbances]\nground_contact = false\nwind = false\n[initial]\nz = 1.0\n"
+                 "[reference]\naltitude_profile = [[0.0, 1.0], [2.0, 1.0], [4.0, -0.5]]\n"
+                 "[simulation]\nduration = 6.0\n")
+    assert main(["simulate", str(f), "--out", str(tmp_path / "o"), "--no-figures"]) == 0
+    m = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert "landing" not in m
+    z = np.loadtxt(tmp_path / "o" / "timeseries.csv", delimiter=",", skiprows=1, usecols=[7])
+    assert z.min() < -0.3
+
+
 # --- landing --------------------------------------------------------------------------------
 
 

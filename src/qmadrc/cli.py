@@ -244,7 +244,7 @@ def _landing_and_mission(scenario, result) -> dict:
         target = (x0[8], x0[10])
     landing = landing_metrics(result.t, result["z"], result["dz"], result["x"], result["y"], target,
                               cushion=cushion_height(scenario))
-    if landing is not None:
+    if landing is not None and scenario.disturbances.ground_contact:  # without a ground, no touchdown
         out["landing"] = landing
     if plan is not None:
         out["mission"] = mission_metrics(result, plan, scenario.mission.acceptance_radius)

@@ -517,21 +517,30 @@ def cushion_height(scenario, G: float = 1.05) -> float:
 
 
 def mission_metrics(result, plan, acceptance_radius: float) -> dict:
-    """How a mission was flown: ``waypoints_reached`` (how many came within
-    ``acceptance_radius``, 3D), ``leg_times`` (per waypoint leg, from its planned start to the
-    first time within the radius; None if never), ``max_cross_track_error`` (largest distance
-    from the current leg's straight segment, m) and ``rms_position_error`` (3D, against the
-    references, m)."""
+    """How a mission was flown: ``waypoints_reached`` (how many were reached, 3D, within
+    ``acceptance_radius``), ``leg_times`` (per waypoint leg, from its planned start to the time
+    it was reached; None if never), ``max_cross_track_error`` (largest distance from the current
+    leg's straight segment, m) and ``rms_position_error`` (3D, against the references, m).
+
+    A waypoint is reached at the first time, after its leg starts, from which the vehicle stays
+    within the radius until the next leg starts (the last waypoint: to the end of the run); one
+    arrived at only after that counts when it comes within the radius. So a vehicle that starts
+    at a waypoint and drifts away has not reached it, and one that overshoots and comes back
+    reaches it when it is back for good."""
     t = result.t
     P = np.column_stack([result["x"], result["y"], result["z"]])
     R = np.column_stack([result["x_ref"], result["y_ref"], result["z_ref"]])
     leg = np.rint(result["mission_leg"]).astype(int)
     reached, times = 0, []
-    for lg in plan.legs:
+    for j, lg in enumerate(plan.legs):
         if lg.kind != "waypoint":
             continue
+        held_to = plan.legs[j + 1].t0 if j + 1 < len(plan.legs) else t[-1]
         d = np.linalg.norm(P - np.asarray(lg.end[:3]), axis=1)
-        hit = np.flatnonzero((d <= acceptance_radius) & (t >= lg.t0 - 1e-9))
+        after = t >= lg.t0 - 1e-9
+        inside = d <= acceptance_radius
+        left = np.flatnonzero(after & ~inside & (t <= held_to + 1e-9))
+        hit = np.flatnonzero(after & inside & (np.arange(len(t)) > (left[-1] if left.size else -1)))
         if hit.size:
             reached += 1
             times.append(float(t[hit[0]] - lg.t0))

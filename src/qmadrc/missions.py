@@ -230,4 +230,18 @@ def check(scenario) -> Plan:
                             f"from its waypoints; remove one")
     if scenario.controller.kind == "off":
         raise ScenarioError("[mission] needs a controller: controller.kind = \"off\" flies no references")
+    ground = scenario.disturbances.ground_contact
+    if m.land and not ground:
+        # Without the ground nothing stops the descent at z = 0: no touchdown to fly or measure.
+        raise ScenarioError("mission.land = true needs disturbances.ground_contact = true: without the ground the "
+                            "landing is a descent to z = 0 and a hover there (no touchdown); set "
+                            "disturbances.ground_contact = true or mission.land = false")
+    z0 = start_of(scenario)[2]
+    if ground and z0 <= 0.0 and all(w[2] <= 0.0 for w in m.waypoints):
+        # The skids then stay on a ground without friction: the position loop can only slide it.
+        which = "the only waypoint is" if len(m.waypoints) == 1 else "every waypoint is"
+        raise ScenarioError(
+            f"mission.waypoints: {which} on the ground (z = 0) and so is the start (initial.z = {z0:g}): the mission "
+            f"never leaves the ground, where the vehicle can only slide (the ground has no friction); give a "
+            f"waypoint a height above 0 (mission.takeoff climbs to the first waypoint's)")
     return plan(m, start_of(scenario), scenario.simulation.duration)

@@ -14,6 +14,7 @@ control = pytest.importorskip("control", reason="python-control is a dependency 
 from qmadrc import analysis, engine  # noqa: E402
 from qmadrc.adrc import eso_correct, eso_predict  # noqa: E402
 from qmadrc.cli import main  # noqa: E402
+from qmadrc.errors import ScenarioError  # noqa: E402
 from qmadrc.scenario import paper  # noqa: E402
 
 QUIET = {"drag": False, "ground_effect": False, "wind": False, "com_coupling": False}
@@ -32,6 +33,60 @@ def test_margins_of_a_continuous_pd_on_a_double_integrator_equal_the_closed_form
     assert m["phase_margin_deg"] == pytest.approx(math.degrees(math.atan(kd * wc / kp)), rel=1e-6)
     assert m["delay_margin_s"] == pytest.approx(math.atan(kd * wc / kp) / wc, rel=1e-6)
     assert m["gain_margin_db"] is None  # the phase never reaches -180 again above 0
+
+
+def _pd_pid_loop(b, bm, kp, kd, ki, Tc):
+    """L(z) of the engine's PD (ki = 0) or PID on b / s^2 behind a zero-order hold, from the hold's
+    z-transforms (position b Tc^2 (z + 1) / (2 (z - 1)^2), rate b Tc / (z - 1)) and the forward-Euler
+    integral Tc ki / (z - 1): (numerator, denominator), numpy polynomials in z."""
+    g = b / bm
+    if ki == 0.0:
+        return g * np.polyadd(kp * Tc**2 / 2 * np.array([1.0, 1.0]), kd * Tc * np.array([1.0, -1.0])), np.poly([1, 1])
+    num = np.polyadd(np.polyadd(kp * Tc**2 / 2 * np.poly([-1, 1]), ki * Tc**3 / 2 * np.array([1.0, 1.0])),
+                     kd * Tc * np.poly([1, 1]))
+    return g * num, np.poly([1, 1, 1])
+
+
+def _closed_form_margins(num, den, Tc):
+    from scipy.optimize import brentq
+
+    def L(w):
+        z = np.exp(1j * w * Tc)
+        return np.polyval(num, z) / np.polyval(den, z)
+
+    w = np.geomspace(1e-2, math.pi / Tc * (1 - 1e-9), 400_001)
+    Lw = L(w)
+    gc = [brentq(lambda x: abs(L(x)) - 1.0, w[k], w[k + 1], xtol=1e-13)
+          for k in np.flatnonzero(np.diff(np.sign(np.abs(Lw) - 1.0)) != 0)]
+    pc = [brentq(lambda x: L(x).imag, w[k], w[k + 1], xtol=1e-13)
+          for k in np.flatnonzero((np.diff(np.sign(Lw.imag)) != 0) & (Lw.real[:-1] < 0))]
+    gms = [1.0 / abs(L(x)) for x in pc] + ([-1.0 / L(math.pi / Tc).real] if L(math.pi / Tc).real < 0 else [])
+    up = [g for g in gms if g > 1.0]
+    pms = [180.0 + math.degrees(np.angle(L(x))) for x in gc]
+    return {"crossover_rad_s": max(gc), "phase_margin_deg": min((p + 180.0) % 360.0 - 180.0 for p in pms),
+            "gain_margin_db": 20 * math.log10(min(up)) if up else None}
+
+
+@pytest.mark.parametrize("kind", ["pd", "pid"])
+def test_pd_and_pid_margins_equal_a_closed_form_of_the_discrete_loop(kind):
+    # The controller believes a lighter roll inertia (b != b_true) and a heavier vehicle.
+    s = paper().updated({"controller": {"kind": kind, "model": {"Ixx": 0.012, "mass": 2.3}}})
+    lps = analysis.loops(s)
+    c = s.controller
+    assert lps["roll"].b_true == pytest.approx(0.45 / 0.018) and lps["roll"].b == pytest.approx(0.45 / 0.012)
+    for ch in ("roll", "yaw", "altitude"):
+        lp = lps[ch]
+        ki = c.ki[ch] if kind == "pid" else 0.0
+        num, den = _pd_pid_loop(lp.b_true, lp.b, c.kp[ch], c.kd[ch], ki, lp.Tc)
+        want = _closed_form_margins(num, den, lp.Tc)
+        got = analysis.margins(lp)
+        assert got["crossover_rad_s"] == pytest.approx(want["crossover_rad_s"], rel=1e-7), ch
+        assert got["phase_margin_deg"] == pytest.approx(want["phase_margin_deg"], rel=1e-6), ch
+        assert got["gain_margin_db"] == pytest.approx(want["gain_margin_db"], rel=1e-9), ch
+        # The gain margin is where the closed loop den + K num loses stability.
+        K = 10 ** (got["gain_margin_db"] / 20)
+        radius = [np.abs(np.roots(np.polyadd(den, k * num))).max() for k in (0.99 * K, K, 1.01 * K)]
+        assert radius[0] < 1.0 < radius[2] and radius[1] == pytest.approx(1.0, abs=1e-9), ch
 
 
 def test_the_equivalent_controller_equals_the_observer_and_law_stepped_in_time():
@@ -56,10 +111,12 @@ def test_the_equivalent_controller_equals_the_observer_and_law_stepped_in_time()
         assert np.allclose(u_ss, u, rtol=1e-9, atol=1e-9 * np.abs(u).max())
 
 
-def test_the_disturbance_response_matches_a_sine_sweep_through_the_nonlinear_engine():
+@pytest.mark.parametrize("kind", analysis.KINDS)
+def test_the_disturbance_response_matches_a_sine_sweep_through_the_nonlinear_engine(kind):
     # A small sinusoidal roll acceleration (Eq. 4's wind on roll only) at hover with everything
     # else off: the roll angle's amplitude and phase against S / (j w)^2 of the analysed loop.
-    base = paper().updated({"disturbances": {**QUIET, "wind": True, "wind_alpha": 0.0,
+    base = paper().updated({"controller": {"kind": kind},
+                            "disturbances": {**QUIET, "wind": True, "wind_alpha": 0.0,
                                              "wind_beta": [0.5, 0, 0, 0, 0, 0], "wind_phase": 0.0},
                             "reference": {"roll_deg": 0.0, "pitch_deg": 0.0, "yaw_deg": 0.0, "altitude": 5.0},
                             "initial": {"z": 5.0}, "simulation": {"duration": 14.0}})
@@ -156,10 +213,56 @@ def test_analyze_writes_margins_and_figures_and_refuses_bad_input(tmp_path, caps
     assert 100 < m["roll_pitch_gyro"]["omega_r_limit_rad_s"] < 115
     for f in ("loop_roll.png", "nyquist.png", "gyro_coupling.png"):
         assert (out / "figures" / f).stat().st_size > 10_000
-    assert main(["analyze", "--set", "controller.kind=pid", "--out", str(tmp_path / "x")]) == 2
-    assert "frequency analysis covers" in capsys.readouterr().err
+    assert m["operating_point"]["time_s"] == 0.0 and m["operating_point"]["payloads_held"] == []
+    assert main(["analyze", "--set", "controller.kind=off", "--out", str(tmp_path / "x")]) == 2
+    assert "frequency analysis covers ['adrc', 'pd', 'pid']" in capsys.readouterr().err
     assert main(["analyze", "--delay", "-1", "--out", str(tmp_path / "y")]) == 2
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+def test_the_loops_at_a_time_are_those_of_the_vehicle_frozen_as_it_is_then():
+    # pick_and_place at 15 s: the arm out at 0.6 m holding 0.4 kg at 2 m, the controller's model
+    # still the vehicle at t = 0. The same as a scenario without arm or profile whose vehicle is
+    # that one, with that model, at that altitude.
+    from dataclasses import replace
+
+    from qmadrc import arm
+    from qmadrc.scenario import pick_and_place
+
+    s = pick_and_place()
+    op = analysis.operating_point(s, 15.0)
+    assert op == {"time_s": 15.0, "altitude_m": 2.0, "mass_kg": pytest.approx(2.4), "Ixx": op["Ixx"],
+                  "Iyy": op["Iyy"], "Izz": op["Izz"], "model_mass_kg": 2.0, "arm_extension_m": pytest.approx(0.6),
+                  "payload_kg": 0.4, "payloads_held": [0], "mission": False, "mission_leg": None}
+    frozen = replace(s, vehicle=arm.vehicle_at(s, s.compile().P, 15.0), arm=None, payloads=(),
+                     controller=replace(s.controller, model=s.model),
+                     reference=replace(s.reference, altitude_profile=None, altitude=2.0))
+    assert frozen.vehicle.Ixx == pytest.approx(op["Ixx"]) and frozen.vehicle.Ixx > s.vehicle.Ixx
+    at15, same, at0 = analysis.all_margins(s, at=15.0), analysis.all_margins(frozen), analysis.all_margins(s)
+    for ch in at15:
+        assert at15[ch] == pytest.approx(same[ch], rel=1e-9), ch
+    # t = 0 is another state: 15 times the roll inertia at 15 s leaves 5.7 deg of phase margin.
+    assert at0["roll"]["phase_margin_deg"] > 50.0 > 10.0 > at15["roll"]["phase_margin_deg"]
+    assert analysis.operating_point(s, 0.0)["altitude_m"] == 0.0  # on the ground, where the profile starts
+    with pytest.raises(ScenarioError, match=r"at = 49.0: the time to analyse must be within the run, 0 <= at <= "
+                                            r"simulation.duration = 48 s"):
+        analysis.loops(s, at=49.0)
+
+
+def test_analyze_at_says_what_it_analysed_and_refuses_a_time_outside_the_run(tmp_path, capsys):
+    out = tmp_path / "an"
+    assert main(["analyze", "--preset", "mission_square", "--at", "12", "--out", str(out), "--no-figures"]) == 0
+    cap = capsys.readouterr()
+    op = json.loads((out / "margins.json").read_text())["operating_point"]
+    assert op["time_s"] == 12.0 and op["mission"] and op["mission_leg"] == "waypoints[2]" and op["altitude_m"] == 3.0
+    line = ("t = 12 s, level hover at the altitude set-point z = 3 m; mass 2 kg (the controller's model: 2 kg); "
+            "no payload held; mission leg waypoints[2] (its position loop is outside the analysis)")
+    assert op["description"] == line and f"operating point: {line}" in cap.out and line in cap.err
+    for bad in ("41", "-0.5", "nan", "inf"):
+        assert main(["analyze", "--preset", "mission_square", "--at", bad, "--out", str(tmp_path / "x")]) == 2
+        err = capsys.readouterr().err
+        assert "--at = " in err and "0 <= --at <= simulation.duration = 40 s" in err and "Traceback" not in err
+    assert not (tmp_path / "x").exists()
 
 
 def test_margin_requirements_are_met_by_the_tuner_as_the_full_analysis_measures_them():

@@ -8,12 +8,21 @@ of Eq. 21. With the ESO's predicted state ``s`` (before the correction), ``K = [
 
     xc = Ac s + Lc y,    u = (kp r - K xc) / b,    s+ = Phi xc + Gam0 b u + Gam1 y.
 
-For ``pd``, u = (kp (r - y) - kd dy) / b on the measured output and rate. The plant is the
+For ``pd``, u = (kp (r - y) - kd dy) / b on the measured output and rate; ``pid`` adds its
+integral, I+ = I + Tc ki (r - y) (forward Euler, as ``controllers/pid.py`` steps it; the
+back-calculation term is zero while the rotors do not saturate). The plant is the
 nominal double integrator ``b_true / s^2`` of the channel with a zero-order hold at the same
 rate (and an optional input delay of whole periods). ``b`` is the controller's model gain
 (``Pn``, with ``bhat_scale``) and ``b_true`` the true vehicle's, so a model mismatch shows in
-the margins. At hover the altitude gain includes G(z) at the altitude set-point. The reference
-slope term (``kd dr``) is left out: the prefilter is the response to a held set-point.
+the margins. The reference slope term (``kd dr``) is left out: the prefilter is the response
+to a held set-point.
+
+The loops are linearised in level hover at one time ``at`` of the scenario (default 0, the
+start): the vehicle's mass and inertias as its arm and payloads make them then, the
+controller's model as it is then (it follows them with ``arm.feedforward``), and the altitude
+gain's G(z) at the altitude set-point of that time (a profile's or a mission's).
+:func:`operating_point` says what that state is. A mission's position loop is outside the
+analysis: these are the inner loops it commands.
 
 :func:`loops` returns, per channel, the loop ``L = C P`` (negative feedback, ``C = -G_uy``), the
 sensitivity ``S``, the complementary sensitivity ``T``, the noise-to-input transfer ``C S`` and the
@@ -32,7 +41,7 @@ from . import _layout as L
 from .channels import NAMES as CHANNELS
 from .errors import ScenarioError
 
-KINDS = ("adrc", "pd")
+KINDS = ("adrc", "pd", "pid")
 MARGIN_KEYS = ("gain_margin_db", "phase_margin_deg", "delay_margin_s", "crossover_rad_s", "bandwidth_rad_s",
                "sensitivity_peak", "noise_gain")
 
@@ -60,18 +69,126 @@ class Loop:
     disturbance_to_output: object  # (P / b_true) S: an acceleration disturbance to y
 
 
-def gains_at_hover(scenario):
-    """(model gains b, true gains b_true) per channel at hover at the altitude set-point,
-    computed by the engine's own gain rule (``engine.bhat``) and the plant's parameters."""
-    return _gains_from(scenario, scenario.compile(log_every=0))
+def gains_at_hover(scenario, at: float = 0.0, cp=None):
+    """(model gains b, true gains b_true, the compiled scenario) per channel in level hover at
+    time ``at`` of the scenario (see the module docstring), by the engine's own gain rule
+    (``engine.bhat``) and the plant's parameters."""
+    cp = scenario.compile(log_every=0) if cp is None else cp
+    b, bt, _, _ = _hover(scenario, cp, at)
+    return b, bt, cp
+
+
+def _check_at(scenario, at: float) -> float:
+    T = scenario.simulation.duration
+    if not (isinstance(at, (int, float)) and not isinstance(at, bool) and math.isfinite(at) and 0.0 <= at <= T):
+        raise ScenarioError(f"at = {at!r}: the time to analyse must be within the run, 0 <= at <= "
+                            f"simulation.duration = {T:g} s")
+    return float(at)
+
+
+def _vehicle_at(cp, at: float):
+    """The true vehicle ``P`` and the controller's model ``Pn`` at time ``at``, as the engine
+    has them (qmadrc.engine: the arm's update, then the feed-forward of its changes)."""
+    from .plant import arm_update, derive_inertial
+
+    P = cp.P.copy()
+    Pn = cp.Pn.copy()
+    if P[L.ARM_ON] != 0.0:
+        P0 = P.copy()
+        P0[L.ARM_T] = P[L.ARM_T] = math.nan
+        arm_update(0.0, P0)
+        arm_update(float(at), P)
+        if P[L.ARM_FF] != 0.0:
+            for k in (L.M, L.ZG_TRUE, L.IXX, L.IYY, L.IZZ):
+                Pn[k] = Pn[k] + (P[k] - P0[k])
+            derive_inertial(Pn)
+    return P, Pn
+
+
+def _altitude_at(cp, at: float) -> float:
+    from . import engine
+
+    z, _ = engine.reference(3, float(at), cp.ref_t, cp.ref_v, cp.ref_n, np.zeros(engine.NREF, dtype=np.int64))
+    return float(z)
+
+
+def _hover(scenario, cp, at):
+    """(b, b_true, P, Pn) at time ``at``. (The tuner's margin requirements keep their own rule,
+    :func:`_gains_from`: the vehicle as packed, at ``reference.altitude``.)"""
+    from . import engine
+    from .disturbances import ground_effect_gain
+
+    at = _check_at(scenario, at)
+    P, Pn = _vehicle_at(cp, at)
+    y = np.array([0.0, 0.0, 0.0, _altitude_at(cp, at)])
+    b = np.array([engine.bhat(ch, y, Pn, cp.C) for ch in range(4)])
+    bt = np.array([P[L.A1 + 5], P[L.A1 + 6], P[L.A1 + 7], ground_effect_gain(y[3], P) * P[L.INV_M]])
+    return b, bt, P, Pn
+
+
+def operating_point(scenario, at: float = 0.0, cp=None) -> dict:
+    """The state the loops are linearised at, time ``at`` (s) of the scenario.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario analysed.
+    at : float
+        The time, 0 <= at <= simulation.duration (a ScenarioError otherwise).
+    cp : engine.Compiled, optional
+        The scenario compiled (``scenario.compile(log_every=0)``), if the caller has it.
+
+    Returns
+    -------
+    dict
+        ``time_s``; ``altitude_m``, the altitude set-point at which G(z) is taken (level
+        hover); ``mass_kg`` and ``Ixx``, ``Iyy``, ``Izz`` of the true vehicle then, and
+        ``model_mass_kg``, the controller's model's; ``arm_extension_m`` (None without an arm or
+        payloads); ``payload_kg`` and ``payloads_held`` (the indices of the payloads on the tip);
+        ``mission`` (whether the scenario flies one) and ``mission_leg`` (the leg flown then:
+        "takeoff", "waypoints[i]" (the leg to, and hold at, mission.waypoints[i]) or "land";
+        None without a mission).
+    """
+    from . import arm as arm_
+    from . import missions
+
+    cp = scenario.compile(log_every=0) if cp is None else cp
+    at = _check_at(scenario, at)
+    P, Pn = _vehicle_at(cp, at)
+    active = arm_.active(scenario)
+    held = [i for i, p in enumerate(scenario.payloads)
+            if p.grasp_time <= at < (math.inf if p.release_time is None else p.release_time)]
+    leg = None
+    if scenario.mission is not None:
+        legs = missions.check(scenario).legs
+        j = max(k for k, lg in enumerate(legs) if lg.t0 <= at + 1e-12)
+        n = sum(1 for lg in legs[:j + 1] if lg.kind == "waypoint")
+        leg = f"waypoints[{n - 1}]" if legs[j].kind == "waypoint" else legs[j].kind
+    return {"time_s": at, "altitude_m": _altitude_at(cp, at), "mass_kg": float(P[L.M]),
+            "Ixx": float(P[L.IXX]), "Iyy": float(P[L.IYY]), "Izz": float(P[L.IZZ]),
+            "model_mass_kg": float(Pn[L.M]), "arm_extension_m": float(P[L.ARM_D1]) if active else None,
+            "payload_kg": float(P[L.ARM_MP]) if active else 0.0, "payloads_held": held,
+            "mission": scenario.mission is not None, "mission_leg": leg}
+
+
+def describe(op: dict) -> str:
+    """One line saying what :func:`operating_point` returned, for a report or a figure."""
+    parts = [f"t = {op['time_s']:g} s, level hover at the altitude set-point z = {op['altitude_m']:g} m",
+             f"mass {op['mass_kg']:.4g} kg (the controller's model: {op['model_mass_kg']:.4g} kg)"]
+    if op["arm_extension_m"] is not None:
+        parts.append(f"arm at d1 = {op['arm_extension_m']:.4g} m")
+    held = op["payloads_held"]
+    parts.append("no payload held" if not held else
+                 ", ".join(f"payload[{i}]" for i in held) + f" held ({op['payload_kg']:.4g} kg)")
+    parts.append("no mission" if not op["mission"] else
+                 f"mission leg {op['mission_leg']} (its position loop is outside the analysis)")
+    return "; ".join(parts)
 
 
 def controller_ss(scenario, channel: str, cp=None, b=None):
     """The channel's discrete controller, inputs (y, r), output u (python-control StateSpace)."""
     c = scenario.controller
-    if c.kind not in KINDS:
-        raise ScenarioError(f"controller.kind = {c.kind!r}: the frequency analysis covers {list(KINDS)} "
-                            f"(the loop it linearises is the observer and law of those kinds)")
+    _check_kind(scenario)
     if channel not in CHANNELS:
         raise ScenarioError(f"unknown channel {channel!r}; channels are {list(CHANNELS)}")
     if cp is None or b is None:
@@ -80,9 +197,16 @@ def controller_ss(scenario, channel: str, cp=None, b=None):
     i = CHANNELS.index(channel)
     Tc = cp.Tc
     kp, kd = c.kp[channel], c.kd[channel]
-    if c.kind == "pd":  # static gain on (y, dy): the plant's state is needed, see _pd_loop
+    if c.kind != "adrc":  # pd, pid: the rate term needs the plant's state (built in loops)
         return None
     return _ss_of(cp.Phi[i], cp.Gam[i], kp, kd, b, Tc)
+
+
+def _check_kind(scenario) -> None:
+    kind = scenario.controller.kind
+    if kind not in KINDS:
+        raise ScenarioError(f"controller.kind = {kind!r}: the frequency analysis covers {list(KINDS)} "
+                            f"(the loop it linearises is the observer and law of those kinds)")
 
 
 def _plant(b_true: float, Tc: float, delay_steps: int = 0, states: bool = False):
@@ -98,25 +222,36 @@ def _plant(b_true: float, Tc: float, delay_steps: int = 0, states: bool = False)
     return P
 
 
-def loops(scenario, delay: float = 0.0) -> dict:
-    """{channel: Loop} of the scenario's controller and vehicle at hover; ``delay`` (s, rounded to
-    whole control periods) is an extra input delay."""
+def loops(scenario, delay: float = 0.0, at: float = 0.0, cp=None) -> dict:
+    """{channel: Loop} of the scenario's controller and vehicle in hover at time ``at`` (s, see
+    :func:`operating_point`); ``delay`` (s, rounded to whole control periods) is an extra input
+    delay; ``cp``: the scenario compiled, if the caller has it."""
     ct = _ct()
-    b, bt, cp = gains_at_hover(scenario)
-    Tc = cp.Tc
-    d = int(round(delay / Tc))
+    _check_kind(scenario)
     if delay < 0 or not math.isfinite(delay):
         raise ScenarioError(f"delay = {delay!r}: must be a finite number of seconds >= 0")
+    b, bt, cp = gains_at_hover(scenario, at, cp)
+    Tc = cp.Tc
+    d = int(round(delay / Tc))
     out = {}
     for i, ch in enumerate(CHANNELS):
         c = scenario.controller
-        if c.kind == "pd":
-            # u = -(kp y + kd dy) / b + kp r / b: a static gain on the plant's state.
+        if c.kind in ("pd", "pid"):
+            # u = -(kp y + kd dy + I) / b + (kp r + I_r) / b: a gain on the plant's state, and
+            # for the PID the integral I+ = I + Tc ki y (I_r likewise of r).
+            kp, kd, bi = c.kp[ch], c.kd[ch], b[i]
+            ki = c.ki[ch] if c.kind == "pid" else 0.0
             Px = _plant(bt[i], Tc, d, states=True)
-            Kfb = ct.ss([], [], [], [[c.kp[ch] / b[i], c.kd[ch] / b[i]]], Tc)
+            if ki:
+                Kfb = ct.ss([[1.0]], [[Tc * ki, 0.0]], [[1.0 / bi]], [[kp / bi, kd / bi]], Tc)
+                ctrl = ct.ss([[1.0]], [[-Tc * ki, Tc * ki]], [[1.0 / bi]], [[-kp / bi, kp / bi]], Tc)
+                Cy = ct.ss([[1.0]], [[Tc * ki]], [[1.0 / bi]], [[kp / bi]], Tc)
+            else:
+                Kfb = ct.ss([], [], [], [[kp / bi, kd / bi]], Tc)
+                ctrl = ct.ss([], [], [], [[-kp / bi, kp / bi]], Tc)  # y-part ignores the rate
+                Cy = ct.ss([], [], [], [[kp / bi]], Tc)
             Lsys = ct.series(Px, Kfb)
             P = _plant(bt[i], Tc, d)
-            ctrl = ct.ss([], [], [], [[-c.kp[ch] / b[i], c.kp[ch] / b[i]]], Tc)  # y-part ignores the rate
             Cfb = None
         else:
             ctrl = controller_ss(scenario, ch, cp, b[i])
@@ -127,10 +262,7 @@ def loops(scenario, delay: float = 0.0) -> dict:
         T = ct.feedback(Lsys, ct.ss([], [], [], [[1.0]], Tc))
         # Noise to input: u = -C (y + n) -> C S (sign dropped); with the PD, the loop gain's
         # controller part acting on the measured output.
-        if Cfb is not None:
-            N = ct.series(S, Cfb)
-        else:
-            N = ct.series(S, ct.ss([], [], [], [[c.kp[ch] / b[i]]], Tc))
+        N = ct.series(S, Cfb if Cfb is not None else Cy)
         Dist = ct.series(S, _plant(1.0, Tc, 0))  # an acceleration disturbance through 1/s^2 (sampled)
         out[ch] = Loop(ch, Tc, float(b[i]), float(bt[i]), ctrl, P, Lsys, S, T, N, Dist)
     return out
@@ -147,7 +279,8 @@ def _mag(sys, w) -> np.ndarray:
 
 
 def margins(loop: Loop) -> dict:
-    """Gain margin upward (dB), phase margin (deg, the smallest over the gain crossovers), delay
+    """Gain margin upward (dB, including a crossing at the Nyquist frequency), phase margin
+    (deg, the smallest over the gain crossovers), delay
     margin (s, the phase margin over the highest crossover), crossover (rad/s), closed-loop
     bandwidth (|T| first below -3 dB, rad/s), sensitivity peak max |S| and noise gain max |C S|
     (input units per output unit) over the grid up to Nyquist. Infinite margins are None."""
@@ -159,12 +292,24 @@ def margins(loop: Loop) -> dict:
         # high-order discrete loops and says so; either gives the margins read here.
         warnings.simplefilter("ignore", UserWarning)
         gms, pms, _, wpcs, wgcs, _ = ct.stability_margins(loop.L, returnall=True)
+    # Its polynomial method also returns crossings that are not there when L has several poles
+    # at z = 1 (the PID's integral on the double integrator: |L| = 25 at a "gain crossover"):
+    # each is kept only if the frequency response confirms it.
+    gms, wpcs, pms, wgcs = (np.atleast_1d(np.asarray(v, dtype=float)) for v in (gms, wpcs, pms, wgcs))
+    phase_ok = _confirmed(loop.L, wpcs, lambda r: abs(abs(math.degrees(np.angle(r))) - 180.0) < 0.5)
+    gain_ok = _confirmed(loop.L, wgcs, lambda r: abs(abs(r) - 1.0) < 1e-3)
     # The gain margin upward (a loop with an integrator also has a lower one, below 1, at low
     # frequency); the phase margin at the highest gain crossover.
-    up = [(g, w) for g, w in zip(np.atleast_1d(gms), np.atleast_1d(wpcs)) if np.isfinite(g) and g > 1.0]
+    up = [(g, w) for g, w, ok in zip(gms, wpcs, phase_ok) if ok and np.isfinite(g) and g > 1.0]
+    # At the Nyquist frequency (z = -1) L is real: negative, the locus crosses -1 there once the
+    # gain grows by -1 / L(-1) (a PD's rate term; the ADRC's L(-1) is 0), which
+    # stability_margins leaves out.
+    ln = complex(np.squeeze(ct.evalfr(loop.L, -1.0))).real if ct.isdtime(loop.L, strict=True) else 0.0
+    if ln < 0.0 and -1.0 / ln > 1.0:
+        up.append((-1.0 / ln, math.pi / loop.Tc))
     gm = min(up)[0] if up else None
     pm, wgc = (None, None)
-    cross = [(w, p) for p, w in zip(np.atleast_1d(pms), np.atleast_1d(wgcs)) if np.isfinite(w)]
+    cross = [(w, p) for p, w, ok in zip(pms, wgcs, gain_ok) if ok and np.isfinite(w)]
     if cross:
         wgc, pm = max(cross)
         pm = min(p for _, p in cross)
@@ -185,21 +330,33 @@ def margins(loop: Loop) -> dict:
             "sensitivity_peak": float(_mag(loop.S, w).max()), "noise_gain": float(_mag(loop.noise_to_input, w).max())}
 
 
-def all_margins(scenario, delay: float = 0.0) -> dict:
-    """{channel: margins} for every channel (margins.json's "channels")."""
-    return {ch: margins(lp) for ch, lp in loops(scenario, delay).items()}
+def _confirmed(sys, w, test) -> list[bool]:
+    """Whether ``test`` holds for the frequency response of ``sys`` at each finite w (False for
+    the others)."""
+    fin = np.isfinite(w)
+    out = [False] * len(w)
+    if fin.any():
+        r = np.asarray(_ct().frequency_response(sys, w[fin]).complex).ravel()
+        for k, v in zip(np.flatnonzero(fin), r):
+            out[k] = bool(test(v))
+    return out
+
+
+def all_margins(scenario, delay: float = 0.0, at: float = 0.0) -> dict:
+    """{channel: margins} for every channel (margins.json's "channels") at time ``at``."""
+    return {ch: margins(lp) for ch, lp in loops(scenario, delay, at).items()}
 
 
 # --- the roll-pitch coupling through the gyroscopic term ---------------------------------------
 
 
-def roll_pitch_closed_loop(scenario, omega_r: float) -> np.ndarray:
+def roll_pitch_closed_loop(scenario, omega_r: float, at: float = 0.0, cp=None) -> np.ndarray:
     """The discrete closed-loop matrix of roll and pitch coupled through Omega_r (Eq. 11's
     -a2 dtheta Omega_r in roll and +a4 dphi Omega_r in pitch; linear drag as in the scenario),
-    each with its controller as implemented, at hover."""
+    each with its controller as implemented, in hover at time ``at``."""
     ct = _ct()
-    b, bt, cp = gains_at_hover(scenario)
-    P = cp.P
+    cp = scenario.compile(log_every=0) if cp is None else cp
+    b, bt, P, _ = _hover(scenario, cp, at)
     a2, a4 = P[L.A1 + 1], P[L.A1 + 3]
     kphi, kth = P[L.DRAG], P[L.DRAG + 1]
     A = np.array([[0.0, 1.0, 0.0, 0.0],
@@ -226,23 +383,29 @@ def roll_pitch_closed_loop(scenario, omega_r: float) -> np.ndarray:
     return Acl
 
 
-def spectral_radius(scenario, omega_r: float) -> float:
-    return float(np.max(np.abs(np.linalg.eigvals(roll_pitch_closed_loop(scenario, omega_r)))))
+def spectral_radius(scenario, omega_r: float, at: float = 0.0, cp=None) -> float:
+    return float(np.max(np.abs(np.linalg.eigvals(roll_pitch_closed_loop(scenario, omega_r, at, cp)))))
 
 
-def gyro_stability_limit(scenario, hi: float = 1e5, tol: float = 1e-3) -> float | None:
-    """The smallest |Omega_r| (rad/s) at which the coupled roll-pitch loop loses stability, or None
-    if it is stable up to ``hi`` (found by a scan then bisection on the spectral radius)."""
-    if spectral_radius(scenario, 0.0) >= 1.0:
+def gyro_stability_limit(scenario, hi: float = 1e5, tol: float = 1e-3, at: float = 0.0) -> float | None:
+    """The smallest |Omega_r| (rad/s) at which the coupled roll-pitch loop, in hover at time
+    ``at``, loses stability, or None if it is stable up to ``hi`` (found by a scan then bisection
+    on the spectral radius)."""
+    cp = scenario.compile(log_every=0)
+
+    def radius(w):
+        return spectral_radius(scenario, w, at, cp)
+
+    if radius(0.0) >= 1.0:
         return 0.0
     grid = np.concatenate([np.linspace(0.0, 1000.0, 201)[1:], np.geomspace(1000.0, hi, 60)[1:]])
     prev = 0.0
     for w in grid:
-        if spectral_radius(scenario, w) >= 1.0 or spectral_radius(scenario, -w) >= 1.0:
+        if radius(w) >= 1.0 or radius(-w) >= 1.0:
             lo, up = prev, w
             while up - lo > tol * max(1.0, up):
                 mid = 0.5 * (lo + up)
-                if spectral_radius(scenario, mid) >= 1.0 or spectral_radius(scenario, -mid) >= 1.0:
+                if radius(mid) >= 1.0 or radius(-mid) >= 1.0:
                     up = mid
                 else:
                     lo = mid

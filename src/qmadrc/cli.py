@@ -318,15 +318,23 @@ def cmd_analyze(args) -> int:
     scenario = _load(args.scenario, args.preset, args.set)
     if not (args.delay >= 0 and math.isfinite(args.delay)):
         raise ScenarioError(f"--delay = {args.delay!r}: must be a finite number of seconds >= 0")
+    T = scenario.simulation.duration
+    if not (math.isfinite(args.at) and 0.0 <= args.at <= T):
+        raise ScenarioError(f"--at = {args.at!r}: the time to analyse must be within the run, 0 <= --at <= "
+                            f"simulation.duration = {T:g} s")
+    analysis._check_kind(scenario)
     check_out(args.out, args.force)
+    cp = scenario.compile(log_every=0)
+    op = analysis.operating_point(scenario, args.at, cp)
+    state = analysis.describe(op)
     _say(f"analysing the loops of '{scenario.name}' (controller {scenario.controller.kind}, "
-         f"{scenario.controller.rate_hz:g} Hz) ...")
-    lps = analysis.loops(scenario, args.delay)
+         f"{scenario.controller.rate_hz:g} Hz) at {state} ...")
+    lps = analysis.loops(scenario, args.delay, args.at, cp)
     margins = {ch: analysis.margins(lp) for ch, lp in lps.items()}
-    report = {"channels": margins, "delay_s": args.delay}
+    report = {"channels": margins, "delay_s": args.delay, "operating_point": {**op, "description": state}}
     limit = None
     if scenario.controller.kind == "adrc":
-        limit = analysis.gyro_stability_limit(scenario)
+        limit = analysis.gyro_stability_limit(scenario, at=args.at)
         report["roll_pitch_gyro"] = {"omega_r_limit_rad_s": limit, "Jr": scenario.vehicle.Jr,
                                      "note": "smallest |Omega_r| at which the coupled roll-pitch loop is unstable"}
     report["scenario"] = scenario.to_dict()
@@ -335,8 +343,9 @@ def cmd_analyze(args) -> int:
         if not args.no_figures:
             from .plots_analysis import analysis_figures
 
-            analysis_figures(scenario, lps, margins, tmp / "figures", limit)
+            analysis_figures(scenario, lps, margins, tmp / "figures", limit, args.at, state)
     _say(f"wrote {args.out}/margins.json" + ("" if args.no_figures else ", figures/"))
+    print(f"operating point: {state}")
     print(f"{'channel':<9} {'GM [dB]':>8} {'PM [deg]':>9} {'delay m. [ms]':>13} {'crossover':>10} "
           f"{'bandwidth':>10} {'max|S|':>7} {'noise gain':>11}")
     def f(v, scale=1.0, fmt="{:.2f}"):
@@ -556,6 +565,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_set(an)
     an.add_argument("--out", required=True, help="output directory")
     an.add_argument("--delay", type=float, default=0.0, help="an extra input delay, s (whole control periods)")
+    an.add_argument("--at", type=float, default=0.0, metavar="TIME",
+                    help="analyse the vehicle, arm and payloads as they are at this time of the scenario, s "
+                         "(0 <= TIME <= simulation.duration; default 0, the start)")
     an.add_argument("--no-figures", action="store_true")
     an.add_argument("--force", action="store_true")
     an.set_defaults(func=cmd_analyze)

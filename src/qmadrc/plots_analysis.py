@@ -21,9 +21,9 @@ def _resp(sys, w):
     return np.asarray(control.frequency_response(sys, w).complex).ravel()
 
 
-def fig_loop(loop, m: dict, scenario=None) -> Figure:
+def fig_loop(loop, m: dict, scenario=None, state: str | None = None) -> Figure:
     """Bode magnitude and phase of L with the crossover, gain and phase margins marked, and
-    |S|, |T| below."""
+    |S|, |T| below; ``state``: the operating point analysed (``analysis.describe``)."""
     w = analysis.frequencies(loop.Tc)
     Lw = _resp(loop.L, w)
     Sw = _resp(loop.S, w)
@@ -53,10 +53,11 @@ def fig_loop(loop, m: dict, scenario=None) -> Figure:
                         xytext=(8, 18), textcoords="offset points", fontsize=8, color="C2")
         if m["gain_margin_db"] is not None:
             gm = m["gain_margin_db"]
-            k = np.flatnonzero(np.diff(np.sign(ph + 180.0)) != 0)
-            if k.size:
-                wp = w[k[-1]]
-                a1.vlines(wp, -gm, 0.0, color="C3", lw=2.0, label=f"gain margin {gm:.1f} dB")
+            # At the phase crossing whose |L| the margin is (a PID's low one has |L| > 1; a PD's
+            # is at the Nyquist frequency, the grid's end).
+            k = np.append(np.flatnonzero(np.diff(np.sign(ph + 180.0)) != 0), len(w) - 1)
+            wp = w[k[np.argmin(np.abs(mag[k] + gm))]]
+            a1.vlines(wp, -gm, 0.0, color="C3", lw=2.0, label=f"gain margin {gm:.1f} dB")
         a1.legend(loc="lower left")
         a3.semilogx(w, 20 * np.log10(np.abs(Sw)), color="C1", label=f"|S| (peak {m['sensitivity_peak']:.2f})")
         a3.semilogx(w, 20 * np.log10(np.abs(Tw)), color="C4", label="|T|")
@@ -72,10 +73,14 @@ def fig_loop(loop, m: dict, scenario=None) -> Figure:
             ax.tick_params(labelbottom=False)
         return _finish(fig, _describe(scenario, loop.channel), [
             "L = C P broken at the plant input; discrete, with the zero-order hold; up to the Nyquist "
-            "frequency."], grid=[[[(a1, 1.0), (a2, 1.0), (a3, 1.0)]]])
+            "frequency."] + _state(state), grid=[[[(a1, 1.0), (a2, 1.0), (a3, 1.0)]]])
 
 
-def fig_nyquist(loops: dict, scenario=None) -> Figure:
+def _state(state):
+    return [f"Linearised at {state}."] if state else []
+
+
+def fig_nyquist(loops: dict, scenario=None, state: str | None = None) -> Figure:
     """Nyquist plots of the four loops near -1, with the unit circle around -1 for scale."""
     with _style():
         fig = _figure((FIGSIZE[0] * 1.6, FIGSIZE[1] * 1.6))
@@ -98,18 +103,20 @@ def fig_nyquist(loops: dict, scenario=None) -> Figure:
             if i == 0:
                 ax.legend(loc="lower left", fontsize=7)
             cells[i // 2].append([(ax, 1.0)])
-        return _finish(fig, _describe(scenario), ["Near -1 only; the dashed circle has radius 1 around -1."],
-                       grid=cells, suptitle="Nyquist plots of the four loops", suptitle_size=11)
+        return _finish(fig, _describe(scenario), ["Near -1 only; the dashed circle has radius 1 around -1."]
+                       + _state(state), grid=cells, suptitle="Nyquist plots of the four loops", suptitle_size=11)
 
 
-def fig_gyro(scenario, omega_max: float | None = None, limit: float | None = None) -> Figure:
-    """The coupled roll-pitch loop against Omega_r: its spectral radius (with the limit marked)
-    and its eigenvalues in the z plane, coloured by Omega_r."""
+def fig_gyro(scenario, omega_max: float | None = None, limit: float | None = None, at: float = 0.0,
+             state: str | None = None) -> Figure:
+    """The coupled roll-pitch loop against Omega_r, in hover at time ``at``: its spectral radius
+    (with the limit marked) and its eigenvalues in the z plane, coloured by Omega_r."""
     if limit is None:
-        limit = analysis.gyro_stability_limit(scenario)
+        limit = analysis.gyro_stability_limit(scenario, at=at)
     top = omega_max or (2.0 * limit if limit else 1000.0)
     om = np.linspace(-top, top, 241)
-    eig = [np.linalg.eigvals(analysis.roll_pitch_closed_loop(scenario, o)) for o in om]
+    cp = scenario.compile(log_every=0)
+    eig = [np.linalg.eigvals(analysis.roll_pitch_closed_loop(scenario, o, at, cp)) for o in om]
     rad = np.array([np.max(np.abs(e)) for e in eig])
     with _style():
         fig = _figure((FIGSIZE[0], FIGSIZE[1] * 2.1))
@@ -142,16 +149,19 @@ def fig_gyro(scenario, omega_max: float | None = None, limit: float | None = Non
                       f"(dark) to {top:.3g} rad/s (light)", fontsize=9)
         return _finish(fig, _describe(scenario), [
             "Linearised at hover: -a2 dtheta Omega_r in roll, +a4 dphi Omega_r in pitch, each channel's "
-            "ESO and PD at the control rate. Above 1: unstable."], grid=[[[(ax, 1.0)]], [[(ax2, 1.0)]]])
+            "ESO and PD at the control rate. Above 1: unstable."] + _state(state), grid=[[[(ax, 1.0)]], [[(ax2, 1.0)]]])
 
 
-def analysis_figures(scenario, loops: dict, margins: dict, outdir, limit=None) -> list[Path]:
+def analysis_figures(scenario, loops: dict, margins: dict, outdir, limit=None, at: float = 0.0,
+                     state: str | None = None) -> list[Path]:
+    """The analysis' figures into ``outdir``: one Bode per loop, the Nyquist plots and, for the
+    ADRC, the gyroscopic coupling, each noting ``state`` (the operating point at time ``at``)."""
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = [(f"loop_{ch}.png", lambda ch=ch: fig_loop(loops[ch], margins[ch], scenario)) for ch in loops]
-    jobs.append(("nyquist.png", lambda: fig_nyquist(loops, scenario)))
+    jobs = [(f"loop_{ch}.png", lambda ch=ch: fig_loop(loops[ch], margins[ch], scenario, state)) for ch in loops]
+    jobs.append(("nyquist.png", lambda: fig_nyquist(loops, scenario, state)))
     if scenario.controller.kind == "adrc":
-        jobs.append(("gyro_coupling.png", lambda: fig_gyro(scenario, limit=limit)))
+        jobs.append(("gyro_coupling.png", lambda: fig_gyro(scenario, limit=limit, at=at, state=state)))
     paths = []
     for name, make in jobs:
         fig = make()

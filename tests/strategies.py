@@ -469,9 +469,9 @@ def valid_scenario_dicts(draw, short=True, wild=None):
     if sim:
         d["simulation"] = sim
 
-    # The arm and payloads: times within the longest run drawn (0.5 s short, else up to 1 s);
-    # a combination that cannot run (an event after the end, a knot outside the travel, reaction
-    # with a linear profile) is refused by name, which the properties accept.
+    # The arm and payloads: times within the longest run drawn (0.5 s short, else up to 1 s); an
+    # event after the end warns, and a combination that cannot run (a knot outside the travel,
+    # reaction with a linear profile) is refused by name, which the properties accept.
     if draw(st.integers(0, 3)) == 0:
         n = draw(st.integers(1, 4))
         ts = sorted(set(draw(st.lists(st.integers(0, 600), min_size=n, max_size=n))))

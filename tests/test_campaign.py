@@ -667,14 +667,14 @@ max = 10.0
 
 
 def test_criteria_on_mission_and_landing_metrics_are_those_of_simulate(tmp_path):
-    from qmadrc.cli import _landing_and_mission
+    from qmadrc.metrics import landing_and_mission_metrics
 
     r = run(Campaign.from_toml(MISSION), quiet=True)
     assert r.extra_names == ["mission.waypoints_reached", "landing.contact"]
     for i in range(3):
         s = r.member_scenario(i)
         res = engine.run(s.compile(), s)
-        d = _landing_and_mission(s, res)  # what simulate writes to metrics.json
+        d = landing_and_mission_metrics(s, res)  # what simulate writes to metrics.json
         assert r.metric("mission.waypoints_reached")[i] == d["mission"]["waypoints_reached"]
         assert r.metric("landing.contact")[i] == float(d["landing"]["contact"])
         # the logged run gives the channel metrics of a metrics-only run, bit for bit
@@ -709,12 +709,12 @@ def test_the_campaign_knows_every_number_of_metrics_json():
     # the names a criterion may take are the keys simulate writes (a short mission and an arm event)
     from qmadrc import arm
     from qmadrc.campaign import spec
-    from qmadrc.cli import _landing_and_mission
+    from qmadrc.metrics import landing_and_mission_metrics
     from qmadrc.metrics import event_metrics
     from qmadrc.scenario import PRESETS
 
     s = PRESETS["mission_square"]()
-    d = _landing_and_mission(s, engine.run(s.compile(), s))
+    d = landing_and_mission_metrics(s, engine.run(s.compile(), s))
     assert set(d["mission"]) - {"leg_times"} == set(spec.MISSION_METRICS)
     assert set(d["landing"]) == set(spec.LANDING_METRICS)
     p = PRESETS["pick_and_place"]()

@@ -798,6 +798,16 @@ class TestPhasePlaneAndMonotonic:
         Requirements.from_dict({"phase_plane": [{**pp, "lower": [[0.0, -1.0], [5.0, 0.0]]}]})
         Requirements.from_dict({"phase_plane": [{**pp, "lower": [[6.0, 1.0], [7.0, 1.0]]}]})
 
+    def test_an_empty_time_bound_band_is_refused_too_and_a_jump_is_read_from_both_sides(self):
+        """A [[bound]] with both edges is a band in t: an upper edge that steps down (two knots at
+        t = 2) below the lower one is refused at the jump; one that steps down to the lower edge
+        exactly is a band of no width, accepted."""
+        b = {"signal": "z", "lower": [[0.0, 0.0], [10.0, 0.0]]}
+        with pytest.raises(ScenarioError, match=r"^bound\[0\]: the band is empty at t = 2, where the lower bound "
+                                                r"\(0\) is above the upper bound \(-0\.5\)"):
+            Requirements.from_dict({"bound": [{**b, "upper": [[0.0, 6.0], [2.0, 6.0], [2.0, -0.5], [10.0, -0.5]]}]})
+        Requirements.from_dict({"bound": [{**b, "upper": [[0.0, 6.0], [2.0, 6.0], [2.0, 0.0], [10.0, 0.0]]}]})
+
 
 def test_the_cli_refuses_a_bad_envelope_by_name(tmp_path, capsys):
     from qmadrc.cli import main

@@ -290,7 +290,7 @@ def _write_diverged(args, scenario, drawer, e, wall) -> str | None:
 def _write(out, args, scenario, drawer, result, wall, diverged=None):
     """metrics.json, timeseries.csv, scenario.toml and the figures of a run into ``out``, whole;
     (metrics, events). ``diverged``: what diverged, for a run that stopped there (its first key)."""
-    from .metrics import channel_metrics
+    from .metrics import channel_metrics, landing_and_mission_metrics
 
     drawn = drawer is not None and len(result) >= 2  # (a run diverged on its first period has nothing to draw)
     summary = len(result) >= 2
@@ -303,7 +303,7 @@ def _write(out, args, scenario, drawer, result, wall, diverged=None):
         events = arm.events(scenario)
         metrics["events"] = event_metrics(result, events) if summary else []
     if summary:
-        metrics |= _landing_and_mission(scenario, result)
+        metrics |= landing_and_mission_metrics(scenario, result)
     metrics |= {
         "scenario": scenario.to_dict(),
         "run": {"wall_time_s": wall, "steps": len(result), "qmadrc_version": __version__,
@@ -342,24 +342,6 @@ def _short(v) -> str:
     return "-" if v is None else str(v)
 
 
-def _landing_and_mission(scenario, result) -> dict:
-    """metrics.json's "landing" (when the run comes down to the ground) and "mission" parts."""
-    from . import missions
-    from .metrics import cushion_height, landing_metrics, mission_metrics
-
-    out = {}
-    plan = missions.check(scenario) if scenario.mission is not None else None
-    target = plan.landing_target if plan is not None else None
-    if target is None:
-        x0 = scenario.initial
-        target = (x0[8], x0[10])
-    landing = landing_metrics(result.t, result["z"], result["dz"], result["x"], result["y"], target,
-                              cushion=cushion_height(scenario))
-    if landing is not None and scenario.disturbances.ground_contact:  # without a ground, no touchdown
-        out["landing"] = landing
-    if plan is not None:
-        out["mission"] = mission_metrics(result, plan, scenario.mission.acceptance_radius)
-    return out
 
 
 def _fmt(v, scale=1.0, fmt="{:.3f}", none="-") -> str:

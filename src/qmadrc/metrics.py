@@ -565,3 +565,38 @@ def mission_metrics(result, plan, acceptance_radius: float) -> dict:
     return {"waypoints_reached": reached, "waypoints": sum(1 for lg in plan.legs if lg.kind == "waypoint"),
             "leg_times": times, "max_cross_track_error": float(cross.max()),
             "rms_position_error": float(np.sqrt(np.mean(err * err)))}
+
+
+def landing_and_mission_metrics(scenario, result) -> dict:
+    """metrics.json's ``"landing"`` and ``"mission"`` parts of one run.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario that was run.
+    result : Result
+        Its log.
+
+    Returns
+    -------
+    dict
+        ``"landing"`` (:func:`landing_metrics`) when the run comes down to the ground and the
+        scenario has ground contact (without a ground there is no touchdown to report), and
+        ``"mission"`` (:func:`mission_metrics`) when it flies a ``[mission]``; either may be absent.
+        ``qmadrc simulate`` and a campaign's criteria both read this, so they agree.
+    """
+    from . import missions
+
+    out = {}
+    plan = missions.check(scenario) if scenario.mission is not None else None
+    target = plan.landing_target if plan is not None else None
+    if target is None:
+        x0 = scenario.initial
+        target = (x0[8], x0[10])
+    landing = landing_metrics(result.t, result["z"], result["dz"], result["x"], result["y"], target,
+                              cushion=cushion_height(scenario))
+    if landing is not None and scenario.disturbances.ground_contact:  # without a ground, no touchdown
+        out["landing"] = landing
+    if plan is not None:
+        out["mission"] = mission_metrics(result, plan, scenario.mission.acceptance_radius)
+    return out

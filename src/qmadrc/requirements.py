@@ -387,19 +387,25 @@ def _xy_knots(key, v):
 
 
 def _band(key, x, upper, lower) -> None:
-    """Refuse a phase-plane band that is empty somewhere: both bounds are piecewise linear in x,
-    so comparing them at every knot of either over their common span decides."""
-    if not upper or not lower:
-        return
-    ux, uy = np.array(upper).T
-    lx, ly = np.array(lower).T
-    a, b = max(ux[0], lx[0]), min(ux[-1], lx[-1])
-    for xq in sorted({a, b} | {v for v in np.concatenate([ux, lx]) if a <= v <= b}) if a <= b else ():
-        up, lo = float(np.interp(xq, ux, uy)), float(np.interp(xq, lx, ly))
-        if lo > up:
-            raise ScenarioError(f"{key}: the band is empty at {x} = {xq:g}, where the lower bound ({lo:g}) is above "
-                                f"the upper bound ({up:g}); the lower bound must be <= the upper bound wherever both "
-                                f"are given")
+    """Refuse a band that is empty somewhere (every design would be infeasible). Both bounds are
+    piecewise linear in ``x`` (a time bound may jump: two knots at one time), so comparing each
+    pair of overlapping edges at the ends of their common span decides."""
+    def edges(knots):
+        return [(a, b) for a, b in zip(knots, knots[1:]) if b[0] > a[0]]
+
+    def at(e, xq):
+        (x0, y0), (x1, y1) = e
+        return y0 + (y1 - y0) * (xq - x0) / (x1 - x0)
+
+    for eu in edges(upper):
+        for el in edges(lower):
+            a, b = max(eu[0][0], el[0][0]), min(eu[1][0], el[1][0])
+            for xq in (a, b) if a <= b else ():
+                up, lo = at(eu, xq), at(el, xq)
+                if lo > up:
+                    raise ScenarioError(
+                        f"{key}: the band is empty at {x} = {xq:g}, where the lower bound ({lo:g}) is above the "
+                        f"upper bound ({up:g}); the lower bound must be <= the upper bound wherever both are given")
 
 
 @dataclass
@@ -507,6 +513,7 @@ class Requirements:
                 raise ScenarioError(f"{key} needs upper and/or lower knots")
             up = _knots(f"{key}.upper", b["upper"]) if "upper" in b else []
             lo = _knots(f"{key}.lower", b["lower"]) if "lower" in b else []
+            _band(key, "t", up, lo)
             use_abs = b.get("abs", False)
             if not isinstance(use_abs, bool):
                 raise ScenarioError(f"{key}.abs must be true or false, got {use_abs!r}")

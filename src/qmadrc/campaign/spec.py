@@ -261,10 +261,9 @@ def extra_values(scenario: Scenario, result, names) -> np.ndarray:
         One float per name.
     """
     from .. import arm
-    from ..cli import _landing_and_mission  # the very code simulate writes metrics.json with
-    from ..metrics import event_metrics
+    from ..metrics import event_metrics, landing_and_mission_metrics  # what simulate writes
 
-    d = _landing_and_mission(scenario, result)
+    d = landing_and_mission_metrics(scenario, result)
     if any(n.startswith("events[") for n in names):
         d["events"] = event_metrics(result, arm.events(scenario))
     out = np.full(len(names), np.nan)

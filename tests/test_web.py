@@ -256,6 +256,36 @@ def test_security_headers_and_host_check(client):
     assert client.get("/", headers={"host": "evil.example"}).status_code == 400  # DNS rebinding
 
 
+def test_a_wildcard_address_keeps_the_host_check_with_allow_host(capsys):
+    import argparse
+
+    from qmadrc import cli_web
+    from qmadrc.errors import ScenarioError
+
+    p = argparse.ArgumentParser()
+    cli_web.register(p.add_subparsers(dest="command"))
+    a = p.parse_args(["serve", "--host", "0.0.0.0", "--allow-host", "Box.LAN", "--allow-host", "*.example.org",
+                      "--allow-host", "fe80::1"])
+    hosts = cli_web.served_hosts(a.host, a.allow_host)
+    assert "*" not in hosts and "0.0.0.0" not in hosts
+    app = web.create_app(requirements=None, warm=False, hosts=hosts)
+    with TestClient(app) as c:
+        for host, code in (("localhost:8050", 200), ("127.0.0.1", 200), ("[::1]:8050", 200), ("box.lan:8050", 200),
+                           ("pc.example.org", 200), ("[fe80::1]:8050", 200), ("evil.example", 400),
+                           ("192.168.1.5:8050", 400), ("example.org.evil.example", 400), ("", 400)):
+            assert c.get("/api/tune/progress", headers={"host": host}).status_code == code, host
+    # Without --allow-host only the loopback names (and a specific address listened on) pass.
+    assert cli_web.served_hosts("0.0.0.0") == ["127.0.0.1", "localhost", "[::1]"]
+    assert cli_web.served_hosts("::") == ["127.0.0.1", "localhost", "[::1]"]
+    assert cli_web.served_hosts("192.168.1.5")[-1] == "192.168.1.5"
+    for bad in ("*", "box.lan:8050", "http://box.lan", "a b", ""):
+        with pytest.raises(ScenarioError, match="--allow-host"):
+            cli_web.served_hosts("0.0.0.0", [bad])
+    # The bad name is refused before anything is compiled or listened on.
+    with pytest.raises(ScenarioError, match="'\\*' would accept any Host"):
+        cli_web.cmd_serve(p.parse_args(["serve", "--host", "0.0.0.0", "--allow-host", "*", "--requirements", "none"]))
+
+
 def test_concurrent_requests_get_their_own_answers(client):
     fields = [{"controller.kp.altitude": 5.0 + i, "vehicle.mass": 1.8 + 0.05 * i} for i in range(8)]
     alone = [sim(client, f)[1] for f in fields]
@@ -331,6 +361,55 @@ def test_one_tuning_job_at_a_time_progress_and_stop_keeps_the_best(client):
     assert r3.status_code == 202
     p = _wait(client, lambda p: p["state"] != "running")
     assert p["state"] == "done" and p["best"] is not None
+
+
+def test_a_de_tune_counts_its_population_and_stops_within_a_fraction_of_a_second():
+    # The strict set's 6 robust samples make DE's first population 88 x 6 simulations: one batch
+    # of it took about 5 s here (up to 25 s on a loaded machine), and a stop waited for it.
+    app = web.create_app(requirements="strict")
+    with TestClient(app) as c:
+        r = c.post("/api/tune/start", json={"fields": {}, "solver": "de", "maxiter": 200})
+        assert r.status_code == 202
+        # Within the first population (iteration 0), the simulations already count up.
+        p = _wait(c, lambda p: p["iteration"] == 0 and p["simulations"] > 6 and p["history"], timeout=120)
+        assert p["state"] == "running" and not p["message"]
+        t0 = time.perf_counter()
+        assert c.post("/api/tune/stop").json()["state"] == "stopping"
+        job = app.state.jobs["current"]
+        job.thread.join(30)
+        took = time.perf_counter() - t0
+        p = c.get("/api/tune/progress").json()
+    assert took < 1.0, f"the stop took {took:.2f} s"
+    assert p["state"] == "stopped" and p["best"] is not None
+    # The solver's own iteration (0: the start design and the first population), not rows counted.
+    assert p["iteration"] == p["history"][-1]["iteration"] == 0
+
+
+def test_the_api_refuses_fields_the_page_greys_out_and_options_it_does_not_have(client):
+    from qmadrc.scenario import PRESETS
+
+    # Fields of the other mode, in a tune of one mode.
+    for mode, key in (("bandwidth", "controller.kd.roll"), ("bandwidth", "controller.eso_gains[0]"),
+                      ("gains", "controller.eso_bandwidth.yaw")):
+        r = client.post("/api/tune/start", json={"fields": {key: 5.0}, "mode": mode, "solver": "de", "maxiter": 2})
+        assert r.status_code == 422 and r.json()["key"] == key and "mode" in r.json()["error"], r.text
+    # Options no route has (the page cannot set a DE population, for one).
+    for path, body, key in (("/api/tune/start", {"solver": "de", "popsize": 30}, "popsize"),
+                            ("/api/simulate", {"fields": {}, "mode": "bandwidth"}, "mode"),
+                            ("/api/export/toml", {"fields": {}, "duration": 3}, "duration")):
+        r = client.post(path, json=body)
+        assert r.status_code == 422 and r.json()["key"] == key, (path, r.text)
+    assert client.get("/api/tune/progress").json()["state"] == "idle"
+    # Set-points a [mission] or a profile gives: greyed out on the page, refused by every route.
+    for s, key in ((PRESETS["mission_square"](), "reference.altitude"),
+                   (Scenario().updated({"reference": {"altitude_profile": [[0.0, 0.0], [5.0, 2.0]]}}),
+                    "reference.altitude")):
+        app = web.create_app(s, None, warm=False)
+        with TestClient(app) as c:
+            assert any(f["key"] == key and f.get("disabled") for f in c.get("/api/state").json()["fields"])
+            for path in ("/api/simulate", "/api/export/toml"):
+                r = c.post(path, json={"fields": {key: 3.0}})
+                assert r.status_code == 422 and r.json()["key"] == key and "cannot be set" in r.json()["error"]
 
 
 def test_tune_start_refuses_bad_options(client):

@@ -9,6 +9,7 @@ until Ctrl-C (exit 130) or SIGTERM (143); it writes no file.
 from __future__ import annotations
 
 import ipaddress
+import re
 import socket
 import sys
 
@@ -28,6 +29,41 @@ def _loopback(host: str) -> bool:
         return ipaddress.ip_address(host).is_loopback
     except ValueError:
         return False
+
+
+LOCAL_NAMES = ("127.0.0.1", "localhost", "[::1]")
+_NAME_RE = re.compile(r"(\*\.)?[a-z0-9]([a-z0-9-]*[a-z0-9])?(\.[a-z0-9]([a-z0-9-]*[a-z0-9])?)*")
+
+
+def _host_name(name: str) -> str:
+    """``--allow-host NAME`` as the Host-header pattern it allows (lower case, IPv6 in brackets)."""
+    raw = name.strip().lower()
+    bare = raw[1:-1] if raw.startswith("[") and raw.endswith("]") else raw
+    try:
+        ip = ipaddress.ip_address(bare)
+    except ValueError:
+        ip = None
+    if ip is not None:
+        return f"[{ip.compressed}]" if ip.version == 6 else ip.compressed
+    if raw == "*" or not _NAME_RE.fullmatch(raw) or len(raw) > 253:
+        raise ScenarioError(f"--allow-host {name!r}: must be a host name (box.lan), an IP address (192.168.1.5, "
+                            f"[fe80::1]) or a domain wildcard (*.lan), without a port; '*' would accept any "
+                            f"Host and turn the DNS-rebinding check off")
+    return raw
+
+
+def served_hosts(host: str, allow=()) -> list[str]:
+    """The Host headers ``qmadrc serve --host HOST --allow-host ...`` accepts: the loopback names,
+    the address listened on unless it is a wildcard (0.0.0.0, ::), and every ``--allow-host``.
+    Any other Host is refused (400): a page of another site that resolves its own name to this
+    machine (DNS rebinding) sends its own name."""
+    out = list(LOCAL_NAMES)
+    bound = host.strip().lower()
+    if bound not in ("0.0.0.0", "::", "[::]", ""):
+        out.append(_host_name(bound))
+    for name in allow or ():
+        out.append(_host_name(name))
+    return list(dict.fromkeys(out))
 
 
 def _check_port(host: str, port: int) -> None:
@@ -55,16 +91,19 @@ def cmd_serve(args) -> int:
 
     scenario = _load(args.scenario, args.preset, args.set)
     req = None if args.requirements == "none" else Requirements.load(args.requirements)
+    hosts = served_hosts(args.host, args.allow_host)
     _check_port(args.host, args.port)
     if not _loopback(args.host):
         _say(f"qmadrc: warning: serving on {args.host}, not a loopback address: anyone who can reach this "
              f"machine can use the page (and its CPU)")
+        if args.host in ("0.0.0.0", "::") and not args.allow_host:
+            _say(f"qmadrc: only the Host names {', '.join(hosts)} are accepted: to open the page from another "
+                 f"machine, give the name or address it uses with --allow-host NAME")
     import uvicorn
 
     from .web.app import create_app
 
     _say(f"compiling and running '{scenario.name}' once ...")
-    hosts = ["127.0.0.1", "localhost", "[::1]", args.host] + (["*"] if args.host in ("0.0.0.0", "::") else [])
     app = create_app(scenario, req, hosts=hosts)
     from ._program import settle
 
@@ -98,4 +137,8 @@ def register(sub) -> None:
     s.add_argument("--port", type=int, default=8050, help="TCP port (default 8050)")
     s.add_argument("--host", default="127.0.0.1",
                    help="address to listen on (default 127.0.0.1: this machine only)")
+    s.add_argument("--allow-host", action="append", default=[], metavar="NAME",
+                   help="a Host name (or address, or *.domain) the page may be opened by, besides localhost, "
+                        "127.0.0.1, [::1] and the --host address; repeatable. Other Host headers get 400 "
+                        "(guards against DNS rebinding)")
     s.set_defaults(func=cmd_serve)

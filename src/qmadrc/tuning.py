@@ -700,12 +700,26 @@ def _nelder_mead(problem: Problem, z0, log: _Log, maxiter: int, mu: float):
     return res.message
 
 
+DE_BATCH_PER_THREAD = 4  # simulations per numba thread in one batch of a DE population
+
+
 def _de(problem: Problem, z0, log: _Log, maxiter: int, mu: float, seed: int, popsize: int):
     pen = _penalised(problem, mu)
+    if problem.backend is not None:  # a Dask cluster: one round trip per population
+        step = None
+    else:
+        # A compiled batch cannot be interrupted, so Ctrl-C (or the page's stop) waits for the one
+        # running: the population goes in batches of a few simulations per thread instead of one
+        # batch of popsize x variables x samples (several seconds with robust samples). Each
+        # member's numbers do not depend on its batch, and the designs are evaluated in the same
+        # order, so the search is the same bit for bit.
+        nth = problem.threads or numba.get_num_threads()
+        step = max(1, (DE_BATCH_PER_THREAD * nth) // len(problem.samples))
 
     def vec(Zt):
         Z = np.asarray(Zt).T
-        problem.evaluate(Z)  # one batch for the whole population
+        for i in range(0, len(Z), step or len(Z)):
+            problem.evaluate(Z[i:i + (step or len(Z))])
         return np.array([pen(z) for z in Z])
 
     res = optimize.differential_evolution(

@@ -196,8 +196,13 @@ class Model:
                                 f"every change, so it takes at most {MAX_PERIODS} (shorten simulation.duration)")
         if requirements is not None:
             requirements.segments(self.base)  # refuses requirements that do not fit the scenario, here
+        # The fields the page greys out (the scenario file decides them): refused, not ignored.
+        self.disabled = {f["key"]: f["disabled"] for f in fields_of(self.base) if f.get("disabled")}
 
     def scenario(self, flat: dict) -> Scenario:
+        for key in flat if isinstance(flat, dict) else ():
+            if key in self.disabled:
+                raise WebError(422, f"{key} cannot be set here: {self.disabled[key]}", key)
         try:
             return self.base.updated(nest(flat))
         except (ScenarioError, ParameterError) as e:
@@ -359,6 +364,7 @@ class TuneJob:
     """
 
     _LOG_CODE = tuning._Log.__call__.__code__ if isinstance(getattr(tuning, "_Log", None), type) else None
+    _EVAL_CODE = tuning.Problem.evaluate.__code__
 
     def __init__(self, model: Model, flat: dict, solver: str, maxiter: int, variables: str):
         self.model = model
@@ -379,6 +385,11 @@ class TuneJob:
         self.thread = threading.Thread(target=self._work, name="qmadrc-web-tune", daemon=True)
 
     def start(self) -> None:
+        if not (tuning._tune_kernel_plain.signatures or tuning._tune_kernel.signatures):
+            # Loaded from numba's cache in a second or so, compiled in 10-20 s after an install or
+            # an edit; neither can be interrupted, so a stop waits for it.
+            self.message = ("compiling or loading the tuner's kernel (the first tune of this server; "
+                            "a stop takes effect once it is ready)")
         self.thread.start()
 
     def stop(self) -> None:
@@ -392,8 +403,12 @@ class TuneJob:
         p = log.problem
         row = log.rows[-1] if log.rows else {}
         with self._lock:
-            self.iteration = len(log.rows)
+            # The solver's own count: 0 while the start design (and DE's first population) is
+            # evaluated, then one per SLSQP / Nelder-Mead iteration or DE generation.
+            self.iteration = row.get("iteration", 0)
             self.simulations = p.simulations
+            if self.message.startswith("compiling"):
+                self.message = ""
             if row:
                 self.history.append({"iteration": row["iteration"], "objective": _finite(row["objective"]),
                                      "max_constraint": _finite(row["max_constraint"]),
@@ -411,9 +426,16 @@ class TuneJob:
     def _trace(self, frame, event, arg):
         if event != "call":
             return None
-        if self._stop.is_set() and (self._in_solver or self._LOG_CODE is None):
-            raise KeyboardInterrupt
+        if frame.f_code is self._EVAL_CODE:
+            # The one place a stop is raised: a design about to be evaluated. Anywhere else the
+            # interrupt could land inside numba's compiler (a ctypes callback swallows it, and a
+            # half-compiled dispatcher hung the next job) or in the tuner's own bookkeeping.
+            if self._stop.is_set() and (self._in_solver or self._LOG_CODE is None):
+                raise KeyboardInterrupt
+            frame.f_trace_lines = False
+            return self._counted
         if frame.f_code is self._LOG_CODE:
+            frame.f_trace_lines = False
             return self._local
         return None
 
@@ -423,6 +445,16 @@ class TuneJob:
             if log is not None and hasattr(log, "problem"):
                 self._record(log)
         return self._local
+
+    def _counted(self, frame, event, arg):
+        # Between two iterations (DE's population takes many batches) the simulations still count.
+        if event == "return":
+            problem = frame.f_locals.get("self")
+            n = getattr(problem, "simulations", None)
+            if isinstance(n, int):
+                with self._lock:
+                    self.simulations = n
+        return self._counted
 
     def _work(self) -> None:
         sys.settrace(self._trace)
@@ -551,7 +583,7 @@ def _error(status: int, message: str, key: str | None = None, extra=()) -> JSONR
     return r
 
 
-async def _json_body(request: Request) -> dict:
+async def _json_body(request: Request, allowed=("fields",)) -> dict:
     if request.headers.get("content-type", "").split(";")[0].strip() != "application/json":
         raise WebError(415, "send the request body as application/json")
     body = await request.body()
@@ -561,7 +593,16 @@ async def _json_body(request: Request) -> dict:
         raise WebError(400, "the request body is not valid JSON") from None
     if not isinstance(data, dict):
         raise WebError(422, "the request body must be a JSON object")
+    for key in data:  # an option this route does not have is refused, not ignored
+        if key not in allowed:
+            raise WebError(422, f"{str(key)[:40]!r} is not an option of {request.url.path}; it takes "
+                                f"{', '.join(allowed)}", str(key)[:40])
     return data
+
+
+# The fields of the other mode, which the page hides: a tune in one mode refuses the other's.
+_MODE_KEYS = {"gains": ("controller.eso_bandwidth.", "controller.controller_bandwidth."),
+              "bandwidth": ("controller.eso_gains", "controller.kp.", "controller.kd.")}
 
 
 # --- the application ----------------------------------------------------------------------------
@@ -627,7 +668,7 @@ def create_app(scenario: Scenario | None = None, requirements: Requirements | st
         return JSONResponse(out)
 
     async def tune_start(request):
-        data = await _json_body(request)
+        data = await _json_body(request, ("fields", "mode", "solver", "maxiter"))
         if model.requirements is None:
             raise WebError(409, "no requirements: start qmadrc serve with --requirements to tune")
         solver = data.get("solver", "slsqp")
@@ -640,6 +681,11 @@ def create_app(scenario: Scenario | None = None, requirements: Requirements | st
         if mode not in ("gains", "bandwidth"):
             raise WebError(422, "mode must be 'gains' or 'bandwidth'", "mode")
         flat = data.get("fields", {})
+        for key in flat if isinstance(flat, dict) else ():
+            if isinstance(key, str) and key.startswith(_MODE_KEYS[mode]):
+                other = "bandwidth" if mode == "gains" else "gains"
+                raise WebError(422, f"{key} is a field of {other} mode; a tune in {mode} mode takes the "
+                                    f"{mode} fields (set mode = {other!r} to tune the {other})", key)
         with jobs_lock:
             job = jobs["current"]
             if job is not None and job.running:

@@ -76,6 +76,31 @@ def test_a_tuner_never_hands_an_unstable_observer_to_the_engine(monkeypatch):
     assert res.final.feasible
 
 
+def test_de_evaluates_its_population_in_small_batches_with_the_same_search(monkeypatch):
+    # Small batches let Ctrl-C (and the page's stop) land between them; the search must not change.
+    s = paper().updated({"simulation": {"duration": 1.0}})
+    req = Requirements.from_dict({"objective": {"disturbance_rmse": 1.0}})
+    sizes = []
+    original = tuning.Problem._simulate
+
+    def counted(self, designs, stab):
+        sizes.append(len(designs))
+        return original(self, designs, stab)
+
+    monkeypatch.setattr(tuning.Problem, "_simulate", counted)
+    runs = {}
+    for per_thread in (1, 10**9):
+        monkeypatch.setattr(tuning, "DE_BATCH_PER_THREAD", per_thread)
+        sizes.clear()
+        res = tuning.tune(s, req, solver="de", maxiter=2, popsize=4, free=["p1", "p2", "p3", "kp_roll"], seed=2,
+                          threads=2)
+        runs[per_thread] = (res, list(sizes))
+    (small, small_sizes), (whole, whole_sizes) = runs[1], runs[10**9]
+    assert max(small_sizes) <= 2 < max(whole_sizes)  # 1 simulation per thread, 2 threads
+    assert small.z.tobytes() == whole.z.tobytes() and small.simulations == whole.simulations
+    assert [r["objective"] for r in small.history] == [r["objective"] for r in whole.history]
+
+
 def test_infeasible_requirements_end_with_a_clear_report():
     s = paper().updated({"simulation": {"duration": 4.0}})
     req = Requirements.from_dict({

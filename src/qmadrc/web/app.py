@@ -357,10 +357,11 @@ class TuneJob:
     ``tune`` has no callback and stops only on KeyboardInterrupt (Ctrl-C). So the job's thread
     traces its own calls (``sys.settrace``, that thread only): each return from the tuner's
     per-iteration logger (``tuning._Log.__call__``) records the iteration and the best design so
-    far (``problem.best_z``, as a [controller] overlay), and a stop request raises
-    KeyboardInterrupt at the next Python call inside the solver, which ``tune`` turns into
-    "best design so far kept". A compiled batch is never interrupted: the stop takes effect
-    when it returns (tens of milliseconds).
+    far (``problem.best_z``, as a [controller] overlay), each return from ``Problem.evaluate``
+    the simulation count, and a stop request raises KeyboardInterrupt at the next call of
+    ``Problem.evaluate`` inside the solver, which ``tune`` turns into "best design so far
+    kept". A compiled batch is never interrupted: the stop takes effect when it returns (DE's
+    population goes in small batches; docs/web.md has the times measured).
     """
 
     _LOG_CODE = tuning._Log.__call__.__code__ if isinstance(getattr(tuning, "_Log", None), type) else None

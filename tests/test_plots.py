@@ -321,6 +321,30 @@ def test_convergence_symlog_and_infinite_objectives():
         plots.fig_convergence(hh).canvas.draw()
 
 
+def test_convergence_marks_the_design_returned_not_the_last_iterate():
+    # As a search that ended with an iterate above the tolerance, having found a feasible design earlier.
+    h = _history([20.0, 9.0, 4.0, 3.1, 3.0], [2.0, 0.1, 1e-3, 3.5e-6, 1.12e-4])
+    for i, row in enumerate(h):
+        row["best_objective"] = [20.0, 9.0, 4.0, 3.1, 3.1][i]
+    final = {"objective": 3.1, "max_constraint": 3.5e-6, "feasible": True}
+    req = Requirements.load("paper")
+    fig = plots.fig_convergence(h, final=final, requirements=req)
+    a1, a2 = fig.axes
+    for ax, y in ((a1, 3.1), (a2, 3.5e-6)):
+        star = [ln for ln in ax.get_lines() if str(ln.get_label()).startswith("returned design")]
+        assert len(star) == 1 and list(star[0].get_xdata()) == [3.0] and list(star[0].get_ydata()) == [y]
+        assert "feasible" in star[0].get_label() and "INFEASIBLE" not in star[0].get_label()
+    texts = " ".join(t.get_text() for t in fig.texts + a2.texts)
+    assert "final" not in texts and "0.000112" not in texts
+    # The caption gives the set's units (SDO's: the signals' own), not the old normalised ones.
+    assert "own SI units" in texts and "units of the step" not in texts
+    assert not [p for p in a2.patches if "tolerance" in str(p.get_label())]  # no one-tolerance "met" band
+    _check_layout(fig)
+    # Without final, the history's best_objective still finds it (feasibility then unknown).
+    star = [ln for ln in plots.fig_convergence(h).axes[1].get_lines() if str(ln.get_label()).startswith("returned")]
+    assert list(star[0].get_xdata()) == [3.0] and list(star[0].get_ydata()) == [3.5e-6]
+
+
 def test_feasibility_tolerance_matches_tuning():
     from qmadrc.tuning import FEASIBILITY_TOL
 

@@ -471,7 +471,8 @@ def cmd_tune(args) -> int:
             segs = req.segments(res.start_scenario)
         plots.fig_requirements(before, after, segs, f"'{req.name}' requirements: start (grey) and tuned (blue)"
                                ).savefig(figs / "requirements.png", dpi=100)
-        plots.fig_convergence(res.history).savefig(figs / "convergence.png", dpi=110)
+        plots.fig_convergence(res.history, final=res.final, requirements=req).savefig(figs / "convergence.png",
+                                                                                     dpi=110)
     state = "feasible" if res.final.feasible else "INFEASIBLE"
     print(f"{res.message}; {res.simulations} simulations in {res.wall_time:.1f} s")
     print(f"objective {res.start.objective:.5g} -> {res.final.objective:.5g}; largest constraint "

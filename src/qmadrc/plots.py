@@ -1073,16 +1073,49 @@ def fig_requirements(before, after, segments, title: str = "Responses against th
                        grid=grid, suptitle=title, suptitle_size=13)
 
 
-def fig_convergence(history) -> Figure:
-    """Objective and largest constraint per iteration of a tuning run.
+def _returned(history, final):
+    """(iteration, objective, largest constraint, feasible or None) of the design a search returned.
+
+    ``final``: ``TuneResult.final`` (or a dict of objective, max_constraint, feasible); without
+    it, the history's last ``best_objective``. The returned design is the best one evaluated,
+    which can be an earlier iterate, a line-search point or a finite-difference neighbour: it is
+    placed at the first iteration whose best it was. None when neither tells.
+    """
+    if final is not None:
+        if isinstance(final, dict):
+            obj, mc, feas = final["objective"], final["max_constraint"], final.get("feasible")
+        else:
+            obj, mc, feas = final.objective, float(np.max(final.constraints)), final.feasible
+    elif history and "best_objective" in history[-1]:
+        obj, mc, feas = history[-1]["best_objective"], None, None
+    else:
+        return None
+    obj = float(obj)
+    found = [h["iteration"] for h in history if h.get("best_objective") == obj]
+    if not found:  # a history without best_objective: the iterate itself
+        found = [h["iteration"] for h in history if h["objective"] == obj
+                 and (mc is None or h["max_constraint"] == mc)]
+    if mc is None:
+        same = [h["max_constraint"] for h in history if h["objective"] == obj]
+        mc = same[0] if same else None
+    it = found[0] if found else (history[-1]["iteration"] if history else 0)
+    return float(it), obj, (None if mc is None else float(mc)), feas
+
+
+def fig_convergence(history, final=None, requirements=None) -> Figure:
+    """Objective and largest constraint per iteration of a tuning run, and the design returned.
 
     Iterations whose objective is infinite (a design that could not be simulated) are marked on
     both panels; the constraint axis is symmetric-log, so a final 1e-5 stays distinguishable from 0.
+    ``final``: the design the search returned (``TuneResult.final``), marked where it was found
+    (the best design, not the last iterate). ``requirements``: the set tuned against; the
+    caption then gives its semantics' units and its default tolerance.
     """
     it = np.array([h["iteration"] for h in history], dtype=float)
     obj = np.array([h["objective"] for h in history], dtype=float)
     mc = np.array([h["max_constraint"] for h in history], dtype=float)
     inf = ~np.isfinite(obj)
+    ret = _returned(history, final)
     with _style():
         fig = _figure((8.0, 5.6), dpi=110)
         a1 = _axes(fig)
@@ -1098,19 +1131,35 @@ def fig_convergence(history) -> Figure:
             a1.plot(it[inf], np.full(inf.sum(), 0.95), "x", color="C3", ms=7, mew=2,
                     transform=a1.get_xaxis_transform(), label=f"objective infinite ({int(inf.sum())} iterations: "
                                                               "design not simulatable)")
+        if ret is not None:
+            r_it, r_obj, r_mc, r_feas = ret
+            verdict = {True: "feasible", False: "INFEASIBLE", None: ""}[r_feas]
+            color = {True: "C2", False: "C3", None: "k"}[r_feas]
+            text = (f"returned design (best; found by iteration {r_it:g}): objective {r_obj:.4g}"
+                    + (f", largest constraint {r_mc:.3g}" if r_mc is not None else "")
+                    + (f", {verdict}" if verdict else ""))
+            if math.isfinite(r_obj) and r_obj > 0:
+                a1.plot([r_it], [r_obj], "*", ms=13, color=color, mec="k", mew=0.6, zorder=5, label=text)
+            if r_mc is not None and math.isfinite(r_mc):
+                a2.plot([r_it], [r_mc], "*", ms=13, color=color, mec="k", mew=0.6, zorder=5,
+                        label=f"returned design: {r_mc:.3g}" + (f" ({verdict})" if verdict else ""))
         if not good.any():
             a1.set_ylim(0.1, 10.0)
         a1.set_ylabel("objective [-]")
-        a1.legend(loc="best", fontsize=8)
+        a1.legend(loc="best", fontsize=7.5)
         _sub_axes(a1)
         _title(a1, "Tuning convergence")
         fin = mc[np.isfinite(mc)]
+        if ret is not None and ret[2] is not None and math.isfinite(ret[2]):
+            fin = np.append(fin, ret[2])
         nz = np.abs(fin[fin != 0])
         lt = 10.0 ** math.floor(math.log10(nz.min())) if nz.size else 1e-6
         lt = min(max(lt, 1e-8), _FEASIBILITY_TOL / 10)
-        a2.axhspan(-1e12, _FEASIBILITY_TOL, color="C2", alpha=0.12, lw=0,
-                   label=f"met (<= {_FEASIBILITY_TOL:g}, the feasibility tolerance)", zorder=0)
-        a2.plot(it, mc, "o-", ms=3, color="C3", label="largest constraint")
+        a2.axhspan(-1e12, 0.0, color="C2", alpha=0.12, lw=0, label="every bound met (<= 0)", zorder=0)
+        sdo = requirements is not None and getattr(requirements, "semantics", "sdo") == "sdo"
+        # No single "met" line: each requirement has its own tolerance in its own units, so only
+        # the returned design's own verdict says whether it is feasible.
+        a2.plot(it, mc, "o-", ms=3, color="C3", label="largest constraint of the iterate")
         a2.axhline(0, color="k", lw=0.8)
         a2.set_yscale("symlog", linthresh=lt)
         lo = min(float(fin.min()) if fin.size else -1.0, -lt) * 1.5
@@ -1119,14 +1168,24 @@ def fig_convergence(history) -> Figure:
         loc = SymmetricalLogLocator(linthresh=lt, base=10)
         loc.set_params(numticks=8)
         a2.yaxis.set_major_locator(loc)
-        if fin.size:
-            a2.annotate(f"final {mc[-1]:.3g}", (it[-1], mc[-1]), xytext=(-8, -6), textcoords="offset points",
-                        ha="right", va="top", fontsize=8, color="C3")
-        a2.set_ylabel("max constraint [-]\n(symlog axis)")
+        a2.set_ylabel("max constraint\n(symlog axis)")
         a2.set_xlabel("iteration")
         a2.xaxis.set_major_locator(MaxNLocator(integer=True))
         a2.legend(loc="best", fontsize=8)
-        return _finish(fig, "Constraint values are signed distances to the bounds (step envelopes in units of "
-                            "the step); unstable or diverged designs count as 1000. Symmetric-log axis: linear "
+        if requirements is None:
+            units = ("in each requirement's own units (semantics 'sdo': the signal's SI units, rad for angles; "
+                     "'normalised': units of the step or the bound's scale)")
+            tols = "each met within its own tolerance"
+        elif sdo:
+            units = "in each signal's own SI units (rad for angles; SDO's semantics)"
+            tols = (f"each met within its own tolerance (default {requirements.tolerance:g}; observer stability "
+                    f"and margins {_FEASIBILITY_TOL:g}, relative)")
+        else:
+            units = "in units of the step or of the bound's scale (normalised semantics)"
+            tols = f"each met within {_FEASIBILITY_TOL:g}"
+        return _finish(fig, f"Largest constraint: the largest signed distance to a bound, {units}, {tols}; so a "
+                            "design can be feasible a little above 0. Unstable or diverged designs count as 1000. "
+                            "Star: the design returned, the best one evaluated (it can be an earlier iterate or a "
+                            "point between iterates). Symmetric-log axis: linear "
                             f"within \u00b1{lt:g}, logarithmic beyond.",
                        grid=[[[(a1, 1.0), (a2, 1.0)]]])

@@ -32,7 +32,7 @@ SECTIONS = ("vehicle", "disturbances", "controller", "reference", "initial", "se
 PAYLOAD_KEYS = ("mass", "grasp_time", "release_time")
 # [[fault]] and [[gust]] likewise (qmadrc.faults, qmadrc.wind).
 FAULT_KEYS = ("kind", "rotor", "efficiency", "channel", "start", "end")
-GUST_KEYS = ("axis", "amplitude", "start", "duration")
+GUST_KEYS = ("axis", "amplitude", "start", "duration", "shape")
 ARRAY_KEYS = {"payload": PAYLOAD_KEYS, "fault": FAULT_KEYS, "gust": GUST_KEYS}
 INF = math.inf
 
@@ -522,7 +522,8 @@ def valid_scenario_dicts(draw, short=True, wild=None):
             d["fault"] = fs
     if draw(st.integers(0, 4)) == 0:
         d["gust"] = [{"axis": draw(st.sampled_from(("x", "y", "z"))), "amplitude": draw(floats(-10.0, 10.0)),
-                      "start": draw(floats(0.0, 0.5)), "duration": draw(floats(0.05, 2.0))}
+                      "start": draw(floats(0.0, 0.5)), "duration": draw(floats(0.05, 2.0)),
+                      **({"shape": draw(st.sampled_from(("1-cosine", "mil-f-8785c")))} if draw(st.booleans()) else {})}
                      for _ in range(draw(st.integers(1, 2)))]
     if draw(st.integers(0, 4)) == 0:
         d["turbulence"] = draw(st.fixed_dictionaries({"enabled": st.booleans()}, optional={

@@ -162,6 +162,32 @@ def test_a_gust_pushes_through_the_drag_as_the_exact_recursion_says(axis, col, k
     assert max(r[col]) > 0.2 * A * k * D  # pushed along +axis by a positive gust
 
 
+def test_the_mil_f_8785c_gust_rises_as_half_a_1_cosine_and_holds():
+    # MIL-F-8785C's discrete gust: (A/2)(1 - cos(pi s / d_m)) up to d_m, then A; the default
+    # "1-cosine" is the full pulse (FAR/CS 25.341), back to 0 after D.
+    k, A, t0, D = 0.5, 3.0, 0.1, 0.4
+    base = dict(disturbances={**QUIET, "drag": True, "drag_k": [0.0, 0.0, 0.0, 0.0, k, 0.0]})
+    r = run(hover(1.5, gust=[{"axis": "x", "amplitude": A, "start": t0, "duration": D, "shape": "mil-f-8785c"}],
+                  **base))
+    v, ref = 0.0, []
+    for t in r.t:
+        ref.append(v)
+        sg = (t - t0) / D
+        w = 0.0 if sg < 0 else A if sg > 1 else 0.5 * A * (1 - math.cos(math.pi * sg))
+        v = w + (v - w) * math.exp(-k * 1e-3)
+    assert np.allclose(r["dx"], ref, rtol=0, atol=1e-10)
+    assert r["dx"][-1] > 0.3 * A  # still pushed at the end: the wind holds at A
+    pulse = run(hover(1.5, gust=[{"axis": "x", "amplitude": A, "start": t0, "duration": D}], **base))
+    assert pulse["dx"][-1] < 0.5 * r["dx"][-1]
+    # The key round-trips, its default is left out of the TOML (older files unchanged), and a bad one is named.
+    s = paper().updated({"gust": [{"axis": "y", "amplitude": 1.0, "start": 1.0, "duration": 0.5,
+                                   "shape": "mil-f-8785c"}]})
+    assert Scenario.from_toml(s.to_toml()) == s and 'shape = "mil-f-8785c"' in s.to_toml()
+    assert "shape" not in paper().updated({"gust": [{"amplitude": 1.0, "start": 1.0, "duration": 0.5}]}).to_toml()
+    with pytest.raises(ScenarioError, match=r"gust\[0\]\.shape.*'1-cosine', 'mil-f-8785c'"):
+        paper().updated({"gust": [{"amplitude": 1.0, "start": 1.0, "duration": 0.5, "shape": "sine"}]})
+
+
 def test_a_gust_on_an_axis_without_drag_is_refused_by_name():
     with pytest.raises(ScenarioError, match=r"gust\[0\] blows along z.*disturbances\.drag"):
         hover(gust=[{"axis": "z", "amplitude": 1.0, "start": 0.0, "duration": 1.0}]).compile()

@@ -697,7 +697,7 @@ def likely_causes(t: float, P=None, C=None) -> list[str]:
         for i in range(int(P[L.GUST_N])):
             j = L.GUST + 4 * i
             if P[j + 2] <= t:
-                out.append(f"a {P[j + 1]:g} m/s gust along {'xyz'[int(P[j])]} from {P[j + 2]:g} s")
+                out.append(f"a {P[j + 1]:g} m/s gust along {'xyz'[int(P[j]) % 3]} from {P[j + 2]:g} s")
         if P[L.TURB_ON]:
             out.append("Dryden turbulence")
     if C is not None:

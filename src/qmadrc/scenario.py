@@ -623,7 +623,8 @@ def show_toml(scenario: Scenario) -> str:
             f"# {k.name} = ...  # {k.doc}" for k in faults_.FAULT_TABLE.keys] + [
             "#   e.g. kind = \"rotor_efficiency\", rotor = 1, efficiency = 0.8, start = 5.0"]
     if not scenario.gusts:
-        tail += ["", "# [[gust]]  # one table per 1-cosine gust (qmadrc.wind), through the drag"] + [
+        tail += ["", "# [[gust]]  # one table per gust (qmadrc.wind: a 1-cosine pulse or MIL-F-8785C's "
+                     "rise-and-hold), through the drag"] + [
             f"# {k.name} = ...  # {k.doc}" for k in wind_.GUST_TABLE.keys]
     if scenario.turbulence is None:
         tail += ["", "# [turbulence]  # Dryden turbulence (qmadrc.wind); defaults shown"] + [

@@ -1,12 +1,18 @@
-"""Wind beyond Eq. 4: 1-cosine gusts (``[[gust]]``) and Dryden turbulence (``[turbulence]``).
+"""Wind beyond Eq. 4: gusts (``[[gust]]``: a 1-cosine pulse or MIL-F-8785C's rise-and-hold) and Dryden
+turbulence (``[turbulence]``).
 
 Both give a wind velocity w (m/s, world frame) that acts through the translational drag of
 Eq. 1: the drag term on x, y and z becomes ``-k_i (v_i - w_i)`` (the airspeed, not the ground
 speed). The engine evaluates w once per control period and holds it over the period.
 
-Gust (the discrete gust of MIL-F-8785C / MIL-HDBK-1797 3.7.2), on one world axis::
+Gust, on one world axis, of one of two shapes (``shape``)::
 
+    "1-cosine" (the default; the full pulse of FAR / CS 25.341, gust gradient H = D / 2):
     w(t) = A / 2 (1 - cos(2 pi (t - t0) / D))     for t0 <= t <= t0 + D, else 0
+
+    "mil-f-8785c" (the discrete gust of MIL-F-8785C 3.7.4 / MIL-HDBK-1797, gust length d_m = D):
+    w(t) = A / 2 (1 - cos(pi (t - t0) / D))       for t0 <= t <= t0 + D,
+    w(t) = A                                      for t > t0 + D (held to the end of the run), else 0
 
 Turbulence: the Dryden forms of MIL-F-8785C (MIL-HDBK-1797's low-altitude model; its 2 L_v and
 2 L_w are the L_v and L_w here), with the frozen field carried past at the airspeed V::
@@ -52,14 +58,20 @@ def _duration(key, v, cur=None):
     return required(key, v, "a length of time > 0, s", lo=0.0, hi=1e6, lo_open=True)
 
 
+SHAPES = ("1-cosine", "mil-f-8785c")
 GUST_TABLE = Table("gust", [
     Key("axis", "x", lambda k, v, cur: choice(k, v, AXES), check=lambda k, v: choice(k, v, AXES),
         doc="world axis the gust blows along"),
     Key("amplitude", None, _amplitude, check=_amplitude, doc="peak wind speed A, m/s (signed)"),
     Key("start", None, _start, check=_start, doc="t0, s"),
-    Key("duration", None, _duration, check=_duration, doc="D, s (the gust's length)"),
+    Key("duration", None, _duration, check=_duration,
+        doc="D, s: the whole pulse (1-cosine) or the rise to A (mil-f-8785c)"),
+    Key("shape", "1-cosine", lambda k, v, cur: choice(k, v, SHAPES), check=lambda k, v: choice(k, v, SHAPES),
+        doc="'1-cosine': the full pulse, back to 0 after D (FAR/CS 25.341); 'mil-f-8785c': rises as a "
+            "half 1-cosine over D, then holds A"),
 ])
-Gust = section_class("Gust", GUST_TABLE, __name__, "A 1-cosine gust on one world axis.")
+Gust = section_class("Gust", GUST_TABLE, __name__, "A gust on one world axis: a 1-cosine pulse or MIL-F-8785C's "
+                                                   "rise-and-hold.")
 
 TURBULENCE_TABLE = Table("turbulence", [
     flag_key("enabled", False, "Dryden turbulence on x, y and z"),
@@ -82,14 +94,21 @@ def parse_gusts(data) -> tuple:
     out = []
     for i, d in enumerate(data):
         values = Table(f"gust[{i}]", GUST_TABLE.keys).parse(d, GUST_TABLE.defaults())
-        for k, check in (("amplitude", _amplitude), ("start", _start), ("duration", _duration)):
+        for k, check in (("amplitude", _amplitude), ("start", _start), ("duration", _duration),
+                         ("shape", lambda k, v: choice(k, v, SHAPES))):
             check(f"gust[{i}].{k}", values[k])
         out.append(Gust(**values))
     return tuple(out)
 
 
 def dump_gusts(gusts) -> list:
-    return [GUST_TABLE.dump(asdict(g)) for g in gusts]
+    out = []
+    for g in gusts:
+        d = GUST_TABLE.dump(asdict(g))
+        if d.get("shape") == "1-cosine":  # the default: files written before the key stay as they were
+            del d["shape"]
+        out.append(d)
+    return out
 
 
 def dryden(t: Turbulence) -> dict:
@@ -156,7 +175,8 @@ def pack(P: np.ndarray, scenario, Tc: float) -> None:
     P[L.GUST_N] = len(gusts)
     for i, g in enumerate(gusts):
         j = L.GUST + 4 * i
-        P[j:j + 4] = (AXES.index(g.axis), g.amplitude, g.start, g.duration)
+        # The shape shares the axis slot (axis + 3 x shape index), so the layout keeps 4 per gust.
+        P[j:j + 4] = (AXES.index(g.axis) + 3 * SHAPES.index(g.shape), g.amplitude, g.start, g.duration)
     t = scenario.turbulence
     if t is None or not t.enabled:
         return
@@ -200,8 +220,12 @@ def gust_velocity(t, P, w):
     for i in range(int(P[L.GUST_N])):
         j = L.GUST + 4 * i
         s = (t - P[j + 2]) / P[j + 3]
-        if 0.0 <= s <= 1.0:
-            w[int(P[j])] += 0.5 * P[j + 1] * (1.0 - math.cos(2.0 * math.pi * s))
+        code = int(P[j])
+        if code < 3:  # the full 1-cosine pulse
+            if 0.0 <= s <= 1.0:
+                w[code] += 0.5 * P[j + 1] * (1.0 - math.cos(2.0 * math.pi * s))
+        elif s >= 0.0:  # MIL-F-8785C: half a 1-cosine up to A, then held
+            w[code - 3] += 0.5 * P[j + 1] * (1.0 - math.cos(math.pi * s)) if s <= 1.0 else P[j + 1]
 
 
 @njit(cache=True, error_model="numpy")

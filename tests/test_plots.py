@@ -299,6 +299,34 @@ def _history(objectives, constraints):
             for i, (f, c) in enumerate(zip(objectives, constraints))]
 
 
+def test_difference_panels_draw_round_off_as_zero_not_as_a_solid_block():
+    # Pitch never saturates here: commanded - applied is the mixer's round-off, up to 7e-16 N m.
+    s = paper().updated({"simulation": {"duration": 2.0}, "initial": {"z": 5.0},
+                         "reference": {"roll_deg": 1.0, "pitch_deg": 1.0, "yaw_deg": 1.0}})
+    r = engine.run(s.compile(), s)
+    raw = r["U3_cmd"] - r["U3"]
+    assert 0 < np.abs(raw).max() < 1e-12
+    fig = plots.fig_control(r, "pitch")
+    diff = fig.axes[1]
+    lo, hi = diff.get_ylim()
+    assert hi >= 1e-6 * (1 + np.abs(r["U3"]).max()) and lo <= -1e-6  # not autoscaled to 1e-15
+    line = [ln for ln in diff.get_lines() if "commanded" in str(ln.get_label())][0]
+    assert not np.any(line.get_ydata()) and "round-off" in line.get_label()
+    assert any("below round-off" in t.get_text() and "drawn as 0" in t.get_text() for t in fig.texts)
+    _check_layout(fig)
+    # A real saturation still shows, whole (roll saturates at the start).
+    roll = plots.fig_control(r, "roll").axes[1]
+    line = [ln for ln in roll.get_lines() if "commanded" in str(ln.get_label())][0]
+    sat = np.abs(r["U2_cmd"] - r["U2"])
+    assert np.max(np.abs(line.get_ydata())) == pytest.approx(sat.max()) and roll.get_ylim()[1] >= sat.max()
+    # The estimate - true panel: a round-off error keeps a y-range of 1e-9 of the state's size.
+    fig = Figure()
+    ax = fig.add_subplot()
+    t = np.linspace(0, 1, 200)
+    plots._difference_panel(ax, t, 1e-15 * np.sin(50 * t), 200, "C3", "e", "e", None, floor=1e-9)
+    assert ax.get_ylim()[1] >= 1e-9 and ax.get_ylim()[0] <= -1e-9
+
+
 def test_convergence_symlog_and_infinite_objectives():
     inf = float("inf")
     h = _history([20.0, inf, 5.0, inf, 3.0, 2.5], [1.9, 1000.0, 0.3, 1000.0, 0.01, 1e-5])

@@ -485,16 +485,25 @@ def _draw_state(ax, ax_err, result, ch, compact=False, legend_fs=None, npts=_MAX
     fig_no = c["figs"][0]
     what = f"true and estimated {c['noun']} ${c['tex']}$"
     _title(ax, f"Fig. {fig_no}: {what}", 60 if compact else 75)
+    scale = max(1.0, float(np.nanmax(np.abs(true))) if len(t) else 0.0)
     _difference_panel(ax_err, t, err, npts, "C3", f"estimate \u2212 true (max |error| {emax:.2g} {c['state_unit']})",
-                      f"$\\hat{{{c['tex']}}} - {c['tex']}$ [{c['state_unit']}]", legend_fs)
+                      f"$\\hat{{{c['tex']}}} - {c['tex']}$ [{c['state_unit']}]", legend_fs, floor=_ROUNDOFF * scale)
     return []
 
 
-def _difference_panel(ax, t, d, npts, color, label, ylabel, legend_fs):
-    """The small panel under a state or control figure: a difference around zero, all in view."""
+_SAT_REL = 1e-6  # commanded and applied input differ (saturation) beyond this x (1 + |applied|)
+_ROUNDOFF = 1e-9  # relative size below which a difference panel's y-range does not shrink
+
+
+def _difference_panel(ax, t, d, npts, color, label, ylabel, legend_fs, floor=0.0):
+    """The small panel under a state or control figure: a difference around zero, all in view.
+
+    ``floor``: the y-range spans at least +-floor, so that round-off (1e-15) is drawn as the
+    flat line it is, not autoscaled into a solid block."""
     ax.axhline(0.0, color="k", lw=0.6)
     _plot(ax, t, d, npts=npts, color=color, lw=1.0, label=label)
-    ax.set_ylim(*_full_limits(d))
+    lo, hi = _full_limits(d)
+    ax.set_ylim(min(lo, -floor), max(hi, floor))
     ax.set_ylabel(ylabel, fontsize=9)
     ax.set_xlabel("time t [s]")
     ax.legend(loc="best", fontsize=legend_fs or 7.5)
@@ -533,9 +542,11 @@ def _draw_control(ax, ax_diff, result, ch, compact=False, legend_fs=None, npts=_
     u = c["u"]
     sc = _scenario_of(result)
     applied, cmd = result[u], result[f"{u}_cmd"]
-    diff = cmd - applied
-    sat = np.abs(diff) > 1e-6 * (1.0 + np.abs(applied))
+    raw = cmd - applied
+    sat = np.abs(raw) > _SAT_REL * (1.0 + np.abs(applied))
     differs = bool(len(t) and sat.any())
+    # Where nothing saturates the difference is round-off (the mixer's inverse, 1e-15): drawn as 0.
+    diff = np.where(sat, raw, 0.0)
     limit = sc.vehicle.max_thrust if (sc is not None and u == "U1") else None
     _plot(ax, t, applied, npts=npts, color="C0", label=f"applied {u} (after rotor-speed limits)")
     notes = []
@@ -564,8 +575,14 @@ def _draw_control(ax, ax_diff, result, ch, compact=False, legend_fs=None, npts=_
     what = f"{c['noun'].replace(' angle', '')} subsystem control input {u}"
     _title(ax, f"Fig. {c['figs'][2]}: {what}", 60 if compact else 75)
     dmax = float(np.nanmax(np.abs(diff))) if len(t) else 0.0
-    _difference_panel(ax_diff, t, diff, npts, "C1", f"commanded \u2212 applied (max |diff| {dmax:.3g} {c['u_unit']})",
-                      f"$\\Delta {u[0]}_{u[1]}$ [{c['u_unit']}]", legend_fs)
+    noise = float(np.nanmax(np.abs(raw[~sat]))) if len(t) and (~sat).any() else 0.0
+    lab = (f"commanded \u2212 applied (max |diff| {dmax:.3g} {c['u_unit']})" if differs else
+           "commanded \u2212 applied = 0" + (f" (round-off: at most {noise:.1g} {c['u_unit']})" if noise > 0 else ""))
+    scale = 1.0 + (float(np.nanmax(np.abs(applied))) if len(t) else 0.0)
+    _difference_panel(ax_diff, t, diff, npts, "C1", lab, f"$\\Delta {u[0]}_{u[1]}$ [{c['u_unit']}]", legend_fs,
+                      floor=_SAT_REL * scale)
+    if noise > 0:  # one wording for every channel: the overview states it once
+        notes.append(f"Commanded \u2212 applied input below round-off ({_SAT_REL:g} x (1 + |U|)) is drawn as 0.")
     return notes
 
 
@@ -717,7 +734,7 @@ def _overview(result, frame=None) -> Figure:
             notes += _draw_control(co[0][0], co[1][0], result, ch, **kw)
             for x in (st[0][0], dc[0], co[0][0]):
                 x.title.set_fontsize(10)
-        return _finish(fig, _describe(_scenario_of(result)), notes, grid=grid,
+        return _finish(fig, _describe(_scenario_of(result)), list(dict.fromkeys(notes)), grid=grid,
                        suptitle="Figs. 6-17: state, total disturbance and control input per channel")
 
 

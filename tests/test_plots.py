@@ -46,6 +46,25 @@ def test_paper_figures_writes_all_pngs(runs, tmp_path):
     assert matplotlib.get_backend() == backend  # the user's backend is left alone
 
 
+def test_a_mission_run_gets_its_own_figures_not_the_papers_figs_2_and_5(tmp_path, monkeypatch, capsys):
+    from qmadrc import cli
+
+    scn = tmp_path / "leg.toml"
+    scn.write_text('name = "leg"\n[simulation]\nduration = 4.0\n[initial]\nz = 2.0\n'
+                   '[mission]\nwaypoints = [[1.0, 0.0, 2.0, 0.0]]\ntakeoff = false\nhold = 0.0\n')
+    ran = []
+    real = cli._run
+    monkeypatch.setattr(cli, "_run", lambda s, *a, **k: (ran.append(s.name), real(s, *a, **k))[1])
+    out = tmp_path / "out"
+    assert cli.main(["simulate", str(scn), "--out", str(out)]) == 0
+    names = sorted(p.name for p in (out / "figures").iterdir())
+    assert not set(names) & set(plots.PAPER_ONLY), names  # the paper's ground-effect curve and drop test
+    assert {"fig06_altitude_state.png", "overview.png", "trajectory_3d.png", "top_view.png"} <= set(names)
+    assert ran == ["leg"]  # and the drop test is not even run
+    for name in names:
+        assert (out / "figures" / name).read_bytes()[:8] == PNG_SIGNATURE
+
+
 def test_channel_figures_return_figures(runs):
     res, bounce = runs
     for ch in plots.CHANNELS:

@@ -196,7 +196,8 @@ def _simulate(args, scenario, drawer) -> int:
             from .scenario import fig5
 
             _say("drawing figures ...")
-            bounce, _ = _run(fig5())
+            # The paper's drop test (Fig. 5) is not drawn for a mission (plots.PAPER_ONLY): not run.
+            bounce = _run(fig5())[0] if scenario.mission is None else None
             (tmp / "figures").mkdir()
             drawer.draw(result, bounce, tmp / "figures")  # drawn there while this process writes the rest
         result.to_csv(tmp / "timeseries.csv", processes=1 if drawer is not None else cores())

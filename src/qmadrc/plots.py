@@ -756,11 +756,25 @@ def _paper_specs() -> list:
     return specs
 
 
+PAPER_ONLY = ("fig02_ground_effect.png", "fig05_bounce.png")
+
+
+def _skipped(scenario, bounce_result=True) -> set:
+    """The figures a run does not get: Figs. 2 and 5 (the ground-effect curve and the drop test
+    of the paper's experiment) for a run that flies a [mission], which they do not describe;
+    Fig. 5 also without a drop run."""
+    skip = set(PAPER_ONLY) if getattr(scenario, "mission", None) is not None else set()
+    return skip | ({"fig05_bounce.png"} if bounce_result is None else set())
+
+
 def _paper_jobs(result, bounce_result, prepared=None) -> list:
     """(file name, maker, relative drawing cost left) of every figure, in the order written. A
     maker returns a Figure, or the PNG bytes of a figure ``prepared`` drew ahead."""
     jobs = []
+    skip = _skipped(_scenario_of(result), bounce_result)
     for name, _, cost, frame_cost, make in _paper_specs():
+        if name in skip:
+            continue
         png = prepared.png(name, result) if prepared is not None else None
         if png is not None:
             jobs.append((name, lambda png=png: png, 0.05))
@@ -788,9 +802,10 @@ class PreparedFigures:
         self._steps = self._work()
 
     def _work(self):
-        specs = {spec[0]: spec for spec in _paper_specs()}
+        skip = _skipped(self._scenario)
+        specs = {spec[0]: spec for spec in _paper_specs() if spec[0] not in skip}
         fig2 = "fig02_ground_effect.png"
-        if self._scenario is not None:
+        if self._scenario is not None and fig2 in specs:
             buf = io.BytesIO()
             _save(_ground_effect(self._scenario), buf)
             self._png[fig2] = buf.getvalue()
@@ -926,8 +941,10 @@ def paper_figures(result, bounce_result, outdir, workers: int | None = 1, wait: 
     """Write Figs. 2, 5-17 and ``overview.png`` into ``outdir`` (created); returns the paths in order.
 
     ``result`` is a closed-loop run (the paper's experiment: ``qmadrc.scenario.paper``);
-    ``bounce_result`` the open-loop drop (``qmadrc.scenario.fig5``). Fig. 2 uses the
-    vehicle and ground-effect parameters of ``result``'s scenario.
+    ``bounce_result`` the open-loop drop (``qmadrc.scenario.fig5``), or None (no Fig. 5). Fig. 2
+    uses the vehicle and ground-effect parameters of ``result``'s scenario. A run that flies a
+    ``[mission]`` gets neither Fig. 2 nor Fig. 5 (:data:`PAPER_ONLY`): they show the paper's
+    experiment, not the mission.
 
     ``workers``: processes drawing at once (None: one per available core, at most 4). More
     than one forks worker processes (Linux only; elsewhere the figures are drawn in this

@@ -65,6 +65,45 @@ def test_a_mission_run_gets_its_own_figures_not_the_papers_figs_2_and_5(tmp_path
         assert (out / "figures" / name).read_bytes()[:8] == PNG_SIGNATURE
 
 
+@pytest.fixture(scope="module")
+def pick_and_place_runs():
+    from qmadrc import arm
+    from qmadrc.metrics import event_metrics
+    from qmadrc.scenario import pick_and_place
+
+    out = {}
+    for name, s in (("symmetric", pick_and_place()),
+                    ("wind", pick_and_place().updated({"disturbances": {"wind": True}}))):
+        r = engine.run(s.compile(), s)
+        ev = arm.events(s)
+        out[name] = (r, ev, event_metrics(r, ev))
+    return out
+
+
+def test_the_events_figure_shows_the_recovery_and_no_flat_attitude_row(pick_and_place_runs):
+    from qmadrc import plots_arm
+
+    r, ev, m = pick_and_place_runs["symmetric"]
+    assert max(x["attitude_peak_deg"] for x in m) == 0.0  # symmetric in roll and pitch
+    fig = plots_arm.fig_events(r, ev, m)
+    assert len(fig.axes) == len(ev)  # one row: the flat attitude row left out ...
+    assert any("Roll and pitch errors stay 0" in t.get_text() for t in fig.texts)  # ... and said so
+    # Every column reaches past the recovery its title states (3.4 s after the grasp, 3 s window).
+    for ax, x in zip(fig.axes, m):
+        assert x["recovery_time"] is not None
+        shown = max(float(np.max(ln.get_xdata())) for ln in ax.get_lines() if ln.get_label() == "z - z_ref")
+        assert shown >= x["recovery_time"], (x["kind"], shown, x["recovery_time"])
+        assert f"back in {x['recovery_time']:.2f} s" in ax.get_title()
+    assert max(x["recovery_time"] for x in m) > 3.0  # so the old 3 s window cut it off
+    _check_layout(fig)
+    # With wind the attitude moves: the row is drawn, with data.
+    r, ev, m = pick_and_place_runs["wind"]
+    fig = plots_arm.fig_events(r, ev, m)
+    assert len(fig.axes) == 2 * len(ev)
+    assert any(ln.get_label() == "phi - phi_ref" for ln in fig.axes[1].get_lines())
+    _check_layout(fig)
+
+
 def test_channel_figures_return_figures(runs):
     res, bounce = runs
     for ch in plots.CHANNELS:

@@ -71,50 +71,87 @@ def fig_arm(result, events=()) -> Figure:
                        grid=[[[(ax, 1.0) for ax in axes]]])
 
 
+_FLAT_DEG = 1e-9  # deg: an attitude error below this around every event is round-off (a symmetric run)
+
+
+def _after(m) -> float:
+    """Seconds shown after an event: the metrics' window, or longer to show the recovery stated."""
+    rec = None if m is None else m.get("recovery_time")
+    return _AFTER if rec is None else max(_AFTER, rec + 0.5)
+
+
 def fig_events(result, events, metrics=None) -> Figure:
     """One column per event: altitude error z - z_ref (top) and roll and pitch errors (bottom)
-    from 0.5 s before to 3 s after it, with the event metrics in the titles."""
+    from 0.5 s before to 3 s after it (longer when the recovery takes longer: to 0.5 s past it),
+    with the event metrics in the titles. When the attitude errors stay 0 around every event (a
+    run symmetric in roll and pitch), the bottom row is left out and the caption says so."""
     events = list(events)
     n = max(1, len(events))
     t = result.t
     ez = result["z"] - result["z_ref"]
     ephi = np.degrees(result["phi"] - result["phi_ref"])
     eth = np.degrees(result["theta"] - result["theta_ref"])
+    mets = list(metrics) if metrics is not None else [None] * len(events)
+    windows = [(t >= e["time"] - _BEFORE) & (t <= e["time"] + _after(m)) for e, m in zip(events, mets)]
+    att = np.maximum(np.abs(ephi), np.abs(eth))
+    flat = [not (att[w] >= _FLAT_DEG).any() for w in windows]
+    draw_att = not all(flat)
     with _style():
-        fig = _figure((min(3.4 * n, 17.0) + 0.6, FIGSIZE[1] * 1.35))
+        fig = _figure((min(3.4 * n, 17.0) + 0.6, FIGSIZE[1] * (1.35 if draw_att else 0.8)))
         cells = []
         for i, e in enumerate(events):
             te = e["time"]
             top = _axes(fig)
-            bot = _axes(fig, sharex=top)
-            sel = (t >= te - _BEFORE) & (t <= te + _AFTER)
+            sel = windows[i]
             ts = t[sel] - te
             _plot(top, ts, ez[sel] * 100.0, color="C0", label="z - z_ref")
             top.axhspan(-2.0, 2.0, color="C2", alpha=0.12, label="recovery band 2 cm")
             top.axvline(0.0, color=_KIND_COLOR.get(e["kind"], "0.5"), ls="--", lw=0.9)
-            _plot(bot, ts, ephi[sel], color="C1", label="phi - phi_ref")
-            _plot(bot, ts, eth[sel], color="C3", label="theta - theta_ref")
-            bot.axvline(0.0, color=_KIND_COLOR.get(e["kind"], "0.5"), ls="--", lw=0.9)
-            m = (metrics or [None] * len(events))[i]
+            m = mets[i]
             head = f"{e['kind']} at {te:g} s"
             if m is not None and m.get("altitude_dip") is not None:
                 rec = "not recovered" if m["recovery_time"] is None else f"back in {m['recovery_time']:.2f} s"
                 head += f"\ndip {m['altitude_dip'] * 100:.1f} cm, {rec}"
+                if m["recovery_time"]:
+                    top.axvline(m["recovery_time"], color="C2", ls=":", lw=1.2, label="back in the band")
             top.set_title(head, fontsize=9)
-            top.tick_params(labelbottom=False)
-            bot.set_xlabel("time after event [s]")
+            cell = [(top, 1.0)]
+            if draw_att:
+                bot = _axes(fig, sharex=top)
+                top.tick_params(labelbottom=False)
+                if flat[i]:
+                    bot.text(0.5, 0.5, "attitude errors stay 0", ha="center", va="center", transform=bot.transAxes,
+                             fontsize=8, color="0.3")
+                else:
+                    _plot(bot, ts, ephi[sel], color="C1", label="phi - phi_ref")
+                    _plot(bot, ts, eth[sel], color="C3", label="theta - theta_ref")
+                bot.axvline(0.0, color=_KIND_COLOR.get(e["kind"], "0.5"), ls="--", lw=0.9)
+                bot.set_xlabel("time after event [s]")
+                cell.append((bot, 1.0))
+            else:
+                top.set_xlabel("time after event [s]")
             if i == 0:
                 top.set_ylabel("altitude error [cm]")
-                bot.set_ylabel("attitude error [deg]")
                 top.legend(loc="lower right", fontsize=7)
-                bot.legend(loc="lower right", fontsize=7)
-            cells.append([(top, 1.0), (bot, 1.0)])
+                if draw_att:
+                    bot.set_ylabel("attitude error [deg]")
+                    if not flat[i]:
+                        bot.legend(loc="lower right", fontsize=7)
+            cells.append(cell)
         if not events:
             ax = _axes(fig)
             ax.text(0.5, 0.5, "no events in this run", ha="center", va="center", transform=ax.transAxes)
             cells.append([(ax, 1.0)])
-        return _finish(fig, _describe(getattr(result, "scenario", None)), grid=[cells],
-                       suptitle="Altitude and attitude around each event", suptitle_size=11)
+        notes = []
+        if events and not draw_att:
+            notes.append(f"Roll and pitch errors stay 0 around every event (below {_FLAT_DEG:g} deg: the run is "
+                         f"symmetric in roll and pitch), so they are not drawn.")
+        if any(_after(m) > _AFTER for m in mets):
+            notes.append(f"Each column runs from {_BEFORE:g} s before its event to {_AFTER:g} s after it, or to "
+                         f"0.5 s past the recovery where that takes longer (dotted: back in the band).")
+        return _finish(fig, _describe(getattr(result, "scenario", None)), notes, grid=[cells],
+                       suptitle="Altitude and attitude around each event" if draw_att or not events
+                       else "Altitude around each event", suptitle_size=11)
 
 
 def fig_event_comparison(runs: dict, events, metrics: dict | None = None) -> Figure:

@@ -65,18 +65,29 @@ def _md_tables(text):
     return out
 
 
+def _digits(cell: str) -> int:
+    mant = cell.lstrip("-").split("e")[0].replace(".", "").lstrip("0")
+    return len(mant)
+
+
 def _same(cell, value):
+    """The table's cell is the value to 4 significant digits (a whole number in full)."""
     if value is None:
         return cell == "-"
     if isinstance(value, list):
-        return cell == "[" + ", ".join(repr(float(v)) if isinstance(v, float) else str(v) for v in value) + "]"
-    return float(cell) == value  # exactly: the table holds the shortest round-trip form
+        cells = cell.strip("[]").split(", ")
+        return len(cells) == len(value) and all(_same(c, v) for c, v in zip(cells, value))
+    if isinstance(value, int) or value == 0:
+        return cell == str(int(value))
+    mag = abs(value)
+    return (abs(float(cell) - value) <= 5e-4 * mag * (1 + 1e-9)
+            and (_digits(cell) <= 4 or (mag >= 1e3 and "e" not in cell and "." not in cell)))
 
 
 # --- compare ------------------------------------------------------------------------------------
 
 
-def test_compare_tables_each_runs_metrics_exactly(run_dirs, tmp_path, monkeypatch):
+def test_compare_tables_each_runs_metrics_rounded_and_keeps_them_exact_in_json(run_dirs, tmp_path, monkeypatch):
     out = tmp_path / "cmp"
     rc = _cli(["compare", str(run_dirs["adrc"]), str(run_dirs["pd"]), "--out", str(out), "--labels", "ADRC,PD"],
               monkeypatch)
@@ -95,6 +106,11 @@ def test_compare_tables_each_runs_metrics_exactly(run_dirs, tmp_path, monkeypatc
                 assert numbers[label]["channels"][ch][m] == own[ch][m]
                 checked += 1
     assert checked == 2 * 4 * len(MAIN_METRICS)
+    # The duration is the scenario's (1 s), not the last sample's time (0.999).
+    text = (out / "metrics.md").read_text()
+    summary = [ln for ln in text.splitlines() if ln.startswith("| ADRC |") and "adrc" in ln.split("|")[4]]
+    assert len(summary) == 1 and summary[0].endswith("| adrc | 1 |"), summary
+    assert numbers["ADRC"]["duration_s"] == 1.0
     figs = sorted(p.name for p in (out / "figures").iterdir())
     assert figs == sorted(["roll.png", "pitch.png", "yaw.png", "altitude.png", "top_view.png", "position_error.png"])
     for f in figs:
@@ -123,6 +139,27 @@ def test_compare_tables_landing_and_mission_when_present_and_labels_default_uniq
     numbers = json.loads((out / "metrics.json").read_text())["runs"]
     assert numbers["run-2"]["landing"] == m["landing"] and numbers["run-2"]["mission"] == m["mission"]
     assert "landing" not in numbers["run"]
+    assert tables["mission"]["run-2"]["leg_times"] == "[1.25, 2, 3]"  # not 2.0000000001
+
+
+def test_compare_tables_the_arm_and_payload_events(run_dirs, tmp_path):
+    a = tmp_path / "arm"
+    shutil.copytree(run_dirs["adrc"], a)
+    m = json.loads((a / "metrics.json").read_text())
+    m["events"] = [{"time": 0.5, "kind": "grasp", "what": "payload[0] 0.4 kg", "altitude_dip": 0.08259846079297639,
+                    "attitude_peak_deg": 0.0, "recovery_time": 3.405000000000001, "peak_control": 23.948905543197906},
+                   {"time": 0.8, "kind": "release", "what": "payload[0] 0.4 kg", "altitude_dip": 0.0834,
+                    "attitude_peak_deg": 1.25, "recovery_time": None, "peak_control": 23.5}]
+    (a / "metrics.json").write_text(json.dumps(m))
+    out = tmp_path / "cmp"
+    compare([a, run_dirs["pd"]], out, labels=["ARM", "PD"])
+    text = (out / "metrics.md").read_text()
+    rows = [ln for ln in text.splitlines() if ln.startswith("| ARM | grasp") or ln.startswith("| ARM | release")]
+    assert rows == ["| ARM | grasp at 0.5 s | payload[0] 0.4 kg | 0.0826 | 0 | 3.405 | 23.95 |",
+                    "| ARM | release at 0.8 s | payload[0] 0.4 kg | 0.0834 | 1.25 | - | 23.5 |"]
+    assert "No arm or payload events in: PD." in text
+    numbers = json.loads((out / "metrics.json").read_text())["runs"]
+    assert numbers["ARM"]["events"] == m["events"] and "events" not in numbers["PD"]
 
 
 def test_compare_refuses_by_name_and_writes_nothing(run_dirs, tmp_path, monkeypatch, capsys):

@@ -11,9 +11,9 @@ not a run directory, and writes into its output folder:
   with their references when logged and the missions' waypoints, each distinct set once);
   ``position_error.png`` (x, y, z against their references where logged, else the positions).
 * ``metrics.md``: one table row per run for each channel's main metrics and, when any run has
-  them, the landing and mission metrics; the numbers exactly as in each run's metrics.json
-  (shortest round-trip decimal form; '-' for null or absent).
-* ``metrics.json``: the same numbers, by label.
+  them, the landing and mission metrics, and a row per arm or payload event; each run's
+  metrics.json values rounded to :data:`SIGNIFICANT` significant digits ('-' for null or absent).
+* ``metrics.json``: the same numbers, by label, exactly as in the runs' files.
 
 Labels default to the run directories' names, made unique by a ``-2``, ``-3``, ... suffix.
 """
@@ -41,6 +41,8 @@ RUN_FILES = ("timeseries.csv", "metrics.json")
 MAIN_METRICS = ("rise_time", "settling_time", "overshoot_pct", "steady_state_error", "iae", "max_error",
                 "state_rmse", "disturbance_rmse", "peak_control", "effort")
 SECTIONS = ("landing", "mission")
+EVENT_METRICS = ("altitude_dip", "attitude_peak_deg", "recovery_time", "peak_control")
+SIGNIFICANT = 4  # digits of a metric in metrics.md (metrics.json keeps every digit)
 
 
 @dataclass
@@ -179,8 +181,22 @@ def check_out_not_a_run(out, run_dirs) -> None:
 # --- numbers ------------------------------------------------------------------------------
 
 
+def _number(v: float) -> str:
+    """``v`` to :data:`SIGNIFICANT` significant digits, plainly written from 1e-3 to 1e6 (a
+    larger number's integer part in full), else in e-notation; no trailing zeros. The logs
+    sample at the control period, so times like 39.999 are 40 s less one sample: 40."""
+    if v == 0 or not math.isfinite(v):
+        return "0" if v == 0 else str(v)
+    e = math.floor(math.log10(abs(v)))
+    if -3 <= e < 6:
+        text = f"{v:.{max(0, SIGNIFICANT - 1 - e)}f}"
+        return text.rstrip("0").rstrip(".") if "." in text else text
+    mant, exp = f"{v:.{SIGNIFICANT - 1}e}".split("e")
+    return (mant.rstrip("0").rstrip(".") if "." in mant else mant) + "e" + exp
+
+
 def _cell(v) -> str:
-    """A metric as text, exactly: shortest round-trip form for floats; '-' for null or absent."""
+    """A metric as text: floats to :data:`SIGNIFICANT` significant digits; '-' for null or absent."""
     if v is None:
         return "-"
     if isinstance(v, bool):
@@ -188,7 +204,7 @@ def _cell(v) -> str:
     if isinstance(v, int):
         return str(v)
     if isinstance(v, float):
-        return repr(v) if math.isfinite(v) else str(v)
+        return _number(v)
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_cell(x) for x in v) + "]"
     if isinstance(v, dict):
@@ -214,14 +230,29 @@ def _numbers(runs) -> dict:
     for r in runs:
         ch = r.metrics.get("channels", {})
         entry = {"run_dir": str(r.path), "scenario": r.name, "controller": r.controller,
-                 "duration_s": float(r.result.t[-1] - r.result.t[0]) if len(r.result) else None,
+                 "duration_s": _duration(r),
                  "channels": {c: {m: ch[c][m] for m in MAIN_METRICS if isinstance(ch.get(c), dict) and m in ch[c]}
                               for c in _channels(runs)}}
         for sec in SECTIONS:
             if isinstance(r.metrics.get(sec), dict):
                 entry[sec] = r.metrics[sec]
+        if isinstance(r.metrics.get("events"), list):
+            entry["events"] = r.metrics["events"]
         out[r.label] = entry
     return out
+
+
+def _duration(r: Run):
+    """The run's simulation.duration; without its scenario, the log's span plus one sample (a
+    log at the control period ends one period before the duration)."""
+    sim = r.scenario_dict.get("simulation")
+    if isinstance(sim, dict) and isinstance(sim.get("duration"), (int, float)) and not isinstance(
+            sim.get("duration"), bool):
+        return float(sim["duration"])
+    t = r.result.t
+    if len(t) < 2:
+        return None
+    return float(t[-1] - t[0] + (t[-1] - t[0]) / (len(t) - 1))
 
 
 def _channels(runs) -> list[str]:
@@ -241,9 +272,10 @@ def _table(head, rows) -> list[str]:
 
 def _markdown(runs, numbers) -> str:
     lines = [f"# Comparison of {len(runs)} run{'s' if len(runs) != 1 else ''}", "",
-             "Every number is the run's own metrics.json value, written in full (shortest round-trip decimal "
-             "form); '-' where it is null (undefined: never settled, no step, ...) or absent. Units as in "
-             "metrics.json: SI, so angles in rad (overshoot in %, times in s, altitude in m).", ""]
+             f"Every number is the run's own metrics.json value to {SIGNIFICANT} significant digits (the "
+             "metrics.json beside this file has every digit); '-' where it is null (undefined: never settled, "
+             "no step, not recovered, ...) or absent. Units as in metrics.json: SI, so angles in rad "
+             "(overshoot in %, times in s, altitude in m; the events' attitude peak in deg).", ""]
     lines += _table(["run", "folder", "scenario", "controller", "duration [s]"],
                     [[_md_label(r.label), _md_label(str(r.path)), _md_label(r.name), r.controller,
                       _cell(numbers[r.label]["duration_s"])] for r in runs])
@@ -264,6 +296,19 @@ def _markdown(runs, numbers) -> str:
         missing = [r.label for r, h in zip(runs, have) if h is None]
         if missing:
             lines += ["", f"No {sec} metrics in: {', '.join(map(_md_label, missing))}."]
+    have = [numbers[r.label].get("events") for r in runs]
+    if any(have):
+        lines += ["", "## events", ""]
+        rows = []
+        for r, evs in zip(runs, have):
+            for e in evs or ():
+                e = e if isinstance(e, dict) else {}
+                rows.append([_md_label(r.label), _md_label(f"{e.get('kind', '?')} at {_cell(e.get('time'))} s"),
+                             _md_label(str(e.get("what", "")))] + [_cell(e.get(m)) for m in EVENT_METRICS])
+        lines += _table(["run", "event", "what"] + list(EVENT_METRICS), rows)
+        missing = [r.label for r, evs in zip(runs, have) if not evs]
+        if missing:
+            lines += ["", f"No arm or payload events in: {', '.join(map(_md_label, missing))}."]
     return "\n".join(lines) + "\n"
 
 

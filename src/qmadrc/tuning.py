@@ -700,7 +700,7 @@ def _nelder_mead(problem: Problem, z0, log: _Log, maxiter: int, mu: float):
     return res.message
 
 
-DE_BATCH_PER_THREAD = 4  # simulations per numba thread in one batch of a DE population
+DE_BATCH_PER_THREAD = 8  # simulations per numba thread in one batch of a DE population
 
 
 def _de(problem: Problem, z0, log: _Log, maxiter: int, mu: float, seed: int, popsize: int):

@@ -12,7 +12,7 @@ per client address):
   run; the four channels' state, estimate, reference, total disturbance and its estimate and
   input, decimated; the requirement bounds in the plots' units; each requirement's signed
   distance and pass/fail; the objective.
-- ``POST /api/tune/start`` ``{"fields", "solver", "maxiter"}``, ``GET /api/tune/progress``,
+- ``POST /api/tune/start`` ``{"fields", "mode", "solver", "maxiter"}``, ``GET /api/tune/progress``,
   ``POST /api/tune/stop``: one tuning job at a time, in a background thread.
 - ``POST /api/export/toml`` ``{"fields"}``: the scenario as TOML, which ``qmadrc simulate``
   reruns exactly.

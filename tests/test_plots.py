@@ -46,6 +46,64 @@ def test_paper_figures_writes_all_pngs(runs, tmp_path):
     assert matplotlib.get_backend() == backend  # the user's backend is left alone
 
 
+def test_a_mission_run_gets_its_own_figures_not_the_papers_figs_2_and_5(tmp_path, monkeypatch, capsys):
+    from qmadrc import cli
+
+    scn = tmp_path / "leg.toml"
+    scn.write_text('name = "leg"\n[simulation]\nduration = 4.0\n[initial]\nz = 2.0\n'
+                   '[mission]\nwaypoints = [[1.0, 0.0, 2.0, 0.0]]\ntakeoff = false\nhold = 0.0\n')
+    ran = []
+    real = cli._run
+    monkeypatch.setattr(cli, "_run", lambda s, *a, **k: (ran.append(s.name), real(s, *a, **k))[1])
+    out = tmp_path / "out"
+    assert cli.main(["simulate", str(scn), "--out", str(out)]) == 0
+    names = sorted(p.name for p in (out / "figures").iterdir())
+    assert not set(names) & set(plots.PAPER_ONLY), names  # the paper's ground-effect curve and drop test
+    assert {"fig06_altitude_state.png", "overview.png", "trajectory_3d.png", "top_view.png"} <= set(names)
+    assert ran == ["leg"]  # and the drop test is not even run
+    for name in names:
+        assert (out / "figures" / name).read_bytes()[:8] == PNG_SIGNATURE
+
+
+@pytest.fixture(scope="module")
+def pick_and_place_runs():
+    from qmadrc import arm
+    from qmadrc.metrics import event_metrics
+    from qmadrc.scenario import pick_and_place
+
+    out = {}
+    for name, s in (("symmetric", pick_and_place()),
+                    ("wind", pick_and_place().updated({"disturbances": {"wind": True}}))):
+        r = engine.run(s.compile(), s)
+        ev = arm.events(s)
+        out[name] = (r, ev, event_metrics(r, ev))
+    return out
+
+
+def test_the_events_figure_shows_the_recovery_and_no_flat_attitude_row(pick_and_place_runs):
+    from qmadrc import plots_arm
+
+    r, ev, m = pick_and_place_runs["symmetric"]
+    assert max(x["attitude_peak_deg"] for x in m) == 0.0  # symmetric in roll and pitch
+    fig = plots_arm.fig_events(r, ev, m)
+    assert len(fig.axes) == len(ev)  # one row: the flat attitude row left out ...
+    assert any("Roll and pitch errors stay 0" in t.get_text() for t in fig.texts)  # ... and said so
+    # Every column reaches past the recovery its title states (3.4 s after the grasp, 3 s window).
+    for ax, x in zip(fig.axes, m):
+        assert x["recovery_time"] is not None
+        shown = max(float(np.max(ln.get_xdata())) for ln in ax.get_lines() if ln.get_label() == "z - z_ref")
+        assert shown >= x["recovery_time"], (x["kind"], shown, x["recovery_time"])
+        assert f"back in {x['recovery_time']:.2f} s" in ax.get_title()
+    assert max(x["recovery_time"] for x in m) > 3.0  # so the old 3 s window cut it off
+    _check_layout(fig)
+    # With wind the attitude moves: the row is drawn, with data.
+    r, ev, m = pick_and_place_runs["wind"]
+    fig = plots_arm.fig_events(r, ev, m)
+    assert len(fig.axes) == 2 * len(ev)
+    assert any(ln.get_label() == "phi - phi_ref" for ln in fig.axes[1].get_lines())
+    _check_layout(fig)
+
+
 def test_channel_figures_return_figures(runs):
     res, bounce = runs
     for ch in plots.CHANNELS:
@@ -299,6 +357,34 @@ def _history(objectives, constraints):
             for i, (f, c) in enumerate(zip(objectives, constraints))]
 
 
+def test_difference_panels_draw_round_off_as_zero_not_as_a_solid_block():
+    # Pitch never saturates here: commanded - applied is the mixer's round-off, up to 7e-16 N m.
+    s = paper().updated({"simulation": {"duration": 2.0}, "initial": {"z": 5.0},
+                         "reference": {"roll_deg": 1.0, "pitch_deg": 1.0, "yaw_deg": 1.0}})
+    r = engine.run(s.compile(), s)
+    raw = r["U3_cmd"] - r["U3"]
+    assert 0 < np.abs(raw).max() < 1e-12
+    fig = plots.fig_control(r, "pitch")
+    diff = fig.axes[1]
+    lo, hi = diff.get_ylim()
+    assert hi >= 1e-6 * (1 + np.abs(r["U3"]).max()) and lo <= -1e-6  # not autoscaled to 1e-15
+    line = [ln for ln in diff.get_lines() if "commanded" in str(ln.get_label())][0]
+    assert not np.any(line.get_ydata()) and "round-off" in line.get_label()
+    assert any("below round-off" in t.get_text() and "drawn as 0" in t.get_text() for t in fig.texts)
+    _check_layout(fig)
+    # A real saturation still shows, whole (roll saturates at the start).
+    roll = plots.fig_control(r, "roll").axes[1]
+    line = [ln for ln in roll.get_lines() if "commanded" in str(ln.get_label())][0]
+    sat = np.abs(r["U2_cmd"] - r["U2"])
+    assert np.max(np.abs(line.get_ydata())) == pytest.approx(sat.max()) and roll.get_ylim()[1] >= sat.max()
+    # The estimate - true panel: a round-off error keeps a y-range of 1e-9 of the state's size.
+    fig = Figure()
+    ax = fig.add_subplot()
+    t = np.linspace(0, 1, 200)
+    plots._difference_panel(ax, t, 1e-15 * np.sin(50 * t), 200, "C3", "e", "e", None, floor=1e-9)
+    assert ax.get_ylim()[1] >= 1e-9 and ax.get_ylim()[0] <= -1e-9
+
+
 def test_convergence_symlog_and_infinite_objectives():
     inf = float("inf")
     h = _history([20.0, inf, 5.0, inf, 3.0, 2.5], [1.9, 1000.0, 0.3, 1000.0, 0.01, 1e-5])
@@ -319,6 +405,30 @@ def test_convergence_symlog_and_infinite_objectives():
     # all finite, all infinite, and empty histories draw
     for hh in (_history([3.0, 2.0], [0.5, -0.2]), _history([inf, inf], [1000.0, 1000.0]), []):
         plots.fig_convergence(hh).canvas.draw()
+
+
+def test_convergence_marks_the_design_returned_not_the_last_iterate():
+    # As a search that ended with an iterate above the tolerance, having found a feasible design earlier.
+    h = _history([20.0, 9.0, 4.0, 3.1, 3.0], [2.0, 0.1, 1e-3, 3.5e-6, 1.12e-4])
+    for i, row in enumerate(h):
+        row["best_objective"] = [20.0, 9.0, 4.0, 3.1, 3.1][i]
+    final = {"objective": 3.1, "max_constraint": 3.5e-6, "feasible": True}
+    req = Requirements.load("paper")
+    fig = plots.fig_convergence(h, final=final, requirements=req)
+    a1, a2 = fig.axes
+    for ax, y in ((a1, 3.1), (a2, 3.5e-6)):
+        star = [ln for ln in ax.get_lines() if str(ln.get_label()).startswith("returned design")]
+        assert len(star) == 1 and list(star[0].get_xdata()) == [3.0] and list(star[0].get_ydata()) == [y]
+        assert "feasible" in star[0].get_label() and "INFEASIBLE" not in star[0].get_label()
+    texts = " ".join(t.get_text() for t in fig.texts + a2.texts)
+    assert "final" not in texts and "0.000112" not in texts
+    # The caption gives the set's units (SDO's: the signals' own), not the old normalised ones.
+    assert "own SI units" in texts and "units of the step" not in texts
+    assert not [p for p in a2.patches if "tolerance" in str(p.get_label())]  # no one-tolerance "met" band
+    _check_layout(fig)
+    # Without final, the history's best_objective still finds it (feasibility then unknown).
+    star = [ln for ln in plots.fig_convergence(h).axes[1].get_lines() if str(ln.get_label()).startswith("returned")]
+    assert list(star[0].get_xdata()) == [3.0] and list(star[0].get_ydata()) == [3.5e-6]
 
 
 def test_feasibility_tolerance_matches_tuning():

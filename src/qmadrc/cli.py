@@ -315,7 +315,8 @@ def _write(out, args, scenario, drawer, result, wall, diverged=None):
             from .scenario import fig5
 
             _say("drawing figures ...")
-            bounce, _ = _run(fig5())
+            # The paper's drop test (Fig. 5) is not drawn for a mission (plots.PAPER_ONLY): not run.
+            bounce = _run(fig5())[0] if scenario.mission is None else None
             (tmp / "figures").mkdir()
             drawer.draw(result, bounce, tmp / "figures")  # drawn there while this process writes the rest
         result.to_csv(tmp / "timeseries.csv", processes=1 if drawn else cores())
@@ -387,11 +388,12 @@ def cmd_figures(args) -> int:
     scenario = _load(args.scenario, args.preset, args.set)
     check_out(args.out, args.force)
     problem = scenario.compile()  # its refusals before anything is said or started
-    _say(f"simulating '{scenario.name}' and the Fig. 5 open-loop drop ...")
+    drop = " and the Fig. 5 open-loop drop" if scenario.mission is None else ""
+    _say(f"simulating '{scenario.name}'{drop} ...")
     drawer = FigureProcess(scenario, busy=bool(_helper))  # gets ready while this process simulates
     try:
         result, _ = _run(scenario, problem=problem)
-        bounce, _ = _run(fig5())
+        bounce = _run(fig5())[0] if scenario.mission is None else None  # (plots.PAPER_ONLY)
         out = args.out
         with staged(out, args.force) as tmp:
             drawer.draw(result, bounce, tmp)
@@ -581,7 +583,8 @@ def cmd_tune(args) -> int:
             segs = req.segments(res.start_scenario)
         plots.fig_requirements(before, after, segs, f"'{req.name}' requirements: start (grey) and tuned (blue)"
                                ).savefig(figs / "requirements.png", dpi=100)
-        plots.fig_convergence(res.history).savefig(figs / "convergence.png", dpi=110)
+        plots.fig_convergence(res.history, final=res.final, requirements=req).savefig(figs / "convergence.png",
+                                                                                     dpi=110)
     state = "feasible" if res.final.feasible else "INFEASIBLE"
     print(f"{res.message}; {res.simulations} simulations in {res.wall_time:.1f} s")
     print(f"objective {res.start.objective:.5g} -> {res.final.objective:.5g}; largest constraint "

@@ -485,16 +485,25 @@ def _draw_state(ax, ax_err, result, ch, compact=False, legend_fs=None, npts=_MAX
     fig_no = c["figs"][0]
     what = f"true and estimated {c['noun']} ${c['tex']}$"
     _title(ax, f"Fig. {fig_no}: {what}", 60 if compact else 75)
+    scale = max(1.0, float(np.nanmax(np.abs(true))) if len(t) else 0.0)
     _difference_panel(ax_err, t, err, npts, "C3", f"estimate \u2212 true (max |error| {emax:.2g} {c['state_unit']})",
-                      f"$\\hat{{{c['tex']}}} - {c['tex']}$ [{c['state_unit']}]", legend_fs)
+                      f"$\\hat{{{c['tex']}}} - {c['tex']}$ [{c['state_unit']}]", legend_fs, floor=_ROUNDOFF * scale)
     return []
 
 
-def _difference_panel(ax, t, d, npts, color, label, ylabel, legend_fs):
-    """The small panel under a state or control figure: a difference around zero, all in view."""
+_SAT_REL = 1e-6  # commanded and applied input differ (saturation) beyond this x (1 + |applied|)
+_ROUNDOFF = 1e-9  # relative size below which a difference panel's y-range does not shrink
+
+
+def _difference_panel(ax, t, d, npts, color, label, ylabel, legend_fs, floor=0.0):
+    """The small panel under a state or control figure: a difference around zero, all in view.
+
+    ``floor``: the y-range spans at least +-floor, so that round-off (1e-15) is drawn as the
+    flat line it is, not autoscaled into a solid block."""
     ax.axhline(0.0, color="k", lw=0.6)
     _plot(ax, t, d, npts=npts, color=color, lw=1.0, label=label)
-    ax.set_ylim(*_full_limits(d))
+    lo, hi = _full_limits(d)
+    ax.set_ylim(min(lo, -floor), max(hi, floor))
     ax.set_ylabel(ylabel, fontsize=9)
     ax.set_xlabel("time t [s]")
     ax.legend(loc="best", fontsize=legend_fs or 7.5)
@@ -533,9 +542,11 @@ def _draw_control(ax, ax_diff, result, ch, compact=False, legend_fs=None, npts=_
     u = c["u"]
     sc = _scenario_of(result)
     applied, cmd = result[u], result[f"{u}_cmd"]
-    diff = cmd - applied
-    sat = np.abs(diff) > 1e-6 * (1.0 + np.abs(applied))
+    raw = cmd - applied
+    sat = np.abs(raw) > _SAT_REL * (1.0 + np.abs(applied))
     differs = bool(len(t) and sat.any())
+    # Where nothing saturates the difference is round-off (the mixer's inverse, 1e-15): drawn as 0.
+    diff = np.where(sat, raw, 0.0)
     limit = sc.vehicle.max_thrust if (sc is not None and u == "U1") else None
     _plot(ax, t, applied, npts=npts, color="C0", label=f"applied {u} (after rotor-speed limits)")
     notes = []
@@ -564,8 +575,14 @@ def _draw_control(ax, ax_diff, result, ch, compact=False, legend_fs=None, npts=_
     what = f"{c['noun'].replace(' angle', '')} subsystem control input {u}"
     _title(ax, f"Fig. {c['figs'][2]}: {what}", 60 if compact else 75)
     dmax = float(np.nanmax(np.abs(diff))) if len(t) else 0.0
-    _difference_panel(ax_diff, t, diff, npts, "C1", f"commanded \u2212 applied (max |diff| {dmax:.3g} {c['u_unit']})",
-                      f"$\\Delta {u[0]}_{u[1]}$ [{c['u_unit']}]", legend_fs)
+    noise = float(np.nanmax(np.abs(raw[~sat]))) if len(t) and (~sat).any() else 0.0
+    lab = (f"commanded \u2212 applied (max |diff| {dmax:.3g} {c['u_unit']})" if differs else
+           "commanded \u2212 applied = 0" + (f" (round-off: at most {noise:.1g} {c['u_unit']})" if noise > 0 else ""))
+    scale = 1.0 + (float(np.nanmax(np.abs(applied))) if len(t) else 0.0)
+    _difference_panel(ax_diff, t, diff, npts, "C1", lab, f"$\\Delta {u[0]}_{u[1]}$ [{c['u_unit']}]", legend_fs,
+                      floor=_SAT_REL * scale)
+    if noise > 0:  # one wording for every channel: the overview states it once
+        notes.append(f"Commanded \u2212 applied input below round-off ({_SAT_REL:g} x (1 + |U|)) is drawn as 0.")
     return notes
 
 
@@ -717,7 +734,7 @@ def _overview(result, frame=None) -> Figure:
             notes += _draw_control(co[0][0], co[1][0], result, ch, **kw)
             for x in (st[0][0], dc[0], co[0][0]):
                 x.title.set_fontsize(10)
-        return _finish(fig, _describe(_scenario_of(result)), notes, grid=grid,
+        return _finish(fig, _describe(_scenario_of(result)), list(dict.fromkeys(notes)), grid=grid,
                        suptitle="Figs. 6-17: state, total disturbance and control input per channel")
 
 
@@ -739,11 +756,25 @@ def _paper_specs() -> list:
     return specs
 
 
+PAPER_ONLY = ("fig02_ground_effect.png", "fig05_bounce.png")
+
+
+def _skipped(scenario, bounce_result=True) -> set:
+    """The figures a run does not get: Figs. 2 and 5 (the ground-effect curve and the drop test
+    of the paper's experiment) for a run that flies a [mission], which they do not describe;
+    Fig. 5 also without a drop run."""
+    skip = set(PAPER_ONLY) if getattr(scenario, "mission", None) is not None else set()
+    return skip | ({"fig05_bounce.png"} if bounce_result is None else set())
+
+
 def _paper_jobs(result, bounce_result, prepared=None) -> list:
     """(file name, maker, relative drawing cost left) of every figure, in the order written. A
     maker returns a Figure, or the PNG bytes of a figure ``prepared`` drew ahead."""
     jobs = []
+    skip = _skipped(_scenario_of(result), bounce_result)
     for name, _, cost, frame_cost, make in _paper_specs():
+        if name in skip:
+            continue
         png = prepared.png(name, result) if prepared is not None else None
         if png is not None:
             jobs.append((name, lambda png=png: png, 0.05))
@@ -771,9 +802,10 @@ class PreparedFigures:
         self._steps = self._work()
 
     def _work(self):
-        specs = {spec[0]: spec for spec in _paper_specs()}
+        skip = _skipped(self._scenario)
+        specs = {spec[0]: spec for spec in _paper_specs() if spec[0] not in skip}
         fig2 = "fig02_ground_effect.png"
-        if self._scenario is not None:
+        if self._scenario is not None and fig2 in specs:
             buf = io.BytesIO()
             _save(_ground_effect(self._scenario), buf)
             self._png[fig2] = buf.getvalue()
@@ -909,8 +941,10 @@ def paper_figures(result, bounce_result, outdir, workers: int | None = 1, wait: 
     """Write Figs. 2, 5-17 and ``overview.png`` into ``outdir`` (created); returns the paths in order.
 
     ``result`` is a closed-loop run (the paper's experiment: ``qmadrc.scenario.paper``);
-    ``bounce_result`` the open-loop drop (``qmadrc.scenario.fig5``). Fig. 2 uses the
-    vehicle and ground-effect parameters of ``result``'s scenario.
+    ``bounce_result`` the open-loop drop (``qmadrc.scenario.fig5``), or None (no Fig. 5). Fig. 2
+    uses the vehicle and ground-effect parameters of ``result``'s scenario. A run that flies a
+    ``[mission]`` gets neither Fig. 2 nor Fig. 5 (:data:`PAPER_ONLY`): they show the paper's
+    experiment, not the mission.
 
     ``workers``: processes drawing at once (None: one per available core, at most 4). More
     than one forks worker processes (Linux only; elsewhere the figures are drawn in this
@@ -1073,16 +1107,49 @@ def fig_requirements(before, after, segments, title: str = "Responses against th
                        grid=grid, suptitle=title, suptitle_size=13)
 
 
-def fig_convergence(history) -> Figure:
-    """Objective and largest constraint per iteration of a tuning run.
+def _returned(history, final):
+    """(iteration, objective, largest constraint, feasible or None) of the design a search returned.
+
+    ``final``: ``TuneResult.final`` (or a dict of objective, max_constraint, feasible); without
+    it, the history's last ``best_objective``. The returned design is the best one evaluated,
+    which can be an earlier iterate, a line-search point or a finite-difference neighbour: it is
+    placed at the first iteration whose best it was. None when neither tells.
+    """
+    if final is not None:
+        if isinstance(final, dict):
+            obj, mc, feas = final["objective"], final["max_constraint"], final.get("feasible")
+        else:
+            obj, mc, feas = final.objective, float(np.max(final.constraints)), final.feasible
+    elif history and "best_objective" in history[-1]:
+        obj, mc, feas = history[-1]["best_objective"], None, None
+    else:
+        return None
+    obj = float(obj)
+    found = [h["iteration"] for h in history if h.get("best_objective") == obj]
+    if not found:  # a history without best_objective: the iterate itself
+        found = [h["iteration"] for h in history if h["objective"] == obj
+                 and (mc is None or h["max_constraint"] == mc)]
+    if mc is None:
+        same = [h["max_constraint"] for h in history if h["objective"] == obj]
+        mc = same[0] if same else None
+    it = found[0] if found else (history[-1]["iteration"] if history else 0)
+    return float(it), obj, (None if mc is None else float(mc)), feas
+
+
+def fig_convergence(history, final=None, requirements=None) -> Figure:
+    """Objective and largest constraint per iteration of a tuning run, and the design returned.
 
     Iterations whose objective is infinite (a design that could not be simulated) are marked on
     both panels; the constraint axis is symmetric-log, so a final 1e-5 stays distinguishable from 0.
+    ``final``: the design the search returned (``TuneResult.final``), marked where it was found
+    (the best design, not the last iterate). ``requirements``: the set tuned against; the
+    caption then gives its semantics' units and its default tolerance.
     """
     it = np.array([h["iteration"] for h in history], dtype=float)
     obj = np.array([h["objective"] for h in history], dtype=float)
     mc = np.array([h["max_constraint"] for h in history], dtype=float)
     inf = ~np.isfinite(obj)
+    ret = _returned(history, final)
     with _style():
         fig = _figure((8.0, 5.6), dpi=110)
         a1 = _axes(fig)
@@ -1098,19 +1165,35 @@ def fig_convergence(history) -> Figure:
             a1.plot(it[inf], np.full(inf.sum(), 0.95), "x", color="C3", ms=7, mew=2,
                     transform=a1.get_xaxis_transform(), label=f"objective infinite ({int(inf.sum())} iterations: "
                                                               "design not simulatable)")
+        if ret is not None:
+            r_it, r_obj, r_mc, r_feas = ret
+            verdict = {True: "feasible", False: "INFEASIBLE", None: ""}[r_feas]
+            color = {True: "C2", False: "C3", None: "k"}[r_feas]
+            text = (f"returned design (best; found by iteration {r_it:g}): objective {r_obj:.4g}"
+                    + (f", largest constraint {r_mc:.3g}" if r_mc is not None else "")
+                    + (f", {verdict}" if verdict else ""))
+            if math.isfinite(r_obj) and r_obj > 0:
+                a1.plot([r_it], [r_obj], "*", ms=13, color=color, mec="k", mew=0.6, zorder=5, label=text)
+            if r_mc is not None and math.isfinite(r_mc):
+                a2.plot([r_it], [r_mc], "*", ms=13, color=color, mec="k", mew=0.6, zorder=5,
+                        label=f"returned design: {r_mc:.3g}" + (f" ({verdict})" if verdict else ""))
         if not good.any():
             a1.set_ylim(0.1, 10.0)
         a1.set_ylabel("objective [-]")
-        a1.legend(loc="best", fontsize=8)
+        a1.legend(loc="best", fontsize=7.5)
         _sub_axes(a1)
         _title(a1, "Tuning convergence")
         fin = mc[np.isfinite(mc)]
+        if ret is not None and ret[2] is not None and math.isfinite(ret[2]):
+            fin = np.append(fin, ret[2])
         nz = np.abs(fin[fin != 0])
         lt = 10.0 ** math.floor(math.log10(nz.min())) if nz.size else 1e-6
         lt = min(max(lt, 1e-8), _FEASIBILITY_TOL / 10)
-        a2.axhspan(-1e12, _FEASIBILITY_TOL, color="C2", alpha=0.12, lw=0,
-                   label=f"met (<= {_FEASIBILITY_TOL:g}, the feasibility tolerance)", zorder=0)
-        a2.plot(it, mc, "o-", ms=3, color="C3", label="largest constraint")
+        a2.axhspan(-1e12, 0.0, color="C2", alpha=0.12, lw=0, label="every bound met (<= 0)", zorder=0)
+        sdo = requirements is not None and getattr(requirements, "semantics", "sdo") == "sdo"
+        # No single "met" line: each requirement has its own tolerance in its own units, so only
+        # the returned design's own verdict says whether it is feasible.
+        a2.plot(it, mc, "o-", ms=3, color="C3", label="largest constraint of the iterate")
         a2.axhline(0, color="k", lw=0.8)
         a2.set_yscale("symlog", linthresh=lt)
         lo = min(float(fin.min()) if fin.size else -1.0, -lt) * 1.5
@@ -1119,14 +1202,24 @@ def fig_convergence(history) -> Figure:
         loc = SymmetricalLogLocator(linthresh=lt, base=10)
         loc.set_params(numticks=8)
         a2.yaxis.set_major_locator(loc)
-        if fin.size:
-            a2.annotate(f"final {mc[-1]:.3g}", (it[-1], mc[-1]), xytext=(-8, -6), textcoords="offset points",
-                        ha="right", va="top", fontsize=8, color="C3")
-        a2.set_ylabel("max constraint [-]\n(symlog axis)")
+        a2.set_ylabel("max constraint\n(symlog axis)")
         a2.set_xlabel("iteration")
         a2.xaxis.set_major_locator(MaxNLocator(integer=True))
         a2.legend(loc="best", fontsize=8)
-        return _finish(fig, "Constraint values are signed distances to the bounds (step envelopes in units of "
-                            "the step); unstable or diverged designs count as 1000. Symmetric-log axis: linear "
+        if requirements is None:
+            units = ("in each requirement's own units (semantics 'sdo': the signal's SI units, rad for angles; "
+                     "'normalised': units of the step or the bound's scale)")
+            tols = "each met within its own tolerance"
+        elif sdo:
+            units = "in each signal's own SI units (rad for angles; SDO's semantics)"
+            tols = (f"each met within its own tolerance (default {requirements.tolerance:g}; observer stability "
+                    f"and margins {_FEASIBILITY_TOL:g}, relative)")
+        else:
+            units = "in units of the step or of the bound's scale (normalised semantics)"
+            tols = f"each met within {_FEASIBILITY_TOL:g}"
+        return _finish(fig, f"Largest constraint: the largest signed distance to a bound, {units}, {tols}; so a "
+                            "design can be feasible a little above 0. Unstable or diverged designs count as 1000. "
+                            "Star: the design returned, the best one evaluated (it can be an earlier iterate or a "
+                            "point between iterates). Symmetric-log axis: linear "
                             f"within \u00b1{lt:g}, logarithmic beyond.",
                        grid=[[[(a1, 1.0), (a2, 1.0)]]])

@@ -82,6 +82,7 @@ def test_constant_disturbance_error_decays_as_linear_theory_says():
     assert abs(est[-1, 2] - f0) < 1e-3
 
 
+@pytest.mark.slow
 def test_sinusoidal_disturbance_is_estimated_with_the_predicted_gain_and_phase():
     """F_hat / F = p3 / (s^3 + p1 s^2 + p2 s + p3) in steady state."""
     for p in (gains_from_bandwidth(10.0), PAPER_ESO_GAINS):

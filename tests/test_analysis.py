@@ -111,6 +111,7 @@ def test_the_equivalent_controller_equals_the_observer_and_law_stepped_in_time()
         assert np.allclose(u_ss, u, rtol=1e-9, atol=1e-9 * np.abs(u).max())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", analysis.KINDS)
 def test_the_disturbance_response_matches_a_sine_sweep_through_the_nonlinear_engine(kind):
     # A small sinusoidal roll acceleration (Eq. 4's wind on roll only) at hover with everything
@@ -147,6 +148,7 @@ def test_table2_margins_are_the_documented_ones():
         assert 1.0 < v["sensitivity_peak"] < 2.0 and v["crossover_rad_s"] > 5.0
 
 
+@pytest.mark.slow
 def test_design_margins_agree_with_the_full_analysis_and_see_instability():
     s = paper()
     cp = s.compile(log_every=0)
@@ -164,6 +166,7 @@ def test_design_margins_agree_with_the_full_analysis_and_see_instability():
     assert bad["gain_margin_db"] == -math.inf
 
 
+@pytest.mark.slow
 def test_a_model_mismatch_shows_in_the_margins():
     # The controller believing half the true roll inertia applies twice the gain it thinks.
     nominal = analysis.all_margins(paper())["roll"]
@@ -174,6 +177,7 @@ def test_a_model_mismatch_shows_in_the_margins():
     assert m["gain_margin_db"] == pytest.approx(nominal["gain_margin_db"] + 20 * math.log10(2.0), abs=0.05)
 
 
+@pytest.mark.slow
 def test_the_gyroscopic_stability_limit_is_near_107_rad_s_and_scales_with_1_over_Jr():
     lim = analysis.gyro_stability_limit(paper())
     assert 100.0 < lim < 115.0
@@ -204,6 +208,7 @@ def test_the_nonlinear_engine_loses_roll_and_pitch_past_the_gyroscopic_limit():
     assert above[1] > 10 * below[1] + 1e-3
 
 
+@pytest.mark.slow
 def test_analyze_writes_margins_and_figures_and_refuses_bad_input(tmp_path, capsys):
     out = tmp_path / "an"
     assert main(["analyze", "--out", str(out)]) == 0
@@ -220,6 +225,7 @@ def test_analyze_writes_margins_and_figures_and_refuses_bad_input(tmp_path, caps
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
 
 
+@pytest.mark.slow
 def test_the_loops_at_a_time_are_those_of_the_vehicle_frozen_as_it_is_then():
     # pick_and_place at 15 s: the arm out at 0.6 m holding 0.4 kg at 2 m, the controller's model
     # still the vehicle at t = 0. The same as a scenario without arm or profile whose vehicle is
@@ -249,6 +255,7 @@ def test_the_loops_at_a_time_are_those_of_the_vehicle_frozen_as_it_is_then():
         analysis.loops(s, at=49.0)
 
 
+@pytest.mark.slow
 def test_analyze_at_says_what_it_analysed_and_refuses_a_time_outside_the_run(tmp_path, capsys):
     out = tmp_path / "an"
     assert main(["analyze", "--preset", "mission_square", "--at", "12", "--out", str(out), "--no-figures"]) == 0
@@ -265,6 +272,7 @@ def test_analyze_at_says_what_it_analysed_and_refuses_a_time_outside_the_run(tmp
     assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.slow
 def test_margin_requirements_are_met_by_the_tuner_as_the_full_analysis_measures_them():
     from qmadrc.requirements import Requirements
     from qmadrc.tuning import tune

@@ -66,6 +66,7 @@ def test_pid_anti_windup_limits_the_overshoot_of_a_saturated_climb():
     assert without > 2.0 * with_aw and without > 5.0
 
 
+@pytest.mark.slow
 def test_pid_in_a_batch_equals_its_single_runs_and_mixes_with_other_kinds():
     members = [paper().updated({"controller": {"kind": k}, "simulation": {"duration": 0.5}})
                for k in ("pid", "adrc", "pd", "pid")]
@@ -77,6 +78,7 @@ def test_pid_in_a_batch_equals_its_single_runs_and_mixes_with_other_kinds():
         assert np.array_equal(got.data, single.data)
 
 
+@pytest.mark.slow
 def test_pid_figures_are_drawn(tmp_path):
     from qmadrc import plots
     from qmadrc.scenario import fig5

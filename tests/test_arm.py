@@ -310,6 +310,7 @@ def test_event_metrics_on_a_known_trace():
     assert m["recovery_time"] is None
 
 
+@pytest.mark.slow
 def test_simulate_writes_event_metrics_and_the_arm_figures(tmp_path):
     f = tmp_path / "pp.toml"
     f.write_text('[simulation]\nduration = 6.0\n[reference]\naltitude = 2.0\n[disturbances]\nwind = false\n'

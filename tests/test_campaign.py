@@ -174,6 +174,7 @@ def test_chunking_and_threads_do_not_change_a_bit():
     assert np.array_equal(a.status, b.status)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not HAVE_DASK, reason="the dask extra is not installed (pip install '.[dask]')")
 def test_a_two_process_local_cluster_gives_the_local_backends_numbers():
     a = run(camp(chunk=6), quiet=True)
@@ -216,6 +217,7 @@ def test_an_interrupt_keeps_finished_chunks_and_resume_runs_only_the_rest(tmp_pa
 # --- the command ----------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_campaign_command_writes_every_output(tmp_path, capsys):
     f = tmp_path / "c.toml"
     f.write_text(BASE.format(n=16, chunk=8, plan="sobol"))
@@ -252,6 +254,7 @@ def test_a_bad_campaign_file_exits_2_and_writes_nothing(tmp_path, capsys):
     assert not out.exists() and not (tmp_path / "out.partial").exists()
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not HAVE_DASK, reason="the dask extra is not installed (pip install '.[dask]')")
 def test_an_unreachable_scheduler_is_a_clear_error_within_the_timeout(tmp_path, capsys):
     f = tmp_path / "c.toml"
@@ -303,6 +306,7 @@ def test_sobol_indices_put_the_altitude_error_on_the_altitude_parameter():
     assert abs(s["controller.kp.yaw"]["ST"]) < 1e-6 and abs(s["controller.kp.yaw"]["S1"]) < 0.05
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not HAVE_DASK, reason="the dask extra is not installed (pip install '.[dask]')")
 def test_robust_tuning_on_a_local_cluster_finds_the_local_design_bit_for_bit():
     from qmadrc import tuning
@@ -371,6 +375,7 @@ high = 6.0
 """, root=tmp_path)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not HAVE_SALIB, reason="SALib is not installed (pip install '.[sensitivity]')")
 def test_morris_elementary_effects_rank_the_altitude_gain_first(tmp_path):
     c = Campaign.from_toml(SENSITIVITY.format(n=8, method="morris",
@@ -413,6 +418,7 @@ TAIL = BASE.replace('key = "sensors.noise_z"\ndistribution = "uniform"\nlow = 0.
     'key = "sensors.noise_z"\ndistribution = "normal"\nmean = 0.0031\nstd = 0.001', 1)
 
 
+@pytest.mark.slow
 def test_a_member_the_scenario_refuses_is_reported_and_the_campaign_still_finishes(tmp_path, monkeypatch, capsys):
     # noise_z ~ normal(0.0031, 0.001): its 0.1 % point is positive (the probe accepts it), but a
     # member drawn below about 0.1 % gets a negative noise level, which the scenario refuses
@@ -620,6 +626,7 @@ def test_wrote_names_the_folder_as_given_and_member_files_name_no_folder(tmp_pat
         assert str(tmp_path) not in text and "(c.toml)" in text
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not HAVE_DASK, reason="the dask extra is not installed (pip install '.[dask]')")
 def test_a_local_cluster_campaign_prints_no_dask_chatter(tmp_path, capfd):
     import socket

@@ -281,6 +281,7 @@ grasp_time = 2.0
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("figures", [False, True])
 def test_a_diverged_simulate_writes_the_run_up_to_it_beside_out_and_leaves_out_alone(tmp_path, capsys, figures):
     short = tmp_path / "short.toml"
@@ -375,6 +376,7 @@ print(",".join(sorted(m for m in ("matplotlib", "scipy.optimize", "qmadrc.plots"
 """
 
 
+@pytest.mark.slow
 def test_simulate_imports_only_what_it_needs(tmp_path):
     """Without figures nothing imports matplotlib; with them, the process forked to draw them
     does, not this one (or it fell back to drawing here)."""
@@ -393,6 +395,7 @@ def test_simulate_imports_only_what_it_needs(tmp_path):
             assert len(list((out / "figures").glob("*.png"))) == 15
 
 
+@pytest.mark.slow
 def test_cli_figures_and_scenario_show(tmp_path, capsys):
     sc = tmp_path / "short.toml"
     sc.write_text("[simulation]\nduration = 1.0\n")

@@ -196,6 +196,7 @@ def test_a_users_folder_is_never_merged_into(tmp_path, capsys, short):
     assert sorted(p.name for p in d.rglob("*")) == ["figures", "notes.txt"]
 
 
+@pytest.mark.slow
 def test_a_previous_output_is_replaced_whole(tmp_path, capsys, short):
     out = tmp_path / "out"
     assert run_cli(capsys, "figures", str(short), "--out", str(out))[0] == 0
@@ -312,6 +313,7 @@ def _cli_process(args, cwd):
                             stderr=subprocess.PIPE, text=True, preexec_fn=_restore_sigint)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("figures", [False, True])
 @pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
 def test_a_signal_during_a_long_run_stops_it_and_writes_nothing(tmp_path, sig, code, figures):
@@ -470,6 +472,7 @@ def test_show_toml_of_a_geometry_scenario_keeps_its_geometry():
     assert Scenario.from_toml(text) == g and "# [vehicle.geometry]" not in text
 
 
+@pytest.mark.slow
 def test_a_long_run_reports_progress_and_matches_the_direct_kernel_call():
     calls = []
     s = paper().updated({"reference": {"roll_deg": 0.0, "pitch_deg": 0.0},

@@ -25,6 +25,7 @@ def _raw(kernel, cp, online):
     return status, log, met, info
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["adrc", "pd", "pid", "off"])
 @pytest.mark.parametrize("log_every", [1, 10])
 def test_a_plain_runs_kernel_gives_the_general_kernels_numbers_bit_for_bit(kind, log_every):
@@ -42,6 +43,7 @@ def test_a_plain_runs_kernel_gives_the_general_kernels_numbers_bit_for_bit(kind,
         np.testing.assert_array_equal(engine.run(cp, s).data, b[1])
 
 
+@pytest.mark.slow
 def test_a_run_with_extras_gets_the_general_kernel_and_a_variant_with_them_agrees():
     s = pick_and_place()
     cp = s.compile()
@@ -112,6 +114,7 @@ print(len(st.cache_hits), len(st.cache_misses))
 """
 
 
+@pytest.mark.slow
 def test_the_papers_first_run_compiles_none_of_the_extras_code_and_the_next_process_loads_it(tmp_path):
     # An empty cache: every function the run needs is compiled (and so typed) in this process.
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
@@ -152,6 +155,7 @@ print(json.dumps(out))
 """
 
 
+@pytest.mark.slow
 def test_variants_compiled_in_two_processes_stay_apart_when_one_loads_both(tmp_path):
     """The plain run's kernel variant and the kernel with everything (linked into the batch
     kernel) compiled in two fresh processes whose function counters agree, then both loaded by
@@ -206,6 +210,7 @@ print(_precompile.needed())
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("variant", ["plain", "kinds", "all", "tune"])
 def test_the_precompiling_process_leaves_every_callee_the_kernel_needs_on_disk(tmp_path, variant):
     # Its signatures must be the ones the kernel's compilation asks for: a stale one would be
@@ -246,6 +251,7 @@ print(_precompile._forkable())  # a second thread: a new interpreter instead
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("how", ["told", "stop"])
 def test_the_forked_compiling_process_compiles_what_it_is_told_or_ends_when_stopped(tmp_path, how):
     """Forked from the CLI's process (one thread, numba's workers not started), it shares that
@@ -260,6 +266,7 @@ def test_the_forked_compiling_process_compiles_what_it_is_told_or_ends_when_stop
         assert r.returncode == 0 and r.stdout.split() == ["False"], r.stderr[-3000:]
 
 
+@pytest.mark.slow
 def test_a_cold_first_simulate_with_its_compiling_process_writes_what_a_warm_one_writes(tmp_path):
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
     outs = []

@@ -141,6 +141,7 @@ def test_mixing_clips_and_reports_applied_inputs():
 # --- closed forms ---------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_hover_stays_put_in_and_out_of_ground_effect():
     for z0, dist in [(2.0, NONE), (0.3, Disturbances(Drag(False), GroundEffect(True), Wind(False), False, True))]:
         p = Plant(V, dist)

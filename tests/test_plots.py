@@ -32,6 +32,7 @@ def runs():
     return engine.run(sc.compile(), sc), engine.run(bs.compile(), bs)
 
 
+@pytest.mark.slow
 def test_paper_figures_writes_all_pngs(runs, tmp_path):
     res, bounce = runs
     backend = matplotlib.get_backend()
@@ -46,6 +47,7 @@ def test_paper_figures_writes_all_pngs(runs, tmp_path):
     assert matplotlib.get_backend() == backend  # the user's backend is left alone
 
 
+@pytest.mark.slow
 def test_a_mission_run_gets_its_own_figures_not_the_papers_figs_2_and_5(tmp_path, monkeypatch, capsys):
     from qmadrc import cli
 
@@ -80,6 +82,7 @@ def pick_and_place_runs():
     return out
 
 
+@pytest.mark.slow
 def test_the_events_figure_shows_the_recovery_and_no_flat_attitude_row(pick_and_place_runs):
     from qmadrc import plots_arm
 
@@ -149,6 +152,7 @@ def _with_scenario(res, scenario):
     return Result(res.data, res.columns, scenario=scenario)
 
 
+@pytest.mark.slow
 def test_caption_paper_gains(runs):
     res, bounce = runs
     cap = _caption(plots.fig_state(res, "altitude"))
@@ -256,6 +260,7 @@ def test_control_figure_has_a_difference_panel(runs, ch):
         assert any(isinstance(c, PolyCollection) for c in ax.collections)
 
 
+@pytest.mark.slow
 def test_overview_has_the_difference_panels(runs):
     res, _ = runs
     fig = plots.fig_overview(res)
@@ -310,6 +315,7 @@ def _check_layout(fig):
             assert min(inter) <= 1.0, (a, b)
 
 
+@pytest.mark.slow
 def test_layout_without_overlaps(runs):
     res, bounce = runs
     _check_layout(plots.fig_ground_effect(res.scenario))
@@ -323,6 +329,7 @@ def test_layout_without_overlaps(runs):
 # --- tuning figures ------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_requirements_figure_units_and_allowed_band(runs):
     res, _ = runs
     segs = Requirements.load("paper").segments(paper())  # the bounds of the 10 s experiment
@@ -385,6 +392,7 @@ def test_difference_panels_draw_round_off_as_zero_not_as_a_solid_block():
     assert ax.get_ylim()[1] >= 1e-9 and ax.get_ylim()[0] <= -1e-9
 
 
+@pytest.mark.slow
 def test_convergence_symlog_and_infinite_objectives():
     inf = float("inf")
     h = _history([20.0, inf, 5.0, inf, 3.0, 2.5], [1.9, 1000.0, 0.3, 1000.0, 0.01, 1e-5])
@@ -437,6 +445,7 @@ def test_feasibility_tolerance_matches_tuning():
     assert plots._FEASIBILITY_TOL == FEASIBILITY_TOL
 
 
+@pytest.mark.slow
 def test_paper_figures_in_worker_processes_are_the_same_files(runs, tmp_path):
     """Drawn by two worker processes (or in this one, returned pending), every file is the one
     the serial drawing writes, byte for byte; a worker that fails leaves its figures to this
@@ -454,6 +463,7 @@ def test_paper_figures_in_worker_processes_are_the_same_files(runs, tmp_path):
         plots.paper_figures(res, bounce, tmp_path / "bad", workers=0)
 
 
+@pytest.mark.slow
 def test_a_failing_worker_leaves_its_figures_to_the_parent(runs, tmp_path, monkeypatch):
     import os
 
@@ -464,6 +474,7 @@ def test_a_failing_worker_leaves_its_figures_to_the_parent(runs, tmp_path, monke
     assert all(p.read_bytes()[:8] == PNG_SIGNATURE for p in paths)
 
 
+@pytest.mark.slow
 def test_the_figure_process_draws_the_same_files_or_leaves_them_to_this_one(runs, tmp_path, monkeypatch):
     """qmadrc simulate's process forked before the runs: the same bytes as drawn here; if it
     fails, or the runs cannot be handed over, wait() draws them here; stopped before the runs,
@@ -498,6 +509,7 @@ def test_the_figure_process_draws_the_same_files_or_leaves_them_to_this_one(runs
         os.waitpid(pid, 0)
 
 
+@pytest.mark.slow
 def test_figures_prepared_before_the_runs_are_the_same_files(runs, tmp_path):
     """Frames built and Fig. 2 drawn ahead of the runs (all of it, or only the first steps),
     then drawn here or by two workers: the same bytes as drawn without. Every frame is taken,

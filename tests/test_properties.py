@@ -143,6 +143,7 @@ def outcome(s: Scenario) -> str:
 # --- valid scenarios -------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @scaled(3)
 @given(st.one_of(S.valid_scenario_dicts(), S.valid_scenario_dicts(short=False)))
 @example({"reference": {"roll_deg": 1.80538985705977e-309}, "simulation": {"log_every": 10**9, "duration": 0.05}})
@@ -161,6 +162,7 @@ def test_a_valid_scenario_runs_diverges_or_is_refused_by_name(d):
     event(outcome(s))
 
 
+@pytest.mark.slow
 @given(S.valid_scenario_dicts(short=False))
 def test_toml_out_and_in_is_the_identity(d):
     try:
@@ -465,6 +467,7 @@ def batch_members(draw):
     return members
 
 
+@pytest.mark.slow
 @scaled(0.5)
 @given(batch_members(), st.sampled_from(("full", "decimated", "metrics")), st.integers(1, 7),
        st.one_of(st.none(), st.integers(1, 6)))

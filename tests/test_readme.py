@@ -30,6 +30,7 @@ def test_the_readme_has_the_snippets_this_file_runs():
     assert kinds.count("python") >= 2 and kinds.count("bash") >= 4 and kinds.count("toml") >= 1
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("code", _ids("python"))
 def test_python_snippet_runs(code, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
@@ -58,6 +59,7 @@ def _shell_lines(code: str) -> list[str]:
     return [line for line in out if line.strip()]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("code", _ids("bash"))
 def test_shell_snippet_runs(code, tmp_path):
     lines = _shell_lines(code)

@@ -393,6 +393,7 @@ def test_plant_table_round_trips_and_refuses_with_the_key():
 # --- RotorPy -----------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_against_rotorpy_rigid_body_aerodynamics_off():
     """RotorPy's multirotor (aero off, no rotor inertia) driven by the rotor speeds that the
     inverse of Eq. 13 gives for a manoeuvre: the same trajectory (Jr = 0, z_G = 0)."""

@@ -162,6 +162,7 @@ def test_compare_tables_the_arm_and_payload_events(run_dirs, tmp_path):
     assert numbers["ARM"]["events"] == m["events"] and "events" not in numbers["PD"]
 
 
+@pytest.mark.slow
 def test_compare_refuses_by_name_and_writes_nothing(run_dirs, tmp_path, monkeypatch, capsys):
     a, b = str(run_dirs["adrc"]), str(run_dirs["pd"])
     junk = tmp_path / "junk"

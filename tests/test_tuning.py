@@ -205,6 +205,7 @@ def test_bad_tuning_arguments():
         tuning.DesignSpace.make("paper", bounds={"kp": (5, 1)})
 
 
+@pytest.mark.slow
 def test_cli_tune_writes_a_scenario_simulate_accepts(tmp_path, capsys):
     """Table 2 already meets this envelope (every margin <= -0.05), so the search can only keep
     or improve a feasible design: exit 0, a lower objective. Adding z >= 0.5 m over [0, 0.5] s,
@@ -364,6 +365,7 @@ def test_the_tuner_checks_every_control_sample():
     assert ev.objective == pytest.approx(float(obj[0]), rel=1e-12)
 
 
+@pytest.mark.slow
 def test_a_plain_batch_takes_the_plain_loop_and_gets_the_general_loops_numbers(monkeypatch):
     """Members without an arm, wind additions, faults, rigid body or mission run in the tuner
     kernel compiled on the plain loop (engine.Features); it gives the kernel with everything's
@@ -397,6 +399,7 @@ def test_a_plain_batch_takes_the_plain_loop_and_gets_the_general_loops_numbers(m
     assert used == ["_tune_kernel"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("extra, name", [({}, "_tune_kernel_plain"), ({"plant": {"model": "rigid_body"}}, "_tune_kernel")],
                          ids=["plain", "with-everything"])
 def test_the_tuners_loop_is_the_one_a_run_with_online_metrics_calls(extra, name, monkeypatch):
@@ -426,6 +429,7 @@ def test_the_tuners_loop_is_the_one_a_run_with_online_metrics_calls(extra, name,
     assert np.array_equal(without.data.view(np.uint64), with_metrics.data.view(np.uint64))
 
 
+@pytest.mark.slow
 def test_paper_set_from_the_generic_start_reaches_a_feasible_design():
     """The search itself, on the shipped paper set in SDO's semantics, from the generic start:
     feasible, and better than Table 2's design (11.24) by far."""

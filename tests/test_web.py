@@ -547,6 +547,7 @@ def _curve(drv, channel="altitude"):
     return drv.execute_script(f"return Array.from(document.getElementById('plot-{channel}').data[0].y);")
 
 
+@pytest.mark.slow
 def test_the_page_redraws_when_a_gain_moves_and_a_requirement_flips(browser, server, tmp_path):
     from selenium.webdriver.common.by import By
     from selenium.webdriver.common.keys import Keys
@@ -646,6 +647,7 @@ def test_the_page_redraws_when_a_gain_moves_and_a_requirement_flips(browser, ser
     assert not severe, severe
 
 
+@pytest.mark.slow
 def test_the_tune_button_draws_the_best_design_and_stop_keeps_it(browser, server, tmp_path):
     from selenium.webdriver.common.by import By
 

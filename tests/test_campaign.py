@@ -554,6 +554,26 @@ def test_a_second_campaign_into_the_same_out_is_refused_while_the_first_runs(tmp
     run(c, out, resume=True, quiet=True)  # released: it continues
 
 
+@pytest.mark.parametrize("contents", [{"notes.txt": "mine"}, {}, {"campaign.json": "{}", "notes.txt": "mine"}])
+@pytest.mark.parametrize("resume", [False, True])
+def test_a_users_folder_named_like_the_partial_folder_is_refused_and_left_as_it_was(tmp_path, monkeypatch, contents,
+                                                                                     resume):
+    """``out.partial`` that qmadrc did not make (a user's notes, an empty folder, a stamp beside a
+    file qmadrc never writes): refused by name before anything runs, and not a byte written into it
+    (no lock file either)."""
+    part = tmp_path / "out.partial"
+    part.mkdir()
+    for name, text in contents.items():
+        (part / name).write_text(text)
+    calls = []
+    _counting(monkeypatch, calls)
+    with pytest.raises(ScenarioError, match=r"out\.partial exists and is not a folder qmadrc made"):
+        run(camp(), tmp_path / "out", resume=resume, quiet=True)
+    assert calls == []
+    assert {p.name: p.read_text() for p in part.iterdir()} == contents
+    assert not (tmp_path / "out").exists()
+
+
 # --- the base first, schedulers, interrupts and messages -------------------------------------------
 
 
@@ -574,7 +594,12 @@ def test_a_base_that_diverges_is_refused_before_any_member_runs(tmp_path, monkey
     ("tcp://", r"--scheduler 'tcp://': needs a host and a port"),
     ("tcp://127.0.0.1", r"needs a host and a port"),
     ("tcp://127.0.0.1:99999", r"needs a host and a port"),
-    ("foo://127.0.0.1:8786", r"--scheduler 'foo://127\.0\.0\.1:8786': unknown protocol 'foo'; Dask's are tcp"),
+    ("foo://127.0.0.1:8786", r"--scheduler 'foo://127\.0\.0\.1:8786': unknown protocol 'foo'; qmadrc connects "
+                             r"over tcp:// or ws://"),
+    # Protocols Dask has that need more than an address (certificates, UCX): said so, not a traceback.
+    ("tls://127.0.0.1:1", r"the tls:// protocol needs a TLS security configuration"),
+    ("wss://127.0.0.1:1", r"the wss:// protocol needs a TLS security configuration"),
+    ("ucx://127.0.0.1:1", r"the ucx:// protocol needs UCX"),
     ("127.0.0.1:8786", r"give 'local' or an address such as tcp://HOST:8786"),
     ("", r"--scheduler is empty"),
 ])

@@ -214,6 +214,21 @@ def test_a_previous_output_is_replaced_whole(tmp_path, capsys, short):
     assert not list(tmp_path.glob(".qmadrc-*"))
 
 
+def test_an_empty_folder_of_the_users_in_a_previous_output_makes_it_theirs(tmp_path, capsys, short):
+    """A folder holds no file, yet it is the user's: replacing the output whole would delete it.
+    The output's own folders (figures/, recorded in its marker) are not the user's."""
+    out = tmp_path / "out"
+    (out / "mynotes" / "deeper").mkdir(parents=True)
+    code, _, err = run_cli(capsys, "simulate", str(short), "--out", str(out), "--no-figures")
+    assert code == 2 and "mynotes/" in err and "--force" in err
+    assert (out / "mynotes" / "deeper").is_dir()
+    assert run_cli(capsys, "simulate", str(short), "--out", str(out), "--no-figures", "--force")[0] == 0
+    assert not (out / "mynotes").exists()
+    (out / "figures").mkdir()  # an empty folder the output did not have: the user's again
+    assert run_cli(capsys, "simulate", str(short), "--out", str(out), "--no-figures")[0] == 2
+    assert (out / "figures").is_dir()
+
+
 def test_output_folders_follow_the_umask(tmp_path, capsys, short):
     old = os.umask(0o027)
     try:

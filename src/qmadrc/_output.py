@@ -37,14 +37,22 @@ def _files(root: Path) -> set[str]:
     return {p.relative_to(root).as_posix() for p in root.rglob("*") if not p.is_dir()}
 
 
+def _dirs(root: Path) -> set[str]:
+    return {p.relative_to(root).as_posix() for p in root.rglob("*") if p.is_dir() and not p.is_symlink()}
+
+
 def _foreign(out: Path) -> list[str]:
-    """Files in ``out`` that qmadrc did not write there (all of them without a marker)."""
+    """Files and folders in ``out`` that qmadrc did not write there (all of them without a
+    marker). A folder counts too: an empty one of the user's would be lost with the output."""
     files = _files(out) - {MARKER}
     try:
-        ours = set(json.loads((out / MARKER).read_text())["files"])
-    except (OSError, ValueError, KeyError, TypeError):
-        ours = set()
-    return sorted(files - ours)
+        marker = json.loads((out / MARKER).read_text())
+        ours = set(marker["files"])
+        our_dirs = set(marker.get("dirs", ()))
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        ours, our_dirs = set(), set()
+    our_dirs |= {parent.as_posix() for f in ours for parent in Path(f).parents if parent != Path(".")}
+    return sorted((files - ours) | {f"{d}/" for d in _dirs(out) - our_dirs})
 
 
 def check_out(out: str, force: bool = False) -> Path:
@@ -130,7 +138,7 @@ def staged(out: str, force: bool = False):
         _mark(tmp, dest)
         yield tmp
         (tmp / STAGING_MARK).unlink(missing_ok=True)  # the output's own files only (a killed swap leaves tmp behind)
-        (tmp / MARKER).write_text(json.dumps({"files": sorted(_files(tmp))}, indent=1))
+        (tmp / MARKER).write_text(json.dumps({"files": sorted(_files(tmp)), "dirs": sorted(_dirs(tmp))}, indent=1))
         tmp.chmod(0o777 & ~_umask())  # mkdtemp makes it 0700
         check_out(out, force)  # again: something may have appeared there meanwhile
         if dest.exists():

@@ -10,6 +10,7 @@ in; Ctrl-C keeps them and ``--resume`` runs only the rest.
 
 from __future__ import annotations
 
+import fnmatch
 import hashlib
 import json
 import os
@@ -35,8 +36,16 @@ except ImportError:  # not on Windows: the partial folder is not locked there
 OK, DIVERGED, REFUSED = 0, 1, 3
 STATUS_NAMES = {OK: "ok", DIVERGED: "diverged", REFUSED: "refused"}
 CONNECT_TIMEOUT = 10.0  # s, for a Dask scheduler
-# Dask's address schemes that reach another process ("inproc" lives inside one).
-SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
+# Dask's address schemes that reach another process with nothing but an address ("inproc" lives
+# inside one process; the others need what an address cannot carry: UNSUPPORTED says what).
+SCHEMES = ("tcp", "ws")
+UNSUPPORTED = {
+    "tls": "needs a TLS security configuration (certificates and keys, distributed.Security), which an address "
+           "cannot carry",
+    "wss": "needs a TLS security configuration (certificates and keys, distributed.Security), which an address "
+           "cannot carry",
+    "ucx": "needs UCX (the ucx-py package) on the scheduler, the workers and here",
+}
 LOG_BUDGET = 256 * 1024**2  # bytes of time series held at once when criteria need a logged run
 
 
@@ -274,6 +283,12 @@ class Store:
                              + str(size).encode()).hexdigest()
         if not self.dir.exists() and self._create(key, c):
             return
+        foreign = _foreign_entries(self.dir)
+        if foreign is not None:  # a user's folder of that name: nothing is written into it
+            raise ScenarioError(
+                f"{self.dir} exists and is not a folder qmadrc made (it holds {', '.join(foreign[:3]) or 'nothing'}"
+                f"{', ...' if len(foreign) > 3 else ''}); a campaign keeps its finished chunks there, so move that "
+                f"folder or choose another --out")
         try:
             self._lock = _lock(self.dir)
             stamp = self.dir / "campaign.json"
@@ -301,10 +316,12 @@ class Store:
         parent.mkdir(parents=True, exist_ok=True)
         for old in parent.glob(f".{self.dir.name}-new-*"):  # left by a process that was killed
             try:
-                if not _alive(int(old.name.rsplit("-", 1)[1])):
-                    shutil.rmtree(old, ignore_errors=True)
+                dead = not _alive(int(old.name.rsplit("-", 1)[1]))
             except ValueError:
-                pass
+                continue
+            # only what _create makes there (a stamp and a lock): never a folder of the user's
+            if dead and old.is_dir() and not old.is_symlink() and {p.name for p in old.iterdir()} <= _STAMP_FILES:
+                shutil.rmtree(old, ignore_errors=True)
         tmp = parent / f".{self.dir.name}-new-{os.getpid()}"
         shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir()
@@ -409,6 +426,20 @@ def _read_chunk(p: Path) -> dict:
                 raise ValueError(f"its {k} do not have one row per member")
             r[k] = arrays[k]
     return r
+
+
+_STAMP_FILES = {".lock", "campaign.json"}  # what a partial folder holds from its creation on
+
+
+def _foreign_entries(folder: Path) -> list[str] | None:
+    """None if ``folder`` is a partial folder qmadrc made (its stamp or lock, chunks and chunks
+    being written, nothing else), else the names in it that qmadrc would not have put there."""
+    if folder.is_symlink() or not folder.is_dir():
+        return [folder.name]
+    names = sorted(p.name for p in folder.iterdir())
+    other = [n for n in names if n not in _STAMP_FILES and not fnmatch.fnmatch(n, "chunk_*.npz")
+             and not fnmatch.fnmatch(n, ".tmp_*.npz")]
+    return other if other or not _STAMP_FILES & set(names) else None
 
 
 def _write(path: Path, data: bytes, then: Path | None = None) -> None:
@@ -546,9 +577,13 @@ def check_scheduler(address) -> str:
     scheme, sep, rest = address.partition("://")
     if not sep:
         raise ScenarioError(f"--scheduler {address!r}: {form}")
+    if scheme in UNSUPPORTED:
+        raise ScenarioError(f"--scheduler {address!r}: the {scheme}:// protocol {UNSUPPORTED[scheme]}; qmadrc "
+                            f"connects over {' or '.join(s + '://' for s in SCHEMES)} (for a scheduler elsewhere, "
+                            f"for example through an SSH tunnel to its tcp port)")
     if scheme not in SCHEMES:
-        raise ScenarioError(f"--scheduler {address!r}: unknown protocol {scheme!r}; Dask's are "
-                            f"{', '.join(SCHEMES)} ({form})")
+        raise ScenarioError(f"--scheduler {address!r}: unknown protocol {scheme!r}; qmadrc connects over "
+                            f"{' or '.join(s + '://' for s in SCHEMES)} ({form})")
     try:
         u = urlsplit(f"//{rest}")
         port = u.port
@@ -590,6 +625,9 @@ def connect(scheduler: str, workers: int | None):
     except (OSError, TimeoutError, ValueError) as e:
         raise ScenarioError(f"--scheduler {scheduler}: no Dask scheduler answered within {CONNECT_TIMEOUT:g} s "
                             f"({type(e).__name__}: {e}); nothing was written") from None
+    except Exception as e:  # noqa: BLE001 - Dask's own refusal of an address (its types vary by protocol)
+        raise ScenarioError(f"--scheduler {scheduler}: Dask could not connect ({type(e).__name__}: {e}); "
+                            f"nothing was written") from None
 
 
 def run_dask(tasks, store: Store | None, progress: Progress, client) -> list[dict]:

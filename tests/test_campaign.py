@@ -8,6 +8,7 @@ import csv
 import json
 import math
 import os
+import re
 import time
 
 import numpy as np
@@ -485,6 +486,58 @@ high = 2.0
         Campaign.from_toml(text.replace("enabled = false", "enabled = true"))
 
 
+def test_a_warning_of_the_base_is_said_once_not_once_per_member(tmp_path, capsys):
+    f = tmp_path / "c.toml"
+    f.write_text("""
+[campaign]
+samples = 20
+chunk = 8
+[base]
+simulation = { duration = 0.5 }
+[[base.gust]]
+axis = "x"
+amplitude = 3.0
+start = 30.0
+duration = 0.5
+[[parameter]]
+key = "vehicle.mass"
+distribution = "uniform"
+low = 1.9
+high = 2.1
+""")
+    assert main(["campaign", str(f), "--out", str(tmp_path / "out"), "--quiet", "--no-figures"]) == 0
+    assert capsys.readouterr().err.count("warning: gust[0].start = 30 s is at or after the end") == 1
+
+@pytest.mark.parametrize("table, key, low, high, msg", [
+    ("[[base.gust]]\naxis = \"x\"\namplitude = 3.0\nstart = 30.0\nduration = 0.5\n", "gust[0].amplitude", 1.0, 10.0,
+     r"gust\[0\]\.start = 30 s is at or after the end of the run .* so varying gust\[0\]\.amplitude would change nothing"),
+    ("[[base.fault]]\nkind = \"rotor_efficiency\"\nrotor = 1\nefficiency = 0.9\nstart = 30.0\n", "fault[0].efficiency",
+     0.5, 0.9, r"fault\[0\]\.start = 30 s .* never acts, so varying fault\[0\]\.efficiency would change nothing"),
+    ("[[base.gust]]\naxis = \"x\"\namplitude = 3.0\nstart = 0.5\nduration = 0.5\n", "gust[0].start", 5.0, 9.0,
+     r"gust\[0\]\.start = 5 s is at or after the end .* so varying gust\[0\]\.start would change nothing"),
+])
+def test_a_key_under_a_setting_without_effect_is_refused_by_name(table, key, low, high, msg):
+    """A gust or fault that starts after the run never acts, whatever its other keys: a study of
+    them would be a study of nothing (every member alike). Within the run, the same key is a study."""
+    text = f"""
+[campaign]
+samples = 4
+[base]
+simulation = {{ duration = 1.0 }}
+{table}[[parameter]]
+key = "{key}"
+distribution = "uniform"
+low = {low}
+high = {high}
+"""
+    with pytest.raises(ScenarioError, match=rf"^<string>: parameter\[0\] \({re.escape(key)}\): " + msg):
+        Campaign.from_toml(text)
+    if key.endswith(".start"):  # some values within the run: a study of when the gust comes
+        Campaign.from_toml(text.replace(f"low = {low}", "low = 0.2"))
+    else:
+        Campaign.from_toml(text.replace("start = 30.0", "start = 0.5"))
+
+
 # --- the partial folder: damage, locking, sync ----------------------------------------------------
 
 
@@ -587,6 +640,7 @@ def test_a_base_that_diverges_is_refused_before_any_member_runs(tmp_path, monkey
     assert calls == [-1]
     err = capsys.readouterr().err
     assert "the base scenario itself diverges (simulation diverged at t = 0.2" in err and "no member was run" in err
+    assert err.count("nothing was written") == 1  # said once, by the program
     assert not (tmp_path / "out").exists() and not (tmp_path / "out.partial").exists()
 
 

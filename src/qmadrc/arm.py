@@ -20,7 +20,7 @@ import warnings
 import numpy as np
 
 from . import _layout as L
-from .errors import ScenarioError, ScenarioWarning, show
+from .errors import InertSetting, ScenarioError, ScenarioWarning, show
 from .fields import Key, Table, choice, flag_key, number, optional, required, section_class
 from .params import MIN_COM_DETERMINANT, Geometry, Vehicle
 
@@ -296,9 +296,9 @@ def check(scenario, P: np.ndarray) -> None:
         # An event after the end is a setting with no effect, warned of like every other one
         # (arm.extension, faults, gusts): valid, and never happens.
         if p.grasp_time > T:
-            warnings.warn(f"payload[{i}].grasp_time = {p.grasp_time:g} s is after the end of the run "
-                          f"(simulation.duration = {T:g} s): the payload is never grasped", ScenarioWarning,
-                          stacklevel=4)
+            warnings.warn(InertSetting(f"payload[{i}].grasp_time = {p.grasp_time:g} s is after the end of the run "
+                                       f"(simulation.duration = {T:g} s): the payload is never grasped",
+                                       f"payload[{i}]"), stacklevel=4)
             continue
         if p.release_time is not None and p.release_time > T:
             warnings.warn(f"payload[{i}].release_time = {p.release_time:g} s is after the end of the run "

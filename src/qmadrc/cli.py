@@ -709,7 +709,14 @@ def main(argv=None) -> int:
     in_main = threading.current_thread() is threading.main_thread()
     old_term = signal.signal(signal.SIGTERM, _on_sigterm) if in_main else None
 
+    said = set()
+
     def warn(message, category, *rest, **kw):
+        # Each distinct warning once per command: a campaign builds every member from its base, and
+        # a base's warning would otherwise be said (and listed) once per member.
+        if str(message) in said:
+            return
+        said.add(str(message))
         if issubclass(category, ScenarioWarning):
             args.warnings.append(str(message))
         _say(f"qmadrc: warning: {message}")

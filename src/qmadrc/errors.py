@@ -45,6 +45,25 @@ class ScenarioWarning(UserWarning):
     """A scenario runs, but part of it has no effect (e.g. a profile running past the run's end)."""
 
 
+class InertSetting(ScenarioWarning):
+    """A whole setting of a scenario has no effect (a gust that starts after the run, a ``[plant]``
+    switch the chosen plant does not read): every key under it changes nothing.
+
+    Parameters
+    ----------
+    message : str
+        What is without effect and why, naming its key.
+    setting : str
+        The setting's key: an entry of an array of tables (``"gust[0]"``, ``"fault[1]"``,
+        ``"payload[0]"``) or one key (``"plant.aero_at"``). A campaign refuses to vary a key
+        under it (every member would be alike).
+    """
+
+    def __init__(self, message: str, setting: str):
+        super().__init__(message)
+        self.setting = setting
+
+
 class SimulationDiverged(RuntimeError):
     """The closed loop left the physically meaningful region (non-finite or absurd states).
 

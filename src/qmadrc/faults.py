@@ -26,7 +26,7 @@ from numba import njit
 from . import _layout as L
 from .channels import NAMES as CHANNELS
 from .controllers.base import C_SF, NSF
-from .errors import ScenarioError, ScenarioWarning, show
+from .errors import InertSetting, ScenarioError, ScenarioWarning, show
 from .fields import Key, Table, choice, number, optional, section_class
 from .plant import forward
 
@@ -108,8 +108,9 @@ def check(scenario) -> None:
     for i, f in enumerate(scenario.faults):
         if f.start >= T:
             what = f"rotor {f.rotor}" if f.kind == "rotor_efficiency" else f"the {f.channel} sensor"
-            warnings.warn(f"fault[{i}].start = {f.start:g} s is at or after the end of the run (simulation.duration "
-                          f"= {T:g} s): the {f.kind} fault of {what} never acts", ScenarioWarning, stacklevel=3)
+            warnings.warn(InertSetting(f"fault[{i}].start = {f.start:g} s is at or after the end of the run "
+                                       f"(simulation.duration = {T:g} s): the {f.kind} fault of {what} never acts",
+                                       f"fault[{i}]"), stacklevel=3)
 
 
 def dump_faults(faults) -> list:

@@ -35,7 +35,7 @@ import numpy as np
 from numba import njit
 
 from . import _layout as L
-from .errors import ScenarioWarning
+from .errors import InertSetting
 from .disturbances import ground_effect_gain, wind_from_phase
 from .plant import arm_update, derive
 
@@ -64,23 +64,24 @@ def check(scenario) -> None:
     only through z_G (nothing with ``disturbances.com_coupling = false``)."""
     pl = scenario.plant
     coupled = scenario.disturbances.com_coupling
-    unused = []
+    unused = []  # (the setting, why it has no effect)
     if pl.com_form != "model":
         if pl.model == "rigid_body":
-            unused.append(f"plant.com_form = {pl.com_form!r} has no effect on plant.model = 'rigid_body' (its "
-                          f"coupling follows from the mechanics; com_form selects the paper plant's Eq. 6)")
+            unused.append(("plant.com_form", f"has no effect on plant.model = 'rigid_body' (its coupling follows from "
+                                             f"the mechanics; com_form selects the paper plant's Eq. 6)"))
         elif not coupled:
-            unused.append(f"plant.com_form = {pl.com_form!r} has no effect with disturbances.com_coupling = false "
-                          f"(Eq. 6's coupling is off)")
+            unused.append(("plant.com_form", "has no effect with disturbances.com_coupling = false (Eq. 6's coupling "
+                                             "is off)"))
     if pl.aero_at != "com":
         if pl.model == "paper":
-            unused.append(f"plant.aero_at = {pl.aero_at!r} has no effect on plant.model = 'paper' (its drag and "
-                          f"wind are accelerations at the CoM; aero_at applies to plant.model = 'rigid_body')")
+            unused.append(("plant.aero_at", "has no effect on plant.model = 'paper' (its drag and wind are "
+                                            "accelerations at the CoM; aero_at applies to plant.model = 'rigid_body')"))
         elif not coupled:
-            unused.append(f"plant.aero_at = {pl.aero_at!r} has no effect with disturbances.com_coupling = false "
-                          f"(the CoM is then at the hub)")
-    for msg in unused:
-        warnings.warn(msg, ScenarioWarning, stacklevel=4)
+            unused.append(("plant.aero_at", "has no effect with disturbances.com_coupling = false (the CoM is then "
+                                            "at the hub)"))
+    for key, why in unused:
+        value = pl.com_form if key == "plant.com_form" else pl.aero_at
+        warnings.warn(InertSetting(f"{key} = {value!r} {why}", key), stacklevel=4)
 
 
 @njit(cache=True, error_model="numpy")

@@ -38,7 +38,7 @@ import numpy as np
 from numba import njit
 
 from . import _layout as L
-from .errors import ScenarioError, ScenarioWarning, show
+from .errors import InertSetting, ScenarioError, ScenarioWarning, show
 from .fields import Key, Table, choice, flag_key, number_key, required, section_class
 
 AXES = ("x", "y", "z")
@@ -204,8 +204,9 @@ def check(scenario) -> None:
     T = scenario.simulation.duration
     for i, g in enumerate(scenario.gusts):
         if g.start >= T:
-            warnings.warn(f"gust[{i}].start = {g.start:g} s is at or after the end of the run (simulation.duration = "
-                          f"{T:g} s): the gust never blows", ScenarioWarning, stacklevel=3)
+            warnings.warn(InertSetting(f"gust[{i}].start = {g.start:g} s is at or after the end of the run "
+                                       f"(simulation.duration = {T:g} s): the gust never blows", f"gust[{i}]"),
+                          stacklevel=3)
     t = scenario.turbulence
     if t is not None and t.enabled and min(drag.values()) <= 0.0:
         ax = min(drag, key=drag.get)

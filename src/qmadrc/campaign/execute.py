@@ -200,7 +200,7 @@ def check_base(c: "spec.Campaign", client=None) -> None:
     if st == DIVERGED:
         m = re.search(r"at t = ([-+0-9.eE]+) s", msg)
         raise SimulationDiverged(f"campaign {c.name!r}: the base scenario itself diverges ({msg}); no member was "
-                                 f"run and nothing was written: make the base hold first (its scenario file or "
+                                 f"run: make the base hold first (its scenario file or "
                                  f"[base])", float(m.group(1)) if m else float("nan"))
     if st == REFUSED:
         raise ScenarioError(f"campaign {c.name!r}: the base scenario is refused ({msg}); no member was run")

@@ -36,13 +36,14 @@ from __future__ import annotations
 
 import copy
 import math
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ..channels import NAMES as CHANNELS
-from ..errors import ParameterError, ScenarioError, show
+from ..errors import InertSetting, ParameterError, ScenarioError, ScenarioWarning, show
 from ..fields import choice, flag, key_tokens, number, take
 from ..metrics import METRIC_NAMES
 from ..scenario import PRESETS as SCENARIO_PRESETS, Scenario, parse_toml, read_text
@@ -534,13 +535,22 @@ def _probe(base: Scenario, full: dict, p: Parameter, k: str) -> None:
     else:
         ends = [p.args["low"], p.args["high"]] if "low" in p.args else list(p.ppf(np.array([0.001, 0.999])))
         probes = ends + list(p.ppf(np.array(PROBE_QUANTILES)))
+    inert = []  # per probe: the settings without effect that p.key lies under
     for v in probes:
         try:
-            member(base, full, [p], [v], None)
-        except ScenarioError as e:
+            with warnings.catch_warnings(record=True) as seen:
+                warnings.simplefilter("always", ScenarioWarning)
+                member(base, full, [p], [v], None).compile(log_every=0)
+        except (ScenarioError, ParameterError) as e:
             hint = ""
             x = _plain(v)
             if p.distribution != "choice" and isinstance(x, float) and x != round(x) and "integer" in str(e):
                 hint = (f"; a {p.distribution} distribution draws every value in between, and this key takes whole "
                         f"numbers only: give distribution = \"choice\" with the integers to draw")
             raise ScenarioError(f"{k} ({p.key} = {show(x)}): {e}{hint}") from None
+        inert.append([w.message for w in seen if isinstance(w.message, InertSetting)
+                      and (p.key == w.message.setting or p.key.startswith((w.message.setting + ".",
+                                                                            w.message.setting + "[")))])
+    if all(inert):  # at every probe: whatever the value, every member alike
+        raise ScenarioError(f"{k} ({p.key}): {inert[0][0]}, so varying {p.key} would change nothing (every member "
+                            f"alike); vary a key that acts, or change [base] so that the setting does")

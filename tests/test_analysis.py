@@ -308,3 +308,48 @@ def test_bad_margin_requirements_are_refused_by_name(margin, needle):
     with pytest.raises(ScenarioError) as e:
         Requirements.from_dict({"objective": {"iae": 1.0}, "margin": [margin]})
     assert needle in str(e.value)
+
+
+@pytest.mark.slow
+def test_an_unstable_loop_has_no_delay_margin_and_the_engine_linearisation_says_what_flies(tmp_path, capsys):
+    # pick_and_place's PID at 15 s: on the double integrator l / Ixx (Ixx 15 times t = 0's) the
+    # loop's phase margin is negative and its closed loop unstable; the engine's own equations
+    # add the CoM coupling of the payload 0.6 m below (a restoring stiffness) and stay stable,
+    # as a run that is disturbed at the grasp shows.
+    from qmadrc.cli import _load
+
+    s = _load(None, "pick_and_place", ["controller.kind=pid"])
+    m = analysis.all_margins(s, at=15.0)["roll"]
+    # The closed loop by hand: ZOH double integrator x+ = Ad x + Bd u, u = -(kp phi + kd dphi + I) / b,
+    # I+ = I + Tc ki phi.
+    lp = analysis.loops(s, at=15.0)["roll"]
+    Tc, b, bt, c = lp.Tc, lp.b, lp.b_true, s.controller
+    kp, kd, ki = c.kp["roll"], c.kd["roll"], c.ki["roll"]
+    Ad = np.array([[1.0, Tc], [0.0, 1.0]])
+    Bd = np.array([[bt * Tc * Tc / 2.0], [bt * Tc]])
+    Acl = np.block([[Ad - Bd @ np.array([[kp, kd]]) / b, -Bd / b], [np.array([[Tc * ki, 0.0, 1.0]])]])
+    pole = np.max(np.abs(np.linalg.eigvals(Acl)))
+    assert pole > 1.0 and m["closed_loop_pole_max"] == pytest.approx(pole, rel=1e-9)
+    assert m["phase_margin_deg"] < 0.0 and not m["closed_loop_stable"] and m["delay_margin_s"] is None
+    assert m["engine_closed_loop_stable"] and m["engine_closed_loop_pole_max"] < 1.0
+    assert all(v["closed_loop_stable"] for v in analysis.all_margins(s, at=0.0).values())
+
+    out = tmp_path / "an"
+    assert main(["analyze", "--preset", "pick_and_place", "--at", "15", "--set", "controller.kind=pid",
+                 "--out", str(out), "--no-figures"]) == 0
+    lines = {ln.split()[0]: ln for ln in capsys.readouterr().out.splitlines() if ln.split()}
+    assert "unstable" in lines["roll"] and "inf" not in lines["roll"] and "unstable" not in lines["yaw"]
+    assert "roll:" in lines and "is stable" in lines["roll:"]
+    saved = json.loads((out / "margins.json").read_text())["channels"]["roll"]
+    assert saved["delay_margin_s"] is None and saved["closed_loop_stable"] is False
+
+    # The engine: a 2 deg roll set-point, the grasp at 10 s kicks the loop; the error decays
+    # (the double integrator's pole would grow it about 4-fold from 13 to 19 s; the climb at 20 s
+    # kicks it again).
+    run = tmp_path / "run"
+    assert main(["simulate", "--preset", "pick_and_place", "--set", "controller.kind=pid", "--set",
+                 "reference.roll_deg=2", "--set", "simulation.duration=20", "--out", str(run), "--no-figures"]) == 0
+    d = np.genfromtxt(run / "timeseries.csv", delimiter=",", names=True)
+    e = np.abs(d["phi"] - d["phi_ref"])
+    early, late = e[(d["t"] >= 11) & (d["t"] < 13)].max(), e[(d["t"] >= 17) & (d["t"] < 20)].max()
+    assert late < 0.5 * early

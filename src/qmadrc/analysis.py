@@ -67,6 +67,9 @@ class Loop:
     T: object
     noise_to_input: object  # C S: measurement noise to u
     disturbance_to_output: object  # (P / b_true) S: an acceleration disturbance to y
+    # The same controller closed around the engine's own equations linearised at the operating
+    # point (see :func:`engine_closed_loop`); None when not built.
+    engine_loop: object = None
 
 
 def gains_at_hover(scenario, at: float = 0.0, cp=None):
@@ -264,8 +267,90 @@ def loops(scenario, delay: float = 0.0, at: float = 0.0, cp=None) -> dict:
         # controller part acting on the measured output.
         N = ct.series(S, Cfb if Cfb is not None else Cy)
         Dist = ct.series(S, _plant(1.0, Tc, 0))  # an acceleration disturbance through 1/s^2 (sampled)
-        out[ch] = Loop(ch, Tc, float(b[i]), float(bt[i]), ctrl, P, Lsys, S, T, N, Dist)
+        eng = _engine_plant(cp, at, i, d, states=Cfb is None)
+        E = ct.feedback(eng, Kfb if Cfb is None else Cfb)
+        out[ch] = Loop(ch, Tc, float(b[i]), float(bt[i]), ctrl, P, Lsys, S, T, N, Dist, E)
     return out
+
+
+# Per channel: the engine's state indices (angle or altitude, its rate), the acceleration it
+# reads (plant.acceleration_tuple's order), the input U1..U4 driving it, and the translation
+# velocity it is coupled to through the CoM shift (Eq. 6: roll with y, pitch with x).
+_ENGINE_CHANNEL = {0: (L.PHI, L.DPHI, 0, 1, (L.DY, 5)), 1: (L.THETA, L.DTHETA, 1, 2, (L.DX, 4)),
+                   2: (L.PSI, L.DPSI, 2, 3, None), 3: (L.Z, L.DZ, 3, 0, None)}
+
+
+def _engine_plant(cp, at: float, i: int, delay_steps: int = 0, states: bool = False):
+    """Channel ``i``'s plant as the engine flies it, linearised (central differences of
+    ``plant.acceleration_tuple``) in level hover at time ``at``, ZOH at the control rate.
+
+    Unlike :func:`_plant`'s double integrator it keeps what the engine adds there: the CoM
+    coupling of Eq. 6 (a payload below the rotors gives the angle a restoring stiffness and
+    lowers its input gain), the coupled translation, drag and dG/dz. Outputs: the channel's
+    output, or (output, rate) with ``states``."""
+    from .disturbances import ground_effect_gain
+    from .plant import acceleration_tuple, arm_update
+
+    ct = _ct()
+    P = cp.P.copy()
+    if P[L.ARM_ON] != 0.0:
+        P[L.ARM_T] = math.nan
+        arm_update(float(at), P)
+    x0 = np.zeros(12)
+    x0[L.Z] = _altitude_at(cp, at)
+    u0 = np.zeros(5)
+    u0[0] = P[L.M] * P[L.GRAV] / ground_effect_gain(x0[L.Z], P)
+    pos, rate, acc, inp, coupled = _ENGINE_CHANNEL[i]
+    idx = [pos, rate] + ([coupled[0]] if coupled else [])
+    rows = [acc] + ([coupled[1]] if coupled else [])
+
+    def acc_at(x, u):
+        return np.array(acceleration_tuple(at, x, u, P))[rows]
+
+    def d_state(k):
+        h = 1e-6 * max(1.0, abs(x0[k]))
+        e = np.zeros(12)
+        e[k] = h
+        return (acc_at(x0 + e, u0) - acc_at(x0 - e, u0)) / (2.0 * h)
+
+    def d_input(k):
+        h = 1e-6 * max(1.0, abs(u0[k]))
+        e = np.zeros(5)
+        e[k] = h
+        return (acc_at(x0, u0 + e) - acc_at(x0, u0 - e)) / (2.0 * h)
+
+    n = len(idx)
+    A = np.zeros((n, n))
+    A[0, 1] = 1.0
+    for j, k in enumerate(idx):
+        col = d_state(k)
+        A[1, j] = col[0]
+        if coupled:
+            A[2, j] = col[1]
+    bu = d_input(inp)
+    B = np.zeros((n, 1))
+    B[1, 0] = bu[0]
+    if coupled:
+        B[2, 0] = bu[1]
+    C = np.eye(n)[:2] if states else np.eye(n)[:1]
+    Pd = ct.c2d(ct.ss(A, B, C, np.zeros((C.shape[0], 1))), cp.Tc, "zoh")
+    if delay_steps:
+        Pd = ct.series(ct.ss(ct.tf([1.0], [1.0] + [0.0] * delay_steps, cp.Tc)), Pd)
+    return Pd
+
+
+def _pole_max(sys, Tc: float) -> float:
+    """The largest |z| of the poles of ``sys`` (a continuous system's s mapped by z = exp(s Tc)),
+    0 for a static one: below 1 the system is stable."""
+    ct = _ct()
+    sys = ct.ss(sys)
+    A = np.asarray(sys.A)
+    if not A.size:
+        return 0.0
+    p = np.linalg.eigvals(A)
+    if not ct.isdtime(sys, strict=True):
+        return float(np.max(np.exp(p.real * Tc)))
+    return float(np.max(np.abs(p)))
 
 
 def frequencies(Tc: float, n: int = 2000) -> np.ndarray:
@@ -283,7 +368,14 @@ def margins(loop: Loop) -> dict:
     (deg, the smallest over the gain crossovers), delay
     margin (s, the phase margin over the highest crossover), crossover (rad/s), closed-loop
     bandwidth (|T| first below -3 dB, rad/s), sensitivity peak max |S| and noise gain max |C S|
-    (input units per output unit) over the grid up to Nyquist. Infinite margins are None."""
+    (input units per output unit) over the grid up to Nyquist. Infinite margins are None, and so
+    is the delay margin of a loop already unstable (it has none).
+
+    ``closed_loop_stable`` and ``closed_loop_pole_max`` (the largest |z| of the closed loop's
+    poles) say whether the loop analysed is stable; with ``loop.engine_loop``,
+    ``engine_closed_loop_stable`` and ``engine_closed_loop_pole_max`` say the same of the
+    controller closed around the engine's own equations linearised at that state (its CoM
+    coupling, drag), which the double-integrator model leaves out."""
     import warnings
 
     ct = _ct()
@@ -324,10 +416,21 @@ def margins(loop: Loop) -> dict:
     gm_db = 20.0 * math.log10(gm) if gm is not None else None
     pm_v = fin(pm)
     wgc_v = fin(wgc)
-    delay = math.radians(pm_v) / wgc_v if pm_v is not None and wgc_v and pm_v > 0 else None
-    return {"gain_margin_db": gm_db, "phase_margin_deg": pm_v, "delay_margin_s": delay,
-            "crossover_rad_s": wgc_v, "bandwidth_rad_s": bw,
-            "sensitivity_peak": float(_mag(loop.S, w).max()), "noise_gain": float(_mag(loop.noise_to_input, w).max())}
+    # The margins are read from L's frequency response; whether the loop they describe is stable
+    # is read from its closed-loop poles (a frequency response alone cannot tell a negative phase
+    # margin of a stable loop, with open-loop unstable poles, from an unstable one).
+    pole = _pole_max(loop.T, loop.Tc)
+    stable = pole < 1.0
+    delay = math.radians(pm_v) / wgc_v if pm_v is not None and wgc_v and pm_v > 0 and stable else None
+    out = {"gain_margin_db": gm_db, "phase_margin_deg": pm_v, "delay_margin_s": delay,
+           "crossover_rad_s": wgc_v, "bandwidth_rad_s": bw,
+           "sensitivity_peak": float(_mag(loop.S, w).max()), "noise_gain": float(_mag(loop.noise_to_input, w).max()),
+           "closed_loop_stable": bool(stable), "closed_loop_pole_max": pole}
+    if loop.engine_loop is not None:
+        ep = _pole_max(loop.engine_loop, loop.Tc)
+        out["engine_closed_loop_stable"] = bool(ep < 1.0)
+        out["engine_closed_loop_pole_max"] = ep
+    return out
 
 
 def _confirmed(sys, w, test) -> list[bool]:

@@ -447,10 +447,27 @@ def cmd_analyze(args) -> int:
     def f(v, scale=1.0, fmt="{:.2f}"):
         return _fmt(v, scale, fmt, none="inf")
 
+    def delay_cell(m):
+        # None is infinite only for a stable loop that never crosses |L| = 1; an unstable loop
+        # has no delay margin at all.
+        if not m["closed_loop_stable"]:
+            return "unstable"
+        return f(m["delay_margin_s"], 1e3, "{:.1f}")
+
     for ch, m in margins.items():
         print(f"{ch:<9} {f(m['gain_margin_db']):>8} {f(m['phase_margin_deg']):>9} "
-              f"{f(m['delay_margin_s'], 1e3, '{:.1f}'):>13} {f(m['crossover_rad_s']):>10} "
+              f"{delay_cell(m):>13} {f(m['crossover_rad_s']):>10} "
               f"{f(m['bandwidth_rad_s']):>10} {f(m['sensitivity_peak']):>7} {f(m['noise_gain'], 1, '{:.4g}'):>11}")
+    for ch, m in margins.items():
+        if not m["closed_loop_stable"]:
+            eng = m.get("engine_closed_loop_stable")
+            print(f"{ch}: the loop analysed (the controller on the double integrator b_true / s^2) is unstable "
+                  f"(closed-loop pole |z| = {m['closed_loop_pole_max']:.6f})"
+                  + ("" if eng is None else
+                     "; the controller closed around the engine's own equations linearised at this state "
+                     f"(CoM coupling, drag) is {'stable' if eng else 'unstable too'} "
+                     f"(|z| = {m['engine_closed_loop_pole_max']:.6f})"
+                     + (": these margins are the double integrator's, not the vehicle's" if eng else "")))
     if limit is not None:
         print(f"roll-pitch loop unstable beyond |Omega_r| = {limit:.4g} rad/s (Jr = {scenario.vehicle.Jr:g})")
     return 0

@@ -754,3 +754,21 @@ def test_the_figures_show_diverged_members():
             t = ln.get_xdata()
             stop = float(ln.get_label().split("at ")[1].split(" s")[0])
             assert len(t) > 10 and stop - 0.05 < t[-1] <= stop + 0.005  # (the label rounds to 10 ms)
+
+
+def test_the_scatter_title_fits_a_figure_of_one_parameter():
+    # One parameter: one column of panels, narrower than the title's line about diverged members.
+    from qmadrc.campaign import plots
+
+    text = ('[campaign]\nname = "t"\nsamples = 4\nseed = 5\nchunk = 4\n[base]\nsimulation = { duration = 1.0 }\n'
+            'fault = [{ kind = "rotor_efficiency", rotor = 2, efficiency = 0.95, start = 0.1 }]\n'
+            '[[parameter]]\nkey = "fault[0].efficiency"\ndistribution = "choice"\nvalues = [0.3, 1.0]\n')
+    r = run(Campaign.from_toml(text), quiet=True)
+    assert (r.status == execute.DIVERGED).any()
+    fig = plots.scatter(r)
+    fig.canvas.draw()
+    title = fig._suptitle
+    box = title.get_window_extent(fig.canvas.get_renderer())
+    W, H = fig.canvas.get_width_height()
+    assert 0 <= box.x0 and box.x1 <= W and box.y1 <= H
+    assert "diverged members (no metric)" in title.get_text().replace("\n", " ")

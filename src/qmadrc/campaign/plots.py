@@ -3,6 +3,8 @@ the worst members' responses beside the nominal run, and the sensitivity indices
 
 from __future__ import annotations
 
+import textwrap
+
 import numpy as np
 from matplotlib.figure import Figure
 
@@ -91,9 +93,13 @@ def scatter(r: CampaignResult) -> Figure:
                 ax.set_ylabel(name, fontsize=7)
             ax.tick_params(labelsize=6)
     gone = int((r.status == DIVERGED).sum())
-    fig.suptitle("each metric against each parameter (red: fails)"
-                 + (f"\npurple crosses along the top: the {gone} diverged members (no metric)" if gone else ""),
-                 fontsize=10)
+    lines = ["each metric against each parameter (red: fails)"]
+    if gone:
+        lines.append(f"purple crosses along the top: the {gone} diverged members (no metric)")
+    # One column of panels is narrower than the title: wrap it to the figure's width (about
+    # 6.5 points per character at 10 points), or it is clipped on both sides.
+    width = int(fig.get_figwidth() * 72 / 6.5)
+    fig.suptitle("\n".join(textwrap.fill(ln, width) for ln in lines), fontsize=10)
     fig.tight_layout()
     return fig
 

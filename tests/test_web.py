@@ -685,3 +685,25 @@ def test_a_run_beyond_the_models_validity_angle_is_flagged_in_the_answer(client)
     assert any("simulation.validity_angle_deg" in w for w in d["warnings"])
     r, d = sim(client, {})
     assert d["warnings"] == []
+
+
+def test_wind_beta_takes_what_its_message_says_and_a_long_integer_is_named(client):
+    # "must be a number or a list of 6 numbers": a list of 6 is taken (as a TOML file takes it),
+    # a list of 5 gets that message, a dict is still not a value.
+    r, d = sim(client, {"disturbances.wind_beta": [0.0, 0.0, 0.0, 0.1, 0.0, 0.0]})
+    assert r.status_code == 200, r.text
+    r, d = sim(client, {"disturbances.wind_beta": [1, 2, 3, 4, 5]})
+    assert r.status_code == 422 and d["key"] == "disturbances.wind_beta" and "list of 6" in d["error"]
+    r, d = sim(client, {"disturbances.wind_beta": "abc"})
+    assert r.status_code == 422 and "list of 6" in d["error"]
+    r, d = sim(client, {"disturbances.wind_beta": {"a": 1}})
+    assert r.status_code == 422 and "single value" in d["error"]
+    # 5000 digits is valid JSON, past Python's 4300-digit conversion limit: said so, by field.
+    body = '{"fields": {"vehicle.mass": ' + "9" * 5000 + "}}"
+    r = client.post("/api/simulate", content=body, headers={"content-type": "application/json"})
+    assert r.status_code == 422, r.text
+    d = r.json()
+    assert d["key"] == "vehicle.mass" and "5000 digits" in d["error"] and "not valid JSON" not in d["error"]
+    r = client.post("/api/simulate", content='{"fields": {"vehicle.mass": 2' + "0" * 4299 + "}}",
+                    headers={"content-type": "application/json"})
+    assert r.status_code == 422 and r.json()["key"] == "vehicle.mass"  # 4300 digits: converted, then out of range

@@ -43,7 +43,8 @@ from .errors import ScenarioError
 
 KINDS = ("adrc", "pd", "pid")
 MARGIN_KEYS = ("gain_margin_db", "phase_margin_deg", "delay_margin_s", "crossover_rad_s", "bandwidth_rad_s",
-               "sensitivity_peak", "noise_gain")
+               "sensitivity_peak", "noise_gain", "closed_loop_stable", "closed_loop_pole_max",
+               "engine_closed_loop_stable", "engine_closed_loop_pole_max")
 
 
 def _ct():

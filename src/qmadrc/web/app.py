@@ -131,6 +131,23 @@ def _allowed_keys() -> set:
 ALLOWED = _allowed_keys()
 
 
+def _list_keys() -> set:
+    """The allowed keys whose scenario value is a list (disturbances.wind_beta: a number or a
+    list of 6): the page may send those as a JSON array."""
+    d = Scenario().to_dict()
+    out = {"controller.eso_gains"}
+    for key in ALLOWED:
+        v = d
+        for part in key.split("."):
+            v = v.get(part) if isinstance(v, dict) else None
+        if isinstance(v, (list, tuple)):
+            out.add(key)
+    return out
+
+
+LIST_KEYS = _list_keys()
+
+
 def nest(flat: dict) -> dict:
     """The page's flat ``{dotted key: value}`` as a partial scenario (``controller.eso_gains[i]``
     collected into the list ``eso_gains``); a key the page may not set is refused."""
@@ -142,7 +159,7 @@ def nest(flat: dict) -> dict:
         if not isinstance(key, str) or key not in ALLOWED:
             raise WebError(422, f"{str(key)[:80]!r} cannot be set from the page; it accepts "
                                 f"{', '.join(sorted(ALLOWED))}", str(key)[:80])
-        if isinstance(value, (dict, list)) and key != "controller.eso_gains":
+        if isinstance(value, dict) or (isinstance(value, list) and key not in LIST_KEYS):
             raise WebError(422, f"{key} must be a single value", key)
         if key.startswith("controller.eso_gains["):
             eso[int(key[len("controller.eso_gains["):-1])] = value
@@ -584,14 +601,50 @@ def _error(status: int, message: str, key: str | None = None, extra=()) -> JSONR
     return r
 
 
+_INT_DIGITS = 4300  # Python's int-from-string limit (sys.get_int_max_str_digits' default)
+
+
+class _LongInt:
+    """An integer of the request body too long to convert; ``digits`` counts them."""
+
+    def __init__(self, digits: int):
+        self.digits = digits
+
+
+def _json_int(text: str):
+    n = len(text.lstrip("-"))
+    return _LongInt(n) if n > _INT_DIGITS else int(text)
+
+
+def _too_long(v, path: str = ""):
+    """(dotted path, digits) of the first too-long integer in the parsed body, or None."""
+    if isinstance(v, _LongInt):
+        return path, v.digits
+    items = v.items() if isinstance(v, dict) else enumerate(v) if isinstance(v, list) else ()
+    for k, x in items:
+        if path == "fields" and isinstance(k, str):  # the page's keys are dotted already
+            sub = k
+        else:
+            sub = f"{path}[{k}]" if isinstance(k, int) else (f"{path}.{k}" if path else str(k))
+        found = _too_long(x, sub)
+        if found is not None:
+            return found
+    return None
+
+
 async def _json_body(request: Request, allowed=("fields",)) -> dict:
     if request.headers.get("content-type", "").split(";")[0].strip() != "application/json":
         raise WebError(415, "send the request body as application/json")
     body = await request.body()
     try:
-        data = json.loads(body or b"{}")
+        data = json.loads(body or b"{}", parse_int=_json_int)
     except (ValueError, RecursionError):
         raise WebError(400, "the request body is not valid JSON") from None
+    where = _too_long(data)
+    if where is not None:  # valid JSON, but Python converts no integer past 4300 digits
+        path, n = where
+        raise WebError(422, f"{path or 'the request body'}: an integer of {n} digits is beyond any allowed "
+                            f"value (integers may have at most {_INT_DIGITS} digits)", path or None)
     if not isinstance(data, dict):
         raise WebError(422, "the request body must be a JSON object")
     for key in data:  # an option this route does not have is refused, not ignored

@@ -707,3 +707,34 @@ def test_wind_beta_takes_what_its_message_says_and_a_long_integer_is_named(clien
     r = client.post("/api/simulate", content='{"fields": {"vehicle.mass": 2' + "0" * 4299 + "}}",
                     headers={"content-type": "application/json"})
     assert r.status_code == 422 and r.json()["key"] == "vehicle.mass"  # 4300 digits: converted, then out of range
+
+
+def test_serve_on_a_wildcard_prints_urls_it_accepts_and_the_accepted_names(capsys, monkeypatch):
+    # 0.0.0.0 is no Host a browser can send that the check accepts: the printed URL must be one
+    # it does accept (localhost), followed by the --allow-host names, and the names listed.
+    import argparse
+    import re
+    import socket
+
+    import uvicorn
+
+    from qmadrc import cli_web
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    monkeypatch.setattr(uvicorn.Server, "run", lambda self: None)
+    p = argparse.ArgumentParser()
+    cli_web.register(p.add_subparsers(dest="command"))
+    args = p.parse_args(["serve", "--host", "0.0.0.0", "--port", str(port), "--allow-host", "box.lan",
+                         "--allow-host", "*.example.org", "--requirements", "none"])
+    assert cli_web.cmd_serve(args) == 0
+    err = capsys.readouterr().err
+    urls = re.findall(r"http://[^\s,;)]+/", err)
+    assert urls[0] == f"http://localhost:{port}/" and f"http://box.lan:{port}/" in urls
+    assert not any("0.0.0.0" in u or "*" in u for u in urls)
+    assert "accepted Host names: 127.0.0.1, localhost, [::1], box.lan, *.example.org" in err
+    app = web.create_app(requirements=None, warm=False, hosts=cli_web.served_hosts(args.host, args.allow_host))
+    with TestClient(app) as c:
+        for u in urls:
+            assert c.get("/api/tune/progress", headers={"host": u.split("/")[2]}).status_code == 200, u

@@ -66,6 +66,16 @@ def served_hosts(host: str, allow=()) -> list[str]:
     return list(dict.fromkeys(out))
 
 
+def serving_urls(host: str, port: int, allow=()) -> list[str]:
+    """The URLs ``qmadrc serve`` answers, the one to print first: the address listened on, or
+    for a wildcard (0.0.0.0, ::, whose Host header is refused) http://localhost; then one per
+    ``--allow-host`` name."""
+    bound = host.strip().lower()
+    first = "localhost" if bound in ("0.0.0.0", "::", "[::]", "") else (f"[{bound}]" if ":" in bound else bound)
+    names = [first] + [h for h in (_host_name(n) for n in allow or ()) if not h.startswith("*.")]
+    return [f"http://{n}:{port}/" for n in dict.fromkeys(names)]
+
+
 def _check_port(host: str, port: int) -> None:
     if not 0 < port < 65536:
         raise ScenarioError(f"--port {port}: must be from 1 to 65535")
@@ -108,8 +118,10 @@ def cmd_serve(args) -> int:
     from ._program import settle
 
     settle()  # started: from here short collections, for the page's latency
-    shown = f"[{args.host}]" if ":" in args.host else args.host
-    _say(f"serving http://{shown}:{args.port}/ (requirements: {req.name if req else 'none'}); Ctrl-C stops")
+    _say(f"serving {serving_urls(args.host, args.port, args.allow_host)[0]} (requirements: "
+         f"{req.name if req else 'none'}); Ctrl-C stops")
+    _say(f"accepted Host names: {', '.join(hosts)}; the page is also at "
+         f"{', '.join(serving_urls(args.host, args.port, args.allow_host)[1:]) or 'no other address'}")
     config = uvicorn.Config(app, host=args.host, port=args.port, log_level="warning", access_log=False,
                             limit_concurrency=64, timeout_keep_alive=5, server_header=False)
     uvicorn.Server(config).run()

@@ -560,3 +560,20 @@ def test_split_balances_the_drawing_cost():
     assert sorted(j for g in groups for j in g) == sorted(jobs)
     assert max(loads) - min(loads) <= 1.5
     assert all([j[0] for j in g] == sorted((j[0] for j in g), key=lambda n: int(n[1:])) for g in groups)
+
+
+def test_the_returned_design_star_shows_whole_at_the_edge_of_the_constraint_axis():
+    # The returned design is the iterate with the smallest constraint (-5.39e-5, as a tune found),
+    # others reach 1000 (diverged designs): the star sits at the bottom of the symlog axis.
+    h = _history([50.0, 20.0, 9.0, 4.0, 3.5], [1000.0, 2.0, 0.1, -5.39e-5, 1e-3])
+    for i, row in enumerate(h):
+        row["best_objective"] = [50.0, 20.0, 9.0, 4.0, 4.0][i]
+    fig = plots.fig_convergence(h, final={"objective": 4.0, "max_constraint": -5.39e-5, "feasible": True},
+                                requirements=Requirements.load("paper"))
+    fig.canvas.draw()
+    a2 = fig.axes[1]
+    (star,) = [ln for ln in a2.get_lines() if str(ln.get_label()).startswith("returned design")]
+    x, y = a2.transData.transform((star.get_xdata()[0], star.get_ydata()[0]))
+    half = star.get_markersize() / 2.0 * fig.dpi / 72.0
+    box = a2.get_window_extent()
+    assert box.y0 <= y - half and y + half <= box.y1

@@ -1198,6 +1198,12 @@ def fig_convergence(history, final=None, requirements=None) -> Figure:
         a2.set_yscale("symlog", linthresh=lt)
         lo = min(float(fin.min()) if fin.size else -1.0, -lt) * 1.5
         hi = max(float(fin.max()) if fin.size else 1.0, 10 * lt) * 1.5
+        # 1.5 times is a fifth of a decade: with many decades drawn, less than the star's half
+        # height, which then sits half outside. Pad by a share of the axis as drawn instead.
+        tr = a2.yaxis.get_transform()
+        tlo, thi = tr.transform([lo, hi])
+        pad = 0.08 * (thi - tlo)
+        lo, hi = (float(v) for v in tr.inverted().transform([tlo - pad, thi + pad]))
         a2.set_ylim(lo, hi)
         loc = SymmetricalLogLocator(linthresh=lt, base=10)
         loc.set_params(numticks=8)

@@ -685,3 +685,56 @@ def test_a_run_beyond_the_models_validity_angle_is_flagged_in_the_answer(client)
     assert any("simulation.validity_angle_deg" in w for w in d["warnings"])
     r, d = sim(client, {})
     assert d["warnings"] == []
+
+
+def test_wind_beta_takes_what_its_message_says_and_a_long_integer_is_named(client):
+    # "must be a number or a list of 6 numbers": a list of 6 is taken (as a TOML file takes it),
+    # a list of 5 gets that message, a dict is still not a value.
+    r, d = sim(client, {"disturbances.wind_beta": [0.0, 0.0, 0.0, 0.1, 0.0, 0.0]})
+    assert r.status_code == 200, r.text
+    r, d = sim(client, {"disturbances.wind_beta": [1, 2, 3, 4, 5]})
+    assert r.status_code == 422 and d["key"] == "disturbances.wind_beta" and "list of 6" in d["error"]
+    r, d = sim(client, {"disturbances.wind_beta": "abc"})
+    assert r.status_code == 422 and "list of 6" in d["error"]
+    r, d = sim(client, {"disturbances.wind_beta": {"a": 1}})
+    assert r.status_code == 422 and "single value" in d["error"]
+    # 5000 digits is valid JSON, past Python's 4300-digit conversion limit: said so, by field.
+    body = '{"fields": {"vehicle.mass": ' + "9" * 5000 + "}}"
+    r = client.post("/api/simulate", content=body, headers={"content-type": "application/json"})
+    assert r.status_code == 422, r.text
+    d = r.json()
+    assert d["key"] == "vehicle.mass" and "5000 digits" in d["error"] and "not valid JSON" not in d["error"]
+    r = client.post("/api/simulate", content='{"fields": {"vehicle.mass": 2' + "0" * 4299 + "}}",
+                    headers={"content-type": "application/json"})
+    assert r.status_code == 422 and r.json()["key"] == "vehicle.mass"  # 4300 digits: converted, then out of range
+
+
+def test_serve_on_a_wildcard_prints_urls_it_accepts_and_the_accepted_names(capsys, monkeypatch):
+    # 0.0.0.0 is no Host a browser can send that the check accepts: the printed URL must be one
+    # it does accept (localhost), followed by the --allow-host names, and the names listed.
+    import argparse
+    import re
+    import socket
+
+    import uvicorn
+
+    from qmadrc import cli_web
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    monkeypatch.setattr(uvicorn.Server, "run", lambda self: None)
+    p = argparse.ArgumentParser()
+    cli_web.register(p.add_subparsers(dest="command"))
+    args = p.parse_args(["serve", "--host", "0.0.0.0", "--port", str(port), "--allow-host", "box.lan",
+                         "--allow-host", "*.example.org", "--requirements", "none"])
+    assert cli_web.cmd_serve(args) == 0
+    err = capsys.readouterr().err
+    urls = re.findall(r"http://[^\s,;)]+/", err)
+    assert urls[0] == f"http://localhost:{port}/" and f"http://box.lan:{port}/" in urls
+    assert not any("0.0.0.0" in u or "*" in u for u in urls)
+    assert "accepted Host names: 127.0.0.1, localhost, [::1], box.lan, *.example.org" in err
+    app = web.create_app(requirements=None, warm=False, hosts=cli_web.served_hosts(args.host, args.allow_host))
+    with TestClient(app) as c:
+        for u in urls:
+            assert c.get("/api/tune/progress", headers={"host": u.split("/")[2]}).status_code == 200, u

@@ -213,3 +213,27 @@ def test_derive_gives_the_plain_python_formulas_bit_for_bit():
     assert (P[L.INV_DET1], P[L.INV_DET2]) == (1.0 / (1.0 + c), 1.0 / (1.0 - c))
     assert (P[L.INV_M], P[L.INV_KF], P[L.INV_KM]) == (1.0 / v.mass, 1.0 / v.kf, 1.0 / v.km)
     assert P[L.WIND_BC:L.WIND_BC + 6].tolist() == list(d.wind.beta) and not P[L.WIND_BS:L.WIND_BS + 6].any()
+
+
+@pytest.mark.parametrize("preset", ["paper", "pick_and_place", "mission_square"])
+def test_the_plant_layouts_kinds_are_what_the_code_writes(preset):
+    """The declaration says which slots plant.derive computes ("derived") and which a kernel
+    writes while it runs ("state"): poisoned, derive writes every derived slot and no other, and a
+    packed vector holds every declared slot (SIZE, then the arm's program)."""
+    from qmadrc import plant
+    from qmadrc.scenario import PRESETS
+
+    s = PRESETS[preset]()
+    P = s.compile().P
+    assert len(P) >= L.SIZE and sum(slot.size for slot in L.PLANT) == L.SIZE
+    span = {slot.kind: [] for slot in L.PLANT}
+    for slot in L.PLANT:
+        span[slot.kind] += range(L.INDEX[slot.name], L.INDEX[slot.name] + slot.size)
+    Q = P.copy()
+    Q[span["derived"]] = np.nan
+    plant.derive(Q)
+    assert np.array_equal(Q[span["derived"]], P[span["derived"]], equal_nan=False)  # written, as packing did
+    untouched = span["primary"] + span["state"]
+    assert np.array_equal(Q[untouched], P[untouched], equal_nan=True)
+    assert np.array_equal(Q[L.SIZE:], P[L.SIZE:], equal_nan=True)  # the arm's program
+    assert "| 0 | `M` | kg | primary | mass |" in L.table()

@@ -84,12 +84,14 @@ def check_out(out: str, force: bool = False) -> Path:
     return p
 
 
-def _alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` exists (one of another user's counts; a pid too large for the
+    system is taken as alive, so that what it marks is never removed)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
-    except PermissionError:
+    except (PermissionError, OverflowError):
         return True
     return True
 
@@ -113,7 +115,7 @@ def clean_stale(folder: Path) -> None:
             pid, dest = int(mark["pid"]), folder / str(mark["dest"])
         except (OSError, ValueError, KeyError, TypeError):
             continue  # not a folder qmadrc made: never touched
-        if pid == os.getpid() or _alive(pid):
+        if pid == os.getpid() or pid_alive(pid):
             continue
         if d.name.startswith(_OLD) and (d / "out").is_dir() and dest.parent == folder and not os.path.lexists(dest):
             with contextlib.suppress(OSError):

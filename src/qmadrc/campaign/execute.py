@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._output import pid_alive
 from ..errors import ParameterError, ScenarioError, SimulationDiverged
 from ..metrics import NMET
 from . import sampling, spec
@@ -316,7 +317,7 @@ class Store:
         parent.mkdir(parents=True, exist_ok=True)
         for old in parent.glob(f".{self.dir.name}-new-*"):  # left by a process that was killed
             try:
-                dead = not _alive(int(old.name.rsplit("-", 1)[1]))
+                dead = not pid_alive(int(old.name.rsplit("-", 1)[1]))
             except ValueError:
                 continue
             # only what _create makes there (a stamp and a lock): never a folder of the user's
@@ -465,16 +466,6 @@ def _sync_dir(folder: Path) -> None:
         pass
     finally:
         os.close(fd)
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except (PermissionError, OverflowError):
-        return True
-    return True
 
 
 def _lock(folder: Path) -> int | None:

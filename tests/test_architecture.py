@@ -236,4 +236,4 @@ def test_the_plant_layouts_kinds_are_what_the_code_writes(preset):
     untouched = span["primary"] + span["state"]
     assert np.array_equal(Q[untouched], P[untouched], equal_nan=True)
     assert np.array_equal(Q[L.SIZE:], P[L.SIZE:], equal_nan=True)  # the arm's program
-    assert "| 0 | `M` | kg | primary | mass |" in L.table()
+    assert "| 0 | `M` | kg | primary | real | mass |" in L.table()

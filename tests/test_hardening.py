@@ -501,9 +501,7 @@ def test_a_long_run_reports_progress_and_matches_the_direct_kernel_call():
 
     met = np.full((4, NMET), np.nan)
     info = np.zeros(engine.INFO_SIZE)
-    status = engine.closed_loop(cp.P, cp.Pn, cp.C, cp.Phi, cp.Gam, cp.x0, cp.ref_t, cp.ref_v, cp.ref_n, cp.n_steps,
-                                cp.n_sub, cp.Tc, cp.seed, engine.NO_TABLE, 0, np.empty((0, engine.NCOL)), True, met, info,
-                                engine.scratch())
+    status = engine.closed_loop(*cp.blocks(np.empty((0, engine.NCOL)), met, info, True), engine.scratch())
     assert status == engine.OK and np.array_equal(met, r.online_metrics, equal_nan=True)
 
 

@@ -20,8 +20,7 @@ def _raw(kernel, cp, online):
     log = np.zeros((nrow, len(cp.columns)))  # a diverged run leaves rows unwritten
     met = np.full((4, NMET), np.nan)
     info = np.zeros(engine.INFO_SIZE)
-    status = kernel(cp.P, cp.Pn, cp.C, cp.Phi, cp.Gam, cp.x0, cp.ref_t, cp.ref_v, cp.ref_n, cp.n_steps, cp.n_sub,
-                    cp.Tc, cp.seed, engine.NO_TABLE, cp.log_every, log, online, met, info, engine.scratch())
+    status = kernel(*cp.blocks(log, met, info, online), engine.scratch())
     return status, log, met, info
 
 
@@ -34,7 +33,7 @@ def test_a_plain_runs_kernel_gives_the_general_kernels_numbers_bit_for_bit(kind,
     online = log_every != 1
     f = engine.features_for(cp.P, cp.C, online)
     # The paper's kinds (adrc, and off for its open-loop drop) get a variant with only theirs.
-    assert f == engine.Features(False, False, False, False, False, online, kinds=kind in ("pd", "pid"))
+    assert f == engine.Features(False, False, False, False, False, online, kinds=kind in ("pd", "pid"), sensors=False)
     a, b = _raw(engine.kernel(f), cp, online), _raw(engine.closed_loop, cp, online)
     assert a[0] == b[0]  # "off" falls to its divergence limit: at the same period in both
     for x, y in zip(a[1:], b[1:]):
@@ -52,7 +51,7 @@ def test_a_run_with_extras_gets_the_general_kernel_and_a_variant_with_them_agree
     cm = m.compile()
     assert engine.features_for(cm.P, cm.C, False) is engine.ALL
     # A variant with exactly the arm compiled in still reads the run's switches.
-    f = engine.Features(arm=True, wind=False, faults=False, rigid=False, mission=False, metrics=False)
+    f = engine.Features(arm=True, wind=False, faults=False, rigid=False, mission=False, metrics=False, sensors=False)
     a, b = _raw(engine.kernel(f), cp, False), _raw(engine.closed_loop, cp, False)
     assert a[0] == b[0] == engine.OK
     np.testing.assert_array_equal(a[1], b[1])
@@ -74,9 +73,7 @@ def test_a_lean_log_holds_the_full_logs_columns_bit_for_bit(make):
     log = np.full((nrow, len(keep)), np.nan)
     met = np.full((4, NMET), np.nan)
     info = np.zeros(engine.INFO_SIZE)
-    status = engine.closed_loop(cp.P, cp.Pn, cp.C, cp.Phi, cp.Gam, cp.x0, cp.ref_t, cp.ref_v, cp.ref_n, cp.n_steps,
-                                cp.n_sub, cp.Tc, cp.seed, engine.NO_TABLE, cp.log_every, log, True, met, info,
-                                engine.scratch(width, keep))
+    status = engine.closed_loop(*cp.blocks(log, met, info, True), engine.scratch(width, keep))
     assert status == full[0] == engine.OK
     np.testing.assert_array_equal(log, full[1][:, keep])
     np.testing.assert_array_equal(met, full[2])
@@ -144,10 +141,8 @@ for what in sys.argv[1:]:
         out[what] = engine.run(cp, s).online_metrics
     elif what == "all":  # the kernel with everything, compiled first, then linked into the batch kernel
         met = np.full((4, NMET), np.nan)
-        engine.closed_loop(cp.P, cp.Pn, cp.C, cp.Phi, cp.Gam, cp.x0, cp.ref_t, cp.ref_v, cp.ref_n, cp.n_steps,
-                           cp.n_sub, cp.Tc, cp.seed, engine.NO_TABLE, cp.log_every,
-                           np.zeros((engine.log_rows(cp.n_steps, cp.log_every), len(cp.columns))), True, met,
-                           np.zeros(engine.INFO_SIZE), engine.scratch())
+        engine.closed_loop(*cp.blocks(np.zeros((engine.log_rows(cp.n_steps, cp.log_every), len(cp.columns))), met,
+                                      np.zeros(engine.INFO_SIZE), True), engine.scratch())
         out[what] = met.tolist()
     else:
         out[what] = simulate_batch([s]).metrics[0].tolist()
@@ -182,8 +177,8 @@ def test_every_kernel_variant_has_a_name_of_its_own():
     share a qualified name, so their compiled symbols differ whatever the counters."""
     from itertools import product
 
-    names = {engine.kernel(engine.Features(*flags)).py_func.__qualname__ for flags in product([False, True], repeat=7)}
-    assert len(names) == 2 ** 7
+    names = {engine.kernel(engine.Features(*flags)).py_func.__qualname__ for flags in product([False, True], repeat=8)}
+    assert len(names) == 2 ** 8
     assert engine.closed_loop.py_func.__qualname__ == "closed_loop_all"
     assert plant.rk4_step.py_func.__qualname__ != plant.rk4_step_no_arm.py_func.__qualname__
 

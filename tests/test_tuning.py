@@ -3,6 +3,8 @@
 import json
 import math
 
+from dataclasses import fields
+
 import numpy as np
 import pytest
 
@@ -267,13 +269,31 @@ def test_designs_are_compiled_as_their_scenarios_would_be(preset):
     rng = np.random.default_rng(5)
     Z = [prob.z0] + [prob.z0 + rng.normal(0.0, 0.05, len(prob.z0)) for _ in range(3)]
     got = prob._problems(Z)
-    assert prob._tpl and prob._fast  # the fast path is the one under test
+    assert prob._tpl  # the per-sample templates are the path under test
     want = []
     for z in Z:
         sc = prob.scenario(z)
         want += [(sc.updated(d) if d else sc).compile() for d in prob.samples]
     assert len(got) == len(want) == len(Z) * len(prob.samples)
-    assert all(tuning._same_problem(a, b) for a, b in zip(got, want))
+    assert all(_same_problem(a, b) for a, b in zip(got, want))
+
+
+def _same_problem(a, b) -> bool:
+    """Two compiled problems are the same, block for block and bit for bit."""
+    def flat(cp):
+        out = []
+        for f in fields(cp):
+            v = getattr(cp, f.name)
+            out += [(f.name + "." + k, x) for k, x in v._asdict().items()] if hasattr(v, "_asdict") else [(f.name, v)]
+        return out
+
+    for (n, x), (_, y) in zip(flat(a), flat(b)):
+        if isinstance(x, np.ndarray):
+            if x.shape != y.shape or x.dtype != y.dtype or x.tobytes() != y.tobytes():
+                return False
+        elif x != y:
+            return False
+    return True
 
 
 def test_a_sample_that_changes_the_sensors_is_compiled_pair_by_pair():
@@ -284,7 +304,7 @@ def test_a_sample_that_changes_the_sensors_is_compiled_pair_by_pair():
     got = prob._problems([prob.z0])
     assert prob._tpl is False
     sc = prob.scenario(prob.z0)
-    assert all(tuning._same_problem(a, sc.updated(d).compile()) for a, d in zip(got, prob.samples))
+    assert all(_same_problem(a, sc.updated(d).compile()) for a, d in zip(got, prob.samples))
 
 
 def test_forward_and_central_differences_both_solve_the_known_closed_loop():

@@ -17,6 +17,7 @@ one line, with no renumbering. :func:`table` prints the layout.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 NGUST = 8  # gusts a scenario may have
@@ -31,6 +32,7 @@ class Slot(NamedTuple):
     unit: str = "-"
     kind: str = "primary"  # "primary" (packed from the scenario), "derived" (plant.derive), "state" (a kernel's)
     doc: str = ""
+    type: str = "real"  # "real", "switch" (0 or 1) or "count" (a whole number, exact below 2^53)
 
 
 PLANT: tuple[Slot, ...] = (
@@ -43,24 +45,24 @@ PLANT: tuple[Slot, ...] = (
     Slot("ARM_L", unit="m", doc="l of Eq. 11 (multiplies U2, U3)"),
     Slot("JR", unit="kg m^2", doc="rotor inertia"),
     Slot("ZG_TRUE", unit="m", doc="the vehicle's CoM shift along z"),
-    Slot("COM_ON", doc="switch: Eq. 6 CoM coupling"),
+    Slot("COM_ON", type="switch", doc="switch: Eq. 6 CoM coupling"),
     Slot("KF", unit="N s^2", doc="thrust coefficient"),
     Slot("KM", unit="N m s^2", doc="drag-torque coefficient"),
     Slot("OMEGA_MAX", unit="rad/s", doc="rotor speed limit"),
     Slot("ROTOR_R", unit="m", doc="rotor radius"),
     Slot("DRAG", 6, unit="1/s", doc="drag coefficients per velocity state (dphi dtheta dpsi dz dx dy)"),
-    Slot("GE_ON", doc="switch: ground effect"),
+    Slot("GE_ON", type="switch", doc="switch: ground effect"),
     Slot("GE_RHO", doc="ground-effect coefficient rho"),
     Slot("GE_HSKID", unit="m", doc="rotor height above the ground when the skids touch it"),
     Slot("WIND_N", unit="rad/s", doc="angular frequency n of Eq. 4"),
     Slot("WIND_ALPHA", 6, doc="wind alpha_i of Eq. 4, per velocity state"),
     Slot("WIND_BETA", 6, doc="wind beta_i of Eq. 4, per velocity state"),
     Slot("WIND_PHASE", 6, unit="rad", doc="wind phase_i, per velocity state"),
-    Slot("CONTACT_ON", doc="switch: ground contact"),
+    Slot("CONTACT_ON", type="switch", doc="switch: ground contact"),
     # The moving arm and payloads (qmadrc.arm): a switch, the values the arm's changes are applied
     # to, the arm's constants, and the program's sizes; the program itself (knot times, extensions,
     # then mass, grasp and release time per payload) follows the fixed layout, from index SIZE.
-    Slot("ARM_ON", doc="switch: the moving arm and payloads"),
+    Slot("ARM_ON", type="switch", doc="switch: the moving arm and payloads"),
     Slot("ARM_M0", unit="kg", doc="mass with the arm at ARM_DREF and no payload"),
     Slot("ARM_ZG0", unit="m", doc="CoM shift with the arm at ARM_DREF and no payload"),
     Slot("ARM_I0", 3, unit="kg m^2", doc="Ixx, Iyy, Izz with the arm at ARM_DREF and no payload"),
@@ -69,25 +71,25 @@ PLANT: tuple[Slot, ...] = (
     Slot("ARM_DREF2", unit="m^2", doc="the squared distance the parallel-axis term is taken from"),
     Slot("ARM_TIP", unit="m", doc="payload below the arm's CoM (L_r / 2)"),
     Slot("ARM_DR2", unit="m^2", doc="D_r^2"),
-    Slot("ARM_KPA", doc="1: textbook parallel-axis term m_r d1^2 in Ixx, Iyy; 0: Eq. 8 as printed"),
-    Slot("ARM_REACT", doc="switch: the arm's reaction on the body (momentum)"),
-    Slot("ARM_JDOT", doc="switch: the rate-of-inertia term (d/dt J) omega"),
-    Slot("ARM_FF", doc="switch: the controller's model follows the changes (feed-forward)"),
-    Slot("ARM_SHAPE", doc="0 piecewise linear, 1 minimum jerk between knots"),
-    Slot("ARM_NK", doc="knots in the extension profile"),
-    Slot("ARM_NPL", doc="payloads"),
+    Slot("ARM_KPA", type="switch", doc="1: textbook parallel-axis term m_r d1^2 in Ixx, Iyy; 0: Eq. 8 as printed"),
+    Slot("ARM_REACT", type="switch", doc="switch: the arm's reaction on the body (momentum)"),
+    Slot("ARM_JDOT", type="switch", doc="switch: the rate-of-inertia term (d/dt J) omega"),
+    Slot("ARM_FF", type="switch", doc="switch: the controller's model follows the changes (feed-forward)"),
+    Slot("ARM_SHAPE", type="count", doc="0 piecewise linear, 1 minimum jerk between knots"),
+    Slot("ARM_NK", type="count", doc="knots in the extension profile"),
+    Slot("ARM_NPL", type="count", doc="payloads"),
     # Faults (qmadrc.faults): rotor i delivers ROTOR_EFF[i] of its thrust and drag torque from
     # ROTOR_T0[i] to ROTOR_T1[i] (healthy outside; FAULT_ON says whether any rotor has a fault).
     Slot("ROTOR_EFF", 4, doc="rotor efficiency, per rotor"),
     Slot("ROTOR_T0", 4, unit="s", doc="fault start, per rotor"),
     Slot("ROTOR_T1", 4, unit="s", doc="fault end, per rotor"),
-    Slot("FAULT_ON", doc="switch: any rotor fault"),
+    Slot("FAULT_ON", type="switch", doc="switch: any rotor fault"),
     # Wind additions (qmadrc.wind): gusts and Dryden turbulence, a wind velocity that acts through
     # the translational drag of Eq. 1.
-    Slot("GUST_N", doc="gusts in use"),
+    Slot("GUST_N", type="count", doc="gusts in use"),
     Slot("GUST", 4 * NGUST, doc="per gust: axis + 3 x shape, amplitude (m/s), start (s), duration (s)"),
-    Slot("TURB_ON", doc="switch: Dryden turbulence"),
-    Slot("TURB_SEED", doc="the turbulence stream's seed (an integer below 2^53, stored exactly)"),
+    Slot("TURB_ON", type="switch", doc="switch: Dryden turbulence"),
+    Slot("TURB_SEED", type="count", doc="the turbulence stream's seed (an integer below 2^53, stored exactly)"),
     Slot("TURB", 3 * TURB_AXIS, doc="per axis x, y, z: Phi (2x2), chol(Qd) (l11, l21, l22), c (2), chol(Pinf) (3)"),
     # --- derived by plant.derive (never written by Python) ---
     Slot("ZG", unit="m", kind="derived", doc="CoM shift used by the Eq. 6 coupling (0 when the coupling is off)"),
@@ -103,7 +105,7 @@ PLANT: tuple[Slot, ...] = (
     Slot("INV_KM", kind="derived", doc="1 / km"),
     # --- the arm's state, written by arm.update at every RK4 stage (zero without an arm) ---
     Slot("ARM_T", unit="s", kind="state", doc="time of the last update"),
-    Slot("ARM_CUR", kind="state", doc="profile segment the last update was in"),
+    Slot("ARM_CUR", type="count", kind="state", doc="profile segment the last update was in"),
     Slot("ARM_D1", unit="m", kind="state", doc="extension d1"),
     Slot("ARM_MP", unit="kg", kind="state", doc="attached payload mass"),
     Slot("ARM_ACC", unit="m/s^2", kind="state", doc="the arm's reaction along the thrust axis (specific force)"),
@@ -114,13 +116,14 @@ PLANT: tuple[Slot, ...] = (
     Slot("WV_Y", unit="m/s", kind="state", doc="wind velocity y"),
     Slot("WV_Z", unit="m/s", kind="state", doc="wind velocity z"),
     # --- the plant model ([plant], qmadrc.rigid; primary, written by rigid.apply after plant.pack) ---
-    Slot("RIGID_ON", doc="1: the rigid-body plant (qmadrc.rigid) replaces Eqs. 6, 11"),
-    Slot("COM_PRINTED", doc="1: Eq. 6's coupling transcribed from the printed z-down axes (plant.com_form)"),
-    Slot("AERO_HUB", doc="1: the rigid body's translational drag and wind act at the rotor hub (plant.aero_at)"),
+    Slot("RIGID_ON", type="switch", doc="1: the rigid-body plant (qmadrc.rigid) replaces Eqs. 6, 11"),
+    Slot("COM_PRINTED", type="switch", doc="1: Eq. 6's coupling transcribed from the printed z-down axes (plant.com_form)"),
+    Slot("AERO_HUB", type="switch", doc="1: the rigid body's translational drag and wind act at the rotor hub (plant.aero_at)"),
 )
 
 
-def _indices(slots) -> dict[str, int]:
+def indices(slots) -> dict[str, int]:
+    """Each slot's first index in a vector laid out in the order of ``slots``, and ``SIZE``."""
     out, i = {}, 0
     for s in slots:
         if s.name in out:
@@ -131,18 +134,34 @@ def _indices(slots) -> dict[str, int]:
     return out
 
 
-INDEX: dict[str, int] = _indices(PLANT)
+INDEX: dict[str, int] = indices(PLANT)
 globals().update(INDEX)  # M = 0, GRAV = 1, ..., SIZE: the constants the kernels read
 ARM_PROGRAM = INDEX["SIZE"]  # knot times (ARM_NK), extensions (ARM_NK), then (mass, grasp, release) per payload
 
 
+def check_types(vec, slots, what: str, prefix: str = "") -> None:
+    """Refuse a packed vector whose switches are not 0 or 1 or whose counts are not whole numbers
+    (a packing bug, not a user's input: the message names the slot), so that a float vector
+    keeps the types its declaration states."""
+    idx = indices(slots)
+    for s in slots:
+        if s.type == "real":
+            continue
+        for j in range(idx[s.name], idx[s.name] + s.size):
+            v = float(vec[j])
+            ok = v in (0.0, 1.0) if s.type == "switch" else (v == int(v) if math.isfinite(v) else False)
+            if not ok:
+                raise ValueError(f"{what}[{prefix}{s.name}] = {v!r}: a {s.type} must be "
+                                 + ("0 or 1" if s.type == "switch" else "a whole number"))
+
+
 def table(slots=PLANT) -> str:
     """The layout as a Markdown table (index range, name, unit, kind, doc), one row per slot."""
-    rows = ["| index | name | unit | kind | meaning |", "|---|---|---|---|---|"]
+    rows = ["| index | name | unit | kind | type | meaning |", "|---|---|---|---|---|---|"]
     for s in slots:
-        i = INDEX[s.name] if slots is PLANT else _indices(slots)[s.name]
+        i = INDEX[s.name] if slots is PLANT else indices(slots)[s.name]
         where = f"{i}" if s.size == 1 else f"{i}..{i + s.size - 1}"
-        rows.append(f"| {where} | `{s.name}` | {s.unit} | {s.kind} | {s.doc} |")
+        rows.append(f"| {where} | `{s.name}` | {s.unit} | {s.kind} | {s.type} | {s.doc} |")
     return "\n".join(rows)
 
 

@@ -37,7 +37,11 @@ from numba import njit, prange
 
 from . import _layout as L
 from . import engine
-from .controllers.base import C_NOISE, C_SIZE
+from . import controllers
+from .channels import STATE
+from .engine import ControlBlock, Output, PlantBlock, ReferenceBlock, RunBlock, scratch_compiled
+from .engine import closed_loop as _loop
+from .sensors import SensorBlock
 from .errors import ParameterError, ScenarioError, SimulationDiverged
 from .metrics import METRIC_NAMES, NMET, metrics_dict
 from .result import Result
@@ -48,20 +52,51 @@ DEFAULT_MAX_LOG_BYTES = 2 * 1024**3
 
 
 @njit(cache=True, parallel=True, nogil=True)  # nogil: a campaign builds its next chunk meanwhile
-def _batch_kernel(P, Pn, C, Phi, Gam, X0, RT, RV, RN, NS, NSUB, TC, SEED, NT, TI, LE, LOG, want_metrics, MET, INFO,
-                  STATUS):
+def _batch_kernel(P, Pn, C, Phi, Gam, X0, RT, RV, RN, NS, NSUB, TC, LE, LIM, SENS, NT, TI, LOG, want_metrics, MET,
+                  INFO, STATUS):
+    """Every member i of the stacked blocks through the closed loop (each on its own arrays, so a
+    member's numbers do not depend on the batch, the thread count or the order)."""
+    noise, bias, hold, delay, faults, nfault, seed, slog = SENS
     for i in prange(P.shape[0]):
         G = NT[TI[i]] if TI[i] >= 0 else NT[0, :0]
-        STATUS[i] = engine.closed_loop(P[i], Pn[i], C[i], Phi[i], Gam[i], X0[i], RT[i], RV[i], RN[i], NS[i],
-                                       NSUB[i], TC[i], SEED[i], G, LE[i], LOG[i], want_metrics, MET[i], INFO[i],
-                                       engine.scratch_compiled(0, TI[:0]))  # (no columns kept: the full log)
+        sens = SensorBlock(noise[i], bias[i], hold[i], delay[i], faults[i], nfault[i], seed[i], slog[i])
+        STATUS[i] = _loop(PlantBlock(P[i], Pn[i]), ControlBlock(C[i], Phi[i], Gam[i]), sens,
+                          ReferenceBlock(RT[i], RV[i], RN[i]), RunBlock(X0[i], NS[i], NSUB[i], TC[i], LE[i], LIM[i], G),
+                          Output(LOG[i], want_metrics, MET[i], INFO[i]),
+                          scratch_compiled(0, TI[:0], delay[i].max() + 1))  # (no columns kept: the full log)
+
+
+_batch_kernels: dict = {}
+
+
+def batch_kernel(kind=None):
+    """The batch kernel for members of the built-in kinds (None), or of a plug-in kind's module
+    (compiled in this process, with that kind's loop: :func:`qmadrc.engine.kernel`)."""
+    if kind is None:
+        return _batch_kernel
+    if kind.NAME not in _batch_kernels:
+        _batch_kernels[kind.NAME] = engine.rebind(_batch_kernel, f"batch_kernel_{kind.NAME}",
+                                                  _loop=engine.kernel_for(kind))
+    return _batch_kernels[kind.NAME]
+
+
+def kernel_groups(st: "Stacked") -> list:
+    """Members of ``st`` by the kernel they need: [(kind module or None, member indices)], the
+    built-in kinds sharing one group."""
+    kinds = st.C[:, engine.C_KIND].astype(np.int64)
+    groups: dict = {}
+    for i, k in enumerate(kinds.tolist()):
+        name = controllers.name_of(k)
+        key = None if controllers.builtin(name) else name
+        groups.setdefault(key, []).append(i)
+    return [(None if k is None else controllers.REGISTRY[k], np.array(ix, dtype=np.int64)) for k, ix in groups.items()]
 
 
 @lru_cache(maxsize=32)  # 320 kB each at 10,000 periods
 def _noise_table(seed: int, mask: tuple, n_steps: int) -> np.ndarray:
-    C = np.zeros(C_SIZE)
-    C[C_NOISE:C_NOISE + 4] = mask
-    G = engine.noise_table(C, seed, n_steps)
+    noise = np.zeros(12)
+    noise[list(STATE)] = mask
+    G = engine.noise_table(noise, seed, n_steps)
     G.flags.writeable = False
     return G
 
@@ -91,7 +126,16 @@ class Stacked:
     NS: np.ndarray
     NSUB: np.ndarray
     TC: np.ndarray
-    SEED: np.ndarray
+    LIM: np.ndarray  # (n, 4) divergence limits
+    # The sensor blocks, field by field (qmadrc.sensors.SensorBlock)
+    SN: np.ndarray  # (n, 12) noise
+    SB: np.ndarray  # (n, 12) bias
+    SH: np.ndarray  # (n, 12) int64 hold periods
+    SD: np.ndarray  # (n, 12) int64 delay periods
+    SF: np.ndarray  # (n, NSF, 4) sensor faults
+    SNF: np.ndarray  # (n,) int64 sensor faults in use
+    SEED: np.ndarray  # (n,) int64 noise seeds
+    SLOG: np.ndarray  # (n,) bool log the measurements
 
     def __len__(self) -> int:
         return self.P.shape[0]
@@ -114,10 +158,26 @@ class Stacked:
             RT=RT, RV=RV, RN=np.stack([p.ref_n for p in problems]),
             NS=np.array([p.n_steps for p in problems], dtype=np.int64),
             NSUB=np.array([p.n_sub for p in problems], dtype=np.int64),
-            TC=np.array([p.Tc for p in problems]),
-            SEED=np.array([p.seed for p in problems], dtype=np.int64))
+            TC=np.array([p.Tc for p in problems]), LIM=np.stack([p.limits for p in problems]),
+            SN=np.stack([p.sensors.noise for p in problems]), SB=np.stack([p.sensors.bias for p in problems]),
+            SH=np.stack([p.sensors.hold for p in problems]), SD=np.stack([p.sensors.delay for p in problems]),
+            SF=np.stack([p.sensors.faults for p in problems]),
+            SNF=np.array([p.sensors.nfault for p in problems], dtype=np.int64),
+            SEED=np.array([p.seed for p in problems], dtype=np.int64),
+            SLOG=np.array([bool(p.sensors.log) for p in problems], dtype=np.bool_))
 
-    def take(self, sl: slice) -> "Stacked":
+    @property
+    def sensors(self) -> tuple:
+        """The sensor blocks as the kernels take them (a tuple of the stacked fields)."""
+        return (self.SN, self.SB, self.SH, self.SD, self.SF, self.SNF, self.SEED, self.SLOG)
+
+    def sensor(self, i: int) -> SensorBlock:
+        """Member ``i``'s sensor block."""
+        return SensorBlock(self.SN[i], self.SB[i], self.SH[i], self.SD[i], self.SF[i], np.int64(self.SNF[i]),
+                           np.int64(self.SEED[i]), bool(self.SLOG[i]))
+
+    def take(self, sl) -> "Stacked":
+        """The members ``sl`` (a slice or an index array)."""
         return Stacked(**{k: getattr(self, k)[sl] for k in self.__dataclass_fields__})
 
     def noise_tables(self) -> tuple:
@@ -129,7 +189,7 @@ class Stacked:
         none. Tables stay cached for the next call with the same members (a tuner's next
         iteration).
         """
-        mask = self.C[:, C_NOISE:C_NOISE + 4] != 0.0
+        mask = self.SN[:, list(STATE)] != 0.0
         keys = [(int(s), tuple(m), int(k)) for s, m, k in zip(self.SEED, mask.tolist(), self.NS)]
         count = Counter(keys)
         shared = {key: j for j, key in enumerate(k for k, c in count.items() if c > 1 and any(k[1]))}
@@ -153,6 +213,7 @@ class BatchResult:
     kinds: np.ndarray  # (N,) controller kind codes (a kind's own columns follow the common ones)
     arms: np.ndarray  # (N,) bool: a member with an arm or payloads logs the arm's columns
     missions: np.ndarray  # (N,) bool: a member flying a mission logs the mission's columns
+    measured: np.ndarray  # (N,) bool: a member with [sensors] log = true logs its measurements
     rows: np.ndarray  # (N,) valid log rows per member
     scenarios: list | None
     wall_time: float
@@ -180,8 +241,34 @@ class BatchResult:
         if self.logs is None:
             raise ValueError("this batch logged metrics only (log='metrics'): no time series")
         sc = self.scenarios[i] if self.scenarios is not None else None
-        cols = engine.columns(int(self.kinds[i]), bool(self.arms[i]), bool(self.missions[i]))
+        cols = engine.columns(int(self.kinds[i]), bool(self.arms[i]), bool(self.missions[i]), bool(self.measured[i]))
         return Result(self.logs[i, : self.rows[i], : len(cols)].copy(), cols, scenario=sc)
+
+
+def run_kernel(s: Stacked, LE, LOG, MET, INFO, STATUS) -> None:
+    """The members of ``s`` through their batch kernel(s), into ``LOG``, ``MET``, ``INFO``, ``STATUS``
+    (one call for the built-in kinds; a plug-in kind's members in a call of their own).
+
+    Parameters
+    ----------
+    s : Stacked
+        The members.
+    LE : ndarray of int64
+        Log every LE[i] periods (0: no log).
+    LOG, MET, INFO, STATUS : ndarray
+        The outputs, (n, rows, columns), (n, 4, NMET), (n, INFO_SIZE), (n,).
+    """
+    groups = kernel_groups(s)
+    for kind, ix in groups:
+        whole = len(groups) == 1
+        part = s if whole else s.take(ix)
+        NT, TI = part.noise_tables()
+        out = (LOG, MET, INFO, STATUS) if whole else (LOG[ix], MET[ix], INFO[ix], STATUS[ix])
+        batch_kernel(kind)(part.P, part.Pn, part.C, part.Phi, part.Gam, part.X0, part.RT, part.RV, part.RN, part.NS,
+                           part.NSUB, part.TC, LE if whole else LE[ix], part.LIM, part.sensors, NT, TI,
+                           out[0], True, out[1], out[2], out[3])
+        if not whole:
+            LOG[ix], MET[ix], INFO[ix], STATUS[ix] = out
 
 
 def sweep(base: Scenario, columns: dict) -> list[Scenario]:
@@ -289,8 +376,9 @@ def simulate_batch(members: Sequence[Scenario] | Stacked, *, log: str = "metrics
     kinds = st.C[:, engine.C_KIND].astype(np.int64)
     arms = st.P[:, L.ARM_ON] != 0.0
     missions = st.C[:, engine.C_MIS_ON] != 0.0
-    ncol = max(len(engine.columns(int(k), bool(a), bool(m)))
-               for k, a, m in set(zip(kinds.tolist(), arms.tolist(), missions.tolist())))
+    measured = st.SLOG.copy()
+    ncol = max(len(engine.columns(int(k), bool(a), bool(m), bool(g)))
+               for k, a, m, g in set(zip(kinds.tolist(), arms.tolist(), missions.tolist(), measured.tolist())))
     need = n * R * ncol * 8
     if need > max_log_bytes:
         raise ParameterError("log", log, f"a log that fits in max_log_bytes = {max_log_bytes:,} B: this batch "
@@ -314,10 +402,7 @@ def simulate_batch(members: Sequence[Scenario] | Stacked, *, log: str = "metrics
         t0 = time.perf_counter()
         for a in range(0, n, chunk):
             sl = slice(a, min(n, a + chunk))
-            s = st.take(sl)
-            NT, TI = s.noise_tables()
-            _batch_kernel(s.P, s.Pn, s.C, s.Phi, s.Gam, s.X0, s.RT, s.RV, s.RN, s.NS, s.NSUB, s.TC, s.SEED, NT, TI,
-                          LE[sl], LOG[sl], True, MET[sl], INFO[sl], STATUS[sl])
+            run_kernel(st.take(sl), LE[sl], LOG[sl], MET[sl], INFO[sl], STATUS[sl])
             if progress:
                 _progress(sl.stop, n, t0)
     finally:
@@ -325,7 +410,7 @@ def simulate_batch(members: Sequence[Scenario] | Stacked, *, log: str = "metrics
     wall = time.perf_counter() - t0
     MET[STATUS != engine.OK] = np.nan
     return BatchResult(status=STATUS, info=INFO, metrics=MET, logs=LOG if every else None, rows=rows,
-                       kinds=kinds, arms=arms, missions=missions, scenarios=scenarios, wall_time=wall, steps=int(INFO[:, 0].sum()))
+                       kinds=kinds, arms=arms, missions=missions, measured=measured, scenarios=scenarios, wall_time=wall, steps=int(INFO[:, 0].sum()))
 
 
 __all__ = ["simulate_batch", "sweep", "BatchResult", "Stacked", "SimulationDiverged"]

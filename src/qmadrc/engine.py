@@ -1,10 +1,12 @@
 """The fixed-step closed loop, compiled end to end.
 
-Every control period Tc: measure (phi, theta, psi, z, with optional seeded noise), compute
-the four channel inputs (the controller kind's, :mod:`qmadrc.controllers`), mix them into
-clipped rotor speeds, log, feed the applied inputs to the observers, and advance the plant by ``n_sub`` RK4 steps with
-the inputs held. Python objects stay outside: :func:`run` takes a :class:`Compiled` problem
-(flat arrays, see :mod:`qmadrc.scenario`) and returns a :class:`qmadrc.result.Result`.
+Every control period Tc: measure (the sensor block, :mod:`qmadrc.sensors`: the twelve state
+quantities with their noise, bias, sampling, delay and faults), compute the four channel inputs
+from the measurements (the controller kind's, :mod:`qmadrc.controllers`; no controller reads the
+true state), mix them into clipped rotor speeds, log, feed the applied inputs to the observers,
+and advance the plant by ``n_sub`` RK4 steps with the inputs held. Python objects stay outside:
+:func:`run` takes a :class:`Compiled` problem (its blocks, built by
+:meth:`qmadrc.scenario.Scenario.compile`) and returns a :class:`qmadrc.result.Result`.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from __future__ import annotations
 import math
 from collections import namedtuple
 from dataclasses import dataclass, fields
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -26,10 +29,12 @@ from .channels import STATE as _CH_STATE
 from .controllers import _dispatch as ctl
 from .controllers import adrc as _adrc_kind
 from .controllers import off as _off_kind
-from .controllers.base import (C_BSCALE, C_K, C_KIND, C_MAX_ANGLE, C_MAX_DIST, C_MAX_RATE, C_MAX_SPEED,  # noqa: F401
-                               C_MIS_ON, C_NOISE, C_SF, C_SIZE, C_USE_G, NEXTRA, NXC)  # (C_K, C_SIZE: the layout, re-exported)
+from .controllers.base import (C_BSCALE, C_K, C_KIND, C_MIS_ON, C_SIZE, C_USE_G, NEXTRA,  # noqa: F401
+                               NXC)  # (C_K, C_SIZE: the layout, re-exported)
 from .controllers import position
 from . import faults, wind
+from . import sensors as sensors_
+from .sensors import OTHER as _OTHER_SIGNALS, STREAM2 as _STREAM2, SensorBlock
 from .disturbances import ground_effect_gain
 from .errors import SimulationDiverged
 from .metrics import NACC, NMET, acc_finish, acc_start, acc_update
@@ -54,7 +59,8 @@ NARM = len(ARM_COLUMNS)
 # With a mission (qmadrc.missions) these follow, before the kind's.
 MISSION_COLUMNS = ("x_ref", "y_ref", "mission_leg")
 NMIS = len(MISSION_COLUMNS)
-NCOL_MAX = NCOL + NARM + NMIS + NEXTRA
+NCOL_MAX = NCOL + NARM + NMIS + sensors_.NSIG + NEXTRA
+_OTHER = np.array(_OTHER_SIGNALS, dtype=np.int64)  # the quantities measured from the second noise stream
 # Rows of the reference knots: the four channels', then the mission's x, y and leg index.
 NREF = 7
 _COL_EST = 13
@@ -65,11 +71,26 @@ _COL_U = _COL_REF + 4
 KIND_NAMES = {code: name for name, code in KINDS.items()}
 
 
-def columns(kind, arm: bool = False, mission: bool = False) -> tuple:
-    """The logged columns of a run with controller ``kind`` (its name or its code), with the
-    arm's columns if it has an arm or payloads and the mission's if it flies one."""
+def columns(kind, arm: bool = False, mission: bool = False, measured: bool = False) -> tuple:
+    """The logged columns of a run.
+
+    Parameters
+    ----------
+    kind : str or int
+        The controller kind (its name or its code); its own columns come last.
+    arm : bool
+        The run has an arm or payloads (the arm's columns).
+    mission : bool
+        The run flies a mission (the mission's columns).
+    measured : bool
+        ``[sensors] log = true`` (the twelve ``<name>_meas`` columns).
+
+    Returns
+    -------
+    tuple of str
+    """
     return (COLUMNS + (ARM_COLUMNS if arm else ()) + (MISSION_COLUMNS if mission else ())
-            + controllers.columns(KIND_NAMES.get(kind, kind)))
+            + sensors_.columns(measured) + controllers.columns(controllers.name_of(kind)))
 
 
 # Status codes returned by the kernel.
@@ -98,21 +119,87 @@ class Compiled:
     n_steps: int  # control periods
     n_sub: int  # RK4 steps per control period
     Tc: float  # control period, s
-    seed: int = 0
+    sensors: SensorBlock  # what the controller measures (qmadrc.sensors)
+    limits: np.ndarray  # divergence limits (|phi|, |theta| rad; rates rad/s; speeds m/s; distances m)
     log_every: int = 1
     kind: str = "adrc"
 
     @property
+    def seed(self) -> int:
+        """The sensor noise's seed."""
+        return int(self.sensors.seed)
+
+    @property
     def arm(self) -> bool:
+        """Whether the run has a moving arm or payloads."""
         return bool(self.P[L.ARM_ON])
 
     @property
     def mission(self) -> bool:
+        """Whether the run flies a mission."""
         return bool(self.C[C_MIS_ON])
 
     @property
     def columns(self) -> tuple:
-        return columns(self.kind, self.arm, self.mission)
+        """The logged columns."""
+        return columns(self.kind, self.arm, self.mission, bool(self.sensors.log))
+
+    def features(self, metrics: bool = True) -> "Features":
+        """The kernel variant a run of this problem gets (:func:`features_for`)."""
+        return features_for(self.P, self.C, metrics, self.sensors)
+
+    def blocks(self, log, met, info, want_metrics: bool, G=None) -> tuple:
+        """The loop's arguments but the scratch: (plant, control, sensors, reference, run, output).
+
+        Parameters
+        ----------
+        log : ndarray
+            The log to fill, (rows, columns).
+        met : ndarray
+            (4, NMET) online metrics.
+        info : ndarray
+            (INFO_SIZE,) the run's report.
+        want_metrics : bool
+            Accumulate the metrics online.
+        G : ndarray, optional
+            The noise draws (:func:`noise_table`); default: drawn in the loop.
+
+        Returns
+        -------
+        tuple
+        """
+        return (PlantBlock(self.P, self.Pn), ControlBlock(self.C, self.Phi, self.Gam), self.sensors,
+                ReferenceBlock(self.ref_t, self.ref_v, self.ref_n),
+                RunBlock(self.x0, int(self.n_steps), int(self.n_sub), float(self.Tc), int(self.log_every),
+                         self.limits, NO_TABLE if G is None else G),
+                Output(log, bool(want_metrics), met, info))
+
+    def describe(self) -> str:
+        """The wiring of this problem, in the manner of python-control's ``connection_table()``:
+        the blocks and what is on in each, the kernel variant that will run, and the logged columns.
+
+        Returns
+        -------
+        str
+        """
+        P, C = self.P, self.C
+        on = lambda b: "on" if b else "off"  # noqa: E731
+        f = self.features(self.log_every != 1)
+        cols = self.columns
+        lines = [
+            f"plant      : {'rigid body (quaternion)' if P[L.RIGID_ON] else 'the paper' + chr(39) + 's Eqs. 6, 11'}; "
+            f"arm/payloads {on(P[L.ARM_ON])}, rotor faults {on(P[L.FAULT_ON])}, gusts {int(P[L.GUST_N])}, "
+            f"turbulence {on(P[L.TURB_ON])}, ground effect {on(P[L.GE_ON])}, ground contact {on(P[L.CONTACT_ON])}",
+            f"sensors    : {sensors_.describe(self.sensors)}; seed {self.seed}",
+            f"controller : kind {self.kind!r} at {1.0 / self.Tc:g} Hz, observer on every channel, "
+            f"mission position loop {on(C[C_MIS_ON])}",
+            f"reference  : {int(self.ref_n.max())} knots at most per row ({NREF} rows)",
+            f"run        : {self.n_steps} periods x {self.n_sub} RK4 steps, Tc = {self.Tc:g} s, "
+            f"log every {self.log_every} period(s)",
+            f"kernel     : closed_loop_{f.tag}" + ("" if controllers.builtin(self.kind) else f" with plug-in {self.kind!r}"),
+            f"columns    : {len(cols)}: {', '.join(cols)}",
+        ]
+        return "\n".join(lines)
 
 
 # --- small compiled helpers -------------------------------------------------------------
@@ -136,16 +223,17 @@ def _gauss(state):
 
 
 @njit(cache=True, error_model="numpy")
-def noise_draws(C, rng, g):
-    """One period's standard normals into ``g`` (4): one for each noisy channel, in channel order."""
+def noise_draws(noise, rng, g):
+    """One period's standard normals into ``g`` (4): one for each noisy output (the sensor block's
+    ``noise`` (12) at phi, theta, psi, z), in channel order."""
     for ch in range(4):
-        if C[C_NOISE + ch] != 0.0:
+        if noise[_CH_STATE[ch]] != 0.0:
             g[ch] = _gauss(rng)
 
 
 @njit(cache=True, error_model="numpy")
-def noise_table(C, seed, n_steps):
-    """The draws a run with controller vector ``C`` and ``seed`` makes, period by period
+def noise_table(noise, seed, n_steps):
+    """The draws a run with sensor noise ``noise`` (12) and ``seed`` makes, period by period
     (n_steps, 4; zeros for a channel without noise). Members of a batch that share seed, noisy
     channels and length (a tuner's designs, a gain sweep) read it instead of drawing: 4
     normals per period are a quarter of a noisy closed-loop step. Bit for bit the same."""
@@ -153,7 +241,7 @@ def noise_table(C, seed, n_steps):
     rng[0] = np.uint64(seed)
     G = np.zeros((n_steps, 4))
     for k in range(n_steps):
-        noise_draws(C, rng, G[k])
+        noise_draws(noise, rng, G[k])
     return G
 
 
@@ -191,12 +279,13 @@ def bhat(ch, y, Pn, C):
 
 
 @njit(cache=True, error_model="numpy")
-def diverged(x, C):
-    """Index of the first state outside its limits (or non-finite), -1 if none."""
-    amax = C[C_MAX_ANGLE]
-    wmax = C[C_MAX_RATE]
-    vmax = C[C_MAX_SPEED]
-    dmax = C[C_MAX_DIST]
+def diverged(x, lim):
+    """Index of the first state outside its limits ``lim`` (|phi|, |theta|; rates; speeds;
+    distances) or non-finite, -1 if none."""
+    amax = lim[0]
+    wmax = lim[1]
+    vmax = lim[2]
+    dmax = lim[3]
     # One branch in the common case; NaN fails every comparison and so lands in the slow path.
     if (abs(x[L.PHI]) <= amax and abs(x[L.THETA]) <= amax and abs(x[L.PSI]) <= 1e6
             and abs(x[L.DPHI]) <= wmax and abs(x[L.DTHETA]) <= wmax and abs(x[L.DPSI]) <= wmax
@@ -220,25 +309,36 @@ def diverged(x, C):
 
 
 Scratch = namedtuple("Scratch", "TS wv nrm trng y_last S XP Pxy Gxy pos K xh y ytr r dr b fh yh ft Ucmd Ua omega u5 "
-                                 "XC extra ptr rng A g ib ptr_end row keep")
+                                 "XC extra ptr rng A g ib ptr_end row keep ym held dbuf draw srng")
 
 
-def scratch(width: int = 0, keep=None):
+def scratch(width: int = 0, keep=None, delay: int = 1):
     """The closed loop's scratch arrays (:class:`Scratch`, zeros), fresh for each run: allocated by
     the caller, so that a kernel's compile does not type numba's allocation overloads, which
     numba compiles anew in every process (0.7 s of compile, 0.4-0.5 s of a first run's wall
     time). Called by :func:`run`; the batch and tuner kernels call :data:`scratch_compiled`
-    once per member, with both arguments.
+    once per member, with all three arguments.
 
-    ``keep`` (int64 array, not empty): a lean log, of only these columns of the full log (``width``
-    wide), in this order; each row is assembled in ``row`` first. The tuner's (its requirements
-    read a few columns): a 10 s run's log is then 0.7 MB instead of 3.6 MB (the paper set's 9 of 45
-    columns), which stays in the core's cache.
+    Parameters
+    ----------
+    width : int
+        Columns of the full log (only read with ``keep``).
+    keep : ndarray of int64, optional
+        A lean log, of only these columns of the full log (``width`` wide), in this order; each
+        row is assembled in ``row`` first. The tuner's (its requirements read a few columns): a
+        10 s run's log is then 0.7 MB instead of 3.6 MB (the paper set's 9 of 45 columns), which
+        stays in the core's cache.
+    delay : int
+        Columns of the sensors' delay line (:attr:`qmadrc.sensors.SensorBlock.buffer`).
+
+    Returns
+    -------
+    Scratch
     """
-    return _scratch(width, np.zeros(0, dtype=np.int64) if keep is None else keep)
+    return _scratch(width, np.zeros(0, dtype=np.int64) if keep is None else keep, delay)
 
 
-def _scratch(width, keep):
+def _scratch(width, keep, delay):
     return Scratch(TS=np.zeros((3, 2)), wv=np.zeros(3), nrm=np.zeros(6), trng=np.zeros(1, dtype=np.uint64),
                    y_last=np.zeros(4), S=np.zeros(_rigid.NS), XP=np.zeros((2, 3)), Pxy=np.zeros((2, 3, 3)),
                    Gxy=np.zeros((2, 3, 3)), pos=np.zeros(4), K=np.zeros(12), xh=np.zeros((4, 3)), y=np.zeros(4),
@@ -246,10 +346,69 @@ def _scratch(width, keep):
                    ft=np.zeros(4), Ucmd=np.zeros(4), Ua=np.zeros(4), omega=np.zeros(4), u5=np.zeros(5),
                    XC=np.zeros((4, NXC)), extra=np.zeros(NEXTRA), ptr=np.zeros(NREF, dtype=np.int64),
                    rng=np.zeros(1, dtype=np.uint64), A=np.zeros((4, NACC)), g=np.zeros(4), ib=np.zeros(4),
-                   ptr_end=np.zeros(4, dtype=np.int64), row=np.zeros((1, width)), keep=keep)
+                   ptr_end=np.zeros(4, dtype=np.int64), row=np.zeros((1, width)), keep=keep, ym=np.zeros(12),
+                   held=np.zeros(12), dbuf=np.zeros((12, max(delay, 1))), draw=np.zeros(12),
+                   srng=np.zeros(1, dtype=np.uint64))
 
 
 scratch_compiled = njit(cache=True, error_model="numpy")(_scratch)
+
+
+# --- the loop's blocks ------------------------------------------------------------------
+#
+# The compiled loop takes a handful of typed blocks rather than twenty positional arrays; each is
+# packed by the feature it belongs to (Scenario.compile) and a batch stacks them field by field.
+
+
+class PlantBlock(NamedTuple):
+    """The vehicle: the true plant's parameters ``P`` and the controller's model of it ``Pn``
+    (both in the layout of :mod:`qmadrc._layout`)."""
+
+    P: np.ndarray
+    Pn: np.ndarray
+
+
+class ControlBlock(NamedTuple):
+    """The controller: its vector ``C`` (:data:`qmadrc.controllers.base.CONTROL`) and the four
+    discrete observers ``Phi``, ``Gam`` (4, 3, 3) (:func:`qmadrc.adrc.discretise`)."""
+
+    C: np.ndarray
+    Phi: np.ndarray
+    Gam: np.ndarray
+
+
+class ReferenceBlock(NamedTuple):
+    """Piecewise-linear reference knots, one row per channel (roll, pitch, yaw, altitude), then the
+    mission's x, y and leg index: times ``t`` and values ``v`` (NREF, K), knots used ``n`` (NREF,)."""
+
+    t: np.ndarray
+    v: np.ndarray
+    n: np.ndarray
+
+
+class RunBlock(NamedTuple):
+    """How the loop runs: the initial state ``x0`` (12), control periods ``n_steps``, RK4 steps per
+    period ``n_sub``, period ``Tc`` (s), a log row every ``log_every`` periods (0: none), the
+    divergence ``limits`` (|phi|, |theta| rad; rates rad/s; speeds m/s; distances m) and the noise
+    draws ``G`` (:func:`noise_table`, or fewer than ``n_steps`` rows: drawn in the loop)."""
+
+    x0: np.ndarray
+    n_steps: int
+    n_sub: int
+    Tc: float
+    log_every: int
+    limits: np.ndarray
+    G: np.ndarray
+
+
+class Output(NamedTuple):
+    """What the loop writes: ``log`` (rows, columns), the online metrics ``met`` (4, NMET) when
+    ``want_metrics``, and ``info`` (INFO_SIZE)."""
+
+    log: np.ndarray
+    want_metrics: bool
+    met: np.ndarray
+    info: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -268,79 +427,189 @@ class Features:
     mission: bool = True
     metrics: bool = True
     kinds: bool = True  # every controller kind (controllers._dispatch); off: only the paper's adrc and off
+    sensors: bool = True  # the sensor model beyond the outputs' noise (bias, more noise, sampling, delay, log)
 
     @property
     def tag(self) -> str:
-        """The variant's name: "all", or a 0/1 per flag in field order ("0000000": plain)."""
+        """The variant's name: "all", or a 0/1 per flag in field order ("00000000": plain)."""
         if self == Features():
             return "all"
         return "".join("1" if getattr(self, f.name) else "0" for f in fields(self))
 
     @classmethod
-    def of(cls, P, C, metrics: bool) -> "Features":
-        """The least a run of packed arrays ``P``, ``C`` needs."""
+    def of(cls, P, C, metrics: bool, sens=None) -> "Features":
+        """The least a run of packed arrays ``P``, ``C`` and sensor block ``sens`` needs."""
         return cls(arm=bool(P[L.ARM_ON] != 0.0), wind=bool(P[L.GUST_N] > 0.0 or P[L.TURB_ON] != 0.0),
-                   faults=bool(P[L.FAULT_ON] != 0.0 or C[C_SF] > 0.0), rigid=bool(P[L.RIGID_ON] != 0.0),
-                   mission=bool(C[C_MIS_ON] != 0.0), metrics=bool(metrics),
-                   kinds=int(C[C_KIND]) not in (_adrc_kind.CODE, _off_kind.CODE))
+                   faults=bool(P[L.FAULT_ON] != 0.0 or (sens is not None and sens.nfault > 0)),
+                   rigid=bool(P[L.RIGID_ON] != 0.0), mission=bool(C[C_MIS_ON] != 0.0), metrics=bool(metrics),
+                   kinds=int(C[C_KIND]) not in (_adrc_kind.CODE, _off_kind.CODE),
+                   sensors=sens is not None and (sens.shaped or bool(sens.log)))
 
 
 ALL = Features()
 _kernels: dict = {}
 
 
-def features_for(P, C, metrics: bool) -> Features:
-    """The kernel a run of ``P``, ``C`` gets: a plain run (no arm, gusts, turbulence, faults,
-    rigid body or mission: the paper's experiment and its open-loop drop) one without the
-    extras' code, any other :data:`ALL`. Every variant is a compile of its own on a cold
-    cache (about 5 s plain, 11 s all), so the extras share one rather than one per combination.
-    A plain run of the paper's two kinds (adrc, and off for its open-loop drop) compiles only
-    those two (PD and PID are a second of the plain compile); of any other kind, all of them."""
-    f = Features.of(P, C, metrics)
-    if f.arm or f.wind or f.faults or f.rigid or f.mission:
+def features_for(P, C, metrics: bool, sens=None) -> Features:
+    """The kernel a run of ``P``, ``C`` and sensor block ``sens`` gets: a plain run (no arm, gusts,
+    turbulence, faults, rigid body, mission or sensor model beyond the outputs' noise: the paper's
+    experiment and its open-loop drop) one without the extras' code, any other :data:`ALL`. Every
+    variant is a compile of its own on a cold cache (about 5 s plain, 11 s all), so the extras
+    share one rather than one per combination. A plain run of the paper's two kinds (adrc, and off
+    for its open-loop drop) compiles only those two (PD and PID are a second of the plain compile);
+    of any other kind, all of them."""
+    f = Features.of(P, C, metrics, sens)
+    if f.arm or f.wind or f.faults or f.rigid or f.mission or f.sensors:
         return ALL
     return f
 
 
-def kernel(features: Features = ALL):
-    """The closed-loop kernel compiled with ``features`` (built once per process, compiled on
-    its first call and cached on disk per variant)."""
-    if features not in _kernels:
-        _kernels[features] = _build(features)
-    return _kernels[features]
+def kernel(features: Features = ALL, kind=None):
+    """The closed-loop kernel compiled with ``features``, built once per process, compiled on its
+    first call and cached on disk per variant.
+
+    Parameters
+    ----------
+    features : Features
+        The code compiled in.
+    kind : module, optional
+        A controller kind registered from outside the package (``qmadrc.controllers.register``):
+        the loop is compiled with that kind's functions in place of the built-in dispatch, in
+        this process (not cached on disk: numba cannot tell when the user's file changes).
+
+    Returns
+    -------
+    numba dispatcher
+        ``closed_loop(plant, control, sensors, reference, run, out, W) -> status``.
+    """
+    key = (features, None if kind is None else kind.NAME)
+    if key not in _kernels:
+        if kind is None:
+            _kernels[key] = _build(features)
+        else:
+            _kernels[key] = rebind(kernel(ALL), f"closed_loop_{kind.NAME}", ctl=dispatch_module(kind))
+    return _kernels[key]
+
+
+def kernel_for(kind):
+    """The loop with everything on (:data:`ALL`) for a registered controller kind (its module, or
+    its NAME): the built-in kinds share :data:`closed_loop`, a plug-in gets its own (see
+    :func:`kernel`).
+
+    Parameters
+    ----------
+    kind : module or str
+        The kind's module or its ``NAME``.
+
+    Returns
+    -------
+    numba dispatcher
+    """
+    mod = controllers.REGISTRY[kind] if isinstance(kind, str) else kind
+    return kernel(ALL) if controllers.builtin(mod.NAME) else kernel(ALL, mod)
+
+
+def dispatch_module(kind):
+    """A module standing in for :mod:`qmadrc.controllers._dispatch` in a plug-in kind's loop: its
+    ``command``, ``after`` and ``log`` call the kind's own (the missing ones do nothing)."""
+    import types
+
+    cmd = kind.command
+    aft = getattr(kind, "after", None)
+    lg = getattr(kind, "log", None)
+    mod = types.ModuleType(f"qmadrc_dispatch_{kind.NAME}")
+
+    @njit(error_model="numpy")
+    def command(k, C, XC, xh, ym, r, dr, ib, Pn, Tc, U):
+        cmd(C, XC, xh, ym, r, dr, ib, Pn, Tc, U)
+
+    if aft is None:
+        @njit(error_model="numpy")
+        def after(k, C, XC, ym, r, dr, U, Ua, b, Tc):
+            pass
+    else:
+        @njit(error_model="numpy")
+        def after(k, C, XC, ym, r, dr, U, Ua, b, Tc):
+            aft(C, XC, ym, r, dr, U, Ua, b, Tc)
+
+    if lg is None:
+        @njit(error_model="numpy")
+        def log(k, XC, out):
+            pass
+    else:
+        @njit(error_model="numpy")
+        def log(k, XC, out):
+            lg(XC, out)
+
+    mod.command, mod.after, mod.log = command, after, log
+    return mod
+
+
+def rebind(dispatcher, name: str, **names):
+    """A copy of a compiled function with some of its global names bound to other objects,
+    compiled in this process only (numba's cache cannot follow objects made at run time).
+
+    Parameters
+    ----------
+    dispatcher : numba dispatcher
+        The function to copy (its Python function and compile options are reused).
+    name : str
+        The copy's name.
+    **names
+        Global name -> the object the copy sees under it.
+
+    Returns
+    -------
+    numba dispatcher
+    """
+    import types
+
+    fn = dispatcher.py_func
+    g = dict(fn.__globals__)
+    g.update(names)
+    copy = types.FunctionType(fn.__code__, g, name, fn.__defaults__, fn.__closure__)
+    copy.__qualname__ = name
+    opts = {k: v for k, v in dispatcher.targetoptions.items() if k in ("parallel", "nogil", "error_model", "fastmath")}
+    return njit(cache=False, **opts)(copy)
 
 
 def _build(F: Features):
     # Closure constants: numba reads them at compile time and prunes the branches they close.
     # Plain values only: the cache keys a closure on its pickled constants, and a captured
     # dispatcher pickles differently in every process (the variant would never load).
-    ARM, WIND, FAULTS, RIGID, MISSION, METRICS, KINDS = (bool(F.arm), bool(F.wind), bool(F.faults), bool(F.rigid),
-                                                        bool(F.mission), bool(F.metrics), bool(F.kinds))
+    ARM, WIND, FAULTS, RIGID, MISSION, METRICS, KINDS, SENSING = (
+        bool(F.arm), bool(F.wind), bool(F.faults), bool(F.rigid), bool(F.mission), bool(F.metrics), bool(F.kinds),
+        bool(F.sensors))
     ADRC = _adrc_kind.CODE
 
     @njit_variant(f"closed_loop_{F.tag}", error_model="numpy", nogil=True)
-    def closed_loop(P, Pn, C, Phi, Gam, x0, ref_t, ref_v, ref_n, n_steps, n_sub, Tc, seed, G,
-                    log_every, log, want_metrics, met, info, W):
-        """Run the loop; rows of ``log`` every ``log_every`` periods (0: no log).
+    def closed_loop(plant, control, sens, ref, run, output, W):
+        """Run the loop on its blocks (:class:`PlantBlock`, :class:`ControlBlock`,
+        :class:`qmadrc.sensors.SensorBlock`, :class:`ReferenceBlock`, :class:`RunBlock`,
+        :class:`Output`) and its scratch arrays ``W`` (fresh, from :func:`scratch`; from
+        :data:`scratch_compiled` in a kernel); rows of the log every ``run.log_every`` periods.
 
-        ``W``: the loop's scratch arrays, fresh (a :class:`Scratch` from :func:`scratch`; from
-        :data:`scratch_compiled` in a kernel).
-
-        ``G``: the run's sensor-noise draws (:func:`noise_table`), or fewer than ``n_steps``
-        rows (:data:`NO_TABLE`) to draw them from ``seed`` here.
-        With ``want_metrics`` the channel metrics are accumulated online at every period into
-        ``met`` (4, NMET). The log's columns beyond NCOL hold the controller kind's own columns.
-        Returns the status; ``info`` (INFO_SIZE) receives the periods done, the
-        offending state index and the time at which the run stopped; a non-zero ``info[INFO_STOP]``
-        (set from another thread) stops the run within POLL periods.
+        The controller, the observer and the position loop read the sensor block's measurements
+        only. With ``output.want_metrics`` the channel metrics are accumulated online at every
+        period. The log's columns beyond the common ones hold the arm's, the mission's, the
+        measurements (``sens.log``) and then the kind's own columns. Returns the status;
+        ``output.info`` (INFO_SIZE) receives the periods done, the offending state index and the
+        time at which the run stopped; a non-zero ``info[INFO_STOP]`` (set from another thread)
+        stops the run within POLL periods.
         """
-        x = x0.copy()
+        P, Pn = plant.P, plant.Pn
+        C, Phi, Gam = control.C, control.Phi, control.Gam
+        ref_t, ref_v, ref_n = ref.t, ref.v, ref.n
+        n_steps, n_sub, Tc, log_every, lim, G = run.n_steps, run.n_sub, run.Tc, run.log_every, run.limits, run.G
+        log, want_metrics, met, info = output.log, output.want_metrics, output.met, output.info
+        noise = sens.noise
+        x = run.x0.copy()
         arm = P[L.ARM_ON] != 0.0
         ff = ARM and arm and P[L.ARM_FF] != 0.0
         gusts = P[L.GUST_N] > 0.0
         turb = P[L.TURB_ON] != 0.0
         rotor_fault = P[L.FAULT_ON] != 0.0
-        sensor_fault = C[C_SF] > 0.0
+        sensor_fault = sens.nfault > 0
         if (ARM and arm) or (WIND and (gusts or turb)):
             P = P.copy()  # the arm updates its mass terms in place, the wind its velocity
         if ARM and arm:
@@ -354,6 +623,7 @@ def _build(F: Features):
         Ucmd, Ua, omega, u5 = W.Ucmd, W.Ua, W.omega, W.u5
         XC, extra, ptr, rng = W.XC, W.extra, W.ptr, W.rng
         A, g, ib, ptr_end = W.A, W.g, W.ib, W.ptr_end
+        ym, held, dbuf, draw, srng = W.ym, W.held, W.dbuf, W.draw, W.srng
         if WIND and turb:
             # a stream of its own, apart from the sensor noise's even when the two seeds are equal
             trng[0] = np.uint64(int(P[L.TURB_SEED])) ^ np.uint64(0x5851F42D4C957F2D)
@@ -386,19 +656,33 @@ def _build(F: Features):
             position.load_observer(C, Pxy, Gxy)
             XP[0, 0] = x[L.X]
             XP[1, 0] = x[L.Y]
+        shaped = False
+        n_meas = 0
+        if SENSING:
+            shaped = sens.log or sens.delay.max() > 0 or sens.hold.max() > 1
+            for i in range(12):
+                if sens.bias[i] != 0.0:
+                    shaped = True
+            for i in _OTHER:
+                if noise[i] != 0.0:
+                    shaped = True
+            if sens.log:
+                n_meas = 12
+            srng[0] = np.uint64(sens.seed) ^ np.uint64(_STREAM2)
         xr = 0.0
         yr = 0.0
         leg = 0.0
         keep = W.keep
         lean = keep.shape[0] > 0
         out = W.row if lean else log  # where a row is written: the log itself, or a lean log's row
-        n_extra = (W.row.shape[1] if lean else log.shape[1]) - NCOL - n_arm - n_mis
+        n_extra = (W.row.shape[1] if lean else log.shape[1]) - NCOL - n_arm - n_mis - n_meas
         if n_extra > NEXTRA:
             n_extra = NEXTRA
-        rng[0] = np.uint64(seed)
+        rng[0] = np.uint64(sens.seed)
         kind = int(C[C_KIND])
         h = Tc / n_sub
-        noisy = C[C_NOISE] != 0.0 or C[C_NOISE + 1] != 0.0 or C[C_NOISE + 2] != 0.0 or C[C_NOISE + 3] != 0.0
+        noisy = (noise[_CH_STATE[0]] != 0.0 or noise[_CH_STATE[1]] != 0.0 or noise[_CH_STATE[2]] != 0.0
+                 or noise[_CH_STATE[3]] != 0.0)
         drawn = G.shape[0] >= n_steps  # the noise drawn beforehand (noise_table), else here
         t_last = (n_steps - 1) * Tc
         # Channel and row numbers as int64 values, not literals: a literal argument compiles a callee
@@ -426,6 +710,7 @@ def _build(F: Features):
                     info[INFO_BAD] = -1
                     info[INFO_TIME] = t
                     return INTERRUPTED
+            # --- measure: the controller reads ym (12) and y (its four outputs) only ---
             for ch in range(4):
                 y[ch] = x[_CH_STATE[ch]]
             if noisy:
@@ -433,12 +718,22 @@ def _build(F: Features):
                     for ch in range(4):
                         g[ch] = G[k, ch]
                 else:
-                    noise_draws(C, rng, g)
+                    noise_draws(noise, rng, g)
                 for ch in range(4):
-                    if C[C_NOISE + ch] != 0.0:
-                        y[ch] += C[C_NOISE + ch] * g[ch]
+                    if noise[_CH_STATE[ch]] != 0.0:
+                        y[ch] += noise[_CH_STATE[ch]] * g[ch]
+            if SENSING and shaped:
+                for i in _OTHER:
+                    if noise[i] != 0.0:
+                        draw[i] = _gauss(srng)
+                sensors_.shape(k, x, y, sens, draw, held, dbuf, ym)
+            else:
+                for i in range(12):
+                    ym[i] = x[i]
             if FAULTS and sensor_fault:
-                faults.sensors(t, C, y, y_last, xh)
+                faults.sensors(t, sens, y, y_last, xh)
+            for ch in range(4):
+                ym[_CH_STATE[ch]] = y[ch]
             if WIND and (gusts or turb):
                 wv[0] = 0.0
                 wv[1] = 0.0
@@ -474,7 +769,7 @@ def _build(F: Features):
                 xr, vxr = reference(ROW_X, t, ref_t, ref_v, ref_n, ptr)
                 yr, vyr = reference(ROW_X + 1, t, ref_t, ref_v, ref_n, ptr)
                 leg, _ = reference(ROW_X + 2, t, ref_t, ref_v, ref_n, ptr)
-                position.command(C, XP, Pxy, Gxy, x, xr, vxr, yr, vyr, y[2], Pn[L.GRAV], pos)
+                position.command(C, XP, Pxy, Gxy, ym, xr, vxr, yr, vyr, y[2], Pn[L.GRAV], pos)
                 r[0] = pos[0]
                 r[1] = pos[1]
                 dr[0] = 0.0
@@ -482,11 +777,11 @@ def _build(F: Features):
             for ch in range(4):
                 eso_correct(xh, Gam, ch, y[ch])
             if KINDS:
-                ctl.command(kind, C, XC, xh, y, x, r, dr, ib, Pn, Tc, Ucmd)
+                ctl.command(kind, C, XC, xh, ym, r, dr, ib, Pn, Tc, Ucmd)
             elif kind == ADRC:  # the paper's two kinds, called directly: neither has after() or log()
-                _adrc_kind.command(C, XC, xh, y, x, r, dr, ib, Pn, Tc, Ucmd)
+                _adrc_kind.command(C, XC, xh, ym, r, dr, ib, Pn, Tc, Ucmd)
             else:
-                _off_kind.command(C, XC, xh, y, x, r, dr, ib, Pn, Tc, Ucmd)
+                _off_kind.command(C, XC, xh, ym, r, dr, ib, Pn, Tc, Ucmd)
             # A non-finite command (an estimate gone to inf) would be clipped into a finite-looking
             # rotor speed: stop here and report it.
             if not (abs(Ucmd[0]) < math.inf and abs(Ucmd[1]) < math.inf and abs(Ucmd[2]) < math.inf
@@ -505,7 +800,7 @@ def _build(F: Features):
             if FAULTS and rotor_fault:  # the plant gets what the rotors give; the controller keeps its belief Ua
                 faults.rotor_inputs(t, omega, P, u5)
             if KINDS:
-                ctl.after(kind, C, XC, y, r, dr, x, Ucmd, Ua, b, Tc)
+                ctl.after(kind, C, XC, ym, r, dr, Ucmd, Ua, b, Tc)
             logging = log_every > 0 and k % log_every == 0
             o = 0 if lean else row
             if logging:
@@ -535,10 +830,13 @@ def _build(F: Features):
                     out[o, NCOL + n_arm] = xr
                     out[o, NCOL + n_arm + 1] = yr
                     out[o, NCOL + n_arm + 2] = leg
+                if SENSING and n_meas > 0:
+                    for i in range(12):
+                        out[o, NCOL + n_arm + n_mis + i] = ym[i]
                 if KINDS and n_extra > 0:
                     ctl.log(kind, XC, extra)
                     for i in range(n_extra):
-                        out[o, NCOL + n_arm + n_mis + i] = extra[i]
+                        out[o, NCOL + n_arm + n_mis + n_meas + i] = extra[i]
             for ch in range(4):
                 fh[ch] = xh[ch, 2]
                 yh[ch] = xh[ch, 0]
@@ -568,7 +866,7 @@ def _build(F: Features):
             if METRICS and want_metrics:
                 for ch in range(4):
                     acc_update(A, ch, k, t, ytr[ch], r[ch], yh[ch], fh[ch], ft[ch], Ua[_CH_U[ch]])
-            bad = diverged(x, C)
+            bad = diverged(x, lim)
             if bad >= 0:
                 info[INFO_DONE] = k + 1
                 info[INFO_BAD] = bad
@@ -621,15 +919,14 @@ def run(problem: Compiled, scenario=None, progress=None, online_metrics: bool | 
     met = np.full((4, NMET), np.nan)
     online = cp.log_every != 1 if online_metrics is None else bool(online_metrics)
     info = np.zeros(INFO_SIZE)
-    args = (cp.P, cp.Pn, cp.C, cp.Phi, cp.Gam, cp.x0, cp.ref_t, cp.ref_v, cp.ref_n,
-            cp.n_steps, cp.n_sub, cp.Tc, cp.seed, NO_TABLE, cp.log_every, log, online, met, info, scratch())
-    loop = kernel(features_for(cp.P, cp.C, online))
+    args = cp.blocks(log, met, info, online) + (scratch(delay=cp.sensors.buffer),)
+    loop = kernel(cp.features(online)) if controllers.builtin(cp.kind) else kernel_for(cp.kind)
     if cp.n_steps * cp.n_sub < _THREAD_STEPS:
         status = loop(*args)
     else:
         status = _run_in_thread(loop, args, info, cp.n_steps, progress)
     if status == DIVERGED:  # with the log up to it (the rows the kernel wrote: every period it finished)
-        raise diverged_error(info, cp.P, cp.C, Result(log[:log_rows(int(info[INFO_DONE]), cp.log_every)], cols,
+        raise diverged_error(info, cp.P, cp.sensors, Result(log[:log_rows(int(info[INFO_DONE]), cp.log_every)], cols,
                                                       scenario=scenario))
     msg = validity_message(log, scenario) if scenario is not None else None
     if msg:
@@ -688,7 +985,7 @@ def _run_in_thread(loop, args, info, n_steps, progress):
     return box[0]
 
 
-def likely_causes(t: float, P=None, C=None) -> list[str]:
+def likely_causes(t: float, P=None, sens=None) -> list[str]:
     """Faults, wind additions and payload events at work before ``t`` in the packed arrays: what a
     divergence report names first (a run with none of them points at the gains and the model)."""
     out = []
@@ -710,23 +1007,23 @@ def likely_causes(t: float, P=None, C=None) -> list[str]:
                 if grasp <= t:
                     out.append(f"the {m:g} kg payload[{j}] grasped at {grasp:g} s"
                                + (f" and released at {release:g} s" if release <= t else ""))
-    if C is not None:
-        for j in range(int(C[C_SF])):
-            b = C_SF + 1 + 4 * j
-            if C[b + 2] <= t:
-                kind = "frozen" if C[b + 1] == 1.0 else "dropped"
-                out.append(f"the {NAMES[int(C[b])]} measurement {kind} from {C[b + 2]:g} s")
+    if sens is not None:
+        for j in range(int(sens.nfault)):
+            ch, code, start, _ = sens.faults[j]
+            if start <= t:
+                kind = "frozen" if code == 1.0 else "dropped"
+                out.append(f"the {NAMES[int(ch)]} measurement {kind} from {start:g} s")
     return out
 
 
-def diverged_error(info, P=None, C=None, result=None) -> SimulationDiverged:
+def diverged_error(info, P=None, sens=None, result=None) -> SimulationDiverged:
     """The :class:`SimulationDiverged` of a run that stopped with ``info`` (INFO_SIZE), with the
     likely causes found in the packed ``P`` and ``C`` and the log up to the divergence
     (``result``), if given."""
     i = int(info[INFO_BAD])
     t = float(info[INFO_TIME])
     value = float(info[INFO_VALUE])
-    causes = likely_causes(t, P, C)
+    causes = likely_causes(t, P, sens)
     cause = f"; likely cause: {', '.join(causes)}" if causes else ""
     if i >= 12:
         return SimulationDiverged(

@@ -25,10 +25,11 @@ from numba import njit
 
 from . import _layout as L
 from .channels import NAMES as CHANNELS
-from .controllers.base import C_SF, NSF
 from .errors import InertSetting, ScenarioError, ScenarioWarning, show
 from .fields import Key, Table, choice, number, optional, section_class
 from .plant import forward
+
+NSF = 8  # sensor faults a scenario may have (rows of the sensor block's fault table)
 
 KINDS = ("rotor_efficiency", "sensor_freeze", "sensor_dropout")
 SENSOR_CODE = {"sensor_freeze": 1, "sensor_dropout": 2}
@@ -128,13 +129,10 @@ def pack_plant(P: np.ndarray, faults) -> None:
             P[L.FAULT_ON] = 1.0
 
 
-def pack_sensors(C: np.ndarray, faults) -> None:
-    """Sensor faults into the controller vector's block (what the measurement sees)."""
-    sensor = [f for f in faults if f.kind != "rotor_efficiency"]
-    C[C_SF] = len(sensor)
-    for j, f in enumerate(sensor):
-        b = C_SF + 1 + 4 * j
-        C[b:b + 4] = (CHANNELS.index(f.channel), SENSOR_CODE[f.kind], f.start, math.inf if f.end is None else f.end)
+def sensor_rows(faults) -> list:
+    """The sensor faults as the sensor block's rows: (channel index, 1 freeze / 2 dropout, start, end)."""
+    return [(CHANNELS.index(f.channel), SENSOR_CODE[f.kind], f.start, math.inf if f.end is None else f.end)
+            for f in faults if f.kind != "rotor_efficiency"]
 
 
 # --- compiled ----------------------------------------------------------------------------
@@ -157,19 +155,19 @@ def rotor_inputs(t, omega, P, U):
 
 
 @njit(cache=True, error_model="numpy")
-def sensors(t, C, y, last, xh):
-    """Apply the sensor faults at t to the measurements ``y`` (4) in place.
+def sensors(t, sens, y, last, xh):
+    """Apply the sensor faults of the sensor block ``sens`` at t to the measurements ``y`` (4) in place.
 
     ``last`` holds each channel's last healthy reading (updated here); a frozen channel reads
     it, a dropped one reads the observer's prediction ``xh[ch, 0]`` (so the correction is zero).
     """
     hit = np.zeros(4, dtype=np.bool_)
-    for j in range(int(C[C_SF])):
-        b = C_SF + 1 + 4 * j
-        if C[b + 2] <= t < C[b + 3]:
-            ch = int(C[b])
+    F = sens.faults
+    for j in range(sens.nfault):
+        if F[j, 2] <= t < F[j, 3]:
+            ch = int(F[j, 0])
             hit[ch] = True
-            y[ch] = last[ch] if C[b + 1] == 1.0 else xh[ch, 0]
+            y[ch] = last[ch] if F[j, 1] == 1.0 else xh[ch, 0]
     for ch in range(4):
         if not hit[ch]:
             last[ch] = y[ch]

@@ -31,6 +31,8 @@ from .errors import ParameterError, ScenarioError, ScenarioWarning, show
 from .params import Geometry, Vehicle
 from .plant import pack
 from . import rigid
+from . import sensors as sensors_
+from .sensors import SENSORS_TABLE
 from .controllers import position
 
 CHANNELS = channels.NAMES
@@ -191,25 +193,15 @@ Reference = section_class("Reference", REFERENCE_TABLE, __name__, (
     "(t, value) knots (``roll_deg_profile``, ...), which then replaces the constant."), bases=(_ReferenceMethods,))
 
 
-def _sensor_key(name, doc, **limits):
-    conv = lambda k, v, cur=None: _number(k, v, **limits)  # noqa: E731
-    return Key(name, 0, conv, check=conv, doc=doc)
-
-
-SENSORS_TABLE = Table("sensors", [
-    _sensor_key(f"noise_{s}", f"standard deviation of the white noise on the measured {s} (rad or m)",
-                lo=NOISE_LIMITS[0], hi=NOISE_LIMITS[1]) for s in _SENSED] + [
-    _sensor_key("seed", "noise seed (each run's stream is its own)", lo=SEED_LIMITS[0], hi=SEED_LIMITS[1],
-                integer=True)])
-
-
 class _SensorMethods:
     @property
     def noise_std(self) -> dict:
+        """The white noise on the four controlled outputs (phi, theta, psi, z)."""
         return {s: getattr(self, f"noise_{s}") for s in _SENSED}
 
 
-Sensors = section_class("Sensors", SENSORS_TABLE, __name__, "Measurement noise on phi, theta, psi and z.",
+Sensors = section_class("Sensors", SENSORS_TABLE, __name__, "What the controller measures: the keys of "
+                        "qmadrc.sensors.SENSORS_TABLE (noise, bias, sampling and delay per quantity).",
                         bases=(_SensorMethods,))
 
 
@@ -398,34 +390,12 @@ class Scenario:
         rigid.check(self)
         faults_.pack_plant(P, self.faults)
         wind_.pack(P, self, Tc)
-        Phi = np.empty((4, 3, 3))
-        Gam = np.empty((4, 3, 3))
-        for i, ch in enumerate(CHANNELS):
-            try:
-                Phi[i], Gam[i] = discretise(c.eso_gains[ch], Tc, c.discretisation,
-                                            f"controller.eso_gains.{ch}")
-            except ParameterError as e:
-                raise ScenarioError(str(e)) from None
-        C = np.zeros(engine.C_SIZE)
-        C[engine.C_KIND] = engine.KINDS[c.kind]
-        C[engine.C_USE_G] = 1.0 if c.bhat_ground_effect else 0.0
-        for i, ch in enumerate(CHANNELS):
-            C[engine.C_BSCALE + i] = c.bhat_scale[ch]
-        controllers.REGISTRY[c.kind].pack(c, C)
-        plan = None
-        if self.mission is not None:
-            plan = missions.check(self)
-            try:
-                position.pack(self.mission, Tc, C)
-            except ParameterError as e:
-                raise ScenarioError(str(e)) from None
-        C[engine.C_NOISE:engine.C_NOISE + 4] = [getattr(self.sensors, f"noise_{s}") for s in _SENSED]
-        faults_.pack_sensors(C, self.faults)
+        L.check_types(P, L.PLANT, "P")
+        plan = missions.check(self) if self.mission is not None else None
+        C, Phi, Gam = control_block(c, self.mission)
+        sens = sensors_.pack(self.sensors, self.faults, c.rate_hz)
         s = self.simulation
-        C[engine.C_MAX_ANGLE] = math.radians(s.max_angle_deg)
-        C[engine.C_MAX_RATE] = s.max_rate
-        C[engine.C_MAX_SPEED] = s.max_speed
-        C[engine.C_MAX_DIST] = s.max_distance
+        limits = np.array([math.radians(s.max_angle_deg), s.max_rate, s.max_speed, s.max_distance])
         knots = [self.reference.knots(k) for k in _REF_KEYS]
         if plan is None:
             knots += [(np.zeros(1), np.zeros(1))] * 3
@@ -443,7 +413,7 @@ class Scenario:
         n_steps = self.n_steps
         log_every = s.log_every if log_every is None else log_every
         rows = engine.log_rows(n_steps, log_every)
-        ncol = len(engine.columns(c.kind, arm_.active(self), self.mission is not None))
+        ncol = len(engine.columns(c.kind, arm_.active(self), self.mission is not None, sens.log))
         need = rows * ncol * 8
         if need > MAX_LOG_BYTES:
             fit = -(-n_steps * ncol * 8 // MAX_LOG_BYTES)
@@ -455,7 +425,7 @@ class Scenario:
         x0 = np.array(self.initial, dtype=float)
         return engine.Compiled(P=P, Pn=self._model(P).pack(), C=C, Phi=Phi, Gam=Gam, x0=x0, ref_t=ref_t,
                                ref_v=ref_v, ref_n=ref_n, n_steps=n_steps, n_sub=s.substeps, Tc=Tc,
-                               seed=self.sensors.seed, log_every=log_every, kind=c.kind)
+                               sensors=sens, limits=limits, log_every=log_every, kind=c.kind)
 
     def _packed(self) -> np.ndarray:
         """The true vehicle's parameter vector, with the arm's programme."""
@@ -529,6 +499,51 @@ class Scenario:
 
 
 # --- TOML in and out -------------------------------------------------------------------------
+
+
+def control_block(c, mission=None) -> tuple:
+    """The controller block of a ``[controller]`` section (and the mission's position loop, which
+    shares it): ``(C, Phi, Gam)``, the vector laid out as :data:`qmadrc.controllers.base.CONTROL`
+    and the four discrete observers. :meth:`Scenario.compile` and the tuner (which re-packs only
+    this block for each design) both build it here.
+
+    Parameters
+    ----------
+    c : Controller
+        The ``[controller]`` section.
+    mission : qmadrc.missions.Mission, optional
+        The mission, whose position loop is packed into the same vector.
+
+    Returns
+    -------
+    tuple of ndarray
+        ``C`` (C_SIZE,), ``Phi`` and ``Gam`` (4, 3, 3).
+    """
+    Tc = 1.0 / c.rate_hz
+    Phi = np.empty((4, 3, 3))
+    Gam = np.empty((4, 3, 3))
+    done = {}
+    for i, ch in enumerate(CHANNELS):
+        g = tuple(c.eso_gains[ch])
+        if g not in done:  # the same triple on several channels is discretised once
+            try:
+                done[g] = discretise(g, Tc, c.discretisation, f"controller.eso_gains.{ch}")
+            except ParameterError as e:
+                raise ScenarioError(str(e)) from None
+        Phi[i], Gam[i] = done[g]
+    C = np.zeros(engine.C_SIZE)
+    C[engine.C_KIND] = controllers.REGISTRY[c.kind].CODE
+    C[engine.C_USE_G] = 1.0 if c.bhat_ground_effect else 0.0
+    for i, ch in enumerate(CHANNELS):
+        C[engine.C_BSCALE + i] = c.bhat_scale[ch]
+    controllers.REGISTRY[c.kind].pack(c, C)
+    if mission is not None:
+        try:
+            position.pack(mission, Tc, C)
+        except ParameterError as e:
+            raise ScenarioError(str(e)) from None
+    L.check_types(C, controllers.base.CONTROL, "C", "C_")
+    return C, Phi, Gam
 
 
 def read_text(path, what: str = "file") -> str:
@@ -669,6 +684,10 @@ def show_toml(scenario: Scenario) -> str:
         line for k in CONTROLLER_TABLE.keys if k.writes is not None for line in _commented(k)]}
     if scenario.reference.profiles:
         alternatives.pop("reference")
+    alternatives["sensors"] = [  # the per-quantity tables that are not set, commented with an example
+        f"# {k.name} = {{ {', '.join(f'{q} = {_toml_value(v)}' for q, v in k.example.items())} }}  # {k.doc}"
+        for k in SENSORS_TABLE.keys
+        if k.example is not None and not getattr(scenario.sensors, k.name)]
     if scenario.geometry is None:
         alternatives["vehicle"] = [
             "", "# [vehicle.geometry]  # instead of mass, z_G, Ixx, Iyy, Izz: Eqs. 5, 7-10 from the frame (two",

@@ -22,7 +22,6 @@ import math
 import sys
 import time
 from dataclasses import dataclass, fields, replace
-from types import SimpleNamespace
 
 import numba
 import numpy as np
@@ -34,10 +33,12 @@ from ._cache import njit_variant
 from . import controllers
 from .adrc import PAPER_ESO_GAINS, _discretise, check_eso_gains, discretise
 from .batch import Stacked
+from .engine import ControlBlock, Output, PlantBlock, ReferenceBlock, RunBlock, scratch_compiled
+from .sensors import SensorBlock
 from .errors import ParameterError, ScenarioError
 from .metrics import NMET
 from .requirements import NORMALISED_TOLERANCE, Requirements, _distances, _tracks
-from .scenario import Scenario
+from .scenario import Scenario, control_block
 
 CHANNELS = engine.CHANNELS
 SPACES = ("paper", "per_channel", "bandwidth")
@@ -171,24 +172,25 @@ class DesignSpace:
         return np.array(out)
 
 
-# The loop of a batch whose members are all plain (no arm, wind additions, faults, rigid body or
-# mission; the paper's kinds), with online metrics: about 4 % faster a run than the loop with
-# everything, with the same numbers, and half its compile on a first tune.
-PLAIN_LOOP = engine.Features(False, False, False, False, False, True, False)
+# The loop of a batch whose members are all plain (no arm, wind additions, faults, rigid body,
+# mission or sensor model; the paper's kinds), with online metrics: about 4 % faster a run than
+# the loop with everything, with the same numbers, and half its compile on a first tune.
+PLAIN_LOOP = engine.Features(False, False, False, False, False, True, False, False)
 _plain_loop = engine.kernel(PLAIN_LOOP)
 
 
-def takes_plain_loop(P, C) -> bool:
-    """Whether a member of packed arrays ``P``, ``C`` can run on the plain loop (:data:`PLAIN_LOOP`)."""
-    return engine.features_for(P, C, True) == PLAIN_LOOP
+def takes_plain_loop(P, C, sens=None) -> bool:
+    """Whether a member of packed arrays ``P``, ``C`` and sensor block ``sens`` can run on the plain
+    loop (:data:`PLAIN_LOOP`)."""
+    return engine.features_for(P, C, True, sens) == PLAIN_LOOP
 
 
 def _make_tune_kernel(plain: bool):
     PLAIN = bool(plain)  # a closure constant: numba compiles only the loop it picks
 
     @njit_variant("tune_kernel_plain" if PLAIN else "tune_kernel", parallel=True)
-    def tune_kernel(P, Pn, C, Phi, Gam, X0, RT, RV, RN, NS, NSUB, TC, SEED, NT, TI, LE, want_metrics, MET, INFO,
-                    STATUS, BUF, SIG, WIDTH, KEEP, TAB, TCOL, TREF, CONS, ISE):
+    def tune_kernel(P, Pn, C, Phi, Gam, X0, RT, RV, RN, NS, NSUB, TC, LE, LIM, SENS, NT, TI, want_metrics, MET,
+                    INFO, STATUS, BUF, SIG, WIDTH, KEEP, TAB, TCOL, TREF, CONS, ISE):
         """Simulate every member and evaluate its requirements on its own log, in one parallel call.
 
         Each thread slot w runs members w, w + slots, ... into its own log buffer BUF[w], a lean
@@ -203,16 +205,24 @@ def _make_tune_kernel(plain: bool):
         """
         nth = BUF.shape[0]
         n = P.shape[0]
+        noise, bias, hold, delay, faults, nfault, seed, slog = SENS
         for w in prange(nth):
             log = BUF[w]
             sig = SIG[w]
             t = np.empty(log.shape[0])
             for i in range(w, n, nth):
                 G = NT[TI[i]] if TI[i] >= 0 else NT[0, :0]
-                loop = _plain_loop if PLAIN else engine.closed_loop
-                STATUS[i] = loop(P[i], Pn[i], C[i], Phi[i], Gam[i], X0[i], RT[i], RV[i], RN[i], NS[i], NSUB[i],
-                                 TC[i], SEED[i], G, LE[i], log, want_metrics, MET[i], INFO[i],
-                                 engine.scratch_compiled(WIDTH, KEEP))
+                sens = SensorBlock(noise[i], bias[i], hold[i], delay[i], faults[i], nfault[i], seed[i], slog[i])
+                W = scratch_compiled(WIDTH, KEEP, delay[i].max() + 1)
+                pb = PlantBlock(P[i], Pn[i])
+                cb = ControlBlock(C[i], Phi[i], Gam[i])
+                rb = ReferenceBlock(RT[i], RV[i], RN[i])
+                ru = RunBlock(X0[i], NS[i], NSUB[i], TC[i], LE[i], LIM[i], G)
+                ob = Output(log, want_metrics, MET[i], INFO[i])
+                if PLAIN:
+                    STATUS[i] = _plain_loop(pb, cb, sens, rb, ru, ob, W)
+                else:
+                    STATUS[i] = _all_loop(pb, cb, sens, rb, ru, ob, W)
                 if STATUS[i] == engine.OK:
                     rows = (NS[i] + LE[i] - 1) // LE[i]
                     for r in range(rows):
@@ -225,15 +235,16 @@ def _make_tune_kernel(plain: bool):
     return tune_kernel
 
 
+_all_loop = engine.closed_loop
 _tune_kernel = _make_tune_kernel(False)
 _tune_kernel_plain = _make_tune_kernel(True)
 
 
 def log_width(st: Stacked) -> int:
     """Columns of the widest full log among the members of ``st`` (the kinds' own columns)."""
-    return max(len(engine.columns(int(k), bool(a), bool(m))) for k, a, m in
+    return max(len(engine.columns(int(k), bool(a), bool(m), bool(g))) for k, a, m, g in
                set(zip(st.C[:, engine.C_KIND].astype(int).tolist(), (st.P[:, engine.L.ARM_ON] != 0).tolist(),
-                       (st.C[:, engine.C_MIS_ON] != 0).tolist())))
+                       (st.C[:, engine.C_MIS_ON] != 0).tolist(), st.SLOG.tolist())))
 
 
 def run_stacked(st: Stacked, every: int, tables: tuple, BUF=None, SIG=None) -> tuple:
@@ -256,11 +267,11 @@ def run_stacked(st: Stacked, every: int, tables: tuple, BUF=None, SIG=None) -> t
     ISE = np.zeros((n, ntrack))
     NT, TI = st.noise_tables()
     keep = np.concatenate([[0], cols]).astype(np.int64)
-    plain = all(takes_plain_loop(st.P[i], st.C[i]) for i in range(n))
+    plain = all(takes_plain_loop(st.P[i], st.C[i], st.sensor(i)) for i in range(n))
     kernel = _tune_kernel_plain if plain else _tune_kernel
     kernel(st.P, st.Pn, st.C, st.Phi, st.Gam, st.X0, st.RT, st.RV, st.RN, st.NS, st.NSUB, st.TC,
-           st.SEED, NT, TI, np.full(n, every, dtype=np.int64), True, MET, INFO, STATUS, BUF, SIG, log_width(st), keep,
-           tab, tcol, tref, CONS, ISE)
+           np.full(n, every, dtype=np.int64), st.LIM, st.sensors, NT, TI, True, MET, INFO, STATUS, BUF, SIG,
+           log_width(st), keep, tab, tcol, tref, CONS, ISE)
     return MET, INFO, STATUS, CONS, ISE
 
 
@@ -341,7 +352,6 @@ class Problem:
         self.best = None
         self._cache: dict = {}
         self._tpl = None  # per-sample compiled templates (see _templates), False: not applicable
-        self._fast = False  # controller arrays built from the gains directly (see _arrays)
         self.failures: dict = {}  # design key -> [(sample index, message)] for diverged runs
 
     def _samples(self) -> list[dict]:
@@ -402,66 +412,19 @@ class Problem:
 
     # --- compiling designs ---------------------------------------------------------------
     #
-    # A design changes only the controller's arrays (C, Phi, Gam) of a compiled problem, and a
-    # robust sample (of vehicle or disturbance keys) only the others. So each sample is compiled
-    # once, at the start design (its "template"), and a design's controller arrays are built
-    # once and combined with every template, instead of compiling every (design, sample) pair
-    # from a whole scenario. The result is checked, bit for bit, against direct compilation of
-    # a second design at the start; where it differs (or a sample touches the controller, the
-    # sensors or the simulation) every pair is compiled as before.
+    # A design changes only the controller block (C, Phi, Gam) of a compiled problem, and a robust
+    # sample (of vehicle or disturbance keys) only the others. So each sample is compiled once (its
+    # "template"), and a design's controller block is packed once, by the same function compile()
+    # packs it with (scenario.control_block), and combined with every template. A sample that
+    # touches the controller, the sensors or the simulation is compiled whole with each design.
 
-    def _templates(self):
+    def _templates(self) -> list | None:
         if any(set(d) & {"controller", "sensors", "simulation"} for d in self.samples):
             return None
-        try:
-            start = self.scenario(self.z0)
-            tpl = [(start.updated(d) if d else start).compile() for d in self.samples]
-            z1 = self.z0 + 0.01 * (np.arange(len(self.z0)) % 3 - 1)
-            other = self.scenario(z1)
-            direct = [(other.updated(d) if d else other).compile() for d in self.samples]
-            self._C0 = tpl[0].C
-            self._ctrl_fields = {f.name: getattr(self.base.controller, f.name) for f in fields(self.base.controller)}
-            for fast in ((True, False) if self.space.kind in ("paper", "per_channel") else (False,)):
-                self._fast = fast
-                try:
-                    if all(_same_problem(a, b) for a, b in zip(self._combine(z1, tpl), direct)):
-                        return tpl
-                except (AttributeError, KeyError, TypeError):
-                    pass
-        except (ScenarioError, ParameterError):
-            pass
-        self._fast = False
-        return None
-
-    def _arrays(self, z):
-        """(C, Phi, Gam) of design z: from its gains directly, or by compiling its scenario."""
-        if not self._fast:
-            cp = self.scenario(z).compile()
-            return cp.C, cp.Phi, cp.Gam
-        v = self.space.values(z)
-        c = self.base.controller
-        if self.space.kind == "paper":
-            eso = {ch: (v["p1"], v["p2"], v["p3"]) for ch in CHANNELS}
-        else:
-            eso = {ch: (v[f"p1_{ch}"], v[f"p2_{ch}"], v[f"p3_{ch}"]) for ch in CHANNELS}
-        ctrl = SimpleNamespace(**self._ctrl_fields)
-        ctrl.eso_gains = eso
-        ctrl.kp = {ch: v[f"kp_{ch}"] for ch in CHANNELS}
-        ctrl.kd = {ch: v[f"kd_{ch}"] for ch in CHANNELS}
-        C = self._C0.copy()
-        controllers.REGISTRY[c.kind].pack(ctrl, C)
-        Tc = 1.0 / c.rate_hz
-        Phi = np.empty((4, 3, 3))
-        Gam = np.empty((4, 3, 3))
-        done = {}
-        for i, ch in enumerate(CHANNELS):
-            if eso[ch] not in done:  # the paper space shares one triple between the four observers
-                done[eso[ch]] = discretise(eso[ch], Tc, c.discretisation, f"controller.eso_gains.{ch}")
-            Phi[i], Gam[i] = done[eso[ch]]
-        return C, Phi, Gam
+        return [(self.base.updated(d) if d else self.base).compile() for d in self.samples]
 
     def _combine(self, z, templates) -> list:
-        C, Phi, Gam = self._arrays(z)
+        C, Phi, Gam = control_block(self.scenario(z).controller, self.base.mission)
         return [replace(t, C=C, Phi=Phi, Gam=Gam) for t in templates]
 
     def _problems(self, designs) -> list:
@@ -540,18 +503,6 @@ class Problem:
     def _track(self, z, ev: Evaluation):
         if self.best is None or _better(ev, self.best):
             self.best, self.best_z = ev, z.copy()
-
-
-def _same_problem(a, b) -> bool:
-    """Two compiled problems are the same, array for array and bit for bit."""
-    for f in fields(a):
-        x, y = getattr(a, f.name), getattr(b, f.name)
-        if isinstance(x, np.ndarray):
-            if x.shape != y.shape or x.dtype != y.dtype or x.tobytes() != y.tobytes():
-                return False
-        elif x != y:
-            return False
-    return True
 
 
 def _better(a: Evaluation, b: Evaluation) -> bool:

@@ -132,7 +132,7 @@ def simulate_prepared(task: Chunk, prepared: tuple) -> dict:
                 if extras is not None:
                     extras[i] = np.nan
                 status[i] = DIVERGED
-                messages[i] = str(engine.diverged_error(info[j], problems[j].P, problems[j].C)).replace(
+                messages[i] = str(engine.diverged_error(info[j], problems[j].P, problems[j].sensors)).replace(
                     "; nothing was written", "")
     out = {"index": task.index, "start": task.start, "metrics": metrics, "status": status,
            "messages": messages, "steps": steps, "seconds": time.perf_counter() - t0}

@@ -13,6 +13,22 @@ from .base import COMMON_KEYS
 
 REGISTRY = {m.NAME: m for m in (off, pd, adrc, pid)}
 KINDS = {name: m.CODE for name, m in REGISTRY.items()}
+BUILTIN = frozenset(REGISTRY)  # the kinds of the package (their loop is compiled once and cached)
+
+
+def builtin(name: str) -> bool:
+    """Whether kind ``name`` is one of the package's own (not a user's plug-in)."""
+    return name in BUILTIN
+
+
+def name_of(kind) -> str:
+    """A kind's name from its name or its CODE."""
+    if isinstance(kind, str):
+        return kind
+    for name, m in REGISTRY.items():
+        if m.CODE == int(kind):
+            return name
+    raise KeyError(f"no controller kind has code {kind}")
 
 
 def keys() -> list:
@@ -30,4 +46,4 @@ def columns(kind: str) -> tuple:
     return REGISTRY[kind].COLUMNS
 
 
-__all__ = ["REGISTRY", "KINDS", "keys", "columns"]
+__all__ = ["REGISTRY", "KINDS", "BUILTIN", "builtin", "name_of", "keys", "columns"]

@@ -18,21 +18,21 @@ from . import adrc, off, pd, pid
 
 
 @njit(cache=True, error_model="numpy")
-def command(kind, C, XC, xh, y, x, r, dr, ib, Pn, Tc, U):
+def command(kind, C, XC, xh, ym, r, dr, ib, Pn, Tc, U):
     if kind == adrc.CODE:
-        adrc.command(C, XC, xh, y, x, r, dr, ib, Pn, Tc, U)
+        adrc.command(C, XC, xh, ym, r, dr, ib, Pn, Tc, U)
     elif kind == pd.CODE:
-        pd.command(C, XC, xh, y, x, r, dr, ib, Pn, Tc, U)
+        pd.command(C, XC, xh, ym, r, dr, ib, Pn, Tc, U)
     elif kind == pid.CODE:
-        pid.command(C, XC, xh, y, x, r, dr, ib, Pn, Tc, U)
+        pid.command(C, XC, xh, ym, r, dr, ib, Pn, Tc, U)
     else:
-        off.command(C, XC, xh, y, x, r, dr, ib, Pn, Tc, U)
+        off.command(C, XC, xh, ym, r, dr, ib, Pn, Tc, U)
 
 
 @njit(cache=True, error_model="numpy")
-def after(kind, C, XC, y, r, dr, x, U, Ua, b, Tc):
+def after(kind, C, XC, ym, r, dr, U, Ua, b, Tc):
     if kind == pid.CODE:
-        pid.after(C, XC, y, r, dr, x, U, Ua, b, Tc)
+        pid.after(C, XC, ym, r, dr, U, Ua, b, Tc)
 
 
 @njit(cache=True, error_model="numpy")

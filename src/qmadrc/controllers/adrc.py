@@ -23,6 +23,6 @@ pack = pack_gains  # kp and kd are all it has
 
 
 @njit(cache=True, error_model="numpy")
-def command(C, XC, xh, y, x, r, dr, ib, Pn, Tc, U):
+def command(C, XC, xh, ym, r, dr, ib, Pn, Tc, U):
     for ch in range(4):
         U[INPUT[ch]] = eso.adrc_law(xh, ch, r[ch], dr[ch], C[K_KP + ch], C[K_KD + ch], ib[ch])

@@ -26,35 +26,30 @@ from __future__ import annotations
 from .. import adrc as eso
 from ..adrc import MAX_BANDWIDTH, MIN_BANDWIDTH, PAPER_PD, pd_from_bandwidth
 from ..channels import NAMES
+from .._layout import Slot, indices
 from ..errors import ParameterError, ScenarioError
 from ..fields import Key, channel_table, choice, flag, number, numbers, per_channel, per_channel_numbers
 
-# Common part of the controller vector C (the engine's, for every kind).
-C_KIND = 0
-C_USE_G = 1  # altitude input gain includes G(z) of the model
-C_BSCALE = 2  # 2..5: input-gain multipliers per channel (1 = the model's gain)
-C_NOISE = 6  # 6..9: measurement noise std of phi, theta, psi, z
-C_MAX_ANGLE = 10  # |phi|, |theta| limit, rad
-C_MAX_RATE = 11  # angular-rate limit, rad/s
-C_MAX_SPEED = 12  # linear-speed limit, m/s
-C_MAX_DIST = 13  # position limit, m
-C_K = 14  # the kind's own block
+# The controller block ``C`` (the engine's, for every kind), declared once: the index constants
+# C_KIND, C_USE_G, ... and C_SIZE follow from the order (qmadrc._layout.Slot; no renumbering).
 K_SIZE = 16
-# The position outer loop of a mission (qmadrc.controllers.position, qmadrc.missions), after the
-# kind's block: a switch, its gains and tilt limit, and the x/y observer's discrete matrices.
-C_MIS = C_K + K_SIZE
-C_MIS_ON = C_MIS
-C_MIS_KP = C_MIS + 1  # 1/s^2
-C_MIS_KD = C_MIS + 2  # 1/s
-C_MIS_TILT = C_MIS + 3  # largest tilt, rad
-C_MIS_ESO = C_MIS + 4  # 1: an extended state observer per axis (ADRC), 0: PD on the measured position
-C_MIS_PHI = C_MIS + 8  # 9 slots: the x/y observer's Phi (row-major), then
-C_MIS_GAM = C_MIS + 17  # 9 slots: its Gam
-# Sensor faults (qmadrc.faults): a count, then NSF x (channel, kind 1 = freeze / 2 = dropout,
-# start, end) after the mission's block.
-C_SF = C_MIS + 26
-NSF = 8
-C_SIZE = C_SF + 1 + 4 * NSF
+CONTROL: tuple = (
+    Slot("KIND", type="count", doc="the kind's CODE (qmadrc.controllers.REGISTRY)"),
+    Slot("USE_G", type="switch", doc="the altitude input gain includes G(z) of the model"),
+    Slot("BSCALE", 4, doc="input-gain multipliers per channel (1 = the model's gain)"),
+    Slot("K", K_SIZE, doc="the kind's own block (its pack writes it)"),
+    # The position outer loop of a mission (qmadrc.controllers.position, qmadrc.missions).
+    Slot("MIS_ON", type="switch", doc="the position loop flies a mission"),
+    Slot("MIS_KP", unit="1/s^2", doc="position loop's kp"),
+    Slot("MIS_KD", unit="1/s", doc="position loop's kd"),
+    Slot("MIS_TILT", unit="rad", doc="largest tilt the position loop asks for"),
+    Slot("MIS_ESO", type="switch", doc="1: an extended state observer per axis (ADRC), 0: PD on the measured position"),
+    Slot("MIS_PHI", 9, doc="the x/y observer's discrete Phi (row-major)"),
+    Slot("MIS_GAM", 9, doc="the x/y observer's discrete Gam (row-major)"),
+)
+CONTROL_INDEX = indices(CONTROL)
+globals().update({f"C_{name}": i for name, i in CONTROL_INDEX.items()})  # C_KIND = 0, ..., C_SIZE
+C_MIS = C_MIS_ON  # noqa: F821 - the mission's block starts at its switch
 NXC = 2  # controller state per channel
 NEXTRA = 4  # extra logged columns a kind may have
 

@@ -24,6 +24,6 @@ def pack(c, C) -> None:
 
 
 @njit(cache=True, error_model="numpy")
-def command(C, XC, xh, y, x, r, dr, ib, Pn, Tc, U):
+def command(C, XC, xh, ym, r, dr, ib, Pn, Tc, U):
     for i in range(4):
         U[i] = C[K_U + i]

@@ -18,10 +18,10 @@ pack = pack_gains  # kp and kd are all it has
 
 
 @njit(cache=True, error_model="numpy")
-def command(C, XC, xh, y, x, r, dr, ib, Pn, Tc, U):
+def command(C, XC, xh, ym, r, dr, ib, Pn, Tc, U):
     # Rates are taken as measured (gyros, vertical speed); gravity is fed forward.
     for ch in range(4):
-        u0 = C[K_KP + ch] * (r[ch] - y[ch]) + C[K_KD + ch] * (dr[ch] - x[STATE[ch] + 1])
+        u0 = C[K_KP + ch] * (r[ch] - ym[STATE[ch]]) + C[K_KD + ch] * (dr[ch] - ym[STATE[ch] + 1])
         if ch == 3:
             u0 += Pn[L.GRAV]
         U[INPUT[ch]] = u0 * ib[ch]

@@ -43,19 +43,19 @@ def pack(c, C) -> None:
 
 
 @njit(cache=True, error_model="numpy")
-def command(C, XC, xh, y, x, r, dr, ib, Pn, Tc, U):
+def command(C, XC, xh, ym, r, dr, ib, Pn, Tc, U):
     for ch in range(4):
-        u0 = C[K_KP + ch] * (r[ch] - y[ch]) + C[K_KD + ch] * (dr[ch] - x[STATE[ch] + 1]) + XC[ch, 0]
+        u0 = C[K_KP + ch] * (r[ch] - ym[STATE[ch]]) + C[K_KD + ch] * (dr[ch] - ym[STATE[ch] + 1]) + XC[ch, 0]
         if ch == 3:
             u0 += Pn[L.GRAV]
         U[INPUT[ch]] = u0 * ib[ch]
 
 
 @njit(cache=True, error_model="numpy")
-def after(C, XC, y, r, dr, x, U, Ua, b, Tc):
+def after(C, XC, ym, r, dr, U, Ua, b, Tc):
     for ch in range(4):
         j = INPUT[ch]
-        XC[ch, 0] += Tc * (C[K_KI + ch] * (r[ch] - y[ch]) + C[K_IAW + ch] * b[ch] * (Ua[j] - U[j]))
+        XC[ch, 0] += Tc * (C[K_KI + ch] * (r[ch] - ym[STATE[ch]]) + C[K_IAW + ch] * b[ch] * (Ua[j] - U[j]))
 
 
 @njit(cache=True, error_model="numpy")

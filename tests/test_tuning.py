@@ -133,6 +133,146 @@ def test_ctrl_c_keeps_the_best_design_so_far(monkeypatch):
     assert res.final.objective <= res.start.objective
 
 
+def _short():
+    """A 1 s paper run against one objective: each design a few ms, so a search takes well under a second."""
+    return (paper().updated({"simulation": {"duration": 1.0}}),
+            Requirements.from_dict({"objective": {"disturbance_rmse": 1.0}}))
+
+
+CB_KW = {"maxiter": 6, "free": ["p1", "p2", "p3", "kp_roll"], "popsize": 4, "seed": 1}
+
+
+@pytest.mark.parametrize("solver", tuning.SOLVERS)
+def test_the_callback_sees_every_iteration_and_the_best_design_so_far(solver):
+    s, req = _short()
+    seen = []
+    res = tuning.tune(s, req, solver=solver, callback=seen.append, **CB_KW)
+    assert all(isinstance(p, tuning.TuneProgress) for p in seen)
+    its = [p for p in seen if p.event == "iteration"]
+    assert [p.iteration for p in its] == list(range(len(res.history))) and len(its) > 3
+    assert [p.row for p in its] == res.history
+    # Between iterations, each batch of new designs (DE's population in several).
+    assert {p.event for p in seen} == {"iteration", "batch"} and all(p.row is None for p in seen
+                                                                      if p.event == "batch")
+    for key in ("iteration", "simulations", "designs", "wall_time"):
+        v = [getattr(p, key) for p in seen]
+        assert v == sorted(v), key
+    assert seen[0].simulations >= 1 and seen[-1].simulations == res.simulations
+    assert seen[-1].designs == res.designs and seen[-1].wall_time <= res.wall_time
+    for p in its:  # the best so far, as the history has it
+        assert p.objective == p.row["best_objective"] and p.fun == p.objective and p.nit == p.iteration
+    space = tuning.DesignSpace.make("paper", free=CB_KW["free"])
+    space.bind(s)
+    for p in seen:  # the best design's three forms agree
+        assert p.x is p.z and p.z.shape == (4,)
+        assert p.values == space.values(p.z) and p.controller == space.overlay(p.z)
+    # The last one is the design returned, with its numbers.
+    last, ev = seen[-1], res.final
+    assert last.z.tobytes() == res.z.tobytes()
+    assert (last.objective, last.feasible, last.max_constraint) == (ev.objective, ev.feasible, max(ev.constraints))
+    assert s.updated({"controller": last.controller}).controller == res.scenario.controller
+    assert not res.interrupted
+
+
+@pytest.mark.parametrize("solver", tuning.SOLVERS)
+def test_a_callback_that_never_stops_leaves_the_search_as_it_is(solver):
+    s, req = _short()
+    plain = tuning.tune(s, req, solver=solver, **CB_KW)
+
+    def meddling(p):  # returns a false value and scribbles on its copies
+        p.z[:] = 0.0
+        p.values.clear()
+        return False
+
+    watched = tuning.tune(s, req, solver=solver, callback=meddling, **CB_KW)
+    assert watched.z.tobytes() == plain.z.tobytes()
+    assert (watched.simulations, watched.designs, watched.message) == (plain.simulations, plain.designs, plain.message)
+    strip = [{k: v for k, v in r.items() if k != "time_s"} for r in plain.history]
+    assert [{k: v for k, v in r.items() if k != "time_s"} for r in watched.history] == strip
+    assert watched.final.constraints.tobytes() == plain.final.constraints.tobytes()
+
+
+@pytest.mark.parametrize("how", ["true", "stopiteration"])
+@pytest.mark.parametrize("solver", tuning.SOLVERS)
+def test_a_callback_stops_the_search_at_once_keeping_the_best_so_far(solver, how):
+    s, req = _short()
+    full = tuning.tune(s, req, solver=solver, **CB_KW)
+    seen, after = [], []
+
+    def stopper(p):
+        if seen and seen[-1].iteration >= 2:
+            after.append(p)  # called again after it asked to stop
+        seen.append(p)
+        if p.event == "iteration" and p.iteration == 2:
+            if how == "true":
+                return True
+            raise StopIteration
+
+    res = tuning.tune(s, req, solver=solver, callback=stopper, **CB_KW)
+    assert not after
+    assert res.interrupted and res.message == "stopped by the callback: best design so far kept"
+    assert res.simulations == seen[-1].simulations < full.simulations
+    assert len(res.history) == 3
+    assert res.z.tobytes() == seen[-1].z.tobytes() and res.final.objective == seen[-1].objective
+    assert res.final.objective == seen[-1].row["best_objective"] <= res.start.objective
+
+
+def test_a_callback_stops_de_within_its_first_population(monkeypatch):
+    # The batch events let a stop land between two batches of one generation.
+    monkeypatch.setattr(tuning, "DE_BATCH_PER_THREAD", 1)
+    s, req = _short()
+    seen = []
+
+    def stopper(p):
+        seen.append(p)
+        return p.event == "batch" and p.simulations >= 5
+
+    res = tuning.tune(s, req, solver="de", threads=1, callback=stopper, **CB_KW)
+    assert res.interrupted and [p.event for p in seen].count("iteration") == 1
+    assert 5 <= res.simulations <= 6 and res.simulations == seen[-1].simulations
+    assert res.z.tobytes() == seen[-1].z.tobytes()
+
+
+def test_a_callback_error_propagates():
+    s, req = _short()
+
+    def broken(p):
+        if p.iteration == 1:
+            raise ZeroDivisionError("the callback's own bug")
+
+    with pytest.raises(ZeroDivisionError, match="the callback's own bug"):
+        tuning.tune(s, req, solver="nelder-mead", callback=broken, **CB_KW)
+
+
+@pytest.mark.parametrize("bad", [1, "print", [print]])
+def test_a_callback_that_cannot_be_called_is_refused_by_name(bad):
+    s, req = _short()
+    with pytest.raises(ParameterError, match=r"^callback = .*must be None or a callable"):
+        tuning.tune(s, req, callback=bad)
+
+
+def test_progress_lines_come_from_the_callback(capsys):
+    s, req = _short()
+    res = tuning.tune(s, req, solver="nelder-mead", progress=True, **CB_KW)
+    printed = capsys.readouterr().err.splitlines()
+    assert printed[0].split() == ["iter", "sims", "objective", "max", "constr", "step", "time", "s"]
+    assert len(printed) == 1 + len(res.history)
+    for line, row in zip(printed[1:], res.history):
+        it, sims, obj, mc, step, _ = line.split()
+        assert (int(it), int(sims)) == (row["iteration"], row["evaluations"])
+        assert float(obj) == pytest.approx(row["objective"], rel=1e-4)
+        assert float(mc) == pytest.approx(row["max_constraint"], rel=1e-3)
+    # The printer is a callback like any other: the same lines from the same rows.
+    import io
+
+    out = io.StringIO()
+    pr = tuning.ProgressPrinter(out)
+    for row in res.history:
+        pr(tuning.TuneProgress("batch", row["iteration"], res.z, {}, {}, 0.0, True, 0.0, 0, 0, 0.0))  # silent
+        pr(tuning.TuneProgress("iteration", row["iteration"], res.z, {}, {}, 0.0, True, 0.0, 0, 0, 0.0, row))
+    assert out.getvalue().splitlines() == printed
+
+
 def test_robust_mode_keeps_the_nominal_controller_model():
     """By behaviour. Two robust samples, the nominal plant (2 kg) and one 30 % heavier (2.6 kg);
     the controller must keep the nominal 2 kg in its altitude input gain bhat = G cos cos / m

@@ -523,7 +523,7 @@ def cmd_tune(args) -> int:
 
     from . import plots
     from .requirements import Requirements
-    from .tuning import GENERIC_START, takes_plain_loop, tune
+    from .tuning import GENERIC_START, ProgressPrinter, takes_plain_loop, tune
 
     if args.scheduler is not None:  # a malformed address is refused before anything starts
         from .campaign.execute import check_scheduler
@@ -554,7 +554,8 @@ def cmd_tune(args) -> int:
         _say(f"tuning batches on {args.scheduler} ({backend.workers} workers)")
     try:
         res = tune(scenario, req, variables=args.variables, start=start, solver=args.solver, maxiter=args.maxiter,
-                   threads=args.threads, progress=not args.quiet, seed=args.seed, backend=backend)
+                   threads=args.threads, seed=args.seed, backend=backend,
+                   callback=None if args.quiet else ProgressPrinter())
     finally:
         if backend is not None:
             backend.close()

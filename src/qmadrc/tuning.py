@@ -266,6 +266,22 @@ def run_stacked(st: Stacked, every: int, tables: tuple, BUF=None, SIG=None) -> t
 
 @dataclass
 class Evaluation:
+    """One design's numbers.
+
+    Attributes
+    ----------
+    objective : float
+        The objective (the mean, or with ``aggregate = "max"`` the largest, over the robust
+        samples); ``inf`` if a run diverged or the design was not simulated.
+    constraints : numpy.ndarray
+        Every constraint (<= its tolerance: met), in :attr:`TuneResult.names` order: the
+        observer stability margins first, then the requirements' segments, then the margins.
+    feasible : bool
+        Every constraint met and the objective finite.
+    simulated : bool
+        False for a design refused before simulation (an unstable observer).
+    """
+
     objective: float
     constraints: np.ndarray  # all constraints, stability first
     feasible: bool
@@ -274,6 +290,42 @@ class Evaluation:
 
 @dataclass
 class TuneResult:
+    """What :func:`tune` returns.
+
+    Attributes
+    ----------
+    z : numpy.ndarray
+        The best design: log10 of the free variables.
+    scenario : Scenario
+        The tuned scenario (with the requirements' ``[scenario]`` overlay).
+    start_scenario : Scenario
+        The start design's scenario, likewise.
+    start : Evaluation
+        The start design's numbers.
+    final : Evaluation
+        The best design's numbers.
+    names : list of str
+        The constraints' names, in the order of ``Evaluation.constraints``.
+    history : list of dict
+        One row per iteration (0: the start design): ``iteration``, ``evaluations``
+        (simulations so far), the iterate's ``objective``, ``max_constraint`` and ``step``
+        (log10 units from the last iterate), ``best_objective`` (so far), ``time_s``; the
+        columns of ``qmadrc tune``'s ``log.csv``.
+    simulations : int
+        Simulations run (designs x robust samples).
+    designs : int
+        Designs simulated (a design refused as unstable is not).
+    wall_time : float
+        Seconds the search took (the problem's set-up excluded).
+    solver : str
+        The solver used.
+    message : str
+        Why the search ended (the solver's message, "interrupted (Ctrl-C): ...", or
+        "stopped by the callback: ...").
+    interrupted : bool
+        True if Ctrl-C or the callback stopped the search before the solver ended.
+    """
+
     z: np.ndarray
     scenario: Scenario  # the tuned design (with the requirements' [scenario] overlay)
     start_scenario: Scenario  # the start design, likewise
@@ -289,10 +341,12 @@ class TuneResult:
     interrupted: bool = False
 
     def margins(self, which: str = "final") -> list:
+        """(constraint name, value) pairs of the ``"final"`` or ``"start"`` design."""
         ev = getattr(self, which)
         return [(n, float(c)) for n, c in zip(self.names, ev.constraints)]
 
     def worst(self, which: str = "final", k: int = 5) -> list:
+        """The ``k`` largest (worst) of :meth:`margins`, largest first."""
         return sorted(self.margins(which), key=lambda nc: -nc[1])[:k]
 
 
@@ -343,6 +397,9 @@ class Problem:
         self._tpl = None  # per-sample compiled templates (see _templates), False: not applicable
         self._fast = False  # controller arrays built from the gains directly (see _arrays)
         self.failures: dict = {}  # design key -> [(sample index, message)] for diverged runs
+        # Called after each evaluate that met new designs: tune's callback, between two compiled
+        # batches, the only place a search can be stopped without landing in numba's compiler.
+        self.observer = None
 
     def _samples(self) -> list[dict]:
         rb = self.req.robust
@@ -398,6 +455,8 @@ class Problem:
         out = [self._cache[z.tobytes()] for z in Z]
         for z, ev in zip(Z, out):
             self._track(z, ev)
+        if stab and self.observer is not None:
+            self.observer()
         return out
 
     # --- compiling designs ---------------------------------------------------------------
@@ -565,13 +624,130 @@ def _better(a: Evaluation, b: Evaluation) -> bool:
 # --- solvers ----------------------------------------------------------------------------------
 
 
+@dataclass(frozen=True)
+class TuneProgress:
+    """The state of a search, passed to :func:`tune`'s ``callback`` (scipy's ``intermediate_result``).
+
+    Attributes
+    ----------
+    event : str
+        ``"iteration"``: a solver iteration has ended (``row`` is its row of
+        :attr:`TuneResult.history`); ``"batch"``: a batch of new designs has been evaluated
+        within an iteration (DE's population goes in several, an SLSQP gradient is one, a
+        line-search or simplex point is one design), so that progress and a stop come between
+        two compiled batches, not only once an iteration ends.
+    iteration : int
+        The number of the last iteration ended: 0 for the start design (and until the
+        solver's first iteration ends), then 1, 2, ... (an SLSQP, Nelder-Mead iteration or a
+        DE generation). Over the ``"iteration"`` events it increases by one each time.
+    z : numpy.ndarray
+        The best design so far (feasible first, then the lowest objective; else the smallest
+        violation): log10 of the free variables, in :attr:`DesignSpace.names` order. A copy.
+    values : dict
+        That design, every variable of the design space by name, natural units (the held ones
+        too).
+    controller : dict
+        That design as a ``[controller]`` overlay (``base.updated({"controller": controller})``
+        applies it).
+    objective : float
+        Its objective (``inf`` if it could not be simulated).
+    feasible : bool
+        Whether it meets every constraint (each within its tolerance).
+    max_constraint : float
+        Its largest constraint (<= 0: met; in the requirement's units).
+    simulations : int
+        Simulations run so far (designs x robust samples).
+    designs : int
+        Designs simulated so far.
+    wall_time : float
+        Seconds since the search began.
+    row : dict or None
+        For an ``"iteration"`` event, its history row (``iteration``, ``evaluations``, the
+        iterate's ``objective``, ``max_constraint`` and ``step``, ``best_objective``,
+        ``time_s``); None for a ``"batch"`` event.
+    """
+
+    event: str
+    iteration: int
+    z: np.ndarray
+    values: dict
+    controller: dict
+    objective: float
+    feasible: bool
+    max_constraint: float
+    simulations: int
+    designs: int
+    wall_time: float
+    row: dict | None = None
+
+    @property
+    def x(self) -> np.ndarray:
+        """scipy's name for :attr:`z`."""
+        return self.z
+
+    @property
+    def fun(self) -> float:
+        """scipy's name for :attr:`objective`."""
+        return self.objective
+
+    @property
+    def nit(self) -> int:
+        """scipy's name for :attr:`iteration`."""
+        return self.iteration
+
+
+class ProgressPrinter:
+    """A :func:`tune` callback that prints one line per iteration, as ``qmadrc tune`` does.
+
+    The columns: iteration, simulations so far, the iterate's objective, its largest
+    constraint, the step from the last iterate (log10 units) and the seconds since the start.
+
+    Parameters
+    ----------
+    file : file-like, optional
+        Where the lines go (default: ``sys.stderr`` at the time of each line).
+    """
+
+    def __init__(self, file=None):
+        self.file = file
+
+    def __call__(self, progress: TuneProgress) -> None:
+        """Print ``progress``'s line if it is an iteration's (a batch's prints nothing)."""
+        row = progress.row
+        if progress.event != "iteration" or row is None:
+            return
+        out = self.file if self.file is not None else sys.stderr
+        if row["iteration"] == 0:
+            print(f"{'iter':>5} {'sims':>7} {'objective':>12} {'max constr':>11} {'step':>9} {'time s':>7}",
+                  file=out)
+        print(f"{row['iteration']:>5} {row['evaluations']:>7} {row['objective']:>12.5g} "
+              f"{row['max_constraint']:>11.4g} {row['step']:>9.3g} {row['time_s']:>7.1f}", file=out, flush=True)
+
+
+class _Stopped(Exception):
+    """The callback asked the search to stop (returned a true value or raised StopIteration)."""
+
+
+def _floats(x):
+    """Nested dicts and lists of numbers as Python floats (a callback's copy, plainly printed)."""
+    if isinstance(x, dict):
+        return {k: _floats(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_floats(v) for v in x]
+    return float(x)
+
+
 class _Log:
-    def __init__(self, problem: Problem, progress: bool):
+    """The solvers' per-iteration callback: records the history row and calls the user's callback."""
+
+    def __init__(self, problem: Problem, callbacks=()):
         self.problem = problem
-        self.progress = progress
+        self.callbacks = [c for c in callbacks if c is not None]
         self.rows = []
         self.last_z = None
         self.t0 = time.perf_counter()
+        if self.callbacks:
+            problem.observer = lambda: self.notify("batch")
 
     def __call__(self, z):
         ev = self.problem.evaluate(z)[0]
@@ -581,13 +757,25 @@ class _Log:
                "max_constraint": float(np.max(ev.constraints)), "step": step,
                "best_objective": self.problem.best.objective, "time_s": time.perf_counter() - self.t0}
         self.rows.append(row)
-        if self.progress:
-            if len(self.rows) == 1:
-                print(f"{'iter':>5} {'sims':>7} {'objective':>12} {'max constr':>11} {'step':>9} {'time s':>7}",
-                      file=sys.stderr)
-            print(f"{row['iteration']:>5} {row['evaluations']:>7} {row['objective']:>12.5g} "
-                  f"{row['max_constraint']:>11.4g} {row['step']:>9.3g} {row['time_s']:>7.1f}",
-                  file=sys.stderr, flush=True)
+        self.notify("iteration", row)
+
+    def notify(self, event: str, row: dict | None = None) -> None:
+        p = self.problem
+        if not self.callbacks or p.best_z is None:
+            return
+        zb = p.best_z.copy()
+        state = TuneProgress(
+            event=event, iteration=max(0, len(self.rows) - 1), z=zb, values=_floats(p.space.values(zb)),
+            controller=_floats(p.space.overlay(zb)), objective=float(p.best.objective), feasible=bool(p.best.feasible),
+            max_constraint=float(np.max(p.best.constraints)), simulations=p.simulations, designs=p.designs,
+            wall_time=time.perf_counter() - self.t0, row=dict(row) if row is not None else None)
+        for cb in self.callbacks:
+            try:
+                stop = cb(state)
+            except StopIteration:
+                stop = True
+            if stop:
+                raise _Stopped
 
 
 _EPS3 = np.finfo(float).eps ** (1.0 / 3.0)
@@ -731,18 +919,89 @@ def _de(problem: Problem, z0, log: _Log, maxiter: int, mu: float, seed: int, pop
 def tune(base: Scenario, requirements: Requirements, *, variables: str = "paper", bounds: dict | None = None,
          free=None, start: dict | None = None, solver: str = "slsqp", maxiter: int = 60, decimate: int = 1,
          threads: int | None = None, progress: bool = False, seed: int = 0, popsize: int = 8,
-         fd_step="sdo", ftol: float = 1e-9, fd: str = "central", backend=None) -> TuneResult:
+         fd_step="sdo", ftol: float = 1e-9, fd: str = "central", backend=None, callback=None) -> TuneResult:
     """Tune the controller of ``base`` against ``requirements``; returns the best design found.
 
-    ``start``: a [controller] overlay for the initial design (default: the base's gains);
-    ``free``: the variables to move (default: all of ``variables``), the others held.
-    ``fd_step``: ``"sdo"`` (SDO's relative step, the default) or a step in log10 units (the
-    earlier 1e-3); ``fd``: central (SDO's) or forward differences. ``decimate``: read the
-    requirements on every ``decimate``-th control sample (1, every sample, as SDO).
-    ``backend``: where the batches run; None (this machine), or a
-    :class:`qmadrc.campaign.execute.TuneBackend` (a Dask cluster: each batch's members in chunks
-    on its workers, the same numbers bit for bit).
-    Ctrl-C stops the search and returns the best design found so far.
+    Parameters
+    ----------
+    base : Scenario
+        The scenario whose ``controller`` (``kind = "adrc"``) is tuned; the requirements'
+        ``[scenario]`` overlay is applied to it first.
+    requirements : Requirements
+        The objective, constraints, margins and robust samples (docs/tuning.md).
+    variables : {"paper", "per_channel", "bandwidth"}
+        The design space: ``"paper"``, one set of observer gains p1, p2, p3 shared by the
+        channels and kp, kd per channel (Table 2's 11 numbers); ``"per_channel"``, p1, p2, p3,
+        kp, kd per channel; ``"bandwidth"``, the observer and controller bandwidths wo, wc per
+        channel. The optimiser moves log10 of each.
+    bounds : dict, optional
+        Box bounds ``{name: (low, high)}`` (natural units, ``0 < low < high``), by variable
+        (``"kp_roll"``) or by kind (``"kp"``, for every channel); the others keep the defaults.
+    free : list of str, optional
+        The variables to move (default: all of ``variables``); the others are held at the
+        start design's values.
+    start : dict, optional
+        A ``[controller]`` overlay for the start design (default: the base's gains), e.g.
+        :data:`GENERIC_START`.
+    solver : {"slsqp", "nelder-mead", "de"}
+        SLSQP in a trust region (SDO's gradient descent, constraints kept apart), Nelder-Mead
+        (SDO's simplex) or differential evolution (for starts far from a solution); the last
+        two minimise an exact penalty.
+    maxiter : int
+        The solver's iteration limit (SLSQP iterations over its rounds, simplex iterations, or
+        DE generations).
+    decimate : int
+        Read the requirements on every ``decimate``-th control sample (1, every sample, as
+        SDO).
+    threads : int, optional
+        numba threads for the batches (default: numba's setting, all cores).
+    progress : bool
+        Print one line per iteration to stderr (:class:`ProgressPrinter`), before
+        ``callback`` is called.
+    seed : int
+        DE's random seed (the same seed gives the same search).
+    popsize : int
+        DE's population, per free variable.
+    fd_step : "sdo" or float
+        SLSQP's finite-difference step: ``"sdo"``, SDO's relative step (the default), or a
+        step in log10 units in (0, 0.1] (earlier releases: 1e-3).
+    ftol : float
+        SLSQP's ``ftol``, on the objective divided by max(1, |the start design's objective|).
+    fd : {"central", "forward"}
+        Central (SDO's) or forward finite differences.
+    backend : TuneBackend, optional
+        Where the batches run: None, this machine; a
+        :class:`qmadrc.campaign.execute.TuneBackend`, a Dask cluster (each batch's members in
+        chunks on its workers, the same numbers bit for bit).
+    callback : callable, optional
+        ``callback(progress)``, with a :class:`TuneProgress` (the best design so far, its
+        objective, feasibility and largest constraint, the iteration, simulations and wall
+        time), called after each solver iteration (``progress.event == "iteration"``) and after
+        each batch of new designs within one (``"batch"``), in the tuner's thread. If it returns
+        a true value or raises StopIteration, the search stops before the next batch and the
+        best design so far is returned, with ``interrupted=True`` (as scipy's
+        ``differential_evolution`` takes it). Any other exception propagates. It does not change
+        the search: the same design, bit for bit, as without it.
+
+    Returns
+    -------
+    TuneResult
+        The best design found (feasible first, then the lowest objective; else the smallest
+        violation), its start, history and costs.
+
+    Raises
+    ------
+    ParameterError
+        An argument out of its range, named.
+    ScenarioError
+        The base or a robust sample does not compile, or the controller is not ADRC.
+
+    Notes
+    -----
+    Ctrl-C (KeyboardInterrupt) once a design has been evaluated stops the search likewise, with
+    ``interrupted=True``. A compiled batch is never interrupted: a stop takes effect when the
+    running batch returns (DE's population goes in batches of about
+    :data:`DE_BATCH_PER_THREAD` simulations per thread for that reason).
     """
     if solver not in SOLVERS:
         raise ParameterError("solver", solver, f"one of {SOLVERS}")
@@ -753,28 +1012,36 @@ def tune(base: Scenario, requirements: Requirements, *, variables: str = "paper"
         raise ParameterError("fd_step", fd_step, f"{FD_SDO!r} (SDO's relative step) or a log10 step in (0, 0.1]")
     if isinstance(decimate, bool) or not isinstance(decimate, int) or decimate < 1:
         raise ParameterError("decimate", decimate, "an integer >= 1 (1: every control sample, as SDO)")
+    if callback is not None and not callable(callback):
+        raise ParameterError("callback", callback, "None or a callable taking a TuneProgress")
     space = DesignSpace.make(variables, bounds, free)
     if start:
         base = base.updated({"controller": start})
     problem = Problem(base, requirements, space, decimate=decimate, threads=threads, backend=backend)
     z0 = problem.z0
-    log = _Log(problem, progress)
+    log = _Log(problem, (ProgressPrinter() if progress else None, callback))
     t0 = time.perf_counter()
-    ev0 = problem.evaluate(z0)[0]
-    log(z0)
-    mu = 100.0 * max(1.0, abs(ev0.objective) if math.isfinite(ev0.objective) else 1.0)
     interrupted = False
     try:
+        ev0 = problem.evaluate(z0)[0]
+        log(z0)
+        scale = max(1.0, abs(ev0.objective) if math.isfinite(ev0.objective) else 1.0)
         if solver == "slsqp":
-            msg = _slsqp(problem, z0, log, maxiter, fd_step,
-                         ftol * max(1.0, abs(ev0.objective) if math.isfinite(ev0.objective) else 1.0), fd)
+            msg = _slsqp(problem, z0, log, maxiter, fd_step, ftol * scale, fd)
         elif solver == "nelder-mead":
-            msg = _nelder_mead(problem, z0, log, maxiter, mu)
+            msg = _nelder_mead(problem, z0, log, maxiter, 100.0 * scale)
         else:
-            msg = _de(problem, z0, log, maxiter, mu, seed, popsize)
+            msg = _de(problem, z0, log, maxiter, 100.0 * scale, seed, popsize)
     except KeyboardInterrupt:
+        if problem.best_z is None:  # nothing evaluated yet: nothing to return
+            raise
         msg, interrupted = "interrupted (Ctrl-C): best design so far kept", True
+    except _Stopped:
+        msg, interrupted = "stopped by the callback: best design so far kept", True
+    finally:
+        problem.observer = None
     wall = time.perf_counter() - t0
+    ev0 = problem.evaluate(z0)[0]  # (cached: both were evaluated)
     zb = problem.best_z
     final = problem.evaluate(zb)[0]
     return TuneResult(z=zb, scenario=problem.scenario(zb), start_scenario=problem.base, start=ev0, final=final, names=problem.names,
@@ -797,5 +1064,5 @@ GENERIC_START = {"eso_gains": [30.0, 300.0, 1000.0],
                  "kp": {ch: 10.0 for ch in CHANNELS}, "kd": {ch: 5.0 for ch in CHANNELS}}
 """A deliberately generic first guess (not Table 2) for demonstrations and tests."""
 
-__all__ = ["DesignSpace", "Problem", "TuneResult", "tune", "evaluate_design", "GENERIC_START",
-           "PAPER_ESO_GAINS", "check_eso_gains"]
+__all__ = ["DesignSpace", "Problem", "TuneResult", "TuneProgress", "ProgressPrinter", "tune", "evaluate_design",
+           "GENERIC_START", "PAPER_ESO_GAINS", "check_eso_gains"]

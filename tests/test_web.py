@@ -15,6 +15,7 @@ import socket
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -383,6 +384,58 @@ def test_a_de_tune_counts_its_population_and_stops_within_a_fraction_of_a_second
     assert p["state"] == "stopped" and p["best"] is not None
     # The solver's own iteration (0: the start design and the first population), not rows counted.
     assert p["iteration"] == p["history"][-1]["iteration"] == 0
+
+
+def test_the_page_stops_a_tune_through_its_callback_without_tracing_the_thread(client, monkeypatch):
+    import sys
+
+    traced = []
+    real_settrace = sys.settrace
+    monkeypatch.setattr(sys, "settrace", lambda f: (traced.append(f), real_settrace(f))[1])
+    answers = []
+    real_tune = tuning.tune
+
+    def watched(*args, callback=None, **kw):
+        assert callable(callback)
+
+        def cb(p):
+            answers.append(bool(callback(p)))
+            return answers[-1]
+
+        res = real_tune(*args, callback=cb, **kw)
+        answers.append(res)
+        return res
+
+    monkeypatch.setattr(tuning, "tune", watched)
+    r = client.post("/api/tune/start", json={"fields": {}, "solver": "nelder-mead", "maxiter": 500})
+    assert r.status_code == 202
+    _wait(client, lambda p: p["iteration"] >= 2 and p["best"] is not None)
+    t0 = time.perf_counter()
+    client.post("/api/tune/stop")
+    p = _wait(client, lambda p: p["state"] != "running", timeout=30)
+    took = time.perf_counter() - t0
+    assert p["state"] == "stopped" and p["message"] == "stopped from the page: best design so far kept"
+    # The callback said stop once, was not called again, and tune kept the best design so far.
+    res = answers[-1]
+    assert answers[-2] is True and answers[:-2] and not any(answers[:-2])
+    assert res.interrupted and res.message.startswith("stopped by the callback")
+    assert p["best"]["objective"] == pytest.approx(res.final.objective, rel=1e-12)
+    assert p["iteration"] == p["history"][-1]["iteration"] == len(res.history) - 1
+    assert took < 5.0, f"the stop took {took:.2f} s"
+    assert not traced
+
+
+def test_the_web_package_does_not_trace_frames():
+    # The page reads the tuner through tune's callback, not through another thread's frames.
+    import qmadrc.web
+
+    root = Path(qmadrc.web.__file__).parent
+    files = sorted(root.rglob("*.py"))
+    assert files
+    for f in files:
+        text = f.read_text(encoding="utf-8")
+        for word in ("settrace", "gettrace", "f_locals", "f_trace", "sys._getframe"):
+            assert word not in text, f"{f.name} uses {word}"
 
 
 def test_the_api_refuses_fields_the_page_greys_out_and_options_it_does_not_have(client):

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 import threading
 import time
 from dataclasses import replace
@@ -371,18 +370,13 @@ def _placement(signal: str):
 class TuneJob:
     """``tuning.tune`` in a background thread, with progress and a stop that keeps the best design.
 
-    ``tune`` has no callback and stops only on KeyboardInterrupt (Ctrl-C). So the job's thread
-    traces its own calls (``sys.settrace``, that thread only): each return from the tuner's
-    per-iteration logger (``tuning._Log.__call__``) records the iteration and the best design so
-    far (``problem.best_z``, as a [controller] overlay), each return from ``Problem.evaluate``
-    the simulation count, and a stop request raises KeyboardInterrupt at the next call of
-    ``Problem.evaluate`` inside the solver, which ``tune`` turns into "best design so far
-    kept". A compiled batch is never interrupted: the stop takes effect when it returns (DE's
-    population goes in small batches; docs/web.md has the times measured).
+    The tuner's ``callback`` (:class:`qmadrc.tuning.TuneProgress`, after each iteration and each
+    batch of designs) records the iteration, the simulation count and the best design so far
+    (as a [controller] overlay), and returns True once a stop is requested, which ``tune`` turns
+    into "best design so far kept". A compiled batch is never interrupted: the stop takes effect
+    when the running one returns (DE's population goes in small batches; docs/web.md has the
+    times measured).
     """
-
-    _LOG_CODE = tuning._Log.__call__.__code__ if isinstance(getattr(tuning, "_Log", None), type) else None
-    _EVAL_CODE = tuning.Problem.evaluate.__code__
 
     def __init__(self, model: Model, flat: dict, solver: str, maxiter: int, variables: str):
         self.model = model
@@ -398,7 +392,6 @@ class TuneJob:
         self.t0 = time.perf_counter()
         self.elapsed = 0.0
         self._stop = threading.Event()
-        self._in_solver = False
         self._lock = threading.Lock()
         self.thread = threading.Thread(target=self._work, name="qmadrc-web-tune", daemon=True)
 
@@ -417,81 +410,38 @@ class TuneJob:
     def running(self) -> bool:
         return self.thread.is_alive() or self.state == "running"
 
-    def _record(self, log) -> None:
-        p = log.problem
-        row = log.rows[-1] if log.rows else {}
+    def _progress(self, p: tuning.TuneProgress) -> bool:
+        """The tuner's callback: record ``p``; True (stop) once the page asked for it."""
         with self._lock:
             # The solver's own count: 0 while the start design (and DE's first population) is
             # evaluated, then one per SLSQP / Nelder-Mead iteration or DE generation.
-            self.iteration = row.get("iteration", 0)
+            self.iteration = p.iteration
             self.simulations = p.simulations
             if self.message.startswith("compiling"):
                 self.message = ""
-            if row:
+            if p.row is not None:
+                row = p.row
                 self.history.append({"iteration": row["iteration"], "objective": _finite(row["objective"]),
                                      "max_constraint": _finite(row["max_constraint"]),
                                      "best_objective": _finite(row["best_objective"])})
                 del self.history[:-200]
-            if p.best_z is not None:
-                ev = p.best
-                best = {"controller": _plain(p.space.overlay(p.best_z)), "objective": _finite(ev.objective),
-                        "max_constraint": _finite(np.max(ev.constraints)), "feasible": bool(ev.feasible)}
-                if self.best is None or best["controller"] != self.best["controller"]:
-                    self.best = best
-                    self.best_version += 1
-        self._in_solver = True
-
-    def _trace(self, frame, event, arg):
-        if event != "call":
-            return None
-        if frame.f_code is self._EVAL_CODE:
-            # The one place a stop is raised: a design about to be evaluated. Anywhere else the
-            # interrupt could land inside numba's compiler (a ctypes callback swallows it, and a
-            # half-compiled dispatcher hung the next job) or in the tuner's own bookkeeping.
-            if self._stop.is_set() and (self._in_solver or self._LOG_CODE is None):
-                raise KeyboardInterrupt
-            frame.f_trace_lines = False
-            return self._counted
-        if frame.f_code is self._LOG_CODE:
-            frame.f_trace_lines = False
-            return self._local
-        return None
-
-    def _local(self, frame, event, arg):
-        if event == "return":
-            log = frame.f_locals.get("self")
-            if log is not None and hasattr(log, "problem"):
-                self._record(log)
-        return self._local
-
-    def _counted(self, frame, event, arg):
-        # Between two iterations (DE's population takes many batches) the simulations still count.
-        if event == "return":
-            problem = frame.f_locals.get("self")
-            n = getattr(problem, "simulations", None)
-            if isinstance(n, int):
-                with self._lock:
-                    self.simulations = n
-        return self._counted
+            best = {"controller": _plain(p.controller), "objective": _finite(p.objective),
+                    "max_constraint": _finite(p.max_constraint), "feasible": bool(p.feasible)}
+            if self.best is None or best["controller"] != self.best["controller"]:
+                self.best = best
+                self.best_version += 1
+        return self._stop.is_set()
 
     def _work(self) -> None:
-        sys.settrace(self._trace)
         try:
             res = tuning.tune(self.base, self.model.requirements, variables=self.variables, solver=self.solver,
-                              maxiter=self.maxiter, threads=TUNE_THREADS)
-        except KeyboardInterrupt:
-            sys.settrace(None)
-            self._finish("stopped", "stopped before the first design was evaluated")
-            return
+                              maxiter=self.maxiter, threads=TUNE_THREADS, callback=self._progress)
         except (ScenarioError, ParameterError, SimulationDiverged) as e:
-            sys.settrace(None)
             self._finish("failed", str(e))
             return
         except Exception as e:  # noqa: BLE001 - reported to the page, not as a traceback
-            sys.settrace(None)
             self._finish("failed", f"the tuner failed: {type(e).__name__}: {e}")
             return
-        sys.settrace(None)
         c = res.scenario.controller
         if self.variables == "bandwidth":
             overlay = {"eso_bandwidth": {n: c.eso_gains[n][0] / 3.0 for n in c.eso_gains},

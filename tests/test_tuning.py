@@ -233,6 +233,16 @@ def test_a_callback_stops_de_within_its_first_population(monkeypatch):
     assert res.z.tobytes() == seen[-1].z.tobytes()
 
 
+def test_a_callback_may_stop_at_the_start_design():
+    # (The page's stop pressed while the kernel compiles: the start design is kept.)
+    s, req = _short()
+    seen = []
+    res = tuning.tune(s, req, solver="slsqp", callback=lambda p: seen.append(p) or True, **CB_KW)
+    assert [(p.event, p.iteration) for p in seen] == [("batch", 0)]
+    assert res.interrupted and res.simulations == 1 and res.history == []
+    assert res.z.tobytes() == seen[0].z.tobytes() and res.final is res.start
+
+
 def test_a_callback_error_propagates():
     s, req = _short()
 

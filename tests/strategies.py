@@ -176,8 +176,9 @@ SCHEMA: dict[str, object] = {
     **{f"reference.{k}": v for k, v in REFERENCE_LIMITS.items()},
     **{f"reference.{k}_profile": Profile(v) for k, v in REFERENCE_LIMITS.items()},
     **{f"initial.{k}": Num(-1e4, 1e4) for k in STATE_NAMES},
-    **{f"sensors.noise_{k}": Num(0.0, 1e3) for k in ("phi", "theta", "psi", "z")},
+    **{f"sensors.noise_{k}": Num(0.0, 1e3) for k in STATE_NAMES},
     "sensors.seed": Num(0, 2**63 - 1, integer=True),
+    "sensors.log": Bool(),
     "arm.extension": Profile(Num(-100.0, 100.0)),
     "arm.shape": Enum(("linear", "minimum_jerk")),
     "arm.max_speed": Num(0.0, 1e6, lo_open=True),
@@ -446,7 +447,8 @@ def valid_scenario_dicts(draw, short=True, wild=None):
     if draw(st.booleans()):
         noise = st.one_of(st.just(0.0), floats(0.0, 0.01))
         d["sensors"] = draw(st.fixed_dictionaries({}, optional={
-            **{f"noise_{k}": val(f"sensors.noise_{k}", noise) for k in ("phi", "theta", "psi", "z")},
+            **{f"noise_{k}": val(f"sensors.noise_{k}", noise) for k in STATE_NAMES},
+            "log": st.booleans(),
             "seed": st.one_of(st.integers(0, 2**63 - 1), st.sampled_from((0, 1, 2**53 + 1, 2**63 - 1)))}))
 
     S_ = "simulation."

@@ -487,7 +487,8 @@ def kernel(features: Features = ALL, kind=None):
         if kind is None:
             _kernels[key] = _build(features)
         else:
-            _kernels[key] = rebind(kernel(ALL), f"closed_loop_{kind.NAME}", ctl=dispatch_module(kind))
+            _kernels[key] = rebind(kernel(features), f"closed_loop_{features.tag}_{kind.NAME}",
+                                   ctl=dispatch_module(kind))
     return _kernels[key]
 
 
@@ -920,7 +921,7 @@ def run(problem: Compiled, scenario=None, progress=None, online_metrics: bool | 
     online = cp.log_every != 1 if online_metrics is None else bool(online_metrics)
     info = np.zeros(INFO_SIZE)
     args = cp.blocks(log, met, info, online) + (scratch(delay=cp.sensors.buffer),)
-    loop = kernel(cp.features(online)) if controllers.builtin(cp.kind) else kernel_for(cp.kind)
+    loop = kernel(cp.features(online), None if controllers.builtin(cp.kind) else controllers.REGISTRY[cp.kind])
     if cp.n_steps * cp.n_sub < _THREAD_STEPS:
         status = loop(*args)
     else:

@@ -56,7 +56,27 @@ def _foreign(out: Path) -> list[str]:
 
 
 def check_out(out: str, force: bool = False) -> Path:
-    """Refuse an unusable ``--out`` before any work is done; returns it as an absolute path."""
+    """Refuse an unusable ``--out`` before any work is done; returns it as an absolute path.
+
+    Parameters
+    ----------
+    out : str
+        The output folder as the user gave it (``~`` expanded; a symbolic link is resolved to
+        where it points).
+    force : bool, default False
+        Accept a folder holding files qmadrc did not write there (it will be replaced whole).
+
+    Returns
+    -------
+    pathlib.Path
+        The resolved absolute path.
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+        If ``out`` is empty, a loop of links, the current folder or one above it, an existing
+        file, a folder holding foreign files (without ``force``), or cannot be created.
+    """
     if not out or not out.strip():
         raise ScenarioError("--out is empty: give the output folder")
     try:
@@ -86,7 +106,18 @@ def check_out(out: str, force: bool = False) -> Path:
 
 def pid_alive(pid: int) -> bool:
     """Whether process ``pid`` exists (one of another user's counts; a pid too large for the
-    system is taken as alive, so that what it marks is never removed)."""
+    system is taken as alive, so that what it marks is never removed).
+
+    Parameters
+    ----------
+    pid : int
+        The process id to probe (with signal 0: nothing is sent).
+
+    Returns
+    -------
+    bool
+        False only when the system says there is no such process.
+    """
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -106,6 +137,11 @@ def clean_stale(folder: Path) -> None:
     Only a folder named as qmadrc names them and holding its :data:`STAGING_MARK`, whose process
     is no longer alive, is touched. A previous output caught mid-swap (in a ``.qmadrc-old-``
     folder, its destination gone) is put back rather than deleted.
+
+    Parameters
+    ----------
+    folder : pathlib.Path
+        The folder whose ``.qmadrc-*`` children are examined (the parent of an output folder).
     """
     for d in folder.glob(".qmadrc-*"):
         if d.is_symlink() or not d.is_dir() or not d.name.startswith((_STAGE, _OLD)):
@@ -131,7 +167,24 @@ def _umask() -> int:
 
 @contextlib.contextmanager
 def staged(out: str, force: bool = False):
-    """A scratch folder, swapped into place at ``out`` only if the block succeeds."""
+    """A scratch folder, swapped into place at ``out`` only if the block succeeds.
+
+    A context manager: the ``with`` block writes into the folder it yields; on normal exit the
+    folder gets its :data:`MARKER` and replaces ``out`` whole; on an exception it is removed and
+    ``out`` is left as it was.
+
+    Parameters
+    ----------
+    out : str
+        The output folder (checked by :func:`check_out`, before and again after the block).
+    force : bool, default False
+        Replace a folder holding files qmadrc did not write.
+
+    Yields
+    ------
+    pathlib.Path
+        The staging folder, beside ``out`` in the same parent folder.
+    """
     dest = check_out(out, force)
     dest.parent.mkdir(parents=True, exist_ok=True)
     clean_stale(dest.parent)

@@ -17,6 +17,40 @@ from . import _layout as L
 
 @dataclass(frozen=True)
 class Channel:
+    """One controlled channel: the double integrator ``ydd = f + b u`` of one measured state.
+
+    Parameters
+    ----------
+    name : str
+        The channel's name: ``"roll"``, ``"pitch"``, ``"yaw"`` or ``"altitude"``.
+    symbol : str
+        The measured state and the stem of the logged columns (``"phi"``: ``phi_hat``,
+        ``f_phi_true``, ...).
+    tex : str
+        The symbol for figure labels (matplotlib mathtext, without the dollars).
+    state : int
+        Index of the measured state in the 12-state vector; its rate is ``state + 1``.
+    input : int
+        Index of the channel's input in U1..U4 (0 for U1).
+    input_unit : str
+        Unit of that input (``"N"`` or ``"N m"``).
+    angle : bool
+        True for an angle: rad internally, degrees in references and displays.
+    unit : str
+        SI unit of the state (``"rad"`` or ``"m"``).
+    display_unit : str
+        Unit shown in figures and reports (``"deg"`` or ``"m"``).
+    noun : str
+        The state in words (``"roll angle"``).
+    reference : str
+        The ``[reference]`` key of its set-point (``"roll_deg"``, ``"altitude"``).
+    gain_rule : str
+        The nominal input gain ``b`` in words (docs/model.md, section 10).
+    disturbance_unit : str
+        Unit of the total disturbance ``f`` (mathtext, e.g. ``"rad/s$^2$"``).
+    figs : tuple of int
+        The paper's figure numbers of this channel: state, total disturbance, control.
+    """
     name: str  # "roll"
     symbol: str  # measured state and the stem of the logged columns ("phi": phi_hat, f_phi_true, ...)
     tex: str  # symbol for figure labels
@@ -34,6 +68,7 @@ class Channel:
 
     @property
     def input_name(self) -> str:
+        """The input's name, ``"U1"`` to ``"U4"``."""
         return f"U{self.input + 1}"
 
     @property
@@ -64,7 +99,17 @@ PAPER_ORDER = ("altitude", "roll", "pitch", "yaw")
 
 
 def channel(name: str) -> Channel:
-    """The channel called ``name``; a ValueError naming the channels otherwise."""
+    """The channel called ``name``; a ValueError naming the channels otherwise.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`NAMES`.
+
+    Returns
+    -------
+    Channel
+    """
     try:
         return BY_NAME[name]
     except (KeyError, TypeError):

@@ -10,7 +10,18 @@ _repr.maxlevel = 3
 
 
 def show(value) -> str:
-    """A short repr of a user's value for messages (a 20 kB list is not echoed whole)."""
+    """A short repr of a user's value for messages (a 20 kB list is not echoed whole).
+
+    Parameters
+    ----------
+    value : object
+        Any value; an integer beyond 10**30 is described by its number of digits.
+
+    Returns
+    -------
+    str
+        At most about 60 characters per string or scalar, 8 items per container, 3 levels deep.
+    """
     if isinstance(value, int) and not isinstance(value, bool) and abs(value) > 10**30:
         return f"<an integer of {digits(abs(value)):,} digits>"
     return _repr.repr(value)
@@ -18,7 +29,18 @@ def show(value) -> str:
 
 def digits(n: int) -> int:
     """Decimal digits of ``n`` >= 0, counted without ``str(n)`` (which Python refuses past 4300
-    digits)."""
+    digits).
+
+    Parameters
+    ----------
+    n : int
+        A non-negative integer, of any size.
+
+    Returns
+    -------
+    int
+        The number of decimal digits (1 for 0).
+    """
     d = max(1, int(n.bit_length() * 0.30102999566398120))  # log10(2): within one of the answer
     while d > 1 and 10 ** (d - 1) > n:
         d -= 1
@@ -28,7 +50,17 @@ def digits(n: int) -> int:
 
 
 class ParameterError(ValueError):
-    """A parameter is out of its allowed range; the message names the field."""
+    """A parameter is out of its allowed range; the message names the field.
+
+    Parameters
+    ----------
+    field : str
+        The parameter's name as the user writes it (e.g. ``"vehicle.mass"``); kept as ``field``.
+    value : object
+        The value refused; kept as ``value`` (shown shortened in the message).
+    allowed : str
+        The allowed range or set in words (e.g. ``"true or false"``); kept as ``allowed``.
+    """
 
     def __init__(self, field: str, value, allowed: str):
         self.field = field
@@ -66,6 +98,21 @@ class InertSetting(ScenarioWarning):
 
 class SimulationDiverged(RuntimeError):
     """The closed loop left the physically meaningful region (non-finite or absurd states).
+
+    Parameters
+    ----------
+    message : str
+        The exception's message.
+    time : float
+        When the run stopped, s.
+    state_name : str, default ""
+        The state or command that left its limits (see ``state_name`` below).
+    value : float or None, default None
+        Its value then.
+    causes : iterable of str, default ()
+        Faults, gusts, turbulence and payload events at work before ``time``.
+    result : qmadrc.result.Result or None, default None
+        The run's log up to the divergence.
 
     Attributes
     ----------

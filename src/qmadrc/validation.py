@@ -20,7 +20,23 @@ from .plant import Plant, pack
 
 def against_rotorpy(n: int = 1500, dt: float = 2e-3) -> dict:
     """``n`` steps of ``dt`` of a manoeuvre (thrust 10 % around hover, roll, pitch and yaw
-    torques) on both; raises ImportError when RotorPy is not installed."""
+    torques) on both; raises ImportError when RotorPy is not installed.
+
+    Parameters
+    ----------
+    n : int, default 1500
+        Number of control periods.
+    dt : float, default 2e-3
+        Control period, s (the inputs are held over it; the rigid-body plant takes 4 RK4
+        substeps, RotorPy integrates with DOP853 at rtol 1e-10).
+
+    Returns
+    -------
+    dict
+        ``duration_s`` (s), ``max_position_error_m`` (m), ``max_quaternion_error`` (unitless, the
+        smaller of q and -q), ``max_body_rate_error_rad_s`` (rad/s), and for scale the manoeuvre's
+        ``travel_m`` (m) and ``peak_body_rate_rad_s`` (rad/s).
+    """
     from rotorpy.vehicles.multirotor import Multirotor
 
     v = Vehicle(Jr=0.0, z_G=0.0, Iyy=0.02)

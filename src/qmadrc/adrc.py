@@ -98,19 +98,57 @@ def gains_from_bandwidth(wo: float, field: str = "eso_bandwidth") -> tuple[float
 
     ``wo`` must lie in [MIN_BANDWIDTH, MAX_BANDWIDTH] = [1e-6, 1e4] rad/s; ``field`` names it
     in the refusal (the scenario layer passes its dotted key).
+
+    Parameters
+    ----------
+    wo : float
+        Observer bandwidth, rad/s.
+    field : str, default "eso_bandwidth"
+        The name a refusal gives ``wo``.
+
+    Returns
+    -------
+    tuple of float
+        (p1, p2, p3) in 1/s, 1/s^2, 1/s^3.
     """
     wo = _bandwidth(field, wo)
     return 3.0 * wo, 3.0 * wo**2, wo**3
 
 
 def pd_from_bandwidth(wc: float, field: str = "controller_bandwidth") -> tuple[float, float]:
-    """PD gains placing both closed-loop poles at -wc: (wc^2, 2 wc); ``wc`` in [1e-6, 1e4] rad/s."""
+    """PD gains placing both closed-loop poles at -wc: (wc^2, 2 wc); ``wc`` in [1e-6, 1e4] rad/s.
+
+    Parameters
+    ----------
+    wc : float
+        Controller bandwidth, rad/s.
+    field : str, default "controller_bandwidth"
+        The name a refusal gives ``wc``.
+
+    Returns
+    -------
+    tuple of float
+        (kp, kd) in 1/s^2 and 1/s.
+    """
     wc = _bandwidth(field, wc)
     return wc**2, 2.0 * wc
 
 
 def observer_matrices(p) -> tuple[np.ndarray, np.ndarray]:
-    """Continuous observer (Ao, Bo) with inputs [v, y]."""
+    """Continuous observer (Ao, Bo) with inputs [v, y].
+
+    Parameters
+    ----------
+    p : sequence of float
+        The ESO gains (p1, p2, p3).
+
+    Returns
+    -------
+    Ao : numpy.ndarray
+        (3, 3) state matrix ``[[-p1, 1, 0], [-p2, 0, 1], [-p3, 0, 0]]``.
+    Bo : numpy.ndarray
+        (3, 2) input matrix for ``[v, y]``.
+    """
     p1, p2, p3 = p
     Ao = np.array([[-p1, 1.0, 0.0], [-p2, 0.0, 1.0], [-p3, 0.0, 0.0]])
     Bo = np.array([[0.0, p1], [1.0, p2], [0.0, p3]])
@@ -119,7 +157,26 @@ def observer_matrices(p) -> tuple[np.ndarray, np.ndarray]:
 
 def check_eso_gains(p, field: str = "controller.eso_gains") -> tuple[float, float, float]:
     """Three finite gains, each at most MAX_ESO_GAIN = 1e12, whose polynomial
-    s^3 + p1 s^2 + p2 s + p3 is Hurwitz."""
+    s^3 + p1 s^2 + p2 s + p3 is Hurwitz.
+
+    Parameters
+    ----------
+    p : sequence of float
+        The ESO gains (p1, p2, p3).
+    field : str, default "controller.eso_gains"
+        The name a refusal gives them.
+
+    Returns
+    -------
+    tuple of float
+        The gains as floats.
+
+    Raises
+    ------
+    qmadrc.errors.ParameterError
+        If they are not three finite real numbers, one exceeds 1e12, or the polynomial is not
+        Hurwitz (p1, p2, p3 > 0 and p1 p2 > p3).
+    """
     try:
         items = list(p) if not isinstance(p, (str, bytes, dict)) else None
     except TypeError:
@@ -148,6 +205,30 @@ def discretise(p, T: float, method: str = "zoh", field: str = "controller.eso_ga
     ``Phi`` (3, 3) and ``Gam`` (3, 3) define, per sample, the correction
     ``xh += Gam[:, 2] (y - xh[0])`` and the prediction ``xh <- Phi xh + Gam[:, 0] v + Gam[:, 1] y``.
     ``T`` must be at least MIN_SAMPLE_TIME = 1e-6 s (the simulator's 1 MHz limit).
+
+    Parameters
+    ----------
+    p : sequence of float
+        The ESO gains (p1, p2, p3), checked by :func:`check_eso_gains`.
+    T : float
+        Sample time, s.
+    method : {"zoh", "euler"}, default "zoh"
+        The discretisation (the module's docstring).
+    field : str, default "controller.eso_gains"
+        The name a refusal gives the gains.
+
+    Returns
+    -------
+    Phi : numpy.ndarray
+        (3, 3) prediction matrix.
+    Gam : numpy.ndarray
+        (3, 3): columns are the gains of v, of y in the prediction, and the correction gain Lc.
+
+    Raises
+    ------
+    qmadrc.errors.ParameterError
+        On bad gains, sample time or method, or when the discrete observer's spectral radius is
+        not below 1 (the message says what rate would do).
     """
     p = check_eso_gains(p, field)
     T = check_positive("controller.rate_hz (as the sample time 1 / rate_hz)", T)
@@ -187,7 +268,20 @@ def _unstable_message(p, T: float, method: str, radius: float) -> str:
 
 def error_matrix(Phi, Gam) -> np.ndarray:
     """One sample's transition of the prediction error, Phi (I - Lc C): its eigenvalues are the
-    discrete observer poles (Phi already holds the y-feedback of the Euler form)."""
+    discrete observer poles (Phi already holds the y-feedback of the Euler form).
+
+    Parameters
+    ----------
+    Phi : numpy.ndarray
+        (3, 3) prediction matrix from :func:`discretise`.
+    Gam : numpy.ndarray
+        (3, 3) input and correction gains from :func:`discretise`.
+
+    Returns
+    -------
+    numpy.ndarray
+        (3, 3).
+    """
     C = np.array([[1.0, 0.0, 0.0]])
     return Phi - Phi @ Gam[:, 2:3] @ C
 
@@ -233,7 +327,18 @@ def _discretise(p: tuple, T: float, method: str):
 
 
 def observer_poles(p) -> np.ndarray:
-    """Roots of s^3 + p1 s^2 + p2 s + p3."""
+    """Roots of s^3 + p1 s^2 + p2 s + p3.
+
+    Parameters
+    ----------
+    p : sequence of float
+        The ESO gains (p1, p2, p3).
+
+    Returns
+    -------
+    numpy.ndarray
+        The three continuous observer poles, rad/s (complex).
+    """
     return np.roots([1.0, *p])
 
 
@@ -246,6 +351,17 @@ def eso_correct(xh, Gam, ch, y):
 
     Arrays are (n, 3), (n, 3, 3) and indexed by channel rather than sliced: a slice in the
     hot loop costs a reference-counted view.
+
+    Parameters
+    ----------
+    xh : numpy.ndarray
+        (n, 3) estimates (y_hat, ydot_hat, f_hat) of n channels, updated in place.
+    Gam : numpy.ndarray
+        (n, 3, 3) gains per channel; column 2 is Lc.
+    ch : int
+        The channel's row.
+    y : float
+        The measurement (the channel's unit: rad or m).
     """
     e = y - xh[ch, 0]
     for i in range(3):
@@ -254,7 +370,23 @@ def eso_correct(xh, Gam, ch, y):
 
 @njit(cache=True, error_model="numpy")
 def eso_predict(xh, Phi, Gam, ch, v, y):
-    """xh[ch] <- Phi[ch] xh[ch] + Gam[ch, :, 0] v + Gam[ch, :, 1] y in place."""
+    """xh[ch] <- Phi[ch] xh[ch] + Gam[ch, :, 0] v + Gam[ch, :, 1] y in place.
+
+    Parameters
+    ----------
+    xh : numpy.ndarray
+        (n, 3) estimates of n channels, updated in place.
+    Phi : numpy.ndarray
+        (n, 3, 3) prediction matrices.
+    Gam : numpy.ndarray
+        (n, 3, 3) input gains (columns 0 and 1 used here).
+    ch : int
+        The channel's row.
+    v : float
+        The known input as the observer sees it, ``bhat * u`` (rad/s^2 or m/s^2).
+    y : float
+        The measurement (rad or m).
+    """
     a = xh[ch, 0]
     b = xh[ch, 1]
     c = xh[ch, 2]
@@ -264,7 +396,30 @@ def eso_predict(xh, Phi, Gam, ch, v, y):
 
 @njit(cache=True, error_model="numpy")
 def adrc_law(xh, ch, r, dr, kp, kd, inv_b):
-    """u = (u0 - f_hat) / bhat with u0 = kp (r - xh1) + kd (dr - xh2)  (Eqs. 17, 21); takes 1/bhat."""
+    """u = (u0 - f_hat) / bhat with u0 = kp (r - xh1) + kd (dr - xh2)  (Eqs. 17, 21); takes 1/bhat.
+
+    Parameters
+    ----------
+    xh : numpy.ndarray
+        (n, 3) estimates (y_hat, ydot_hat, f_hat).
+    ch : int
+        The channel's row.
+    r : float
+        Reference (rad or m).
+    dr : float
+        Reference rate (rad/s or m/s).
+    kp : float
+        Proportional gain, 1/s^2.
+    kd : float
+        Derivative gain, 1/s.
+    inv_b : float
+        1 / bhat, the reciprocal of the nominal input gain.
+
+    Returns
+    -------
+    float
+        The channel's input (N or N m).
+    """
     return (kp * (r - xh[ch, 0]) + kd * (dr - xh[ch, 1]) - xh[ch, 2]) * inv_b
 
 
@@ -287,6 +442,27 @@ class ADRC:
     [1e-6, 1e4] rad/s; each ESO gain <= 1e12. :meth:`update` refuses a non-finite
     measurement or reference (a NaN would otherwise poison the observer for good) and
     leaves the state as it was.
+
+    Parameters
+    ----------
+    b0 : float
+        Nominal input gain bhat of ``ydd = f + b u`` (the plant's unit per unit of u).
+    dt : float
+        Sample time, s.
+    eso_gains : tuple of float or None, default None
+        Observer gains (p1, p2, p3); exclusive with ``eso_bandwidth``.
+    eso_bandwidth : float or None, default None
+        Observer bandwidth wo, rad/s (all poles at -wo).
+    kp : float or None, default None
+        Proportional gain, 1/s^2 (with ``kd``).
+    kd : float or None, default None
+        Derivative gain, 1/s (with ``kp``).
+    controller_bandwidth : float or None, default None
+        Controller bandwidth wc, rad/s (kp = wc^2, kd = 2 wc); exclusive with ``kp``/``kd``.
+    discretisation : {"zoh", "euler"}, default "zoh"
+        The observer's discretisation (the module's docstring).
+    u_limits : tuple of float, default (-inf, inf)
+        (low, high) clip of the output, low < high.
     """
 
     b0: float
@@ -349,7 +525,17 @@ class ADRC:
         return float(lo), float(hi)
 
     def reset(self, measurement: float = 0.0, velocity: float = 0.0, disturbance: float = 0.0):
-        """Restart the observer at a known state (bumpless start)."""
+        """Restart the observer at a known state (bumpless start).
+
+        Parameters
+        ----------
+        measurement : float, default 0.0
+            y_hat, the measured output's estimate.
+        velocity : float, default 0.0
+            ydot_hat, its rate's estimate.
+        disturbance : float, default 0.0
+            f_hat, the total disturbance's estimate.
+        """
         state = (_real("measurement", measurement), _real("velocity", velocity),
                  _real("disturbance", disturbance))
         self.xh[0] = state
@@ -362,7 +548,24 @@ class ADRC:
 
         ``b0`` overrides the input gain for this sample (for a plant whose gain varies); it
         must be finite and non-zero. A non-finite (or non-numeric) argument is refused with
-        :class:`ParameterError` before anything changes.
+        :class:`ParameterError` before anything changes. The first call, without a
+        :meth:`reset`, starts the observer at the measurement.
+
+        Parameters
+        ----------
+        measurement : float
+            The output y at this sample.
+        reference : float
+            The set-point r.
+        reference_rate : float, default 0.0
+            Its rate dr/dt.
+        b0 : float or None, default None
+            This sample's input gain (None: the constructor's).
+
+        Returns
+        -------
+        float
+            The control u, clipped to ``u_limits``.
         """
         y = _real("measurement", measurement)
         r = _real("reference", reference)

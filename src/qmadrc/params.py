@@ -19,6 +19,24 @@ def _fmt(x) -> str:
 
 
 def describe_range(lo=-math.inf, hi=math.inf, lo_open=False, integer=False) -> str:
+    """The allowed range in words, as error messages state it.
+
+    Parameters
+    ----------
+    lo : float, default -inf
+        Lower bound (none when -inf).
+    hi : float, default inf
+        Upper bound, included (none when inf).
+    lo_open : bool, default False
+        The lower bound is excluded (``> lo`` rather than ``>= lo``).
+    integer : bool, default False
+        Say "an integer" rather than "a finite number".
+
+    Returns
+    -------
+    str
+        E.g. ``"a finite number > 0"``, ``"an integer >= 1 and <= 10"``.
+    """
     parts = []
     if lo > -math.inf:
         parts.append(("> " if lo_open else ">= ") + _fmt(lo))
@@ -33,6 +51,31 @@ def check_number(field: str, value, lo=-math.inf, hi=math.inf, lo_open=False, in
 
     Integers are compared exactly (a seed of 2**63 - 1 is not rounded); strings, booleans and
     non-finite values are refused, and so is an integer too large for a float.
+
+    Parameters
+    ----------
+    field : str
+        The parameter's name, for the error message.
+    value : object
+        The value to check: an int, a float or a numpy scalar of integer or float type.
+    lo : float, default -inf
+        Lower bound.
+    hi : float, default inf
+        Upper bound (included).
+    lo_open : bool, default False
+        Exclude ``lo`` itself.
+    integer : bool, default False
+        Require an integer (a float with an integral value up to 2**53 is taken).
+
+    Returns
+    -------
+    float or int
+        The value, converted.
+
+    Raises
+    ------
+    qmadrc.errors.ParameterError
+        If the value is not a number, not finite, or out of range.
     """
     def refuse(extra=""):  # the description only when refusing (a campaign checks millions of values)
         return ParameterError(field, value, describe_range(lo, hi, lo_open, integer) + extra)
@@ -60,26 +103,104 @@ def check_number(field: str, value, lo=-math.inf, hi=math.inf, lo_open=False, in
 
 
 def check_bool(field: str, value) -> bool:
+    """``value`` if it is a bool (not 0 or 1, not a string).
+
+    Parameters
+    ----------
+    field : str
+        The parameter's name, for the error message.
+    value : object
+        The value to check.
+
+    Returns
+    -------
+    bool
+
+    Raises
+    ------
+    qmadrc.errors.ParameterError
+        If ``value`` is not a bool.
+    """
     if not isinstance(value, bool):
         raise ParameterError(field, value, "true or false")
     return value
 
 
 def check_finite(field: str, value) -> float:
+    """``value`` as a finite float (:func:`check_number` without bounds).
+
+    Parameters
+    ----------
+    field : str
+        The parameter's name, for the error message.
+    value : object
+        The value to check.
+
+    Returns
+    -------
+    float
+    """
     return check_number(field, value)
 
 
 def check_positive(field: str, value) -> float:
+    """``value`` as a finite float > 0.
+
+    Parameters
+    ----------
+    field : str
+        The parameter's name, for the error message.
+    value : object
+        The value to check.
+
+    Returns
+    -------
+    float
+    """
     return check_number(field, value, 0.0, lo_open=True)
 
 
 def check_nonnegative(field: str, value) -> float:
+    """``value`` as a finite float >= 0.
+
+    Parameters
+    ----------
+    field : str
+        The parameter's name, for the error message.
+    value : object
+        The value to check.
+
+    Returns
+    -------
+    float
+    """
     return check_number(field, value, 0.0)
 
 
 def check_vector(field: str, value, n: int, *, nonnegative: bool = False, lo=None, hi=math.inf
                  ) -> tuple[float, ...]:
-    """A scalar (broadcast) or a sequence of exactly ``n`` finite numbers within [lo, hi]."""
+    """A scalar (broadcast) or a sequence of exactly ``n`` finite numbers within [lo, hi].
+
+    Parameters
+    ----------
+    field : str
+        The parameter's name; an element's error names it ``field[i]``.
+    value : float or sequence of float
+        One number (repeated ``n`` times) or ``n`` of them.
+    n : int
+        The vector's length.
+    nonnegative : bool, default False
+        Default ``lo`` to 0 rather than -inf.
+    lo : float or None, default None
+        Lower bound, included (None: as ``nonnegative`` says).
+    hi : float, default inf
+        Upper bound, included.
+
+    Returns
+    -------
+    tuple of float
+        ``n`` floats.
+    """
     if isinstance(value, (int, float)) and not isinstance(value, bool):
         items = [value] * n
     else:
@@ -103,7 +224,36 @@ MIN_COM_DETERMINANT = 0.05
 
 @dataclass(frozen=True)
 class Vehicle:
-    """Quadrotor-manipulator rigid-body and rotor parameters (defaults: Table 1)."""
+    """Quadrotor-manipulator rigid-body and rotor parameters (defaults: Table 1).
+
+    Every value is checked against :attr:`LIMITS` on construction (a
+    :class:`~qmadrc.errors.ParameterError` names ``vehicle.<name>``).
+
+    Parameters
+    ----------
+    mass : float, default 2.0
+        Total mass m (quadrotor + arm), kg.
+    g : float, default 9.81
+        Gravitational acceleration, m/s^2.
+    Ixx, Iyy : float, default 0.018
+        Roll and pitch moments of inertia, kg m^2.
+    Izz : float, default 0.035
+        Yaw moment of inertia, kg m^2.
+    arm_length : float, default 0.45
+        l, m (Table 1 "length of cross-axis"; multiplies U2, U3).
+    rotor_radius : float, default 0.1905
+        r, m (enters the ground effect).
+    Jr : float, default 6e-3
+        Rotor inertia, kg m^2 (Table 1 value, large for a rotor; gyroscopic terms).
+    z_G : float, default 0.08
+        CoM shift along z from the arm, m (Eq. 5).
+    kf : float, default 2.5e-5
+        Thrust constant, N s^2/rad^2 (not in the paper).
+    km : float, default 4.0e-7
+        Drag-torque constant, N m s^2/rad^2 (not in the paper).
+    omega_max : float, default 700.0
+        Rotor speed limit, rad/s (not in the paper).
+    """
 
     mass: float = 2.0  # m, kg (quadrotor + arm)
     g: float = 9.81  # m/s^2
@@ -148,6 +298,7 @@ class Vehicle:
 
     @property
     def max_thrust(self) -> float:
+        """Total thrust with all four rotors at ``omega_max``, N (``4 kf omega_max^2``)."""
         return 4.0 * self.kf * self.omega_max**2
 
     def com_determinants(self) -> tuple[float, float]:
@@ -156,6 +307,18 @@ class Vehicle:
         return 1.0 + c, 1.0 - c
 
     def check_com_solvable(self, field: str = "vehicle.z_G") -> None:
+        """Refuse a CoM shift that makes Eq. 6's roll/y or pitch/x system near-singular.
+
+        Parameters
+        ----------
+        field : str, default "vehicle.z_G"
+            The name the error gives the offending value.
+
+        Raises
+        ------
+        qmadrc.errors.ParameterError
+            If either determinant ``1 +- m z_G^2`` is below :data:`MIN_COM_DETERMINANT`.
+        """
         d1, d2 = self.com_determinants()
         if min(d1, d2) < MIN_COM_DETERMINANT:
             limit = math.sqrt((1.0 - MIN_COM_DETERMINANT) / self.mass)
@@ -165,14 +328,38 @@ class Vehicle:
                 f"pitch/x system 1 - m z_G^2 = {d2:.4g} must be >= {MIN_COM_DETERMINANT})")
 
     def replace(self, **changes) -> "Vehicle":
+        """A copy with some parameters changed (checked again).
+
+        Parameters
+        ----------
+        **changes
+            Field names and their new values.
+
+        Returns
+        -------
+        Vehicle
+        """
         return replace(self, **changes)
 
     def to_dict(self) -> dict:
+        """The parameters as a dict of field name to value (SI units)."""
         return asdict(self)
 
     @classmethod
     def from_geometry(cls, geometry: "Geometry", **others) -> "Vehicle":
-        """Mass, CoM shift and inertias from the frame/arm geometry (Eqs. 5, 7-10)."""
+        """Mass, CoM shift and inertias from the frame/arm geometry (Eqs. 5, 7-10).
+
+        Parameters
+        ----------
+        geometry : Geometry
+            The frame and arm dimensions; they give ``mass``, ``z_G``, ``Ixx``, ``Iyy`` and ``Izz``.
+        **others
+            The other :class:`Vehicle` parameters (``g``, ``arm_length``, ``kf``, ...).
+
+        Returns
+        -------
+        Vehicle
+        """
         return cls(mass=geometry.mass, z_G=geometry.z_G, Ixx=geometry.inertia[0],
                    Iyy=geometry.inertia[1], Izz=geometry.inertia[2], **others)
 
@@ -185,6 +372,27 @@ class Geometry:
     reference point d0 = 0); ``D_r`` is the arm's distance from the central axis.
     The formulas are implemented as printed in the paper, including their oddities
     (docs/model.md lists them).
+
+    Parameters
+    ----------
+    m_q : float, default 1.6
+        Quadrotor mass, kg.
+    R_q : float, default 0.02
+        Frame cylinder radius, m.
+    L_q : float, default 0.45
+        Frame cylinder length, m.
+    m_r : float, default 0.4
+        Arm mass, kg.
+    W_r : float, default 0.04
+        Arm width, m.
+    H_r : float, default 0.04
+        Arm height, m.
+    L_r : float, default 0.4
+        Arm length, m.
+    D_r : float, default 0.0
+        Arm distance from the central axis, m.
+    d1 : float, default 0.4
+        Arm CoM distance from the quadrotor CoM, m.
     """
 
     m_q: float = 1.6  # quadrotor mass, kg
@@ -214,6 +422,7 @@ class Geometry:
 
     @property
     def mass(self) -> float:
+        """Total mass ``m_q + m_r``, kg."""
         return self.m_q + self.m_r
 
     @property

@@ -28,7 +28,24 @@ class StepInfo:
     Times are measured from ``t[0]`` (the instant the step is applied);
     ``overshoot`` and ``undershoot`` are percentages of the step size
     ``|y_final - y_init|``. Fields that are undefined for the given data are
-    NaN.
+    NaN. :func:`step_info` says how each is computed.
+
+    Parameters
+    ----------
+    rise_time : float
+        From the first crossing of the low rise level to the first crossing of the high one, s.
+    settling_time : float
+        From ``t[0]`` until the response stays in the settling band, s.
+    settling_min, settling_max : float
+        Extremes of ``y`` once it has reached the high rise level (``y``'s unit).
+    overshoot : float
+        Excursion beyond ``y_final``, percent of the step.
+    undershoot : float
+        Excursion behind ``y_init``, percent of the step.
+    peak : float
+        Largest ``|y|`` (``y``'s unit).
+    peak_time : float
+        When it occurs, s from ``t[0]``.
     """
 
     rise_time: float
@@ -203,13 +220,39 @@ def step_info(
 
 
 def iae(t, e) -> float:
-    """Integral of absolute error, ``∫|e| dt`` (trapezoidal)."""
+    """Integral of absolute error, ``∫|e| dt`` (trapezoidal).
+
+    Parameters
+    ----------
+    t : array_like
+        1-D sample times, s, finite and strictly increasing (at least 2).
+    e : array_like
+        1-D error samples of the same length, finite.
+
+    Returns
+    -------
+    float
+        In ``e``'s unit times s.
+    """
     t, e = _as_time_series(t, e, "e")
     return float(_trapezoid(np.abs(e), t))
 
 
 def ise(t, e) -> float:
-    """Integral of squared error, ``∫e² dt`` (trapezoidal)."""
+    """Integral of squared error, ``∫e² dt`` (trapezoidal).
+
+    Parameters
+    ----------
+    t : array_like
+        1-D sample times, s, finite and strictly increasing (at least 2).
+    e : array_like
+        1-D error samples of the same length, finite.
+
+    Returns
+    -------
+    float
+        In ``e``'s unit squared times s.
+    """
     t, e = _as_time_series(t, e, "e")
     return float(_trapezoid(e * e, t))
 
@@ -219,6 +262,18 @@ def itae(t, e) -> float:
 
     Time is weighted from ``t[0]`` so that the result does not depend on the
     absolute clock at which the record starts.
+
+    Parameters
+    ----------
+    t : array_like
+        1-D sample times, s, finite and strictly increasing (at least 2).
+    e : array_like
+        1-D error samples of the same length, finite.
+
+    Returns
+    -------
+    float
+        In ``e``'s unit times s^2.
     """
     t, e = _as_time_series(t, e, "e")
     return float(_trapezoid((t - t[0]) * np.abs(e), t))
@@ -254,6 +309,23 @@ NACC = 29
 
 @njit(cache=True, error_model="numpy")
 def acc_start(A, ch, y_init, y_final, t0, t_last):
+    """Start channel ``ch``'s streaming-metrics accumulator (compiled; :func:`acc_update` feeds it).
+
+    Parameters
+    ----------
+    A : numpy.ndarray
+        (n, NACC) accumulators, row ``ch`` reset in place.
+    ch : int
+        The channel's row (engine order: roll, pitch, yaw, altitude).
+    y_init : float
+        The output before the step (its first sample), rad or m.
+    y_final : float
+        The final reference value, the step's target, rad or m.
+    t0 : float
+        Time of the first sample, s (the step is applied then).
+    t_last : float
+        Time of the last sample, s (the last 10 % of [t0, t_last] is the steady-state tail).
+    """
     A[ch, :] = 0.0
     A[ch, _A_YI] = y_init
     A[ch, _A_YF] = y_final
@@ -268,7 +340,31 @@ def acc_start(A, ch, y_init, y_final, t0, t_last):
 @njit(cache=True, error_model="numpy")
 def acc_update(A, ch, k, t, y, r, y_hat, f_hat, f_true, u):
     """Add sample k (time t) of channel ch: output y, reference r, output estimate, disturbance
-    estimate and truth, input u."""
+    estimate and truth, input u.
+
+    Parameters
+    ----------
+    A : numpy.ndarray
+        (n, NACC) accumulators, row ``ch`` updated in place.
+    ch : int
+        The channel's row.
+    k : int
+        The sample's index (0 for the first: no integration step yet).
+    t : float
+        Its time, s.
+    y : float
+        The output (rad or m).
+    r : float
+        The reference (rad or m).
+    y_hat : float
+        The output's estimate (rad or m).
+    f_hat : float
+        The estimated total disturbance (rad/s^2 or m/s^2).
+    f_true : float
+        The true total disturbance (same unit).
+    u : float
+        The applied input (N or N m).
+    """
     e = r - y
     ae = abs(e)
     e2 = e * e
@@ -327,6 +423,15 @@ def acc_finish(A, ch, out):
     during the run (a profile):
     an overshoot of a ramp or a take-off-and-land profile means nothing; the tracking
     integrals and ``max_error`` say how well it was followed.
+
+    Parameters
+    ----------
+    A : numpy.ndarray
+        (n, NACC) accumulators fed by :func:`acc_update`.
+    ch : int
+        The channel's row.
+    out : numpy.ndarray
+        (NMET,) written in place.
     """
     if abs(A[ch, _A_STEP]) >= MIN_STEP and A[ch, _A_RVAR] == 0.0:
         out[0] = A[ch, _A_THI] - A[ch, _A_TLO]
@@ -365,7 +470,17 @@ def _series_metrics(t, Y, R, YH, FH, FT, U, out):
 
 
 def metrics_dict(M) -> dict:
-    """{channel: {metric: value}} from a (4, NMET) array; undefined values become None."""
+    """{channel: {metric: value}} from a (4, NMET) array; undefined values become None.
+
+    Parameters
+    ----------
+    M : array_like
+        (4, NMET): channels in engine order, metrics in METRIC_NAMES order.
+
+    Returns
+    -------
+    dict
+    """
     return {ch: {name: (float(v) if math.isfinite(v) else None) for name, v in zip(METRIC_NAMES, row)}
             for ch, row in zip(CHANNEL_SIGNALS, np.asarray(M))}
 
@@ -383,6 +498,17 @@ def channel_metrics(result) -> dict:
     the largest applied input and ``effort`` the integral of its square. SI units (rad for angles);
     undefined values (zero step, never settled) are None. A result that was logged
     sparsely carries the metrics accumulated online at every period, which are used instead.
+
+    Parameters
+    ----------
+    result : qmadrc.result.Result
+        A closed-loop run's log (the columns of :data:`CHANNEL_SIGNALS`), or one carrying
+        ``online_metrics``.
+
+    Returns
+    -------
+    dict
+        {channel: {metric: float or None}}, METRIC_NAMES for each of roll, pitch, yaw, altitude.
     """
     if getattr(result, "online_metrics", None) is not None:
         return metrics_dict(result.online_metrics)
@@ -410,6 +536,23 @@ def event_metrics(result, events, window: float = EVENT_WINDOW, band: float = RE
     |z - z_ref| stays below ``band``, looked for up to the next later event or the next change of
     z_ref (a commanded climb is not a disturbance), or the end of the run: 0 if it never left the
     band, None if it had not come back by then. A decimated log gives these at its own rate.
+
+    Parameters
+    ----------
+    result : qmadrc.result.Result
+        The run's log.
+    events : list of dict
+        Events with ``"time"`` (s), ``"kind"`` and optionally ``"what"`` (:func:`qmadrc.arm.events`).
+    window : float, default EVENT_WINDOW (3.0)
+        Length of the window after each event, s.
+    band : float, default RECOVERY_BAND (0.02)
+        Altitude error under which the vehicle has recovered, m.
+
+    Returns
+    -------
+    list of dict
+        One per event: ``time``, ``kind``, ``what`` and the four metrics above (all None when
+        the log has no sample in the window).
     """
     t = result.t
     ez = np.abs(result["z"] - result["z_ref"])
@@ -465,6 +608,27 @@ def landing_metrics(t, z, dz, x=None, y=None, target=None, cushion: float = 0.0)
     ``time_to_rest``: from the touchdown until the skids stay on the ground (z <= REST_HEIGHT) to
     the end (None if they do not); ``landing_error``: the horizontal distance of the final
     position from ``target`` (x, y), if given.
+
+    Parameters
+    ----------
+    t : array_like
+        Sample times, s.
+    z : array_like
+        Skid height above the ground, m.
+    dz : array_like
+        Vertical speed, m/s (positive up).
+    x, y : array_like or None, default None
+        Horizontal position, m (for ``landing_error``).
+    target : tuple of float or None, default None
+        (x, y) of the intended landing point, m.
+    cushion : float, default 0.0
+        Height under which the ground effect holds the vehicle up, m (:func:`cushion_height`).
+
+    Returns
+    -------
+    dict or None
+        ``touchdown_time`` (s), ``contact``, ``touchdown_speed``, ``bounce_count``,
+        ``max_bounce_height`` (m), ``time_to_rest`` (s or None), ``landing_error`` (m or None).
     """
     t, z, dz = (np.asarray(a, dtype=float) for a in (t, z, dz))
     n = len(z)
@@ -508,7 +672,20 @@ def landing_metrics(t, z, dz, x=None, y=None, target=None, cushion: float = 0.0)
 
 
 def cushion_height(scenario, G: float = 1.05) -> float:
-    """Skid height below which the scenario's ground effect gives more than ``G`` (0 without it)."""
+    """Skid height below which the scenario's ground effect gives more than ``G`` (0 without it).
+
+    Parameters
+    ----------
+    scenario : qmadrc.scenario.Scenario
+        Gives the ground effect (``rho``, ``skid_height``) and the rotor radius.
+    G : float, default 1.05
+        Ground-effect thrust gain (1: none).
+
+    Returns
+    -------
+    float
+        Skid height, m (0 when the ground effect is off or never reaches ``G`` above the ground).
+    """
     ge = scenario.disturbances.ground_effect
     if not ge.enabled or ge.rho <= 0.0:
         return 0.0
@@ -526,7 +703,22 @@ def mission_metrics(result, plan, acceptance_radius: float) -> dict:
     within the radius until the next leg starts (the last waypoint: to the end of the run); one
     arrived at only after that counts when it comes within the radius. So a vehicle that starts
     at a waypoint and drifts away has not reached it, and one that overshoots and comes back
-    reaches it when it is back for good."""
+    reaches it when it is back for good.
+
+    Parameters
+    ----------
+    result : qmadrc.result.Result
+        The run's log (positions, their references and ``mission_leg``).
+    plan : qmadrc.missions.Plan
+        The mission's plan (:func:`qmadrc.missions.plan`).
+    acceptance_radius : float
+        Distance within which a waypoint counts as reached, m.
+
+    Returns
+    -------
+    dict
+        The four metrics above and ``waypoints`` (how many the plan has).
+    """
     t = result.t
     P = np.column_stack([result["x"], result["y"], result["z"]])
     R = np.column_stack([result["x_ref"], result["y_ref"], result["z_ref"]])

@@ -211,4 +211,17 @@ def section_class(name: str, table: Table, module: str, doc: str, bases: tuple =
 
     return make_dataclass(name, [(k.name, object, field(default_factory=k.default_value))
                                  for k in table.keys if k.writes is None], bases=bases,
-                          frozen=True, namespace={"__post_init__": post_init, "__module__": module, "__doc__": doc})
+                          frozen=True, namespace={"__post_init__": post_init, "__module__": module,
+                                                     "__doc__": _with_parameters(doc, table)})
+
+
+def _with_parameters(doc: str, table: Table) -> str:
+    """``doc`` and a numpydoc Parameters section made from the table, the keys' one declaration
+    (each key's documentation is written once, in its Key)."""
+    lines = [doc.rstrip(), "", "Parameters", "----------"]
+    for k in table.keys:
+        if k.writes is None:
+            d = k.default_value()
+            kind = "object, optional" if d is None else f"{type(d).__name__}, default {d!r}"
+            lines += [f"{k.name} : {kind}", f"    {k.doc or 'The [' + table.section + '] key ' + k.name + '.'}"]
+    return "\n".join(lines)

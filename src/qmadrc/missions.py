@@ -88,6 +88,23 @@ Mission = section_class("Mission", MISSION_TABLE, __name__, (
 
 @dataclass(frozen=True)
 class Leg:
+    """One leg of a mission's plan: rest to rest along a straight line.
+
+    Parameters
+    ----------
+    kind : {"takeoff", "waypoint", "land"}
+        What the leg does.
+    t0 : float
+        Departure time, s from the start of the run.
+    t1 : float
+        Arrival time (rest begins), s.
+    start : tuple of float
+        (x, y, z, yaw) at departure: m, m, m, rad.
+    end : tuple of float
+        (x, y, z, yaw) at arrival: m, m, m, rad.
+    hold_end : float
+        Departure of the next leg (``t1`` plus the hold at a waypoint), s.
+    """
     kind: str  # "takeoff", "waypoint", "land"
     t0: float
     t1: float  # arrival (rest begins)
@@ -98,6 +115,18 @@ class Leg:
 
 @dataclass(frozen=True)
 class Plan:
+    """A mission's legs and the reference knots the compiled loop reads.
+
+    Parameters
+    ----------
+    legs : tuple of Leg
+        In the order flown.
+    end_time : float
+        The last leg's arrival (+ hold): when the mission is done, s.
+    knots : tuple
+        Five (times, values) pairs of arrays: x (m), y (m), z (m), yaw (rad) and the leg index,
+        each read by linear interpolation (times in s).
+    """
     legs: tuple
     end_time: float  # the last leg's arrival (+ hold): when the mission is done
     knots: tuple  # 5 (times, values) pairs: x, y, z, yaw (rad), leg index
@@ -142,6 +171,24 @@ def plan(m, start, duration: float | None = None) -> Plan:
     """The legs and reference knots of mission ``m`` from ``start`` = (x, y, z, yaw_rad).
 
     With ``duration`` (the run's), a mission that takes longer is refused before it is sampled.
+
+    Parameters
+    ----------
+    m : Mission
+        The ``[mission]`` section.
+    start : tuple of float
+        The initial (x, y, z, yaw): m, m, m, rad.
+    duration : float or None, default None
+        The run's length, s (None: not checked).
+
+    Returns
+    -------
+    Plan
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+        If the mission takes longer than ``duration`` (the message gives the duration needed).
     """
     legs = []
     t = 0.0
@@ -214,6 +261,17 @@ class _Limits:
 
 
 def start_of(scenario) -> tuple:
+    """The scenario's initial (x, y, z, yaw): m, m, m, rad, where a mission starts.
+
+    Parameters
+    ----------
+    scenario : qmadrc.scenario.Scenario
+        Its ``initial`` state gives the start.
+
+    Returns
+    -------
+    tuple of float
+    """
     from . import _layout as L
 
     x0 = scenario.initial
@@ -221,7 +279,20 @@ def start_of(scenario) -> tuple:
 
 
 def check(scenario) -> Plan:
-    """The mission's plan, or a ScenarioError naming what cannot be flown."""
+    """The mission's plan, or a ScenarioError naming what cannot be flown.
+
+    Parameters
+    ----------
+    scenario : qmadrc.scenario.Scenario
+        A scenario with a ``[mission]``; refused with reference profiles, with controller kind
+        ``off``, with ``mission.land`` but no ground contact, or with the start and every waypoint
+        on the ground.
+
+    Returns
+    -------
+    Plan
+        Planned over the scenario's ``simulation.duration``.
+    """
     m = scenario.mission
     r = scenario.reference
     if r.profiles:

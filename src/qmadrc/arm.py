@@ -118,7 +118,25 @@ Payload = section_class("Payload", PAYLOAD_TABLE, __name__, (
 
 
 def parse_payloads(data, current=()) -> tuple:
-    """``[[payload]]`` tables (a TOML array of tables) -> a tuple of Payload; replaces ``current``."""
+    """``[[payload]]`` tables (a TOML array of tables) -> a tuple of Payload; replaces ``current``.
+
+    Parameters
+    ----------
+    data : list of dict
+        The TOML array of ``[[payload]]`` tables, each with ``mass`` (kg), ``grasp_time`` (s)
+        and optionally ``release_time`` (s).
+    current : tuple of Payload, default ()
+        The payloads so far; unused, as the array replaces them whole.
+
+    Returns
+    -------
+    tuple of Payload
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+        Naming ``payload[i].<key>`` for a malformed entry.
+    """
     if not isinstance(data, list):
         raise ScenarioError(f"payload must be an array of tables ([[payload]] in TOML), got {show(data)}")
     out = []
@@ -132,6 +150,18 @@ def parse_payloads(data, current=()) -> tuple:
 
 
 def dump_payloads(payloads) -> list:
+    """The payloads as a TOML array of tables (the inverse of :func:`parse_payloads`).
+
+    Parameters
+    ----------
+    payloads : iterable of Payload
+        The scenario's payloads.
+
+    Returns
+    -------
+    list of dict
+        One table per payload; a ``release_time`` of None is left out.
+    """
     from dataclasses import asdict
 
     return [PAYLOAD_TABLE.dump(asdict(p)) for p in payloads]
@@ -141,11 +171,38 @@ def dump_payloads(payloads) -> list:
 
 
 def active(scenario) -> bool:
+    """Whether the scenario has a moving arm or payloads (an ``[arm]`` or a ``[[payload]]``).
+
+    Parameters
+    ----------
+    scenario : qmadrc.scenario.Scenario
+        The scenario.
+
+    Returns
+    -------
+    bool
+    """
     return scenario.arm is not None or bool(scenario.payloads)
 
 
 def constants(scenario) -> dict:
-    """The arm's mass, tip offset, lateral offset, reference extension and travel."""
+    """The arm's mass, tip offset, lateral offset, reference extension and travel.
+
+    From ``[vehicle.geometry]`` when given, else from the default :class:`~qmadrc.params.Geometry`.
+
+    Parameters
+    ----------
+    scenario : qmadrc.scenario.Scenario
+        The scenario.
+
+    Returns
+    -------
+    dict
+        ``m_r`` (kg), ``tip`` (m, L_r / 2 from the arm's CoM to its tip), ``D_r`` (m),
+        ``d_ref`` (m, the geometry's d1), ``d_ref2`` (m^2, the d1^2 the stated inertias already
+        hold: 0 with a geometry), ``kpa`` (1 for the parallel-axis inertia, else 0) and ``travel``
+        ((lowest, highest) d1, m).
+    """
     geo = scenario.geometry
     g = geo or Geometry()
     arm = scenario.arm or Arm()
@@ -158,6 +215,18 @@ def constants(scenario) -> dict:
 
 
 def knots(scenario) -> tuple:
+    """The arm's extension profile as (t, d1) knots: s, m.
+
+    Parameters
+    ----------
+    scenario : qmadrc.scenario.Scenario
+        The scenario; without ``arm.extension``, one knot holds the geometry's d1 from t = 0.
+
+    Returns
+    -------
+    tuple of tuple
+        ((t, d1), ...), times increasing.
+    """
     arm = scenario.arm or Arm()
     if arm.extension is not None:
         return arm.extension
@@ -165,7 +234,22 @@ def knots(scenario) -> tuple:
 
 
 def pack(P: np.ndarray, scenario) -> np.ndarray:
-    """``P`` (the true vehicle, packed) with the arm's slots set and its program appended."""
+    """``P`` (the true vehicle, packed) with the arm's slots set and its program appended.
+
+    Parameters
+    ----------
+    P : numpy.ndarray
+        The packed plant vector (:func:`qmadrc.plant.pack`), of ``_layout.SIZE``.
+    scenario : qmadrc.scenario.Scenario
+        Gives the arm and payloads.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``P`` itself when the scenario has no arm or payloads; otherwise a new, longer vector:
+        the ``ARM_*`` slots set and, from ``ARM_PROGRAM``, the knot times (s), the knot
+        extensions (m) and per payload (mass kg, grasp time s, release time s or inf).
+    """
     from .plant import derive
 
     if not active(scenario):
@@ -204,7 +288,21 @@ def pack(P: np.ndarray, scenario) -> np.ndarray:
 
 
 def state_at(P: np.ndarray, t: float) -> dict:
-    """Mass properties of a packed vehicle ``P`` (with its arm program) at time t, by the kernel."""
+    """Mass properties of a packed vehicle ``P`` (with its arm program) at time t, by the kernel.
+
+    Parameters
+    ----------
+    P : numpy.ndarray
+        A vector from :func:`pack` (not modified: the kernel runs on a copy).
+    t : float
+        Time, s.
+
+    Returns
+    -------
+    dict
+        ``d1`` (m), ``mass`` (kg), ``z_G`` (m), ``Ixx``, ``Iyy``, ``Izz`` (kg m^2) and
+        ``payload`` (kg held at the tip).
+    """
     from .plant import arm_update
 
     Q = P.copy()
@@ -215,7 +313,21 @@ def state_at(P: np.ndarray, t: float) -> dict:
 
 
 def vehicle_at(scenario, P: np.ndarray, t: float) -> Vehicle:
-    """The scenario's vehicle with its mass, z_G and inertias at time t."""
+    """The scenario's vehicle with its mass, z_G and inertias at time t.
+
+    Parameters
+    ----------
+    scenario : qmadrc.scenario.Scenario
+        Gives the other vehicle parameters.
+    P : numpy.ndarray
+        The vehicle packed with its arm program (:func:`pack`).
+    t : float
+        Time, s.
+
+    Returns
+    -------
+    qmadrc.params.Vehicle
+    """
     s = state_at(P, t)
     return scenario.vehicle.replace(mass=s["mass"], z_G=s["z_G"], Ixx=s["Ixx"], Iyy=s["Iyy"], Izz=s["Izz"])
 
@@ -226,7 +338,18 @@ def vehicle_at(scenario, P: np.ndarray, t: float) -> Vehicle:
 def events(scenario) -> list[dict]:
     """The run's events in time order: {"time", "kind", "what"} with kind grasp, release, extend
     or retract (the start of each arm movement); those after the end of the run never happen and
-    are left out."""
+    are left out.
+
+    Parameters
+    ----------
+    scenario : qmadrc.scenario.Scenario
+        Gives the arm's knots, the payloads and the run's duration.
+
+    Returns
+    -------
+    list of dict
+        ``time`` (s), ``kind`` and ``what`` (a short description, e.g. ``"payload[0] 0.2 kg"``).
+    """
     out = []
     kn = knots(scenario)
     for (t0, d0), (t1, d1) in zip(kn, kn[1:]):
@@ -246,7 +369,26 @@ def events(scenario) -> list[dict]:
 
 def check(scenario, P: np.ndarray) -> None:
     """Refuse an arm or payload programme that cannot run, naming the key (and the time); ``P``
-    is the vehicle packed with :func:`pack`."""
+    is the vehicle packed with :func:`pack`.
+
+    Checked: the arm's mass against the vehicle's, each knot within ``arm.travel``, each move's
+    peak speed and acceleration against the limits, payloads one at a time, and at the instants
+    where they peak over the run the mass properties within :attr:`Vehicle.LIMITS
+    <qmadrc.params.Vehicle.LIMITS>`, the CoM coupling solvable and (closed loop) the vehicle able
+    to hover. Settings past the end of the run are warned of.
+
+    Parameters
+    ----------
+    scenario : qmadrc.scenario.Scenario
+        The scenario.
+    P : numpy.ndarray
+        The vehicle packed with its arm program.
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+        Naming the key (and the time) that cannot run.
+    """
     if not active(scenario):
         return
     arm = scenario.arm or Arm()

@@ -222,6 +222,6 @@ def _with_parameters(doc: str, table: Table) -> str:
     for k in table.keys:
         if k.writes is None:
             d = k.default_value()
-            kind = "object, optional" if d is None else f"{type(d).__name__}, default {d!r}"
+            kind = "object, default None" if d is None else f"{type(d).__name__}, default {d!r}"
             lines += [f"{k.name} : {kind}", f"    {k.doc or 'The [' + table.section + '] key ' + k.name + '.'}"]
     return "\n".join(lines)

@@ -86,7 +86,22 @@ Turbulence = section_class("Turbulence", TURBULENCE_TABLE, __name__, "Dryden tur
 
 
 def parse_gusts(data) -> tuple:
-    """``[[gust]]`` tables -> a tuple of Gust (replaces the current ones)."""
+    """``[[gust]]`` tables -> a tuple of Gust (replaces the current ones).
+
+    Parameters
+    ----------
+    data : list of dict
+        The TOML array of ``[[gust]]`` tables (at most ``_layout.NGUST``).
+
+    Returns
+    -------
+    tuple of Gust
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+        Naming ``gust[i].<key>`` for a malformed entry, or when too many are given.
+    """
     if not isinstance(data, list):
         raise ScenarioError(f"gust must be an array of tables ([[gust]] in TOML), got {show(data)}")
     if len(data) > L.NGUST:
@@ -102,6 +117,18 @@ def parse_gusts(data) -> tuple:
 
 
 def dump_gusts(gusts) -> list:
+    """The gusts as a TOML array of tables (the inverse of :func:`parse_gusts`).
+
+    Parameters
+    ----------
+    gusts : iterable of Gust
+        The scenario's gusts.
+
+    Returns
+    -------
+    list of dict
+        One table per gust; ``shape`` is left out when it is the default ``"1-cosine"``.
+    """
     out = []
     for g in gusts:
         d = GUST_TABLE.dump(asdict(g))
@@ -112,7 +139,18 @@ def dump_gusts(gusts) -> list:
 
 
 def dryden(t: Turbulence) -> dict:
-    """Scale lengths (m) and intensities (m/s) per axis, low-altitude model."""
+    """Scale lengths (m) and intensities (m/s) per axis, low-altitude model.
+
+    Parameters
+    ----------
+    t : Turbulence
+        Gives ``w20`` (m/s) and ``altitude`` (m).
+
+    Returns
+    -------
+    dict
+        {"x": (L_u, sigma_u), "y": (L_v, sigma_v), "z": (L_w, sigma_w)}: m and m/s.
+    """
     h = t.altitude / FT
     a = 0.177 + 0.000823 * h
     Lu = h / a ** 1.2 * FT
@@ -150,7 +188,32 @@ def _chol(M) -> tuple:
 
 
 def discrete(axis: str, Ls: float, sigma: float, V: float, Tc: float):
-    """Exact sampling of the axis's filter: Phi, chol(Qd), c, chol(Pinf) (Van Loan's method)."""
+    """Exact sampling of the axis's filter: Phi, chol(Qd), c, chol(Pinf) (Van Loan's method).
+
+    Parameters
+    ----------
+    axis : {"x", "y", "z"}
+        ``"x"`` has the first-order (u) form, ``"y"`` and ``"z"`` the second-order (v, w) one.
+    Ls : float
+        Scale length, m.
+    sigma : float
+        Intensity (the output's standard deviation), m/s.
+    V : float
+        Airspeed, m/s.
+    Tc : float
+        Sample time (the control period), s.
+
+    Returns
+    -------
+    Phi : numpy.ndarray
+        (2, 2) state transition over ``Tc``.
+    lq : tuple of float
+        (l11, l21, l22), the lower Cholesky factor of the process noise covariance Qd.
+    c : numpy.ndarray
+        (2,) output row, m/s per unit state.
+    lp : tuple of float
+        The lower Cholesky factor of the stationary covariance (to start in it).
+    """
     import scipy.linalg
 
     A, B, c, Pinf = _filter(axis, Ls, sigma, V)
@@ -170,7 +233,17 @@ def discrete(axis: str, Ls: float, sigma: float, V: float, Tc: float):
 
 
 def pack(P: np.ndarray, scenario, Tc: float) -> None:
-    """The gusts and the turbulence filters into their slots of ``P`` (see qmadrc._layout)."""
+    """The gusts and the turbulence filters into their slots of ``P`` (see qmadrc._layout).
+
+    Parameters
+    ----------
+    P : numpy.ndarray
+        The packed plant vector, written in place.
+    scenario : qmadrc.scenario.Scenario
+        Gives ``gusts`` and ``turbulence``.
+    Tc : float
+        The control period, s (the turbulence is sampled at it).
+    """
     gusts = scenario.gusts
     P[L.GUST_N] = len(gusts)
     for i, g in enumerate(gusts):
@@ -193,7 +266,18 @@ def pack(P: np.ndarray, scenario, Tc: float) -> None:
 
 def check(scenario) -> None:
     """Gusts and turbulence act through the drag: refuse them on an axis without drag. Warn
-    (:class:`~qmadrc.errors.ScenarioWarning`) of a gust that starts at or after the end of the run."""
+    (:class:`~qmadrc.errors.ScenarioWarning`) of a gust that starts at or after the end of the run.
+
+    Parameters
+    ----------
+    scenario : qmadrc.scenario.Scenario
+        The scenario.
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+        For a gust on an axis with no drag, or turbulence while an axis has none.
+    """
     k = scenario.disturbances.drag.effective
     drag = {"x": k[4], "y": k[5], "z": k[3]}
     name = {"x": "disturbances.drag_k[4] (x)", "y": "disturbances.drag_k[5] (y)", "z": "disturbances.drag_k[3] (z)"}
@@ -215,6 +299,17 @@ def check(scenario) -> None:
 
 
 def active(P) -> bool:
+    """Whether the packed vector ``P`` has gusts or turbulence (the wind needs computing).
+
+    Parameters
+    ----------
+    P : numpy.ndarray
+        The packed plant vector.
+
+    Returns
+    -------
+    bool
+    """
     return P[L.GUST_N] > 0 or P[L.TURB_ON] != 0.0
 
 
@@ -223,7 +318,17 @@ def active(P) -> bool:
 
 @njit(cache=True, error_model="numpy")
 def gust_velocity(t, P, w):
-    """Adds every gust's velocity at t to ``w`` (3)."""
+    """Adds every gust's velocity at t to ``w`` (3).
+
+    Parameters
+    ----------
+    t : float
+        Time, s.
+    P : numpy.ndarray
+        The packed plant vector (its gust slots).
+    w : numpy.ndarray
+        (3,) wind velocity (x, y, z), m/s, world frame; added to in place.
+    """
     for i in range(int(P[L.GUST_N])):
         j = L.GUST + 4 * i
         s = (t - P[j + 2]) / P[j + 3]
@@ -237,7 +342,17 @@ def gust_velocity(t, P, w):
 
 @njit(cache=True, error_model="numpy")
 def turbulence_start(P, S, n):
-    """Filter states (3, 2) drawn from the stationary distribution, from standard normals n (6)."""
+    """Filter states (3, 2) drawn from the stationary distribution, from standard normals n (6).
+
+    Parameters
+    ----------
+    P : numpy.ndarray
+        The packed plant vector (its turbulence slots).
+    S : numpy.ndarray
+        (3, 2) filter states, one row per axis, written in place.
+    n : numpy.ndarray
+        (6,) standard normal draws.
+    """
     for i in range(3):
         j = L.TURB + L.TURB_AXIS * i + 9
         S[i, 0] = P[j] * n[2 * i]
@@ -246,7 +361,17 @@ def turbulence_start(P, S, n):
 
 @njit(cache=True, error_model="numpy")
 def turbulence_output(P, S, w):
-    """Adds the turbulence velocity c S of each axis to ``w`` (3)."""
+    """Adds the turbulence velocity c S of each axis to ``w`` (3).
+
+    Parameters
+    ----------
+    P : numpy.ndarray
+        The packed plant vector (its turbulence slots).
+    S : numpy.ndarray
+        (3, 2) filter states.
+    w : numpy.ndarray
+        (3,) wind velocity, m/s, world frame; added to in place.
+    """
     for i in range(3):
         j = L.TURB + L.TURB_AXIS * i
         w[i] += P[j + 7] * S[i, 0] + P[j + 8] * S[i, 1]
@@ -254,7 +379,17 @@ def turbulence_output(P, S, w):
 
 @njit(cache=True, error_model="numpy")
 def turbulence_advance(P, S, n):
-    """One control period: S <- Phi S + chol(Qd) n, from standard normals n (6)."""
+    """One control period: S <- Phi S + chol(Qd) n, from standard normals n (6).
+
+    Parameters
+    ----------
+    P : numpy.ndarray
+        The packed plant vector (its turbulence slots).
+    S : numpy.ndarray
+        (3, 2) filter states, advanced in place.
+    n : numpy.ndarray
+        (6,) standard normal draws.
+    """
     for i in range(3):
         j = L.TURB + L.TURB_AXIS * i
         a = S[i, 0]

@@ -23,12 +23,36 @@ G_MAX = 10.0
 
 
 def ground_effect_pole(rotor_radius: float, rho: float) -> float:
-    """Rotor height z* = r sqrt(rho) / 4 at which Eq. 3 is infinite, m."""
+    """Rotor height z* = r sqrt(rho) / 4 at which Eq. 3 is infinite, m.
+
+    Parameters
+    ----------
+    rotor_radius : float
+        r, m.
+    rho : float
+        Eq. 3's ground-effect coefficient (dimensionless).
+
+    Returns
+    -------
+    float
+    """
     return rotor_radius * math.sqrt(rho) / 4.0
 
 
 def min_skid_height(rotor_radius: float, rho: float) -> float:
-    """Smallest skid height for which G stays <= G_MAX on the ground, m."""
+    """Smallest skid height for which G stays <= G_MAX on the ground, m.
+
+    Parameters
+    ----------
+    rotor_radius : float
+        r, m.
+    rho : float
+        Eq. 3's ground-effect coefficient (dimensionless).
+
+    Returns
+    -------
+    float
+    """
     return ground_effect_pole(rotor_radius, rho) / math.sqrt(1.0 - 1.0 / G_MAX)
 
 
@@ -37,6 +61,13 @@ class Drag:
     """Linear drag, Eq. 1: acceleration -k_i * velocity_i on each of the six velocity states.
 
     ``k`` is one coefficient for all channels or six (roll, pitch, yaw, z, x, y), in 1/s.
+
+    Parameters
+    ----------
+    enabled : bool, default True
+        The drag acts (``disturbances.drag``).
+    k : float or tuple of float, default 0.3729
+        The coefficients, 1/s, each in [0, 1e3] (``disturbances.drag_k``); stored as six.
     """
 
     enabled: bool = True
@@ -48,6 +79,7 @@ class Drag:
 
     @property
     def effective(self) -> tuple[float, ...]:
+        """The six coefficients in effect, 1/s: ``k``, or zeros when the drag is off."""
         return self.k if self.enabled else (0.0,) * 6
 
 
@@ -58,6 +90,15 @@ class GroundEffect:
     The rotor height is z_r = max(z, 0) + skid_height: z is the height of the skids above
     the ground (z = 0 landed) and skid_height the rotor plane above the skids' bottom. The
     skid height must put the rotors above the pole (see :func:`min_skid_height`).
+
+    Parameters
+    ----------
+    enabled : bool, default True
+        The ground effect acts (``disturbances.ground_effect``).
+    rho : float, default 8.6
+        Eq. 3's coefficient, dimensionless, in [0, 1e3] (``disturbances.ground_effect_rho``).
+    skid_height : float, default 0.25
+        Rotor plane above the skids' bottom, m, in [1e-3, 100] (``disturbances.skid_height``).
     """
 
     enabled: bool = True
@@ -71,6 +112,19 @@ class GroundEffect:
                            check_number("disturbances.skid_height", self.skid_height, 1e-3, 100.0))
 
     def check_against(self, rotor_radius: float) -> None:
+        """Refuse a skid height that puts the rotors of radius ``rotor_radius`` too near the pole.
+
+        Parameters
+        ----------
+        rotor_radius : float
+            The vehicle's rotor radius r, m.
+
+        Raises
+        ------
+        qmadrc.errors.ParameterError
+            Naming ``disturbances.skid_height`` when the ground effect is on and it is below
+            :func:`min_skid_height`.
+        """
         if not self.enabled:
             return
         hmin = min_skid_height(rotor_radius, self.rho)
@@ -88,6 +142,19 @@ class Wind:
 
     Channels: roll, pitch, yaw (rad/s^2), z, x, y (m/s^2); each of alpha, beta, phase is
     one number for all channels or six. ``n`` (rad/s) is not given in the paper.
+
+    Parameters
+    ----------
+    enabled : bool, default True
+        The wind acts (``disturbances.wind``).
+    alpha : float or tuple of float, default 0.1
+        Constant part, rad/s^2 or m/s^2 per channel, each in [-1e3, 1e3].
+    beta : float or tuple of float, default 1.0
+        Amplitude of the sine, same units and range.
+    frequency : float, default 1.0
+        n, rad/s, in [0, 1e4].
+    phase : float or tuple of float, default 0.0
+        phase_i, rad, each in [-1e3, 1e3].
     """
 
     enabled: bool = True
@@ -107,7 +174,21 @@ class Wind:
 
 @dataclass(frozen=True)
 class Disturbances:
-    """All disturbance switches and parameters of the plant."""
+    """All disturbance switches and parameters of the plant.
+
+    Parameters
+    ----------
+    drag : Drag, default Drag()
+        Eq. 1.
+    ground_effect : GroundEffect, default GroundEffect()
+        Eqs. 2-3.
+    wind : Wind, default Wind()
+        Eq. 4.
+    com_coupling : bool, default True
+        The CoM-shift coupling of Eq. 6.
+    ground_contact : bool, default True
+        A ground at z = 0 the skids stand on.
+    """
 
     drag: Drag = Drag()
     ground_effect: GroundEffect = GroundEffect()
@@ -137,6 +218,18 @@ def ground_effect_gain(z, P):
 
     Written as G = z_r^2 / (z_r^2 - z*^2) with the pole z*^2 = rho r^2 / 16 packed once:
     the same function with one division instead of two.
+
+    Parameters
+    ----------
+    z : float
+        Skid height above the ground, m.
+    P : numpy.ndarray
+        The packed plant vector (its ``GE_*`` slots).
+
+    Returns
+    -------
+    float
+        G, dimensionless (>= 1).
     """
     if P[L.GE_ON] == 0.0:
         return 1.0
@@ -148,7 +241,22 @@ def ground_effect_gain(z, P):
 @njit(cache=True, error_model="numpy")
 def wind_from_phase(s, c, P):
     """Eq. 4 from s = sin(n t), c = cos(n t): beta sin(nt + ph) = (beta cos ph) s + (beta sin ph) c,
-    so one sin/cos pair serves all six channels."""
+    so one sin/cos pair serves all six channels.
+
+    Parameters
+    ----------
+    s : float
+        sin(n t).
+    c : float
+        cos(n t).
+    P : numpy.ndarray
+        The packed plant vector (its ``WIND_*`` slots).
+
+    Returns
+    -------
+    tuple of float
+        The six wind accelerations: roll, pitch, yaw (rad/s^2), z, x, y (m/s^2).
+    """
     return (P[L.WIND_ALPHA] + s * P[L.WIND_BC] + c * P[L.WIND_BS],
             P[L.WIND_ALPHA + 1] + s * P[L.WIND_BC + 1] + c * P[L.WIND_BS + 1],
             P[L.WIND_ALPHA + 2] + s * P[L.WIND_BC + 2] + c * P[L.WIND_BS + 2],
@@ -158,7 +266,22 @@ def wind_from_phase(s, c, P):
 
 
 def ground_effect_curve(z_r, rotor_radius: float = 0.1905, rho: float = 8.6):
-    """Eq. 3 as printed, over rotor heights ``z_r`` (NaN at and below the pole); for plots."""
+    """Eq. 3 as printed, over rotor heights ``z_r`` (NaN at and below the pole); for plots.
+
+    Parameters
+    ----------
+    z_r : array_like
+        Rotor heights above the ground, m.
+    rotor_radius : float, default 0.1905
+        r, m.
+    rho : float, default 8.6
+        Eq. 3's coefficient, dimensionless.
+
+    Returns
+    -------
+    numpy.ndarray
+        G at each height.
+    """
     z_r = np.asarray(z_r, dtype=float)
     with np.errstate(divide="ignore", invalid="ignore"):
         G = 1.0 / (1.0 - rho * (rotor_radius / (4.0 * z_r)) ** 2)

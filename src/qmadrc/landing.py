@@ -21,7 +21,23 @@ from .scenario import Scenario, fig5, paper
 def landing_scenario(kind: str = "adrc", bhat_ground_effect: bool = True, height: float = 2.0) -> Scenario:
     """Hover at ``height`` for 6 s, then a mission landing at 0.5 m/s through the ground effect; no
     wind. (The run starts in mid-air with the observers' disturbance estimates at zero, so the
-    ADRC sags until its observer has found gravity; the hold lets that settle before the descent.)"""
+    ADRC sags until its observer has found gravity; the hold lets that settle before the descent.)
+
+    Parameters
+    ----------
+    kind : str, default "adrc"
+        The controller kind (``controller.kind``).
+    bhat_ground_effect : bool, default True
+        Whether the controller's altitude input gain includes G(z)
+        (``controller.bhat_ground_effect``).
+    height : float, default 2.0
+        The hover height, m.
+
+    Returns
+    -------
+    qmadrc.scenario.Scenario
+        The paper's scenario so changed, 16 s long.
+    """
     return paper().updated({
         "name": f"landing_{kind}", "description": f"{kind} landing from {height:g} m through the ground effect",
         "disturbances": {"wind": False},
@@ -49,7 +65,17 @@ def landing_runs() -> dict:
 
 def fig_landing(runs: dict) -> Figure:
     """Skid height against time for each run of :func:`landing_runs`, side by side with the
-    landing metrics in the titles."""
+    landing metrics in the titles.
+
+    Parameters
+    ----------
+    runs : dict
+        {label: (scenario, result, landing metrics or None)}, as :func:`landing_runs` returns.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     with _style():
         fig = _figure((min(3.6 * len(runs), 17.0) + 0.6, FIGSIZE[1] * 1.1))
         cells = []

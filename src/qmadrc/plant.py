@@ -21,7 +21,26 @@ from ._cache import ensure_fresh_cache, njit_variant
 from .params import Vehicle
 
 def pack(vehicle: Vehicle = Vehicle(), disturbances: Disturbances = Disturbances()) -> np.ndarray:
-    """Validate the combination, pack its primary parameters and derive the rest (:func:`derive`)."""
+    """Validate the combination, pack its primary parameters and derive the rest (:func:`derive`).
+
+    Parameters
+    ----------
+    vehicle : qmadrc.params.Vehicle, default Vehicle()
+        The vehicle (Table 1 by default).
+    disturbances : qmadrc.disturbances.Disturbances, default Disturbances()
+        The disturbance switches and parameters.
+
+    Returns
+    -------
+    numpy.ndarray
+        The parameter vector ``P`` of ``_layout.SIZE`` (slots named in :mod:`qmadrc._layout`).
+
+    Raises
+    ------
+    qmadrc.errors.ParameterError
+        If the CoM coupling is on and unsolvable for this z_G, or the skid height puts the rotors
+        too near the ground-effect pole.
+    """
     ensure_fresh_cache()
     if disturbances.com_coupling:
         vehicle.check_com_solvable()
@@ -64,7 +83,13 @@ def derive(P):
 
     Called by the packing only, so interpreted: a plain run then compiles neither this nor
     :func:`derive_inertial` (0.3 s of its first run). The loop re-derives with the compiled
-    :func:`derive_inertial`, which gives the same numbers bit for bit (tested)."""
+    :func:`derive_inertial`, which gives the same numbers bit for bit (tested).
+
+    Parameters
+    ----------
+    P : numpy.ndarray
+        The parameter vector, its primary slots set.
+    """
     derive_inertial.py_func(P)
     r = P[L.ROTOR_R]
     P[L.GE_ZSTAR2] = P[L.GE_RHO] * (r * r) / 16.0  # this order: bit for bit the value packed before
@@ -78,7 +103,13 @@ def derive(P):
 @njit(cache=True, error_model="numpy")
 def derive_inertial(P):
     """The terms that follow mass, CoM shift and inertias (a1..a8, zG, 1/m, the Eq. 6
-    determinants): what a moving arm or a payload changes during a run."""
+    determinants): what a moving arm or a payload changes during a run.
+
+    Parameters
+    ----------
+    P : numpy.ndarray
+        The parameter vector, updated in place.
+    """
     Ixx = P[L.IXX]
     Iyy = P[L.IYY]
     Izz = P[L.IZZ]
@@ -110,6 +141,19 @@ def arm_extension(t, P):
 
     Held before the first knot and after the last; between knots linear, or the minimum-jerk
     blend s = 10 tau^3 - 15 tau^4 + 6 tau^5 (rest to rest). ``P[ARM_CUR]`` remembers the segment.
+
+    Parameters
+    ----------
+    t : float
+        Time, s.
+    P : numpy.ndarray
+        The parameter vector with its arm program (:func:`qmadrc.arm.pack`); ``ARM_CUR`` is
+        updated.
+
+    Returns
+    -------
+    tuple of float
+        (d1 in m, its rate in m/s, its acceleration in m/s^2).
     """
     nk = int(P[L.ARM_NK])
     T0 = L.ARM_PROGRAM
@@ -141,7 +185,17 @@ def arm_extension(t, P):
 def arm_update(t, P):
     """Mass, CoM shift and inertias at t from the arm's extension and the attached payloads,
     and the terms derived from them (Eqs. 5, 7-10 as changes to the stated vehicle; docs/model.md
-    section 3a). A payload is a point mass at the arm's tip, ARM_TIP below the arm's CoM."""
+    section 3a). A payload is a point mass at the arm's tip, ARM_TIP below the arm's CoM.
+
+    Does nothing when called again at the same ``t``.
+
+    Parameters
+    ----------
+    t : float
+        Time, s.
+    P : numpy.ndarray
+        The parameter vector with its arm program, updated in place.
+    """
     if t == P[L.ARM_T]:
         return
     P[L.ARM_T] = t
@@ -187,6 +241,22 @@ def mix(U, P, omega, U_applied):
 
     Writes the rotor speeds into ``omega`` (4) and the inputs they actually produce into
     ``U_applied`` (4); returns Omega_r = -O1 + O2 - O3 + O4.
+
+    Parameters
+    ----------
+    U : numpy.ndarray
+        (4,) commanded U1, U2, U3 (N) and U4 (N m).
+    P : numpy.ndarray
+        The parameter vector (kf, km, omega_max).
+    omega : numpy.ndarray
+        (4,) rotor speeds, rad/s, written.
+    U_applied : numpy.ndarray
+        (4,) the inputs those speeds give, written.
+
+    Returns
+    -------
+    float
+        Omega_r, rad/s.
     """
     kf = P[L.KF]
     km = P[L.KM]
@@ -213,7 +283,19 @@ def mix(U, P, omega, U_applied):
 
 @njit(cache=True, error_model="numpy")
 def forward(kf, km, w1, w2, w3, w4, U):
-    """Eq. 13: U1..U4 into ``U`` from the squared rotor speeds w1..w4."""
+    """Eq. 13: U1..U4 into ``U`` from the squared rotor speeds w1..w4.
+
+    Parameters
+    ----------
+    kf : float
+        Thrust constant, N s^2/rad^2.
+    km : float
+        Drag-torque constant, N m s^2/rad^2.
+    w1, w2, w3, w4 : float
+        Squared rotor speeds, rad^2/s^2.
+    U : numpy.ndarray
+        (4,) U1..U3 (N) and U4 (N m), written.
+    """
     U[0] = kf * (w1 + w2 + w3 + w4)
     U[1] = kf * (w4 - w2)
     U[2] = kf * (w1 - w3)
@@ -222,7 +304,22 @@ def forward(kf, km, w1, w2, w3, w4, U):
 
 @njit(cache=True, error_model="numpy")
 def inputs_from_speeds(omega, P, U):
-    """Eq. 13 forward: U1..U4 from rotor speeds; returns Omega_r."""
+    """Eq. 13 forward: U1..U4 from rotor speeds; returns Omega_r.
+
+    Parameters
+    ----------
+    omega : numpy.ndarray
+        (4,) rotor speeds, rad/s.
+    P : numpy.ndarray
+        The parameter vector (kf, km).
+    U : numpy.ndarray
+        (4,) U1..U3 (N) and U4 (N m), written.
+
+    Returns
+    -------
+    float
+        Omega_r = -O1 + O2 - O3 + O4, rad/s.
+    """
     kf = P[L.KF]
     km = P[L.KM]
     forward(kf, km, omega[0] * omega[0], omega[1] * omega[1], omega[2] * omega[2], omega[3] * omega[3], U)
@@ -234,7 +331,21 @@ def inputs_from_speeds(omega, P, U):
 
 @njit(cache=True, error_model="numpy")
 def accelerations(t, x, u, P, acc):
-    """Second derivatives (phi, theta, psi, z, x, y) into ``acc`` (6)."""
+    """Second derivatives (phi, theta, psi, z, x, y) into ``acc`` (6).
+
+    Parameters
+    ----------
+    t : float
+        Time, s.
+    x : numpy.ndarray
+        (12,) state (the module's docstring).
+    u : numpy.ndarray
+        (5,) applied U1..U4 and Omega_r.
+    P : numpy.ndarray
+        The parameter vector (an arm's slots are updated to ``t``).
+    acc : numpy.ndarray
+        (6,) rad/s^2 for the angles, m/s^2 for z, x, y, written.
+    """
     a0, a1, a2, a3, a4, a5 = acceleration_tuple(t, x, u, P)
     acc[0] = a0
     acc[1] = a1
@@ -246,7 +357,24 @@ def accelerations(t, x, u, P, acc):
 
 @njit(cache=True, error_model="numpy")
 def acceleration_tuple(t, x, u, P):
-    """Second derivatives (phi, theta, psi, z, x, y) as a tuple (kept in registers)."""
+    """Second derivatives (phi, theta, psi, z, x, y) as a tuple (kept in registers).
+
+    Parameters
+    ----------
+    t : float
+        Time, s.
+    x : numpy.ndarray
+        (12,) state.
+    u : numpy.ndarray
+        (5,) applied U1..U4 and Omega_r.
+    P : numpy.ndarray
+        The parameter vector (an arm's slots are updated to ``t``).
+
+    Returns
+    -------
+    tuple of float
+        Six accelerations: rad/s^2 for the angles, m/s^2 for z, x, y.
+    """
     if P[L.ARM_ON] != 0.0:
         arm_update(t, P)
     nt = P[L.WIND_N] * t
@@ -308,7 +436,23 @@ def _accelerations(sw, cw, phi, dphi, th, dth, psi, dpsi, z, dz, dX, dY, u, P):
 
 @njit(cache=True, error_model="numpy")
 def rhs(t, x, u, P, dx, acc):
-    """dx/dt of the 12 states into ``dx``; ``acc`` (6) is scratch and ends holding the accelerations."""
+    """dx/dt of the 12 states into ``dx``; ``acc`` (6) is scratch and ends holding the accelerations.
+
+    Parameters
+    ----------
+    t : float
+        Time, s.
+    x : numpy.ndarray
+        (12,) state.
+    u : numpy.ndarray
+        (5,) applied U1..U4 and Omega_r.
+    P : numpy.ndarray
+        The parameter vector.
+    dx : numpy.ndarray
+        (12,) the derivative, written.
+    acc : numpy.ndarray
+        (6,) scratch.
+    """
     accelerations(t, x, u, P, acc)
     for i in range(6):
         dx[2 * i] = x[2 * i + 1]
@@ -317,7 +461,15 @@ def rhs(t, x, u, P, dx, acc):
 
 @njit(cache=True, error_model="numpy")
 def ground_projection(x, P):
-    """Inelastic ground contact after a step: no sinking below z = 0, no downward velocity there."""
+    """Inelastic ground contact after a step: no sinking below z = 0, no downward velocity there.
+
+    Parameters
+    ----------
+    x : numpy.ndarray
+        (12,) state, corrected in place (only with ground contact on).
+    P : numpy.ndarray
+        The parameter vector.
+    """
     if P[L.CONTACT_ON] != 0.0 and x[L.Z] <= 0.0:
         x[L.Z] = 0.0
         if x[L.DZ] < 0.0:
@@ -339,7 +491,22 @@ def _make_rk4_step(with_arm: bool):
 
         The stages live in local scalars (registers, not arrays: 12 % faster); ``K`` (12)
         receives the first stage's derivative, from which the engine logs the accelerations at
-        the tick.
+        the tick. ``rk4_step_no_arm`` is the same step compiled without the moving arm's updates.
+
+        Parameters
+        ----------
+        t : float
+            Time at the start of the step, s.
+        x : numpy.ndarray
+            (12,) state, advanced in place (then projected onto the ground).
+        u : numpy.ndarray
+            (5,) applied U1..U4 and Omega_r, held over the step.
+        P : numpy.ndarray
+            The parameter vector (an arm's slots are updated at the stages).
+        h : float
+            Step length, s.
+        K : numpy.ndarray
+            (12,) the first stage's derivative, written.
         """
         p0 = x[0]
         v0 = x[1]
@@ -440,7 +607,25 @@ rk4_step_no_arm = _make_rk4_step(False)
 
 @njit(cache=True, error_model="numpy")
 def integrate_zoh(x0, t0, h, n_sub, U_seq, P, out):
-    """Open loop: hold each row of ``U_seq`` (n, 5) for n_sub RK4 steps of h; states into out (n+1, 12)."""
+    """Open loop: hold each row of ``U_seq`` (n, 5) for n_sub RK4 steps of h; states into out (n+1, 12).
+
+    Parameters
+    ----------
+    x0 : numpy.ndarray
+        (12,) initial state.
+    t0 : float
+        Initial time, s.
+    h : float
+        RK4 step, s.
+    n_sub : int
+        Steps per row of ``U_seq``.
+    U_seq : numpy.ndarray
+        (n, 5) applied U1..U4 and Omega_r, one row per hold.
+    P : numpy.ndarray
+        The parameter vector (copied first when it has an arm: not modified).
+    out : numpy.ndarray
+        (n + 1, 12) the states at the start and after each hold, written.
+    """
     K = np.empty(12)
     u = np.empty(5)
     x = x0.copy()
@@ -458,7 +643,15 @@ def integrate_zoh(x0, t0, h, n_sub, U_seq, P, out):
 
 
 class Plant:
-    """Python face of the compiled plant for one vehicle and disturbance configuration."""
+    """Python face of the compiled plant for one vehicle and disturbance configuration.
+
+    Parameters
+    ----------
+    vehicle : qmadrc.params.Vehicle, default Vehicle()
+        The vehicle.
+    disturbances : qmadrc.disturbances.Disturbances, default Disturbances()
+        The disturbances; packed with the vehicle into ``P`` (:func:`pack`).
+    """
 
     def __init__(self, vehicle: Vehicle = Vehicle(), disturbances: Disturbances = Disturbances()):
         self.vehicle = vehicle
@@ -473,23 +666,79 @@ class Plant:
         return np.append(U, float(omega_r))
 
     def derivative(self, t: float, x, U, omega_r: float = 0.0) -> np.ndarray:
-        """dx/dt at (t, x) for applied inputs U1..U4 and rotor-speed sum Omega_r."""
+        """dx/dt at (t, x) for applied inputs U1..U4 and rotor-speed sum Omega_r.
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+        x : array_like
+            (12,) state.
+        U : array_like
+            (4,) applied U1..U3 (N) and U4 (N m).
+        omega_r : float, default 0.0
+            Omega_r, rad/s (gyroscopic terms).
+
+        Returns
+        -------
+        numpy.ndarray
+            (12,) dx/dt.
+        """
         dx = np.empty(12)
         rhs(float(t), np.ascontiguousarray(x, dtype=float), self._u(U, omega_r), self.P, dx, np.empty(6))
         return dx
 
     def ground_effect(self, z: float) -> float:
+        """The ground-effect thrust gain G (Eq. 3) at skid height ``z``; 1 when off.
+
+        Parameters
+        ----------
+        z : float
+            Skid height above the ground, m.
+
+        Returns
+        -------
+        float
+        """
         return ground_effect_gain(float(z), self.P)
 
     def mix(self, U):
-        """(rotor speeds, applied U1..U4, Omega_r) for commanded U1..U4."""
+        """(rotor speeds, applied U1..U4, Omega_r) for commanded U1..U4.
+
+        Parameters
+        ----------
+        U : array_like
+            (4,) commanded U1..U3 (N) and U4 (N m).
+
+        Returns
+        -------
+        omega : numpy.ndarray
+            (4,) rotor speeds, rad/s, clipped to [0, omega_max].
+        U_applied : numpy.ndarray
+            (4,) the inputs they give.
+        omega_r : float
+            Omega_r, rad/s.
+        """
         omega = np.empty(4)
         Ua = np.empty(4)
         wr = mix(np.asarray(U, dtype=float), self.P, omega, Ua)
         return omega, Ua, wr
 
     def inputs_from_speeds(self, omega):
-        """(U1..U4, Omega_r) produced by rotor speeds ``omega`` (Eq. 13)."""
+        """(U1..U4, Omega_r) produced by rotor speeds ``omega`` (Eq. 13).
+
+        Parameters
+        ----------
+        omega : array_like
+            (4,) rotor speeds, rad/s.
+
+        Returns
+        -------
+        U : numpy.ndarray
+            (4,) U1..U3 (N) and U4 (N m).
+        omega_r : float
+            Omega_r, rad/s.
+        """
         U = np.empty(4)
         wr = inputs_from_speeds(np.asarray(omega, dtype=float), self.P, U)
         return U, wr
@@ -498,6 +747,24 @@ class Plant:
         """Open-loop RK4 with each input row (U1..U4[, Omega_r]) held for ``dt``.
 
         Returns the states at t0, t0 + dt, ..., shape (len(U_seq) + 1, 12).
+
+        Parameters
+        ----------
+        x0 : array_like
+            (12,) initial state.
+        U_seq : array_like
+            (n, 4) applied U1..U4, or (n, 5) with Omega_r (rad/s; 0 when not given).
+        dt : float
+            Hold time of each row, s (> 0).
+        substeps : int, default 1
+            RK4 steps per row (>= 1).
+        t0 : float, default 0.0
+            Initial time, s.
+
+        Returns
+        -------
+        numpy.ndarray
+            (n + 1, 12).
         """
         U_seq = np.atleast_2d(np.asarray(U_seq, dtype=float))
         if U_seq.shape[1] == 4:

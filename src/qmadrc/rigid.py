@@ -46,7 +46,29 @@ AERO_POINTS = ("com", "hub")
 
 
 def apply(P: np.ndarray, model: str = "paper", com_form: str = "model", aero_at: str = "com") -> np.ndarray:
-    """Write the ``[plant]`` switches into a packed ``P`` (in place) and re-derive it."""
+    """Write the ``[plant]`` switches into a packed ``P`` (in place) and re-derive it.
+
+    Parameters
+    ----------
+    P : numpy.ndarray
+        A packed parameter vector (:func:`qmadrc.plant.pack`).
+    model : {"paper", "rigid_body"}, default "paper"
+        ``plant.model``: Eq. 11's plant or this module's.
+    com_form : {"model", "printed"}, default "model"
+        ``plant.com_form``: Eq. 6's coupling as modelled or with z_G's sign as printed.
+    aero_at : {"com", "hub"}, default "com"
+        ``plant.aero_at``: where the translational drag and wind act on the rigid body.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``P`` itself.
+
+    Raises
+    ------
+    ValueError
+        Naming the key whose value is not one of the allowed ones.
+    """
     for key, v, allowed in (("plant.model", model, MODELS), ("plant.com_form", com_form, COM_FORMS),
                             ("plant.aero_at", aero_at, AERO_POINTS)):
         if v not in allowed:
@@ -61,7 +83,13 @@ def apply(P: np.ndarray, model: str = "paper", com_form: str = "model", aero_at:
 def check(scenario) -> None:
     """Warn (:class:`~qmadrc.errors.ScenarioWarning`) of a ``[plant]`` switch that the chosen model
     does not read: ``com_form`` is the paper plant's, ``aero_at`` the rigid body's, and both act
-    only through z_G (nothing with ``disturbances.com_coupling = false``)."""
+    only through z_G (nothing with ``disturbances.com_coupling = false``).
+
+    Parameters
+    ----------
+    scenario : qmadrc.scenario.Scenario
+        The scenario; an :class:`~qmadrc.errors.InertSetting` names each switch without effect.
+    """
     pl = scenario.plant
     coupled = scenario.disturbances.com_coupling
     unused = []  # (the setting, why it has no effect)
@@ -86,7 +114,21 @@ def check(scenario) -> None:
 
 @njit(cache=True, error_model="numpy")
 def rhs(t, S, u, P, D):
-    """dS/dt into ``D`` (13) for held inputs ``u`` = (U1..U4, Omega_r)."""
+    """dS/dt into ``D`` (13) for held inputs ``u`` = (U1..U4, Omega_r).
+
+    Parameters
+    ----------
+    t : float
+        Time, s.
+    S : numpy.ndarray
+        (13,) rigid state (the module's docstring).
+    u : numpy.ndarray
+        (5,) applied U1..U3 (N), U4 (N m) and Omega_r (rad/s).
+    P : numpy.ndarray
+        The parameter vector (an arm's slots are updated to ``t``).
+    D : numpy.ndarray
+        (13,) the derivative, written.
+    """
     if P[L.ARM_ON] != 0.0:
         arm_update(t, P)
     nt = P[L.WIND_N] * t
@@ -157,7 +199,23 @@ def step(t, S, u, P, h, K):
     as in ``plant.rk4_step``: arrays for them cost 0.95 instead of 0.32 us per period).
 
     ``K`` (12) receives the first stage's derivative in the paper's Euler form (the engine
-    takes the true total disturbance from it).
+    takes the true total disturbance from it). The quaternion is renormalised after the step,
+    and the ground contact applied.
+
+    Parameters
+    ----------
+    t : float
+        Time at the start of the step, s.
+    S : numpy.ndarray
+        (13,) rigid state, advanced in place.
+    u : numpy.ndarray
+        (5,) applied U1..U4 and Omega_r, held over the step.
+    P : numpy.ndarray
+        The parameter vector.
+    h : float
+        Step length, s.
+    K : numpy.ndarray
+        (12,) written.
     """
     hh = 0.5 * h
     arm = P[L.ARM_ON] != 0.0
@@ -210,7 +268,15 @@ def step(t, S, u, P, h, K):
 
 @njit(cache=True, error_model="numpy")
 def from_euler(x, S):
-    """``S`` from the paper's 12 states (ZYX Euler angles and their rates)."""
+    """``S`` from the paper's 12 states (ZYX Euler angles and their rates).
+
+    Parameters
+    ----------
+    x : numpy.ndarray
+        (12,) the paper's state.
+    S : numpy.ndarray
+        (13,) rigid state, written (body rates from the Euler rates).
+    """
     c1 = math.cos(0.5 * x[L.PHI])
     s1 = math.sin(0.5 * x[L.PHI])
     c2 = math.cos(0.5 * x[L.THETA])
@@ -238,7 +304,15 @@ def from_euler(x, S):
 
 @njit(cache=True, error_model="numpy")
 def to_euler(S, x):
-    """The paper's 12 states from ``S``; psi continues from ``x[PSI]`` (no wrap at +-pi)."""
+    """The paper's 12 states from ``S``; psi continues from ``x[PSI]`` (no wrap at +-pi).
+
+    Parameters
+    ----------
+    S : numpy.ndarray
+        (13,) rigid state.
+    x : numpy.ndarray
+        (12,) the paper's state: its psi is read (to continue it), then every entry written.
+    """
     qw = S[6]
     qx = S[7]
     qy = S[8]
@@ -280,7 +354,23 @@ def to_euler(S, x):
 @njit(cache=True, error_model="numpy")
 def euler_derivative(vx, vy, vz, qw, qx, qy, qz, p, q, r, ax, ay, az, dp, dq, dr, K):
     """d/dt of the paper's 12 states into ``K`` from the rigid state's velocities, quaternion and
-    rates and its accelerations (the Euler angles' by differentiating the ZYX kinematics)."""
+    rates and its accelerations (the Euler angles' by differentiating the ZYX kinematics).
+
+    Parameters
+    ----------
+    vx, vy, vz : float
+        Hub velocity, world frame, m/s.
+    qw, qx, qy, qz : float
+        Attitude quaternion, body to world.
+    p, q, r : float
+        Body rates, rad/s.
+    ax, ay, az : float
+        Hub acceleration, world frame, m/s^2.
+    dp, dq, dr : float
+        Body angular accelerations, rad/s^2.
+    K : numpy.ndarray
+        (12,) the paper's state derivative, written.
+    """
     R31 = 2.0 * (qx * qz - qw * qy)
     R32 = 2.0 * (qy * qz + qw * qx)
     R33 = 1.0 - 2.0 * (qx * qx + qy * qy)
@@ -311,7 +401,20 @@ def euler_derivative(vx, vy, vz, qw, qx, qy, qz, p, q, r, ax, ay, az, dp, dq, dr
 
 
 def euler_rates(S, D) -> np.ndarray:
-    """The paper's 12-state derivative from a rigid state and its derivative (Python face)."""
+    """The paper's 12-state derivative from a rigid state and its derivative (Python face).
+
+    Parameters
+    ----------
+    S : array_like
+        (13,) rigid state.
+    D : array_like
+        (13,) its derivative (:func:`derivative`).
+
+    Returns
+    -------
+    numpy.ndarray
+        (12,).
+    """
     K = np.empty(12)
     euler_derivative(S[3], S[4], S[5], S[6], S[7], S[8], S[9], S[10], S[11], S[12], D[3], D[4], D[5], D[10],
                      D[11], D[12], K)
@@ -321,7 +424,27 @@ def euler_rates(S, D) -> np.ndarray:
 @njit(cache=True, error_model="numpy")
 def integrate_zoh(x0, t0, h, n_sub, U_seq, P, out, out_S):
     """Open loop: hold each row of ``U_seq`` (n, 5) for n_sub RK4 steps of h from the Euler state
-    ``x0``; Euler states into ``out`` (n+1, 12), rigid states into ``out_S`` (n+1, 13)."""
+    ``x0``; Euler states into ``out`` (n+1, 12), rigid states into ``out_S`` (n+1, 13).
+
+    Parameters
+    ----------
+    x0 : numpy.ndarray
+        (12,) initial state in the paper's form.
+    t0 : float
+        Initial time, s.
+    h : float
+        RK4 step, s.
+    n_sub : int
+        Steps per row.
+    U_seq : numpy.ndarray
+        (n, 5) applied U1..U4 and Omega_r.
+    P : numpy.ndarray
+        The parameter vector (copied first when it has an arm).
+    out : numpy.ndarray
+        (n + 1, 12), written.
+    out_S : numpy.ndarray
+        (n + 1, 13), written.
+    """
     K = np.empty(12)
     u = np.empty(5)
     S = np.empty(NS)
@@ -348,6 +471,28 @@ def simulate(P: np.ndarray, x0, U_seq, dt: float, substeps: int = 1, t0: float =
 
     ``P`` is a packed parameter vector (``plant.pack``; the rigid switch need not be set).
     Returns (Euler states (n+1, 12), rigid states (n+1, 13)).
+
+    Parameters
+    ----------
+    P : numpy.ndarray
+        The parameter vector.
+    x0 : array_like
+        (12,) initial state in the paper's form.
+    U_seq : array_like
+        (n, 5) applied U1..U3 (N), U4 (N m) and Omega_r (rad/s).
+    dt : float
+        Hold time of each row, s (> 0).
+    substeps : int, default 1
+        RK4 steps per row (>= 1).
+    t0 : float, default 0.0
+        Initial time, s.
+
+    Returns
+    -------
+    x : numpy.ndarray
+        (n + 1, 12) Euler states.
+    S : numpy.ndarray
+        (n + 1, 13) rigid states.
     """
     U_seq = np.ascontiguousarray(np.atleast_2d(np.asarray(U_seq, dtype=float)))
     if U_seq.shape[1] != 5:
@@ -364,7 +509,24 @@ def simulate(P: np.ndarray, x0, U_seq, dt: float, substeps: int = 1, t0: float =
 
 
 def derivative(P: np.ndarray, t: float, S, u) -> np.ndarray:
-    """dS/dt at (t, S) for u = (U1..U4, Omega_r); the rigid state's derivative (13)."""
+    """dS/dt at (t, S) for u = (U1..U4, Omega_r); the rigid state's derivative (13).
+
+    Parameters
+    ----------
+    P : numpy.ndarray
+        The parameter vector.
+    t : float
+        Time, s.
+    S : array_like
+        (13,) rigid state.
+    u : array_like
+        (5,) applied U1..U4 and Omega_r.
+
+    Returns
+    -------
+    numpy.ndarray
+        (13,).
+    """
     D = np.empty(NS)
     rhs(float(t), np.ascontiguousarray(S, dtype=float), np.ascontiguousarray(u, dtype=float), P, D)
     return D

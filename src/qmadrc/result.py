@@ -13,7 +13,23 @@ import numpy as np
 
 
 class Result:
-    """Logged closed-loop signals. ``result["z"]`` is a column; ``result.t`` the time."""
+    """Logged closed-loop signals. ``result["z"]`` is a column; ``result.t`` the time.
+
+    Parameters
+    ----------
+    data : numpy.ndarray
+        (n, m) samples, one row per logged instant, one column per signal (SI units: rad, m, s,
+        N).
+    columns : iterable of str
+        The m signal names, in column order (``"t"`` among them).
+    scenario : qmadrc.scenario.Scenario or None, default None
+        The scenario that was run, kept as ``scenario``.
+    metrics : numpy.ndarray or None, default None
+        (4, NMET) channel metrics accumulated online at every period (:mod:`qmadrc.metrics`),
+        kept as ``online_metrics``; None for a fully logged run.
+    warnings : iterable, default ()
+        What the run warned of (e.g. leaving the model's validity range), kept as ``warnings``.
+    """
 
     def __init__(self, data: np.ndarray, columns, scenario=None, metrics=None, warnings=()):
         self.data = data
@@ -37,6 +53,7 @@ class Result:
 
     @property
     def t(self) -> np.ndarray:
+        """The time column, s."""
         return self["t"]
 
     def to_csv(self, path, processes: int = 1) -> None:
@@ -45,6 +62,13 @@ class Result:
 
         ``processes`` > 1 formats the rows in that many processes at once, forked (Linux; one
         process elsewhere); the file is the same bytes.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file to write (replaced).
+        processes : int, default 1
+            Processes formatting the rows (a positive integer; fewer are used for short logs).
         """
         path = Path(path)
         chunks = _chunks(len(self.data), _processes(processes))
@@ -70,6 +94,17 @@ class Result:
 
     @classmethod
     def read_csv(cls, path) -> "Result":
+        """A Result from a CSV file written by :meth:`to_csv` (no scenario, no online metrics).
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The CSV file: a header of column names, then rows of numbers.
+
+        Returns
+        -------
+        Result
+        """
         with Path(path).open() as f:
             header = next(csv.reader(f))
         data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)

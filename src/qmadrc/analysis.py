@@ -55,7 +55,37 @@ def _ct():
 
 @dataclass
 class Loop:
-    """One channel's loop as implemented (discrete, python-control systems, dt = Tc)."""
+    """One channel's loop as implemented (discrete, python-control systems, dt = Tc).
+
+    Parameters
+    ----------
+    channel : str
+        The channel's name.
+    Tc : float
+        The control period, s.
+    b : float
+        The controller's model input gain (rad/s^2 per N, rad/s^2 per N m, or m/s^2 per N).
+    b_true : float
+        The true plant's input gain, same unit.
+    controller : control.StateSpace or None
+        The ADRC controller, inputs (y, r), output u; None for ``pd`` and ``pid`` (their rate
+        term needs the plant's state).
+    plant : control.StateSpace
+        ``b_true / s^2`` with a ZOH at ``Tc`` (and the input delay).
+    L : control.StateSpace
+        The loop gain ``C P`` (negative feedback).
+    S : control.StateSpace
+        The sensitivity ``1 / (1 + L)``.
+    T : control.StateSpace
+        The complementary sensitivity ``L / (1 + L)``.
+    noise_to_input : control.StateSpace
+        ``C S``: measurement noise to u.
+    disturbance_to_output : control.StateSpace
+        ``(P / b_true) S``: an acceleration disturbance to y.
+    engine_loop : control.StateSpace or None, default None
+        The same controller closed around the engine's own equations linearised at the
+        operating point; None when not built.
+    """
 
     channel: str
     Tc: float
@@ -76,7 +106,26 @@ class Loop:
 def gains_at_hover(scenario, at: float = 0.0, cp=None):
     """(model gains b, true gains b_true, the compiled scenario) per channel in level hover at
     time ``at`` of the scenario (see the module docstring), by the engine's own gain rule
-    (``engine.bhat``) and the plant's parameters."""
+    (``engine.bhat``) and the plant's parameters.
+
+    Parameters
+    ----------
+    scenario : qmadrc.scenario.Scenario
+        The scenario analysed.
+    at : float, default 0.0
+        The time, s, 0 <= at <= simulation.duration.
+    cp : qmadrc.engine.Compiled or None, default None
+        The scenario compiled (``scenario.compile(log_every=0)``), if the caller has it.
+
+    Returns
+    -------
+    b : numpy.ndarray
+        (4,) the controller's model input gains, engine order.
+    b_true : numpy.ndarray
+        (4,) the true vehicle's.
+    cp : qmadrc.engine.Compiled
+        The compiled scenario.
+    """
     cp = scenario.compile(log_every=0) if cp is None else cp
     b, bt, _, _ = _hover(scenario, cp, at)
     return b, bt, cp
@@ -176,7 +225,17 @@ def operating_point(scenario, at: float = 0.0, cp=None) -> dict:
 
 
 def describe(op: dict) -> str:
-    """One line saying what :func:`operating_point` returned, for a report or a figure."""
+    """One line saying what :func:`operating_point` returned, for a report or a figure.
+
+    Parameters
+    ----------
+    op : dict
+        What :func:`operating_point` returned.
+
+    Returns
+    -------
+    str
+    """
     parts = [f"t = {op['time_s']:g} s, level hover at the altitude set-point z = {op['altitude_m']:g} m",
              f"mass {op['mass_kg']:.4g} kg (the controller's model: {op['model_mass_kg']:.4g} kg)"]
     if op["arm_extension_m"] is not None:
@@ -190,7 +249,24 @@ def describe(op: dict) -> str:
 
 
 def controller_ss(scenario, channel: str, cp=None, b=None):
-    """The channel's discrete controller, inputs (y, r), output u (python-control StateSpace)."""
+    """The channel's discrete controller, inputs (y, r), output u (python-control StateSpace).
+
+    Parameters
+    ----------
+    scenario : qmadrc.scenario.Scenario
+        The scenario; ``controller.kind`` must be one of :data:`KINDS`.
+    channel : str
+        The channel's name.
+    cp : qmadrc.engine.Compiled or None, default None
+        The scenario compiled; with ``b``, reused (else the scenario is compiled, at t = 0).
+    b : float or None, default None
+        The channel's model input gain.
+
+    Returns
+    -------
+    control.StateSpace or None
+        None for ``pd`` and ``pid`` (:func:`loops` builds their loops on the plant's state).
+    """
     c = scenario.controller
     _check_kind(scenario)
     if channel not in CHANNELS:
@@ -229,7 +305,24 @@ def _plant(b_true: float, Tc: float, delay_steps: int = 0, states: bool = False)
 def loops(scenario, delay: float = 0.0, at: float = 0.0, cp=None) -> dict:
     """{channel: Loop} of the scenario's controller and vehicle in hover at time ``at`` (s, see
     :func:`operating_point`); ``delay`` (s, rounded to whole control periods) is an extra input
-    delay; ``cp``: the scenario compiled, if the caller has it."""
+    delay; ``cp``: the scenario compiled, if the caller has it.
+
+    Parameters
+    ----------
+    scenario : qmadrc.scenario.Scenario
+        The scenario; ``controller.kind`` must be one of :data:`KINDS`.
+    delay : float, default 0.0
+        Extra input delay, s (>= 0, rounded to whole control periods).
+    at : float, default 0.0
+        The time of the operating point, s.
+    cp : qmadrc.engine.Compiled or None, default None
+        The scenario compiled.
+
+    Returns
+    -------
+    dict
+        {channel: Loop}, engine order.
+    """
     ct = _ct()
     _check_kind(scenario)
     if delay < 0 or not math.isfinite(delay):
@@ -355,7 +448,20 @@ def _pole_max(sys, Tc: float) -> float:
 
 
 def frequencies(Tc: float, n: int = 2000) -> np.ndarray:
-    """A log grid from 1e-2 rad/s to just below the Nyquist frequency pi / Tc."""
+    """A log grid from 1e-2 rad/s to just below the Nyquist frequency pi / Tc.
+
+    Parameters
+    ----------
+    Tc : float
+        The sample time, s.
+    n : int, default 2000
+        Number of points.
+
+    Returns
+    -------
+    numpy.ndarray
+        Frequencies, rad/s.
+    """
     return np.logspace(-2, math.log10(0.999 * math.pi / Tc), n)
 
 
@@ -376,7 +482,18 @@ def margins(loop: Loop) -> dict:
     poles) say whether the loop analysed is stable; with ``loop.engine_loop``,
     ``engine_closed_loop_stable`` and ``engine_closed_loop_pole_max`` say the same of the
     controller closed around the engine's own equations linearised at that state (its CoM
-    coupling, drag), which the double-integrator model leaves out."""
+    coupling, drag), which the double-integrator model leaves out.
+
+    Parameters
+    ----------
+    loop : Loop
+        One channel's loop (:func:`loops`).
+
+    Returns
+    -------
+    dict
+        The keys of :data:`MARGIN_KEYS` (the two ``engine_`` ones only with ``loop.engine_loop``).
+    """
     import warnings
 
     ct = _ct()
@@ -447,7 +564,22 @@ def _confirmed(sys, w, test) -> list[bool]:
 
 
 def all_margins(scenario, delay: float = 0.0, at: float = 0.0) -> dict:
-    """{channel: margins} for every channel (margins.json's "channels") at time ``at``."""
+    """{channel: margins} for every channel (margins.json's "channels") at time ``at``.
+
+    Parameters
+    ----------
+    scenario : qmadrc.scenario.Scenario
+        The scenario analysed.
+    delay : float, default 0.0
+        Extra input delay, s.
+    at : float, default 0.0
+        The time of the operating point, s.
+
+    Returns
+    -------
+    dict
+        {channel: dict}, each as :func:`margins` returns.
+    """
     return {ch: margins(lp) for ch, lp in loops(scenario, delay, at).items()}
 
 
@@ -457,7 +589,24 @@ def all_margins(scenario, delay: float = 0.0, at: float = 0.0) -> dict:
 def roll_pitch_closed_loop(scenario, omega_r: float, at: float = 0.0, cp=None) -> np.ndarray:
     """The discrete closed-loop matrix of roll and pitch coupled through Omega_r (Eq. 11's
     -a2 dtheta Omega_r in roll and +a4 dphi Omega_r in pitch; linear drag as in the scenario),
-    each with its controller as implemented, in hover at time ``at``."""
+    each with its controller as implemented, in hover at time ``at``.
+
+    Parameters
+    ----------
+    scenario : qmadrc.scenario.Scenario
+        The scenario; its controller kind must be ``adrc``.
+    omega_r : float
+        The rotor-speed sum Omega_r, rad/s.
+    at : float, default 0.0
+        The time of the operating point, s.
+    cp : qmadrc.engine.Compiled or None, default None
+        The scenario compiled.
+
+    Returns
+    -------
+    numpy.ndarray
+        (10, 10): the 4 plant states (phi, dphi, theta, dtheta) and 3 observer states per channel.
+    """
     ct = _ct()
     cp = scenario.compile(log_every=0) if cp is None else cp
     b, bt, P, _ = _hover(scenario, cp, at)
@@ -488,13 +637,47 @@ def roll_pitch_closed_loop(scenario, omega_r: float, at: float = 0.0, cp=None) -
 
 
 def spectral_radius(scenario, omega_r: float, at: float = 0.0, cp=None) -> float:
+    """The largest |eigenvalue| of :func:`roll_pitch_closed_loop`: below 1 the coupled loop is stable.
+
+    Parameters
+    ----------
+    scenario : qmadrc.scenario.Scenario
+        The scenario; its controller kind must be ``adrc``.
+    omega_r : float
+        The rotor-speed sum Omega_r, rad/s.
+    at : float, default 0.0
+        The time of the operating point, s.
+    cp : qmadrc.engine.Compiled or None, default None
+        The scenario compiled.
+
+    Returns
+    -------
+    float
+    """
     return float(np.max(np.abs(np.linalg.eigvals(roll_pitch_closed_loop(scenario, omega_r, at, cp)))))
 
 
 def gyro_stability_limit(scenario, hi: float = 1e5, tol: float = 1e-3, at: float = 0.0) -> float | None:
     """The smallest |Omega_r| (rad/s) at which the coupled roll-pitch loop, in hover at time
     ``at``, loses stability, or None if it is stable up to ``hi`` (found by a scan then bisection
-    on the spectral radius)."""
+    on the spectral radius).
+
+    Parameters
+    ----------
+    scenario : qmadrc.scenario.Scenario
+        The scenario; its controller kind must be ``adrc``.
+    hi : float, default 1e5
+        The largest |Omega_r| scanned, rad/s.
+    tol : float, default 1e-3
+        Relative tolerance of the bisection.
+    at : float, default 0.0
+        The time of the operating point, s.
+
+    Returns
+    -------
+    float or None
+        rad/s; 0 if the loop is unstable already at Omega_r = 0.
+    """
     cp = scenario.compile(log_every=0)
 
     def radius(w):
@@ -531,6 +714,23 @@ def design_margins(scenario, channel: str, cp=None, gains=None) -> dict:
     ``gains``: {"eso_gains": (p1, p2, p3), "kp": .., "kd": ..} for the channel (default: the
     scenario's); ``cp``: the scenario compiled once (its input gains and rate are reused).
     An unstable closed loop gives gain and phase margins of -inf.
+
+    Parameters
+    ----------
+    scenario : qmadrc.scenario.Scenario
+        The scenario (an ADRC controller); its vehicle as packed, at ``reference.altitude``.
+    channel : str
+        The channel's name.
+    cp : qmadrc.engine.Compiled or None, default None
+        The scenario compiled once.
+    gains : dict or None, default None
+        The candidate's ``eso_gains``, ``kp`` and ``kd`` (any missing: the scenario's).
+
+    Returns
+    -------
+    dict
+        ``gain_margin_db``, ``phase_margin_deg`` and ``sensitivity_peak`` (inf where there is no
+        crossing).
     """
     import warnings
 

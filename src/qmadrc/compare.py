@@ -47,6 +47,19 @@ SIGNIFICANT = 4  # digits of a metric in metrics.md (metrics.json keeps every di
 
 @dataclass
 class Run:
+    """One run directory, read: its log, its metrics and the label it is shown under.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The run directory.
+    label : str
+        Its label in the figures and tables.
+    result : qmadrc.result.Result
+        Its ``timeseries.csv``.
+    metrics : dict, default {}
+        Its ``metrics.json``.
+    """
     path: Path
     label: str
     result: Result
@@ -54,16 +67,19 @@ class Run:
 
     @property
     def scenario_dict(self) -> dict:
+        """The scenario copied into metrics.json (``{}`` when absent)."""
         s = self.metrics.get("scenario")
         return s if isinstance(s, dict) else {}
 
     @property
     def controller(self) -> str:
+        """The run's controller kind from its scenario, ``"?"`` when not recorded."""
         c = self.scenario_dict.get("controller")
         return str(c.get("kind", "?")) if isinstance(c, dict) else "?"
 
     @property
     def name(self) -> str:
+        """The run's scenario name, ``"?"`` when not recorded."""
         return str(self.scenario_dict.get("name", "?"))
 
 
@@ -88,6 +104,21 @@ def load_run(path, with_scenario: bool = True) -> tuple[Result, dict]:
 
     Refuses with a :class:`~qmadrc.errors.ScenarioError` naming the path: not a folder, no
     timeseries.csv or metrics.json, an unreadable file, or a log without ``t`` and the states.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The run directory.
+    with_scenario : bool, default True
+        Read its scenario (scenario.toml, else metrics.json's copy) into ``result.scenario``
+        (None when neither reads).
+
+    Returns
+    -------
+    result : qmadrc.result.Result
+        The log (with ``waypoints`` set when the run flew a mission).
+    metrics : dict
+        metrics.json as read.
     """
     p = Path(path)
     hint = "(a run directory is the folder qmadrc simulate SCENARIO --out DIR writes)"
@@ -150,7 +181,19 @@ def _check_labels(labels, n) -> list[str]:
 
 def load_runs(run_dirs, labels=None) -> list[Run]:
     """The runs, labelled, in the order given (refusals as :func:`load_run`; the labels' count
-    and uniqueness checked before anything is read)."""
+    and uniqueness checked before anything is read).
+
+    Parameters
+    ----------
+    run_dirs : iterable of str or os.PathLike
+        The run directories, at least one.
+    labels : sequence of str or None, default None
+        One non-empty, distinct label per run (None: the folders' names, made unique).
+
+    Returns
+    -------
+    list of Run
+    """
     run_dirs = list(run_dirs)
     if not run_dirs:
         raise ScenarioError("RUN_DIR: give at least one run directory")
@@ -168,7 +211,20 @@ def load_runs(run_dirs, labels=None) -> list[Run]:
 
 def check_out_not_a_run(out, run_dirs) -> None:
     """Refuse an output folder that is one of the runs or holds one (writing there would replace
-    it); a folder inside a run directory is fine."""
+    it); a folder inside a run directory is fine.
+
+    Parameters
+    ----------
+    out : str or os.PathLike
+        The output folder.
+    run_dirs : iterable of str or os.PathLike
+        The run directories.
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+        Naming the run directory at stake.
+    """
     o = Path(out).expanduser().absolute().resolve()
     for d in run_dirs:
         r = Path(d).absolute().resolve()
@@ -339,7 +395,19 @@ def _references(runs, col, k):
 
 
 def fig_channel(runs, ch) -> Figure:
-    """The channel's state of every run with its reference (top) and the channel's input (bottom)."""
+    """The channel's state of every run with its reference (top) and the channel's input (bottom).
+
+    Parameters
+    ----------
+    runs : list of Run
+        The runs (colours in their order).
+    ch : str
+        The channel's name (``"roll"``, ``"pitch"``, ``"yaw"``, ``"altitude"``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     c = BY_NAME[ch]
     s, u = c.symbol, c.input_name
     k = c.display_scale
@@ -394,7 +462,17 @@ def _whose(who, runs) -> str:
 
 def fig_top_views(runs) -> Figure:
     """x-y paths of every run seen from above (equal scales); each distinct x-y reference and set
-    of mission waypoints drawn once."""
+    of mission waypoints drawn once.
+
+    Parameters
+    ----------
+    runs : list of Run
+        The runs.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     from .plots_mission import equal_aspect, path_index, waypoints_of
 
     labels = [r.label for r in runs]
@@ -429,7 +507,17 @@ def fig_top_views(runs) -> Figure:
 
 
 def fig_position_errors(runs) -> Figure:
-    """x, y, z of every run against its own reference where logged (else the position)."""
+    """x, y, z of every run against its own reference where logged (else the position).
+
+    Parameters
+    ----------
+    runs : list of Run
+        The runs.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     with _style():
         fig = _figure((FIGSIZE[0], FIGSIZE[1] * 1.6))
         axes = [_axes(fig)]
@@ -461,7 +549,20 @@ def _save(fig, path: Path) -> None:
 
 
 def write_comparison(runs, out_dir) -> list[Path]:
-    """Write ``figures/``, ``metrics.md`` and ``metrics.json`` of ``runs`` into ``out_dir``."""
+    """Write ``figures/``, ``metrics.md`` and ``metrics.json`` of ``runs`` into ``out_dir``.
+
+    Parameters
+    ----------
+    runs : list of Run
+        The runs, loaded (:func:`load_runs`).
+    out_dir : str or os.PathLike
+        The output folder (created; files of the same names replaced).
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files written.
+    """
     out = Path(out_dir)
     figs = out / "figures"
     figs.mkdir(parents=True, exist_ok=True)
@@ -484,7 +585,22 @@ def compare(run_dirs, out_dir, labels=None) -> list[Path]:
     (created; files of the same names replaced). ``labels``: one per run (default: the
     folders' names, made unique). Returns the paths written. Every refusal comes before
     anything is written: not a run directory, a label count or duplicate, ``out_dir`` being a
-    run directory or holding one."""
+    run directory or holding one.
+
+    Parameters
+    ----------
+    run_dirs : iterable of str or os.PathLike
+        The run directories (what ``qmadrc simulate SCENARIO --out DIR`` writes).
+    out_dir : str or os.PathLike
+        The output folder.
+    labels : sequence of str or None, default None
+        One label per run.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files written (the module's docstring lists them).
+    """
     run_dirs = list(run_dirs)
     runs = load_runs(run_dirs, labels)
     check_out_not_a_run(out_dir, run_dirs)

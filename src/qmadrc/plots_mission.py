@@ -46,7 +46,17 @@ WAYPOINT_COLOR = "C2"
 
 
 def rotation(phi, theta, psi) -> np.ndarray:
-    """Body-to-world rotation ``Rz(psi) Ry(theta) Rx(phi)``, shape ``(..., 3, 3)``."""
+    """Body-to-world rotation ``Rz(psi) Ry(theta) Rx(phi)``, shape ``(..., 3, 3)``.
+
+    Parameters
+    ----------
+    phi, theta, psi : array_like
+        Roll, pitch and yaw, rad (broadcast together).
+
+    Returns
+    -------
+    numpy.ndarray
+    """
     phi, theta, psi = np.broadcast_arrays(*(np.asarray(a, float) for a in (phi, theta, psi)))
     cf, sf = np.cos(phi), np.sin(phi)
     ct, st = np.cos(theta), np.sin(theta)
@@ -94,6 +104,26 @@ def vehicle_points(x, y, z, phi, theta, psi, d1=None, arm_length=_ARM_LENGTH, ro
     cross frame, the three other rotor discs, the front (+x body) rotor disc, the arm (centre
     to tip) and the arm's CoM. NaN rows separate the pieces of one polyline. ``scale`` enlarges
     the drawing about the body centre.
+
+    Parameters
+    ----------
+    x, y, z : array_like
+        Body centre, m, world frame (z up).
+    phi, theta, psi : array_like
+        Attitude, rad.
+    d1 : array_like or None, default None
+        The arm's CoM below the body centre, m (None: 0.4 m).
+    arm_length : float, default 0.45
+        Centre to rotor, m.
+    rotor_radius : float, default 0.1905
+        Rotor disc radius, m.
+    scale : float, default 1.0
+        Enlargement of the drawing about the body centre.
+
+    Returns
+    -------
+    dict
+        Name to (n, k, 3) array of world coordinates, m.
     """
     x, y, z, phi, theta, psi = (np.atleast_1d(np.asarray(v, float)) for v in (x, y, z, phi, theta, psi))
     n = len(x)
@@ -105,24 +135,77 @@ def vehicle_points(x, y, z, phi, theta, psi, d1=None, arm_length=_ARM_LENGTH, ro
 
 
 def geometry_of(result) -> tuple[float, float]:
-    """(arm_length, rotor_radius) of the run's vehicle, Table 1's without a scenario."""
+    """(arm_length, rotor_radius) of the run's vehicle, Table 1's without a scenario.
+
+    Parameters
+    ----------
+    result : qmadrc.result.Result
+        The run (its ``scenario`` attribute, if any).
+
+    Returns
+    -------
+    tuple of float
+        m, m.
+    """
     v = getattr(getattr(result, "scenario", None), "vehicle", None)
     return (float(getattr(v, "arm_length", _ARM_LENGTH)), float(getattr(v, "rotor_radius", _ROTOR_RADIUS)))
 
 
 def d1_of(result) -> np.ndarray:
+    """The arm's CoM distance ``d1`` per sample, m: the logged column, or 0.4 m throughout.
+
+    Parameters
+    ----------
+    result : qmadrc.result.Result
+        The run.
+
+    Returns
+    -------
+    numpy.ndarray
+        (len(result),).
+    """
     return result["d1"] if "d1" in result else np.full(len(result), _D1)
 
 
 def vehicle_scale(span: float, arm_length: float) -> float:
-    """How much the vehicle is enlarged in a view whose largest span is ``span`` (1 if not at all)."""
+    """How much the vehicle is enlarged in a view whose largest span is ``span`` (1 if not at all).
+
+    Parameters
+    ----------
+    span : float
+        The view's largest span, m.
+    arm_length : float
+        Centre to rotor, m.
+
+    Returns
+    -------
+    float
+        The factor, to two significant digits, so the vehicle is at least 8 % of the span wide.
+    """
     s = _MIN_SIZE * span / (2.0 * arm_length)
     return 1.0 if s <= 1.0 else float(f"{s:.2g}")
 
 
 def waypoints_of(result, waypoints=None):
     """``waypoints`` as an (n, 4) array [x, y, z, yaw_deg] (yaw NaN when not given); when None,
-    the result's scenario's ``mission.waypoints``, else its ``waypoints`` attribute, else None."""
+    the result's scenario's ``mission.waypoints``, else its ``waypoints`` attribute, else None.
+
+    Parameters
+    ----------
+    result : qmadrc.result.Result
+        The run.
+    waypoints : sequence of sequence of float or None, default None
+        [x, y, z] or [x, y, z, yaw_deg] lists: m, m, m, deg.
+
+    Returns
+    -------
+    numpy.ndarray or None
+
+    Raises
+    ------
+    ValueError
+        If a waypoint has neither 3 nor 4 entries.
+    """
     if waypoints is None:
         waypoints = getattr(getattr(getattr(result, "scenario", None), "mission", None), "waypoints", None)
     if waypoints is None:
@@ -138,7 +221,19 @@ def waypoints_of(result, waypoints=None):
 
 
 def path_index(n: int, m: int = _MAX_PATH) -> np.ndarray:
-    """Indices of at most about ``m`` samples out of ``n``, evenly strided, first and last kept."""
+    """Indices of at most about ``m`` samples out of ``n``, evenly strided, first and last kept.
+
+    Parameters
+    ----------
+    n : int
+        Number of samples.
+    m : int, default 4000
+        Most indices wanted.
+
+    Returns
+    -------
+    numpy.ndarray
+    """
     if n <= m:
         return np.arange(n)
     k = -(-n // m)
@@ -147,7 +242,20 @@ def path_index(n: int, m: int = _MAX_PATH) -> np.ndarray:
 
 
 def instants(n: int, k: int) -> np.ndarray:
-    """``k`` sample indices spread evenly over ``n`` samples, the first and the last included."""
+    """``k`` sample indices spread evenly over ``n`` samples, the first and the last included.
+
+    Parameters
+    ----------
+    n : int
+        Number of samples.
+    k : int
+        Number of instants (fewer when ``n`` is small; none for ``k <= 0``).
+
+    Returns
+    -------
+    numpy.ndarray
+        Distinct indices, increasing.
+    """
     if n == 0 or k <= 0:
         return np.zeros(0, int)
     return np.unique(np.round(np.linspace(0, n - 1, max(k, 1) if k > 1 else 1)).astype(int))
@@ -169,7 +277,18 @@ def _span_limits(lo, hi, min_span):
 
 def box_zoom(lim) -> float:
     """The 3D box's zoom: a flat box (the usual flight) fills the axes better enlarged; a tall
-    one (a mostly vertical flight) has to stay inside them."""
+    one (a mostly vertical flight) has to stay inside them.
+
+    Parameters
+    ----------
+    lim : numpy.ndarray
+        (3, 2) limits of x, y, z, m.
+
+    Returns
+    -------
+    float
+        1.2, 1.0 or 0.85.
+    """
     span = lim[:, 1] - lim[:, 0]
     return 1.2 if span[2] <= 0.6 * max(span[0], span[1]) else 0.85 if span[2] > 1.5 * max(span[0], span[1]) else 1.0
 
@@ -188,7 +307,17 @@ def _caption_scale(scale):
 
 
 def box_3d(ax, lim, ticks: int) -> None:
-    """A 3D axes' limits (lim: 3 x 2), true-shape box, labels and tick count."""
+    """A 3D axes' limits (lim: 3 x 2), true-shape box, labels and tick count.
+
+    Parameters
+    ----------
+    ax : mpl_toolkits.mplot3d.axes3d.Axes3D
+        The axes.
+    lim : numpy.ndarray
+        (3, 2) limits of x, y, z, m.
+    ticks : int
+        Most ticks per axis.
+    """
     ax.set_xlim(*lim[0])
     ax.set_ylim(*lim[1])
     ax.set_zlim(*lim[2])
@@ -223,7 +352,21 @@ def _draw_waypoints_3d(ax, wp):
 def fig_trajectory_3d(result, waypoints=None, arm_instants=6) -> Figure:
     """3D flight path (with the x, y, z references when logged, and its shadow on the ground),
     the waypoints numbered, and the vehicle and its arm drawn at ``arm_instants`` instants spread
-    over the run (the first and last included)."""
+    over the run (the first and last included).
+
+    Parameters
+    ----------
+    result : qmadrc.result.Result
+        The run (x, y, z and the attitude logged).
+    waypoints : sequence or None, default None
+        As :func:`waypoints_of` takes them (None: from the run).
+    arm_instants : int, default 6
+        Instants at which the vehicle is drawn.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     t = result.t
     x, y, z = result["x"], result["y"], result["z"]
     wp = waypoints_of(result, waypoints)
@@ -277,7 +420,21 @@ def _draw_vehicle_2d(ax, pts, i, alpha=1.0, label=False):
 
 def fig_top_view(result, waypoints=None, arm_instants=6) -> Figure:
     """The x-y path seen from above (x to the right, y up, equal scales), the x, y references when
-    logged, the waypoints numbered with their yaw, and the vehicle's footprint at a few instants."""
+    logged, the waypoints numbered with their yaw, and the vehicle's footprint at a few instants.
+
+    Parameters
+    ----------
+    result : qmadrc.result.Result
+        The run.
+    waypoints : sequence or None, default None
+        As :func:`waypoints_of` takes them (None: from the run).
+    arm_instants : int, default 6
+        Instants at which the vehicle is drawn.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     t = result.t
     x, y = result["x"], result["y"]
     wp = waypoints_of(result, waypoints)
@@ -324,7 +481,20 @@ def fig_top_view(result, waypoints=None, arm_instants=6) -> Figure:
 
 def equal_aspect(fig, ax):
     """Place a one-axes figure again after its equal aspect has set the limits (the tick labels
-    measured before may have been narrower than the final ones)."""
+    measured before may have been narrower than the final ones).
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure (its last text, if any, is the caption).
+    ax : matplotlib.axes.Axes
+        Its one axes.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        ``fig``.
+    """
     ax.apply_aspect()
     _arrange(fig, [[[(ax, 1.0)]]], fig.texts[-1] if fig.texts else None)
     return fig
@@ -339,7 +509,17 @@ def _leg_changes(result):
 
 def fig_position_error(result) -> Figure:
     """x, y and z errors against their references (``x_ref``, ``y_ref``, ``z_ref``) where those
-    columns exist, else the positions themselves, against time; leg changes marked."""
+    columns exist, else the positions themselves, against time; leg changes marked.
+
+    Parameters
+    ----------
+    result : qmadrc.result.Result
+        The run.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     t = result.t
     changes = _leg_changes(result)
     with _style():
@@ -381,7 +561,21 @@ def _save(fig: Figure, path: Path) -> None:
 
 def mission_figures(result, waypoints, outdir) -> list[Path]:
     """Write ``trajectory_3d.png``, ``top_view.png`` and ``position_error.png`` into ``outdir``
-    (created); returns the paths. ``waypoints``: [[x, y, z, yaw_deg], ...] or None."""
+    (created); returns the paths. ``waypoints``: [[x, y, z, yaw_deg], ...] or None.
+
+    Parameters
+    ----------
+    result : qmadrc.result.Result
+        The run.
+    waypoints : sequence or None
+        The mission's waypoints (None: from the run, if it knows them).
+    outdir : str or os.PathLike
+        The folder.
+
+    Returns
+    -------
+    list of pathlib.Path
+    """
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
     paths = []

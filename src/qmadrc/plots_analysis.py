@@ -23,7 +23,23 @@ def _resp(sys, w):
 
 def fig_loop(loop, m: dict, scenario=None, state: str | None = None) -> Figure:
     """Bode magnitude and phase of L with the crossover, gain and phase margins marked, and
-    |S|, |T| below; ``state``: the operating point analysed (``analysis.describe``)."""
+    |S|, |T| below; ``state``: the operating point analysed (``analysis.describe``).
+
+    Parameters
+    ----------
+    loop : qmadrc.analysis.Loop
+        One channel's loop.
+    m : dict
+        Its margins (:func:`qmadrc.analysis.margins`).
+    scenario : qmadrc.scenario.Scenario or None, default None
+        For the caption.
+    state : str or None, default None
+        The operating point in words.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     w = analysis.frequencies(loop.Tc)
     Lw = _resp(loop.L, w)
     Sw = _resp(loop.S, w)
@@ -81,7 +97,21 @@ def _state(state):
 
 
 def fig_nyquist(loops: dict, scenario=None, state: str | None = None) -> Figure:
-    """Nyquist plots of the four loops near -1, with the unit circle around -1 for scale."""
+    """Nyquist plots of the four loops near -1, with the unit circle around -1 for scale.
+
+    Parameters
+    ----------
+    loops : dict
+        {channel: qmadrc.analysis.Loop}.
+    scenario : qmadrc.scenario.Scenario or None, default None
+        For the caption.
+    state : str or None, default None
+        The operating point in words.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     with _style():
         fig = _figure((FIGSIZE[0] * 1.6, FIGSIZE[1] * 1.6))
         cells = [[], []]
@@ -110,7 +140,27 @@ def fig_nyquist(loops: dict, scenario=None, state: str | None = None) -> Figure:
 def fig_gyro(scenario, omega_max: float | None = None, limit: float | None = None, at: float = 0.0,
              state: str | None = None) -> Figure:
     """The coupled roll-pitch loop against Omega_r, in hover at time ``at``: its spectral radius
-    (with the limit marked) and its eigenvalues in the z plane, coloured by Omega_r."""
+    (with the limit marked) and its eigenvalues in the z plane, coloured by Omega_r.
+
+    Parameters
+    ----------
+    scenario : qmadrc.scenario.Scenario
+        The scenario (an ADRC controller).
+    omega_max : float or None, default None
+        Omega_r is swept over [-omega_max, omega_max], rad/s (None: twice the limit, or 1000
+        without one).
+    limit : float or None, default None
+        The stability limit, rad/s (None: computed by
+        :func:`qmadrc.analysis.gyro_stability_limit`).
+    at : float, default 0.0
+        The time of the operating point, s.
+    state : str or None, default None
+        The operating point in words.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     if limit is None:
         limit = analysis.gyro_stability_limit(scenario, at=at)
     top = omega_max or (2.0 * limit if limit else 1000.0)
@@ -155,7 +205,31 @@ def fig_gyro(scenario, omega_max: float | None = None, limit: float | None = Non
 def analysis_figures(scenario, loops: dict, margins: dict, outdir, limit=None, at: float = 0.0,
                      state: str | None = None) -> list[Path]:
     """The analysis' figures into ``outdir``: one Bode per loop, the Nyquist plots and, for the
-    ADRC, the gyroscopic coupling, each noting ``state`` (the operating point at time ``at``)."""
+    ADRC, the gyroscopic coupling, each noting ``state`` (the operating point at time ``at``).
+
+    Parameters
+    ----------
+    scenario : qmadrc.scenario.Scenario
+        The scenario analysed.
+    loops : dict
+        {channel: qmadrc.analysis.Loop}.
+    margins : dict
+        {channel: dict} of their margins.
+    outdir : str or os.PathLike
+        The folder (created).
+    limit : float or None, default None
+        The gyroscopic stability limit, rad/s, if known.
+    at : float, default 0.0
+        The time of the operating point, s.
+    state : str or None, default None
+        The operating point in words.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files written: ``loop_<channel>.png``, ``nyquist.png`` and, for the ADRC,
+        ``gyro_coupling.png``.
+    """
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
     jobs = [(f"loop_{ch}.png", lambda ch=ch: fig_loop(loops[ch], margins[ch], scenario, state)) for ch in loops]

@@ -37,7 +37,19 @@ def _shade_payload(ax, t, held):
 
 def fig_arm(result, events=()) -> Figure:
     """Arm extension d1, total mass, CoM shift z_G and the roll/pitch inertias against time,
-    with the events marked and the time a payload is held shaded."""
+    with the events marked and the time a payload is held shaded.
+
+    Parameters
+    ----------
+    result : qmadrc.result.Result
+        A run with an arm or payloads (its ``d1``, ``payload`` and mass-property columns).
+    events : iterable of dict, default ()
+        The run's events (:func:`qmadrc.arm.events`).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     t = result.t
     held = result["payload"]
     with _style():
@@ -84,7 +96,21 @@ def fig_events(result, events, metrics=None) -> Figure:
     """One column per event: altitude error z - z_ref (top) and roll and pitch errors (bottom)
     from 0.5 s before to 3 s after it (longer when the recovery takes longer: to 0.5 s past it),
     with the event metrics in the titles. When the attitude errors stay 0 around every event (a
-    run symmetric in roll and pitch), the bottom row is left out and the caption says so."""
+    run symmetric in roll and pitch), the bottom row is left out and the caption says so.
+
+    Parameters
+    ----------
+    result : qmadrc.result.Result
+        The run.
+    events : iterable of dict
+        The run's events (:func:`qmadrc.arm.events`).
+    metrics : list of dict or None, default None
+        Their metrics (:func:`qmadrc.metrics.event_metrics`), in the same order.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     events = list(events)
     n = max(1, len(events))
     t = result.t
@@ -156,7 +182,21 @@ def fig_events(result, events, metrics=None) -> Figure:
 
 def fig_event_comparison(runs: dict, events, metrics: dict | None = None) -> Figure:
     """Altitude error around each event for several runs of one programme (``runs``: label ->
-    Result), one column per event; ``metrics`` (label -> event_metrics list) goes in the legends."""
+    Result), one column per event; ``metrics`` (label -> event_metrics list) goes in the legends.
+
+    Parameters
+    ----------
+    runs : dict
+        {label: qmadrc.result.Result}.
+    events : iterable of dict
+        The programme's events (:func:`qmadrc.arm.events`).
+    metrics : dict or None, default None
+        {label: list of dict} as :func:`qmadrc.metrics.event_metrics` returns.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     events = list(events)
     n = max(1, len(events))
     with _style():
@@ -189,7 +229,23 @@ def fig_event_comparison(runs: dict, events, metrics: dict | None = None) -> Fig
 
 
 def arm_figures(result, events, metrics, outdir) -> list[Path]:
-    """Write ``arm.png`` and ``events.png`` into ``outdir``; returns the paths."""
+    """Write ``arm.png`` and ``events.png`` into ``outdir``; returns the paths.
+
+    Parameters
+    ----------
+    result : qmadrc.result.Result
+        The run.
+    events : iterable of dict
+        Its events.
+    metrics : list of dict or None
+        Their metrics.
+    outdir : str or os.PathLike
+        The folder (created).
+
+    Returns
+    -------
+    list of pathlib.Path
+    """
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
     paths = []

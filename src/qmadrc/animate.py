@@ -38,12 +38,43 @@ MAX_FPS = 60.0
 
 
 def frame_count(duration: float, fps: float, speed: float) -> int:
-    """Frames of an animation of a ``duration`` s log: ``floor(duration * fps / speed) + 1``."""
+    """Frames of an animation of a ``duration`` s log: ``floor(duration * fps / speed) + 1``.
+
+    Parameters
+    ----------
+    duration : float
+        The log's length, s of run time.
+    fps : float
+        Frames per second of the animation.
+    speed : float
+        Run seconds per second of animation (2: twice as fast as real time).
+
+    Returns
+    -------
+    int
+    """
     return math.floor(float(duration) * fps / speed + 1e-9) + 1
 
 
 def frame_times(t0: float, t1: float, fps: float, speed: float) -> np.ndarray:
-    """The run times the frames show: ``t0 + k * speed / fps``, up to ``t1``."""
+    """The run times the frames show: ``t0 + k * speed / fps``, up to ``t1``.
+
+    Parameters
+    ----------
+    t0 : float
+        First time, s.
+    t1 : float
+        Last time, s.
+    fps : float
+        Frames per second of the animation.
+    speed : float
+        Run seconds per second of animation.
+
+    Returns
+    -------
+    numpy.ndarray
+        Times, s.
+    """
     return t0 + np.arange(frame_count(t1 - t0, fps, speed)) * (speed / fps)
 
 
@@ -174,6 +205,23 @@ def animate(result, out_path, fps=20, speed=1.0, progress=None) -> Path:
     end, so a failure or an interruption leaves nothing (and any earlier file untouched).
     Returns the path. Refusals (:class:`~qmadrc.errors.ScenarioError`): ``fps`` or ``speed``
     not positive, another suffix, .mp4 without ffmpeg.
+
+    Parameters
+    ----------
+    result : qmadrc.result.Result
+        The run (positions, attitude; ``d1`` if logged).
+    out_path : str or os.PathLike
+        The file, ending in ``.gif`` (Pillow) or ``.mp4`` (ffmpeg).
+    fps : float, default 20
+        Frames per second, in (0, MAX_FPS].
+    speed : float, default 1.0
+        Run seconds per second of animation, in (0, 1000].
+    progress : callable or None, default None
+        ``progress(done, total)`` after each frame.
+
+    Returns
+    -------
+    pathlib.Path
     """
     out = Path(out_path)
     suffix = out.suffix.lower()

@@ -24,6 +24,21 @@ def _num(v):
 
 
 def summary(r: CampaignResult, sens: dict | None = None) -> dict:
+    """summary.json's content: the pass rate with its Wilson 95 % interval, the criteria, the
+    failures by reason, each metric's percentiles, the worst members and the run's facts.
+
+    Parameters
+    ----------
+    r : CampaignResult
+        The campaign's result.
+    sens : dict or None, default None
+        Its sensitivity indices (:func:`sensitivity`).
+
+    Returns
+    -------
+    dict
+        JSON-ready (no NaN: undefined values are None).
+    """
     passed = r.passed
     k = int(passed.sum())
     lo, hi = wilson(k, r.n)
@@ -72,7 +87,19 @@ def summary(r: CampaignResult, sens: dict | None = None) -> dict:
 
 
 def sensitivity(r: CampaignResult) -> dict | None:
-    """SALib's indices of the campaign's sensitivity metric (None without [sensitivity])."""
+    """SALib's indices of the campaign's sensitivity metric (None without [sensitivity]).
+
+    Parameters
+    ----------
+    r : CampaignResult
+        The campaign's result.
+
+    Returns
+    -------
+    dict or None
+        ``method``, ``metric`` and either ``indices`` ({parameter: {index: value}}) or
+        ``skipped`` (why: a member without the metric).
+    """
     s = r.campaign.sensitivity
     if s is None:
         return None
@@ -100,6 +127,16 @@ def sensitivity(r: CampaignResult) -> dict | None:
 
 
 def write_csv(r: CampaignResult, path: Path) -> None:
+    """Write samples.csv: one row per member with its parameter values, seed, status, pass,
+    reason, metrics, requirement distances and extra metrics (floats as their repr).
+
+    Parameters
+    ----------
+    r : CampaignResult
+        The campaign's result.
+    path : pathlib.Path
+        The file (replaced).
+    """
     passed = r.passed
     reasons = r.reasons()
     keys = [p.key for p in r.campaign.parameters]
@@ -127,7 +164,22 @@ def _cell(v):
 
 
 def write(r: CampaignResult, folder: Path, figures: bool = True) -> dict:
-    """Every output into ``folder``; returns the summary."""
+    """Every output into ``folder``; returns the summary.
+
+    Parameters
+    ----------
+    r : CampaignResult
+        The campaign's result.
+    folder : pathlib.Path
+        The output folder (it must not hold ``worst/`` or ``figures/`` yet).
+    figures : bool, default True
+        Write ``figures/`` too.
+
+    Returns
+    -------
+    dict
+        The summary (:func:`summary`).
+    """
     folder = Path(folder)
     sens = sensitivity(r)
     s = summary(r, sens)

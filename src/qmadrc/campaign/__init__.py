@@ -43,7 +43,22 @@ __all__ = ["Campaign", "CampaignResult", "run", "wilson"]
 
 
 def wilson(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
-    """Wilson score interval of a pass rate k / n (scipy.stats.binomtest)."""
+    """Wilson score interval of a pass rate k / n (scipy.stats.binomtest).
+
+    Parameters
+    ----------
+    k : int
+        Members that passed.
+    n : int
+        Members in all.
+    confidence : float, default 0.95
+        The interval's confidence level.
+
+    Returns
+    -------
+    tuple of float
+        (low, high), NaN for n = 0.
+    """
     from scipy.stats import binomtest
 
     if n == 0:
@@ -54,6 +69,45 @@ def wilson(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
 
 @dataclass
 class CampaignResult:
+    """Every member's outcome: parameter values, seeds, metrics, status, and the run's facts.
+
+    Parameters
+    ----------
+    campaign : Campaign
+        The campaign that ran.
+    U : numpy.ndarray
+        (n, d) unit-hypercube points of the plan.
+    values : list
+        Per parameter, its n values.
+    seeds : numpy.ndarray or None
+        (n,) per-member seeds (None when the campaign draws none).
+    metrics : numpy.ndarray
+        (n, 4, NMET) channel metrics (channels in engine order, :data:`qmadrc.metrics.METRIC_NAMES`).
+    status : numpy.ndarray
+        (n,) ``execute.OK``, ``DIVERGED`` or ``REFUSED``.
+    messages : list of str
+        (n,) why a member did not run to the end (``""`` if it did).
+    wall_time : float
+        Time the members took, s (resumed ones excluded).
+    steps : int
+        Control periods simulated.
+    backend : str
+        ``"local"`` or ``"dask (<scheduler>)"``.
+    constraints : numpy.ndarray or None, default None
+        (n, c) signed distances of ``campaign.requirements`` (> tolerance: violated).
+    constraint_names : list of str or None, default None
+        Their names.
+    tolerances : numpy.ndarray or None, default None
+        (c,) their tolerances.
+    resumed : int, default 0
+        Members taken from ``<out>.partial`` (``--resume``).
+    extras : numpy.ndarray or None, default None
+        (n, len(extra_names)) mission, landing and arm-event values.
+    extra_names : list of str or None, default None
+        Their metric names (``"mission.waypoints_reached"``, ...).
+    partial : execute.Store or None, default None
+        ``<out>.partial``, still locked (``run(..., keep=True)``).
+    """
     campaign: Campaign
     U: np.ndarray  # (n, d) unit points
     values: list  # per parameter, its n values
@@ -74,11 +128,23 @@ class CampaignResult:
 
     @property
     def n(self) -> int:
+        """The number of members."""
         return len(self.status)
 
     def metric(self, name: str) -> np.ndarray:
         """One metric ("altitude.iae", "mission.waypoints_reached") of every member, NaN where it
-        did not run or has no such value."""
+        did not run or has no such value.
+
+        Parameters
+        ----------
+        name : str
+            ``"<channel>.<metric>"`` or one of ``extra_names``.
+
+        Returns
+        -------
+        numpy.ndarray
+            (n,).
+        """
         if self.extra_names and name in self.extra_names:
             return self.extras[:, self.extra_names.index(name)]
         ch, _, m = name.partition(".")
@@ -137,12 +203,34 @@ class CampaignResult:
     def worst(self, k: int = 5) -> list[int]:
         """The ``k`` members that ran (to the end or until they diverged) with the smallest margin.
         A refused member is not among them: it has no scenario to rerun (samples.csv and
-        summary.json's failures give it with the reason)."""
+        summary.json's failures give it with the reason).
+
+        Parameters
+        ----------
+        k : int, default 5
+            How many.
+
+        Returns
+        -------
+        list of int
+            Member indices, worst first.
+        """
         order = np.argsort(self.margin(), kind="stable")
         return [int(i) for i in order[self.status[order] != REFUSED][:k]]
 
     def member_scenario(self, i: int):
-        """Member i as a scenario (``simulate`` reruns it exactly)."""
+        """Member i as a scenario (``simulate`` reruns it exactly).
+
+        Parameters
+        ----------
+        i : int
+            The member's index.
+
+        Returns
+        -------
+        qmadrc.scenario.Scenario
+            Named ``<campaign>-member-<i>``, its description listing the member's values.
+        """
         from .spec import member
 
         c = self.campaign
@@ -168,7 +256,31 @@ def run(c: Campaign, out: Path | None = None, *, workers: int | None = None, sch
     (ScenarioError), no member runs. With ``out``, finished chunks are kept in ``<out>.partial``,
     locked against a second campaign into it while this one runs; the caller removes it once
     the outputs are written. ``keep=True`` keeps the lock after the return, in
-    :attr:`CampaignResult.partial` (``r.partial.remove()`` removes the folder and releases it)."""
+    :attr:`CampaignResult.partial` (``r.partial.remove()`` removes the folder and releases it).
+
+    Parameters
+    ----------
+    c : Campaign
+        The campaign.
+    out : pathlib.Path or None, default None
+        The output folder whose ``<out>.partial`` keeps finished chunks (None: nothing kept).
+    workers : int or None, default None
+        Threads (local) or LocalCluster processes (None: every core).
+    scheduler : str or None, default None
+        ``"local"`` or a Dask scheduler's address (None: run here, without Dask).
+    resume : bool, default False
+        Take the chunks already in ``<out>.partial`` instead of running them again.
+    chunk : int or None, default None
+        Members per chunk (None: the campaign's ``chunk``).
+    quiet : bool, default False
+        No progress on stderr.
+    keep : bool, default False
+        Keep ``<out>.partial`` locked after the return.
+
+    Returns
+    -------
+    CampaignResult
+    """
     import time
 
     U, seeds = execute.plan(c)

@@ -33,6 +33,18 @@ def _limits(r, name):
 
 
 def histograms(r: CampaignResult) -> Figure:
+    """One histogram per shown metric (the criteria's, the sensitivity metric, then a few
+    defaults; at most MAX_METRICS), passing and failing members stacked, the limits dashed.
+
+    Parameters
+    ----------
+    r : CampaignResult
+        The campaign's result.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     names = _metrics(r)
     fig = _figure((3.3 * max(len(names), 1), 3.2))
     passed = r.passed
@@ -57,6 +69,18 @@ def histograms(r: CampaignResult) -> Figure:
 
 
 def scatter(r: CampaignResult) -> Figure:
+    """Each shown metric against each varied parameter (at most MAX_PARAMS), passing members
+    blue, failing red, diverged ones as crosses along the top; the limits dashed.
+
+    Parameters
+    ----------
+    r : CampaignResult
+        The campaign's result.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     names = _metrics(r)
     params = r.campaign.parameters[:MAX_PARAMS]
     fig = _figure((2.6 * max(len(params), 1), 2.3 * max(len(names), 1)))
@@ -126,7 +150,19 @@ def _logged_run(s):
 
 def worst(r: CampaignResult, k: int = 4) -> Figure:
     """The worst members' altitude, roll and pitch, rerun with a log, beside the base scenario; a
-    diverged member is drawn up to where it stopped (marked there)."""
+    diverged member is drawn up to where it stopped (marked there).
+
+    Parameters
+    ----------
+    r : CampaignResult
+        The campaign's result.
+    k : int, default 4
+        How many of the worst members (:meth:`CampaignResult.worst`) to draw.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     fig = _figure((9.0, 6.0))
     axes = [fig.add_subplot(3, 1, i + 1) for i in range(3)]
     runs = [("base scenario", r.campaign.base, "k")]
@@ -156,6 +192,18 @@ def worst(r: CampaignResult, k: int = 4) -> Figure:
 
 
 def sensitivity_bars(sens: dict) -> Figure | None:
+    """The sensitivity indices as bars per parameter (Sobol: first order and total; Morris: mu*
+    and sigma) with their 95 % intervals, or None without indices.
+
+    Parameters
+    ----------
+    sens : dict or None
+        What :func:`qmadrc.campaign.report.sensitivity` returned.
+
+    Returns
+    -------
+    matplotlib.figure.Figure or None
+    """
     if not sens or "indices" not in sens:
         return None
     keys = list(sens["indices"])
@@ -180,6 +228,21 @@ def sensitivity_bars(sens: dict) -> Figure | None:
 
 
 def figures(r: CampaignResult, sens: dict | None) -> dict:
+    """The campaign's figures by name: ``histograms``, ``scatter``, ``worst`` and, with indices,
+    ``sensitivity``.
+
+    Parameters
+    ----------
+    r : CampaignResult
+        The campaign's result.
+    sens : dict or None
+        Its sensitivity indices.
+
+    Returns
+    -------
+    dict
+        {name: matplotlib.figure.Figure}.
+    """
     with _style():
         out = {"histograms": histograms(r), "scatter": scatter(r), "worst": worst(r)}
         bars = sensitivity_bars(sens)

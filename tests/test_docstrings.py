@@ -16,6 +16,7 @@ import enum
 import importlib
 import inspect
 import pkgutil
+import warnings
 
 import pytest
 from numpydoc.docscrape import NumpyDocString
@@ -208,10 +209,20 @@ def test_public_api_is_documented():
     """Every public function, class and method of every checked module: numpydoc, complete."""
     offenders = []
     covered = 0
+    unimportable = []
     for name in _checked_modules():
-        module = importlib.import_module(name)
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as e:
+            # An extra that is not installed (qmadrc.web.app needs starlette): said, not hidden.
+            if (e.name or "").split(".")[0] == qmadrc.__name__:
+                raise
+            unimportable.append(f"{name} (needs {e.name})")
+            continue
         covered += sum(1 for _ in _public(module))
         offenders += _offenders(module)
+    if unimportable:
+        warnings.warn("docstrings not checked, an optional dependency is missing: " + ", ".join(unimportable))
     assert covered > 0
     assert offenders == [], f"{len(offenders)} docstring problems:\n" + "\n".join(offenders)
 

@@ -80,7 +80,7 @@ class CampaignResult:
     values : list
         Per parameter, its n values.
     seeds : numpy.ndarray or None
-        (n,) per-member seeds (None when the campaign draws none).
+        (n,) per-member seeds (None unless the campaign gives each member its own).
     metrics : numpy.ndarray
         (n, 4, NMET) channel metrics (channels in engine order, :data:`qmadrc.metrics.METRIC_NAMES`).
     status : numpy.ndarray

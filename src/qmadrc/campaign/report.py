@@ -37,7 +37,7 @@ def summary(r: CampaignResult, sens: dict | None = None) -> dict:
     Returns
     -------
     dict
-        JSON-ready (no NaN: undefined values are None).
+        JSON-ready (a value that is not finite is None).
     """
     passed = r.passed
     k = int(passed.sum())

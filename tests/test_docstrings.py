@@ -119,7 +119,7 @@ def _parameters(fn, *, bound):
         return []
     names = []
     for i, p in enumerate(signature.parameters.values()):
-        if bound and i == 0 and p.name in ("self", "cls"):
+        if bound and i == 0 and p.name in ("self", "cls", "_cls"):
             continue
         if p.kind is p.VAR_POSITIONAL:
             names.append("*" + p.name)

@@ -59,7 +59,7 @@ UNITS = {"phi": "rad", "theta": "rad", "psi": "rad", "dphi": "rad/s", "dtheta": 
 class SensorBlock(NamedTuple):
     """The sensor block as the compiled loop reads it (one per run; stacked field by field in a batch).
 
-    Attributes
+    Parameters
     ----------
     noise : ndarray, shape (12,)
         Noise standard deviation per quantity (state order), rad, rad/s, m or m/s.
@@ -152,7 +152,17 @@ SENSORS_TABLE = Table("sensors", [_noise_key(s) for s in CHANNEL_SIGNALS] + [
 
 
 def columns(on: bool) -> tuple:
-    """The logged measurement columns (none unless ``[sensors] log = true``)."""
+    """The logged measurement columns.
+
+    Parameters
+    ----------
+    on : bool
+        ``[sensors] log``: without it, none.
+
+    Returns
+    -------
+    tuple of str
+    """
     return tuple(f"{s}_meas" for s in SIGNALS) if on else ()
 
 
@@ -205,7 +215,18 @@ def pack(sensors, faults, rate_hz: float) -> SensorBlock:
 
 
 def describe(block: SensorBlock) -> str:
-    """One line naming what the sensors do beyond exact measurement ("exact" if nothing)."""
+    """One line naming what the sensors do beyond exact measurement.
+
+    Parameters
+    ----------
+    block : SensorBlock
+        A packed sensor block.
+
+    Returns
+    -------
+    str
+        "exact" when nothing is on.
+    """
     parts = []
     for i, s in enumerate(SIGNALS):
         bits = []
@@ -229,10 +250,28 @@ def describe(block: SensorBlock) -> str:
 
 @njit(cache=True, error_model="numpy")
 def shape(k, x, y, sens, draw, held, buf, ym):
-    """The measurements ``ym`` (12) of period ``k``: the true state ``x`` with the four outputs' noise
-    already in ``y`` (4, channel order), the other quantities' noise (standard normals the caller
-    drew into ``draw``, 12; zero at the four outputs), the bias, the sampling and the delay. ``held`` (12) keeps each quantity's last sample, ``buf`` (12, buffer) its delay line. The
-    outputs' measured values are written back into ``y``."""
+    """The measurements of control period ``k``, after noise, bias, sampling and delay.
+
+    Parameters
+    ----------
+    k : int
+        The control period.
+    x : ndarray, shape (12,)
+        The true state.
+    y : ndarray, shape (4,)
+        The four outputs (phi, theta, psi, z) with their noise already added; overwritten with
+        their measured values.
+    sens : SensorBlock
+        The sensor settings.
+    draw : ndarray, shape (12,)
+        Standard normals for the other quantities' noise (zero at the four outputs).
+    held : ndarray, shape (12,)
+        Each quantity's last sample (kept between periods).
+    buf : ndarray, shape (12, buffer)
+        Each quantity's delay line (kept between periods).
+    ym : ndarray, shape (12,)
+        Out: the measurements, in state order.
+    """
     D = buf.shape[1]
     for i in range(12):
         v = x[i]

@@ -381,35 +381,15 @@ class Scenario:
         switch the chosen plant does not read.
         """
         self.check()
-        P = self._packed()
-        arm_.check(self, P)
-        c = self.controller
-        Tc = 1.0 / c.rate_hz
-        wind_.check(self)
-        faults_.check(self)
-        rigid.check(self)
-        faults_.pack_plant(P, self.faults)
-        wind_.pack(P, self, Tc)
-        L.check_types(P, L.PLANT, "P")
+        c, s = self.controller, self.simulation
+        # One block per feature group, each packed by its own function from its own sections.
+        P = plant_block(self)
         plan = missions.check(self) if self.mission is not None else None
         C, Phi, Gam = control_block(c, self.mission)
         sens = sensors_.pack(self.sensors, self.faults, c.rate_hz)
-        s = self.simulation
+        ref_t, ref_v, ref_n = reference_block(self.reference, plan)
         limits = np.array([math.radians(s.max_angle_deg), s.max_rate, s.max_speed, s.max_distance])
-        knots = [self.reference.knots(k) for k in _REF_KEYS]
-        if plan is None:
-            knots += [(np.zeros(1), np.zeros(1))] * 3
-        else:  # roll and pitch from the position loop; yaw, altitude, x, y and the leg from the plan
-            px, py, pz, ppsi, pleg = plan.knots
-            knots = [(np.zeros(1), np.zeros(1))] * 2 + [ppsi, pz, px, py, pleg]
-        K = max(len(t) for t, _ in knots)
-        ref_t = np.empty((engine.NREF, K))
-        ref_v = np.empty((engine.NREF, K))
-        ref_n = np.empty(engine.NREF, dtype=np.int64)
-        for i, (t, v) in enumerate(knots):
-            ref_t[i, :len(t)], ref_t[i, len(t):] = t, t[-1]
-            ref_v[i, :len(v)], ref_v[i, len(v):] = v, v[-1]
-            ref_n[i] = len(t)
+        Tc = 1.0 / c.rate_hz
         n_steps = self.n_steps
         log_every = s.log_every if log_every is None else log_every
         rows = engine.log_rows(n_steps, log_every)
@@ -499,6 +479,68 @@ class Scenario:
 
 
 # --- TOML in and out -------------------------------------------------------------------------
+
+
+def plant_block(scenario: "Scenario") -> np.ndarray:
+    """The true plant's parameter vector ``P`` of a scenario: the vehicle and the paper's
+    disturbances (:func:`qmadrc.plant.pack`), the plant model's switches (:func:`qmadrc.rigid.apply`),
+    the arm's programme (:func:`qmadrc.arm.pack`), the rotor faults and the wind additions, each
+    writing its own slots of :data:`qmadrc._layout.PLANT`; then checked (:meth:`Scenario.check`
+    is the caller's).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario.
+
+    Returns
+    -------
+    ndarray
+        ``P`` (``_layout.SIZE`` floats, then the arm's programme).
+    """
+    P = scenario._packed()
+    arm_.check(scenario, P)
+    wind_.check(scenario)
+    faults_.check(scenario)
+    rigid.check(scenario)
+    faults_.pack_plant(P, scenario.faults)
+    wind_.pack(P, scenario, 1.0 / scenario.controller.rate_hz)
+    L.check_types(P, L.PLANT, "P")
+    return P
+
+
+def reference_block(reference, plan=None) -> tuple:
+    """The reference knots ``(t, v, n)``: one row per channel (roll, pitch, yaw, altitude), then a
+    mission's x, y and leg index; with a mission plan, roll and pitch come from the position loop
+    and yaw, altitude, x, y and the leg from the plan.
+
+    Parameters
+    ----------
+    reference : Reference
+        The ``[reference]`` section.
+    plan : qmadrc.missions.Plan, optional
+        The mission's plan (:func:`qmadrc.missions.check`).
+
+    Returns
+    -------
+    tuple of ndarray
+        ``t``, ``v`` (NREF, K), padded with each row's last knot, and ``n`` (NREF,) int64.
+    """
+    knots = [reference.knots(k) for k in _REF_KEYS]
+    if plan is None:
+        knots += [(np.zeros(1), np.zeros(1))] * 3
+    else:
+        px, py, pz, ppsi, pleg = plan.knots
+        knots = [(np.zeros(1), np.zeros(1))] * 2 + [ppsi, pz, px, py, pleg]
+    K = max(len(t) for t, _ in knots)
+    ref_t = np.empty((engine.NREF, K))
+    ref_v = np.empty((engine.NREF, K))
+    ref_n = np.empty(engine.NREF, dtype=np.int64)
+    for i, (t, v) in enumerate(knots):
+        ref_t[i, :len(t)], ref_t[i, len(t):] = t, t[-1]
+        ref_v[i, :len(v)], ref_v[i, len(v):] = v, v[-1]
+        ref_n[i] = len(t)
+    return ref_t, ref_v, ref_n
 
 
 def control_block(c, mission=None) -> tuple:

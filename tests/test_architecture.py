@@ -3,7 +3,9 @@ model (sweeps change the true vehicle only), one channel table, key tables."""
 
 from __future__ import annotations
 
+import ast
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -237,3 +239,137 @@ def test_the_plant_layouts_kinds_are_what_the_code_writes(preset):
     assert np.array_equal(Q[untouched], P[untouched], equal_nan=True)
     assert np.array_equal(Q[L.SIZE:], P[L.SIZE:], equal_nan=True)  # the arm's program
     assert "| 0 | `M` | kg | primary | mass |" in L.table()
+
+
+# --- import rules (docs/architecture.md, "Import rules") ------------------------------------------
+
+SRC = Path(__file__).resolve().parents[1] / "src"
+
+# Private names used across modules that only the kernel rewrite can remove: the module that
+# owns the name (engine, tuning) or the one that uses it (tuning) is being rewritten by the lead.
+# (user, "owner.name"): empty this as those files land.
+PRIVATE_ALLOWED = {
+    ("qmadrc.tuning", "qmadrc.adrc._discretise"),  # lead: kernel rewrite
+    ("qmadrc.tuning", "qmadrc.requirements._distances"),  # lead: kernel rewrite
+    ("qmadrc.tuning", "qmadrc.requirements._tracks"),  # lead: kernel rewrite
+    ("qmadrc._precompile", "qmadrc.engine._gauss"),  # lead: kernel rewrite (engine.py owns _gauss)
+    ("qmadrc.web.app", "qmadrc.tuning._tune_kernel"),  # lead: kernel rewrite (tuning's kernels)
+    ("qmadrc.web.app", "qmadrc.tuning._tune_kernel_plain"),  # lead: kernel rewrite (tuning's kernels)
+    # issue 27 step 5: tune(callback=) replaces the web page's frame tracing of tuning._Log
+    ("qmadrc.web.app", "qmadrc.tuning._Log"),
+    # issue 27 step 4: per-controller-kind descriptions replace plots._describe and plots._gains
+    ("qmadrc.landing", "qmadrc.plots._describe"),
+    ("qmadrc.plots_analysis", "qmadrc.plots._describe"),
+    ("qmadrc.plots_arm", "qmadrc.plots._describe"),
+    ("qmadrc.plots_mission", "qmadrc.plots._describe"),
+}
+
+
+def _modules() -> dict:
+    """Every module of the package: dotted name -> (path, is a package's __init__)."""
+    out = {}
+    for f in sorted((SRC / "qmadrc").rglob("*.py")):
+        parts = list(f.relative_to(SRC).with_suffix("").parts)
+        init = parts[-1] == "__init__"
+        out[".".join(parts[:-1] if init else parts)] = (f, init)
+    return out
+
+
+def _imports(mods: dict) -> tuple[dict, list]:
+    """(module -> the qmadrc modules it imports, at module level or inside a function: a deferred
+    import that closes a cycle is a cycle all the same), and every use of another module's private
+    name as (user, "owner.name", line): ``from owner import _x`` or ``owner._x``. Dunder names
+    (``__version__``) are public."""
+    def private(name):
+        return name.startswith("_") and not name.startswith("__")
+
+    graph, uses = {}, []
+    for m, (f, init) in mods.items():
+        tree = ast.parse(f.read_text(), str(f))
+        here = m.split(".") if init else m.split(".")[:-1]
+        alias, edges = {}, set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom):
+                base = here[:len(here) - node.level + 1] if node.level else []
+                owner = ".".join(base + ([node.module] if node.module else [])) if node.level else node.module
+                for a in node.names:
+                    sub = f"{owner}.{a.name}"
+                    if sub in mods:  # a module: from . import engine
+                        alias[a.asname or a.name] = sub
+                        edges.add(sub)
+                    elif owner in mods:
+                        edges.add(owner)
+                        if private(a.name) and owner != m:
+                            uses.append((m, f"{owner}.{a.name}", node.lineno))
+            elif isinstance(node, ast.Import):
+                for a in node.names:
+                    if a.name in mods:
+                        edges.add(a.name)
+                        if a.asname:
+                            alias[a.asname] = a.name
+        for node in ast.walk(tree):
+            if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and private(node.attr)
+                    and alias.get(node.value.id, m) != m):
+                uses.append((m, f"{alias[node.value.id]}.{node.attr}", node.lineno))
+        graph[m] = edges - {m}
+    return graph, uses
+
+
+def _cycles(graph: dict) -> list:
+    """The strongly connected components of more than one module (Tarjan), each sorted."""
+    index, low, stack, on, out = {}, {}, [], set(), []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_no_module_uses_another_modules_private_names():
+    _, uses = _imports(_modules())
+    bad = sorted({(m, name) for m, name, _ in uses} - PRIVATE_ALLOWED)
+    lines = [f"{m}:{line} uses {name}" for m, name, line in sorted(uses) if (m, name) in bad]
+    assert not bad, ("private names used across modules (make the helper public, with a docstring, in the "
+                     "module it belongs to):\n" + "\n".join(lines))
+    stale = sorted(PRIVATE_ALLOWED - {(m, name) for m, name, _ in uses})
+    assert not stale, f"allowed private uses that are gone (remove them from PRIVATE_ALLOWED): {stale}"
+
+
+def test_no_import_cycle_among_the_packages_modules():
+    cycles = _cycles(_imports(_modules())[0])
+    assert not cycles, "import cycles (module-level and deferred imports alike):\n" + "\n".join(
+        " <-> ".join(c) for c in cycles)
+
+
+def test_the_import_checks_catch_a_private_use_and_a_cycle(tmp_path):
+    pkg = tmp_path / "qmadrc"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("__version__ = '0'\n")
+    (pkg / "a.py").write_text("from .b import _hidden\nfrom . import __version__\n\ndef _own():\n    pass\n")
+    (pkg / "b.py").write_text("def _hidden():\n    pass\n\ndef f():\n    from . import a\n    a._own()\n")
+    mods = {"qmadrc": (pkg / "__init__.py", True), "qmadrc.a": (pkg / "a.py", False),
+            "qmadrc.b": (pkg / "b.py", False)}
+    graph, uses = _imports(mods)
+    assert sorted((m, n) for m, n, _ in uses) == [("qmadrc.a", "qmadrc.b._hidden"), ("qmadrc.b", "qmadrc.a._own")]
+    assert _cycles(graph) == [["qmadrc.a", "qmadrc.b"]]

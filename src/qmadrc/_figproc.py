@@ -142,9 +142,9 @@ def _serve(go: int, file, scenario=None, prepare: bool = True, busy: bool = Fals
         import gc
 
         gc.freeze()  # what it inherited lives until it exits: no collection need scan it
-        from . import plots
+        from . import figstyle, plots  # matplotlib: only the figure process imports it
 
-        plots._warm_up()
+        figstyle.warm_up()
         idle = prepare and _can_idle() and _idle(True)
         prepared = plots.PreparedFigures(scenario) if prepare and (idle or not busy) else None
         while prepared is not None and not select.select([go], [], [], 0)[0] and prepared.step():

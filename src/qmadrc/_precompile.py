@@ -84,12 +84,12 @@ def callees(variant: str = "plain") -> list:
         if variant == "tune":
             # The requirements first: the tuner kernel reads them after the loop, whose callees
             # (the online metrics', then a plain run's) the kernel's compile reaches in turn.
-            return ([(requirements._tracks, (_A1, _A2, _I, _I1, _A2, _A1)),
-                     (requirements._distances, (_A1, _A2, _I, _A2, _A1))]
+            return ([(requirements.tracking_integrals, (_A1, _A2, _I, _I1, _A2, _A1)),
+                     (requirements.constraint_distances, (_A1, _A2, _I, _A2, _A1))]
                     + acc + loop)
         # The offline metrics last: needed only after the run, they compile while the kernel's
         # own compile (a second or more, after its callees) still runs in the other process.
-        return loop + [(metrics._series_metrics, (_A1,) + (_A2,) * 7)]
+        return loop + [(metrics.series_metrics, (_A1,) + (_A2,) * 7)]
     acc_finish, acc_update, acc_start = acc
     return ([acc_finish,
              (engine.diverged, (_A1, _A1)),

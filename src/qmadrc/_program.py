@@ -15,28 +15,14 @@ Only the program's entry sets this: importing or calling the library leaves the 
 
 from __future__ import annotations
 
-import gc
+from ._gcpolicy import THRESHOLD, raise_threshold, settle
 
-THRESHOLD = 200_000
-_default: tuple | None = None  # the thresholds main() replaced, while its policy is in force
+__all__ = ["main", "settle", "THRESHOLD"]
 
 
 def main() -> int:
     """Run the command line under the program's collection policy; its exit code."""
-    global _default
-    _default = gc.get_threshold()
-    gc.set_threshold(THRESHOLD, *_default[1:])
+    raise_threshold()
     from .cli import console  # (after the policy: this import is most of the start-up)
 
     return console()
-
-
-def settle() -> None:
-    """Start-up over: freeze what it made (never examined again) and bring back the default
-    thresholds, so that later collections are short and frequent, as a server's latency wants.
-    Does nothing outside :func:`main` (a library call changes no process-wide state)."""
-    global _default
-    if _default is not None:
-        gc.freeze()
-        gc.set_threshold(*_default)
-        _default = None

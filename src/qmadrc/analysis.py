@@ -192,7 +192,7 @@ def describe(op: dict) -> str:
 def controller_ss(scenario, channel: str, cp=None, b=None):
     """The channel's discrete controller, inputs (y, r), output u (python-control StateSpace)."""
     c = scenario.controller
-    _check_kind(scenario)
+    check_kind(scenario)
     if channel not in CHANNELS:
         raise ScenarioError(f"unknown channel {channel!r}; channels are {list(CHANNELS)}")
     if cp is None or b is None:
@@ -206,7 +206,19 @@ def controller_ss(scenario, channel: str, cp=None, b=None):
     return _ss_of(cp.Phi[i], cp.Gam[i], kp, kd, b, Tc)
 
 
-def _check_kind(scenario) -> None:
+def check_kind(scenario) -> None:
+    """Refuse a scenario whose controller kind the frequency analysis does not cover.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario to analyse.
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``controller.kind`` and the kinds covered (:data:`KINDS`).
+    """
     kind = scenario.controller.kind
     if kind not in KINDS:
         raise ScenarioError(f"controller.kind = {kind!r}: the frequency analysis covers {list(KINDS)} "
@@ -231,7 +243,7 @@ def loops(scenario, delay: float = 0.0, at: float = 0.0, cp=None) -> dict:
     :func:`operating_point`); ``delay`` (s, rounded to whole control periods) is an extra input
     delay; ``cp``: the scenario compiled, if the caller has it."""
     ct = _ct()
-    _check_kind(scenario)
+    check_kind(scenario)
     if delay < 0 or not math.isfinite(delay):
         raise ScenarioError(f"delay = {delay!r}: must be a finite number of seconds >= 0")
     b, bt, cp = gains_at_hover(scenario, at, cp)

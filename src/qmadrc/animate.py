@@ -24,9 +24,9 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 
 from .errors import ScenarioError
-from .plots import _figure, _style
-from .plots_mission import (ARM_COLOR, FRAME_COLOR, FRONT_COLOR, PATH_COLOR, REF_COLOR, WAYPOINT_COLOR, _has_xy_ref,
-                            _span_limits, box_3d, d1_of, geometry_of, path_index, vehicle_points, vehicle_scale,
+from . import figstyle
+from .plots_mission import (ARM_COLOR, FRAME_COLOR, FRONT_COLOR, PATH_COLOR, REF_COLOR, WAYPOINT_COLOR, has_xy_ref,
+                            span_limits, box_3d, d1_of, geometry_of, path_index, vehicle_points, vehicle_scale,
                             waypoints_of)
 
 __all__ = ["animate", "frame_count", "frame_times", "FORMATS"]
@@ -47,7 +47,23 @@ def frame_times(t0: float, t1: float, fps: float, speed: float) -> np.ndarray:
     return t0 + np.arange(frame_count(t1 - t0, fps, speed)) * (speed / fps)
 
 
-def _check(fps, speed, suffix, name_fps="fps", name_speed="speed", name_out="out_path"):
+def check_options(fps, speed, suffix, name_fps="fps", name_speed="speed", name_out="out_path") -> None:
+    """Refuse an animation's options before anything is drawn, each by the name the caller gave it.
+
+    Parameters
+    ----------
+    fps, speed : float
+        Frames per second (at most :data:`MAX_FPS`) and the replay speed (at most 1000).
+    suffix : str
+        The output file's suffix, ``".gif"`` or ``".mp4"`` (which needs ffmpeg).
+    name_fps, name_speed, name_out : str
+        How the messages name the three (the CLI's ``--fps``, ``--speed``, ``--out``).
+
+    Raises
+    ------
+    ScenarioError
+        Naming the option and what is allowed.
+    """
     for key, v, hi in ((name_fps, fps, MAX_FPS), (name_speed, speed, 1000.0)):
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not 0 < v <= hi:
             raise ScenarioError(f"{key} = {v!r} is not allowed: must be a number in (0, {hi:g}]")
@@ -117,16 +133,16 @@ def _build(result, fps, speed):
     vp = np.concatenate([p.reshape(-1, 3) for p in pts.values()])
     lo, hi = np.minimum(lo, np.nanmin(vp, axis=0)), np.maximum(hi, np.nanmax(vp, axis=0))
     lo[2] = min(0.0, lo[2])
-    lim = _span_limits(lo, hi, 2.0 * (l + r) * scale)
+    lim = span_limits(lo, hi, 2.0 * (l + r) * scale)
     held = result["payload"][k] > 0 if "payload" in result else np.zeros(len(k), bool)
     cut = np.searchsorted(t[tp], t[k], side="right")
 
-    fig = _figure(FIGSIZE, DPI)
+    fig = figstyle.figure(FIGSIZE, DPI)
     _Canvas(fig)
     ax = fig.add_subplot(projection="3d")
     fig.subplots_adjust(left=0.0, right=1.0, top=0.93, bottom=0.02)
     box_3d(ax, lim, 4)
-    if _has_xy_ref(result) and "z_ref" in result:
+    if has_xy_ref(result) and "z_ref" in result:
         ax.plot(result["x_ref"][tp], result["y_ref"][tp], result["z_ref"][tp], color=REF_COLOR, ls=":", lw=1.0,
                 alpha=0.6)
     if wp is not None:
@@ -177,8 +193,8 @@ def animate(result, out_path, fps=20, speed=1.0, progress=None) -> Path:
     """
     out = Path(out_path)
     suffix = out.suffix.lower()
-    _check(fps, speed, suffix)
-    with _style():
+    check_options(fps, speed, suffix)
+    with figstyle.style():
         _, anim, _ = _build(result, float(fps), float(speed))
         writer = _writer(suffix, fps)
         fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}.qmadrc-tmp-", suffix=suffix, dir=out.parent or ".")

@@ -26,89 +26,18 @@ from ._machine import cores
 from ._output import check_out, staged
 from .errors import ParameterError, ScenarioError, ScenarioWarning, SimulationDiverged, show
 from .scenario import PRESETS, Scenario, show_toml
+# cli_shared holds what the subcommand modules share with this one (they never import cli); the
+# helpers keep their old private spelling here, so that the commands below read as before.
+from .cli_shared import Terminated
+from .cli_shared import cold as _cold
+from .cli_shared import helper as _helper
+from .cli_shared import load_scenario as _load
+from .cli_shared import start_precompiling as _start_precompiling
+from .cli_shared import stop_precompiling as _stop_precompiling
 
 
 def _say(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
-
-
-def _load(path: str | None, preset: str | None, sets=()) -> Scenario:
-    if path and preset:
-        raise ScenarioError("give a scenario file or --preset, not both (a file names its preset itself: "
-                            "base = \"paper-corrected\" at its top)")
-    s = Scenario.load(path) if path else PRESETS[preset or "paper"]()
-    if sets:
-        s = s.updated(_overrides(sets, s))
-    return s
-
-
-_SET_EXAMPLES = ("e.g. --set controller.kind=pd, --set vehicle.mass=2.4, --set disturbances.wind_beta[3]=0.1 "
-                 "or --set payload[0].mass=0.5")
-
-
-def _overrides(sets, base: Scenario) -> dict:
-    """``--set KEY=VALUE`` options as a partial scenario over ``base``: VALUE is a TOML value (a
-    bare word is taken as a string), KEY a dotted scenario key with list indexes, as a
-    campaign's parameters take them (``payload[0].mass``: the list is copied from ``base``, then
-    the element changed)."""
-    import copy
-    import tomllib
-
-    from .fields import key_tokens
-    from .scenario import long_integer
-
-    out: dict = {}
-    full = None
-    for item in sets:
-        if "\n" in item or "\r" in item:
-            raise ScenarioError(f"--set {show(item)}: holds a line break; give one KEY=VALUE per --set")
-        key, eq, text = item.partition("=")
-        key = key.strip()
-        try:
-            tokens = key_tokens(key) if eq else None
-        except ScenarioError:
-            tokens = None
-        if tokens is None:
-            raise ScenarioError(f"--set {item!r}: expected KEY=VALUE with a dotted scenario key, {_SET_EXAMPLES}")
-        try:
-            value = tomllib.loads(f"v = {text}")["v"]
-        except tomllib.TOMLDecodeError:
-            value = text.strip()
-        except ValueError:  # an integer past what Python reads from text
-            raise ScenarioError(f"--set {long_integer(f'v = {text}', key)}") from None
-        if full is None and any(isinstance(t, int) for t in tokens):
-            full = base.to_dict()
-        d, f, at = out, full or {}, ""
-        for head, nxt in zip(tokens, tokens[1:]):
-            at = f"{at}[{head}]" if isinstance(head, int) else f"{at}.{head}" if at else head
-            if isinstance(head, int):
-                if head >= len(d):
-                    raise ScenarioError(f"--set {item!r}: index {head} is past the end of {at[:at.rindex('[')]} "
-                                        f"({len(d)} items)")
-                if isinstance(nxt, int) and not isinstance(d[head], list) or (
-                        isinstance(nxt, str) and not isinstance(d[head], dict)):
-                    raise ScenarioError(f"--set {item!r}: {at} is not a {'list' if isinstance(nxt, int) else 'table'}")
-                d = f = d[head]
-            elif isinstance(nxt, int):
-                if head not in d:
-                    if not isinstance(f.get(head), list):
-                        raise ScenarioError(f"--set {item!r}: the scenario has no list at {at} to index "
-                                            f"(give the whole list: --set {at}=[...])")
-                    d[head] = copy.deepcopy(f[head])
-                if not isinstance(d[head], list):
-                    raise ScenarioError(f"--set {item!r}: {at} is set twice, as a value and as a list")
-                d = f = d[head]
-            else:
-                d = d.setdefault(head, {})
-                if not isinstance(d, dict):
-                    raise ScenarioError(f"--set {item!r}: {at} is set twice, as a value and as a table")
-                f = f.get(head) if isinstance(f.get(head), dict) else {}
-        last = tokens[-1]
-        if isinstance(last, int):
-            if last >= len(d):
-                raise ScenarioError(f"--set {item!r}: index {last} is past the end of {at} ({len(d)} items)")
-        d[last] = value
-    return out
 
 
 class _Progress:
@@ -139,35 +68,6 @@ _VARIANTS = {"plain": "plain runs", "kinds": "plain runs of the controller kinds
              "all": "runs with an arm, payloads, gusts, turbulence, faults, the rigid body or a mission"}
 _NOTICE_DELAY = 1.5  # s: loading the kernels from the cache takes well under this
 _noticed = []
-_cold = []  # [whether the cache lacked the kernels when the command began], once known
-_helper = []  # the process compiling the kernel's callees on a cold cache (qmadrc._precompile)
-
-
-def _start_precompiling(variant: str | None = None) -> None:
-    """On a cold cache a second process compiles the kernel's callees meanwhile (on 2 cores:
-    a first run's compile in half the time); the first run ends it. ``variant``: the kernel
-    variant, if known now ("all" for the batch and tuner kernels); else ``_run`` names it."""
-    from . import _cache, _precompile
-
-    _cache.ensure_fresh_cache()
-    cold = _precompile.needed()
-    if not _cold:
-        _cold.append(cold)
-    if not _helper and cold:
-        _helper.append(_precompile.start())
-        if variant is not None:
-            _precompile.tell(_helper[0], variant)
-
-
-def _stop_precompiling() -> None:
-    """Once the kernel ran (what the process has not compiled yet, the kernel did), or the
-    command ended before it (bad input)."""
-    if _helper:
-        from . import _precompile
-
-        _precompile.stop(_helper.pop())
-
-
 def _run(scenario: Scenario, online_metrics: bool | None = None, problem=None):
     """Run ``scenario`` (``problem``: its compile, if done already); (result, wall time)."""
     from . import engine
@@ -418,7 +318,7 @@ def cmd_analyze(args) -> int:
     if not (math.isfinite(args.at) and 0.0 <= args.at <= T):
         raise ScenarioError(f"--at = {args.at!r}: the time to analyse must be within the run, 0 <= --at <= "
                             f"simulation.duration = {T:g} s")
-    analysis._check_kind(scenario)
+    analysis.check_kind(scenario)
     check_out(args.out, args.force)
     cp = scenario.compile(log_every=0)
     op = analysis.operating_point(scenario, args.at, cp)
@@ -710,10 +610,6 @@ def build_parser() -> argparse.ArgumentParser:
 
     cli_campaign.register(sub)  # campaign
     return p
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, handled as Ctrl-C is: the work stops and nothing half-done is kept."""
 
 
 def _on_sigterm(signum, frame):

@@ -75,9 +75,9 @@ def cmd_campaign(args) -> int:
     if args.scheduler is not None:
         check_scheduler(args.scheduler)
     if not args.scheduler:  # the batch kernel calls engine.closed_loop (a cluster compiles on its workers)
-        from .cli import _start_precompiling
+        from .cli_shared import start_precompiling
 
-        _start_precompiling("all")
+        start_precompiling("all")
     if bool(args.file) == bool(args.preset):
         raise ScenarioError("give a campaign file or --preset, one of the two")
     c = Campaign.load(args.file or preset_path(args.preset))
@@ -98,7 +98,7 @@ def cmd_campaign(args) -> int:
         n = c.samples * (d + 2 if c.sensitivity.method == "sobol" else d + 1)
     _say(f"campaign {c.name!r}: {n:,} members of {c.base.simulation.duration:g} s"
          f"{' on ' + args.scheduler if args.scheduler else ''} ...")
-    from .cli import Terminated
+    from .cli_shared import Terminated
 
     part = out.parent / f"{out.name}.partial"
     r = None

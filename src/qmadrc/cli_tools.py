@@ -61,7 +61,7 @@ def cmd_animate(args) -> int:
     from .compare import load_run
 
     out = _animation_out(args.out, args.force)
-    anim._check(args.fps, args.speed, out.suffix.lower(), "--fps", "--speed", f"--out {args.out!r}")
+    anim.check_options(args.fps, args.speed, out.suffix.lower(), "--fps", "--speed", f"--out {args.out!r}")
     result, _ = load_run(args.run_dir)
     t = result.t
     duration = float(t[-1] - t[0])

@@ -96,10 +96,10 @@ def cmd_serve(args) -> int:
     if missing:
         raise ScenarioError(f"qmadrc serve needs the web extra ({', '.join(missing)} missing): "
                             f"pip install 'qmadrc[web]'")
-    from .cli import _load
+    from .cli_shared import load_scenario
     from .requirements import Requirements
 
-    scenario = _load(args.scenario, args.preset, args.set)
+    scenario = load_scenario(args.scenario, args.preset, args.set)
     req = None if args.requirements == "none" else Requirements.load(args.requirements)
     hosts = served_hosts(args.host, args.allow_host)
     _check_port(args.host, args.port)
@@ -115,7 +115,7 @@ def cmd_serve(args) -> int:
 
     _say(f"compiling and running '{scenario.name}' once ...")
     app = create_app(scenario, req, hosts=hosts)
-    from ._program import settle
+    from ._gcpolicy import settle
 
     settle()  # started: from here short collections, for the page's latency
     _say(f"serving {serving_urls(args.host, args.port, args.allow_host)[0]} (requirements: "

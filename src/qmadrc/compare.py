@@ -32,7 +32,8 @@ from matplotlib.figure import Figure
 from . import _layout
 from .channels import BY_NAME, PAPER_ORDER
 from .errors import ScenarioError, show
-from .plots import FIGSIZE, _axes, _figure, _finish, _plot, _style, _title
+from . import figstyle
+from .figstyle import FIGSIZE
 from .result import Result
 
 __all__ = ["compare", "load_run", "load_runs", "write_comparison", "check_out_not_a_run", "MAIN_METRICS", "Run"]
@@ -343,35 +344,35 @@ def fig_channel(runs, ch) -> Figure:
     c = BY_NAME[ch]
     s, u = c.symbol, c.input_name
     k = c.display_scale
-    with _style():
-        fig = _figure((FIGSIZE[0], FIGSIZE[1] * 1.4))
-        a1 = _axes(fig)
-        a2 = _axes(fig, sharex=a1)
+    with figstyle.style():
+        fig = figstyle.figure((FIGSIZE[0], FIGSIZE[1] * 1.4))
+        a1 = figstyle.axes(fig)
+        a2 = figstyle.axes(fig, sharex=a1)
         refs = _references(runs, f"{s}_ref", k)
         labels = [r.label for r in runs]
         for t, v, who in refs:
             whose = "all runs" if len(who) == len(runs) else ", ".join(who)
             lab = "reference" + ("" if len(runs) == 1 else f" ({whose})")
             color = "k" if len(refs) == 1 else f"C{labels.index(who[0]) % 10}"
-            _plot(a1, t, v, color=color, ls=":", lw=1.3, label=lab)
+            figstyle.plot(a1, t, v, color=color, ls=":", lw=1.3, label=lab)
         notes = []
         for i, r in enumerate(runs):
-            _plot(a1, r.result.t, r.result[s] * k, color=f"C{i % 10}", label=r.label)
+            figstyle.plot(a1, r.result.t, r.result[s] * k, color=f"C{i % 10}", label=r.label)
             if u in r.result:
-                _plot(a2, r.result.t, r.result[u], color=f"C{i % 10}", label=r.label)
+                figstyle.plot(a2, r.result.t, r.result[u], color=f"C{i % 10}", label=r.label)
             else:
                 notes.append(f"{r.label} logs no {u}.")
         a1.set_ylabel(f"{c.noun} ${c.tex}$ [{c.display_unit}]")
         a1.legend(loc="best", fontsize=7.5)
         a1.tick_params(labelbottom=False)
-        _title(a1, f"{c.noun.capitalize()} ${c.tex}$ with its reference, and input {u}")
+        figstyle.title(a1, f"{c.noun.capitalize()} ${c.tex}$ with its reference, and input {u}")
         a2.set_ylabel(f"${u[0]}_{u[1]}$ [{c.input_unit}] (applied)")
         a2.set_xlabel("time t [s]")
         a2.legend(loc="best", fontsize=7.5)
         missing = [r.label for r in runs if f"{s}_ref" not in r.result]
         if missing:
             notes.append(f"No {s}_ref logged in: {', '.join(missing)}.")
-        return _finish(fig, _runs_caption(runs), notes, grid=[[[(a1, 1.4), (a2, 1.0)]]])
+        return figstyle.finish(fig, _runs_caption(runs), notes, grid=[[[(a1, 1.4), (a2, 1.0)]]])
 
 
 def _shared(runs, items, same):
@@ -398,9 +399,9 @@ def fig_top_views(runs) -> Figure:
     from .plots_mission import equal_aspect, path_index, waypoints_of
 
     labels = [r.label for r in runs]
-    with _style():
-        fig = _figure((FIGSIZE[0], FIGSIZE[0] * 0.8))
-        ax = _axes(fig)
+    with figstyle.style():
+        fig = figstyle.figure((FIGSIZE[0], FIGSIZE[0] * 0.8))
+        ax = figstyle.axes(fig)
         refs = [(res["x_ref"], res["y_ref"]) if "x_ref" in res and "y_ref" in res else None
                 for res in (r.result for r in runs)]
         groups = _shared(runs, refs, lambda a, b: np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1]))
@@ -424,25 +425,27 @@ def fig_top_views(runs) -> Figure:
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
         ax.legend(loc="best", fontsize=7.5)
-        _title(ax, "Top view of the flight paths (circle: start, square: end)")
-        return equal_aspect(_finish(fig, _runs_caption(runs)), ax)
+        figstyle.title(ax, "Top view of the flight paths (circle: start, square: end)")
+        return equal_aspect(figstyle.finish(fig, _runs_caption(runs)), ax)
 
 
 def fig_position_errors(runs) -> Figure:
     """x, y, z of every run against its own reference where logged (else the position)."""
-    with _style():
-        fig = _figure((FIGSIZE[0], FIGSIZE[1] * 1.6))
-        axes = [_axes(fig)]
-        axes += [_axes(fig, sharex=axes[0]) for _ in range(2)]
+    with figstyle.style():
+        fig = figstyle.figure((FIGSIZE[0], FIGSIZE[1] * 1.6))
+        axes = [figstyle.axes(fig)]
+        axes += [figstyle.axes(fig, sharex=axes[0]) for _ in range(2)]
         notes = []
         for ax, s in zip(axes, "xyz"):
             plain = []
             for i, r in enumerate(runs):
                 res = r.result
                 if f"{s}_ref" in res:
-                    _plot(ax, res.t, res[s] - res[f"{s}_ref"], color=f"C{i % 10}", label=f"{r.label}: {s} - {s}_ref")
+                    figstyle.plot(ax, res.t, res[s] - res[f"{s}_ref"], color=f"C{i % 10}",
+                                  label=f"{r.label}: {s} - {s}_ref")
                 else:
-                    _plot(ax, res.t, res[s], color=f"C{i % 10}", ls="--", label=f"{r.label}: {s} (no {s}_ref)")
+                    figstyle.plot(ax, res.t, res[s], color=f"C{i % 10}", ls="--",
+                                  label=f"{r.label}: {s} (no {s}_ref)")
                     plain.append(r.label)
             ax.set_ylabel(f"{s} error [m]" if not plain else f"{s} or its error [m]")
             ax.legend(loc="best", fontsize=7)
@@ -451,12 +454,12 @@ def fig_position_errors(runs) -> Figure:
         for ax in axes[:-1]:
             ax.tick_params(labelbottom=False)
         axes[-1].set_xlabel("time t [s]")
-        _title(axes[0], "Position error per axis")
-        return _finish(fig, _runs_caption(runs), notes, grid=[[[(ax, 1.0) for ax in axes]]])
+        figstyle.title(axes[0], "Position error per axis")
+        return figstyle.finish(fig, _runs_caption(runs), notes, grid=[[[(ax, 1.0) for ax in axes]]])
 
 
 def _save(fig, path: Path) -> None:
-    with _style():
+    with figstyle.style():
         fig.savefig(path, dpi=fig.dpi, format="png", pil_kwargs={"compress_level": 3})
 
 

@@ -16,7 +16,80 @@ from typing import Any, Callable
 
 from .channels import NAMES as CHANNELS
 from .errors import ParameterError, ScenarioError, show
-from .params import check_number
+
+
+# --- the checks in their two forms: ParameterError (the config dataclasses, via qmadrc.params) and
+# ScenarioError (files: scenarios, requirements, campaigns) ---------------------------------------
+
+def _fmt(x) -> str:
+    return str(x) if isinstance(x, int) else f"{x:g}"
+
+
+def describe_range(lo=-math.inf, hi=math.inf, lo_open=False, integer=False) -> str:
+    """The allowed range in words, as every refusal states it: "a finite number > 0 and <= 100"."""
+    parts = []
+    if lo > -math.inf:
+        parts.append(("> " if lo_open else ">= ") + _fmt(lo))
+    if hi < math.inf:
+        parts.append("<= " + _fmt(hi))
+    what = "an integer" if integer else "a finite number"
+    return what + (" " + " and ".join(parts) if parts else "")
+
+
+def check_number(field: str, value, lo=-math.inf, hi=math.inf, lo_open=False, integer=False):
+    """``value`` as a float (an int if ``integer``) within [lo, hi] (lo excluded if ``lo_open``).
+
+    Integers are compared exactly (a seed of 2**63 - 1 is not rounded); strings, booleans and
+    non-finite values are refused, and so is an integer too large for a float.
+    """
+    def refuse(extra=""):  # the description only when refusing (a campaign checks millions of values)
+        return ParameterError(field, value, describe_range(lo, hi, lo_open, integer) + extra)
+
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        if not (hasattr(value, "dtype") and getattr(value, "ndim", 1) == 0 and value.dtype.kind in "iuf"):
+            raise refuse()
+        value = value.item()
+    if integer:
+        if isinstance(value, float):
+            if not (math.isfinite(value) and value.is_integer() and abs(value) <= 2**53):
+                raise refuse(" (a float is taken only up to 2**53)")
+            value = int(value)
+        v = value
+    else:
+        try:
+            v = float(value)
+        except OverflowError:
+            raise refuse() from None
+        if not math.isfinite(v):
+            raise refuse()
+    if v < lo or v > hi or (lo_open and v == lo):
+        raise refuse()
+    return v
+
+
+def check_bool(field: str, value) -> bool:
+    """``value`` if it is a boolean, else a ParameterError naming ``field``."""
+    if not isinstance(value, bool):
+        raise ParameterError(field, value, "true or false")
+    return value
+
+
+def check_vector(field: str, value, n: int, *, nonnegative: bool = False, lo=None, hi=math.inf
+                 ) -> tuple[float, ...]:
+    """A scalar (broadcast) or a sequence of exactly ``n`` finite numbers within [lo, hi]."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        items = [value] * n
+    else:
+        if isinstance(value, (str, bytes, dict)):
+            raise ParameterError(field, value, f"a number or a list of {n} numbers")
+        try:
+            items = list(value)
+        except TypeError:
+            raise ParameterError(field, value, f"a number or a list of {n} numbers") from None
+        if len(items) != n:
+            raise ParameterError(field, value, f"a number or a list of exactly {n} numbers")
+    lo = (0.0 if nonnegative else -math.inf) if lo is None else lo
+    return tuple(float(check_number(f"{field}[{i}]", v, lo, hi)) for i, v in enumerate(items))
 
 
 def number(key, v, lo=-math.inf, hi=math.inf, lo_open=False, integer=False):
@@ -64,6 +137,7 @@ def optional(parse):
 
 
 def flag(key, v):
+    """``v`` if it is a boolean, else a ScenarioError naming ``key``."""
     if not isinstance(v, bool):
         raise ScenarioError(f"{key} must be true or false, got {show(v)}")
     return v
@@ -79,8 +153,65 @@ def numbers(key, v, n, lo=-math.inf, hi=math.inf, lo_open=False):
 
 
 def choice(key, v, allowed):
+    """``v`` if it is one of the strings ``allowed``, else a ScenarioError listing them."""
     if not isinstance(v, str) or v not in allowed:
         raise ScenarioError(f"{key} = {show(v)}: must be one of {list(allowed)}")
+    return v
+
+
+def string(key, v) -> str:
+    """``v`` if it is a string, else a ScenarioError naming ``key``."""
+    if not isinstance(v, str):
+        raise ScenarioError(f"{key} must be a string, got {show(v)}")
+    return v
+
+
+PROFILE_TIME_LIMITS = (0.0, 1e6, False)  # s: a knot's time (low, high, low excluded)
+MIN_KNOT_GAP = 1e-9  # s, between knots at different times
+
+
+def knots(key, v, min_len: int = 1, value_limits=(-math.inf, math.inf, False)):
+    """A list of at least ``min_len`` [t, value] pairs, t >= 0 and non-decreasing (a jump: two
+    knots at one time); each value within ``value_limits`` (low, high, low excluded).
+
+    Parameters
+    ----------
+    key : str
+        The dotted key, for the messages.
+    v : list
+        The TOML value.
+    min_len : int
+        Knots needed at least.
+    value_limits : tuple
+        (low, high, low excluded) of the values.
+
+    Returns
+    -------
+    list of (float, float)
+    """
+    if not isinstance(v, list) or len(v) < min_len:
+        raise ScenarioError(f"{key} must be a list of at least {min_len} [t, value] pair(s), got {show(v)}")
+    out = []
+    for i, p in enumerate(v):
+        if not isinstance(p, list) or len(p) != 2:
+            raise ScenarioError(f"{key}[{i}] must be a pair [t, value], got {show(p)}")
+        out.append((number(f"{key}[{i}][0]", p[0], *PROFILE_TIME_LIMITS),
+                    number(f"{key}[{i}][1]", p[1], *value_limits)))
+    ts = [p[0] for p in out]
+    for i, (a, b) in enumerate(zip(ts, ts[1:])):
+        if b < a:
+            raise ScenarioError(f"{key}[{i + 1}][0] = {b:g}: times must be non-decreasing (after {a:g})")
+        if 0.0 < b - a < MIN_KNOT_GAP:
+            # The slope between them would overflow: a jump is two knots at one time.
+            raise ScenarioError(f"{key}[{i + 1}][0] = {b!r}: knots less than {MIN_KNOT_GAP:g} s apart must be at "
+                                f"the same time (a jump), here {a!r}")
+    return out
+
+
+def array_of_tables(key, v) -> list:
+    """``v`` as an array of tables (``[[key]]`` in TOML)."""
+    if not isinstance(v, list) or not all(isinstance(x, dict) for x in v):
+        raise ScenarioError(f"{key} must be an array of tables ([[{key}]] in TOML), got {show(v)}")
     return v
 
 
@@ -134,6 +265,7 @@ class Key:
     writes: str | tuple | None = None
     excludes: tuple = ()  # keys that cannot be given with this one in the same table
     example: Any = None  # for an alternative key: the value ``scenario show`` prints commented
+    required: str | None = None  # a key the table must give: what it is (the refusal says it)
 
     def default_value(self):
         return self.default() if callable(self.default) else self.default
@@ -157,25 +289,51 @@ class Table:
         self.by_name = {k.name: k for k in self.keys}
 
     def defaults(self) -> dict:
+        """Each key's default (alternatives left out)."""
         return {k.name: k.default_value() for k in self.keys if k.writes is None}
 
-    def parse(self, data, current: dict) -> dict:
-        """The section's values after applying the TOML table ``data`` to ``current``."""
-        take(self.section, data, set(self.by_name))
-        out = dict(current)
+    def parse(self, data, current: dict | None = None, at: str | None = None) -> dict:
+        """The section's values after applying the TOML table ``data`` to ``current``.
+
+        Parameters
+        ----------
+        data : dict
+            The TOML table; a key not in the table, or a required key missing, is refused.
+        current : dict or None
+            The values before (default: the table's defaults).
+        at : str or None
+            The table's name in the messages, if not ``section`` (an array's item: ``step[2]``;
+            ``""``: the file's top level, whose keys are named bare).
+
+        Returns
+        -------
+        dict
+            Every key's value (the alternatives' targets set).
+        """
+        section = self.section if at is None else at
+
+        def full(name):
+            return f"{section}.{name}" if section else name
+
+        take(section or self.section, data, set(self.by_name))
+        for k in self.keys:
+            if k.required is not None and k.name not in data:
+                raise ScenarioError(f"{full(k.name)} is required ({k.required})")
+        out = self.defaults() if current is None else dict(current)
         for name, raw in data.items():
             k = self.by_name[name]
             clash = [x for x in k.excludes if x in data]
             if clash:
-                raise ScenarioError(f"{self.section}.{name} and {self.section}.{clash[0]} both given; give one")
+                raise ScenarioError(f"{full(name)} and {full(clash[0])} both given; give one")
             if isinstance(k.writes, tuple):  # an alternative that sets several keys
-                out.update(k.parse(f"{self.section}.{name}", raw, {t: out[t] for t in k.writes}))
+                out.update(k.parse(full(name), raw, {t: out[t] for t in k.writes}))
             else:
                 target = k.writes or name
-                out[target] = k.parse(f"{self.section}.{name}", raw, out[target])
+                out[target] = k.parse(full(name), raw, out[target])
         return out
 
     def check(self, values: dict) -> None:
+        """Validate values given from Python, key by key (as the TOML reader would)."""
         for k in self.keys:
             if k.writes is None and k.check is not None:
                 k.check(f"{self.section}.{k.name}", values[k.name])
@@ -185,16 +343,84 @@ class Table:
         return {k.name: k.dump(values[k.name]) for k in self.keys if k.writes is None and values[k.name] is not None}
 
 
-def number_key(name, default, doc="", **limits) -> Key:
-    """A scalar number key with its range (``lo``, ``hi``, ``lo_open``, ``integer``)."""
+def number_key(name, default, doc="", required=None, **limits) -> Key:
+    """A scalar number key with its range (``lo``, ``hi``, ``lo_open``, ``integer``).
+
+    Parameters
+    ----------
+    name : str
+    default : float, int or None
+        None: an optional key (given, it must be a number).
+    doc : str
+        What it is, with its unit.
+    required : str or None
+        For a key that must be given: what it is, for the refusal.
+    **limits
+        :func:`number`'s range.
+
+    Returns
+    -------
+    Key
+    """
     def conv(k, v, cur=None):
         return number(k, v, **limits)
 
-    return Key(name, default, conv, check=conv, doc=doc)
+    return Key(name, default, conv, check=optional(conv) if default is None else conv, doc=doc,
+               required=required)
 
 
 def flag_key(name, default, doc="") -> Key:
+    """A true/false key."""
     return Key(name, default, lambda k, v, cur: flag(k, v), check=flag, doc=doc)
+
+
+def choice_key(name, default, allowed, doc="", required=None) -> Key:
+    """A key that takes one of the strings ``allowed``.
+
+    Parameters
+    ----------
+    name : str
+    default : str or None
+    allowed : sequence of str
+    doc : str
+    required : str or None
+        For a key that must be given: what it is, for the refusal.
+
+    Returns
+    -------
+    Key
+    """
+    def conv(k, v, cur=None):
+        return choice(k, v, allowed)
+
+    return Key(name, default, conv, check=optional(conv) if default is None else conv,
+               doc=doc or f"one of {', '.join(allowed)}", required=required)
+
+
+def string_key(name, default, doc="") -> Key:
+    """A key that takes a string."""
+    return Key(name, default, lambda k, v, cur: string(k, v), check=string, doc=doc)
+
+
+def value_key(name, parse, default=None, doc="", required=None) -> Key:
+    """A key whose value ``parse(dotted_key, value)`` validates and returns (a signal's name, a
+    list of knots ...).
+
+    Parameters
+    ----------
+    name : str
+    parse : callable
+        ``parse(dotted_key, toml_value) -> value``, raising ScenarioError naming the key.
+    default : object
+    doc : str
+    required : str or None
+        For a key that must be given: what it is, for the refusal.
+
+    Returns
+    -------
+    Key
+    """
+    return Key(name, default, lambda k, v, cur: parse(k, v), check=optional(parse), doc=doc, required=required)
 
 
 def section_class(name: str, table: Table, module: str, doc: str, bases: tuple = ()):

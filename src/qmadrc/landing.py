@@ -14,7 +14,9 @@ from matplotlib.figure import Figure
 
 from . import engine
 from .metrics import cushion_height, landing_metrics
-from .plots import FIGSIZE, _axes, _describe, _figure, _finish, _plot, _style, _title
+from . import figstyle
+from .figstyle import FIGSIZE
+from .plots import _describe
 from .scenario import Scenario, fig5, paper
 
 
@@ -50,26 +52,26 @@ def landing_runs() -> dict:
 def fig_landing(runs: dict) -> Figure:
     """Skid height against time for each run of :func:`landing_runs`, side by side with the
     landing metrics in the titles."""
-    with _style():
-        fig = _figure((min(3.6 * len(runs), 17.0) + 0.6, FIGSIZE[1] * 1.1))
+    with figstyle.style():
+        fig = figstyle.figure((min(3.6 * len(runs), 17.0) + 0.6, FIGSIZE[1] * 1.1))
         cells = []
         for i, (label, (s, r, m)) in enumerate(runs.items()):
-            ax = _axes(fig)
+            ax = figstyle.axes(fig)
             ax.axhspan(-0.05, 0.0, color="0.8")
             ax.axhline(0.0, color="k", lw=1.0)
             c = cushion_height(s)
             if c > 0:
                 ax.axhspan(0.0, c, color="C1", alpha=0.08, lw=0, label=f"G > 1.05 below {c:.2f} m")
-            _plot(ax, r.t, r["z"], color=f"C{i}", label="skid height z")
+            figstyle.plot(ax, r.t, r["z"], color=f"C{i}", label="skid height z")
             if "z_ref" in r and s.controller.kind != "off":
-                _plot(ax, r.t, r["z_ref"], color="0.4", ls="--", lw=1.0, label="z_ref")
+                figstyle.plot(ax, r.t, r["z_ref"], color="0.4", ls="--", lw=1.0, label="z_ref")
             if m is None:
                 head = "never comes down"
             else:
                 how = "touches" if m["contact"] else "held up by the cushion"
                 head = (f"{how} at {m['touchdown_speed']:.2f} m/s; {m['bounce_count']} bounce(s), "
                         f"highest {m['max_bounce_height'] * 100:.1f} cm")
-            _title(ax, f"{label}\n{head}", width=48)
+            figstyle.title(ax, f"{label}\n{head}", width=48)
             ax.title.set_fontsize(8.5)
             ax.set_xlabel("time t [s]")
             if i == 0:
@@ -77,7 +79,7 @@ def fig_landing(runs: dict) -> Figure:
             ax.set_ylim(-0.05, max(float(np.max(r["z"])) * 1.08, 0.5))
             ax.legend(loc="upper right", fontsize=7)
             cells.append([(ax, 1.0)])
-        return _finish(fig, _describe(paper().updated({"disturbances": {"wind": False}})),
+        return figstyle.finish(fig, _describe(paper().updated({"disturbances": {"wind": False}})),
                        ["Closed loops: a 0.5 m/s mission landing after 6 s of hover at 2 m (trapezoidal profile). "
                         "Bounce: rising more than 1 cm above the lowest point before it after touchdown."],
                        grid=[cells], suptitle="Landing through the ground effect", suptitle_size=11)

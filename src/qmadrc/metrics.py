@@ -15,8 +15,8 @@ from .channels import CHANNELS as CHANNEL_TABLE
 __all__ = ["StepInfo", "step_info", "iae", "ise", "itae", "channel_metrics", "CHANNEL_SIGNALS"]
 
 # numpy.trapz was renamed numpy.trapezoid in numpy 2.0 and later removed;
-# pyproject still allows numpy 1.26, so fall back rather than pin.
-_trapezoid = getattr(np, "trapezoid", None) or getattr(np, "trapz")
+# pyproject still allows numpy 1.26, so fall back rather than pin. Public: requirements uses it.
+trapezoid = getattr(np, "trapezoid", None) or getattr(np, "trapz")
 
 _NAN = math.nan
 
@@ -205,13 +205,13 @@ def step_info(
 def iae(t, e) -> float:
     """Integral of absolute error, ``∫|e| dt`` (trapezoidal)."""
     t, e = _as_time_series(t, e, "e")
-    return float(_trapezoid(np.abs(e), t))
+    return float(trapezoid(np.abs(e), t))
 
 
 def ise(t, e) -> float:
     """Integral of squared error, ``∫e² dt`` (trapezoidal)."""
     t, e = _as_time_series(t, e, "e")
-    return float(_trapezoid(e * e, t))
+    return float(trapezoid(e * e, t))
 
 
 def itae(t, e) -> float:
@@ -221,7 +221,7 @@ def itae(t, e) -> float:
     absolute clock at which the record starts.
     """
     t, e = _as_time_series(t, e, "e")
-    return float(_trapezoid((t - t[0]) * np.abs(e), t))
+    return float(trapezoid((t - t[0]) * np.abs(e), t))
 
 
 # Channel -> (output, reference, output estimate, estimated and true total disturbance, input).
@@ -353,8 +353,19 @@ def acc_finish(A, ch, out):
 
 
 @njit(cache=True, error_model="numpy")
-def _series_metrics(t, Y, R, YH, FH, FT, U, out):
-    """Offline driver: columns (n, 4) per signal, channels in engine order, into out (4, NMET)."""
+def series_metrics(t, Y, R, YH, FH, FT, U, out):
+    """Offline driver of the online accumulators, compiled: a logged run's channel metrics.
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        (n,) sample times, s.
+    Y, R, YH, FH, FT, U : numpy.ndarray
+        (n, 4) each, channels in engine order: the state, its reference, its estimate, the
+        estimated and the true disturbance, the applied input.
+    out : numpy.ndarray
+        (4, NMET), written: each channel's metrics in :data:`METRIC_NAMES` order.
+    """
     A = np.empty((4, NACC))
     n = t.shape[0]
     for ch in range(4):
@@ -391,7 +402,7 @@ def channel_metrics(result) -> dict:
     cols = list(zip(*CHANNEL_SIGNALS.values()))
     Y, R, YH, FH, FT, U = (np.ascontiguousarray(np.column_stack([result[c] for c in group])) for group in cols)
     M = np.empty((4, NMET))
-    _series_metrics(t, Y, R, YH, FH, FT, U, M)
+    series_metrics(t, Y, R, YH, FH, FT, U, M)
     return metrics_dict(M)
 
 

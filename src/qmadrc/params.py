@@ -11,88 +11,24 @@ from dataclasses import asdict, dataclass, replace
 
 from .errors import ParameterError
 
-# --- validation helpers (shared by every config dataclass in the package) -------------
-
-
-def _fmt(x) -> str:
-    return str(x) if isinstance(x, int) else f"{x:g}"
-
-
-def describe_range(lo=-math.inf, hi=math.inf, lo_open=False, integer=False) -> str:
-    parts = []
-    if lo > -math.inf:
-        parts.append(("> " if lo_open else ">= ") + _fmt(lo))
-    if hi < math.inf:
-        parts.append("<= " + _fmt(hi))
-    what = "an integer" if integer else "a finite number"
-    return what + (" " + " and ".join(parts) if parts else "")
-
-
-def check_number(field: str, value, lo=-math.inf, hi=math.inf, lo_open=False, integer=False):
-    """``value`` as a float (an int if ``integer``) within [lo, hi] (lo excluded if ``lo_open``).
-
-    Integers are compared exactly (a seed of 2**63 - 1 is not rounded); strings, booleans and
-    non-finite values are refused, and so is an integer too large for a float.
-    """
-    def refuse(extra=""):  # the description only when refusing (a campaign checks millions of values)
-        return ParameterError(field, value, describe_range(lo, hi, lo_open, integer) + extra)
-
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        if not (hasattr(value, "dtype") and getattr(value, "ndim", 1) == 0 and value.dtype.kind in "iuf"):
-            raise refuse()
-        value = value.item()
-    if integer:
-        if isinstance(value, float):
-            if not (math.isfinite(value) and value.is_integer() and abs(value) <= 2**53):
-                raise refuse(" (a float is taken only up to 2**53)")
-            value = int(value)
-        v = value
-    else:
-        try:
-            v = float(value)
-        except OverflowError:
-            raise refuse() from None
-        if not math.isfinite(v):
-            raise refuse()
-    if v < lo or v > hi or (lo_open and v == lo):
-        raise refuse()
-    return v
-
-
-def check_bool(field: str, value) -> bool:
-    if not isinstance(value, bool):
-        raise ParameterError(field, value, "true or false")
-    return value
+# The validators of the package are qmadrc.fields' (one family); these are their ParameterError
+# forms, under the names the config dataclasses have always used.
+from .fields import check_bool, check_number, check_vector, describe_range  # noqa: F401
 
 
 def check_finite(field: str, value) -> float:
+    """``value`` as a finite float (:func:`qmadrc.fields.check_number` with no range)."""
     return check_number(field, value)
 
 
 def check_positive(field: str, value) -> float:
+    """``value`` as a float > 0 (:func:`qmadrc.fields.check_number`)."""
     return check_number(field, value, 0.0, lo_open=True)
 
 
 def check_nonnegative(field: str, value) -> float:
+    """``value`` as a float >= 0 (:func:`qmadrc.fields.check_number`)."""
     return check_number(field, value, 0.0)
-
-
-def check_vector(field: str, value, n: int, *, nonnegative: bool = False, lo=None, hi=math.inf
-                 ) -> tuple[float, ...]:
-    """A scalar (broadcast) or a sequence of exactly ``n`` finite numbers within [lo, hi]."""
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        items = [value] * n
-    else:
-        if isinstance(value, (str, bytes, dict)):
-            raise ParameterError(field, value, f"a number or a list of {n} numbers")
-        try:
-            items = list(value)
-        except TypeError:
-            raise ParameterError(field, value, f"a number or a list of {n} numbers") from None
-        if len(items) != n:
-            raise ParameterError(field, value, f"a number or a list of exactly {n} numbers")
-    lo = (0.0 if nonnegative else -math.inf) if lo is None else lo
-    return tuple(float(check_number(f"{field}[{i}]", v, lo, hi)) for i, v in enumerate(items))
 
 
 # Minimum determinant allowed for the two CoM-coupling 2x2 systems (docs/model.md, Eq. 6):

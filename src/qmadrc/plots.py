@@ -29,15 +29,12 @@ then takes: ``qmadrc simulate``'s figure process does it while the kernel compil
 
 from __future__ import annotations
 
-import contextlib
 import io
 import math
-import textwrap
 from pathlib import Path
 
 import matplotlib
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection, PolyCollection
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator, SymmetricalLogLocator
@@ -45,15 +42,24 @@ from matplotlib.ticker import MaxNLocator, SymmetricalLogLocator
 from .adrc import PAPER_ESO_GAINS, PAPER_PD
 from .channels import BY_NAME, PAPER_ORDER
 from .disturbances import G_MAX, GroundEffect, ground_effect_curve, ground_effect_pole
+# The shared figure style (figstyle), under the private names this module's code has always used.
+from .figstyle import DPI, FIGSIZE, FIGSIZE_2
+from .figstyle import MAX_POINTS as _MAX_POINTS
+from .figstyle import arrange as _arrange
+from .figstyle import axes as _axes
+from .figstyle import decimate as _decimate
+from .figstyle import figure as _figure
+from .figstyle import finish as _finish
+from .figstyle import plot as _plot
+from .figstyle import style as _style
+from .figstyle import title as _title
+from .figstyle import warm_up as _warm_up
 from .params import Vehicle
 
 __all__ = ["CHANNELS", "fig_ground_effect", "fig_bounce", "fig_state", "fig_disturbance", "fig_control",
            "fig_overview", "paper_figures", "PendingFigures", "PreparedFigures", "fig_requirements", "fig_convergence",
            "FIGSIZE", "DPI"]
 
-FIGSIZE = (7.0, 4.0)  # inches, single figures with one panel
-FIGSIZE_2 = (7.0, 4.8)  # single figures with a main panel and a difference panel below it
-DPI = 120
 OVERVIEW_DPI = 100
 _SUB_RATIO = 2.6  # main panel height : difference panel height
 
@@ -67,16 +73,8 @@ CHANNELS = tuple(_CH)
 _PCT = (0.5, 99.5)
 _PAD = 0.08
 
-# Longest curve drawn: longer series are min/max decimated to about this many points, two per
-# pixel column of the axes (so the drawing looks the same as from every sample).
-_MAX_POINTS = 2000
 _MAX_POINTS_OVERVIEW = 1000
 
-_STYLE = {
-    "font.size": 10, "axes.titlesize": 11, "axes.labelsize": 10, "legend.fontsize": 8.5,
-    "xtick.labelsize": 9, "ytick.labelsize": 9, "axes.grid": True, "grid.alpha": 0.35,
-    "lines.linewidth": 1.4, "legend.framealpha": 0.85, "axes.formatter.useoffset": False,
-}
 
 _SAT_COLOR = "C1"
 
@@ -93,24 +91,6 @@ def _channel(name: str) -> dict:
     if key not in _CH:
         raise ValueError(f"unknown channel {name!r}; channels are: {', '.join(CHANNELS)}")
     return _CH[key]
-
-
-@contextlib.contextmanager
-def _style():
-    with matplotlib.rc_context(_STYLE):
-        yield
-
-
-def _figure(figsize=FIGSIZE, dpi=DPI) -> Figure:
-    # Built at the dpi it is saved at, so the text measured for the layout is measured once.
-    fig = Figure(figsize=figsize, dpi=dpi)
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def _axes(fig, sharex=None):
-    """A new axes; :func:`_arrange` places it."""
-    return fig.add_axes((0.1, 0.1, 0.8, 0.8), sharex=sharex)
 
 
 def _overview_sharing():
@@ -163,34 +143,6 @@ def _frame(kind: str, frame=None):
             next(steps)
         except StopIteration as done:
             return done.value
-
-
-def _decimate(t, y, n: int = _MAX_POINTS):
-    """(t, y) reduced to about ``n`` points: the minimum and maximum of each bucket, in time order.
-
-    Series of at most ``n`` points come back unchanged (the same arrays). Every spike survives,
-    since each bucket keeps its extremes; the first and last samples are always kept.
-    """
-    t = np.asarray(t)
-    y = np.asarray(y, dtype=float)
-    m = len(y)
-    if m <= n or n < 4:
-        return t, y
-    k = -(-m // (n // 2))  # samples per bucket
-    nb = -(-m // k)
-    yy = np.concatenate([y, np.full(nb * k - m, np.nan)]).reshape(nb, k)
-    fin = np.isfinite(yy)
-    lo = np.where(fin, yy, np.inf).argmin(axis=1)
-    hi = np.where(fin, yy, -np.inf).argmax(axis=1)
-    base = np.arange(nb) * k
-    idx = np.concatenate([[0], lo + base, hi + base, [m - 1]])
-    idx = np.unique(idx[idx < m])
-    return t[idx], y[idx]
-
-
-def _plot(ax, t, y, *args, npts=_MAX_POINTS, **kw):
-    td, yd = _decimate(t, y, npts)
-    return ax.plot(td, yd, *args, **kw)
 
 
 def _same(a, b) -> bool:
@@ -267,122 +219,6 @@ def _describe(scenario, channel=None) -> str:
         ctrl += "; the controller's model differs: " + ", ".join(
             f"{k} {_g(getattr(model.vehicle, k))} (true {_g(getattr(scenario.vehicle, k))})" for k in diff[:3])
     return f"scenario '{scenario.name}': {ctrl}; disturbances: {', '.join(on) or 'none'}; {sens}."
-
-
-def _caption(fig: Figure, caption: str, notes=()):
-    width_chars = int(fig.get_figwidth() * 18)  # ~7 pt text
-    lines = []
-    for part in (caption, *notes):
-        lines += textwrap.wrap(part, width_chars) or [""]
-    return fig.text(0.01, 0.008, "\n".join(lines), fontsize=7, color="0.3", ha="left", va="bottom")
-
-
-def _finish(fig: Figure, caption: str, notes=(), grid=None, suptitle=None, suptitle_size=14) -> Figure:
-    """Caption at the bottom (wrapped); the axes of ``grid`` (see :func:`_arrange`; default one
-    cell per axes, stacked) placed above it."""
-    cap = _caption(fig, caption, notes)
-    if grid is None:
-        grid = [[[(ax, 1.0)]] for ax in fig.axes if ax.get_visible()]
-    if grid:
-        _arrange(fig, grid, cap, suptitle, suptitle_size)
-    elif suptitle is not None:
-        fig.suptitle(suptitle, fontsize=suptitle_size)
-    return fig
-
-
-_GAP = 0.03  # inches between stacked panels of one cell, beyond a tick label's height
-_EDGE = 0.06  # inches kept clear at the figure's edges
-
-
-def _arrange(fig: Figure, grid, caption=None, suptitle=None, suptitle_size=14) -> None:
-    """Place axes from the measured sizes of their tick labels, axis labels and titles.
-
-    ``grid`` is a list of rows, each a list of cells, each a list of ``(axes, weight)`` stacked top
-    to bottom (sharing x; the weights split the cell's height). A cell may be None (empty).
-    Texts are measured with the figure's own renderer, whose cache the later draw reuses; the
-    ticks are made here, inside the style context, at the count the draw will use.
-    """
-    r = fig.canvas.get_renderer()
-    dpi = fig.dpi
-    W, H = fig.get_size_inches()
-    rc = matplotlib.rcParams
-    pt = 1.0 / 72.0
-
-    def h(t):  # height of a text in inches
-        return t.get_window_extent(r).height / dpi if t.get_visible() and t.get_text() else 0.0
-
-    def w(t):
-        return t.get_window_extent(r).width / dpi if t.get_visible() and t.get_text() else 0.0
-
-    def left(ax):
-        labs = ax.yaxis.get_majorticklabels()  # makes the ticks
-        tw = max((w(t) for t in labs), default=0.0)
-        need = tw + (rc["ytick.major.size"] + rc["ytick.major.pad"]) * pt if tw else 2 * pt
-        lab = w(ax.yaxis.label)
-        return need + (lab + ax.yaxis.labelpad * pt if lab else 0.0) + 3 * pt
-
-    def bottom(ax):
-        labs = ax.xaxis.get_majorticklabels()
-        th = max((h(t) for t in labs), default=0.0)
-        need = th + (rc["xtick.major.size"] + rc["xtick.major.pad"]) * pt if th else 2 * pt
-        lab = h(ax.xaxis.label)
-        return need + (lab + ax.xaxis.labelpad * pt if lab else 0.0) + 3 * pt
-
-    def offset(ax):  # the y axis' offset/multiplier text above the axes, if any
-        ax.yaxis.offsetText.set_text(ax.yaxis.get_major_formatter().get_offset())
-        return h(ax.yaxis.offsetText) + 2 * pt if ax.yaxis.offsetText.get_text() else 0.0
-
-    def top(ax):
-        tt = h(ax.title)
-        return max(tt + rc["axes.titlepad"] * pt if tt else 0.0, offset(ax), 0.5 * 9 * pt) + 2 * pt
-
-    nrows, ncols = len(grid), max(len(row) for row in grid)
-    cells = [[cell for cell in row] + [None] * (ncols - len(row)) for row in grid]
-    L = [max([left(ax) for row in cells if row[c] for ax, _ in row[c]] or [0.1]) for c in range(ncols)]
-    T = [max([top(cell[0][0]) for cell in row if cell] or [0.1]) for row in cells]
-    B = [max([bottom(cell[-1][0]) for cell in row if cell] or [0.1]) for row in cells]
-    # Between stacked panels: room for the upper one's lowest and the lower one's highest tick
-    # label, half a label each, should both sit at the shared edge.
-    gap = max([h(t) for row in cells for cell in row if cell for ax, _ in cell[1:]
-               for t in ax.yaxis.get_majorticklabels()[:1]] or [0.0]) + _GAP
-    gaps = [[sum(gap + offset(ax) for ax, _ in cell[1:]) if cell else 0.0 for cell in row] for row in cells]
-    R = 0.16  # the last x tick label sticks out to the right
-    cap_h = h(caption) + 0.08 if caption is not None else 0.0
-    sup_h = 0.0
-    if suptitle is not None:
-        st = fig.suptitle(suptitle, fontsize=suptitle_size, y=1.0 - _EDGE / H, va="top")
-        sup_h = h(st) + 0.08
-    for c in range(ncols):  # one x for the y labels of a column
-        col = [ax for row in cells if row[c] for ax, _ in row[c]]
-        if len(col) > 1:
-            fig.align_ylabels(col)
-    cw = max((W - _EDGE - sum(L) - ncols * R) / ncols, 0.5)
-    rh = max((H - _EDGE - cap_h - sup_h - sum(T) - sum(B)) / nrows, 0.5)
-    x = _EDGE
-    y_top = H - _EDGE - sup_h
-    for i, row in enumerate(cells):
-        y_top -= T[i]
-        x = _EDGE
-        for j, cell in enumerate(row):
-            x += L[j]
-            if cell:
-                tot = sum(wt for _, wt in cell)
-                body = max(rh - gaps[i][j], 0.3)
-                y = y_top
-                for k, (ax, wt) in enumerate(cell):
-                    if k:
-                        y -= gap + offset(ax)
-                    hh = body * wt / tot
-                    y -= hh
-                    ax.set_position((x / W, y / H, cw / W, hh / H))
-            x += cw + R
-        y_top -= rh + B[i]
-
-
-def _title(ax, text: str, width: int = 75) -> None:
-    # A fixed position (y = 1) skips matplotlib's per-draw search for overlapping tick labels;
-    # nothing is drawn above these axes.
-    ax.set_title("\n".join(textwrap.wrap(text, width)), y=1.0)
 
 
 def _robust_limits(curves, keep=()):
@@ -898,15 +734,6 @@ def _worker_count(workers) -> int:
     if workers > 1 and (not sys.platform.startswith("linux") or "fork" not in multiprocessing.get_all_start_methods()):
         return 1
     return workers
-
-
-def _warm_up() -> None:
-    """Load the fonts and build the mathtext parser once, before forking, so that every worker
-    inherits them instead of building its own."""
-    with _style():
-        fig = _figure((1.0, 1.0), dpi=10)
-        fig.text(0.5, 0.5, r"warm $\hat{\phi} - \phi$ [deg]")
-        fig.canvas.draw()
 
 
 class PendingFigures:

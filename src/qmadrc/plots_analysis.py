@@ -10,7 +10,9 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from . import analysis
-from .plots import FIGSIZE, _axes, _describe, _figure, _finish, _style, _title
+from . import figstyle
+from .figstyle import FIGSIZE
+from .plots import _describe
 
 __all__ = ["fig_loop", "fig_nyquist", "fig_gyro", "analysis_figures"]
 
@@ -34,11 +36,11 @@ def fig_loop(loop, m: dict, scenario=None, state: str | None = None) -> Figure:
     if m["crossover_rad_s"] is not None:
         k = int(np.argmin(np.abs(w - m["crossover_rad_s"])))
         ph += -360.0 * round((ph[k] + 180.0 - m["phase_margin_deg"]) / 360.0)
-    with _style():
-        fig = _figure((FIGSIZE[0], FIGSIZE[1] * 2.0))
-        a1 = _axes(fig)
-        a2 = _axes(fig, sharex=a1)
-        a3 = _axes(fig, sharex=a1)
+    with figstyle.style():
+        fig = figstyle.figure((FIGSIZE[0], FIGSIZE[1] * 2.0))
+        a1 = figstyle.axes(fig)
+        a2 = figstyle.axes(fig, sharex=a1)
+        a3 = figstyle.axes(fig, sharex=a1)
         a1.semilogx(w, mag, color="C0", label="|L|")
         a1.axhline(0.0, color="k", lw=0.8)
         a1.set_ylabel("|L| [dB]")
@@ -67,11 +69,11 @@ def fig_loop(loop, m: dict, scenario=None, state: str | None = None) -> Figure:
         a3.set_ylabel("[dB]")
         a3.set_xlabel("frequency [rad/s]")
         a3.legend(loc="lower left")
-        _title(a1, f"{loop.channel}: the loop as implemented at {1 / loop.Tc:g} Hz (b = {loop.b:.4g}, "
+        figstyle.title(a1, f"{loop.channel}: the loop as implemented at {1 / loop.Tc:g} Hz (b = {loop.b:.4g}, "
                    f"true {loop.b_true:.4g})")
         for ax in (a1, a2):
             ax.tick_params(labelbottom=False)
-        return _finish(fig, _describe(scenario, loop.channel), [
+        return figstyle.finish(fig, _describe(scenario, loop.channel), [
             "L = C P broken at the plant input; discrete, with the zero-order hold; up to the Nyquist "
             "frequency."] + _state(state), grid=[[[(a1, 1.0), (a2, 1.0), (a3, 1.0)]]])
 
@@ -82,11 +84,11 @@ def _state(state):
 
 def fig_nyquist(loops: dict, scenario=None, state: str | None = None) -> Figure:
     """Nyquist plots of the four loops near -1, with the unit circle around -1 for scale."""
-    with _style():
-        fig = _figure((FIGSIZE[0] * 1.6, FIGSIZE[1] * 1.6))
+    with figstyle.style():
+        fig = figstyle.figure((FIGSIZE[0] * 1.6, FIGSIZE[1] * 1.6))
         cells = [[], []]
         for i, (ch, lp) in enumerate(loops.items()):
-            ax = _axes(fig)
+            ax = figstyle.axes(fig)
             w = analysis.frequencies(lp.Tc, 4000)
             Lw = _resp(lp.L, w)
             ax.plot(Lw.real, Lw.imag, color="C0", lw=1.2, label="L(e^{jwT}), w > 0")
@@ -103,7 +105,7 @@ def fig_nyquist(loops: dict, scenario=None, state: str | None = None) -> Figure:
             if i == 0:
                 ax.legend(loc="lower left", fontsize=7)
             cells[i // 2].append([(ax, 1.0)])
-        return _finish(fig, _describe(scenario), ["Near -1 only; the dashed circle has radius 1 around -1."]
+        return figstyle.finish(fig, _describe(scenario), ["Near -1 only; the dashed circle has radius 1 around -1."]
                        + _state(state), grid=cells, suptitle="Nyquist plots of the four loops", suptitle_size=11)
 
 
@@ -118,10 +120,10 @@ def fig_gyro(scenario, omega_max: float | None = None, limit: float | None = Non
     cp = scenario.compile(log_every=0)
     eig = [np.linalg.eigvals(analysis.roll_pitch_closed_loop(scenario, o, at, cp)) for o in om]
     rad = np.array([np.max(np.abs(e)) for e in eig])
-    with _style():
-        fig = _figure((FIGSIZE[0], FIGSIZE[1] * 2.1))
-        ax = _axes(fig)
-        ax2 = _axes(fig)
+    with figstyle.style():
+        fig = figstyle.figure((FIGSIZE[0], FIGSIZE[1] * 2.1))
+        ax = figstyle.axes(fig)
+        ax2 = figstyle.axes(fig)
         ax.plot(om, rad, color="C0", label="largest |eigenvalue| of the closed loop")
         ax.axhline(1.0, color="k", lw=0.8)
         if limit:
@@ -131,7 +133,7 @@ def fig_gyro(scenario, omega_max: float | None = None, limit: float | None = Non
         ax.set_xlabel("rotor-speed sum Omega_r [rad/s]")
         ax.set_ylabel("spectral radius")
         ax.legend(loc="upper center")
-        _title(ax, f"Roll and pitch coupled by the gyroscopic term (Jr = {scenario.vehicle.Jr:g} kg m^2)")
+        figstyle.title(ax, f"Roll and pitch coupled by the gyroscopic term (Jr = {scenario.vehicle.Jr:g} kg m^2)")
         th = np.linspace(0, 2 * math.pi, 400)
         ax2.plot(np.cos(th), np.sin(th), color="k", lw=0.8)
         pts = np.concatenate(eig)
@@ -147,7 +149,7 @@ def fig_gyro(scenario, omega_max: float | None = None, limit: float | None = Non
         ax2.set_ylabel("Im z")
         ax2.set_title(f"closed-loop eigenvalues near z = 1 and the unit circle;\ncoloured by |Omega_r| from 0 "
                       f"(dark) to {top:.3g} rad/s (light)", fontsize=9)
-        return _finish(fig, _describe(scenario), [
+        return figstyle.finish(fig, _describe(scenario), [
             "Linearised at hover: -a2 dtheta Omega_r in roll, +a4 dphi Omega_r in pitch, each channel's "
             "ESO and PD at the control rate. Above 1: unstable."] + _state(state), grid=[[[(ax, 1.0)]], [[(ax2, 1.0)]]])
 
@@ -165,7 +167,7 @@ def analysis_figures(scenario, loops: dict, margins: dict, outdir, limit=None, a
     paths = []
     for name, make in jobs:
         fig = make()
-        with _style():
+        with figstyle.style():
             fig.savefig(out / name, dpi=fig.dpi, format="png", pil_kwargs={"compress_level": 3})
         paths.append(out / name)
     return paths

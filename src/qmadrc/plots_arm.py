@@ -9,7 +9,9 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from .plots import FIGSIZE, _axes, _describe, _figure, _finish, _plot, _style, _title
+from . import figstyle
+from .figstyle import FIGSIZE
+from .plots import _describe
 
 __all__ = ["fig_arm", "fig_events", "fig_event_comparison", "arm_figures"]
 
@@ -40,20 +42,20 @@ def fig_arm(result, events=()) -> Figure:
     with the events marked and the time a payload is held shaded."""
     t = result.t
     held = result["payload"]
-    with _style():
-        fig = _figure((FIGSIZE[0], FIGSIZE[1] * 2.1))
-        axes = [_axes(fig)]
-        axes += [_axes(fig, sharex=axes[0]) for _ in range(3)]
+    with figstyle.style():
+        fig = figstyle.figure((FIGSIZE[0], FIGSIZE[1] * 2.1))
+        axes = [figstyle.axes(fig)]
+        axes += [figstyle.axes(fig, sharex=axes[0]) for _ in range(3)]
         a1, a2, a3, a4 = axes
-        _plot(a1, t, result["d1"], color="C0", label="arm extension d1")
+        figstyle.plot(a1, t, result["d1"], color="C0", label="arm extension d1")
         a1.set_ylabel("d1 [m]")
-        _title(a1, "The arm and the vehicle's mass properties")
-        _plot(a2, t, result["mass"], color="C2", label="total mass m")
+        figstyle.title(a1, "The arm and the vehicle's mass properties")
+        figstyle.plot(a2, t, result["mass"], color="C2", label="total mass m")
         a2.set_ylabel("m [kg]")
-        _plot(a3, t, result["z_G"], color="C3", label="CoM shift z_G")
+        figstyle.plot(a3, t, result["z_G"], color="C3", label="CoM shift z_G")
         a3.set_ylabel("z_G [m]")
-        _plot(a4, t, result["Ixx"], color="C4", label="Ixx")
-        _plot(a4, t, result["Iyy"], color="C5", ls=":", label="Iyy")
+        figstyle.plot(a4, t, result["Ixx"], color="C4", label="Ixx")
+        figstyle.plot(a4, t, result["Iyy"], color="C5", ls=":", label="Iyy")
         a4.set_ylabel("inertia [kg m^2]")
         a4.set_xlabel("time t [s]")
         for i, ax in enumerate(axes):
@@ -67,7 +69,7 @@ def fig_arm(result, events=()) -> Figure:
             notes.append(f"Dashed lines: events ({', '.join(sorted({e['kind'] for e in events}))}).")
         if (held > 0).any():
             notes.append(f"Shaded: a payload is held (largest {held.max():g} kg).")
-        return _finish(fig, _describe(getattr(result, "scenario", None)), notes,
+        return figstyle.finish(fig, _describe(getattr(result, "scenario", None)), notes,
                        grid=[[[(ax, 1.0) for ax in axes]]])
 
 
@@ -96,15 +98,15 @@ def fig_events(result, events, metrics=None) -> Figure:
     att = np.maximum(np.abs(ephi), np.abs(eth))
     flat = [not (att[w] >= _FLAT_DEG).any() for w in windows]
     draw_att = not all(flat)
-    with _style():
-        fig = _figure((min(3.4 * n, 17.0) + 0.6, FIGSIZE[1] * (1.35 if draw_att else 0.8)))
+    with figstyle.style():
+        fig = figstyle.figure((min(3.4 * n, 17.0) + 0.6, FIGSIZE[1] * (1.35 if draw_att else 0.8)))
         cells = []
         for i, e in enumerate(events):
             te = e["time"]
-            top = _axes(fig)
+            top = figstyle.axes(fig)
             sel = windows[i]
             ts = t[sel] - te
-            _plot(top, ts, ez[sel] * 100.0, color="C0", label="z - z_ref")
+            figstyle.plot(top, ts, ez[sel] * 100.0, color="C0", label="z - z_ref")
             top.axhspan(-2.0, 2.0, color="C2", alpha=0.12, label="recovery band 2 cm")
             top.axvline(0.0, color=_KIND_COLOR.get(e["kind"], "0.5"), ls="--", lw=0.9)
             m = mets[i]
@@ -117,14 +119,14 @@ def fig_events(result, events, metrics=None) -> Figure:
             top.set_title(head, fontsize=9)
             cell = [(top, 1.0)]
             if draw_att:
-                bot = _axes(fig, sharex=top)
+                bot = figstyle.axes(fig, sharex=top)
                 top.tick_params(labelbottom=False)
                 if flat[i]:
                     bot.text(0.5, 0.5, "attitude errors stay 0", ha="center", va="center", transform=bot.transAxes,
                              fontsize=8, color="0.3")
                 else:
-                    _plot(bot, ts, ephi[sel], color="C1", label="phi - phi_ref")
-                    _plot(bot, ts, eth[sel], color="C3", label="theta - theta_ref")
+                    figstyle.plot(bot, ts, ephi[sel], color="C1", label="phi - phi_ref")
+                    figstyle.plot(bot, ts, eth[sel], color="C3", label="theta - theta_ref")
                 bot.axvline(0.0, color=_KIND_COLOR.get(e["kind"], "0.5"), ls="--", lw=0.9)
                 bot.set_xlabel("time after event [s]")
                 cell.append((bot, 1.0))
@@ -139,7 +141,7 @@ def fig_events(result, events, metrics=None) -> Figure:
                         bot.legend(loc="lower right", fontsize=7)
             cells.append(cell)
         if not events:
-            ax = _axes(fig)
+            ax = figstyle.axes(fig)
             ax.text(0.5, 0.5, "no events in this run", ha="center", va="center", transform=ax.transAxes)
             cells.append([(ax, 1.0)])
         notes = []
@@ -149,7 +151,7 @@ def fig_events(result, events, metrics=None) -> Figure:
         if any(_after(m) > _AFTER for m in mets):
             notes.append(f"Each column runs from {_BEFORE:g} s before its event to {_AFTER:g} s after it, or to "
                          f"0.5 s past the recovery where that takes longer (dotted: back in the band).")
-        return _finish(fig, _describe(getattr(result, "scenario", None)), notes, grid=[cells],
+        return figstyle.finish(fig, _describe(getattr(result, "scenario", None)), notes, grid=[cells],
                        suptitle="Altitude and attitude around each event" if draw_att or not events
                        else "Altitude around each event", suptitle_size=11)
 
@@ -159,12 +161,12 @@ def fig_event_comparison(runs: dict, events, metrics: dict | None = None) -> Fig
     Result), one column per event; ``metrics`` (label -> event_metrics list) goes in the legends."""
     events = list(events)
     n = max(1, len(events))
-    with _style():
-        fig = _figure((min(3.4 * n, 17.0) + 0.6, FIGSIZE[1]))
+    with figstyle.style():
+        fig = figstyle.figure((min(3.4 * n, 17.0) + 0.6, FIGSIZE[1]))
         cells = []
         for i, e in enumerate(events):
             te = e["time"]
-            ax = _axes(fig)
+            ax = figstyle.axes(fig)
             ax.axhspan(-2.0, 2.0, color="0.85", alpha=0.5, lw=0)
             ax.axvline(0.0, color=_KIND_COLOR.get(e["kind"], "0.5"), ls="--", lw=0.9)
             for j, (label, r) in enumerate(runs.items()):
@@ -175,14 +177,14 @@ def fig_event_comparison(runs: dict, events, metrics: dict | None = None) -> Fig
                 if m is not None and m[i].get("altitude_dip") is not None:
                     rec = "not back" if m[i]["recovery_time"] is None else f"{m[i]['recovery_time']:.1f} s"
                     lab += f": {m[i]['altitude_dip'] * 100:.1f} cm, {rec}"
-                _plot(ax, t[sel] - te, (r["z"][sel] - r["z_ref"][sel]) * 100.0, color=f"C{j}", label=lab)
+                figstyle.plot(ax, t[sel] - te, (r["z"][sel] - r["z_ref"][sel]) * 100.0, color=f"C{j}", label=lab)
             ax.set_title(f"{e['kind']} at {te:g} s ({e.get('what', '')})", fontsize=9)
             ax.set_xlabel("time after event [s]")
             if i == 0:
                 ax.set_ylabel("z - z_ref [cm]")
             ax.legend(loc="best", fontsize=7)
             cells.append([(ax, 1.0)])
-        return _finish(fig, _describe(getattr(next(iter(runs.values())), "scenario", None)),
+        return figstyle.finish(fig, _describe(getattr(next(iter(runs.values())), "scenario", None)),
                        ["Grey band: 2 cm, the recovery band. Legend: largest |z - z_ref| in the 3 s after the "
                         "event, and the time to stay back inside the band."], grid=[cells],
                        suptitle="Altitude error around each event", suptitle_size=11)
@@ -197,7 +199,7 @@ def arm_figures(result, events, metrics, outdir) -> list[Path]:
                        ("events.png", lambda: fig_events(result, events, metrics))):
         fig = make()
         p = out / name
-        with _style():
+        with figstyle.style():
             fig.savefig(p, dpi=fig.dpi, format="png", pil_kwargs={"compress_level": 3})
         paths.append(p)
     return paths

@@ -21,7 +21,9 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from .plots import FIGSIZE, _arrange, _axes, _describe, _figure, _finish, _plot, _style, _title
+from . import figstyle
+from .figstyle import FIGSIZE
+from .plots import _describe
 
 __all__ = ["fig_trajectory_3d", "fig_top_view", "fig_position_error", "mission_figures", "vehicle_points",
            "rotation", "ARM_TIP_BEYOND_COM"]
@@ -153,13 +155,37 @@ def instants(n: int, k: int) -> np.ndarray:
     return np.unique(np.round(np.linspace(0, n - 1, max(k, 1) if k > 1 else 1)).astype(int))
 
 
-def _has_xy_ref(result) -> bool:
+def has_xy_ref(result) -> bool:
+    """Whether ``result`` logs an x, y reference (a mission's): ``x_ref`` and ``y_ref``.
+
+    Parameters
+    ----------
+    result : Result
+        A run's log.
+
+    Returns
+    -------
+    bool
+    """
     return "x_ref" in result and "y_ref" in result
 
 
-def _span_limits(lo, hi, min_span):
+def span_limits(lo, hi, min_span):
     """Per-axis (lo, hi) widened about their centres to at least ``min_span`` and to at least a
-    fifth of the largest span (so no axis collapses), padded 5 %."""
+    fifth of the largest span (so no axis collapses), padded 5 %.
+
+    Parameters
+    ----------
+    lo, hi : array_like
+        Each axis's lowest and highest value.
+    min_span : float
+        The least span of an axis.
+
+    Returns
+    -------
+    numpy.ndarray
+        (n axes, 2): each axis's limits.
+    """
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     span = np.maximum(hi - lo, min_span)
     span = np.maximum(span, 0.2 * span.max()) * 1.1
@@ -238,12 +264,12 @@ def fig_trajectory_3d(result, waypoints=None, arm_instants=6) -> Figure:
     lo, hi = np.minimum(lo, vlo), np.maximum(hi, vhi)
     ground = min(0.0, float(lo[2]))
     lo[2] = ground
-    lim = _span_limits(lo, hi, 2.0 * (l + r) * scale)
-    with _style():
-        fig = _figure((FIGSIZE[0], FIGSIZE[0] * 0.85))
+    lim = span_limits(lo, hi, 2.0 * (l + r) * scale)
+    with figstyle.style():
+        fig = figstyle.figure((FIGSIZE[0], FIGSIZE[0] * 0.85))
         ax = fig.add_subplot(projection="3d")
         ax.plot(x[idx], y[idx], np.full(len(idx), lim[2, 0]), color="0.7", lw=1.0, label="ground track")
-        if _has_xy_ref(result) and "z_ref" in result:
+        if has_xy_ref(result) and "z_ref" in result:
             ax.plot(result["x_ref"][idx], result["y_ref"][idx], result["z_ref"][idx], color=REF_COLOR, ls=":",
                     lw=1.2, label="reference")
         ax.plot(x[idx], y[idx], z[idx], color=PATH_COLOR, lw=1.5, label="path")
@@ -262,7 +288,7 @@ def fig_trajectory_3d(result, waypoints=None, arm_instants=6) -> Figure:
         notes = _caption_scale(scale)
         if len(inst) != int(arm_instants) and arm_instants > 0:
             notes.append(f"{len(inst)} instants drawn (the log has only {len(t)} samples).")
-        return _finish(fig, _describe(getattr(result, "scenario", None)), notes, grid=[])
+        return figstyle.finish(fig, _describe(getattr(result, "scenario", None)), notes, grid=[])
 
 
 def _draw_vehicle_2d(ax, pts, i, alpha=1.0, label=False):
@@ -290,10 +316,10 @@ def fig_top_view(result, waypoints=None, arm_instants=6) -> Figure:
     scale = vehicle_scale(span, l)
     pts = vehicle_points(x[inst], y[inst], result["z"][inst], result["phi"][inst], result["theta"][inst],
                          result["psi"][inst], d1_of(result)[inst], l, r, scale)
-    with _style():
-        fig = _figure((FIGSIZE[0], FIGSIZE[0] * 0.8))
-        ax = _axes(fig)
-        if _has_xy_ref(result):
+    with figstyle.style():
+        fig = figstyle.figure((FIGSIZE[0], FIGSIZE[0] * 0.8))
+        ax = figstyle.axes(fig)
+        if has_xy_ref(result):
             ax.plot(result["x_ref"][idx], result["y_ref"][idx], color=REF_COLOR, ls=":", lw=1.3,
                     label="reference x_ref, y_ref")
         ax.plot(x[idx], y[idx], color=PATH_COLOR, lw=1.5, label="path", gid="path")
@@ -315,18 +341,18 @@ def fig_top_view(result, waypoints=None, arm_instants=6) -> Figure:
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
         ax.legend(loc="best", fontsize=7.5)
-        _title(ax, "Top view of the flight path" + (" and its reference" if _has_xy_ref(result) else ""))
+        figstyle.title(ax, "Top view of the flight path" + (" and its reference" if has_xy_ref(result) else ""))
         notes = _caption_scale(scale)
         if wp is not None and np.isfinite(wp[:, 3]).any():
             notes.append("Green ticks at the waypoints: their yaw.")
-        return equal_aspect(_finish(fig, _describe(getattr(result, "scenario", None)), notes), ax)
+        return equal_aspect(figstyle.finish(fig, _describe(getattr(result, "scenario", None)), notes), ax)
 
 
 def equal_aspect(fig, ax):
     """Place a one-axes figure again after its equal aspect has set the limits (the tick labels
     measured before may have been narrower than the final ones)."""
     ax.apply_aspect()
-    _arrange(fig, [[[(ax, 1.0)]]], fig.texts[-1] if fig.texts else None)
+    figstyle.arrange(fig, [[[(ax, 1.0)]]], fig.texts[-1] if fig.texts else None)
     return fig
 
 
@@ -342,10 +368,10 @@ def fig_position_error(result) -> Figure:
     columns exist, else the positions themselves, against time; leg changes marked."""
     t = result.t
     changes = _leg_changes(result)
-    with _style():
-        fig = _figure((FIGSIZE[0], FIGSIZE[1] * 1.6))
-        axes = [_axes(fig)]
-        axes += [_axes(fig, sharex=axes[0]) for _ in range(2)]
+    with figstyle.style():
+        fig = figstyle.figure((FIGSIZE[0], FIGSIZE[1] * 1.6))
+        axes = [figstyle.axes(fig)]
+        axes += [figstyle.axes(fig, sharex=axes[0]) for _ in range(2)]
         notes = []
         for ax, (s, color) in zip(axes, (("x", "C0"), ("y", "C2"), ("z", "C3"))):
             if f"{s}_ref" in result:
@@ -353,11 +379,11 @@ def fig_position_error(result) -> Figure:
                 fin = e[np.isfinite(e)]
                 rms = float(np.sqrt(np.mean(fin ** 2))) if fin.size else math.nan
                 emax = float(np.max(np.abs(fin))) if fin.size else math.nan
-                _plot(ax, t, e, color=color, label=f"{s} - {s}_ref (RMS {rms:.3g} m, max |error| {emax:.3g} m)")
+                figstyle.plot(ax, t, e, color=color, label=f"{s} - {s}_ref (RMS {rms:.3g} m, max |error| {emax:.3g} m)")
                 ax.axhline(0.0, color="k", lw=0.6)
                 ax.set_ylabel(f"{s} error [m]")
             else:
-                _plot(ax, t, result[s], color=color, label=f"{s} (no {s}_ref logged: the position itself)")
+                figstyle.plot(ax, t, result[s], color=color, label=f"{s} (no {s}_ref logged: the position itself)")
                 ax.set_ylabel(f"{s} [m]")
                 notes.append(f"No {s}_ref in the log: the {s} panel shows the position, not an error.")
             for tc in changes:
@@ -366,16 +392,16 @@ def fig_position_error(result) -> Figure:
         for ax in axes[:-1]:
             ax.tick_params(labelbottom=False)
         axes[-1].set_xlabel("time t [s]")
-        _title(axes[0], "Position error per axis" if all(f"{s}_ref" in result for s in "xyz") else
+        figstyle.title(axes[0], "Position error per axis" if all(f"{s}_ref" in result for s in "xyz") else
                "Position error per axis (positions where no reference is logged)")
         if len(changes):
             notes.append(f"Dashed lines: the mission's {len(changes)} leg changes.")
-        return _finish(fig, _describe(getattr(result, "scenario", None)), notes,
+        return figstyle.finish(fig, _describe(getattr(result, "scenario", None)), notes,
                        grid=[[[(ax, 1.0) for ax in axes]]])
 
 
 def _save(fig: Figure, path: Path) -> None:
-    with _style():
+    with figstyle.style():
         fig.savefig(path, dpi=fig.dpi, format="png", pil_kwargs={"compress_level": 3})
 
 

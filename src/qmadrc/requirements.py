@@ -44,10 +44,10 @@ from numba import njit
 from . import engine
 from .channels import CHANNELS as CHANNEL_TABLE
 from .errors import ScenarioError, ScenarioWarning, show
-from .metrics import METRIC_NAMES, STEP_METRICS, _trapezoid
-from .scenario import Scenario, _choice, _profile, parse_toml, read_text
-from .scenario import _number as _num
-from .scenario import _take as _keys
+from .fields import (Key, Table, array_of_tables, choice_key, flag_key, knots, number, number_key, string_key, take,
+                     value_key)
+from .metrics import METRIC_NAMES, STEP_METRICS, trapezoid
+from .scenario import Scenario, parse_toml, read_text
 
 CHANNELS = engine.CHANNELS
 CHANNEL_SYMBOL = {c.name: c.symbol for c in CHANNEL_TABLE}
@@ -99,7 +99,7 @@ class MarginSpec:
         return out
 
 
-# Rows of the compiled constraint table (see _distances): one row per constraint.
+# Rows of the compiled constraint table (see constraint_distances): one row per constraint.
 EDGE, PHASE, MONOTONIC = 0, 1, 2
 NTAB = 11  # type, y column, x column, sign, abs, offset, scale, t0 (x0), v0, t1 (x1), v1
 NO_SAMPLE = -1.0e3  # a phase-plane edge whose x span the trajectory never enters: met
@@ -155,7 +155,7 @@ class Segment:
         one = np.empty(1)
         for i in range(Y.shape[0]):
             y = np.ascontiguousarray(Y[i].reshape(-1, len(t)))
-            _distances(t, y, len(t), tab, one)
+            constraint_distances(t, y, len(t), tab, one)
             out[i] = one[0]
         return out
 
@@ -199,11 +199,24 @@ def _value(y, use_abs, offset, scale):
 
 
 @njit(cache=True, error_model="numpy")
-def _distances(t, Y, n, tab, out):
+def constraint_distances(t, Y, n, tab, out):
     """Every constraint of ``tab`` (rows of ``Segment.row``) on the first n samples of Y (signals, T).
 
     Compiled, so that a 1 kHz run's requirements cost a fraction of its simulation; one signal
     per row of Y, so that an edge reads its samples contiguously.
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        (T,) sample times.
+    Y : numpy.ndarray
+        (signals, T): the columns ``tab`` names.
+    n : int
+        Samples to read (the first ``n``).
+    tab : numpy.ndarray
+        (m, NTAB) constraint table.
+    out : numpy.ndarray
+        (m,), written: each constraint's largest signed distance (> 0 violates).
     """
     m = tab.shape[0]
     hi = np.empty(m)
@@ -288,8 +301,24 @@ def _distances(t, Y, n, tab, out):
 
 
 @njit(cache=True, error_model="numpy")
-def _tracks(t, Y, n, cols, ref, out):
-    """Integral (trapezoid) of (Y[cols[j]] - ref[j])^2 over the first n samples, for each j."""
+def tracking_integrals(t, Y, n, cols, ref, out):
+    """Integral (trapezoid) of (Y[cols[j]] - ref[j])^2 over the first n samples, for each j.
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        (T,) sample times.
+    Y : numpy.ndarray
+        (signals, T).
+    n : int
+        Samples to read.
+    cols : numpy.ndarray
+        (k,) integer rows of ``Y``, one per tracking term.
+    ref : numpy.ndarray
+        (k, T): each term's reference at the sample times.
+    out : numpy.ndarray
+        (k,), written: the integrals.
+    """
     for j in range(cols.shape[0]):
         c = cols[j]
         acc = 0.0
@@ -301,11 +330,8 @@ def _tracks(t, Y, n, cols, ref, out):
         out[j] = acc
 
 
-def _tables(key, v) -> list:
-    """An array of tables ([[step]], [[bound]], [[track]])."""
-    if not isinstance(v, list) or not all(isinstance(x, dict) for x in v):
-        raise ScenarioError(f"{key} must be an array of tables ([[{key}]] in TOML), got {show(v)}")
-    return v
+# The names the tuner's kernel (tuning.py, being rewritten) imports; the same dispatchers.
+_distances, _tracks = constraint_distances, tracking_integrals
 
 
 def _signal(key, sig) -> str:
@@ -315,7 +341,7 @@ def _signal(key, sig) -> str:
 
 
 def _knots(key, v):
-    return _profile(key, v, min_len=2)
+    return knots(key, v, min_len=2)
 
 
 SEMANTICS = ("sdo", "normalised")
@@ -367,10 +393,6 @@ class MonotonicSpec:
     tolerance: float | None = None
 
 
-def _tolerance(key, d):
-    return _num(f"{key}.tolerance", d["tolerance"], 0.0) if "tolerance" in d else None
-
-
 def _xy_knots(key, v):
     """[x, y] knots of a phase-plane bound: at least two, x strictly increasing."""
     if not isinstance(v, list) or len(v) < 2:
@@ -379,7 +401,7 @@ def _xy_knots(key, v):
     for i, p in enumerate(v):
         if not isinstance(p, list) or len(p) != 2:
             raise ScenarioError(f"{key}[{i}] must be a pair [x, y], got {show(p)}")
-        out.append((_num(f"{key}[{i}][0]", p[0]), _num(f"{key}[{i}][1]", p[1])))
+        out.append((number(f"{key}[{i}][0]", p[0]), number(f"{key}[{i}][1]", p[1])))
     for i, (a, b) in enumerate(zip(out, out[1:])):
         if b[0] <= a[0]:
             raise ScenarioError(f"{key}[{i + 1}][0] = {b[0]:g}: x must increase (previous {a[0]:g})")
@@ -406,6 +428,128 @@ def _band(key, x, upper, lower) -> None:
                     raise ScenarioError(
                         f"{key}: the band is empty at {x} = {xq:g}, where the lower bound ({lo:g}) is above the "
                         f"upper bound ({up:g}); the lower bound must be <= the upper bound wherever both are given")
+
+
+def _weights(key, v) -> dict:
+    """An objective weight: a number (every channel) or a table of channels, each >= 0, in the
+    order given (the objective adds them in that order)."""
+    if isinstance(v, dict):
+        take(key, v, set(CHANNELS))
+        return {ch: number(f"{key}.{ch}", w, 0.0) for ch, w in v.items()}
+    return {ch: number(key, v, 0.0) for ch in CHANNELS}
+
+
+def _times(key, v) -> list:
+    if not isinstance(v, list):
+        raise ScenarioError(f"{key} must be a list of numbers, got {show(v)}")
+    return [number(f"{key}[{j}]", x, 0.0) for j, x in enumerate(v)]
+
+
+def _values(key, v) -> list:
+    if not isinstance(v, list):
+        raise ScenarioError(f"{key} must be a list of numbers, got {show(v)}")
+    return [number(f"{key}[{j}]", x) for j, x in enumerate(v)]
+
+
+def _ranges(key, v) -> dict:
+    """robust.ranges: "section.key" = [low, high], low <= high."""
+    if not isinstance(v, dict) or not v:
+        raise ScenarioError(f"{key} must be a table of \"section.key\" = [low, high]")
+    out = {}
+    for k, r in v.items():
+        if not (isinstance(r, list) and len(r) == 2):
+            raise ScenarioError(f"{key}.{k} must be [low, high]")
+        lo, hi = number(f"{key}.{k}[0]", r[0]), number(f"{key}.{k}[1]", r[1])
+        if hi < lo:
+            raise ScenarioError(f"{key}.{k}: low {lo} > high {hi}")
+        out[k] = (lo, hi)
+    return out
+
+
+_SIGNAL = "a logged signal (qmadrc.engine.COLUMNS)"
+_TOL_DOC = "the largest distance that counts as met, in the signal's units (semantics = 'sdo' only)"
+
+
+def _tolerance_key() -> Key:
+    return number_key("tolerance", None, _TOL_DOC, lo=0.0)
+
+
+# The keys of a requirements file, table by table: each key's default, range and meaning. The
+# sub-tables ([objective], [[step]], ...) are read by their own tables below.
+TOP_TABLE = Table("requirements", [
+    string_key("name", "custom", "the requirements' name (reports and figures)"),
+    string_key("description", "", "free text"),
+    choice_key("semantics", "sdo", SEMANTICS, "sdo: Simulink Design Optimization's constraints in signal units; "
+               "normalised: in units of the step or the bound's scale"),
+    number_key("tolerance", None, f"the default tolerance of every requirement (semantics = 'sdo'; default "
+               f"{SDO_TOLERANCE:g})", lo=0.0),
+])
+SUBTABLES = ("objective", "step", "bound", "track", "scenario", "robust", "margin", "phase_plane", "monotonic")
+OBJECTIVE_TABLE = Table("objective", [
+    Key(m, None, lambda k, v, cur: _weights(k, v), doc="weight, >= 0: a number for every channel or a table "
+        "{roll, pitch, yaw, altitude}") for m in OBJECTIVE_METRICS])
+STEP_TABLE = Table("step", [
+    choice_key("channel", None, CHANNELS, "the channel whose step response is bounded",
+               required=f"one of {', '.join(CHANNELS)}"),
+    number_key("rise_time", None, "time after step_time to reach rise_pct of the step, s", required="a time > 0 s",
+               lo=0.0, lo_open=True),
+    number_key("settling_time", None, "time after step_time to settle within settling_pct, s (> rise_time)",
+               required="a time > 0 s", lo=0.0, lo_open=True),
+    number_key("rise_pct", 80.0, "the rise level, % of the step (< 100 - settling_pct)", lo=0.0, hi=100.0,
+               lo_open=True),
+    number_key("settling_pct", 2.0, "the settling band, +- % of the step", lo=0.0, hi=100.0, lo_open=True),
+    number_key("overshoot_pct", 10.0, "the largest overshoot, % of the step (> settling_pct)", lo=0.0),
+    number_key("undershoot_pct", 5.0, "the largest undershoot, % of the step", lo=0.0),
+    number_key("initial", None, "the value before the step, SI units (default: the scenario's initial state)"),
+    number_key("final", None, "the value after it, SI units (default: the final reference)"),
+    number_key("step_time", 0.0, "when the step starts, s", lo=0.0),
+    _tolerance_key(),
+])
+BOUND_TABLE = Table("bound", [
+    value_key("signal", lambda k, v: _signal(k, v), doc="the bounded signal", required=_SIGNAL),
+    flag_key("abs", False, "bound the signal's magnitude (semantics = 'sdo': upper knots only)"),
+    value_key("upper", _knots, doc="[t, value] knots of the upper bound (at least 2)"),
+    value_key("lower", _knots, doc="[t, value] knots of the lower bound (at least 2)"),
+    number_key("scale", None, "semantics = 'normalised': the signal size that counts as one unit of violation "
+               "(default: the knots' largest magnitude)", lo=0.0, lo_open=True),
+    _tolerance_key(),
+])
+TRACK_TABLE = Table("track", [
+    value_key("signal", lambda k, v: _signal(k, v), doc="the tracking signal", required=_SIGNAL),
+    value_key("times", _times, doc="the reference's knot times, s, non-decreasing", required="a list of times >= 0"),
+    value_key("values", _values, doc="the reference's values at those times", required="a list of numbers"),
+    number_key("weight", 1.0, "the term's weight in the objective", lo=0.0),
+    flag_key("normalize", None, "divide by the reference's largest magnitude squared (default: with semantics = "
+             "'sdo')"),
+])
+PHASE_PLANE_TABLE = Table("phase_plane", [
+    value_key("x", lambda k, v: _signal(k, v), doc="the signal along the plane's x axis", required=_SIGNAL),
+    value_key("y", lambda k, v: _signal(k, v), doc="the bounded signal", required=_SIGNAL),
+    value_key("upper", lambda k, v: _xy_knots(k, v), doc="[x, y] knots of the upper bound, x increasing"),
+    value_key("lower", lambda k, v: _xy_knots(k, v), doc="[x, y] knots of the lower bound, x increasing"),
+    _tolerance_key(),
+])
+MONOTONIC_TABLE = Table("monotonic", [
+    value_key("signal", lambda k, v: _signal(k, v), doc="the signal", required=_SIGNAL),
+    choice_key("direction", "increasing", ("increasing", "decreasing"), "must not fall (increasing) or rise"),
+    number_key("start", 0.0, "the window's start, s", lo=0.0),
+    number_key("end", None, "the window's end, s (> start; default: the run's end)", lo=0.0),
+    _tolerance_key(),
+])
+MARGIN_TABLE = Table("margin", [
+    choice_key("channel", None, CHANNELS, "the channel whose loop is analysed", required=f"one of {', '.join(CHANNELS)}"),
+    *(number_key(k, None, doc, lo=lo, hi=hi, lo_open=open_) for (k, (lo, hi, open_)), doc in zip(
+        MARGIN_LIMITS.items(), ("the least gain margin, dB", "the least phase margin, deg",
+                                "the largest sensitivity peak max |S|"))),
+])
+ROBUST_TABLE = Table("robust", [
+    number_key("samples", 8, "samples of the uncertain parameters", lo=1, hi=1000, integer=True),
+    number_key("seed", 0, "the sampling's seed", lo=0, hi=2**32 - 1, integer=True),
+    choice_key("method", "lhs", ("lhs", "random", "corners"), "how the samples are drawn"),
+    choice_key("aggregate", "mean", ("mean", "max"), "how the samples' objectives combine"),
+    value_key("ranges", _ranges, doc="\"section.key\" = [low, high] of each uncertain scenario key",
+              required="a table of \"section.key\" = [low, high]"),
+])
 
 
 @dataclass
@@ -444,54 +588,33 @@ class Requirements:
     def from_dict(cls, d: dict, source: str = "<dict>") -> "Requirements":
         if not isinstance(d, dict):
             raise ScenarioError(f"requirements must be a table, got {show(d)}")
-        _keys("requirements", d, {"name", "description", "objective", "step", "bound", "track", "scenario",
-                                  "robust", "margin", "semantics", "tolerance", "phase_plane", "monotonic"})
-        for k in ("name", "description"):
-            if k in d and not isinstance(d[k], str):
-                raise ScenarioError(f"{k} must be a string, got {show(d[k])}")
-        semantics = d.get("semantics", "sdo")
-        _choice("semantics", semantics, SEMANTICS)
+        take("requirements", d, {*TOP_TABLE.by_name, *SUBTABLES})
+        top = TOP_TABLE.parse({k: d[k] for k in TOP_TABLE.by_name if k in d}, at="")
+        semantics = top["semantics"]
         sdo = semantics == "sdo"
-        if "tolerance" in d and not sdo:
+        if top["tolerance"] is not None and not sdo:
             raise ScenarioError("tolerance: the normalised semantics have a fixed tolerance "
                                 f"({NORMALISED_TOLERANCE:g} of the step or the bound's scale); "
                                 "tolerances are given with semantics = 'sdo'")
-        req = cls(name=d.get("name", "custom"), description=d.get("description", ""), source=source,
-                  semantics=semantics,
-                  tolerance=_num("tolerance", d["tolerance"], 0.0) if "tolerance" in d else SDO_TOLERANCE)
+        req = cls(name=top["name"], description=top["description"], source=source, semantics=semantics,
+                  tolerance=SDO_TOLERANCE if top["tolerance"] is None else top["tolerance"])
 
-        def tol_of(key, t):
+        def tol_of(key, t, v):
             if "tolerance" in t and not sdo:
                 raise ScenarioError(f"{key}.tolerance: only with semantics = 'sdo' (the normalised "
                                     f"semantics' tolerance is {NORMALISED_TOLERANCE:g})")
-            return _tolerance(key, t)
+            return v["tolerance"]
+
+        def items(name, table):
+            for i, t in enumerate(array_of_tables(name, d.get(name, []))):
+                key = f"{name}[{i}]"
+                yield key, t, table.parse(t, at=key)
 
         obj = d.get("objective", {})
-        _keys("objective", obj, set(OBJECTIVE_METRICS))
-        for metric, w in obj.items():
-            if isinstance(w, dict):
-                _keys(f"objective.{metric}", w, set(CHANNELS))
-                req.weights[metric] = {ch: _num(f"objective.{metric}.{ch}", v, 0.0) for ch, v in w.items()}
-            else:
-                req.weights[metric] = {ch: _num(f"objective.{metric}", w, 0.0) for ch in CHANNELS}
-        for i, s in enumerate(_tables("step", d.get("step", []))):
-            key = f"step[{i}]"
-            _keys(key, s, {"channel", "rise_time", "settling_time", "rise_pct", "settling_pct", "overshoot_pct",
-                           "undershoot_pct", "initial", "final", "step_time", "tolerance"})
-            _choice(f"{key}.channel", s.get("channel"), CHANNELS)
-            for k in ("rise_time", "settling_time"):
-                if k not in s:
-                    raise ScenarioError(f"{key}.{k} is required")
-            spec = StepSpec(
-                channel=s["channel"], rise_time=_num(f"{key}.rise_time", s["rise_time"], 0.0, lo_open=True),
-                settling_time=_num(f"{key}.settling_time", s["settling_time"], 0.0, lo_open=True),
-                rise_pct=_num(f"{key}.rise_pct", s.get("rise_pct", 80.0), 0.0, 100.0, lo_open=True),
-                settling_pct=_num(f"{key}.settling_pct", s.get("settling_pct", 2.0), 0.0, 100.0, lo_open=True),
-                overshoot_pct=_num(f"{key}.overshoot_pct", s.get("overshoot_pct", 10.0), 0.0),
-                undershoot_pct=_num(f"{key}.undershoot_pct", s.get("undershoot_pct", 5.0), 0.0),
-                initial=_num(f"{key}.initial", s["initial"]) if "initial" in s else None,
-                final=_num(f"{key}.final", s["final"]) if "final" in s else None,
-                step_time=_num(f"{key}.step_time", s.get("step_time", 0.0), 0.0), tolerance=tol_of(key, s))
+        w = OBJECTIVE_TABLE.parse(obj)
+        req.weights = {m: w[m] for m in obj}  # in the file's order: the objective adds them so
+        for key, s, v in items("step", STEP_TABLE):
+            spec = StepSpec(**{k: v[k] for k in STEP_TABLE.by_name if k != "tolerance"}, tolerance=tol_of(key, s, v))
             # SDO's StepResponseEnvelope refuses envelopes whose edges cross or overlap.
             if spec.settling_time <= spec.rise_time:
                 raise ScenarioError(f"{key}.settling_time = {spec.settling_time:g} must be > rise_time = "
@@ -505,80 +628,54 @@ class Requirements:
                                     f"{spec.settling_pct:g} (SDO's StepResponseEnvelope: the overshoot bound must "
                                     f"lie above the settling band)")
             req.steps.append(spec)
-        for i, b in enumerate(_tables("bound", d.get("bound", []))):
-            key = f"bound[{i}]"
-            _keys(key, b, {"signal", "abs", "upper", "lower", "scale", "tolerance"})
-            sig = _signal(f"{key}.signal", b.get("signal"))
-            if "upper" not in b and "lower" not in b:
+        for key, b, v in items("bound", BOUND_TABLE):
+            sig, use_abs = v["signal"], v["abs"]
+            if v["upper"] is None and v["lower"] is None:
                 raise ScenarioError(f"{key} needs upper and/or lower knots")
-            up = _knots(f"{key}.upper", b["upper"]) if "upper" in b else []
-            lo = _knots(f"{key}.lower", b["lower"]) if "lower" in b else []
+            up, lo = v["upper"] or [], v["lower"] or []
             _band(key, "t", up, lo)
-            use_abs = b.get("abs", False)
-            if not isinstance(use_abs, bool):
-                raise ScenarioError(f"{key}.abs must be true or false, got {use_abs!r}")
             if sdo and use_abs and lo:
                 raise ScenarioError(f"{key}: with abs = true only upper knots are allowed (|y| <= b is the two "
                                     f"bounds y <= b and y >= -b; |y| >= b is not a pair of bounds)")
-            scale = b.get("scale")
+            scale = v["scale"]
             if scale is not None:
                 if sdo:
                     raise ScenarioError(f"{key}.scale: only with semantics = 'normalised' (SDO's constraints "
                                         f"are in the signal's own units)")
-                scale = _num(f"{key}.scale", scale, 0.0, lo_open=True)
             else:
-                scale = max(abs(v) for _, v in up + lo)
+                scale = max(abs(x) for _, x in up + lo)
                 if scale == 0.0 and not sdo:
                     raise ScenarioError(f"{key}: every knot is 0, so give a 'scale' (the signal size that "
                                         f"counts as a unit of violation)")
-            req.bounds.append(BoundSpec(sig, use_abs, up, lo, scale if not sdo else 1.0, tol_of(key, b)))
-        for i, tr in enumerate(_tables("track", d.get("track", []))):
-            key = f"track[{i}]"
-            _keys(key, tr, {"signal", "times", "values", "weight", "normalize"})
-            sig = _signal(f"{key}.signal", tr.get("signal"))
-            ts, vs = tr.get("times"), tr.get("values")
-            if not isinstance(ts, list) or not isinstance(vs, list) or len(ts) != len(vs) or len(ts) < 2:
+            req.bounds.append(BoundSpec(sig, use_abs, up, lo, scale if not sdo else 1.0, tol_of(key, b, v)))
+        for key, _, v in items("track", TRACK_TABLE):
+            ts, vs = v["times"], v["values"]
+            if len(ts) != len(vs) or len(ts) < 2:
                 raise ScenarioError(f"{key}: times and values must be lists of one length >= 2")
-            ts = [_num(f"{key}.times[{j}]", v, 0.0) for j, v in enumerate(ts)]
             if any(b < a for a, b in zip(ts, ts[1:])):
                 raise ScenarioError(f"{key}.times must be non-decreasing")
-            vals = np.array([_num(f"{key}.values[{j}]", v) for j, v in enumerate(vs)])
-            norm = tr.get("normalize", sdo)
-            if not isinstance(norm, bool):
-                raise ScenarioError(f"{key}.normalize must be true or false, got {norm!r}")
+            vals = np.array(vs)
+            norm = sdo if v["normalize"] is None else v["normalize"]
             if norm and not np.any(vals):
                 raise ScenarioError(f"{key}: every reference value is 0, so the error cannot be normalised by "
                                     f"the reference's largest magnitude; set normalize = false")
-            req.tracks.append((sig, np.array(ts), vals, _num(f"{key}.weight", tr.get("weight", 1.0), 0.0), norm))
-        for i, pp in enumerate(_tables("phase_plane", d.get("phase_plane", []))):
-            key = f"phase_plane[{i}]"
-            _keys(key, pp, {"x", "y", "upper", "lower", "tolerance"})
-            x, y = _signal(f"{key}.x", pp.get("x")), _signal(f"{key}.y", pp.get("y"))
-            if "upper" not in pp and "lower" not in pp:
+            req.tracks.append((v["signal"], np.array(ts), vals, v["weight"], norm))
+        for key, pp, v in items("phase_plane", PHASE_PLANE_TABLE):
+            if v["upper"] is None and v["lower"] is None:
                 raise ScenarioError(f"{key} needs upper and/or lower [x, y] knots")
-            up = _xy_knots(f"{key}.upper", pp["upper"]) if "upper" in pp else []
-            lo = _xy_knots(f"{key}.lower", pp["lower"]) if "lower" in pp else []
-            _band(key, x, up, lo)
-            req.phase_planes.append(PhasePlaneSpec(x, y, up, lo, tol_of(key, pp)))
-        for i, mo in enumerate(_tables("monotonic", d.get("monotonic", []))):
-            key = f"monotonic[{i}]"
-            _keys(key, mo, {"signal", "direction", "start", "end", "tolerance"})
-            sig = _signal(f"{key}.signal", mo.get("signal"))
-            direction = mo.get("direction", "increasing")
-            _choice(f"{key}.direction", direction, ("increasing", "decreasing"))
-            start = _num(f"{key}.start", mo.get("start", 0.0), 0.0)
-            end = _num(f"{key}.end", mo["end"], 0.0) if "end" in mo else None
+            up, lo = v["upper"] or [], v["lower"] or []
+            _band(key, v["x"], up, lo)
+            req.phase_planes.append(PhasePlaneSpec(v["x"], v["y"], up, lo, tol_of(key, pp, v)))
+        for key, mo, v in items("monotonic", MONOTONIC_TABLE):
+            start, end = v["start"], v["end"]
             if end is not None and end <= start:
                 raise ScenarioError(f"{key}.end = {end:g} must be > start = {start:g}")
-            req.monotonic.append(MonotonicSpec(sig, direction, start, end, tol_of(key, mo)))
-        for i, mg in enumerate(_tables("margin", d.get("margin", []))):
-            key = f"margin[{i}]"
-            _keys(key, mg, {"channel", *MARGIN_LIMITS})
-            _choice(f"{key}.channel", mg.get("channel"), CHANNELS)
-            given = {k: _num(f"{key}.{k}", mg[k], *MARGIN_LIMITS[k]) for k in MARGIN_LIMITS if k in mg}
+            req.monotonic.append(MonotonicSpec(v["signal"], v["direction"], start, end, tol_of(key, mo, v)))
+        for key, _, v in items("margin", MARGIN_TABLE):
+            given = {k: v[k] for k in MARGIN_LIMITS if v[k] is not None}
             if not given:
                 raise ScenarioError(f"{key} needs at least one of {', '.join(MARGIN_LIMITS)}")
-            req.margins.append(MarginSpec(mg["channel"], **given))
+            req.margins.append(MarginSpec(v["channel"], **given))
         overlay = d.get("scenario", {})
         if not isinstance(overlay, dict):
             raise ScenarioError("[scenario] must be a table (a partial scenario, as in a scenario file)")
@@ -588,27 +685,7 @@ class Requirements:
             raise ScenarioError(f"[scenario]: {e}") from None
         req.scenario_overlay = overlay
         if "robust" in d:
-            r = d["robust"]
-            _keys("robust", r, {"samples", "seed", "method", "aggregate", "ranges"})
-            method = r.get("method", "lhs")
-            _choice("robust.method", method, ("lhs", "random", "corners"))
-            agg = r.get("aggregate", "mean")
-            _choice("robust.aggregate", agg, ("mean", "max"))
-            ranges = r.get("ranges", {})
-            if not isinstance(ranges, dict) or not ranges:
-                raise ScenarioError("robust.ranges must be a table of \"section.key\" = [low, high]")
-            rr = {}
-            for k, v in ranges.items():
-                if not (isinstance(v, list) and len(v) == 2):
-                    raise ScenarioError(f"robust.ranges.{k} must be [low, high]")
-                lo, hi = _num(f"robust.ranges.{k}[0]", v[0]), _num(f"robust.ranges.{k}[1]", v[1])
-                if hi < lo:
-                    raise ScenarioError(f"robust.ranges.{k}: low {lo} > high {hi}")
-                rr[k] = (lo, hi)
-            n = _num("robust.samples", r.get("samples", 8), 1, 1000, integer=True)
-            req.robust = {"samples": n,
-                          "seed": _num("robust.seed", r.get("seed", 0), 0, 2**32 - 1, integer=True), "method": method,
-                          "aggregate": agg, "ranges": rr}
+            req.robust = ROBUST_TABLE.parse(d["robust"])
         active = any(w for ws in req.weights.values() for w in ws.values()) or any(t[3] for t in req.tracks)
         if not (req.steps or req.bounds or req.phase_planes or req.monotonic or active):
             raise ScenarioError("requirements: nothing to optimise (no objective, step, bound, phase_plane, "
@@ -763,7 +840,7 @@ class Requirements:
         wts = self.track_weights()
         for (sig, ts, vs, _, _), w in zip(self.tracks, wts):
             ref = np.interp(t, ts, vs)
-            obj = obj + w * _trapezoid((signals[sig] - ref) ** 2, t, axis=1)
+            obj = obj + w * trapezoid((signals[sig] - ref) ** 2, t, axis=1)
         names = list(dict.fromkeys([n for s in segments for n in (s.signal, s.xsignal) if n]))
         col = {n: j for j, n in enumerate(names)}
         tab = self.table(segments, col)
@@ -771,7 +848,7 @@ class Requirements:
         for i in range(N):
             Y = np.ascontiguousarray(np.stack([np.asarray(signals[n][i], dtype=float) for n in names])
                                      if names else np.zeros((1, len(t))))
-            _distances(t, Y, len(t), tab, cons[i])
+            constraint_distances(t, Y, len(t), tab, cons[i])
         return obj, cons
 
     def metric_objective(self, metrics: np.ndarray, duration: float) -> np.ndarray:

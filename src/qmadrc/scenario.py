@@ -26,7 +26,8 @@ from . import engine, faults as faults_, missions, wind as wind_
 from .adrc import discretise
 from . import channels, controllers
 from .disturbances import Disturbances, Drag, GroundEffect, Wind
-from .fields import Key, Table, channel_table, number_key, section_class, choice, flag, number, numbers, per_channel, take
+from .fields import (Key, Table, channel_table, choice, flag, knots, number, number_key, numbers, per_channel,
+                     section_class, take)
 from .errors import ParameterError, ScenarioError, ScenarioWarning, show
 from .params import Geometry, Vehicle
 from .plant import pack
@@ -39,16 +40,14 @@ _SENSED = channels.SYMBOLS
 
 
 # The scenario layer's validators (one copy, in qmadrc.fields).
-_number, _bool, _list, _choice, _per_channel, _channel_table, _take = (
-    number, flag, numbers, choice, per_channel, channel_table, take)
+_number, _bool, _list, _choice, _per_channel, _channel_table, _take, _profile = (
+    number, flag, numbers, choice, per_channel, channel_table, take, knots)
 
 
 # Ranges of the scenario's numbers (low, high, low excluded), SI units. One table per section,
 # used by the TOML parser and by the dataclasses alike (Python construction validates the same).
 REFERENCE_LIMITS = {"roll_deg": (-90.0, 90.0, False), "pitch_deg": (-90.0, 90.0, False),
                     "yaw_deg": (-3600.0, 3600.0, False), "altitude": (-1e4, 1e4, False)}
-PROFILE_TIME_LIMITS = (0.0, 1e6, False)
-MIN_KNOT_GAP = 1e-9  # s, between knots at different times
 INITIAL_LIMITS = (-1e4, 1e4, False)
 NOISE_LIMITS = (0.0, 1e3, False)
 SEED_LIMITS = (0, 2**63 - 1)
@@ -852,27 +851,6 @@ def _from_dict(data: dict, base: Scenario) -> Scenario:
             data["turbulence"], asdict(base.turbulence or wind_.Turbulence())))
 
     return replace(base, **changes)
-
-
-def _profile(key, v, min_len: int = 1, value_limits=(-math.inf, math.inf, False)):
-    """A list of at least ``min_len`` [t, value] pairs, t >= 0 and non-decreasing."""
-    if not isinstance(v, list) or len(v) < min_len:
-        raise ScenarioError(f"{key} must be a list of at least {min_len} [t, value] pair(s), got {show(v)}")
-    out = []
-    for i, p in enumerate(v):
-        if not isinstance(p, list) or len(p) != 2:
-            raise ScenarioError(f"{key}[{i}] must be a pair [t, value], got {show(p)}")
-        out.append((_number(f"{key}[{i}][0]", p[0], *PROFILE_TIME_LIMITS),
-                    _number(f"{key}[{i}][1]", p[1], *value_limits)))
-    ts = [p[0] for p in out]
-    for i, (a, b) in enumerate(zip(ts, ts[1:])):
-        if b < a:
-            raise ScenarioError(f"{key}[{i + 1}][0] = {b:g}: times must be non-decreasing (after {a:g})")
-        if 0.0 < b - a < MIN_KNOT_GAP:
-            # The slope between them would overflow: a jump is two knots at one time.
-            raise ScenarioError(f"{key}[{i + 1}][0] = {b!r}: knots less than {MIN_KNOT_GAP:g} s apart must be at "
-                                f"the same time (a jump), here {a!r}")
-    return out
 
 
 def paper() -> Scenario:

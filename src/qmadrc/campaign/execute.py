@@ -166,11 +166,27 @@ def _logged(st, scenarios, names, threads) -> tuple:
             met[sel], info[sel], stat[sel] = out.metrics, out.info, out.status
             for j, i in enumerate(sel):
                 if out.status[j] == engine.OK:
-                    ex[i] = spec.extra_values(scenarios[i], _result(out, j, scenarios[i]), names)
+                    ex[i] = spec.extra_values(scenarios[i], member_result(out, j, scenarios[i]), names)
     return met, info, stat, ex
 
 
-def _result(out, j: int, scenario):
+def member_result(out, j: int, scenario):
+    """Member ``j``'s log in a logged batch's output, as a :class:`~qmadrc.result.Result`.
+
+    Parameters
+    ----------
+    out : BatchResult
+        :func:`qmadrc.batch.simulate_batch`'s output, run with a log.
+    j : int
+        The member's index in it.
+    scenario : Scenario
+        The member (the result carries it).
+
+    Returns
+    -------
+    Result
+        Its logged rows and the columns its controller kind, arm and mission log.
+    """
     from .. import engine
     from ..result import Result
 

@@ -8,7 +8,7 @@ import textwrap
 import numpy as np
 from matplotlib.figure import Figure
 
-from ..plots import _figure, _style
+from .. import figstyle
 from . import CampaignResult
 from .execute import DIVERGED, OK
 
@@ -34,7 +34,7 @@ def _limits(r, name):
 
 def histograms(r: CampaignResult) -> Figure:
     names = _metrics(r)
-    fig = _figure((3.3 * max(len(names), 1), 3.2))
+    fig = figstyle.figure((3.3 * max(len(names), 1), 3.2))
     passed = r.passed
     for j, name in enumerate(names):
         ax = fig.add_subplot(1, len(names), j + 1)
@@ -59,7 +59,7 @@ def histograms(r: CampaignResult) -> Figure:
 def scatter(r: CampaignResult) -> Figure:
     names = _metrics(r)
     params = r.campaign.parameters[:MAX_PARAMS]
-    fig = _figure((2.6 * max(len(params), 1), 2.3 * max(len(names), 1)))
+    fig = figstyle.figure((2.6 * max(len(params), 1), 2.3 * max(len(names), 1)))
     passed = r.passed
     for a, name in enumerate(names):
         y = r.metric(name)
@@ -109,11 +109,11 @@ def _logged_run(s):
     last logged period before it stopped."""
     from .. import engine
     from ..batch import simulate_batch
-    from .execute import _result
+    from .execute import member_result
 
     every = max(1, s.n_steps // 2000)
     out = simulate_batch([s], log="decimated", decimate=every, threads=1)
-    res = _result(out, 0, s)
+    res = member_result(out, 0, s)
     if out.status[0] == engine.OK:
         return res, None
     rows = int(np.ceil(out.info[0, engine.INFO_DONE] / every))
@@ -127,7 +127,7 @@ def _logged_run(s):
 def worst(r: CampaignResult, k: int = 4) -> Figure:
     """The worst members' altitude, roll and pitch, rerun with a log, beside the base scenario; a
     diverged member is drawn up to where it stopped (marked there)."""
-    fig = _figure((9.0, 6.0))
+    fig = figstyle.figure((9.0, 6.0))
     axes = [fig.add_subplot(3, 1, i + 1) for i in range(3)]
     runs = [("base scenario", r.campaign.base, "k")]
     colours = ["#d62728", "#ff7f0e", "#9467bd", "#8c564b"]
@@ -160,7 +160,7 @@ def sensitivity_bars(sens: dict) -> Figure | None:
         return None
     keys = list(sens["indices"])
     ix = sens["indices"]
-    fig = _figure((max(4.0, 1.2 * len(keys) + 2), 3.4))
+    fig = figstyle.figure((max(4.0, 1.2 * len(keys) + 2), 3.4))
     ax = fig.add_subplot(1, 1, 1)
     x = np.arange(len(keys))
     if sens["method"] == "sobol":
@@ -180,7 +180,7 @@ def sensitivity_bars(sens: dict) -> Figure | None:
 
 
 def figures(r: CampaignResult, sens: dict | None) -> dict:
-    with _style():
+    with figstyle.style():
         out = {"histograms": histograms(r), "scatter": scatter(r), "worst": worst(r)}
         bars = sensitivity_bars(sens)
         if bars is not None:

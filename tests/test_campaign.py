@@ -851,3 +851,16 @@ def test_the_scatter_title_fits_a_figure_of_one_parameter():
     W, H = fig.canvas.get_width_height()
     assert 0 <= box.x0 and box.x1 <= W and box.y1 <= H
     assert "diverged members (no metric)" in title.get_text().replace("\n", " ")
+
+
+def test_every_campaign_key_is_declared_in_a_table_with_its_doc():
+    from qmadrc.campaign import spec
+
+    tables = [spec.CAMPAIGN_TABLE, spec.CRITERION_TABLE, spec.SENSITIVITY_TABLE, *spec.PARAMETER_TABLES.values()]
+    assert all(k.doc for t in tables for k in t.keys)
+    for dist, args in spec.DISTRIBUTIONS.items():
+        assert set(spec.PARAMETER_TABLES[dist].by_name) == {"key", "distribution", *args, *spec.OPTIONAL.get(dist, ())}
+    with pytest.raises(ScenarioError, match=r"campaign\.samples is required \(an integer from 1 to 10,000,000\)"):
+        Campaign.from_toml(BASE.format(n=4, chunk=4, plan="lhs").replace("samples = 4\n", "", 1))
+    with pytest.raises(ScenarioError, match=r"criterion\[0\]\.metric is required \(<channel>\.<metric>"):
+        Campaign.from_toml(BASE.format(n=4, chunk=4, plan="lhs").replace('metric = "altitude.max_error"\n', "", 1))

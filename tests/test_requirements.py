@@ -817,3 +817,31 @@ def test_the_cli_refuses_a_bad_envelope_by_name(tmp_path, capsys):
                    'settling_pct = 20\n')
     assert main(["assess", "--requirements", str(bad)]) == 2
     assert "step[0].rise_pct = 80 must be < 100 - settling_pct = 80" in capsys.readouterr().err
+
+
+# --- the file's key tables (qmadrc.fields, the one validation family) ---------------------------
+
+
+def test_every_requirements_key_is_declared_in_a_table_with_its_doc():
+    from qmadrc import requirements as rq
+
+    tables = [rq.TOP_TABLE, rq.OBJECTIVE_TABLE, rq.STEP_TABLE, rq.BOUND_TABLE, rq.TRACK_TABLE,
+              rq.PHASE_PLANE_TABLE, rq.MONOTONIC_TABLE, rq.MARGIN_TABLE, rq.ROBUST_TABLE]
+    assert all(k.doc for t in tables for k in t.keys)
+    assert set(rq.OBJECTIVE_TABLE.by_name) == set(rq.OBJECTIVE_METRICS)
+    assert set(rq.MARGIN_TABLE.by_name) == {"channel", *rq.MARGIN_LIMITS}
+
+
+@pytest.mark.parametrize("d, msg", [
+    ({"step": [{"channel": "roll", "settling_time": 2.0}]}, r"^step\[0\]\.rise_time is required \(a time > 0 s\)$"),
+    ({"step": [{"rise_time": 1.0, "settling_time": 2.0}]}, r"^step\[0\]\.channel is required \(one of roll, "),
+    ({"bound": [{"upper": [[0, 1.0], [1, 1.0]]}]}, r"^bound\[0\]\.signal is required \(a logged signal"),
+    ({"objective": {"iae": 1.0}, "robust": {"samples": 2}}, r"^robust\.ranges is required"),
+    ({"margin": [{"channel": "roll", "phase_margin_deg": 200}]},
+     r"^margin\[0\]\.phase_margin_deg = 200 is not allowed: must be a finite number > 0 and <= 180$"),
+    ({"monotonic": [{"signal": "z", "start": -1}]}, r"^monotonic\[0\]\.start = -1 is not allowed: must be a finite "
+                                                   r"number >= 0$"),
+])
+def test_a_missing_or_bad_key_is_refused_by_its_dotted_name_and_what_it_takes(d, msg):
+    with pytest.raises(ScenarioError, match=msg):
+        Requirements.from_dict(d)

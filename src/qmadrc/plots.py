@@ -18,7 +18,7 @@ built from the run's own scenario (name, controller, gains, disturbances, sensor
 "Table 2 gains" only when the gains are the paper's.
 
 Speed: each curve is drawn from at most ``_MAX_POINTS`` points (min/max decimation per bucket,
-so spikes stay), and the axes are placed by :func:`_arrange` from the measured extents of their
+so spikes stay), and the axes are placed by :func:`qmadrc.figstyle.arrange` from the measured extents of their
 labels, which is one text-measuring pass instead of ``tight_layout``'s full extra layout.
 ``paper_figures(..., workers=N)`` draws the figures in N forked processes (Linux), split by
 their drawing cost; the files are the same bytes as drawn in one process. A
@@ -33,7 +33,6 @@ import io
 import math
 from pathlib import Path
 
-import matplotlib
 import numpy as np
 from matplotlib.collections import LineCollection, PolyCollection
 from matplotlib.figure import Figure
@@ -45,9 +44,8 @@ from .disturbances import G_MAX, GroundEffect, ground_effect_curve, ground_effec
 # The shared figure style (figstyle), under the private names this module's code has always used.
 from .figstyle import DPI, FIGSIZE, FIGSIZE_2
 from .figstyle import MAX_POINTS as _MAX_POINTS
-from .figstyle import arrange as _arrange
 from .figstyle import axes as _axes
-from .figstyle import decimate as _decimate
+from .figstyle import decimate as _decimate  # noqa: F401 (plots._decimate: the tests read it)
 from .figstyle import figure as _figure
 from .figstyle import finish as _finish
 from .figstyle import plot as _plot

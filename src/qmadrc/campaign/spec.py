@@ -44,7 +44,8 @@ import numpy as np
 
 from ..channels import NAMES as CHANNELS
 from ..errors import InertSetting, ParameterError, ScenarioError, ScenarioWarning, show
-from ..fields import choice, flag, key_tokens, number, take
+from ..fields import (Table, array_of_tables, choice, choice_key, flag_key, key_tokens, number, number_key, string_key,
+                      take, value_key)
 from ..metrics import METRIC_NAMES
 from ..scenario import PRESETS as SCENARIO_PRESETS, Scenario, parse_toml, read_text
 
@@ -319,23 +320,65 @@ def _where(base: Scenario, full: dict, key: str) -> None:
 # --- parsing -----------------------------------------------------------------------------------
 
 _TOP = {"campaign", "base", "parameter", "criterion", "sensitivity"}
-_CAMPAIGN_KEYS = {"name", "preset", "scenario", "samples", "seed", "plan", "chunk", "per_member_seeds",
-                  "requirements"}
+
+
+def _raw(key, v):  # a value read further where more is known (the base scenario, the root folder)
+    return v
+
+
+def _file_name(key, v) -> str:
+    if not isinstance(v, str):
+        raise ScenarioError(f"{key} must be a file name, got {show(v)}")
+    return v
+
+
+# The keys of a campaign file, table by table: each key's default, range and meaning.
+CAMPAIGN_TABLE = Table("campaign", [
+    string_key("name", None, "the campaign's name (default: the file's name)"),
+    choice_key("preset", "paper", sorted(SCENARIO_PRESETS), "the base scenario: a preset (not with scenario)"),
+    value_key("scenario", _file_name, doc="the base scenario: a file, relative to the campaign file"),
+    number_key("samples", None, "members (the plan's points; sensitivity: its base samples)",
+               required=f"an integer from 1 to {MAX_SAMPLES:,}", lo=1, hi=MAX_SAMPLES, integer=True),
+    number_key("seed", 0, "the plan's and the members' seeds come from it", lo=0, hi=SEED_MAX, integer=True),
+    choice_key("plan", "sobol", PLANS, "how the unit points are drawn (scipy.stats.qmc)"),
+    number_key("chunk", 250, "members per chunk: memory, progress and --resume granularity", lo=1, hi=1_000_000,
+               integer=True),
+    flag_key("per_member_seeds", True, "each member its own noise and turbulence seed"),
+    value_key("requirements", _raw, doc="a requirements preset or file: its bounds become criteria"),
+])
+CRITERION_TABLE = Table("criterion", [
+    value_key("metric", _raw, doc="<channel>.<metric>, or a mission.*, landing.* or events[i].* value",
+              required="<channel>.<metric>, e.g. altitude.iae"),
+    number_key("max", None, "the largest value that passes"),
+    number_key("min", None, "the smallest value that passes"),
+])
+SENSITIVITY_TABLE = Table("sensitivity", [
+    choice_key("method", "sobol", METHODS, "SALib's analysis"),
+    value_key("metric", _raw, doc="the metric analysed", required="<channel>.<metric>, e.g. altitude.iae"),
+    number_key("levels", 4, "Morris grid levels", lo=2, hi=100, integer=True),
+])
+_ARG_DOC = {"low": "the support's low end", "high": "its high end (> low)", "mean": "the mean",
+            "std": "the standard deviation (> 0)"}
+# [[parameter]]: one table per distribution (its arguments only). std > 0 and low < high are
+# checked across keys, after the table.
+PARAMETER_TABLES = {d: Table("parameter", [
+    value_key("key", _raw, doc="a dotted scenario key, e.g. vehicle.mass"),
+    choice_key("distribution", None, tuple(DISTRIBUTIONS), "the parameter's distribution"),
+    *([value_key("values", _raw, doc="the values drawn (a non-empty list)"),
+       value_key("weights", _raw, doc="one weight >= 0 per value (default: equal)")] if d == "choice" else
+      [number_key(a, None, _ARG_DOC[a]) for a in args])]) for d, args in DISTRIBUTIONS.items()}
 
 
 def _from_dict(d: dict, source: str, root: Path, text: str) -> Campaign:
     take("campaign file", d, _TOP)
-    c = take("campaign", d.get("campaign", {}), _CAMPAIGN_KEYS)
-    if "preset" in c and "scenario" in c:
+    c = CAMPAIGN_TABLE.parse(d.get("campaign", {}))
+    given = d.get("campaign", {})
+    if "preset" in given and "scenario" in given:
         raise ScenarioError("campaign.preset and campaign.scenario both given: give one")
-    if "scenario" in c:
-        if not isinstance(c["scenario"], str):
-            raise ScenarioError(f"campaign.scenario must be a file name, got {show(c['scenario'])}")
-        path = (root / c["scenario"])
-        base = Scenario.load(path)
+    if c["scenario"] is not None:
+        base = Scenario.load(root / c["scenario"])
     else:
-        preset = choice("campaign.preset", c.get("preset", "paper"), sorted(SCENARIO_PRESETS))
-        base = SCENARIO_PRESETS[preset]()
+        base = SCENARIO_PRESETS[c["preset"]]()
     if "base" in d:
         try:
             base = base.updated(take("base", d["base"], set(d["base"]) if isinstance(d["base"], dict) else set()))
@@ -343,20 +386,10 @@ def _from_dict(d: dict, source: str, root: Path, text: str) -> Campaign:
             raise ScenarioError(f"[base]: {e}") from None
     # A campaign over the true vehicle must leave the controller's model alone.
     base = base.pinned()
-    name = c.get("name", Path(source).stem if source != "<string>" else "campaign")
-    if not isinstance(name, str):
-        raise ScenarioError(f"campaign.name must be a string, got {show(name)}")
-    if "samples" not in c:
-        raise ScenarioError(f"campaign.samples is required (an integer from 1 to {MAX_SAMPLES:,})")
-    samples = number("campaign.samples", c["samples"], 1, MAX_SAMPLES, integer=True)
-    seed = number("campaign.seed", c.get("seed", 0), 0, SEED_MAX, integer=True)
-    plan = choice("campaign.plan", c.get("plan", "sobol"), PLANS)
-    chunk = number("campaign.chunk", c.get("chunk", 250), 1, 1_000_000, integer=True)
-    per_member = flag("campaign.per_member_seeds", c.get("per_member_seeds", True))
+    name = c["name"] if c["name"] is not None else Path(source).stem if source != "<string>" else "campaign"
+    samples, seed, plan, chunk, per_member = (c[k] for k in ("samples", "seed", "plan", "chunk", "per_member_seeds"))
 
-    raw = d.get("parameter", [])
-    if not isinstance(raw, list) or not all(isinstance(x, dict) for x in raw):
-        raise ScenarioError(f"parameter must be an array of tables ([[parameter]]), got {show(raw)}")
+    raw = array_of_tables("parameter", d.get("parameter", []))
     if not raw:
         raise ScenarioError("a campaign needs at least one [[parameter]] (key, distribution and its arguments)")
     full = base.to_dict()
@@ -373,16 +406,12 @@ def _from_dict(d: dict, source: str, root: Path, text: str) -> Campaign:
         _probe(base, full, prm, f"parameter[{i}]")
         params.append(prm)
 
-    crits = d.get("criterion", [])
-    if not isinstance(crits, list) or not all(isinstance(x, dict) for x in crits):
-        raise ScenarioError(f"criterion must be an array of tables ([[criterion]]), got {show(crits)}")
     criteria = []
-    for i, cr in enumerate(crits):
+    for i, cr in enumerate(array_of_tables("criterion", d.get("criterion", []))):
         k = f"criterion[{i}]"
-        take(k, cr, {"metric", "max", "min"})
-        metric = _metric(f"{k}.metric", cr.get("metric"), base)
-        lo = number(f"{k}.min", cr["min"]) if "min" in cr else None
-        hi = number(f"{k}.max", cr["max"]) if "max" in cr else None
+        v = CRITERION_TABLE.parse(cr, at=k)
+        metric = _metric(f"{k}.metric", v["metric"], base)
+        lo, hi = v["min"], v["max"]
         if lo is None and hi is None:
             raise ScenarioError(f"{k}: give max, min or both")
         if lo is not None and hi is not None and lo > hi:
@@ -390,14 +419,13 @@ def _from_dict(d: dict, source: str, root: Path, text: str) -> Campaign:
         criteria.append(Criterion(metric, hi, lo))
 
     reqs = None
-    if "requirements" in c:
+    if c["requirements"] is not None:
         reqs = _requirements(c["requirements"], root, base, params)
     sens = None
     if "sensitivity" in d:
-        s = take("sensitivity", d["sensitivity"], {"method", "metric", "levels"})
-        method = choice("sensitivity.method", s.get("method", "sobol"), METHODS)
-        metric = _metric("sensitivity.metric", s.get("metric"), base)
-        levels = number("sensitivity.levels", s.get("levels", 4), 2, 100, integer=True)
+        v = SENSITIVITY_TABLE.parse(d["sensitivity"])
+        method, levels = v["method"], v["levels"]
+        metric = _metric("sensitivity.metric", v["metric"], base)
         if method == "sobol" and samples & (samples - 1):
             raise ScenarioError(f"campaign.samples = {samples} with sensitivity.method = 'sobol': Saltelli's "
                                 f"design needs a power of 2 (e.g. {1 << max(samples.bit_length() - 1, 0)} or "
@@ -490,18 +518,19 @@ def _parameter(p: dict, k: str) -> Parameter:
     key_tokens(key)
     dist = choice(f"{k}.distribution", p.get("distribution"), tuple(DISTRIBUTIONS))
     need = DISTRIBUTIONS[dist]
-    take(k, p, {"key", "distribution", *need, *OPTIONAL.get(dist, ())})
+    take(k, p, set(PARAMETER_TABLES[dist].by_name))
     for a in need:
         if a not in p:
             raise ScenarioError(f"{k}.{a} is required for distribution = {dist!r} (it takes {', '.join(need)})")
+    v = PARAMETER_TABLES[dist].parse(p, at=k)
     args = {}
     if dist == "choice":
-        vals = p["values"]
+        vals = v["values"]
         if not isinstance(vals, list) or not vals:
             raise ScenarioError(f"{k}.values must be a non-empty list, got {show(vals)}")
         args["values"] = vals
-        if "weights" in p:
-            w = p["weights"]
+        if v["weights"] is not None:
+            w = v["weights"]
             if not isinstance(w, list) or len(w) != len(vals):
                 raise ScenarioError(f"{k}.weights must list one weight per value ({len(vals)}), got {show(w)}")
             w = [number(f"{k}.weights[{i}]", x, 0.0, 1e12) for i, x in enumerate(w)]
@@ -510,7 +539,7 @@ def _parameter(p: dict, k: str) -> Parameter:
             args["weights"] = w
         return Parameter(key, dist, args)
     for a in need:
-        args[a] = number(f"{k}.{a}", p[a])
+        args[a] = v[a]
     if "std" in args and not args["std"] > 0:
         raise ScenarioError(f"{k}.std = {args['std']:g}: must be > 0")
     if "low" in args and not args["low"] < args["high"]:

@@ -316,9 +316,9 @@ def test_an_unstable_loop_has_no_delay_margin_and_the_engine_linearisation_says_
     # loop's phase margin is negative and its closed loop unstable; the engine's own equations
     # add the CoM coupling of the payload 0.6 m below (a restoring stiffness) and stay stable,
     # as a run that is disturbed at the grasp shows.
-    from qmadrc.cli import _load
+    from qmadrc.cli_shared import load_scenario
 
-    s = _load(None, "pick_and_place", ["controller.kind=pid"])
+    s = load_scenario(None, "pick_and_place", ["controller.kind=pid"])
     m = analysis.all_margins(s, at=15.0)["roll"]
     # The closed loop by hand: ZOH double integrator x+ = Ad x + Bd u, u = -(kp phi + kd dphi + I) / b,
     # I+ = I + Tc ki phi.

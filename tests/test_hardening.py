@@ -529,11 +529,11 @@ def test_scenario_show_has_the_controller_model_commented_and_it_reads_back_as_t
 
 
 def test_set_takes_the_indexed_keys_a_campaign_takes(tmp_path, capsys):
-    from qmadrc.cli import _load
+    from qmadrc.cli_shared import load_scenario
     from qmadrc.scenario import pick_and_place
 
-    s = _load(None, "pick_and_place", ["payload[0].mass=0.3", "disturbances.wind_beta[3]=0.25",
-                                        "controller.kp.roll=80"])
+    s = load_scenario(None, "pick_and_place", ["payload[0].mass=0.3", "disturbances.wind_beta[3]=0.25",
+                                               "controller.kp.roll=80"])
     base = pick_and_place()
     assert s.payloads[0].mass == 0.3 and s.payloads[0].grasp_time == base.payloads[0].grasp_time
     assert s.disturbances.wind.beta == (1.0, 1.0, 1.0, 0.25, 1.0, 1.0) and s.controller.kp["roll"] == 80

@@ -1,10 +1,15 @@
-"""Scenario keys as a table: each key's default, its parser (TOML value -> Python value, with the
-full dotted key and the allowed range in every refusal), its writer and its documentation.
+"""The package's one validation family: keys as tables, each key's default, its parser (TOML
+value -> Python value, with the full dotted key and the allowed range in every refusal), its
+writer and its documentation, and the number/flag/choice checks under them.
 
-A section of the scenario lists its :class:`Key` objects once; the TOML reader, the writer,
+A section of a scenario lists its :class:`Key` objects once; the TOML reader, the writer,
 ``scenario show`` and the dataclasses' own validation (Python construction validates exactly
-like TOML) all walk that list. The helpers below are the only number/flag/choice validators
-of the scenario layer.
+like TOML) all walk that list. Requirements files (``qmadrc.requirements``) and campaign files
+(``qmadrc.campaign.spec``) are read through tables of the same kind. The checks come in two
+forms: :func:`check_number`, :func:`check_bool`, :func:`check_vector` raise
+:class:`~qmadrc.errors.ParameterError` (the config dataclasses', through ``qmadrc.params``);
+:func:`number`, :func:`flag`, :func:`choice` and the rest raise
+:class:`~qmadrc.errors.ScenarioError` (files and dictionaries).
 """
 
 from __future__ import annotations

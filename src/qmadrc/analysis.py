@@ -268,7 +268,7 @@ def controller_ss(scenario, channel: str, cp=None, b=None):
         None for ``pd`` and ``pid`` (:func:`loops` builds their loops on the plant's state).
     """
     c = scenario.controller
-    _check_kind(scenario)
+    check_kind(scenario)
     if channel not in CHANNELS:
         raise ScenarioError(f"unknown channel {channel!r}; channels are {list(CHANNELS)}")
     if cp is None or b is None:
@@ -282,7 +282,19 @@ def controller_ss(scenario, channel: str, cp=None, b=None):
     return _ss_of(cp.Phi[i], cp.Gam[i], kp, kd, b, Tc)
 
 
-def _check_kind(scenario) -> None:
+def check_kind(scenario) -> None:
+    """Refuse a scenario whose controller kind the frequency analysis does not cover.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario to analyse.
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``controller.kind`` and the kinds covered (:data:`KINDS`).
+    """
     kind = scenario.controller.kind
     if kind not in KINDS:
         raise ScenarioError(f"controller.kind = {kind!r}: the frequency analysis covers {list(KINDS)} "
@@ -324,7 +336,7 @@ def loops(scenario, delay: float = 0.0, at: float = 0.0, cp=None) -> dict:
         {channel: Loop}, engine order.
     """
     ct = _ct()
-    _check_kind(scenario)
+    check_kind(scenario)
     if delay < 0 or not math.isfinite(delay):
         raise ScenarioError(f"delay = {delay!r}: must be a finite number of seconds >= 0")
     b, bt, cp = gains_at_hover(scenario, at, cp)

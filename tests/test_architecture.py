@@ -249,14 +249,7 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 # owns the name (engine, tuning) or the one that uses it (tuning) is being rewritten by the lead.
 # (user, "owner.name"): empty this as those files land.
 PRIVATE_ALLOWED = {
-    ("qmadrc.tuning", "qmadrc.adrc._discretise"),  # lead: kernel rewrite
-    ("qmadrc.tuning", "qmadrc.requirements._distances"),  # lead: kernel rewrite
-    ("qmadrc.tuning", "qmadrc.requirements._tracks"),  # lead: kernel rewrite
     ("qmadrc._precompile", "qmadrc.engine._gauss"),  # lead: kernel rewrite (engine.py owns _gauss)
-    ("qmadrc.web.app", "qmadrc.tuning._tune_kernel"),  # lead: kernel rewrite (tuning's kernels)
-    ("qmadrc.web.app", "qmadrc.tuning._tune_kernel_plain"),  # lead: kernel rewrite (tuning's kernels)
-    # issue 27 step 5: tune(callback=) replaces the web page's frame tracing of tuning._Log
-    ("qmadrc.web.app", "qmadrc.tuning._Log"),
     # issue 27 step 4: per-controller-kind descriptions replace plots._describe and plots._gains
     ("qmadrc.landing", "qmadrc.plots._describe"),
     ("qmadrc.plots_analysis", "qmadrc.plots._describe"),

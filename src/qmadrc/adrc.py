@@ -237,7 +237,7 @@ def discretise(p, T: float, method: str = "zoh", field: str = "controller.eso_ga
                              f"a sample time >= {MIN_SAMPLE_TIME:g} s (a rate of at most 1 MHz)")
     if method not in DISCRETISATIONS:
         raise ParameterError("controller.discretisation", method, f"one of {DISCRETISATIONS}")
-    Phi, Gam, radius = _discretise(p, T, method)
+    Phi, Gam, radius = discretise_unchecked(p, T, method)
     if not radius < 1.0:  # also NaN
         raise ParameterError(field, list(p), _unstable_message(p, T, method, radius))
     return Phi.copy(), Gam.copy()
@@ -287,10 +287,25 @@ def error_matrix(Phi, Gam) -> np.ndarray:
 
 
 @lru_cache(maxsize=4096)
-def _discretise(p: tuple, T: float, method: str):
-    """Cached: batches and tuners discretise the same gains many times.
+def discretise_unchecked(p: tuple, T: float, method: str):
+    """The discrete observer of gains ``p`` without the stability check: ``(Phi, Gam, radius)``.
 
-    Never raises on finite input: a result that is not finite gets radius inf (refused).
+    Cached: batches and tuners discretise the same gains many times. Never raises on finite
+    input: a result that is not finite gets radius inf (refused by :func:`discretise`).
+
+    Parameters
+    ----------
+    p : tuple of float
+        The gains (p1, p2, p3).
+    T : float
+        The period, s.
+    method : str
+        "zoh" or "euler".
+
+    Returns
+    -------
+    tuple
+        ``Phi``, ``Gam`` (3, 3) and the spectral radius of the estimation error's matrix.
     """
     with np.errstate(all="ignore"):
         Gam = np.zeros((3, 3))

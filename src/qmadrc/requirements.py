@@ -330,10 +330,6 @@ def tracking_integrals(t, Y, n, cols, ref, out):
         out[j] = acc
 
 
-# The names the tuner's kernel (tuning.py, being rewritten) imports; the same dispatchers.
-_distances, _tracks = constraint_distances, tracking_integrals
-
-
 def _signal(key, sig) -> str:
     if not isinstance(sig, str) or sig not in engine.COL or sig == "t":
         raise ScenarioError(f"{key} = {show(sig)}: not a logged signal; signals are {', '.join(engine.COLUMNS[1:])}")

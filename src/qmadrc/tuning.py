@@ -31,13 +31,13 @@ from scipy import optimize
 from . import engine
 from ._cache import njit_variant
 from . import controllers
-from .adrc import PAPER_ESO_GAINS, _discretise, check_eso_gains, discretise
+from .adrc import PAPER_ESO_GAINS, check_eso_gains, discretise, discretise_unchecked
 from .batch import Stacked
 from .engine import ControlBlock, Output, PlantBlock, ReferenceBlock, RunBlock, scratch_compiled
 from .sensors import SensorBlock
 from .errors import ParameterError, ScenarioError
 from .metrics import NMET
-from .requirements import NORMALISED_TOLERANCE, Requirements, _distances, _tracks
+from .requirements import NORMALISED_TOLERANCE, Requirements, constraint_distances, tracking_integrals
 from .scenario import Scenario, control_block
 
 CHANNELS = engine.CHANNELS
@@ -167,7 +167,7 @@ class DesignSpace:
         for ch in chans:
             p = tuple(v[f"{g}_{ch}" if ch else g] for g in ("p1", "p2", "p3"))
             routh = math.log10(p[2]) - math.log10(p[0]) - math.log10(p[1]) + _ROUTH_MARGIN
-            radius = _discretise(p, 1.0 / rate_hz, method)[2] - (1.0 - 1e-9) if routh <= 0 else 1.0
+            radius = discretise_unchecked(p, 1.0 / rate_hz, method)[2] - (1.0 - 1e-9) if routh <= 0 else 1.0
             out += [routh, radius]
         return np.array(out)
 
@@ -196,7 +196,7 @@ def _make_tune_kernel(plain: bool):
         Each thread slot w runs members w, w + slots, ... into its own log buffer BUF[w], a lean
         log of the time and the signals the requirements read (KEEP: 0, then their columns of
         the full log, WIDTH wide), copies those into SIG[w], one signal per row, and reads the
-        constraints and tracking integrals off them at once (requirements._distances, _tracks):
+        constraints and tracking integrals off them at once (requirements.constraint_distances, tracking_integrals):
         a batch keeps one run's log per thread, not every run's.
 
         ``want_metrics`` comes in as an argument, not the literal True: numba types a literal
@@ -229,8 +229,8 @@ def _make_tune_kernel(plain: bool):
                         t[r] = log[r, 0]
                         for c in range(KEEP.shape[0] - 1):
                             sig[c, r] = log[r, 1 + c]
-                    _distances(t, sig, rows, TAB, CONS[i])
-                    _tracks(t, sig, rows, TCOL, TREF, ISE[i])
+                    constraint_distances(t, sig, rows, TAB, CONS[i])
+                    tracking_integrals(t, sig, rows, TCOL, TREF, ISE[i])
 
     return tune_kernel
 
@@ -238,6 +238,11 @@ def _make_tune_kernel(plain: bool):
 _all_loop = engine.closed_loop
 _tune_kernel = _make_tune_kernel(False)
 _tune_kernel_plain = _make_tune_kernel(True)
+
+
+def kernels_loaded() -> bool:
+    """Whether this process has compiled or loaded a tuner kernel yet (a first tune waits for it)."""
+    return bool(_tune_kernel_plain.signatures or _tune_kernel.signatures)
 
 
 def log_width(st: Stacked) -> int:

@@ -396,7 +396,7 @@ class TuneJob:
         self.thread = threading.Thread(target=self._work, name="qmadrc-web-tune", daemon=True)
 
     def start(self) -> None:
-        if not (tuning._tune_kernel_plain.signatures or tuning._tune_kernel.signatures):
+        if not tuning.kernels_loaded():
             # Loaded from numba's cache in a second or so, compiled in 10-20 s after an install or
             # an edit; neither can be interrupted, so a stop waits for it.
             self.message = ("compiling or loading the tuner's kernel (the first tune of this server; "

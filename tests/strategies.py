@@ -119,12 +119,28 @@ try:
     _GEOMETRY = dict(getattr(_G, "LIMITS", _GEOMETRY))
 except ImportError:  # pragma: no cover
     pass
+# Each kind's own [controller] keys (a scenario of one kind refuses another kind's keys).
+KIND_KEYS = {"off": ("open_loop_U",), "pd": ("kp", "kd", "controller_bandwidth"),
+             "adrc": ("kp", "kd", "controller_bandwidth"), "pid": ("kp", "kd", "controller_bandwidth", "ki",
+                                                                   "anti_windup_time")}
 try:
-    from qmadrc.controllers import KINDS as _KINDS
+    from qmadrc.controllers import BUILTIN as _BUILTIN
 
-    KINDS = tuple(_KINDS)
+    KINDS = tuple(m.NAME for m in _BUILTIN)
+    KIND_KEYS = {m.NAME: tuple(k.name for k in m.KEYS) for m in _BUILTIN}
 except ImportError:  # pragma: no cover
     pass
+_OWN_KEYS = {k for ks in KIND_KEYS.values() for k in ks}
+
+
+def own_kind(ctrl: dict, key: str | None = None) -> None:
+    """Make the [controller] table ``ctrl`` one kind's: the kind of ``key`` (a kind's own key) if
+    given, and without the keys of other kinds."""
+    kind = ctrl.get("kind", "adrc")
+    if key is not None and key in _OWN_KEYS and key not in KIND_KEYS.get(kind, ()):
+        kind = ctrl["kind"] = next(k for k in KINDS if key in KIND_KEYS[k])
+    for k in [k for k in ctrl if k in _OWN_KEYS and k not in KIND_KEYS.get(kind, ())]:
+        del ctrl[k]
 
 
 def _num(t, integer=False):
@@ -419,6 +435,7 @@ def valid_scenario_dicts(draw, short=True, wild=None):
                 "ground_effect": st.booleans(),
                 "ground_effect_rho": val(M + "ground_effect_rho", floats(0.0, 10.0)),
                 "skid_height": val(M + "skid_height", floats(0.15, 1.0))}))
+        own_kind(ctrl)
         d["controller"] = ctrl
 
     if draw(st.booleans()):
@@ -732,6 +749,8 @@ def invalid_scenario_dicts(draw, base=None, key=None, table=None, section=None):
         _drop(d, k)
     value, full, what = draw(_bad_value(key, spec))
     _set(d, key, value)
+    if key.startswith("controller.") and isinstance(d.get("controller"), dict):
+        own_kind(d["controller"], key.split(".")[1])  # a key of the kind it belongs to
     return Broken(d, full, what)
 
 

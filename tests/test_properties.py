@@ -208,6 +208,8 @@ def test_the_strategies_know_every_key():
     # Every key `qmadrc scenario show` prints (and the geometry's, the controller model's) is in
     # the strategies' schema, so generated scenarios cover it and every key is broken in turn.
     shown = Scenario().to_dict()
+    for kind in S.KINDS:  # each kind's own keys too
+        shown["controller"].update(Scenario.from_dict({"controller": {"kind": kind}}).to_dict()["controller"])
     geo = Scenario.from_dict({"vehicle": {"geometry": {}}}).to_dict()
     try:
         model = Scenario.from_dict({"controller": {"model": {}}}).to_dict()

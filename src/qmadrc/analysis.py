@@ -38,10 +38,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _layout as L
+from . import controllers
 from .channels import NAMES as CHANNELS
 from .errors import ScenarioError
 
-KINDS = ("adrc", "pd", "pid")
 MARGIN_KEYS = ("gain_margin_db", "phase_margin_deg", "delay_margin_s", "crossover_rad_s", "bandwidth_rad_s",
                "sensitivity_peak", "noise_gain", "closed_loop_stable", "closed_loop_pole_max",
                "engine_closed_loop_stable", "engine_closed_loop_pole_max")
@@ -200,17 +200,31 @@ def controller_ss(scenario, channel: str, cp=None, b=None):
         b = bb[CHANNELS.index(channel)]
     i = CHANNELS.index(channel)
     Tc = cp.Tc
-    kp, kd = c.kp[channel], c.kd[channel]
-    if c.kind != "adrc":  # pd, pid: the rate term needs the plant's state (built in loops)
+    law = _law(c, channel)
+    if law["form"] != "observer":  # a law on the measured rate needs the plant's state (built in loops)
         return None
-    return _ss_of(cp.Phi[i], cp.Gam[i], kp, kd, b, Tc)
+    return _ss_of(cp.Phi[i], cp.Gam[i], law["kp"], law["kd"], b, Tc)
+
+
+def kinds() -> list:
+    """The registered controller kinds the frequency analysis covers (``"analysis"`` in their
+    ``SUPPORTS``: each gives its linear law, ``law(config, channel)``)."""
+    return [name for name, m in controllers.REGISTRY.items() if "analysis" in m.SUPPORTS]
+
+
+def _law(c, channel) -> dict:
+    return controllers.get(c.kind).law(c, channel)
+
+
+def observer_law(scenario) -> bool:
+    """Whether the scenario's kind acts on the observer's estimates (the ADRC), so that the
+    roll-pitch coupling analysis (:func:`gyro_stability_limit`) covers it."""
+    c = scenario.controller
+    return "analysis" in controllers.get(c.kind).SUPPORTS and _law(c, CHANNELS[0])["form"] == "observer"
 
 
 def _check_kind(scenario) -> None:
-    kind = scenario.controller.kind
-    if kind not in KINDS:
-        raise ScenarioError(f"controller.kind = {kind!r}: the frequency analysis covers {list(KINDS)} "
-                            f"(the loop it linearises is the observer and law of those kinds)")
+    controllers.require(scenario.controller.kind, "analysis", "the frequency analysis")
 
 
 def _plant(b_true: float, Tc: float, delay_steps: int = 0, states: bool = False):
@@ -240,11 +254,12 @@ def loops(scenario, delay: float = 0.0, at: float = 0.0, cp=None) -> dict:
     out = {}
     for i, ch in enumerate(CHANNELS):
         c = scenario.controller
-        if c.kind in ("pd", "pid"):
+        law = _law(c, ch)
+        if law["form"] == "state":
             # u = -(kp y + kd dy + I) / b + (kp r + I_r) / b: a gain on the plant's state, and
             # for the PID the integral I+ = I + Tc ki y (I_r likewise of r).
-            kp, kd, bi = c.kp[ch], c.kd[ch], b[i]
-            ki = c.ki[ch] if c.kind == "pid" else 0.0
+            kp, kd, bi = law["kp"], law["kd"], b[i]
+            ki = law.get("ki", 0.0)
             Px = _plant(bt[i], Tc, d, states=True)
             if ki:
                 Kfb = ct.ss([[1.0]], [[Tc * ki, 0.0]], [[1.0 / bi]], [[kp / bi, kd / bi]], Tc)
@@ -472,7 +487,8 @@ def roll_pitch_closed_loop(scenario, omega_r: float, at: float = 0.0, cp=None) -
     Ap, Bp, Cp = (np.asarray(m) for m in (Pd.A, Pd.B, Pd.C))
     ctr = [controller_ss(scenario, ch, cp, b[i]) for i, ch in enumerate(("roll", "pitch"))]
     if any(c is None for c in ctr):
-        raise ScenarioError("the roll-pitch coupling analysis covers controller.kind = 'adrc'")
+        raise ScenarioError(f"the roll-pitch coupling analysis covers the kinds whose law acts on the observer's "
+                            f"estimates (the ADRC), not controller.kind = {scenario.controller.kind!r}")
     n = Ap.shape[0]
     Acl = np.zeros((n + 6, n + 6))
     Acl[:n, :n] = Ap

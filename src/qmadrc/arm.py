@@ -20,6 +20,7 @@ import warnings
 import numpy as np
 
 from . import _layout as L
+from . import controllers
 from .errors import InertSetting, ScenarioError, ScenarioWarning, show
 from .fields import Key, Table, choice, flag_key, number, optional, required, section_class
 from .params import MIN_COM_DETERMINANT, Geometry, Vehicle
@@ -334,7 +335,7 @@ def _sample_times(scenario, T: float) -> list[float]:
 def _check_over_run(scenario, P: np.ndarray, T: float) -> None:
     v = scenario.vehicle
     com = scenario.disturbances.com_coupling
-    closed = scenario.controller.kind != "off"
+    closed = controllers.closed_loop(scenario.controller.kind)
     for t in _sample_times(scenario, T):
         s = state_at(P, t)
         where = f"at t = {t:.6g} s (arm at d1 = {s['d1']:.4g} m, payload {s['payload']:g} kg)"

@@ -429,7 +429,7 @@ def cmd_analyze(args) -> int:
     margins = {ch: analysis.margins(lp) for ch, lp in lps.items()}
     report = {"channels": margins, "delay_s": args.delay, "operating_point": {**op, "description": state}}
     limit = None
-    if scenario.controller.kind == "adrc":
+    if analysis.observer_law(scenario):
         limit = analysis.gyro_stability_limit(scenario, at=args.at)
         report["roll_pitch_gyro"] = {"omega_r_limit_rad_s": limit, "Jr": scenario.vehicle.Jr,
                                      "note": "smallest |Omega_r| at which the coupled roll-pitch loop is unstable"}

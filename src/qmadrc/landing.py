@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.figure import Figure
 
-from . import engine
+from . import controllers, engine
 from .metrics import cushion_height, landing_metrics
 from .plots import FIGSIZE, _axes, _describe, _figure, _finish, _plot, _style, _title
 from .scenario import Scenario, fig5, paper
@@ -61,7 +61,7 @@ def fig_landing(runs: dict) -> Figure:
             if c > 0:
                 ax.axhspan(0.0, c, color="C1", alpha=0.08, lw=0, label=f"G > 1.05 below {c:.2f} m")
             _plot(ax, r.t, r["z"], color=f"C{i}", label="skid height z")
-            if "z_ref" in r and s.controller.kind != "off":
+            if "z_ref" in r and controllers.closed_loop(s.controller.kind):
                 _plot(ax, r.t, r["z_ref"], color="0.4", ls="--", lw=1.0, label="z_ref")
             if m is None:
                 head = "never comes down"

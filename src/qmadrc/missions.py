@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import controllers
 from .errors import ScenarioError, show
 from .fields import Key, Table, choice, flag_key, number, number_key, section_class
 
@@ -228,8 +229,9 @@ def check(scenario) -> Plan:
         k = next(iter(r.profiles))
         raise ScenarioError(f"reference.{k}_profile and [mission] both given: with a mission, the references come "
                             f"from its waypoints; remove one")
-    if scenario.controller.kind == "off":
-        raise ScenarioError("[mission] needs a controller: controller.kind = \"off\" flies no references")
+    if not controllers.closed_loop(scenario.controller.kind):
+        raise ScenarioError(f"[mission] needs a controller: controller.kind = \"{scenario.controller.kind}\" "
+                            f"flies no references")
     ground = scenario.disturbances.ground_contact
     if m.land and not ground:
         # Without the ground nothing stops the descent at z = 0: no touchdown to fly or measure.

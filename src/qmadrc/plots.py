@@ -42,8 +42,9 @@ from matplotlib.collections import LineCollection, PolyCollection
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator, SymmetricalLogLocator
 
-from .adrc import PAPER_ESO_GAINS, PAPER_PD
+from . import controllers
 from .channels import BY_NAME, PAPER_ORDER
+from .controllers.base import fmt as _g, same as _same
 from .disturbances import G_MAX, GroundEffect, ground_effect_curve, ground_effect_pole
 from .params import Vehicle
 
@@ -193,67 +194,20 @@ def _plot(ax, t, y, *args, npts=_MAX_POINTS, **kw):
     return ax.plot(td, yd, *args, **kw)
 
 
-def _same(a, b) -> bool:
-    a, b = tuple(map(float, a)), tuple(map(float, b))
-    return len(a) == len(b) and all(math.isclose(x, y, rel_tol=1e-9, abs_tol=1e-12) for x, y in zip(a, b))
-
-
-def _g(v) -> str:
-    return f"{float(v):.6g}"
-
-
 def _gains(c, chans) -> str:
-    """The gains of ``chans`` as run, and whether they are Table 2's."""
-    pd_t2 = all(_same((c.kp[ch], c.kd[ch]), PAPER_PD[ch]) for ch in chans)
-    if len(chans) == 1:
-        ch = chans[0]
-        pd = f"kp = {_g(c.kp[ch])}, kd = {_g(c.kd[ch])}"
-    else:
-        pd = "kp, kd: " + "; ".join(f"{ch} {_g(c.kp[ch])}, {_g(c.kd[ch])}" for ch in chans)
-    if c.kind in ("pd", "pid"):
-        lead = f"{chans[0]} gains " if len(chans) == 1 else "gains "
-        if c.kind == "pid":
-            pd += ", ki " + ", ".join(_g(c.ki[ch]) for ch in chans)
-        return lead + pd + (" (Table 2 PD gains)" if pd_t2 else " (not Table 2's PD gains)")
-    eso = [tuple(c.eso_gains[ch]) for ch in chans]
-    eso_t2 = all(_same(g, PAPER_ESO_GAINS) for g in eso)
-    if len(chans) == 1:
-        txt = f"{chans[0]} gains ESO p1, p2, p3 = {', '.join(map(_g, eso[0]))}, {pd}"
-    elif all(_same(g, eso[0]) for g in eso):
-        txt = f"gains ESO p1, p2, p3 = {', '.join(map(_g, eso[0]))} (all channels); {pd}"
-    else:
-        txt = ("gains ESO p1, p2, p3: " + "; ".join(f"{ch} {', '.join(map(_g, g))}" for ch, g in zip(chans, eso))
-               + f"; {pd}")
-    if eso_t2 and pd_t2:
-        tag = "Table 2 gains"
-    elif eso_t2:
-        tag = "ESO gains as in Table 2, PD gains not"
-    elif pd_t2:
-        tag = "PD gains as in Table 2, ESO gains not"
-    else:
-        tag = "gains differ from Table 2"
-    bs = [(ch, c.bhat_scale[ch]) for ch in chans if not math.isclose(c.bhat_scale[ch], 1.0)]
-    if bs:
-        txt += "; b0 scaled " + ", ".join(f"x{_g(s)} ({ch})" for ch, s in bs)
-    return f"{txt} ({tag})"
+    """The gains of ``chans`` as run, and whether they are Table 2's: the kind's own text."""
+    return controllers.get(c.kind).gains(c, list(chans))
 
 
 def _describe(scenario, channel=None) -> str:
     """One line: the scenario's name and what was run (controller and gains of ``channel``, or
-    of all channels; disturbances; sensors). Built from the values, not the description text."""
+    of all channels, in the kind's words; disturbances; sensors). Built from the values, not the
+    description text."""
     if scenario is None:
         return "scenario: unknown (the result carries no scenario, so neither controller nor gains are known)"
     c = scenario.controller
     chans = [channel] if channel else list(CHANNELS)
-    if c.kind == "adrc":
-        ctrl = f"ADRC ({c.discretisation.upper()} ESO, {c.rate_hz:g} Hz); {_gains(c, chans)}"
-    elif c.kind == "pd":
-        ctrl = f"PD without observer ({c.rate_hz:g} Hz); {_gains(c, chans)}"
-    elif c.kind == "pid":
-        ctrl = f"PID with anti-windup, without observer ({c.rate_hz:g} Hz); {_gains(c, chans)}"
-    else:
-        U = ", ".join(f"{_g(u)} {unit}" for u, unit in zip(c.open_loop_U, ("N", "N", "N", "N m")))
-        ctrl = f"no controller (open loop, U1..U4 = {U})"
+    ctrl = controllers.get(c.kind).describe(c, chans)
     d = scenario.disturbances
     on = [name for name, flag in (("drag", d.drag.enabled), (f"ground effect (rho {_g(d.ground_effect.rho)})",
                                                               d.ground_effect.enabled),
@@ -261,7 +215,7 @@ def _describe(scenario, channel=None) -> str:
     noise = {k: v for k, v in scenario.sensors.noise_std.items() if v > 0}
     sens = ("sensor noise std " + ", ".join(f"{k} {_g(v)}" for k, v in noise.items())) if noise else "ideal sensors"
     model = scenario.controller.model
-    if c.kind != "off" and model is not None and model.vehicle != scenario.vehicle:
+    if controllers.closed_loop(c.kind) and model is not None and model.vehicle != scenario.vehicle:
         diff = [k for k in ("mass", "Ixx", "Iyy", "Izz", "arm_length", "g") if getattr(model.vehicle, k) !=
                 getattr(scenario.vehicle, k)]
         ctrl += "; the controller's model differs: " + ", ".join(

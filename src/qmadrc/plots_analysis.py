@@ -160,7 +160,7 @@ def analysis_figures(scenario, loops: dict, margins: dict, outdir, limit=None, a
     out.mkdir(parents=True, exist_ok=True)
     jobs = [(f"loop_{ch}.png", lambda ch=ch: fig_loop(loops[ch], margins[ch], scenario, state)) for ch in loops]
     jobs.append(("nyquist.png", lambda: fig_nyquist(loops, scenario, state)))
-    if scenario.controller.kind == "adrc":
+    if analysis.observer_law(scenario):
         jobs.append(("gyro_coupling.png", lambda: fig_gyro(scenario, limit=limit, at=at, state=state)))
     paths = []
     for name, make in jobs:

@@ -108,11 +108,49 @@ class ControllerModel:
 
 _MODEL_KEYS = set(Vehicle.LIMITS) | {"ground_effect", "ground_effect_rho", "skid_height"}
 
-# [controller]: the kind, the model, and the keys the controller kinds declare (qmadrc.controllers).
-CONTROLLER_TABLE = Table("controller", [
-    Key("kind", "adrc", lambda k, v, cur: _choice(k, v, engine.KINDS), check=lambda k, v: _choice(k, v, engine.KINDS),
-        doc=f"controller kind: one of {', '.join(engine.KINDS)}"),
-] + controllers.keys())
+# [controller]: the kind, the model, the plug-in file and the keys of the kind (qmadrc.controllers):
+# the common ones and the kind's own, one table per kind.
+def _kind(k, v, cur=None):
+    controllers.get(v)
+    return v
+
+
+KIND_KEY = Key("kind", "adrc", _kind, check=_kind,
+               doc=f"controller kind: one of {', '.join(controllers.REGISTRY)}, or a plug-in's NAME")
+_TABLES: dict = {}  # kind -> (its module, its Table)
+
+
+def controller_table(kind: str) -> Table:
+    """The [controller] keys of a scenario of ``kind`` (``kind``, the common keys, the kind's own).
+
+    Parameters
+    ----------
+    kind : str
+        A registered ``controller.kind``.
+
+    Returns
+    -------
+    Table
+        The table the TOML reader, the writer and ``Controller``'s validation walk.
+    """
+    mod = controllers.get(kind)
+    got = _TABLES.get(kind)
+    if got is None or got[0] is not mod:
+        got = _TABLES[kind] = (mod, Table("controller", [KIND_KEY] + controllers.kind_keys(kind)))
+    return got[1]
+
+
+# Every built-in kind's keys, for the documentation (a scenario reads controller_table(kind)).
+CONTROLLER_TABLE = Table("controller", [KIND_KEY] + controllers.keys())
+
+
+def _foreign(key: str, kind: str) -> ScenarioError | None:
+    """The refusal of a [controller] key another kind has, naming the kinds that have it."""
+    have = controllers.owners(key)
+    if not have:
+        return None
+    return ScenarioError(f"controller.{key} is a key of kind{'s' if len(have) > 1 else ''} "
+                         f"{', '.join(repr(k) for k in have)}, not of {kind!r}")
 
 
 def _controller_values(c) -> dict:
@@ -120,20 +158,77 @@ def _controller_values(c) -> dict:
     return {f.name: getattr(c, f.name) for f in fields(c) if f.name != "model"}
 
 
-def _controller_post_init(self):
-    CONTROLLER_TABLE.check(_controller_values(self))
-    if self.model is not None and not isinstance(self.model, ControllerModel):
-        raise ScenarioError(f"controller.model must be a ControllerModel or None, got {show(self.model)}")
+class Controller:
+    """Controller settings: ``kind`` and the keys of that kind's table (:func:`controller_table`:
+    the common keys and the kind's own; per-channel values as {roll, pitch, yaw, altitude}
+    dicts); ``model`` is the ControllerModel, or None for the scenario's own vehicle (the
+    nominal one).
+
+    ``Controller(kind="pid", ki=...)`` builds the configuration of that kind, an instance of a
+    frozen dataclass made from its keys (a subclass of this class, one per kind); a key of
+    another kind is refused by name. ``dataclasses.replace(c, kind="pd")`` changes the kind,
+    keeping the keys the new kind has.
+    """
+
+    def __new__(cls, *args, **kw):
+        kind = args[0] if args else kw.get("kind", getattr(cls, "_kind", "adrc"))
+        target = _config_class(kind)
+        extra = [k for k in kw if k not in target._names]
+        if extra and cls is not Controller and cls is not target:
+            # dataclasses.replace of another kind's configuration: its own keys stay behind.
+            return target(*args, **{k: v for k, v in kw.items() if k not in extra})
+        if extra:
+            raise _foreign(extra[0], kind) or ScenarioError(
+                f"unknown key controller.{extra[0]}; allowed in [controller] for kind {kind!r}: "
+                f"{', '.join(sorted(target._names))}")
+        if issubclass(target, cls):
+            return object.__new__(target)  # its __init__ follows, with these arguments
+        return target(*args, **kw)
+
+    def __reduce__(self):
+        # By value, with where the kind comes from: a worker process may not have the plug-in yet.
+        mod = controllers.get(self.kind)
+        src = (mod.__name__, getattr(mod, "__file__", None)) if controllers.is_plugin(self.kind) else None
+        return _rebuild_controller, (src, {f.name: getattr(self, f.name) for f in fields(self)})
 
 
-Controller = make_dataclass(
-    "Controller",
-    [(k.name, object, field(default_factory=k.default_value)) for k in CONTROLLER_TABLE.keys if k.writes is None]
-    + [("model", object, None)],
-    frozen=True, namespace={"__post_init__": _controller_post_init, "__module__": __name__, "__doc__": (
-        "Controller settings: the fields are the keys of CONTROLLER_TABLE (per-channel values as "
-        "{roll, pitch, yaw, altitude} dicts); ``model`` is the ControllerModel, or None for the "
-        "scenario's own vehicle (the nominal one).")})
+def _rebuild_controller(src, values):
+    if src is not None and values["kind"] not in controllers.REGISTRY:
+        name, path = src
+        mod = sys.modules.get(name)
+        controllers.register(mod) if mod is not None else controllers.load_plugin(path)
+    return Controller(**values)
+
+
+_CONFIGS: dict = {}  # kind -> (its module, its configuration class)
+
+
+def _config_class(kind) -> type:
+    """The frozen dataclass of a kind's configuration (made once per registered module)."""
+    KIND_KEY.check("controller.kind", kind)
+    mod = controllers.get(kind)
+    got = _CONFIGS.get(kind)
+    if got is not None and got[0] is mod:
+        return got[1]
+    table = controller_table(kind)
+
+    def post_init(self):
+        table.check(_controller_values(self))  # as given (a tuple stays a tuple: equality)
+        if self.kind != kind:
+            raise ScenarioError(f"controller.kind = {self.kind!r} in the configuration of kind {kind!r}")
+        if self.model is not None and not isinstance(self.model, ControllerModel):
+            raise ScenarioError(f"controller.model must be a ControllerModel or None, got {show(self.model)}")
+
+    specs = ([("kind", object, field(default=kind))]
+             + [(k.name, object, field(default_factory=k.default_value)) for k in table.keys[1:] if k.writes is None]
+             + [("model", object, field(default=None))])
+    cls = make_dataclass(f"Controller_{kind}", specs, bases=(Controller,), frozen=True, namespace={
+        "__post_init__": post_init, "__module__": __name__, "__qualname__": "Controller", "_kind": kind,
+        "_names": frozenset(n for n, _, _ in specs), "__doc__": (
+            f"The configuration of controller kind {kind!r}: the common [controller] keys and its own "
+            f"({', '.join(k.name for k in mod.KEYS) or 'none'}); see Controller.")})
+    _CONFIGS[kind] = (mod, cls)
+    return cls
 
 
 def _reference_key(ref):
@@ -316,7 +411,13 @@ class Scenario:
                 veh.pop(k)
             veh["geometry"] = {f.name: getattr(self.geometry, f.name) for f in fields(Geometry)}
         out["vehicle"] = veh
-        out["controller"] = CONTROLLER_TABLE.dump(_controller_values(c))
+        out["controller"] = controller_table(c.kind).dump(_controller_values(c))
+        if controllers.is_plugin(c.kind):
+            # The absolute path: the saved file finds the plug-in wherever it is saved.
+            f = getattr(controllers.get(c.kind), "__file__", None)
+            if f:
+                out["controller"] = {"kind": c.kind, "plugin": str(Path(f).resolve()),
+                                     **{k: v for k, v in out["controller"].items() if k != "kind"}}
         if c.model is not None:
             out["controller"]["model"] = c.model.to_dict()
         for name, (table, flat, _) in _SECTIONS.items():
@@ -344,21 +445,56 @@ class Scenario:
         Path(path).write_text(self.to_toml(), encoding="utf-8")
 
     @classmethod
-    def from_toml(cls, text: str, source: str = "<string>") -> "Scenario":
-        return cls.from_dict(parse_toml(text, source), source=source)
+    def from_toml(cls, text: str, source: str = "<string>", folder=None) -> "Scenario":
+        """A scenario from TOML text (what differs from the default).
+
+        Parameters
+        ----------
+        text : str
+            The TOML text.
+        source : str, optional
+            Where it comes from, prefixed to every error.
+        folder : str or os.PathLike, optional
+            The folder a relative ``controller.plugin`` path is read from; default: the current
+            directory.
+
+        Returns
+        -------
+        Scenario
+        """
+        return cls.from_dict(parse_toml(text, source), source=source, folder=folder)
 
     @classmethod
     def load(cls, path) -> "Scenario":
-        """Read a scenario file (UTF-8 TOML listing what differs from the default)."""
-        return cls.from_toml(read_text(path, "scenario file"), str(path))
+        """Read a scenario file (UTF-8 TOML listing what differs from the default); a relative
+        ``controller.plugin`` is taken from the file's folder."""
+        return cls.from_toml(read_text(path, "scenario file"), str(path), folder=Path(path).parent)
 
     @classmethod
-    def from_dict(cls, data: dict, base: "Scenario | None" = None, source: str | None = None) -> "Scenario":
+    def from_dict(cls, data: dict, base: "Scenario | None" = None, source: str | None = None,
+                  folder=None) -> "Scenario":
         """Overlay ``data`` (a partial scenario) on ``base`` (default: the paper's experiment).
 
         Without ``base``, a top-level ``base`` key names the preset ``data`` changes (``base =
         "paper-corrected"``, one of :data:`PRESETS`); with one it is refused, since the scenario
-        it would replace was given."""
+        it would replace was given.
+
+        Parameters
+        ----------
+        data : dict
+            The partial scenario, as read from TOML.
+        base : Scenario, optional
+            The scenario ``data`` changes.
+        source : str, optional
+            Where ``data`` comes from, prefixed to every error.
+        folder : str or os.PathLike, optional
+            The folder a relative ``controller.plugin`` path is read from (the scenario file's);
+            default: the current directory.
+
+        Returns
+        -------
+        Scenario
+        """
         try:
             if isinstance(data, dict) and "base" in data:
                 data = dict(data)
@@ -367,7 +503,7 @@ class Scenario:
                     raise ScenarioError(f"base = {show(name)}: a scenario names its preset only at the top of a file "
                                         f"(or of a dict read as one), not in a change to another scenario")
                 base = PRESETS[_choice("base", name, sorted(PRESETS))]()
-            return _from_dict(data, base or cls())
+            return _from_dict(data, base or cls(), folder)
         except (ParameterError, ScenarioError) as e:
             raise ScenarioError(f"{source}: {e}" if source else str(e)) from None
 
@@ -507,7 +643,7 @@ class Scenario:
                 f"simulation.substeps = {s.substeps} takes {n * s.substeps:.3g} plant steps, beyond "
                 f"simulation.max_steps = {s.max_steps:.3g} (about 0.3 us each); shorten the run, lower "
                 f"the rate, or raise simulation.max_steps")
-        if c.kind != "off" and v.hover_thrust >= v.max_thrust:
+        if controllers.closed_loop(c.kind) and v.hover_thrust >= v.max_thrust:
             raise ScenarioError(
                 f"vehicle.mass = {v.mass:g} kg cannot hover: it needs U1 = m g = {v.hover_thrust:.4g} N and "
                 f"the rotors give at most 4 kf omega_max^2 = {v.max_thrust:.4g} N (vehicle.kf, "
@@ -665,8 +801,14 @@ def _commented(key: Key) -> list[str]:
 def show_toml(scenario: Scenario) -> str:
     """The complete scenario as TOML, with the keys that replace others shown as comments."""
     geo = scenario.geometry or Geometry()
+    kind = scenario.controller.kind
+    others = [f"{n} ({', '.join(k.name for k in m.KEYS if k.writes is None) or 'no keys of its own'})"
+              for n, m in controllers.REGISTRY.items() if n != kind]
     alternatives = {**_ALTERNATIVES, "controller": [
-        line for k in CONTROLLER_TABLE.keys if k.writes is not None for line in _commented(k)]}
+        line for k in controller_table(kind).keys if k.writes is not None for line in _commented(k)] + [
+        line for line in textwrap.wrap(f"other kinds, each with its own keys: {'; '.join(others)}; a kind of your own: "
+                                       f"plugin = \"my_controller.py\" (examples/controllers/my_pd.py)", 94,
+                                       initial_indent="# ", subsequent_indent="#     ")]}
     if scenario.reference.profiles:
         alternatives.pop("reference")
     if scenario.geometry is None:
@@ -787,7 +929,7 @@ _TOP_KEYS_ORDER = ("name", "description", "vehicle", "disturbances", "controller
 _TOP_KEYS = set(_TOP_KEYS_ORDER) | {"base"}  # base: the preset a file changes (Scenario.from_dict)
 
 
-def _from_dict(data: dict, base: Scenario) -> Scenario:
+def _from_dict(data: dict, base: Scenario, folder=None) -> Scenario:
     _take("scenario", data, _TOP_KEYS)
     changes = {}
     for k in ("name", "description"):
@@ -822,9 +964,31 @@ def _from_dict(data: dict, base: Scenario) -> Scenario:
 
     if "controller" in data:
         b = base.controller
-        cd = dict(_take("controller", data["controller"], set(CONTROLLER_TABLE.by_name) | {"model"}))
+        cd = data["controller"]
+        if not isinstance(cd, dict):
+            raise ScenarioError(f"[controller] must be a table, got {show(cd)}")
+        cd = dict(cd)
         md = cd.pop("model", None)
-        values = CONTROLLER_TABLE.parse(cd, _controller_values(b))
+        plugin = cd.pop("plugin", None)
+        if plugin is not None:
+            if not isinstance(plugin, str) or not plugin:
+                raise ScenarioError(f"controller.plugin must be the path of a Python file, got {show(plugin)}")
+            path = Path(plugin).expanduser()
+            mod = controllers.load_plugin(path if path.is_absolute() else Path(folder or ".") / path)
+            if cd.setdefault("kind", mod.NAME) != mod.NAME:
+                raise ScenarioError(f"controller.plugin = {plugin!r} defines kind {mod.NAME!r}, but controller.kind = "
+                                    f"{show(cd['kind'])}: set controller.kind = {mod.NAME!r}")
+        kind = _kind("controller.kind", cd.get("kind", b.kind))
+        table = controller_table(kind)
+        for k in cd:
+            if k not in table.by_name:
+                e = _foreign(k, kind)
+                if e is not None:
+                    raise e
+        _take("controller", cd, set(table.by_name) | {"model", "plugin"})
+        # The base's values of the keys this kind has; the others (a kind changed) start at their defaults.
+        values = table.parse(cd, {**table.defaults(), **{k: v for k, v in _controller_values(b).items()
+                                                         if k in table.by_name}})
         model = b.model
         if md is not None:
             vehicle = changes.get("vehicle", base.vehicle)

@@ -308,8 +308,7 @@ class Problem:
         if requirements.robust:
             # Pinned: robust samples change the true vehicle, the controller keeps its model of it.
             self.base = self.base.pinned()
-        if self.base.controller.kind != "adrc":
-            raise ScenarioError("tuning needs controller.kind = 'adrc'")
+        controllers.require(self.base.controller.kind, "tuning", "tuning")
         self.segments = requirements.segments(self.base)
         self.decimate = decimate
         # The constraints as a compiled table over the log's columns, and the tracking terms.

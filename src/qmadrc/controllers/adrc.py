@@ -8,18 +8,56 @@ this module only uses them.
 
 from __future__ import annotations
 
+import math
+
 from numba import njit
 
 from .. import adrc as eso
 from ..channels import INPUT
-from .base import GAIN_KEYS, K_KD, K_KP
-from .base import pack_gains
+from .base import GAIN_KEYS, K_KD, K_KP, fmt, same, pack_gains, pd_text, table2_pd
 
 NAME = "adrc"
 CODE = 2
 COLUMNS = ()
 KEYS = list(GAIN_KEYS)
+SUPPORTS = frozenset({"tuning", "analysis"})
 pack = pack_gains  # kp and kd are all it has
+
+
+def describe(c, chans) -> str:
+    """The caption's controller part."""
+    return f"ADRC ({c.discretisation.upper()} ESO, {c.rate_hz:g} Hz); {gains(c, chans)}"
+
+
+def gains(c, chans) -> str:
+    """The observer and PD gains of ``chans`` as run, and whether they are Table 2's."""
+    pd, pd_t2 = pd_text(c, chans), table2_pd(c, chans)
+    obs = [tuple(c.eso_gains[ch]) for ch in chans]
+    eso_t2 = all(same(g, eso.PAPER_ESO_GAINS) for g in obs)
+    if len(chans) == 1:
+        txt = f"{chans[0]} gains ESO p1, p2, p3 = {', '.join(map(fmt, obs[0]))}, {pd}"
+    elif all(same(g, obs[0]) for g in obs):
+        txt = f"gains ESO p1, p2, p3 = {', '.join(map(fmt, obs[0]))} (all channels); {pd}"
+    else:
+        txt = ("gains ESO p1, p2, p3: " + "; ".join(f"{ch} {', '.join(map(fmt, g))}" for ch, g in zip(chans, obs))
+               + f"; {pd}")
+    if eso_t2 and pd_t2:
+        tag = "Table 2 gains"
+    elif eso_t2:
+        tag = "ESO gains as in Table 2, PD gains not"
+    elif pd_t2:
+        tag = "PD gains as in Table 2, ESO gains not"
+    else:
+        tag = "gains differ from Table 2"
+    bs = [(ch, c.bhat_scale[ch]) for ch in chans if not math.isclose(c.bhat_scale[ch], 1.0)]
+    if bs:
+        txt += "; b0 scaled " + ", ".join(f"x{fmt(s)} ({ch})" for ch, s in bs)
+    return f"{txt} ({tag})"
+
+
+def law(c, ch) -> dict:
+    """The channel's law for the frequency analysis: the PD on the observer's estimates."""
+    return {"form": "observer", "kp": c.kp[ch], "kd": c.kd[ch]}
 
 
 @njit(cache=True, error_model="numpy")

@@ -1,27 +1,60 @@
-"""The controller contract and the controller vector's common part.
+"""The controller contract, the keys common to every kind and the controller vector's common part.
 
-A controller kind is one module in this package with:
+To implement a controller kind, write a module (in this package, or a file of your own: see
+``examples/controllers/my_pd.py``) that defines:
 
-- ``NAME`` (its ``controller.kind``) and ``CODE`` (a small integer, unique);
-- ``KEYS``: its own ``[controller]`` keys (:class:`qmadrc.fields.Key`), merged into the
-  ``[controller]`` table; keys shared by several kinds (``kp``, ``kd``) live in :data:`GAIN_KEYS`;
-- ``pack(controller, C)``: writes its parameters into the block ``C[C_K:C_K + K_SIZE]``;
-- ``command(C, XC, xh, y, x, r, dr, ib, Pn, Tc, U)`` (compiled): the commanded U1..U4 into
-  ``U`` from the measurements ``y`` (phi, theta, psi, z), the true state ``x`` (for the rates,
-  read as gyros and a vertical-speed sensor), the observer estimates ``xh`` (4, 3), the
-  references ``r`` and their slopes ``dr``, the inverse input gains ``ib`` of its model of
-  the vehicle and that model's packed parameters ``Pn``;
-- optionally ``after(C, XC, y, r, dr, x, U, Ua, b, Tc)`` (compiled): its state update once
-  the applied inputs ``Ua`` are known (integrators with anti-windup); ``XC`` (4, NXC) is its
-  state, zero at the start;
-- ``COLUMNS``: its extra logged columns (at most NEXTRA names) and, if any, ``log(XC, out)``
-  writing them into ``out``.
+1. ``NAME``: a str, the ``controller.kind`` that selects it (``"adrc"``, ``"pd"``, ...).
+2. ``CODE``: an int, the kind's number in the compiled loop. The built-ins have 0-3 and set it
+   themselves; :func:`qmadrc.controllers.register` assigns a plug-in a unique one from 100 up
+   (a plug-in does not set it).
+3. ``KEYS``: a list of :class:`qmadrc.fields.Key`, the kind's OWN ``[controller]`` keys and
+   only those (it may include :data:`GAIN_KEYS` for ``kp``, ``kd`` and ``controller_bandwidth``).
+   The keys of every kind, :data:`COMMON_KEYS` (``rate_hz``, the observer's, ``bhat_*``), and
+   ``kind``, ``model`` and ``plugin`` are not its to declare. A scenario of this kind accepts
+   exactly these keys besides the common ones; a key of another kind is refused by name.
+4. ``pack(config, C)``: writes the kind's parameters, read from the configuration object
+   ``config`` (its keys as attributes: ``config.kp["roll"]``), into the block
+   ``C[C_K:C_K + K_SIZE]`` (``K_SIZE`` = 16 floats) and nowhere else.
+5. ``command(C, XC, xh, ym, r, dr, ib, Pn, Tc, U)``, compiled with ``numba.njit``: writes the
+   commanded U1..U4 into ``U`` (4) from
+   ``ym`` (12) the measurements, in state order phi, dphi, theta, dtheta, psi, dpsi, z, dz, x,
+   dx, y, dy, as the sensor block measures them (``channels.STATE[ch]`` is channel ``ch``'s
+   output, ``+ 1`` its rate); ``xh`` (4, 3) the extended state observers' estimates (output,
+   rate, total disturbance) per channel; ``r``, ``dr`` (4) the references and their slopes, in
+   channel order roll, pitch, yaw, altitude; ``ib`` (4) the inverse input gains of the kind's
+   model of the vehicle; ``Pn`` that model's packed parameters (``qmadrc._layout``: ``Pn[GRAV]``
+   is its gravity); ``Tc`` the control period, s; ``C`` the controller vector and ``XC``
+   (4, ``NXC`` = 2) the kind's state, zero at the start. ``channels.INPUT[ch]`` is the input
+   U1..U4 of channel ``ch``. It receives no true state: it reads what the sensors measure.
+6. Optionally ``after(C, XC, ym, r, dr, U, Ua, b, Tc)`` (njit): its state update once the
+   applied (saturated) inputs ``Ua`` are known, beside the commanded ``U`` and the model's input
+   gains ``b`` (integrators with anti-windup, as :mod:`.pid`).
+7. ``COLUMNS``: a tuple of at most ``NEXTRA`` = 4 names of extra logged columns (``()`` for
+   none), with, if there are any, ``log(XC, out)`` (njit) writing them into ``out``.
+8. ``describe(config, channels) -> str``: what the figures' captions say of the controller
+   ("ADRC (ZOH ESO, 1000 Hz); gains ..."), for the list of channel names a figure shows; and
+   ``gains(config, channels) -> str``: the gain text of those channels ("" for a kind without
+   gains). :func:`fmt`, :func:`same`, :func:`pd_text` and :func:`table2_pd` below help.
+9. ``SUPPORTS``: a frozenset of the studies the kind supports, from ``{"tuning", "analysis"}``;
+   a study refuses any other kind with an error naming the kind and what it supports.
+   ``"tuning"`` (``qmadrc tune``: the observer gains with ``kp`` and ``kd``) needs the kind to
+   have :data:`GAIN_KEYS`; ``"analysis"`` (``qmadrc analyze``: margins of the linearised loop)
+   needs ``law(config, channel) -> dict``, the channel's law as the analysis models it:
+   ``{"form": "observer", "kp": .., "kd": ..}`` (the ADRC's PD on the observer's estimates,
+   disturbance cancelled) or ``{"form": "state", "kp": .., "kd": .., "ki": ..}`` (a PD, PID if
+   ``ki`` > 0, on the measured output and rate).
+10. Optionally ``CLOSED_LOOP = False`` for a kind that flies no references (``off``): missions
+    refuse it, and the hover-thrust check and the caption's note on the controller's model skip it.
 
-:mod:`qmadrc.controllers` registers the modules; :mod:`qmadrc.controllers._dispatch` is the one
-place that switches on the kind inside the compiled loop.
+Compile its functions with plain ``@njit(cache=True, error_model="numpy")`` (see
+:mod:`._dispatch` for why not ``inline="always"``). :mod:`qmadrc.controllers` registers the
+built-in modules; :func:`qmadrc.controllers.register` checks a plug-in against 1-10 and registers
+it; :mod:`._dispatch` is the one place that switches on a built-in kind inside the compiled loop.
 """
 
 from __future__ import annotations
+
+import math
 
 from .. import adrc as eso
 from ..adrc import MAX_BANDWIDTH, MIN_BANDWIDTH, PAPER_PD, pd_from_bandwidth
@@ -69,6 +102,30 @@ def pack_gains(c, C) -> None:
     for i, ch in enumerate(NAMES):
         C[K_KP + i] = c.kp[ch]
         C[K_KD + i] = c.kd[ch]
+
+
+def fmt(v) -> str:
+    """A gain as captions print it (6 significant digits)."""
+    return f"{float(v):.6g}"
+
+
+def same(a, b) -> bool:
+    """Whether two gain tuples are equal to 1e-9 (a gain read back from text is Table 2's)."""
+    a, b = tuple(map(float, a)), tuple(map(float, b))
+    return len(a) == len(b) and all(math.isclose(x, y, rel_tol=1e-9, abs_tol=1e-12) for x, y in zip(a, b))
+
+
+def table2_pd(c, chans) -> bool:
+    """Whether ``kp`` and ``kd`` of every channel in ``chans`` are Table 2's."""
+    return all(same((c.kp[ch], c.kd[ch]), PAPER_PD[ch]) for ch in chans)
+
+
+def pd_text(c, chans) -> str:
+    """``kp`` and ``kd`` of ``chans`` as captions print them."""
+    if len(chans) == 1:
+        ch = chans[0]
+        return f"kp = {fmt(c.kp[ch])}, kd = {fmt(c.kd[ch])}"
+    return "kp, kd: " + "; ".join(f"{ch} {fmt(c.kp[ch])}, {fmt(c.kd[ch])}" for ch in chans)
 
 
 def _pd_from_bandwidth(key, v, cur):

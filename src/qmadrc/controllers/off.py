@@ -5,18 +5,31 @@ from __future__ import annotations
 from numba import njit
 
 from ..fields import Key, numbers
-from .base import C_K
+from .base import C_K, fmt
 
 NAME = "off"
 CODE = 0
 K_U = C_K
 COLUMNS = ()
+SUPPORTS = frozenset()
+CLOSED_LOOP = False  # it flies no references
 U_LIMITS = (-1e4, 1e4)
 KEYS = [
     Key("open_loop_U", (19.62, 0.0, 0.0, 0.0), lambda k, v, cur: tuple(numbers(k, v, 4, *U_LIMITS)),
         check=lambda k, v: numbers(k, list(v) if isinstance(v, tuple) else v, 4, *U_LIMITS), dump=list,
         doc="U1..U4 held constant (N, N, N, N m)"),
 ]
+
+
+def describe(c, chans) -> str:
+    """The caption's controller part: the constant inputs."""
+    U = ", ".join(f"{fmt(u)} {unit}" for u, unit in zip(c.open_loop_U, ("N", "N", "N", "N m")))
+    return f"no controller (open loop, U1..U4 = {U})"
+
+
+def gains(c, chans) -> str:
+    """No gains."""
+    return ""
 
 
 def pack(c, C) -> None:

@@ -7,14 +7,30 @@ from numba import njit
 
 from .. import _layout as L
 from ..channels import INPUT, STATE
-from .base import GAIN_KEYS, K_KD, K_KP
-from .base import pack_gains
+from .base import GAIN_KEYS, K_KD, K_KP, pack_gains, pd_text, table2_pd
 
 NAME = "pd"
 CODE = 1
 COLUMNS = ()
 KEYS = list(GAIN_KEYS)
+SUPPORTS = frozenset({"analysis"})
 pack = pack_gains  # kp and kd are all it has
+
+
+def describe(c, chans) -> str:
+    """The caption's controller part."""
+    return f"PD without observer ({c.rate_hz:g} Hz); {gains(c, chans)}"
+
+
+def gains(c, chans) -> str:
+    """kp and kd of ``chans`` as run, and whether they are Table 2's."""
+    lead = f"{chans[0]} gains " if len(chans) == 1 else "gains "
+    return lead + pd_text(c, chans) + (" (Table 2 PD gains)" if table2_pd(c, chans) else " (not Table 2's PD gains)")
+
+
+def law(c, ch) -> dict:
+    """The channel's law for the frequency analysis: a PD on the measured output and rate."""
+    return {"form": "state", "kp": c.kp[ch], "kd": c.kd[ch], "ki": 0.0}
 
 
 @njit(cache=True, error_model="numpy")

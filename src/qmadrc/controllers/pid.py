@@ -19,7 +19,7 @@ from .. import _layout as L
 from ..adrc import PAPER_PD
 from ..channels import INPUT, NAMES, STATE
 from ..fields import Key, per_channel_numbers
-from .base import C_K, GAIN_KEYS, K_KD, K_KP, pack_gains
+from .base import C_K, GAIN_KEYS, K_KD, K_KP, fmt, pack_gains, pd_text, table2_pd
 
 NAME = "pid"
 CODE = 3
@@ -33,6 +33,25 @@ KEYS = list(GAIN_KEYS) + [
     Key("anti_windup_time", lambda: {ch: 0.2 for ch in NAMES}, **per_channel_numbers(1e-4, 1e4),
         doc="back-calculation time constant Tt per channel, s (pid)"),
 ]
+
+SUPPORTS = frozenset({"analysis"})
+
+
+def describe(c, chans) -> str:
+    """The caption's controller part."""
+    return f"PID with anti-windup, without observer ({c.rate_hz:g} Hz); {gains(c, chans)}"
+
+
+def gains(c, chans) -> str:
+    """kp, kd and ki of ``chans`` as run, and whether kp and kd are Table 2's."""
+    lead = f"{chans[0]} gains " if len(chans) == 1 else "gains "
+    txt = pd_text(c, chans) + ", ki " + ", ".join(fmt(c.ki[ch]) for ch in chans)
+    return lead + txt + (" (Table 2 PD gains)" if table2_pd(c, chans) else " (not Table 2's PD gains)")
+
+
+def law(c, ch) -> dict:
+    """The channel's law for the frequency analysis: a PID on the measured output and rate."""
+    return {"form": "state", "kp": c.kp[ch], "kd": c.kd[ch], "ki": c.ki[ch]}
 
 
 def pack(c, C) -> None:

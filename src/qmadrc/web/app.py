@@ -89,7 +89,8 @@ def fields_of(s: Scenario) -> list[dict]:
     for i, name in enumerate(("p1", "p2", "p3")):
         num(f"controller.eso_gains[{i}]", name, "observer (all channels)", p[i], *_GAIN_RANGE[name], log=True,
             mode="gains")
-    for ch in CHANNELS:
+    pd = hasattr(c, "kp")  # a kind with kp and kd (controllers.base.GAIN_KEYS); off has none
+    for ch in CHANNELS if pd else ():
         n = ch.name
         num(f"controller.kp.{n}", f"kp {n}", "controller", c.kp[n], *_GAIN_RANGE["kp"], log=True, mode="gains")
         num(f"controller.kd.{n}", f"kd {n}", "controller", c.kd[n], *_GAIN_RANGE["kd"], log=True, mode="gains")
@@ -97,8 +98,9 @@ def fields_of(s: Scenario) -> list[dict]:
         n = ch.name
         num(f"controller.eso_bandwidth.{n}", f"wo {n}", "bandwidths", c.eso_gains[n][0] / 3.0, *_GAIN_RANGE["wo"],
             log=True, mode="bandwidth", unit="rad/s")
-        num(f"controller.controller_bandwidth.{n}", f"wc {n}", "bandwidths", math.sqrt(c.kp[n]),
-            *_GAIN_RANGE["wc"], log=True, mode="bandwidth", unit="rad/s")
+        if pd:
+            num(f"controller.controller_bandwidth.{n}", f"wc {n}", "bandwidths", math.sqrt(c.kp[n]),
+                *_GAIN_RANGE["wc"], log=True, mode="bandwidth", unit="rad/s")
     d = s.disturbances
     flat = {"drag": d.drag.enabled, "ground_effect": d.ground_effect.enabled, "wind": d.wind.enabled,
             "com_coupling": d.com_coupling, "ground_contact": d.ground_contact}
@@ -275,7 +277,7 @@ class Model:
         c = s.controller
         meta = {"ok": True, "channels": chans, "requirements": {k: v for k, v in req.items() if k != "bounds"},
                 "controller": {"eso_gains": {n: list(c.eso_gains[n]) for n in c.eso_gains},
-                               "kp": dict(c.kp), "kd": dict(c.kd)}}
+                               **({"kp": dict(c.kp), "kd": dict(c.kd)} if hasattr(c, "kp") else {})}}
         # The curves are written as text (5 significant digits), the rest by json: one JSON object.
         return {"__raw__": '{"t":' + _series_json(t[idx]) + ',"series":{' + ",".join(parts) + "},"
                 + json.dumps(meta)[1:-1]}

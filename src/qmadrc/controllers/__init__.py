@@ -236,7 +236,7 @@ def load_plugin(path, key: str = "controller.plugin"):
     if not p.is_file():
         raise ScenarioError(f"{key} = {str(path)!r}: not a file")
     if p in _PLUGINS:
-        return _PLUGINS[p]
+        return register(_PLUGINS[p])
     # One module name per resolved path: two plug-ins with one file name do not replace each other.
     name = f"qmadrc_plugin_{p.stem}_{hashlib.sha1(str(p).encode()).hexdigest()[:10]}"
     spec = importlib.util.spec_from_file_location(name, p)

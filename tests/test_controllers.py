@@ -1,0 +1,343 @@
+"""Controller kinds: each owns its keys, packing, captions and studies (the contract of
+qmadrc.controllers.base); a user's kind registers from their own file (qmadrc.controllers.register,
+load_plugin, [controller] plugin); every registered kind runs, batches and draws (conformance)."""
+
+from __future__ import annotations
+
+import dataclasses
+import pickle
+import shutil
+import subprocess
+import sys
+import types
+from pathlib import Path
+
+import numpy as np
+import pytest
+from numba import njit
+
+from qmadrc import analysis, controllers, engine, plots
+from qmadrc.controllers import base
+from qmadrc.errors import ScenarioError
+from qmadrc.fields import Key, number
+from qmadrc.scenario import Controller, Scenario, fig5, paper, show_toml
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / "examples" / "controllers" / "my_pd.py"
+NEEDS_KERNEL = pytest.mark.skipif(not hasattr(engine, "kernel_for"),
+                                  reason="the compiled plug-in path (engine.kernel_for) is not in this tree yet")
+
+
+@pytest.fixture
+def registry():
+    """The registry as it was before the test: registrations are process-wide."""
+    reg, kinds, plugins = dict(controllers.REGISTRY), dict(controllers.KINDS), dict(controllers._PLUGINS)
+    yield controllers
+    for d, saved in ((controllers.REGISTRY, reg), (controllers.KINDS, kinds), (controllers._PLUGINS, plugins)):
+        d.clear()
+        d.update(saved)
+
+
+@pytest.fixture
+def my_pd(registry, tmp_path):
+    """The example plug-in, loaded from a copy (its numba cache stays out of the repository)."""
+    path = tmp_path / "plugins" / "my_pd.py"
+    path.parent.mkdir()
+    shutil.copy(EXAMPLE, path)
+    return registry.load_plugin(path)
+
+
+@njit
+def _command(C, XC, xh, ym, r, dr, ib, Pn, Tc, U):
+    for i in range(4):
+        U[i] = 0.0
+
+
+@njit
+def _log(XC, out):
+    out[0] = XC[0, 0]
+
+
+def _kind(**changes):
+    """A minimal valid plug-in module, with ``changes`` (None: the attribute removed)."""
+    m = types.ModuleType("test_kind")
+    attrs = dict(NAME="test_kind", KEYS=[], pack=lambda c, C: None, command=_command, describe=lambda c, chs: "T",
+                 gains=lambda c, chs: "", SUPPORTS=frozenset())
+    attrs.update(changes)
+    for k, v in attrs.items():
+        if v is not None:
+            setattr(m, k, v)
+    return m
+
+
+# --- per-kind configuration -------------------------------------------------------------
+
+
+def test_a_key_of_another_kind_is_refused_naming_the_key_and_its_kinds():
+    with pytest.raises(ScenarioError, match=r"controller\.ki is a key of kind 'pid', not of 'adrc'"):
+        Scenario.from_toml("[controller]\nki = 1.0\n")
+    with pytest.raises(ScenarioError, match=r"controller\.open_loop_U is a key of kind 'off', not of 'pid'"):
+        paper().updated({"controller": {"kind": "pid", "open_loop_U": [0, 0, 0, 0]}})
+    with pytest.raises(ScenarioError, match=r"controller\.kp is a key of kinds 'pd', 'adrc', 'pid', not of 'off'"):
+        fig5().updated({"controller": {"kp": 1.0}})
+    with pytest.raises(ScenarioError, match=r"controller\.ki is a key of kind 'pid', not of 'adrc'"):
+        Controller(ki={"roll": 1.0, "pitch": 1.0, "yaw": 1.0, "altitude": 1.0})
+    with pytest.raises(ScenarioError, match=r"unknown key\(s\) controller\.nope; allowed in \[controller\]: "
+                                            r"bhat_ground_effect, .*model, open_loop_U, plugin"):
+        fig5().updated({"controller": {"nope": 1.0}})
+
+
+@pytest.mark.parametrize("kind", ["off", "pd", "adrc", "pid"])
+def test_a_scenario_writes_only_its_kinds_keys_and_reads_them_back(kind):
+    s = paper().updated({"controller": {"kind": kind}})
+    own = {k.name for k in controllers.get(kind).KEYS if k.writes is None}
+    common = {k.name for k in base.COMMON_KEYS if k.writes is None}
+    assert set(s.to_dict()["controller"]) == {"kind"} | common | own
+    assert {f.name for f in dataclasses.fields(s.controller)} == {"kind", "model"} | common | own
+    assert Scenario.from_toml(s.to_toml()) == s
+    text = show_toml(s)
+    shown = text[text.index("[controller]"):text.index("[reference]")]
+    for other in {k.name for m in controllers.BUILTIN for k in m.KEYS if k.writes is None} - own:
+        assert f"\n{other} = " not in shown and f"[controller.{other}]" not in shown, other
+
+
+def test_changing_the_kind_keeps_the_keys_both_have_and_drops_the_others():
+    pid = paper().updated({"controller": {"kind": "pid", "kp": {"roll": 50.0}, "ki": 2.0}})
+    adrc = pid.updated({"controller": {"kind": "adrc"}})
+    assert adrc.controller.kp["roll"] == 50.0 and not hasattr(adrc.controller, "ki")
+    again = adrc.updated({"controller": {"kind": "pid"}})
+    assert again.controller.ki == Controller(kind="pid").ki  # the default, not pid's 2.0
+    # dataclasses.replace changes the kind the same way (the old kind's own keys stay behind).
+    assert dataclasses.replace(pid.controller, kind="adrc") == adrc.controller
+    assert dataclasses.replace(adrc.controller, kind="off").open_loop_U == (19.62, 0.0, 0.0, 0.0)
+    assert pickle.loads(pickle.dumps(pid)) == pid
+    assert isinstance(pid.controller, Controller) and type(pid.controller) is not type(adrc.controller)
+
+
+def test_every_shipped_scenario_loads_and_round_trips():
+    files = sorted((ROOT / "examples").glob("*.toml")) + sorted((ROOT / "src" / "qmadrc" / "data").glob("*.toml"))
+    scenarios = [f for f in files if not f.name.startswith(("campaign", "requirements"))]
+    assert len(scenarios) >= 7
+    for f in scenarios:
+        s = Scenario.load(f)
+        assert Scenario.from_toml(s.to_toml()) == s, f
+    from qmadrc.campaign import Campaign
+
+    for f in files:
+        if f.name.startswith("campaign"):
+            Campaign.from_toml(f.read_text())
+
+
+# --- captions and studies ------------------------------------------------------------------
+
+
+def test_captions_are_the_kinds_own_words():
+    cases = {
+        "adrc": "ADRC (ZOH ESO, 1000 Hz); roll gains ESO p1, p2, p3 = 29.5659, 2907, 3000, kp = 90.3979, "
+                "kd = 19.6321 (Table 2 gains)",
+        "pd": "PD without observer (1000 Hz); roll gains kp = 90.3979, kd = 19.6321 (Table 2 PD gains)",
+        "pid": "PID with anti-windup, without observer (1000 Hz); roll gains kp = 90.3979, kd = 19.6321, "
+               "ki 177.47 (Table 2 PD gains)",
+        "off": "no controller (open loop, U1..U4 = 19.62 N, 0 N, 0 N, 0 N m)",
+    }
+    for kind, text in cases.items():
+        s = paper().updated({"controller": {"kind": kind}})
+        assert plots._describe(s, "roll") == f"scenario 'paper': {text}; disturbances: drag, ground effect " \
+                                             f"(rho 8.6), wind, CoM coupling; ideal sensors.", kind
+    assert plots._describe(fig5()).startswith("scenario 'fig5': no controller (open loop, U1..U4 = 18.639 N")
+    assert plots._gains(fig5().controller, ["roll"]) == ""
+
+
+def test_a_plugins_figures_carry_its_own_caption(my_pd):
+    s = paper().updated({"controller": {"kind": "my_pd", "kp": {"roll": 80.0}}})
+    text = plots._describe(s, "roll")
+    assert "my PD, a plug-in (1000 Hz); roll gains kp = 80, kd = 19.6321 (not Table 2's PD gains)" in text
+    assert "open loop" not in text
+    model = s.updated({"controller": {"model": {"mass": 2.2}}})
+    assert "the controller's model differs: mass 2.2 (true 2)" in plots._describe(model)
+
+
+def test_studies_refuse_a_kind_they_do_not_support_by_name():
+    with pytest.raises(ScenarioError, match=r"the frequency analysis does not support controller.kind = 'off' "
+                                            r"\(it supports no study\); the kinds it supports: \['pd', 'adrc', 'pid'\]"):
+        analysis.loops(fig5())
+    with pytest.raises(ScenarioError, match="roll-pitch coupling analysis .* not controller.kind = 'pd'"):
+        analysis.roll_pitch_closed_loop(paper().updated({"controller": {"kind": "pd"}}), 100.0)
+    assert analysis.kinds() == ["pd", "adrc", "pid"]
+    assert analysis.observer_law(paper()) and not analysis.observer_law(paper().updated({"controller": {"kind": "pid"}}))
+
+
+def test_the_tuner_refuses_a_kind_without_tuning():
+    from qmadrc.requirements import Requirements
+    from qmadrc.tuning import DesignSpace, Problem
+
+    with pytest.raises(ScenarioError, match=r"tuning does not support controller.kind = 'pid' \(it supports "
+                                            r"\['analysis'\]\); the kinds it supports: \['adrc'\]"):
+        Problem(paper().updated({"controller": {"kind": "pid"}}), Requirements.load("paper"), DesignSpace.make())
+
+
+def test_a_plugins_analysis_is_the_built_in_pds(my_pd):
+    s = paper().updated({"controller": {"kind": "pd", "kp": {"pitch": 60.0}}})
+    mine = s.updated({"controller": {"kind": "my_pd"}})
+    assert analysis.all_margins(mine) == analysis.all_margins(s)
+
+
+# --- registering a kind -------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("changes, message", [
+    ({"command": None}, r"misses command \(the contract"),
+    ({"NAME": "adrc"}, r"NAME = 'adrc' is already a built-in kind"),
+    ({"NAME": "my kind"}, r"NAME = 'my kind': must be a str, a Python identifier"),
+    ({"command": _command.py_func}, r"command must be compiled with numba.njit"),
+    ({"command": njit(lambda C, XC, xh, y, x, r, dr, ib, Pn, Tc, U: None)},
+     r"takes 11 arguments; the contract's is command\(C, XC, xh, ym, r, dr, ib, Pn, Tc, U\)"),
+    ({"KEYS": [Key("rate_hz", 1.0, lambda k, v, cur: number(k, v))]}, r"KEYS has \['rate_hz'\]: common to every"),
+    ({"KEYS": [Key("plugin", 1.0, lambda k, v, cur: v)]}, r"KEYS has \['plugin'\]"),
+    ({"KEYS": ["kp"]}, r"KEYS must be a list of qmadrc.fields.Key"),
+    ({"COLUMNS": ("a", "b", "c", "d", "e"), "log": _log}, r"COLUMNS has 5 names; a kind logs at most NEXTRA = 4"),
+    ({"COLUMNS": ("a",)}, r"has COLUMNS but no log\(XC, out\)"),
+    ({"COLUMNS": ("z",), "log": _log}, r"COLUMNS \['z'\]: names must be new and distinct, \['z'\] is taken"),
+    ({"SUPPORTS": frozenset({"flying"})}, r"SUPPORTS = frozenset\(\{'flying'\}\): must be a frozenset of"),
+    ({"SUPPORTS": frozenset({"tuning"})}, r"SUPPORTS tuning, which tunes kp and kd: KEYS must include"),
+    ({"SUPPORTS": frozenset({"analysis"})}, r"SUPPORTS analysis, which needs law\(config, channel\)"),
+])
+def test_register_refuses_a_module_off_the_contract_naming_what_is_wrong(registry, changes, message):
+    with pytest.raises(ScenarioError, match=message):
+        registry.register(_kind(**changes))
+    assert "test_kind" not in registry.REGISTRY
+
+
+def test_register_assigns_unique_codes_from_100_and_the_kind_is_selectable(registry):
+    a = registry.register(_kind(NAME="kind_a", KEYS=[Key("gain", 2.0, lambda k, v, cur: number(k, v, 0.0, 9.0),
+                                                          check=lambda k, v: number(k, v, 0.0, 9.0))]))
+    b = registry.register(_kind(NAME="kind_b", COLUMNS=("extra",), log=_log))
+    assert (a.CODE, b.CODE) == (100, 101) and engine.KINDS["kind_a"] == 100
+    assert registry.register(a) is a and a.CODE == 100  # again: nothing changes
+    with pytest.raises(ScenarioError, match=r"NAME = 'kind_a' is already the plug-in"):
+        registry.register(_kind(NAME="kind_a"))
+    s = paper().updated({"controller": {"kind": "kind_a", "gain": 3.0}})
+    assert s.controller.gain == 3.0 and Scenario.from_toml(s.to_toml()) == s
+    with pytest.raises(ScenarioError, match=r"controller\.gain = 10"):
+        s.updated({"controller": {"gain": 10.0}})
+    with pytest.raises(ScenarioError, match=r"controller\.gain is a key of kind 'kind_a', not of 'pd'"):
+        paper().updated({"controller": {"kind": "pd", "gain": 3.0}})
+    assert s.compile(log_every=0).C[base.C_KIND] == 100
+    assert engine.columns("kind_b")[-1] == "extra"
+    assert "kind_a (gain)" in show_toml(paper())
+    assert plots._describe(s).startswith("scenario 'paper': T;")
+
+
+# --- plug-ins from files -------------------------------------------------------------------
+
+
+def test_load_plugin_imports_a_file_once_and_names_its_errors(registry, tmp_path):
+    m = registry.load_plugin(EXAMPLE)
+    assert m.NAME == "my_pd" and m.CODE >= 100 and registry.load_plugin(EXAMPLE.parent / ".." / "controllers" /
+                                                                         "my_pd.py") is m
+    with pytest.raises(ScenarioError, match=r"controller\.plugin = '.*nothere\.py': no such file"):
+        registry.load_plugin(tmp_path / "nothere.py")
+    bad = tmp_path / "bad.py"
+    bad.write_text("import numpy\nraise RuntimeError('my bug')\n")
+    with pytest.raises(ScenarioError, match=r"controller\.plugin = '.*bad\.py': the file fails to import: "
+                                            r"RuntimeError: my bug"):
+        registry.load_plugin(bad)
+    half = tmp_path / "half.py"
+    half.write_text("NAME = 'half'\n")
+    with pytest.raises(ScenarioError, match=r"controller\.plugin = '.*half\.py': controller plug-in .*half\.py: "
+                                            r"misses KEYS, pack, command"):
+        registry.load_plugin(half)
+    # Another file that takes the same NAME is refused, naming the file that has it.
+    twin = tmp_path / "my_pd.py"
+    shutil.copy(EXAMPLE, twin)
+    with pytest.raises(ScenarioError, match=r"NAME = 'my_pd' is already the plug-in .*examples/controllers/my_pd\.py"):
+        registry.load_plugin(twin)
+
+
+def test_a_scenario_names_its_plugin_relative_to_its_file_and_saves_it_findable(my_pd, tmp_path, monkeypatch):
+    registry = controllers
+    # A fresh registry: the file's kind is loaded from the scenario.
+    controllers.REGISTRY.pop("my_pd")
+    controllers.KINDS.pop("my_pd")
+    folder = tmp_path / "plugins"
+    (folder / "run.toml").write_text('[controller]\nkind = "my_pd"\nplugin = "my_pd.py"\nkp = {roll = 70.0}\n')
+    s = Scenario.load(folder / "run.toml")
+    assert s.controller.kind == "my_pd" and s.controller.kp["roll"] == 70.0 and "my_pd" in registry.REGISTRY
+    # From a string: relative to the current directory.
+    monkeypatch.chdir(folder)
+    assert Scenario.from_toml('[controller]\nplugin = "my_pd.py"\n').controller.kind == "my_pd"
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ScenarioError, match=r"controller\.plugin = '.*my_pd\.py': no such file"):
+        Scenario.from_toml('[controller]\nkind = "my_pd"\nplugin = "my_pd.py"\n')
+    with pytest.raises(ScenarioError, match=r"controller\.plugin = 'my_pd\.py' defines kind 'my_pd', but "
+                                            r"controller\.kind = 'pd': set controller\.kind = 'my_pd'"):
+        Scenario.from_toml('[controller]\nkind = "pd"\nplugin = "my_pd.py"\n', folder=folder)
+    with pytest.raises(ScenarioError, match=r"controller\.plugin must be the path of a Python file"):
+        Scenario.from_toml('[controller]\nplugin = 3\n')
+    # Saved elsewhere, the file still finds its plug-in (its absolute path is written).
+    out = tmp_path / "elsewhere" / "saved.toml"
+    out.parent.mkdir()
+    s.save(out)
+    assert f'plugin = "{(folder / "my_pd.py").resolve()}"' in out.read_text()
+    assert Scenario.load(out) == s
+
+
+def test_a_plugin_scenario_unpickles_in_a_fresh_process(my_pd, tmp_path):
+    # A campaign's worker processes receive scenarios pickled: the plug-in is loaded there too.
+    s = paper().updated({"controller": {"kind": "my_pd", "kd": {"yaw": 12.0}}})
+    blob = tmp_path / "s.pickle"
+    blob.write_bytes(pickle.dumps(s))
+    code = ("import pickle, sys; s = pickle.loads(open(sys.argv[1], 'rb').read()); "
+            "print(s.controller.kind, s.controller.kd['yaw'], type(s.controller).__qualname__)")
+    out = subprocess.run([sys.executable, "-c", code, str(blob)], capture_output=True, text=True, check=True,
+                         env={**__import__("os").environ, "PYTHONPATH": str(ROOT / "src")})
+    assert out.stdout.split() == ["my_pd", "12.0", "Controller"]
+
+
+# --- conformance: every registered kind runs, batches and draws ---------------------------
+
+
+def _kinds():
+    return [m.NAME for m in controllers.BUILTIN] + ["my_pd"]
+
+
+def test_the_example_follows_the_contract_and_packs_the_built_in_pds_block(my_pd):
+    s = paper().updated({"controller": {"kind": "pd", "kp": {"roll": 70.0}, "kd": 15.0}})
+    a, b = s.compile(log_every=0).C, s.updated({"controller": {"kind": "my_pd"}}).compile(log_every=0).C
+    assert a[base.C_KIND] == 1 and b[base.C_KIND] == my_pd.CODE
+    a[base.C_KIND] = b[base.C_KIND] = 0
+    assert np.array_equal(a, b)
+
+
+@NEEDS_KERNEL
+@pytest.mark.parametrize("kind", _kinds())
+def test_every_registered_kind_runs_batches_and_draws(my_pd, kind, tmp_path):
+    s = paper().updated({"controller": {"kind": kind}, "simulation": {"duration": 0.5}})
+    r = engine.run(s.compile(), s)
+    assert r.columns == engine.columns(kind) and np.isfinite(r.data).all()
+    out = engine_batch([s, paper().updated({"simulation": {"duration": 0.5}}), s])
+    for i in (0, 2):
+        assert np.array_equal(out.result(i).data, r.data)
+    for ch in ("roll", "altitude"):
+        fig = plots.fig_state(r, ch)
+        fig.savefig(tmp_path / f"{kind}_{ch}.png")
+        assert (tmp_path / f"{kind}_{ch}.png").stat().st_size > 10_000
+    plots.fig_overview(r).savefig(tmp_path / f"{kind}.png")
+    assert controllers.get(kind).describe(s.controller, ["roll"]) in plots._describe(s, "roll")
+
+
+def engine_batch(members):
+    from qmadrc.batch import simulate_batch
+
+    return simulate_batch(members, log="full")
+
+
+@NEEDS_KERNEL
+def test_the_example_plugin_gives_the_built_in_pds_log_bit_for_bit(my_pd):
+    s = paper().updated({"controller": {"kind": "pd", "kp": {"roll": 70.0}}, "simulation": {"duration": 2.0},
+                         "sensors": {"noise_phi": 0.002, "noise_z": 0.01, "seed": 3}})
+    mine = s.updated({"controller": {"kind": "my_pd"}})
+    a, b = engine.run(s.compile(), s), engine.run(mine.compile(), mine)
+    assert a.columns == b.columns and np.array_equal(a.data, b.data)
+    out = engine_batch([mine, s])
+    assert np.array_equal(out.result(0).data, a.data) and np.array_equal(out.result(1).data, a.data)

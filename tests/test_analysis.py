@@ -112,7 +112,7 @@ def test_the_equivalent_controller_equals_the_observer_and_law_stepped_in_time()
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("kind", analysis.KINDS)
+@pytest.mark.parametrize("kind", analysis.kinds())
 def test_the_disturbance_response_matches_a_sine_sweep_through_the_nonlinear_engine(kind):
     # A small sinusoidal roll acceleration (Eq. 4's wind on roll only) at hover with everything
     # else off: the roll angle's amplitude and phase against S / (j w)^2 of the analysed loop.
@@ -220,7 +220,7 @@ def test_analyze_writes_margins_and_figures_and_refuses_bad_input(tmp_path, caps
         assert (out / "figures" / f).stat().st_size > 10_000
     assert m["operating_point"]["time_s"] == 0.0 and m["operating_point"]["payloads_held"] == []
     assert main(["analyze", "--set", "controller.kind=off", "--out", str(tmp_path / "x")]) == 2
-    assert "frequency analysis covers ['adrc', 'pd', 'pid']" in capsys.readouterr().err
+    assert "frequency analysis does not support controller.kind = 'off'" in capsys.readouterr().err
     assert main(["analyze", "--delay", "-1", "--out", str(tmp_path / "y")]) == 2
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
 

@@ -13,7 +13,7 @@ from qmadrc import channels, controllers, engine
 from qmadrc.batch import simulate_batch, sweep
 from qmadrc.errors import ScenarioError
 from qmadrc.metrics import channel_metrics
-from qmadrc.scenario import CONTROLLER_TABLE, ControllerModel, Scenario, paper, show_toml
+from qmadrc.scenario import ControllerModel, Scenario, paper, show_toml
 
 QUIET = {"disturbances": {"wind": False, "drag": False, "com_coupling": False, "ground_effect": False}}
 
@@ -90,11 +90,14 @@ def test_pid_figures_are_drawn(tmp_path):
 
 
 def test_a_kind_is_its_module_plus_its_registration():
+    from qmadrc.scenario import controller_table
+
     for name, mod in controllers.REGISTRY.items():
         assert mod.NAME == name and engine.KINDS[name] == mod.CODE
         assert callable(mod.pack) and callable(mod.command)
-        for k in mod.KEYS:
-            assert k.name in CONTROLLER_TABLE.by_name
+        assert callable(mod.describe) and callable(mod.gains) and mod.SUPPORTS <= controllers.STUDIES
+        assert [k.name for k in controller_table(name).keys] == ["kind"] + [
+            k.name for k in controllers.COMMON_KEYS + list(mod.KEYS)]
     assert len(set(engine.KINDS.values())) == len(engine.KINDS)
 
 
@@ -165,9 +168,14 @@ def test_one_channel_table_drives_the_logged_columns_and_metrics():
 
 
 def test_scenario_show_lists_every_key_of_every_table():
+    from qmadrc.scenario import controller_table
+
+    for kind in controllers.REGISTRY:  # the keys of the scenario's kind
+        text = show_toml(paper().updated({"controller": {"kind": kind}}))
+        for k in controller_table(kind).keys:
+            assert (f"\n{k.name} = " in text) or (f"[controller.{k.name}]" in text) or (f"# {k.name} = " in text), k
     text = show_toml(paper())
-    for k in CONTROLLER_TABLE.keys:
-        assert (f"\n{k.name} = " in text) or (f"[controller.{k.name}]" in text) or (f"# {k.name} = " in text), k.name
+    assert "# other kinds, each with its own keys: off (open_loop_U); pd (kp, kd); pid (kp, kd, ki," in text
     from qmadrc.scenario import _SECTIONS
 
     for name, (table, _, _) in _SECTIONS.items():
@@ -182,7 +190,7 @@ def test_python_construction_of_a_controller_validates_like_toml():
     with pytest.raises(ScenarioError, match="controller.kind"):
         Controller(kind=["adrc"])
     with pytest.raises(ScenarioError, match=r"controller.ki.altitude"):
-        Controller(ki={"roll": 1.0, "pitch": 1.0, "yaw": 1.0, "altitude": -1.0})
+        Controller(kind="pid", ki={"roll": 1.0, "pitch": 1.0, "yaw": 1.0, "altitude": -1.0})
     c = Controller(kind="pid")
     assert c.ki["roll"] == pytest.approx(round(90.3979 * 19.6321 / 10, 4))
     assert math.isfinite(c.anti_windup_time["z" if False else "altitude"])

@@ -732,6 +732,8 @@ def invalid_scenario_dicts(draw, base=None, key=None, table=None, section=None):
                 cur = cur[p]
             parent = cur
         parent[name] = draw(st.one_of(st.integers(0, 5), st.floats(0.1, 1.0), st.text(max_size=4)))
+        if table.startswith("controller.") and isinstance(d.get("controller"), dict):
+            own_kind(d["controller"], table.split(".")[1])  # a table of the kind it belongs to
         return Broken(d, (full,), "unknown key")
     if how == "section":
         sec = section if section is not None else draw(st.sampled_from(SECTIONS + ("vehicle.geometry",)))

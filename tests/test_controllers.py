@@ -223,7 +223,7 @@ def test_register_assigns_unique_codes_from_100_and_the_kind_is_selectable(regis
     with pytest.raises(ScenarioError, match=r"controller\.gain is a key of kind 'kind_a', not of 'pd'"):
         paper().updated({"controller": {"kind": "pd", "gain": 3.0}})
     assert s.compile(log_every=0).C[base.C_KIND] == 100
-    assert engine.columns("kind_b")[-1] == "extra"
+    assert engine.columns("kind_b")[-1] == "extra" and engine.columns(b.CODE)[-1] == "extra"  # (a batch: codes)
     assert "kind_a (gain)" in show_toml(paper())
     assert plots._describe(s).startswith("scenario 'paper': T;")
 

@@ -66,8 +66,10 @@ def get(kind: str):
                             f"[controller] plugin = \"file.py\", or qmadrc.controllers.register)") from None
 
 
-def columns(kind: str) -> tuple:
-    """The extra logged columns of a kind."""
+def columns(kind) -> tuple:
+    """The extra logged columns of a kind, given by name or by code (a batch keeps codes)."""
+    if not isinstance(kind, str):
+        kind = next(name for name, code in KINDS.items() if code == kind)
     return tuple(REGISTRY[kind].COLUMNS)
 
 
@@ -195,7 +197,8 @@ def register(module):
         another plug-in, a key common to every kind in ``KEYS``, more than ``NEXTRA`` columns),
         naming what is wrong.
     """
-    if module in BUILTIN or REGISTRY.get(getattr(module, "NAME", None)) is module:
+    name = getattr(module, "NAME", None)
+    if module in BUILTIN or (isinstance(name, str) and REGISTRY.get(name) is module):
         return module
     _check(module)
     module.CODE = max([FIRST_PLUGIN_CODE - 1] + list(KINDS.values())) + 1

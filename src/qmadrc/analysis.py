@@ -208,7 +208,12 @@ def controller_ss(scenario, channel: str, cp=None, b=None):
 
 def kinds() -> list:
     """The registered controller kinds the frequency analysis covers (``"analysis"`` in their
-    ``SUPPORTS``: each gives its linear law, ``law(config, channel)``)."""
+    ``SUPPORTS``: each gives its linear law, ``law(config, channel)``).
+
+    Returns
+    -------
+    list of str
+    """
     return [name for name, m in controllers.REGISTRY.items() if "analysis" in m.SUPPORTS]
 
 
@@ -218,7 +223,16 @@ def _law(c, channel) -> dict:
 
 def observer_law(scenario) -> bool:
     """Whether the scenario's kind acts on the observer's estimates (the ADRC), so that the
-    roll-pitch coupling analysis (:func:`gyro_stability_limit`) covers it."""
+    roll-pitch coupling analysis (:func:`gyro_stability_limit`) covers it.
+
+    Parameters
+    ----------
+    scenario : Scenario
+
+    Returns
+    -------
+    bool
+    """
     c = scenario.controller
     return "analysis" in controllers.get(c.kind).SUPPORTS and _law(c, CHANNELS[0])["form"] == "observer"
 

@@ -38,7 +38,12 @@ _SIGNATURES = {"command": ("C", "XC", "xh", "ym", "r", "dr", "ib", "Pn", "Tc", "
 
 def keys() -> list:
     """Every built-in kind's [controller] keys: the common ones, then each kind's own (a key
-    shared by several kinds once). A scenario reads only its kind's: :func:`kind_keys`."""
+    shared by several kinds once). A scenario reads only its kind's: :func:`kind_keys`.
+
+    Returns
+    -------
+    list of qmadrc.fields.Key
+    """
     out, seen = [], set()
     for k in COMMON_KEYS + [k for m in BUILTIN for k in m.KEYS]:
         if k.name not in seen:
@@ -48,17 +53,53 @@ def keys() -> list:
 
 
 def kind_keys(kind: str) -> list:
-    """The [controller] keys of a scenario of ``kind``: the common ones, then the kind's own."""
+    """The [controller] keys of a scenario of ``kind``: the common ones, then the kind's own.
+
+    Parameters
+    ----------
+    kind : str
+        A registered ``controller.kind``.
+
+    Returns
+    -------
+    list of qmadrc.fields.Key
+    """
     return COMMON_KEYS + list(get(kind).KEYS)
 
 
 def owners(key: str) -> list:
-    """The registered kinds that have their own key named ``key``."""
+    """The registered kinds that have their own key named ``key``.
+
+    Parameters
+    ----------
+    key : str
+        A ``[controller]`` key name (``"ki"``).
+
+    Returns
+    -------
+    list of str
+        Their names, in registration order (empty for a key no kind has).
+    """
     return [name for name, m in REGISTRY.items() if any(k.name == key for k in m.KEYS)]
 
 
 def get(kind: str):
-    """The module of a registered kind, or a ScenarioError listing the registered kinds."""
+    """The module of a registered kind.
+
+    Parameters
+    ----------
+    kind : str
+        A ``controller.kind``.
+
+    Returns
+    -------
+    module
+
+    Raises
+    ------
+    ScenarioError
+        If no kind of that name is registered (the message lists those that are).
+    """
     try:
         return REGISTRY[kind]
     except (KeyError, TypeError):
@@ -67,19 +108,49 @@ def get(kind: str):
 
 
 def columns(kind) -> tuple:
-    """The extra logged columns of a kind, given by name or by code (a batch keeps codes)."""
+    """The extra logged columns of a kind.
+
+    Parameters
+    ----------
+    kind : str or int
+        Its name, or its code (a batch keeps codes).
+
+    Returns
+    -------
+    tuple of str
+    """
     if not isinstance(kind, str):
         kind = next(name for name, code in KINDS.items() if code == kind)
     return tuple(REGISTRY[kind].COLUMNS)
 
 
 def closed_loop(kind: str) -> bool:
-    """Whether the kind flies its references (every kind but ``off``; contract item 10)."""
+    """Whether the kind flies its references (every kind but ``off``; contract item 10).
+
+    Parameters
+    ----------
+    kind : str
+        A registered ``controller.kind``.
+
+    Returns
+    -------
+    bool
+    """
     return bool(getattr(get(kind), "CLOSED_LOOP", True))
 
 
 def is_plugin(kind: str) -> bool:
-    """Whether the kind was registered by :func:`register` (not one of :data:`BUILTIN`)."""
+    """Whether the kind was registered by :func:`register` (not one of :data:`BUILTIN`).
+
+    Parameters
+    ----------
+    kind : str
+        A registered ``controller.kind``.
+
+    Returns
+    -------
+    bool
+    """
     return get(kind) not in BUILTIN
 
 

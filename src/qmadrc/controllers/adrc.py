@@ -25,12 +25,36 @@ pack = pack_gains  # kp and kd are all it has
 
 
 def describe(c, chans) -> str:
-    """The caption's controller part."""
+    """The caption's controller part (contract item 8).
+
+    Parameters
+    ----------
+    c : Controller
+        The configuration of this kind.
+    chans : list of str
+        The channels the figure shows.
+
+    Returns
+    -------
+    str
+    """
     return f"ADRC ({c.discretisation.upper()} ESO, {c.rate_hz:g} Hz); {gains(c, chans)}"
 
 
 def gains(c, chans) -> str:
-    """The observer and PD gains of ``chans`` as run, and whether they are Table 2's."""
+    """The observer and PD gains of ``chans`` as run, and whether they are Table 2's.
+
+    Parameters
+    ----------
+    c : Controller
+        The configuration of this kind.
+    chans : list of str
+        The channels the figure shows.
+
+    Returns
+    -------
+    str
+    """
     pd, pd_t2 = pd_text(c, chans), table2_pd(c, chans)
     obs = [tuple(c.eso_gains[ch]) for ch in chans]
     eso_t2 = all(same(g, eso.PAPER_ESO_GAINS) for g in obs)
@@ -56,7 +80,20 @@ def gains(c, chans) -> str:
 
 
 def law(c, ch) -> dict:
-    """The channel's law for the frequency analysis: the PD on the observer's estimates."""
+    """The channel's law for the frequency analysis: the PD on the observer's estimates.
+
+    Parameters
+    ----------
+    c : Controller
+        The configuration of this kind.
+    ch : str
+        The channel.
+
+    Returns
+    -------
+    dict
+        ``form`` ("observer" or "state") and the gains (contract item 9).
+    """
     return {"form": "observer", "kp": c.kp[ch], "kd": c.kd[ch]}
 
 

@@ -105,23 +105,63 @@ def pack_gains(c, C) -> None:
 
 
 def fmt(v) -> str:
-    """A gain as captions print it (6 significant digits)."""
+    """A gain as captions print it (6 significant digits).
+
+    Parameters
+    ----------
+    v : float
+
+    Returns
+    -------
+    str
+    """
     return f"{float(v):.6g}"
 
 
 def same(a, b) -> bool:
-    """Whether two gain tuples are equal to 1e-9 (a gain read back from text is Table 2's)."""
+    """Whether two gain tuples are equal to 1e-9 (a gain read back from text is Table 2's).
+
+    Parameters
+    ----------
+    a, b : sequence of float
+
+    Returns
+    -------
+    bool
+    """
     a, b = tuple(map(float, a)), tuple(map(float, b))
     return len(a) == len(b) and all(math.isclose(x, y, rel_tol=1e-9, abs_tol=1e-12) for x, y in zip(a, b))
 
 
 def table2_pd(c, chans) -> bool:
-    """Whether ``kp`` and ``kd`` of every channel in ``chans`` are Table 2's."""
+    """Whether ``kp`` and ``kd`` of every channel in ``chans`` are Table 2's.
+
+    Parameters
+    ----------
+    c : Controller
+        A configuration with ``kp`` and ``kd``.
+    chans : list of str
+
+    Returns
+    -------
+    bool
+    """
     return all(same((c.kp[ch], c.kd[ch]), PAPER_PD[ch]) for ch in chans)
 
 
 def pd_text(c, chans) -> str:
-    """``kp`` and ``kd`` of ``chans`` as captions print them."""
+    """``kp`` and ``kd`` of ``chans`` as captions print them.
+
+    Parameters
+    ----------
+    c : Controller
+        A configuration with ``kp`` and ``kd``.
+    chans : list of str
+
+    Returns
+    -------
+    str
+    """
     if len(chans) == 1:
         ch = chans[0]
         return f"kp = {fmt(c.kp[ch])}, kd = {fmt(c.kd[ch])}"

@@ -22,13 +22,37 @@ KEYS = [
 
 
 def describe(c, chans) -> str:
-    """The caption's controller part: the constant inputs."""
+    """The caption's controller part (contract item 8).
+
+    Parameters
+    ----------
+    c : Controller
+        The configuration of this kind.
+    chans : list of str
+        The channels the figure shows.
+
+    Returns
+    -------
+    str
+    """
     U = ", ".join(f"{fmt(u)} {unit}" for u, unit in zip(c.open_loop_U, ("N", "N", "N", "N m")))
     return f"no controller (open loop, U1..U4 = {U})"
 
 
 def gains(c, chans) -> str:
-    """No gains."""
+    """No gains.
+
+    Parameters
+    ----------
+    c : Controller
+        The configuration of this kind.
+    chans : list of str
+        The channels the figure shows.
+
+    Returns
+    -------
+    str
+    """
     return ""
 
 

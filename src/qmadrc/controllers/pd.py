@@ -18,18 +18,55 @@ pack = pack_gains  # kp and kd are all it has
 
 
 def describe(c, chans) -> str:
-    """The caption's controller part."""
+    """The caption's controller part (contract item 8).
+
+    Parameters
+    ----------
+    c : Controller
+        The configuration of this kind.
+    chans : list of str
+        The channels the figure shows.
+
+    Returns
+    -------
+    str
+    """
     return f"PD without observer ({c.rate_hz:g} Hz); {gains(c, chans)}"
 
 
 def gains(c, chans) -> str:
-    """kp and kd of ``chans`` as run, and whether they are Table 2's."""
+    """kp and kd of ``chans`` as run, and whether they are Table 2's.
+
+    Parameters
+    ----------
+    c : Controller
+        The configuration of this kind.
+    chans : list of str
+        The channels the figure shows.
+
+    Returns
+    -------
+    str
+    """
     lead = f"{chans[0]} gains " if len(chans) == 1 else "gains "
     return lead + pd_text(c, chans) + (" (Table 2 PD gains)" if table2_pd(c, chans) else " (not Table 2's PD gains)")
 
 
 def law(c, ch) -> dict:
-    """The channel's law for the frequency analysis: a PD on the measured output and rate."""
+    """The channel's law for the frequency analysis: a PD on the measured output and rate.
+
+    Parameters
+    ----------
+    c : Controller
+        The configuration of this kind.
+    ch : str
+        The channel.
+
+    Returns
+    -------
+    dict
+        ``form`` ("observer" or "state") and the gains (contract item 9).
+    """
     return {"form": "state", "kp": c.kp[ch], "kd": c.kd[ch], "ki": 0.0}
 
 

@@ -38,19 +38,56 @@ SUPPORTS = frozenset({"analysis"})
 
 
 def describe(c, chans) -> str:
-    """The caption's controller part."""
+    """The caption's controller part (contract item 8).
+
+    Parameters
+    ----------
+    c : Controller
+        The configuration of this kind.
+    chans : list of str
+        The channels the figure shows.
+
+    Returns
+    -------
+    str
+    """
     return f"PID with anti-windup, without observer ({c.rate_hz:g} Hz); {gains(c, chans)}"
 
 
 def gains(c, chans) -> str:
-    """kp, kd and ki of ``chans`` as run, and whether kp and kd are Table 2's."""
+    """kp, kd and ki of ``chans`` as run, and whether kp and kd are Table 2's.
+
+    Parameters
+    ----------
+    c : Controller
+        The configuration of this kind.
+    chans : list of str
+        The channels the figure shows.
+
+    Returns
+    -------
+    str
+    """
     lead = f"{chans[0]} gains " if len(chans) == 1 else "gains "
     txt = pd_text(c, chans) + ", ki " + ", ".join(fmt(c.ki[ch]) for ch in chans)
     return lead + txt + (" (Table 2 PD gains)" if table2_pd(c, chans) else " (not Table 2's PD gains)")
 
 
 def law(c, ch) -> dict:
-    """The channel's law for the frequency analysis: a PID on the measured output and rate."""
+    """The channel's law for the frequency analysis: a PID on the measured output and rate.
+
+    Parameters
+    ----------
+    c : Controller
+        The configuration of this kind.
+    ch : str
+        The channel.
+
+    Returns
+    -------
+    dict
+        ``form`` ("observer" or "state") and the gains (contract item 9).
+    """
     return {"form": "state", "kp": c.kp[ch], "kd": c.kd[ch], "ki": c.ki[ch]}
 
 

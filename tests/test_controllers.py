@@ -232,9 +232,13 @@ def test_register_assigns_unique_codes_from_100_and_the_kind_is_selectable(regis
 
 
 def test_load_plugin_imports_a_file_once_and_names_its_errors(registry, tmp_path):
-    m = registry.load_plugin(EXAMPLE)
-    assert m.NAME == "my_pd" and m.CODE >= 100 and registry.load_plugin(EXAMPLE.parent / ".." / "controllers" /
-                                                                         "my_pd.py") is m
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    path = tmp_path / "a" / "my_pd.py"
+    shutil.copy(EXAMPLE, path)
+    m = registry.load_plugin(path)
+    assert m.NAME == "my_pd" and m.CODE >= 100 and registry.load_plugin(tmp_path / "b" / ".." / "a" / "my_pd.py") is m
+    assert sys.modules[m.__name__] is m and m.__name__ != "my_pd"
     with pytest.raises(ScenarioError, match=r"controller\.plugin = '.*nothere\.py': no such file"):
         registry.load_plugin(tmp_path / "nothere.py")
     bad = tmp_path / "bad.py"
@@ -247,10 +251,11 @@ def test_load_plugin_imports_a_file_once_and_names_its_errors(registry, tmp_path
     with pytest.raises(ScenarioError, match=r"controller\.plugin = '.*half\.py': controller plug-in .*half\.py: "
                                             r"misses KEYS, pack, command"):
         registry.load_plugin(half)
-    # Another file that takes the same NAME is refused, naming the file that has it.
-    twin = tmp_path / "my_pd.py"
+    # A file of the same name elsewhere is another module; taking the same NAME, it is refused,
+    # naming the file that has it.
+    twin = tmp_path / "b" / "my_pd.py"
     shutil.copy(EXAMPLE, twin)
-    with pytest.raises(ScenarioError, match=r"NAME = 'my_pd' is already the plug-in .*examples/controllers/my_pd\.py"):
+    with pytest.raises(ScenarioError, match=r"NAME = 'my_pd' is already the plug-in .*/a/my_pd\.py"):
         registry.load_plugin(twin)
 
 
@@ -298,7 +303,7 @@ def test_a_plugin_scenario_unpickles_in_a_fresh_process(my_pd, tmp_path):
 
 
 def _kinds():
-    return [m.NAME for m in controllers.BUILTIN] + ["my_pd"]
+    return [m.NAME for m in controllers.BUILTIN] + [pytest.param("my_pd", marks=NEEDS_KERNEL)]
 
 
 def test_the_example_follows_the_contract_and_packs_the_built_in_pds_block(my_pd):
@@ -309,7 +314,7 @@ def test_the_example_follows_the_contract_and_packs_the_built_in_pds_block(my_pd
     assert np.array_equal(a, b)
 
 
-@NEEDS_KERNEL
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", _kinds())
 def test_every_registered_kind_runs_batches_and_draws(my_pd, kind, tmp_path):
     s = paper().updated({"controller": {"kind": kind}, "simulation": {"duration": 0.5}})

@@ -272,8 +272,10 @@ def test_a_scenario_names_its_plugin_relative_to_its_file_and_saves_it_findable(
     monkeypatch.chdir(folder)
     assert Scenario.from_toml('[controller]\nplugin = "my_pd.py"\n').controller.kind == "my_pd"
     monkeypatch.chdir(tmp_path)
-    with pytest.raises(ScenarioError, match=r"controller\.plugin = '.*my_pd\.py': no such file"):
+    with pytest.raises(ScenarioError, match=r"<string>: controller\.plugin = 'my_pd\.py': no such file"):
         Scenario.from_toml('[controller]\nkind = "my_pd"\nplugin = "my_pd.py"\n')
+    with pytest.raises(ScenarioError, match=r"controller\.plugin = 'sub/x\.py' \(.*plugins/sub/x\.py\): no such file"):
+        Scenario.from_toml('[controller]\nplugin = "sub/x.py"\n', folder=folder)
     with pytest.raises(ScenarioError, match=r"controller\.plugin = 'my_pd\.py' defines kind 'my_pd', but "
                                             r"controller\.kind = 'pd': set controller\.kind = 'my_pd'"):
         Scenario.from_toml('[controller]\nkind = "pd"\nplugin = "my_pd.py"\n', folder=folder)

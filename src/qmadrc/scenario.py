@@ -974,7 +974,8 @@ def _from_dict(data: dict, base: Scenario, folder=None) -> Scenario:
             if not isinstance(plugin, str) or not plugin:
                 raise ScenarioError(f"controller.plugin must be the path of a Python file, got {show(plugin)}")
             path = Path(plugin).expanduser()
-            mod = controllers.load_plugin(path if path.is_absolute() else Path(folder or ".") / path)
+            path = path if path.is_absolute() else Path(folder or ".") / path
+            mod = controllers.load_plugin(path, given=plugin)
             if cd.setdefault("kind", mod.NAME) != mod.NAME:
                 raise ScenarioError(f"controller.plugin = {plugin!r} defines kind {mod.NAME!r}, but controller.kind = "
                                     f"{show(cd['kind'])}: set controller.kind = {mod.NAME!r}")

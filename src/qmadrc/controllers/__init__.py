@@ -280,7 +280,7 @@ def register(module):
     return module
 
 
-def load_plugin(path, key: str = "controller.plugin"):
+def load_plugin(path, key: str = "controller.plugin", given: str | None = None):
     """Import a controller kind from a Python file and :func:`register` it.
 
     Parameters
@@ -289,6 +289,9 @@ def load_plugin(path, key: str = "controller.plugin"):
         The file (``my_controller.py``); a relative path is taken from the current directory.
     key : str, optional
         The scenario key that named it, for the errors.
+    given : str, optional
+        The path as the scenario wrote it (relative to its file), for the errors, which then
+        show both.
 
     Returns
     -------
@@ -302,20 +305,25 @@ def load_plugin(path, key: str = "controller.plugin"):
         If the file does not exist, fails to import (the error it raised is quoted) or does not
         follow the contract, naming ``key``.
     """
+    shown = f"{key} = {str(path)!r}" if given is None or given == str(path) else f"{key} = {given!r} ({path})"
+    return _load(path, shown)
+
+
+def _load(path, label: str):
     p = Path(path).expanduser()
     try:
         p = p.resolve(strict=True)
     except (OSError, RuntimeError):
-        raise ScenarioError(f"{key} = {str(path)!r}: no such file") from None
+        raise ScenarioError(f"{label}: no such file") from None
     if not p.is_file():
-        raise ScenarioError(f"{key} = {str(path)!r}: not a file")
+        raise ScenarioError(f"{label}: not a file")
     if p in _PLUGINS:
         return register(_PLUGINS[p])
     # One module name per resolved path: two plug-ins with one file name do not replace each other.
     name = f"qmadrc_plugin_{p.stem}_{hashlib.sha1(str(p).encode()).hexdigest()[:10]}"
     spec = importlib.util.spec_from_file_location(name, p)
     if spec is None or spec.loader is None:
-        raise ScenarioError(f"{key} = {str(path)!r}: not a Python file")
+        raise ScenarioError(f"{label}: not a Python file")
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module  # numba's cache and pickling find the module by its name
     try:
@@ -323,10 +331,10 @@ def load_plugin(path, key: str = "controller.plugin"):
         register(module)
     except ScenarioError as e:
         sys.modules.pop(name, None)
-        raise ScenarioError(f"{key} = {str(path)!r}: {e}") from None
+        raise ScenarioError(f"{label}: {e}") from None
     except Exception as e:  # noqa: BLE001 - the user's file: whatever it raises is reported
         sys.modules.pop(name, None)
-        raise ScenarioError(f"{key} = {str(path)!r}: the file fails to import: {type(e).__name__}: {e}") from None
+        raise ScenarioError(f"{label}: the file fails to import: {type(e).__name__}: {e}") from None
     _PLUGINS[p] = module
     return module
 

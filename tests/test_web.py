@@ -738,3 +738,13 @@ def test_serve_on_a_wildcard_prints_urls_it_accepts_and_the_accepted_names(capsy
     with TestClient(app) as c:
         for u in urls:
             assert c.get("/api/tune/progress", headers={"host": u.split("/")[2]}).status_code == 200, u
+
+
+def test_the_page_offers_only_the_gains_the_scenarios_kind_has():
+    # A kind has only its own keys: the open loop ("off") has no kp and kd to slide.
+    from qmadrc.scenario import fig5, paper
+
+    keys = {f["key"] for f in web.fields_of(fig5())}
+    assert not any(k.startswith(("controller.kp", "controller.kd", "controller.controller_bandwidth")) for k in keys)
+    assert "controller.eso_bandwidth.roll" in keys
+    assert {"controller.kp.roll", "controller.controller_bandwidth.roll"} <= {f["key"] for f in web.fields_of(paper())}

@@ -289,6 +289,20 @@ def test_a_scenario_names_its_plugin_relative_to_its_file_and_saves_it_findable(
     assert Scenario.load(out) == s
 
 
+def test_a_module_registered_from_python_is_the_one_its_saved_scenario_loads(registry, tmp_path):
+    import importlib.util
+
+    path = tmp_path / "mine.py"
+    shutil.copy(EXAMPLE, path)
+    spec = importlib.util.spec_from_file_location("mine", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    registry.register(module)
+    s = paper().updated({"controller": {"kind": "my_pd", "kp": 50.0}})
+    s.save(tmp_path / "s.toml")
+    assert Scenario.load(tmp_path / "s.toml") == s and registry.load_plugin(path) is module
+
+
 def test_a_plugin_scenario_unpickles_in_a_fresh_process(my_pd, tmp_path):
     # A campaign's worker processes receive scenarios pickled: the plug-in is loaded there too.
     s = paper().updated({"controller": {"kind": "my_pd", "kd": {"yaw": 12.0}}})

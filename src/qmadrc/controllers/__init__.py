@@ -317,6 +317,11 @@ def _load(path, label: str):
         raise ScenarioError(f"{label}: no such file") from None
     if not p.is_file():
         raise ScenarioError(f"{label}: not a file")
+    if p not in _PLUGINS:  # a module registered from Python, imported from this file
+        for m in REGISTRY.values():
+            f = getattr(m, "__file__", None)
+            if m not in BUILTIN and f and Path(f).resolve() == p:
+                _PLUGINS[p] = m
     if p in _PLUGINS:
         return register(_PLUGINS[p])
     # One module name per resolved path: two plug-ins with one file name do not replace each other.

@@ -16,9 +16,8 @@ To implement a controller kind, write a module (in this package, or a file of yo
    ``config`` (its keys as attributes: ``config.kp["roll"]``), into the block
    ``C[C_K:C_K + K_SIZE]`` (``K_SIZE`` = 16 floats) and nowhere else.
 5. ``command(C, XC, xh, ym, r, dr, ib, Pn, Tc, U)``, compiled with ``numba.njit``: writes the
-   commanded U1..U4 into ``U`` (4) from
-   ``ym`` (12) the measurements, in state order phi, dphi, theta, dtheta, psi, dpsi, z, dz, x,
-   dx, y, dy, as the sensor block measures them (``channels.STATE[ch]`` is channel ``ch``'s
+   commanded U1..U4 into ``U`` (4) from ``ym`` (12), the measurements in state order phi, dphi,
+   theta, dtheta, psi, dpsi, z, dz, x, dx, y, dy, as the sensor block measures them (``channels.STATE[ch]`` is channel ``ch``'s
    output, ``+ 1`` its rate); ``xh`` (4, 3) the extended state observers' estimates (output,
    rate, total disturbance) per channel; ``r``, ``dr`` (4) the references and their slopes, in
    channel order roll, pitch, yaw, altitude; ``ib`` (4) the inverse input gains of the kind's

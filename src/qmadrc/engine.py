@@ -68,7 +68,6 @@ _COL_REF = _COL_EST + 16
 _COL_U = _COL_REF + 4
 
 
-KIND_NAMES = {code: name for name, code in KINDS.items()}
 
 
 def columns(kind, arm: bool = False, mission: bool = False, measured: bool = False) -> tuple:

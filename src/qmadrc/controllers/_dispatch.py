@@ -12,6 +12,8 @@ is 0.28 us and the first compilation 6 s instead of 10."""
 
 from __future__ import annotations
 
+import math
+
 from numba import njit
 
 from . import adrc, off, pd, pid
@@ -25,8 +27,11 @@ def command(kind, C, XC, xh, ym, r, dr, ib, Pn, Tc, U):
         pd.command(C, XC, xh, ym, r, dr, ib, Pn, Tc, U)
     elif kind == pid.CODE:
         pid.command(C, XC, xh, ym, r, dr, ib, Pn, Tc, U)
-    else:
+    elif kind == off.CODE:
         off.command(C, XC, xh, ym, r, dr, ib, Pn, Tc, U)
+    else:  # a code no built-in kind has (a plug-in's runs on a loop of its own): stop the run, by name
+        for i in range(4):
+            U[i] = math.nan
 
 
 @njit(cache=True, error_model="numpy")

@@ -114,3 +114,21 @@ def channel(name: str) -> Channel:
         return BY_NAME[name]
     except (KeyError, TypeError):
         raise ValueError(f"unknown channel {name!r}; channels are: {', '.join(NAMES)}") from None
+
+
+# --- the log's columns, from the channel table (engine.columns assembles a run's) ---------------
+
+# Every run's: time, the 12 states, per channel the estimates and the true total disturbance, the
+# references, the applied and commanded inputs, the rotor speeds.
+LOG_COLUMNS = (("t",) + L.STATE_NAMES
+               + tuple(name for s in SYMBOLS for name in (f"{s}_hat", f"d{s}_hat", f"f_{s}_hat", f"f_{s}_true"))
+               + tuple(f"{s}_ref" for s in SYMBOLS)
+               + ("U1", "U2", "U3", "U4", "U1_cmd", "U2_cmd", "U3_cmd", "U4_cmd",
+                  "omega1", "omega2", "omega3", "omega4"))
+# With a moving arm or a payload (qmadrc.arm) these follow the common columns, before the kind's.
+ARM_COLUMNS = ("d1", "mass", "z_G", "Ixx", "Iyy", "Izz", "payload")
+# With a mission (qmadrc.missions) these follow.
+MISSION_COLUMNS = ("x_ref", "y_ref", "mission_leg")
+# With [sensors] log = true (qmadrc.sensors) the twelve measurements follow, before the kind's.
+MEASURED_COLUMNS = tuple(f"{s}_meas" for s in L.STATE_NAMES)
+

@@ -24,7 +24,7 @@ from ._cache import njit_variant
 from . import controllers
 from .adrc import eso_correct, eso_predict
 from .channels import INPUT as _CH_U
-from .channels import NAMES, SYMBOLS
+from .channels import ARM_COLUMNS, LOG_COLUMNS, MISSION_COLUMNS, NAMES, SYMBOLS  # noqa: F401
 from .channels import STATE as _CH_STATE
 from .controllers import _dispatch as ctl
 from .controllers import adrc as _adrc_kind
@@ -45,19 +45,11 @@ from . import rigid as _rigid
 KINDS = controllers.KINDS
 CHANNELS = NAMES
 
-# Logged columns, in order; a kind with extra columns (qmadrc.controllers) appends them.
-COLUMNS = (("t",) + L.STATE_NAMES
-           + tuple(name for s in SYMBOLS for name in (f"{s}_hat", f"d{s}_hat", f"f_{s}_hat", f"f_{s}_true"))
-           + tuple(f"{s}_ref" for s in SYMBOLS)
-           + ("U1", "U2", "U3", "U4", "U1_cmd", "U2_cmd", "U3_cmd", "U4_cmd",
-              "omega1", "omega2", "omega3", "omega4"))
+# Logged columns, in order (qmadrc.channels); a kind with extra columns (qmadrc.controllers) appends them.
+COLUMNS = LOG_COLUMNS
 COL = {name: i for i, name in enumerate(COLUMNS)}
 NCOL = len(COLUMNS)
-# With a moving arm or a payload (qmadrc.arm) these follow the common columns, before the kind's.
-ARM_COLUMNS = ("d1", "mass", "z_G", "Ixx", "Iyy", "Izz", "payload")
 NARM = len(ARM_COLUMNS)
-# With a mission (qmadrc.missions) these follow, before the kind's.
-MISSION_COLUMNS = ("x_ref", "y_ref", "mission_leg")
 NMIS = len(MISSION_COLUMNS)
 NCOL_MAX = NCOL + NARM + NMIS + sensors_.NSIG + NEXTRA
 _OTHER = np.array(_OTHER_SIGNALS, dtype=np.int64)  # the quantities measured from the second noise stream

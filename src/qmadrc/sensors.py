@@ -35,7 +35,7 @@ import numpy as np
 from numba import njit
 
 from . import _layout as L
-from .channels import STATE
+from .channels import MEASURED_COLUMNS, STATE
 from .errors import ScenarioError, show
 from .faults import NSF, sensor_rows
 from .fields import Key, Table, flag, number
@@ -163,7 +163,7 @@ def columns(on: bool) -> tuple:
     -------
     tuple of str
     """
-    return tuple(f"{s}_meas" for s in SIGNALS) if on else ()
+    return MEASURED_COLUMNS if on else ()
 
 
 def _periods(key, value_s_or_hz, rate_hz, kind):

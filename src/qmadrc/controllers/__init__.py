@@ -18,6 +18,7 @@ from pathlib import Path
 
 from . import adrc, off, pd, pid
 from .base import COMMON_KEYS, GAIN_KEYS, NEXTRA
+from ..channels import ARM_COLUMNS, LOG_COLUMNS, MEASURED_COLUMNS, MISSION_COLUMNS
 from ..errors import ScenarioError
 from ..fields import Key
 
@@ -242,9 +243,7 @@ def _check(module) -> None:
         raise bad(f"COLUMNS must be a tuple of column names, got {cols!r}")
     if len(cols) > NEXTRA:
         raise bad(f"COLUMNS has {len(cols)} names; a kind logs at most NEXTRA = {NEXTRA}")
-    from .. import engine  # its columns (engine imports this package)
-
-    taken = [c for c in cols if c in engine.COLUMNS + engine.ARM_COLUMNS + engine.MISSION_COLUMNS]
+    taken = [c for c in cols if c in LOG_COLUMNS + ARM_COLUMNS + MISSION_COLUMNS + MEASURED_COLUMNS]
     if taken or len(set(cols)) != len(cols):
         raise bad(f"COLUMNS {list(cols)}: names must be new and distinct, {taken or 'a repeated one'} is taken")
     if cols and getattr(module, "log", None) is None:

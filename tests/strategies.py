@@ -1,4 +1,4 @@
-"""Hypothesis strategies for qmadrc scenarios and requirements (issue 18).
+"""Hypothesis strategies for qmadrc scenarios and requirements.
 
 ``valid_scenario_dicts()`` draws partial scenarios (the form of a TOML file) over every key of
 ``qmadrc scenario show`` and their alternative forms (a number or a per-channel table, a number

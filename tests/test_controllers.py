@@ -1,6 +1,7 @@
 """Controller kinds: each owns its keys, packing, captions and studies (the contract of
 qmadrc.controllers.base); a user's kind registers from their own file (qmadrc.controllers.register,
-load_plugin, [controller] plugin); every registered kind runs, batches and draws (conformance)."""
+load_plugin, [controller] plugin); every registered kind runs, batches and draws (conformance);
+the PID baseline's behaviour; the controller's model of the vehicle apart from the true vehicle."""
 
 from __future__ import annotations
 
@@ -16,11 +17,14 @@ import numpy as np
 import pytest
 from numba import njit
 
+from qmadrc import _layout as L
 from qmadrc import analysis, controllers, engine, plots
 from qmadrc.controllers import base
 from qmadrc.errors import ScenarioError
 from qmadrc.fields import Key, number
-from qmadrc.scenario import Controller, Scenario, fig5, paper, show_toml
+from qmadrc.batch import simulate_batch, sweep
+from qmadrc.metrics import channel_metrics
+from qmadrc.scenario import Controller, ControllerModel, Scenario, fig5, paper, show_toml
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "controllers" / "my_pd.py"
@@ -362,3 +366,142 @@ def test_the_example_plugin_gives_the_built_in_pds_log_bit_for_bit(my_pd):
     assert a.columns == b.columns and np.array_equal(a.data, b.data)
     out = engine_batch([mine, s])
     assert np.array_equal(out.result(0).data, a.data) and np.array_equal(out.result(1).data, a.data)
+
+
+QUIET = {"disturbances": {"wind": False, "drag": False, "com_coupling": False, "ground_effect": False}}
+
+
+def run(s):
+    return engine.run(s.compile(), s)
+
+
+# --- PID -----------------------------------------------------------------------------------
+
+
+def test_pid_from_toml_logs_its_integrators_and_reads_back():
+    s = Scenario.from_toml("[controller]\nkind = 'pid'\nki = {altitude = 5.0}\nanti_windup_time = 0.5\n"
+                           "[simulation]\nduration = 2.0\n")
+    assert s.controller.ki["altitude"] == 5.0 and s.controller.anti_windup_time["roll"] == 0.5
+    assert Scenario.from_toml(s.to_toml()) == s
+    r = run(s)
+    assert r.columns[-4:] == ("int_phi", "int_theta", "int_psi", "int_z")
+    # The integrator is ki times the integral of the tracking error while nothing saturates
+    # (the back-calculation term is zero then): check it against the logged error.
+    e = r["z_ref"] - r["z"]
+    sat = np.abs(r["U1"] - r["U1_cmd"]) > 1e-12
+    k = np.argmax(sat) if sat.any() else len(e)
+    if k > 10:
+        integral = 5.0 * np.concatenate([[0.0], np.cumsum(e[:k - 1]) * 1e-3])
+        assert r["int_z"][:k] == pytest.approx(integral, rel=1e-9, abs=1e-12)
+
+
+def test_pid_removes_the_steady_error_of_a_constant_disturbance_that_pd_leaves():
+    # A constant downward push on z (wind alpha) that the PD's gravity feed-forward does not know.
+    base = paper().updated({**QUIET, "disturbances": {**QUIET["disturbances"], "wind": True,
+                                                      "wind_alpha": [0, 0, 0, -2.0, 0, 0], "wind_beta": 0.0},
+                            "reference": {"altitude": 2.0, "roll_deg": 0, "pitch_deg": 0, "yaw_deg": 0},
+                            "simulation": {"duration": 20.0}})
+    kp, kd = base.controller.kp["altitude"], base.controller.kd["altitude"]
+    pd = channel_metrics(run(base.updated({"controller": {"kind": "pd"}})))["altitude"]
+    pid = channel_metrics(run(base.updated({"controller": {"kind": "pid"}})))["altitude"]
+    # PD: the disturbance -2 m/s^2 balances kp e: e = 2 / kp exactly at rest (mean over the last 2 s).
+    assert pd["steady_state_error"] == pytest.approx(2.0 / kp, rel=0.02)
+    assert abs(pid["steady_state_error"]) < 0.02 * 2.0 / kp
+    assert kd > 0
+
+
+def test_pid_anti_windup_limits_the_overshoot_of_a_saturated_climb():
+    s = paper().updated({**QUIET, "reference": {"altitude": 20.0, "roll_deg": 0, "pitch_deg": 0, "yaw_deg": 0},
+                         "controller": {"kind": "pid", "ki": {"altitude": 8.0}},
+                         "simulation": {"duration": 15.0}})
+    with_aw = channel_metrics(run(s))["altitude"]["overshoot_pct"]
+    without = channel_metrics(run(s.updated({"controller": {"anti_windup_time": 1e4}})))["altitude"]["overshoot_pct"]
+    assert without > 2.0 * with_aw and without > 5.0
+
+
+@pytest.mark.slow
+def test_pid_in_a_batch_equals_its_single_runs_and_mixes_with_other_kinds():
+    members = [paper().updated({"controller": {"kind": k}, "simulation": {"duration": 0.5}})
+               for k in ("pid", "adrc", "pd", "pid")]
+    out = simulate_batch(members, log="full")
+    for i, m in enumerate(members):
+        single = run(m)
+        got = out.result(i)
+        assert got.columns == single.columns
+        assert np.array_equal(got.data, single.data)
+
+
+@pytest.mark.slow
+def test_pid_figures_are_drawn(tmp_path):
+    from qmadrc import plots
+    from qmadrc.scenario import fig5
+
+    s = paper().updated({"controller": {"kind": "pid"}, "simulation": {"duration": 1.0}})
+    b = fig5().updated({"simulation": {"duration": 1.0}})
+    paths = plots.paper_figures(run(s), run(b), tmp_path)
+    assert len(paths) == 15 and all(p.stat().st_size > 10_000 for p in paths)
+
+
+def test_a_kind_is_its_module_plus_its_registration():
+    from qmadrc.scenario import controller_table
+
+    for name, mod in controllers.REGISTRY.items():
+        assert mod.NAME == name and engine.KINDS[name] == mod.CODE
+        assert callable(mod.pack) and callable(mod.command)
+        assert callable(mod.describe) and callable(mod.gains) and mod.SUPPORTS <= controllers.STUDIES
+        assert [k.name for k in controller_table(name).keys] == ["kind"] + [
+            k.name for k in controllers.COMMON_KEYS + list(mod.KEYS)]
+    assert len(set(engine.KINDS.values())) == len(engine.KINDS)
+
+
+# --- the controller's model ----------------------------------------------------------------
+
+
+def test_a_mass_sweep_changes_the_true_vehicle_only():
+    base = paper().updated({"simulation": {"duration": 6.0}})
+    members = sweep(base, {"vehicle.mass": [2.0, 2.5]})
+    cps = [m.compile() for m in members]
+    # The observer's input gain comes from the model: the same 1/m in both members ...
+    assert cps[0].Pn[L.INV_M] == cps[1].Pn[L.INV_M] == 1.0 / 2.0
+    # ... while the plants differ.
+    assert cps[1].P[L.M] == 2.5 and cps[0].P[L.M] == 2.0
+    out = simulate_batch(members, log="metrics")
+    iae = out.metric("altitude", "iae")
+    assert iae[1] > 1.02 * iae[0]  # a heavier vehicle than the controller believes tracks worse
+    # A controller that knew the new mass (the model named in the sweep) tracks better again.
+    told = sweep(base, {"vehicle.mass": [2.5], "controller.model.mass": [2.5]})
+    assert told[0].compile().Pn[L.INV_M] == 1.0 / 2.5
+    assert simulate_batch(told, log="metrics").metric("altitude", "iae")[0] < iae[1]
+
+
+def test_the_model_follows_a_files_vehicle_unless_the_file_sets_it():
+    s = Scenario.from_toml("[vehicle]\nmass = 2.4\n")
+    assert s.controller.model is None and s.model.vehicle.mass == 2.4
+    m = Scenario.from_toml("[vehicle]\nmass = 2.4\n[controller.model]\nmass = 2.0\nIxx = 0.02\n")
+    assert m.model.vehicle.mass == 2.0 and m.model.vehicle.Ixx == 0.02 and m.vehicle.mass == 2.4
+    cp = m.compile()
+    assert cp.Pn[L.A1 + 5] == pytest.approx(m.vehicle.arm_length / 0.02)  # roll gain l / Ixx of the model
+    assert cp.P[L.A1 + 5] == pytest.approx(m.vehicle.arm_length / m.vehicle.Ixx)
+    assert Scenario.from_toml(m.to_toml()) == m
+    with pytest.raises(ScenarioError, match="controller.model.mass"):
+        Scenario.from_toml("[controller.model]\nmass = -1\n")
+    with pytest.raises(ScenarioError, match=r"controller\.model\.wrong"):
+        Scenario.from_toml("[controller.model]\nwrong = 1\n")
+
+
+def test_pinned_model_equal_to_the_vehicle_gives_the_same_run_bit_for_bit():
+    s = paper().updated({"simulation": {"duration": 1.0}})
+    assert np.array_equal(run(s).data, run(s.pinned()).data)
+    assert s.pinned().controller.model == ControllerModel.of(s.vehicle, s.disturbances)
+
+
+def test_pd_gravity_feed_forward_comes_from_the_model():
+    s = paper().updated({**QUIET, "controller": {"kind": "pd"}, "reference": {"altitude": 1.0},
+                         "simulation": {"duration": 15.0}})
+    kp = s.controller.kp["altitude"]
+    off = s.pinned().updated({"controller": {"model": {"g": 9.31}}})  # believes 0.5 m/s^2 less gravity
+    e_true = channel_metrics(run(s))["altitude"]["steady_state_error"]
+    e_off = channel_metrics(run(off))["altitude"]["steady_state_error"]
+    assert abs(e_true) < 1e-4
+    # At rest kp e = the gravity the model leaves out, scaled by the mass ratio of nothing: 0.5 / kp.
+    assert e_off == pytest.approx(0.5 / kp, rel=0.02)

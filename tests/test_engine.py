@@ -211,7 +211,7 @@ def test_a_scenario_file_names_the_preset_it_changes_as_its_base(tmp_path, capsy
 def test_the_compile_notice_says_why_it_compiles(monkeypatch, capsys):
     import time
 
-    from qmadrc import _precompile, cli
+    from qmadrc import _precompile, cli, cli_shared
 
     monkeypatch.setattr(engine, "run", lambda *a, **k: time.sleep(0.5))
     monkeypatch.setattr(engine, "any_loaded", lambda: False)
@@ -220,7 +220,9 @@ def test_the_compile_notice_says_why_it_compiles(monkeypatch, capsys):
     for cold in (True, False):
         monkeypatch.setattr(_precompile, "needed", lambda: cold)
         monkeypatch.setattr(cli, "_noticed", [])
-        monkeypatch.setattr(cli, "_cold", [])
+        cold_list = []  # cli reads the list cli_shared.start_precompiling fills
+        monkeypatch.setattr(cli, "_cold", cold_list)
+        monkeypatch.setattr(cli_shared, "cold", cold_list)
         monkeypatch.setattr(cli, "_helper", [None])  # (no compiling process started)
         cli._run(paper())
         said[cold] = capsys.readouterr().err
@@ -268,7 +270,7 @@ def test_cli_simulate_writes_results(tmp_path, capsys):
     assert Scenario.load(out / "scenario.toml").simulation.duration == 2.0
 
 
-# A 3 kg geometry vehicle grasping 0.5 kg the controller does not know of (issue 26): theta
+# A 3 kg geometry vehicle grasping 0.5 kg the controller does not know of: theta
 # passes 90 deg at 2.383 s.
 GRASP_DIVERGES = """[vehicle.geometry]
 m_q = 2.4

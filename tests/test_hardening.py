@@ -1,4 +1,4 @@
-"""Hostile inputs and output folders (issue 8 section 2 and 3, issue 18): each case refused by
+"""Hostile inputs and output folders: each case refused by
 name with exit 2 and nothing written, or handled as documented."""
 
 from __future__ import annotations
@@ -401,7 +401,7 @@ def test_results_folder_is_ignored_by_git():
     assert "results/" in ignore or "/results/" in ignore
 
 
-# --- issue 18 items not covered by the property suite ---------------------------------------
+# --- hostile values the property suite does not draw ---------------------------------------
 
 
 def test_the_stated_maximum_seed_is_accepted_and_larger_or_rounded_ones_refused():

@@ -1,4 +1,4 @@
-"""Tests that can catch physics and definition mistakes (issue 8, section 4).
+"""Tests that can catch physics and definition mistakes: closed forms, invariants, an independent reference.
 
 - The compiled right-hand side against an independent plain-Python implementation of
   docs/model.md (``reference_model.py``), at random states, inputs and times, for every on/off

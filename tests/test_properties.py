@@ -1,4 +1,4 @@
-"""Property-based tests (issue 18): every scenario, valid or not, has a defined outcome.
+"""Property-based tests: every scenario, valid or not, has a defined outcome.
 
 A valid scenario either runs -- finite outputs, time strictly increasing, applied inputs within
 the rotor limits, no sinking with ground contact on, identical on a rerun -- or is refused with
@@ -40,7 +40,7 @@ except ImportError:  # pragma: no cover - older package
 
 pytestmark = pytest.mark.filterwarnings("ignore::qmadrc.errors.ScenarioWarning")
 
-# What SimulationDiverged.state_name may be: one of the 12 states (the contract of issue 18).
+# What SimulationDiverged.state_name may be: one of the 12 states (the contract of SimulationDiverged).
 # A divergence names a state, or a command that went non-finite (engine.diverged_error).
 STATE_NAMES = set(S.STATE_NAMES) | {f"U{i}_cmd" for i in range(1, 5)}
 MAX_MESSAGE = 2000

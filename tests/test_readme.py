@@ -1,4 +1,4 @@
-"""Every snippet in the README runs as pasted (issue 8): Python blocks are executed, TOML blocks
+"""Every snippet in the README runs as pasted: Python blocks are executed, TOML blocks
 are scenario files that must validate and run, shell blocks are run by bash in a scratch folder.
 
 Two things are not run here, with reason: the ``pip install ...`` part of a command line (CI

@@ -605,7 +605,7 @@ def test_unsettled_response_counts_as_settling_at_the_end():
 
 
 # --------------------------------------------------------------------------
-# 8. The audit's cases (issue 17), in SDO's semantics: signal units, every sample
+# 8. An audit's cases, in SDO's semantics: signal units, every sample
 # --------------------------------------------------------------------------
 
 T1K = np.arange(0.0, 10.0, 1e-3)  # a 10 s run logged at the 1 kHz control rate

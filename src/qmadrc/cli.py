@@ -75,7 +75,7 @@ def _run(scenario: Scenario, online_metrics: bool | None = None, problem=None):
     t0 = time.perf_counter()
     _start_precompiling()  # (simulate starts it before reading its scenario)
     problem = scenario.compile() if problem is None else problem
-    features = engine.features_for(problem.P, problem.C, False)  # (plain or not: metrics don't change it)
+    features = problem.features(False)  # (plain or not: metrics don't change it)
     plain = features is not engine.ALL
     if _helper:
         from . import _precompile

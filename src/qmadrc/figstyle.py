@@ -83,6 +83,20 @@ def decimate(t, y, n: int = MAX_POINTS):
 
     Series of at most ``n`` points come back unchanged (the same arrays). Every spike survives,
     since each bucket keeps its extremes; the first and last samples are always kept.
+
+    Parameters
+    ----------
+    t : array_like
+        Sample times.
+    y : array_like
+        Samples.
+    n : int, default MAX_POINTS
+        About how many points to keep.
+
+    Returns
+    -------
+    tuple of ndarray
+        The kept ``(t, y)``.
     """
     t = np.asarray(t)
     y = np.asarray(y, dtype=float)

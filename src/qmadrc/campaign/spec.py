@@ -381,7 +381,9 @@ def _from_dict(d: dict, source: str, root: Path, text: str) -> Campaign:
         base = SCENARIO_PRESETS[c["preset"]]()
     if "base" in d:
         try:
-            base = base.updated(take("base", d["base"], set(d["base"]) if isinstance(d["base"], dict) else set()))
+            # (a [controller] plugin path in [base] is read relative to the campaign file)
+            base = Scenario.from_dict(take("base", d["base"], set(d["base"]) if isinstance(d["base"], dict) else set()),
+                                      base, folder=root)
         except ScenarioError as e:
             raise ScenarioError(f"[base]: {e}") from None
     # A campaign over the true vehicle must leave the controller's model alone.

@@ -72,6 +72,18 @@ def njit_variant(name: str, **options):
     its closure's constants: two variants compiled in two processes can get the same symbol,
     and a process that then loads both from the cache runs one body for both (numba issue
     #10486; a plain run's loop served a batch with everything, online metrics included).
+
+    Parameters
+    ----------
+    name : str
+        The variant's own qualified name (its cache entry's key); unique per variant.
+    **options
+        Further ``numba.njit`` options (``error_model``, ``fastmath``, ...).
+
+    Returns
+    -------
+    callable
+        A decorator: the Python function in, its numba dispatcher out.
     """
     from numba import njit
 

@@ -25,7 +25,25 @@ TURB_AXIS = 12  # turbulence filter numbers per axis: Phi (2x2), chol(Qd) (3), c
 
 
 class Slot(NamedTuple):
-    """One quantity of a packed vector: ``size`` consecutive floats from its index."""
+    """One quantity of a packed vector: ``size`` consecutive floats from its index.
+
+    Parameters
+    ----------
+    name : str
+        The slot's name; its index constant in the module that lays the vector out.
+    size : int, default 1
+        Consecutive floats it takes.
+    unit : str, default "-"
+        The SI unit of its values ("-" for none).
+    kind : str, default "primary"
+        "primary" (packed from the scenario), "derived" (computed by ``plant.derive``) or
+        "state" (written by a kernel during the run).
+    doc : str, default ""
+        What it is, for :func:`table`.
+    type : str, default "real"
+        "real", "switch" (0 or 1) or "count" (a whole number, exact below 2^53); checked by
+        :func:`check_types`.
+    """
 
     name: str
     size: int = 1
@@ -123,7 +141,23 @@ PLANT: tuple[Slot, ...] = (
 
 
 def indices(slots) -> dict[str, int]:
-    """Each slot's first index in a vector laid out in the order of ``slots``, and ``SIZE``."""
+    """Each slot's first index in a vector laid out in the order of ``slots``, and ``SIZE``.
+
+    Parameters
+    ----------
+    slots : sequence of Slot
+        The declaration, in layout order.
+
+    Returns
+    -------
+    dict of str to int
+        {slot name: first index}, and ``"SIZE"``: the vector's length.
+
+    Raises
+    ------
+    ValueError
+        If a name is declared twice.
+    """
     out, i = {}, 0
     for s in slots:
         if s.name in out:
@@ -142,7 +176,24 @@ ARM_PROGRAM = INDEX["SIZE"]  # knot times (ARM_NK), extensions (ARM_NK), then (m
 def check_types(vec, slots, what: str, prefix: str = "") -> None:
     """Refuse a packed vector whose switches are not 0 or 1 or whose counts are not whole numbers
     (a packing bug, not a user's input: the message names the slot), so that a float vector
-    keeps the types its declaration states."""
+    keeps the types its declaration states.
+
+    Parameters
+    ----------
+    vec : numpy.ndarray
+        The packed vector.
+    slots : sequence of Slot
+        Its declaration.
+    what : str
+        The vector's name in the message ("P", "C").
+    prefix : str, default ""
+        Put before a slot's name in the message ("C_" gives ``C[C_KIND]``).
+
+    Raises
+    ------
+    ValueError
+        Naming the first slot whose value breaks its type.
+    """
     idx = indices(slots)
     for s in slots:
         if s.type == "real":
@@ -156,7 +207,17 @@ def check_types(vec, slots, what: str, prefix: str = "") -> None:
 
 
 def table(slots=PLANT) -> str:
-    """The layout as a Markdown table (index range, name, unit, kind, doc), one row per slot."""
+    """The layout as a Markdown table (index range, name, unit, kind, type, doc), one row per slot.
+
+    Parameters
+    ----------
+    slots : sequence of Slot, default PLANT
+        The declaration to print.
+
+    Returns
+    -------
+    str
+    """
     rows = ["| index | name | unit | kind | type | meaning |", "|---|---|---|---|---|---|"]
     for s in slots:
         i = INDEX[s.name] if slots is PLANT else indices(slots)[s.name]

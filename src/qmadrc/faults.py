@@ -57,7 +57,21 @@ Fault = section_class("Fault", FAULT_TABLE, __name__, "One fault: its kind, what
 
 
 def validate(f, key: str) -> None:
-    """Refuse a fault whose keys do not fit its kind (each key alone is already in range)."""
+    """Refuse a fault whose keys do not fit its kind (each key alone is already in range).
+
+    Parameters
+    ----------
+    f : Fault
+        The fault.
+    key : str
+        Its name in the messages (``fault[2]``).
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+        If ``kind`` or ``start`` is missing, ``end`` is not after ``start``, or a key the kind
+        needs is missing or one it does not take is given.
+    """
     if f.kind is None:
         raise ScenarioError(f"{key}.kind is required: one of {list(KINDS)}")
     if f.start is None:
@@ -74,7 +88,23 @@ def validate(f, key: str) -> None:
 
 
 def parse_faults(data) -> tuple:
-    """``[[fault]]`` tables -> a tuple of Fault (replaces the current ones)."""
+    """``[[fault]]`` tables -> a tuple of Fault (replaces the current ones).
+
+    Parameters
+    ----------
+    data : list of dict
+        The TOML array of tables.
+
+    Returns
+    -------
+    tuple of Fault
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+        For a value that is not an array of tables, an invalid fault (named ``fault[i].key``),
+        or a set of faults :func:`check_all` refuses.
+    """
     if not isinstance(data, list):
         raise ScenarioError(f"fault must be an array of tables ([[fault]] in TOML), got {show(data)}")
     out = []
@@ -88,7 +118,17 @@ def parse_faults(data) -> tuple:
 
 
 def check_all(faults) -> None:
-    """One fault per rotor, at most NSF sensor faults."""
+    """One fault per rotor, at most NSF sensor faults.
+
+    Parameters
+    ----------
+    faults : sequence of Fault
+        Every fault of a scenario, each also checked by :func:`validate`.
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+    """
     seen = {}
     for i, f in enumerate(faults):
         validate(f, f"fault[{i}]")
@@ -104,7 +144,13 @@ def check_all(faults) -> None:
 
 def check(scenario) -> None:
     """Warn (:class:`~qmadrc.errors.ScenarioWarning`) of a fault that starts at or after the end of
-    the run: it is valid, and does nothing."""
+    the run: it is valid, and does nothing.
+
+    Parameters
+    ----------
+    scenario : qmadrc.scenario.Scenario
+        The scenario whose ``faults`` and ``simulation.duration`` are compared.
+    """
     T = scenario.simulation.duration
     for i, f in enumerate(scenario.faults):
         if f.start >= T:
@@ -115,11 +161,30 @@ def check(scenario) -> None:
 
 
 def dump_faults(faults) -> list:
+    """The ``[[fault]]`` tables of ``faults`` (keys left unset are left out).
+
+    Parameters
+    ----------
+    faults : sequence of Fault
+
+    Returns
+    -------
+    list of dict
+    """
     return [FAULT_TABLE.dump(asdict(f)) for f in faults]
 
 
 def pack_plant(P: np.ndarray, faults) -> None:
-    """Rotor faults into ``P`` (efficiency and window per rotor)."""
+    """Rotor faults into ``P`` (efficiency and window per rotor).
+
+    Parameters
+    ----------
+    P : numpy.ndarray
+        The plant vector, written in place: ``ROTOR_EFF``, ``ROTOR_T0``, ``ROTOR_T1`` (s; inf
+        for a fault without ``end``) of each faulty rotor, and ``FAULT_ON``.
+    faults : sequence of Fault
+        The scenario's faults (the sensor faults are skipped).
+    """
     for f in faults:
         if f.kind == "rotor_efficiency":
             i = f.rotor - 1
@@ -130,7 +195,18 @@ def pack_plant(P: np.ndarray, faults) -> None:
 
 
 def sensor_rows(faults) -> list:
-    """The sensor faults as the sensor block's rows: (channel index, 1 freeze / 2 dropout, start, end)."""
+    """The sensor faults as the sensor block's rows: (channel index, 1 freeze / 2 dropout, start, end).
+
+    Parameters
+    ----------
+    faults : sequence of Fault
+        The scenario's faults (the rotor faults are skipped).
+
+    Returns
+    -------
+    list of tuple
+        One ``(int, int, float, float)`` per sensor fault; times in s, ``end`` inf if not given.
+    """
     return [(CHANNELS.index(f.channel), SENSOR_CODE[f.kind], f.start, math.inf if f.end is None else f.end)
             for f in faults if f.kind != "rotor_efficiency"]
 
@@ -141,7 +217,19 @@ def sensor_rows(faults) -> list:
 @njit(cache=True, error_model="numpy")
 def rotor_inputs(t, omega, P, U):
     """Eq. 13 with each rotor's efficiency at t: the inputs the rotors really produce (``U`` is
-    left as the mixer gave it while every rotor is healthy)."""
+    left as the mixer gave it while every rotor is healthy).
+
+    Parameters
+    ----------
+    t : float
+        Time, s.
+    omega : numpy.ndarray
+        The four rotor speeds the mixer commanded, rad/s.
+    P : numpy.ndarray
+        The plant vector (``KF``, ``KM`` and the ``ROTOR_*`` slots are read).
+    U : numpy.ndarray
+        The inputs (U1 N, U2..U4 N m), overwritten in place when a rotor is faulty.
+    """
     e = np.ones(4)
     hit = False
     for i in range(4):
@@ -160,6 +248,19 @@ def sensors(t, sens, y, last, xh):
 
     ``last`` holds each channel's last healthy reading (updated here); a frozen channel reads
     it, a dropped one reads the observer's prediction ``xh[ch, 0]`` (so the correction is zero).
+
+    Parameters
+    ----------
+    t : float
+        Time, s.
+    sens : qmadrc.sensors.SensorBlock
+        The sensor block; its ``faults`` rows (:func:`sensor_rows`) and ``nfault`` are read.
+    y : numpy.ndarray
+        The measurements of roll, pitch, yaw (rad) and altitude (m), changed in place.
+    last : numpy.ndarray
+        (4,) each channel's last healthy reading, updated in place.
+    xh : numpy.ndarray
+        (4, 3) the observers' states; column 0 is each channel's estimated output.
     """
     hit = np.zeros(4, dtype=np.bool_)
     F = sens.faults

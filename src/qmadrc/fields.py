@@ -31,7 +31,21 @@ def _fmt(x) -> str:
 
 
 def describe_range(lo=-math.inf, hi=math.inf, lo_open=False, integer=False) -> str:
-    """The allowed range in words, as every refusal states it: "a finite number > 0 and <= 100"."""
+    """The allowed range in words, as every refusal states it: "a finite number > 0 and <= 100".
+
+    Parameters
+    ----------
+    lo, hi : float, default -inf, inf
+        The bounds (an infinite one is not stated).
+    lo_open : bool, default False
+        Whether ``lo`` itself is excluded ("> lo" rather than ">= lo").
+    integer : bool, default False
+        Whether the value must be an integer ("an integer" rather than "a finite number").
+
+    Returns
+    -------
+    str
+    """
     parts = []
     if lo > -math.inf:
         parts.append(("> " if lo_open else ">= ") + _fmt(lo))
@@ -46,6 +60,29 @@ def check_number(field: str, value, lo=-math.inf, hi=math.inf, lo_open=False, in
 
     Integers are compared exactly (a seed of 2**63 - 1 is not rounded); strings, booleans and
     non-finite values are refused, and so is an integer too large for a float.
+
+    Parameters
+    ----------
+    field : str
+        The dotted name of the value, for the message (``vehicle.mass``).
+    value : object
+        The value (a numpy scalar is taken like a Python number).
+    lo, hi : float, default -inf, inf
+        The allowed range.
+    lo_open : bool, default False
+        Whether ``lo`` itself is refused.
+    integer : bool, default False
+        Whether the value must be an integer (a float with an integral value up to 2**53 is
+        taken).
+
+    Returns
+    -------
+    float or int
+
+    Raises
+    ------
+    qmadrc.errors.ParameterError
+        Naming ``field``, the value and :func:`describe_range`'s range.
     """
     def refuse(extra=""):  # the description only when refusing (a campaign checks millions of values)
         return ParameterError(field, value, describe_range(lo, hi, lo_open, integer) + extra)
@@ -73,7 +110,18 @@ def check_number(field: str, value, lo=-math.inf, hi=math.inf, lo_open=False, in
 
 
 def check_bool(field: str, value) -> bool:
-    """``value`` if it is a boolean, else a ParameterError naming ``field``."""
+    """``value`` if it is a boolean, else a ParameterError naming ``field``.
+
+    Parameters
+    ----------
+    field : str
+        The dotted name of the value, for the message.
+    value : object
+
+    Returns
+    -------
+    bool
+    """
     if not isinstance(value, bool):
         raise ParameterError(field, value, "true or false")
     return value
@@ -81,7 +129,31 @@ def check_bool(field: str, value) -> bool:
 
 def check_vector(field: str, value, n: int, *, nonnegative: bool = False, lo=None, hi=math.inf
                  ) -> tuple[float, ...]:
-    """A scalar (broadcast) or a sequence of exactly ``n`` finite numbers within [lo, hi]."""
+    """A scalar (broadcast) or a sequence of exactly ``n`` finite numbers within [lo, hi].
+
+    Parameters
+    ----------
+    field : str
+        The dotted name of the value; an item is named ``field[i]``.
+    value : float or sequence of float
+    n : int
+        The length required.
+    nonnegative : bool, default False
+        Shorthand for ``lo = 0`` when ``lo`` is not given.
+    lo : float or None, default None
+        The lower bound (None: 0 if ``nonnegative``, else -inf).
+    hi : float, default inf
+        The upper bound.
+
+    Returns
+    -------
+    tuple of float
+        ``n`` floats.
+
+    Raises
+    ------
+    qmadrc.errors.ParameterError
+    """
     if isinstance(value, (int, float)) and not isinstance(value, bool):
         items = [value] * n
     else:
@@ -98,7 +170,26 @@ def check_vector(field: str, value, n: int, *, nonnegative: bool = False, lo=Non
 
 
 def number(key, v, lo=-math.inf, hi=math.inf, lo_open=False, integer=False):
-    """A number within range, or a ScenarioError naming ``key`` and the allowed range."""
+    """A number within range, or a ScenarioError naming ``key`` and the allowed range.
+
+    Parameters
+    ----------
+    key : str
+        The dotted key, for the message.
+    v : object
+        The value.
+    lo, hi : float, default -inf, inf
+        The allowed range.
+    lo_open : bool, default False
+        Whether ``lo`` itself is refused.
+    integer : bool, default False
+        Whether the value must be an integer.
+
+    Returns
+    -------
+    float or int
+        As :func:`check_number`.
+    """
     try:
         return check_number(key, v, lo, hi, lo_open, integer)
     except ParameterError as e:
@@ -109,7 +200,23 @@ _TOKEN = re.compile(r"([A-Za-z_]\w*)|\[(\d+)\]")
 
 
 def key_tokens(key: str) -> list:
-    """"fault[0].efficiency" -> ["fault", 0, "efficiency"]; refuses a malformed key."""
+    """"fault[0].efficiency" -> ["fault", 0, "efficiency"]; refuses a malformed key.
+
+    Parameters
+    ----------
+    key : str
+        A dotted scenario key, with ``[i]`` list indexes.
+
+    Returns
+    -------
+    list of str and int
+        The names and indexes in order; the first is a section name.
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+        If ``key`` is not a non-empty string of that form.
+    """
     if not isinstance(key, str) or not key:
         raise ScenarioError(f"a parameter key must be a dotted scenario key, got {show(key)}")
     out, pos = [], 0
@@ -129,7 +236,23 @@ def key_tokens(key: str) -> list:
 
 def required(key, v, what: str, **limits):
     """A number a table must give, within range; refused by name with ``what`` (its kind and
-    unit) when it is missing."""
+    unit) when it is missing.
+
+    Parameters
+    ----------
+    key : str
+        The dotted key, for the messages.
+    v : object or None
+        The value; None when the table does not give it.
+    what : str
+        What the key is, with its unit, for the refusal of a missing value.
+    **limits
+        :func:`number`'s range (``lo``, ``hi``, ``lo_open``, ``integer``).
+
+    Returns
+    -------
+    float or int
+    """
     if v is None:
         raise ScenarioError(f"{key} is required ({what})")
     return number(key, v, **limits)
@@ -137,19 +260,63 @@ def required(key, v, what: str, **limits):
 
 def optional(parse):
     """The Python-side check of an optional key: None (its default) or what ``parse(key, v)``
-    accepts. From TOML (and dicts read like it) a key that is given must have a value."""
+    accepts. From TOML (and dicts read like it) a key that is given must have a value.
+
+    Parameters
+    ----------
+    parse : callable
+        ``parse(dotted_key, value)``, the check of a value that is given.
+
+    Returns
+    -------
+    callable
+        ``check(dotted_key, value, cur=None)``: None for None, else ``parse``'s result.
+    """
     return lambda k, v, cur=None: None if v is None else parse(k, v)
 
 
 def flag(key, v):
-    """``v`` if it is a boolean, else a ScenarioError naming ``key``."""
+    """``v`` if it is a boolean, else a ScenarioError naming ``key``.
+
+    Parameters
+    ----------
+    key : str
+        The dotted key, for the message.
+    v : object
+
+    Returns
+    -------
+    bool
+    """
     if not isinstance(v, bool):
         raise ScenarioError(f"{key} must be true or false, got {show(v)}")
     return v
 
 
 def numbers(key, v, n, lo=-math.inf, hi=math.inf, lo_open=False):
-    """A number (repeated n times) or a list of n numbers."""
+    """A number (repeated n times) or a list of n numbers.
+
+    Parameters
+    ----------
+    key : str
+        The dotted key; an item is named ``key[i]``.
+    v : float or list of float
+    n : int
+        The length required.
+    lo, hi : float, default -inf, inf
+        The allowed range of each number.
+    lo_open : bool, default False
+        Whether ``lo`` itself is refused.
+
+    Returns
+    -------
+    list of float
+        ``n`` numbers.
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+    """
     if isinstance(v, (int, float)) and not isinstance(v, bool):
         return [number(key, v, lo, hi, lo_open)] * n
     if not isinstance(v, (list, tuple)) or len(v) != n:
@@ -158,14 +325,37 @@ def numbers(key, v, n, lo=-math.inf, hi=math.inf, lo_open=False):
 
 
 def choice(key, v, allowed):
-    """``v`` if it is one of the strings ``allowed``, else a ScenarioError listing them."""
+    """``v`` if it is one of the strings ``allowed``, else a ScenarioError listing them.
+
+    Parameters
+    ----------
+    key : str
+        The dotted key, for the message.
+    v : object
+    allowed : collection of str
+
+    Returns
+    -------
+    str
+    """
     if not isinstance(v, str) or v not in allowed:
         raise ScenarioError(f"{key} = {show(v)}: must be one of {list(allowed)}")
     return v
 
 
 def string(key, v) -> str:
-    """``v`` if it is a string, else a ScenarioError naming ``key``."""
+    """``v`` if it is a string, else a ScenarioError naming ``key``.
+
+    Parameters
+    ----------
+    key : str
+        The dotted key, for the message.
+    v : object
+
+    Returns
+    -------
+    str
+    """
     if not isinstance(v, str):
         raise ScenarioError(f"{key} must be a string, got {show(v)}")
     return v
@@ -214,14 +404,51 @@ def knots(key, v, min_len: int = 1, value_limits=(-math.inf, math.inf, False)):
 
 
 def array_of_tables(key, v) -> list:
-    """``v`` as an array of tables (``[[key]]`` in TOML)."""
+    """``v`` as an array of tables (``[[key]]`` in TOML).
+
+    Parameters
+    ----------
+    key : str
+        The array's name, for the message.
+    v : object
+        The value: it must be a list of dicts.
+
+    Returns
+    -------
+    list of dict
+        ``v`` itself.
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+    """
     if not isinstance(v, list) or not all(isinstance(x, dict) for x in v):
         raise ScenarioError(f"{key} must be an array of tables ([[{key}]] in TOML), got {show(v)}")
     return v
 
 
 def per_channel(key: str, value, conv) -> dict:
-    """A number (all channels) or a table {roll, pitch, yaw, altitude} -> dict of the channels given."""
+    """A number (all channels) or a table {roll, pitch, yaw, altitude} -> dict of the channels given.
+
+    Parameters
+    ----------
+    key : str
+        The dotted key; a channel's value is named ``key.channel``.
+    value : object
+        A value for all four channels, or a table of some of them.
+    conv : callable
+        ``conv(dotted_key, value)``: the check of one channel's value.
+
+    Returns
+    -------
+    dict
+        {channel: value} of the channels given (all four for a single value).
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+        For a channel name not in ``qmadrc.channels.NAMES``, or what ``conv`` raises.
+    """
     if isinstance(value, dict):
         unknown = [k for k in value if k not in CHANNELS]
         if unknown:
@@ -232,7 +459,22 @@ def per_channel(key: str, value, conv) -> dict:
 
 
 def channel_table(key, d, check) -> None:
-    """A complete {channel: value} dict (Python construction), each value checked."""
+    """A complete {channel: value} dict (Python construction), each value checked.
+
+    Parameters
+    ----------
+    key : str
+        The dotted key; a channel's value is named ``key.channel``.
+    d : object
+        The value: a dict with exactly the four channels.
+    check : callable
+        ``check(dotted_key, value)``, raising for a bad value.
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+        If ``d`` is not a dict of exactly the four channels, or what ``check`` raises.
+    """
     if not isinstance(d, dict) or set(d) != set(CHANNELS):
         raise ScenarioError(f"{key} needs exactly the channels {list(CHANNELS)}, got {show(d)}")
     for ch in CHANNELS:
@@ -240,7 +482,27 @@ def channel_table(key, d, check) -> None:
 
 
 def take(section: str, data, allowed) -> dict:
-    """``data`` as a table whose keys are all in ``allowed``."""
+    """``data`` as a table whose keys are all in ``allowed``.
+
+    Parameters
+    ----------
+    section : str
+        The table's name, for the message (``controller.model``).
+    data : object
+        The value: it must be a dict.
+    allowed : collection of str
+        The keys the table may have.
+
+    Returns
+    -------
+    dict
+        ``data`` itself.
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+        If ``data`` is not a dict, or names the first five unknown keys and the allowed ones.
+    """
     if not isinstance(data, dict):
         raise ScenarioError(f"[{section}] must be a table, got {show(data)}")
     unknown = [k for k in data if k not in allowed]
@@ -259,6 +521,30 @@ class Key:
     value given from Python; ``dump(value)`` gives the TOML value. An alternative key (such as
     ``eso_bandwidth`` for ``eso_gains``) has ``writes`` set to the key it replaces, is parsed into
     that key's value and is never written.
+
+    Parameters
+    ----------
+    name : str
+        The key's name in its table.
+    default : object or callable
+        The value when not given; a callable is called for each new default (a mutable value).
+    parse : callable
+        ``parse(dotted_key, toml_value, current) -> value``, raising ScenarioError naming the key.
+    check : callable or None, default None
+        ``check(dotted_key, value)``: the validation of a value given from Python (a value it
+        returns is stored in its place, normalised); None for none.
+    dump : callable, default identity
+        ``dump(value) -> toml_value``.
+    doc : str, default ""
+        What the key is, with its unit (``scenario show`` and the docs tables print it).
+    writes : str or tuple of str or None, default None
+        For an alternative key: the key (or keys) it sets in place of its own.
+    excludes : tuple of str, default ()
+        Keys that cannot be given with this one in the same table.
+    example : object, default None
+        For an alternative key: the value ``scenario show`` prints commented.
+    required : str or None, default None
+        For a key the table must give: what it is, for the refusal of its absence.
     """
 
     name: str
@@ -273,11 +559,31 @@ class Key:
     required: str | None = None  # a key the table must give: what it is (the refusal says it)
 
     def default_value(self):
+        """The key's default: ``default()`` if it is callable, else ``default``.
+
+        Returns
+        -------
+        object
+        """
         return self.default() if callable(self.default) else self.default
 
 
 def per_channel_numbers(lo, hi, lo_open=False) -> dict:
-    """parse/check/dump of a per-channel number key (a number for all, or a table)."""
+    """parse/check/dump of a per-channel number key (a number for all, or a table).
+
+    Parameters
+    ----------
+    lo, hi : float
+        The allowed range of each channel's number.
+    lo_open : bool, default False
+        Whether ``lo`` itself is refused.
+
+    Returns
+    -------
+    dict
+        ``parse``, ``check`` and ``dump`` for :class:`Key` (``Key(name, default, **it)``); a
+        partial table keeps the current values of the channels it omits.
+    """
     conv = lambda k, v: number(k, v, lo, hi, lo_open)  # noqa: E731
     return dict(parse=lambda key, v, cur: {**cur, **per_channel(key, v, conv)},
                 check=lambda key, d: channel_table(key, d, conv), dump=dict)
@@ -285,7 +591,16 @@ def per_channel_numbers(lo, hi, lo_open=False) -> dict:
 
 @dataclass
 class Table:
-    """The keys of one section, in the order they are written."""
+    """The keys of one section, in the order they are written.
+
+    Parameters
+    ----------
+    section : str
+        The section's dotted name (``controller``, ``fault[0]``), at the head of each key's
+        name in the messages.
+    keys : list of Key, default []
+        The keys, in the order they are written.
+    """
 
     section: str
     keys: list = field(default_factory=list)
@@ -338,13 +653,35 @@ class Table:
         return out
 
     def check(self, values: dict) -> None:
-        """Validate values given from Python, key by key (as the TOML reader would)."""
+        """Validate values given from Python, key by key (as the TOML reader would).
+
+        Parameters
+        ----------
+        values : dict
+            {key name: value} with a value for every key that is not an alternative.
+
+        Raises
+        ------
+        qmadrc.errors.ScenarioError
+            Naming ``section.key`` of the first value refused.
+        """
         for k in self.keys:
             if k.writes is None and k.check is not None:
                 k.check(f"{self.section}.{k.name}", values[k.name])
 
     def dump(self, values: dict) -> dict:
-        """The TOML table of ``values`` (a key whose value is None is left out)."""
+        """The TOML table of ``values`` (a key whose value is None is left out).
+
+        Parameters
+        ----------
+        values : dict
+            {key name: value} with a value for every key that is not an alternative.
+
+        Returns
+        -------
+        dict
+            {key name: TOML value}, in the table's order.
+        """
         return {k.name: k.dump(values[k.name]) for k in self.keys if k.writes is None and values[k.name] is not None}
 
 
@@ -375,7 +712,19 @@ def number_key(name, default, doc="", required=None, **limits) -> Key:
 
 
 def flag_key(name, default, doc="") -> Key:
-    """A true/false key."""
+    """A true/false key.
+
+    Parameters
+    ----------
+    name : str
+    default : bool
+    doc : str, default ""
+        What it switches.
+
+    Returns
+    -------
+    Key
+    """
     return Key(name, default, lambda k, v, cur: flag(k, v), check=flag, doc=doc)
 
 
@@ -403,7 +752,19 @@ def choice_key(name, default, allowed, doc="", required=None) -> Key:
 
 
 def string_key(name, default, doc="") -> Key:
-    """A key that takes a string."""
+    """A key that takes a string.
+
+    Parameters
+    ----------
+    name : str
+    default : str or None
+    doc : str, default ""
+        What it is.
+
+    Returns
+    -------
+    Key
+    """
     return Key(name, default, lambda k, v, cur: string(k, v), check=string, doc=doc)
 
 
@@ -432,7 +793,29 @@ def section_class(name: str, table: Table, module: str, doc: str, bases: tuple =
     """A frozen dataclass whose fields are the table's keys (defaults included) and whose
     construction validates each value as the TOML reader does (a check that returns a value
     stores it normalised: an int given for a float key is kept as a float). A new key is one
-    line in the table; ``bases`` may add methods."""
+    line in the table; ``bases`` may add methods.
+
+    The class's docstring is ``doc`` followed by a numpydoc Parameters section made from the
+    keys (each key's ``doc`` and default), so a key is documented once, in its table.
+
+    Parameters
+    ----------
+    name : str
+        The class's name.
+    table : Table
+        The keys; the alternatives (``writes`` set) are not fields.
+    module : str
+        The ``__module__`` of the class (the caller's ``__name__``).
+    doc : str
+        What the section is: the docstring's first paragraph.
+    bases : tuple of type, default ()
+        Classes the dataclass derives from (methods and properties of the section).
+
+    Returns
+    -------
+    type
+        The frozen dataclass.
+    """
     def post_init(self):
         for k in table.keys:
             if k.writes is None and k.check is not None:

@@ -83,6 +83,20 @@ def decimate(t, y, n: int = MAX_POINTS):
 
     Series of at most ``n`` points come back unchanged (the same arrays). Every spike survives,
     since each bucket keeps its extremes; the first and last samples are always kept.
+
+    Parameters
+    ----------
+    t : array_like
+        (m,) sample times, s, non-decreasing.
+    y : array_like
+        (m,) the samples; NaNs are ignored when picking a bucket's extremes.
+    n : int, default MAX_POINTS
+        About how many points to keep; below 4, nothing is reduced.
+
+    Returns
+    -------
+    t, y : numpy.ndarray
+        The kept samples, at most about ``n`` of them, in time order.
     """
     t = np.asarray(t)
     y = np.asarray(y, dtype=float)

@@ -67,7 +67,19 @@ MARGIN_LIMITS = {"gain_margin_db": (0.0, 100.0, True), "phase_margin_deg": (0.0,
 
 @dataclass(frozen=True)
 class MarginSpec:
-    """``[[margin]]``: stability margins of one channel's loop as implemented, at hover."""
+    """``[[margin]]``: stability margins of one channel's loop as implemented, at hover.
+
+    Parameters
+    ----------
+    channel : str
+        roll, pitch, yaw or altitude.
+    gain_margin_db : float or None, default None
+        The least gain margin, dB (None: not required).
+    phase_margin_deg : float or None, default None
+        The least phase margin, deg.
+    sensitivity_peak : float or None, default None
+        The largest sensitivity peak max |S| (> 1).
+    """
 
     channel: str
     gain_margin_db: float | None = None
@@ -75,6 +87,13 @@ class MarginSpec:
     sensitivity_peak: float | None = None
 
     def names(self) -> list[str]:
+        """The constraints' names, one per margin required, in :meth:`constraints`' order.
+
+        Returns
+        -------
+        list of str
+            e.g. ``"margin roll: gain margin >= 6 dB"``.
+        """
         out = []
         if self.gain_margin_db is not None:
             out.append(f"margin {self.channel}: gain margin >= {self.gain_margin_db:g} dB")
@@ -85,7 +104,21 @@ class MarginSpec:
         return out
 
     def constraints(self, m: dict) -> list[float]:
-        """Signed, feasible <= 0, relative to the required value (an unstable loop: 1e3)."""
+        """Signed, feasible <= 0, relative to the required value (an unstable loop: 1e3).
+
+        Parameters
+        ----------
+        m : dict
+            The channel's margins (:func:`qmadrc.analysis.design_margins`): ``gain_margin_db``,
+            ``phase_margin_deg``, ``sensitivity_peak``. A non-finite value gives -1.0 (met) for
+            an infinite gain or phase margin and 1e3 otherwise (an infinite peak, a NaN).
+
+        Returns
+        -------
+        list of float
+            (need - have) / need per margin required (the opposite sign for the sensitivity
+            peak, an upper limit), in :meth:`names`' order.
+        """
         out = []
         for k, sign in (("gain_margin_db", 1.0), ("phase_margin_deg", 1.0), ("sensitivity_peak", -1.0)):
             need = getattr(self, k)
@@ -114,6 +147,28 @@ class Segment:
     in the phase plane, over x = xsignal in [t0, t1]. ``kind`` "increasing" / "decreasing": the
     signal must not fall (rise) over [t0, t1]. ``tol``: the largest value that counts as met,
     in the constraint's units.
+
+    Parameters
+    ----------
+    name : str
+        The constraint's name, in reports and figures.
+    signal : str
+        The constrained logged signal (a column of ``qmadrc.engine.COLUMNS``).
+    kind : str
+        "upper", "lower", "increasing" or "decreasing".
+    t0, v0, t1, v1 : float
+        The line's ends: times in s (x values for a phase-plane edge) and values in the
+        constraint's units; for a monotonic window only ``t0``, ``t1`` count.
+    scale : float, default 1.0
+        Normalised semantics: the signal is divided by it.
+    offset : float, default 0.0
+        Normalised semantics: subtracted from the signal before the scaling.
+    use_abs : bool, default False
+        Normalised semantics: bound the signal's magnitude.
+    tol : float, default 1e-3
+        The largest distance that counts as met.
+    xsignal : str or None, default None
+        A phase-plane edge's x signal; None for a bound against time.
     """
 
     name: str
@@ -135,7 +190,18 @@ class Segment:
         return self.xsignal is None and self.kind in ("upper", "lower")
 
     def row(self, col) -> list:
-        """This constraint's row of the compiled table; ``col`` maps a signal to its column."""
+        """This constraint's row of the compiled table; ``col`` maps a signal to its column.
+
+        Parameters
+        ----------
+        col : dict
+            {signal name: row index in the signal array :func:`constraint_distances` reads}.
+
+        Returns
+        -------
+        list of float
+            ``NTAB`` numbers: type, y column, x column, sign, abs, offset, scale, t0, v0, t1, v1.
+        """
         typ = PHASE if self.xsignal is not None else MONOTONIC if self.kind in ("increasing", "decreasing") else EDGE
         sign = 1.0 if self.kind in ("upper", "increasing") else -1.0
         return [typ, col[self.signal], col[self.xsignal] if self.xsignal else 0, sign, float(self.use_abs),
@@ -147,6 +213,18 @@ class Segment:
         Every sample inside [t0, t1] counts, and the signal linearly interpolated at t0 and t1
         (held beyond the samples): the largest distance of the piecewise-linear signal from the
         line, wherever it falls between samples. For a phase-plane edge Y is (N, 2, T): y, x.
+
+        Parameters
+        ----------
+        t : array_like
+            (T,) sample times, s.
+        Y : array_like
+            (N, T) the signal of N runs; (N, 2, T) for a phase-plane edge.
+
+        Returns
+        -------
+        numpy.ndarray
+            (N,) the largest signed distance of each run, in the constraint's units.
         """
         t = np.ascontiguousarray(t, dtype=float)
         Y = np.asarray(Y, dtype=float)
@@ -348,6 +426,34 @@ SETTLING_EDGE = 1.5  # the last settling edge ends 1.5 x settling_time after the
 
 @dataclass
 class StepSpec:
+    """``[[step]]``: a step-response envelope on one channel (the keys of STEP_TABLE).
+
+    Parameters
+    ----------
+    channel : str
+        roll, pitch, yaw or altitude.
+    rise_time : float
+        Time after ``step_time`` to reach ``rise_pct`` of the step, s.
+    settling_time : float
+        Time after ``step_time`` to settle within ``settling_pct``, s.
+    rise_pct : float, default 80.0
+        The rise level, % of the step.
+    settling_pct : float, default 2.0
+        The settling band, +- % of the step.
+    overshoot_pct : float, default 10.0
+        The largest overshoot, % of the step.
+    undershoot_pct : float, default 5.0
+        The largest undershoot, % of the step.
+    initial : float or None, default None
+        The value before the step, SI units (rad, m); None: the scenario's initial state.
+    final : float or None, default None
+        The value after it, SI units; None: the final reference.
+    step_time : float, default 0.0
+        When the step starts, s.
+    tolerance : float or None, default None
+        The largest distance that counts as met (semantics "sdo"); None: the file's.
+    """
+
     channel: str
     rise_time: float
     settling_time: float
@@ -363,6 +469,22 @@ class StepSpec:
 
 @dataclass
 class BoundSpec:
+    """``[[bound]]``: piecewise-linear bounds on a logged signal against time.
+
+    Parameters
+    ----------
+    signal : str
+        The bounded logged signal.
+    use_abs : bool
+        Bound the signal's magnitude.
+    upper, lower : list of (float, float)
+        The bounds' [t, value] knots (t in s, values in the signal's units); empty for none.
+    scale : float
+        Normalised semantics: the signal size that counts as one unit (1.0 with "sdo").
+    tolerance : float or None, default None
+        The largest distance that counts as met (semantics "sdo"); None: the file's.
+    """
+
     signal: str
     use_abs: bool
     upper: list
@@ -373,6 +495,20 @@ class BoundSpec:
 
 @dataclass
 class PhasePlaneSpec:
+    """``[[phase_plane]]``: piecewise-linear bounds on one signal as a function of another.
+
+    Parameters
+    ----------
+    x : str
+        The signal along the plane's x axis.
+    y : str
+        The bounded signal.
+    upper, lower : list of (float, float)
+        The bounds' [x, y] knots, x increasing; empty for none.
+    tolerance : float or None, default None
+        The largest distance that counts as met (semantics "sdo"); None: the file's.
+    """
+
     x: str
     y: str
     upper: list
@@ -382,6 +518,22 @@ class PhasePlaneSpec:
 
 @dataclass
 class MonotonicSpec:
+    """``[[monotonic]]``: a signal that must not fall (or rise) over a time window.
+
+    Parameters
+    ----------
+    signal : str
+        The logged signal.
+    direction : str
+        "increasing" (must not fall) or "decreasing" (must not rise).
+    start : float
+        The window's start, s.
+    end : float or None
+        The window's end, s; None: the run's end.
+    tolerance : float or None, default None
+        The largest distance that counts as met (semantics "sdo"); None: the file's.
+    """
+
     signal: str
     direction: str
     start: float
@@ -550,7 +702,37 @@ ROBUST_TABLE = Table("robust", [
 
 @dataclass
 class Requirements:
-    """Objective weights, constraint specs and tracking terms (see the module docstring)."""
+    """Objective weights, constraint specs and tracking terms (see the module docstring).
+
+    Usually read from a file (:meth:`load`) or a dict (:meth:`from_dict`), which validate it.
+
+    Parameters
+    ----------
+    name : str, default "custom"
+        The requirements' name (reports and figures).
+    description : str, default ""
+        Free text.
+    weights : dict, default {}
+        {metric: {channel: weight}} of the objective, in the file's order.
+    steps : list of StepSpec, default []
+    bounds : list of BoundSpec, default []
+    tracks : list of tuple, default []
+        ``(signal, times, values, weight, normalise)`` per tracking term: the reference's knot
+        times (s) and values as arrays, its weight and whether it is normalised.
+    phase_planes : list of PhasePlaneSpec, default []
+    monotonic : list of MonotonicSpec, default []
+    margins : list of MarginSpec, default []
+    scenario_overlay : dict, default {}
+        A partial scenario applied to the scenario being tuned.
+    robust : dict or None, default None
+        The ``[robust]`` keys (samples, seed, method, aggregate, ranges); None for none.
+    semantics : str, default "sdo"
+        "sdo" or "normalised" (see the module docstring).
+    tolerance : float, default SDO_TOLERANCE
+        The default tolerance of every requirement (semantics "sdo").
+    source : str, default "<dict>"
+        Where the requirements come from, for messages.
+    """
 
     name: str = "custom"
     description: str = ""
@@ -571,6 +753,23 @@ class Requirements:
 
     @classmethod
     def load(cls, path_or_preset) -> "Requirements":
+        """Read a requirements file, or a shipped preset by name.
+
+        Parameters
+        ----------
+        path_or_preset : str or os.PathLike
+            A TOML file, or one of :data:`PRESETS` ("paper", "strict").
+
+        Returns
+        -------
+        Requirements
+
+        Raises
+        ------
+        qmadrc.errors.ScenarioError
+            If the file does not exist or cannot be read, or a key is refused (the message names
+            the file and the key).
+        """
         p = PRESETS.get(str(path_or_preset), Path(path_or_preset))
         if not Path(p).exists():
             raise ScenarioError(f"requirements file {str(p)!r} does not exist (presets: {', '.join(PRESETS)})")
@@ -582,6 +781,25 @@ class Requirements:
 
     @classmethod
     def from_dict(cls, d: dict, source: str = "<dict>") -> "Requirements":
+        """Requirements from a dict in the form of a requirements file, validated.
+
+        Parameters
+        ----------
+        d : dict
+            The file's tables (``[objective]``, ``[[step]]``, ``[[bound]]``, ...).
+        source : str, default "<dict>"
+            Where ``d`` comes from, kept in :attr:`source`.
+
+        Returns
+        -------
+        Requirements
+
+        Raises
+        ------
+        qmadrc.errors.ScenarioError
+            For an unknown key, a value out of range, an empty band, or nothing to optimise;
+            the message names the dotted key (``step[0].rise_time``).
+        """
         if not isinstance(d, dict):
             raise ScenarioError(f"requirements must be a table, got {show(d)}")
         take("requirements", d, {*TOP_TABLE.by_name, *SUBTABLES})
@@ -700,6 +918,22 @@ class Requirements:
 
         Warns (:class:`~qmadrc.errors.ScenarioWarning`) where a bound runs past the run's end:
         the part after it is not checked.
+
+        Parameters
+        ----------
+        scenario : qmadrc.scenario.Scenario
+            The scenario tuned: its duration, initial state and references.
+
+        Returns
+        -------
+        list of Segment
+            One per constraint, each with a span > 0.
+
+        Raises
+        ------
+        qmadrc.errors.ScenarioError
+            For a step of zero size or settling after the run, a bound or window wholly after
+            the run, or a step metric weighted on a reference that follows a profile.
         """
         t_end = scenario.simulation.duration
         sdo = self.semantics == "sdo"
@@ -805,7 +1039,18 @@ class Requirements:
         return [s for s in out if s.t1 > s.t0]
 
     def columns(self, segments) -> list:
-        """The logged signals the constraints and tracking terms read, in a fixed order."""
+        """The logged signals the constraints and tracking terms read, in a fixed order.
+
+        Parameters
+        ----------
+        segments : list of Segment
+            From :meth:`segments`.
+
+        Returns
+        -------
+        list of str
+            Each signal once, in order of first use.
+        """
         names = []
         for s in segments:
             names += [s.signal] + ([s.xsignal] if s.xsignal else [])
@@ -813,7 +1058,19 @@ class Requirements:
         return list(dict.fromkeys(names))
 
     def table(self, segments, col) -> np.ndarray:
-        """The compiled constraint table of ``segments`` (rows of :meth:`Segment.row`)."""
+        """The compiled constraint table of ``segments`` (rows of :meth:`Segment.row`).
+
+        Parameters
+        ----------
+        segments : list of Segment
+        col : dict
+            {signal name: row of the signal array}.
+
+        Returns
+        -------
+        numpy.ndarray
+            (len(segments), NTAB).
+        """
         return np.array([s.row(col) for s in segments], dtype=float).reshape(len(segments), NTAB)
 
     def track_weights(self) -> np.ndarray:
@@ -823,12 +1080,41 @@ class Requirements:
                          for _, _, vs, wt, norm in self.tracks])
 
     def signals_needed(self, segments) -> set:
+        """The logged signals that :meth:`evaluate` reads, as a set (:meth:`columns`).
+
+        Parameters
+        ----------
+        segments : list of Segment
+
+        Returns
+        -------
+        set of str
+        """
         return set(self.columns(segments))
 
     def evaluate(self, segments, t, signals: dict, metrics: np.ndarray):
         """(objective (N,), constraints (N, m)) for N runs.
 
         ``signals[name]`` is (N, T) on times ``t``; ``metrics`` is (N, 4, NMET).
+
+        Parameters
+        ----------
+        segments : list of Segment
+            The constraints (:meth:`segments`).
+        t : array_like
+            (T,) sample times, s.
+        signals : dict
+            {signal name: (N, T) array}, at least :meth:`signals_needed`.
+        metrics : numpy.ndarray
+            (N, 4, NMET) each run's metrics per channel (``qmadrc.metrics.METRIC_NAMES``).
+
+        Returns
+        -------
+        objective : numpy.ndarray
+            (N,) weighted metrics plus tracking terms.
+        constraints : numpy.ndarray
+            (N, len(segments)) each constraint's largest signed distance (> its ``tol``
+            violates).
         """
         N = metrics.shape[0]
         t = np.ascontiguousarray(t, dtype=float)
@@ -848,7 +1134,20 @@ class Requirements:
         return obj, cons
 
     def metric_objective(self, metrics: np.ndarray, duration: float) -> np.ndarray:
-        """The weighted metrics' part of the objective, (N,) from (N, 4, NMET)."""
+        """The weighted metrics' part of the objective, (N,) from (N, 4, NMET).
+
+        Parameters
+        ----------
+        metrics : numpy.ndarray
+            (N, 4, NMET) metrics per run and channel; not changed.
+        duration : float
+            The run's length, s: a rise or settling time that is NaN (never reached) counts as it.
+
+        Returns
+        -------
+        numpy.ndarray
+            (N,)
+        """
         obj = np.zeros(metrics.shape[0])
         # A response that never rises or settles within the run counts as doing so at its end.
         metrics = metrics.copy()

@@ -60,7 +60,24 @@ MAX_LOG_BYTES = 2 * 1024**3
 @dataclass(frozen=True)
 class ControllerModel:
     """The vehicle the controller believes it flies (``[controller.model]``): its input gains and
-    gravity feed-forward come from this, never from the true ``[vehicle]``."""
+    gravity feed-forward come from this, never from the true ``[vehicle]``.
+
+    Parameters
+    ----------
+    vehicle : qmadrc.params.Vehicle, default Vehicle()
+        The believed vehicle (mass, inertias, rotor constants, ...: the ``[vehicle]`` keys).
+    ground_effect : bool, default True
+        Whether the controller's input gain includes the ground effect (Eqs. 2-3).
+    ground_effect_rho : float, default 8.6
+        The believed rho of Eq. 3.
+    skid_height : float, default 0.25
+        The believed rotor-plane height above the skids' bottom, m.
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+        If a value is out of range; the message names the ``controller.model.*`` key.
+    """
 
     vehicle: Vehicle = Vehicle()
     ground_effect: bool = True
@@ -78,11 +95,35 @@ class ControllerModel:
 
     @classmethod
     def of(cls, vehicle: Vehicle, disturbances: Disturbances) -> "ControllerModel":
-        """The model that is the given vehicle and ground effect exactly."""
+        """The model that is the given vehicle and ground effect exactly.
+
+        Parameters
+        ----------
+        vehicle : qmadrc.params.Vehicle
+            The vehicle believed.
+        disturbances : qmadrc.disturbances.Disturbances
+            Whose ground-effect settings (switch, rho, skid height) the model takes.
+
+        Returns
+        -------
+        ControllerModel
+        """
         ge = disturbances.ground_effect
         return cls(vehicle, ge.enabled, ge.rho, ge.skid_height)
 
     def pack(self) -> np.ndarray:
+        """The model's parameter vector ``Pn``, packed like the true plant's (no drag, no wind).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``_layout.SIZE`` floats (:func:`qmadrc.plant.pack`), read by the controllers.
+
+        Raises
+        ------
+        qmadrc.errors.ScenarioError
+            If the combination cannot be packed; the message names the ``controller.model.*`` key.
+        """
         ge = GroundEffect(self.ground_effect, self.ground_effect_rho, self.skid_height)
         try:
             return pack(self.vehicle, Disturbances(Drag(False), ge, Wind(False), False, True))
@@ -91,10 +132,34 @@ class ControllerModel:
                 "disturbances.", "controller.model.")) from None
 
     def to_dict(self) -> dict:
+        """The ``[controller.model]`` table: every vehicle key, then the ground-effect keys.
+
+        Returns
+        -------
+        dict
+            {key: value}, as written to TOML.
+        """
         return {**{k: getattr(self.vehicle, k) for k in Vehicle.LIMITS}, "ground_effect": self.ground_effect,
                 "ground_effect_rho": self.ground_effect_rho, "skid_height": self.skid_height}
 
     def updated(self, data: dict) -> "ControllerModel":
+        """A copy with the ``[controller.model]`` table ``data`` applied (keys it omits unchanged).
+
+        Parameters
+        ----------
+        data : dict
+            Vehicle keys (``mass``, ``Ixx``, ...) and ``ground_effect``, ``ground_effect_rho``,
+            ``skid_height``, as in TOML.
+
+        Returns
+        -------
+        ControllerModel
+
+        Raises
+        ------
+        qmadrc.errors.ScenarioError
+            For an unknown key or a value out of range, naming ``controller.model.<key>``.
+        """
         _take("controller.model", data, _MODEL_KEYS)
         v = {k: _number(f"controller.model.{k}", x, *Vehicle.LIMITS[k]) for k, x in data.items()
              if k in Vehicle.LIMITS}
@@ -241,7 +306,55 @@ Plant = section_class("Plant", PLANT_TABLE, __name__, "Which plant model runs: t
 
 @dataclass(frozen=True)
 class Scenario:
-    """One closed-loop experiment. ``Scenario()`` is the paper's Section V experiment."""
+    """One closed-loop experiment. ``Scenario()`` is the paper's Section V experiment.
+
+    Each field is one section of a scenario file; construction validates every field as the TOML
+    reader does (:meth:`from_dict`, :meth:`load`), and :meth:`compile` checks the combination.
+
+    Parameters
+    ----------
+    name : str, default "paper"
+        A short name (in figure titles and output files' metadata).
+    description : str
+        One line on what the experiment is.
+    vehicle : qmadrc.params.Vehicle, default Vehicle()
+        The true vehicle (``[vehicle]``, SI units; Table 1 of the paper by default).
+    geometry : qmadrc.params.Geometry or None, default None
+        ``[vehicle.geometry]``: the frame and arm from which mass, z_G and the inertias come
+        (Eqs. 5, 7-10); then ``vehicle`` must be ``Vehicle.from_geometry(geometry, ...)``.
+    disturbances : qmadrc.disturbances.Disturbances, default Disturbances()
+        ``[disturbances]``: drag, ground effect, the sinusoidal wind, CoM coupling, ground contact.
+    controller : Controller, default Controller()
+        ``[controller]``: the kind, its rate, gains and observers, and its model of the vehicle.
+    reference : Reference, default Reference()
+        ``[reference]``: the set-points (deg for angles, m for altitude), constant or profiles.
+    initial : tuple of float, default (0.0,) * 12
+        ``[initial]``: the 12 initial states in Eq. 11's order (``_layout.STATE_NAMES``: phi,
+        dphi, theta, dtheta, psi, dpsi, z, dz, x, dx, y, dy; rad, rad/s, m, m/s).
+    sensors : Sensors, default Sensors()
+        ``[sensors]``: what the controller measures (noise, bias, sampling, delay per quantity).
+    simulation : Simulation, default Simulation()
+        ``[simulation]``: duration, substeps, logging and the divergence limits.
+    arm : qmadrc.arm.Arm or None, default None
+        ``[arm]``: the moving arm's programme; None for an arm held still.
+    payloads : tuple of qmadrc.arm.Payload, default ()
+        ``[[payload]]``: payloads grasped and released at the arm's tip.
+    mission : qmadrc.missions.Mission or None, default None
+        ``[mission]``: waypoints flown by the position loop; None for attitude/altitude set-points.
+    plant : Plant, default Plant()
+        ``[plant]``: which model of the vehicle runs.
+    faults : tuple of qmadrc.faults.Fault, default ()
+        ``[[fault]]``: rotor and sensor faults.
+    gusts : tuple of qmadrc.wind.Gust, default ()
+        ``[[gust]]``: discrete gusts, through the translational drag.
+    turbulence : qmadrc.wind.Turbulence or None, default None
+        ``[turbulence]``: Dryden turbulence; None for none.
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+        If a field has the wrong type or a value is out of range (the message names the key).
+    """
 
     name: str = "paper"
     description: str = "The paper's experiment: Table 1 vehicle, Table 2 gains, 5 m / 5 deg set-points"
@@ -298,6 +411,13 @@ class Scenario:
     # --- TOML -------------------------------------------------------------------------
 
     def to_dict(self) -> dict:
+        """The complete scenario as nested dicts, in the form of a TOML file.
+
+        Returns
+        -------
+        dict
+            {section: table}; ``Scenario.from_dict(s.to_dict()) == s``.
+        """
         v = self.vehicle
         c = self.controller
         out = {"name": self.name, "description": self.description}
@@ -332,15 +452,56 @@ class Scenario:
         return dumps_toml(self.to_dict())
 
     def save(self, path) -> None:
+        """Write the complete scenario (:meth:`to_toml`) to a UTF-8 TOML file.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file, overwritten if it exists.
+        """
         Path(path).write_text(self.to_toml(), encoding="utf-8")
 
     @classmethod
     def from_toml(cls, text: str, source: str = "<string>") -> "Scenario":
+        """Read a scenario from TOML text listing what differs from the default.
+
+        Parameters
+        ----------
+        text : str
+            The TOML text (a top-level ``base`` key names the preset it changes).
+        source : str, default "<string>"
+            Where the text comes from, at the head of every error message.
+
+        Returns
+        -------
+        Scenario
+
+        Raises
+        ------
+        qmadrc.errors.ScenarioError
+            For invalid TOML, an unknown key or a value out of range (named with its dotted key).
+        """
         return cls.from_dict(parse_toml(text, source), source=source)
 
     @classmethod
     def load(cls, path) -> "Scenario":
-        """Read a scenario file (UTF-8 TOML listing what differs from the default)."""
+        """Read a scenario file (UTF-8 TOML listing what differs from the default).
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The scenario file.
+
+        Returns
+        -------
+        Scenario
+
+        Raises
+        ------
+        qmadrc.errors.ScenarioError
+            If the file cannot be read or is not a valid scenario (the message names the file
+            and the key).
+        """
         return cls.from_toml(read_text(path, "scenario file"), str(path))
 
     @classmethod
@@ -349,7 +510,26 @@ class Scenario:
 
         Without ``base``, a top-level ``base`` key names the preset ``data`` changes (``base =
         "paper-corrected"``, one of :data:`PRESETS`); with one it is refused, since the scenario
-        it would replace was given."""
+        it would replace was given.
+
+        Parameters
+        ----------
+        data : dict
+            A partial scenario in the form of a TOML file ({section: {key: value}}).
+        base : Scenario or None, default None
+            The scenario ``data`` changes; None for the paper's experiment (or ``data['base']``).
+        source : str or None, default None
+            Where ``data`` comes from, put at the head of every error message.
+
+        Returns
+        -------
+        Scenario
+
+        Raises
+        ------
+        qmadrc.errors.ScenarioError
+            For an unknown key, a wrong type or a value out of range, naming the dotted key.
+        """
         try:
             if isinstance(data, dict) and "base" in data:
                 data = dict(data)
@@ -363,7 +543,17 @@ class Scenario:
             raise ScenarioError(f"{source}: {e}" if source else str(e)) from None
 
     def updated(self, data: dict) -> "Scenario":
-        """A copy with the partial scenario ``data`` (same form as a TOML file) applied."""
+        """A copy with the partial scenario ``data`` (same form as a TOML file) applied.
+
+        Parameters
+        ----------
+        data : dict
+            {section: {key: value}}; keys it omits keep this scenario's values.
+
+        Returns
+        -------
+        Scenario
+        """
         return Scenario.from_dict(data, self)
 
     # --- compile ----------------------------------------------------------------------
@@ -378,6 +568,22 @@ class Scenario:
         :class:`~qmadrc.errors.ScenarioWarning` instead: a reference profile, arm profile or
         payload event past the end of the run, a fault or gust starting after it, a ``[plant]``
         switch the chosen plant does not read.
+
+        Parameters
+        ----------
+        log_every : int or None, default None
+            Log every n-th control period; None for ``simulation.log_every``, 0 for no log.
+
+        Returns
+        -------
+        qmadrc.engine.Compiled
+            The blocks the kernel runs (plant, controller model, controller, observers, sensors,
+            reference knots, limits).
+
+        Raises
+        ------
+        qmadrc.errors.ScenarioError
+            For a combination that cannot run (see above), naming the keys involved.
         """
         self.check()
         c, s = self.controller, self.simulation
@@ -588,7 +794,24 @@ def control_block(c, mission=None) -> tuple:
 
 
 def read_text(path, what: str = "file") -> str:
-    """The UTF-8 text of ``path``, or a ScenarioError that says why it cannot be read."""
+    """The UTF-8 text of ``path``, or a ScenarioError that says why it cannot be read.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file (a UTF-8 byte-order mark is dropped).
+    what : str, default "file"
+        What the file is, for the messages ("scenario file", "requirements file").
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+        If ``path`` is a directory, does not exist, cannot be read or is not UTF-8.
+    """
     p = Path(path)
     if p.is_dir():
         raise ScenarioError(f"{what} {str(p)!r} is a directory, not a file")
@@ -607,7 +830,23 @@ def read_text(path, what: str = "file") -> str:
 
 def parse_toml(text: str, source: str = "<string>") -> dict:
     """TOML text to a dict; every failure (syntax, absurd nesting, an integer too long for
-    Python to read) is a ScenarioError."""
+    Python to read) is a ScenarioError.
+
+    Parameters
+    ----------
+    text : str
+        The TOML text.
+    source : str, default "<string>"
+        Where the text comes from, at the head of the messages.
+
+    Returns
+    -------
+    dict
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+    """
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
@@ -627,7 +866,21 @@ _MARK = "\0qmadrc-long-integer"
 def long_integer(text: str, key: str | None = None) -> str:
     """The refusal of the first integer in the TOML ``text`` longer than Python reads from text:
     naming its key, dotted with list indexes (``payload[0].mass``; ``key`` in place of a
-    top-level ``v``), else its line."""
+    top-level ``v``), else its line.
+
+    Parameters
+    ----------
+    text : str
+        TOML text that ``tomllib`` refused with a ValueError for an integer's length.
+    key : str or None, default None
+        The dotted key to name when the text is a single ``v = VALUE`` (a ``--set`` option).
+
+    Returns
+    -------
+    str
+        The message, e.g. ``"vehicle.mass = <an integer of 5,000 digits> is beyond any allowed
+        value (...)"``.
+    """
     limit = sys.get_int_max_str_digits()
     found = [m for m in _DECIMAL.finditer(text) if len(m.group().lstrip("+-").replace("_", "")) > limit]
 
@@ -684,7 +937,22 @@ def _toml_value(v) -> str:
 
 def dumps_toml(data: dict, prefix: str = "") -> str:
     """Compact TOML text of nested dicts of scalars and lists (each table after its scalars),
-    read back exactly by ``tomllib`` (floats by repr, strings escaped by tomli-w)."""
+    read back exactly by ``tomllib`` (floats by repr, strings escaped by tomli-w).
+
+    Parameters
+    ----------
+    data : dict
+        Nested dicts of bools, ints, floats, strings and lists; a list of dicts is an array of
+        tables (``[[name]]``).
+    prefix : str, default ""
+        The dotted name of the table ``data`` is (with its trailing dot), for the headers of
+        its sub-tables.
+
+    Returns
+    -------
+    str
+        The text, ending with a newline.
+    """
     def tables(v):
         return isinstance(v, list) and v and all(isinstance(x, dict) for x in v)
 
@@ -719,7 +987,20 @@ def _commented(key: Key) -> list[str]:
 
 
 def show_toml(scenario: Scenario) -> str:
-    """The complete scenario as TOML, with the keys that replace others shown as comments."""
+    """The complete scenario as TOML, with the keys that replace others shown as comments.
+
+    What ``qmadrc scenario show`` prints: every key with its value, then, commented, the
+    alternatives (profiles, ``[vehicle.geometry]``, ``[controller.model]``, ``[arm]``,
+    ``[mission]``, ``[[fault]]``, ``[[gust]]``, ``[turbulence]``) the scenario does not use.
+
+    Parameters
+    ----------
+    scenario : Scenario
+
+    Returns
+    -------
+    str
+    """
     geo = scenario.geometry or Geometry()
     alternatives = {**_ALTERNATIVES, "controller": [
         line for k in CONTROLLER_TABLE.keys if k.writes is not None for line in _commented(k)]}

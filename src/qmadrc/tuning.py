@@ -58,7 +58,20 @@ class DesignSpace:
     """Named decision variables with box bounds; the optimiser sees z = log10(value).
 
     ``free`` names the variables the optimiser moves (default: all); the others stay at the
-    values of the scenario given to :meth:`bind`.
+    values of the scenario given to :meth:`bind`. Build one with :meth:`make`.
+
+    Parameters
+    ----------
+    kind : str
+        The space: "paper", "per_channel" or "bandwidth" (:data:`SPACES`; see :func:`tune`).
+    all_names : list of str
+        Every variable of the space (``"p1"``, ``"kp_roll"``, ``"wo_yaw"``, ...).
+    lower_all, upper_all : numpy.ndarray
+        Each variable's box bounds, natural units, in ``all_names`` order.
+    free : list of str
+        The variables the optimiser moves, a subset of ``all_names``.
+    z_all : numpy.ndarray or None, default None
+        log10 of every variable, set by :meth:`bind`.
     """
 
     kind: str
@@ -70,6 +83,27 @@ class DesignSpace:
 
     @classmethod
     def make(cls, kind: str = "paper", bounds: dict | None = None, free=None) -> "DesignSpace":
+        """The design space of ``kind``, with box bounds and the free variables checked.
+
+        Parameters
+        ----------
+        kind : str, default "paper"
+            "paper", "per_channel" or "bandwidth" (see :func:`tune`'s ``variables``).
+        bounds : dict or None, default None
+            ``{name: (low, high)}``, natural units, ``0 < low < high``, by variable
+            (``"kp_roll"``) or by kind (``"kp"``); the others keep the default bounds.
+        free : list of str or None, default None
+            The variables the optimiser moves; None for all.
+
+        Returns
+        -------
+        DesignSpace
+
+        Raises
+        ------
+        qmadrc.errors.ParameterError
+            For an unknown kind, bound name or free variable, or bounds not ``0 < low < high``.
+        """
         if kind not in SPACES:
             raise ParameterError("variables", kind, f"one of {SPACES}")
         if kind == "paper":
@@ -102,22 +136,40 @@ class DesignSpace:
 
     @property
     def names(self):
+        """The free variables' names, in the order of z."""
         return self.free
 
     @property
     def lower(self):
+        """The free variables' lower bounds, natural units (an ndarray in the order of z)."""
         return self.lower_all[self._idx]
 
     @property
     def upper(self):
+        """The free variables' upper bounds, natural units (an ndarray in the order of z)."""
         return self.upper_all[self._idx]
 
     @property
     def zbounds(self):
+        """The box in the optimiser's coordinates: a (log10 low, log10 high) pair per free variable."""
         return list(zip(np.log10(self.lower), np.log10(self.upper)))
 
     def bind(self, scenario: Scenario) -> np.ndarray:
-        """Take the fixed variables from ``scenario``; returns its free variables as z."""
+        """Take the fixed variables from ``scenario``; returns its free variables as z.
+
+        Sets :attr:`z_all`, log10 of every variable's value in the scenario's ``[controller]``
+        (for "bandwidth": wo = p1 / 3 and wc = sqrt(kp)).
+
+        Parameters
+        ----------
+        scenario : qmadrc.scenario.Scenario
+            The scenario whose controller gives the start design.
+
+        Returns
+        -------
+        numpy.ndarray
+            The free variables' log10 values, clipped to the box.
+        """
         c = scenario.controller
         v = []
         for n in self.all_names:
@@ -137,16 +189,51 @@ class DesignSpace:
         return np.clip(z, np.log10(self.lower), np.log10(self.upper))
 
     def full(self, z) -> np.ndarray:
+        """Every variable's log10 value: the free ones from ``z``, the others from :meth:`bind`.
+
+        Parameters
+        ----------
+        z : numpy.ndarray
+            log10 of the free variables, in :attr:`names` order.
+
+        Returns
+        -------
+        numpy.ndarray
+            In ``all_names`` order.
+        """
         za = self.z_all.copy()
         za[self._idx] = z
         return za
 
     def values(self, z) -> dict:
-        """All variables (free from z, fixed from the bound scenario), natural units."""
+        """All variables (free from z, fixed from the bound scenario), natural units.
+
+        Parameters
+        ----------
+        z : array_like
+            log10 of the free variables.
+
+        Returns
+        -------
+        dict
+            {variable name: value}.
+        """
         return dict(zip(self.all_names, 10.0 ** self.full(np.asarray(z, dtype=float))))
 
     def overlay(self, z) -> dict:
-        """The [controller] changes that apply design z."""
+        """The [controller] changes that apply design z.
+
+        Parameters
+        ----------
+        z : array_like
+            log10 of the free variables.
+
+        Returns
+        -------
+        dict
+            A ``[controller]`` overlay: ``eso_gains``, ``kp``, ``kd`` (or, for "bandwidth",
+            ``eso_bandwidth`` and ``controller_bandwidth``) per channel.
+        """
         v = self.values(z)
         if self.kind == "paper":
             return {"eso_gains": [v["p1"], v["p2"], v["p3"]],
@@ -158,7 +245,24 @@ class DesignSpace:
                 "controller_bandwidth": {ch: v[f"wc_{ch}"] for ch in CHANNELS}}
 
     def stability(self, z, rate_hz: float, method: str) -> np.ndarray:
-        """Observer stability margins (<= 0: stable): Routh p3 <= p1 p2 / 1.02, discrete radius < 1."""
+        """Observer stability margins (<= 0: stable): Routh p3 <= p1 p2 / 1.02, discrete radius < 1.
+
+        Parameters
+        ----------
+        z : array_like
+            log10 of the free variables.
+        rate_hz : float
+            The control rate, Hz, at which the observer is discretised.
+        method : str
+            The discretisation (``controller.discretisation``).
+
+        Returns
+        -------
+        numpy.ndarray
+            (Routh margin in log10 units, spectral radius - 1) per observer: one pair for
+            "paper", one per channel for "per_channel"; (-1, -1) for "bandwidth", stable by
+            construction.
+        """
         if self.kind == "bandwidth":
             return np.array([-1.0, -1.0])
         v = self.values(z)
@@ -181,7 +285,21 @@ _plain_loop = engine.kernel(PLAIN_LOOP)
 
 def takes_plain_loop(P, C, sens=None) -> bool:
     """Whether a member of packed arrays ``P``, ``C`` and sensor block ``sens`` can run on the plain
-    loop (:data:`PLAIN_LOOP`)."""
+    loop (:data:`PLAIN_LOOP`).
+
+    Parameters
+    ----------
+    P : numpy.ndarray
+        The member's plant vector.
+    C : numpy.ndarray
+        Its controller vector.
+    sens : qmadrc.sensors.SensorBlock or None, default None
+        Its sensor block.
+
+    Returns
+    -------
+    bool
+    """
     return engine.features_for(P, C, True, sens) == PLAIN_LOOP
 
 
@@ -246,7 +364,17 @@ def kernels_loaded() -> bool:
 
 
 def log_width(st: Stacked) -> int:
-    """Columns of the widest full log among the members of ``st`` (the kinds' own columns)."""
+    """Columns of the widest full log among the members of ``st`` (the kinds' own columns).
+
+    Parameters
+    ----------
+    st : qmadrc.batch.Stacked
+        The members.
+
+    Returns
+    -------
+    int
+    """
     return max(len(engine.columns(int(k), bool(a), bool(m), bool(g))) for k, a, m, g in
                set(zip(st.C[:, engine.C_KIND].astype(int).tolist(), (st.P[:, engine.L.ARM_ON] != 0).tolist(),
                        (st.C[:, engine.C_MIS_ON] != 0).tolist(), st.SLOG.tolist())))
@@ -258,6 +386,28 @@ def run_stacked(st: Stacked, every: int, tables: tuple, BUF=None, SIG=None) -> t
     ``tables`` = (log columns read, constraint table, tracking columns, tracking references,
     constraints, tracking terms) of a :class:`Problem`. Without ``BUF``/``SIG`` it allocates one
     log per thread (a Dask worker's call); a member's numbers do not depend on the call.
+
+    Parameters
+    ----------
+    st : qmadrc.batch.Stacked
+        The members (designs x robust samples), compiled and stacked.
+    every : int
+        Read the requirements on every ``every``-th control period.
+    tables : tuple
+        ``(cols, tab, tcol, tref, ncons, ntrack)``: the full log's columns read (int64), the
+        constraint table (m, NTAB), the tracking terms' rows of the lean log, their references
+        (k, rows), and the counts m and k.
+    BUF : numpy.ndarray or None, default None
+        (threads, rows, 1 + len(cols)) log buffers to reuse.
+    SIG : numpy.ndarray or None, default None
+        (threads, max(1, len(cols)), rows) signal buffers to reuse (given with ``BUF``).
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``MET`` (n, 4, NMET) metrics, ``INFO`` (n, INFO_SIZE), ``STATUS`` (n,) int64
+        (``engine.OK`` ...), ``CONS`` (n, m) constraint distances, ``ISE`` (n, k) tracking
+        integrals.
     """
     cols, tab, tcol, tref, ncons, ntrack = tables
     n = len(st)
@@ -284,7 +434,7 @@ def run_stacked(st: Stacked, every: int, tables: tuple, BUF=None, SIG=None) -> t
 class Evaluation:
     """One design's numbers.
 
-    Attributes
+    Parameters
     ----------
     objective : float
         The objective (the mean, or with ``aggregate = "max"`` the largest, over the robust
@@ -308,7 +458,7 @@ class Evaluation:
 class TuneResult:
     """What :func:`tune` returns.
 
-    Attributes
+    Parameters
     ----------
     z : numpy.ndarray
         The best design: log10 of the free variables.
@@ -357,17 +507,60 @@ class TuneResult:
     interrupted: bool = False
 
     def margins(self, which: str = "final") -> list:
-        """(constraint name, value) pairs of the ``"final"`` or ``"start"`` design."""
+        """(constraint name, value) pairs of the ``"final"`` or ``"start"`` design.
+
+        Parameters
+        ----------
+        which : {"final", "start"}, default "final"
+
+        Returns
+        -------
+        list of (str, float)
+            In :attr:`names` order; a value <= its tolerance is met.
+        """
         ev = getattr(self, which)
         return [(n, float(c)) for n, c in zip(self.names, ev.constraints)]
 
     def worst(self, which: str = "final", k: int = 5) -> list:
-        """The ``k`` largest (worst) of :meth:`margins`, largest first."""
+        """The ``k`` largest (worst) of :meth:`margins`, largest first.
+
+        Parameters
+        ----------
+        which : {"final", "start"}, default "final"
+        k : int, default 5
+            How many.
+
+        Returns
+        -------
+        list of (str, float)
+        """
         return sorted(self.margins(which), key=lambda nc: -nc[1])[:k]
 
 
 class Problem:
-    """Objective and constraints of designs z, evaluated by batch simulation."""
+    """Objective and constraints of designs z, evaluated by batch simulation.
+
+    Parameters
+    ----------
+    base : qmadrc.scenario.Scenario
+        The scenario tuned (``controller.kind = "adrc"``); the requirements' ``[scenario]``
+        overlay is applied to it, and with ``[robust]`` its controller model is pinned.
+    requirements : qmadrc.requirements.Requirements
+        The objective, constraints, margins and robust samples.
+    space : DesignSpace
+        The decision variables (bound here to ``base``).
+    decimate : int, default 1
+        Read the requirements on every ``decimate``-th control sample.
+    threads : int or None, default None
+        numba threads for the batches; None for numba's setting.
+    backend : qmadrc.campaign.execute.TuneBackend or None, default None
+        A Dask cluster to run the batches on; None for this machine.
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+        If the controller is not ADRC or a robust sample does not compile.
+    """
 
     def __init__(self, base: Scenario, requirements: Requirements, space: DesignSpace, decimate: int = 1,
                  threads: int | None = None, backend=None):
@@ -446,10 +639,33 @@ class Problem:
         return out
 
     def scenario(self, z) -> Scenario:
+        """The base scenario with design ``z`` applied to its controller.
+
+        Parameters
+        ----------
+        z : array_like
+            log10 of the free variables.
+
+        Returns
+        -------
+        qmadrc.scenario.Scenario
+        """
         return self.base.updated({"controller": self.space.overlay(z)})
 
     def evaluate(self, Z) -> list[Evaluation]:
-        """Evaluate designs (rows of Z); cached, batched, unstable designs not simulated."""
+        """Evaluate designs (rows of Z); cached, batched, unstable designs not simulated.
+
+        Parameters
+        ----------
+        Z : array_like
+            (n, free variables), or one design (free variables,): log10 values.
+
+        Returns
+        -------
+        list of Evaluation
+            One per row of ``Z``; an unstable design has objective inf and its other
+            constraints at 1e3.
+        """
         Z = np.atleast_2d(np.asarray(Z, dtype=float))
         todo, stab = [], {}
         c = self.base.controller
@@ -584,7 +800,7 @@ def _better(a: Evaluation, b: Evaluation) -> bool:
 class TuneProgress:
     """The state of a search, passed to :func:`tune`'s ``callback`` (scipy's ``intermediate_result``).
 
-    Attributes
+    Parameters
     ----------
     event : str
         ``"iteration"``: a solver iteration has ended (``row`` is its row of
@@ -1009,6 +1225,19 @@ def evaluate_design(base: Scenario, requirements: Requirements, variables: str =
     """(Evaluation, constraint names, failures) of the base scenario's own gains (e.g. Table 2).
 
     ``failures`` lists (robust sample, its parameters, message) for every run that diverged.
+
+    Parameters
+    ----------
+    base : qmadrc.scenario.Scenario
+        The scenario, with its controller's gains as the design evaluated.
+    requirements : qmadrc.requirements.Requirements
+    variables : str, default "paper"
+        The design space whose stability constraints are reported (see :func:`tune`).
+
+    Returns
+    -------
+    tuple
+        ``(Evaluation, list of str, list of (int, dict, str))``.
     """
     problem = Problem(base, requirements, DesignSpace.make(variables))
     ev = problem.evaluate(problem.z0)[0]

@@ -52,6 +52,30 @@ LOG_BUDGET = 256 * 1024**2  # bytes of time series held at once when criteria ne
 
 @dataclass
 class Chunk:
+    """One chunk of a campaign's members: a plain task, the same on any backend.
+
+    Parameters
+    ----------
+    index : int
+        The chunk's number (its file in the partial folder); -1 for the base's own run.
+    start : int
+        The first member's index in the campaign.
+    base_toml : str
+        The base scenario as TOML (:meth:`~qmadrc.scenario.Scenario.to_toml`).
+    params : list of qmadrc.campaign.spec.Parameter
+        The uncertain parameters.
+    U : numpy.ndarray
+        (m, d) the members' unit points, one column per parameter.
+    seeds : numpy.ndarray or None
+        (m,) the members' noise and turbulence seeds; None for the base's own seeds.
+    threads : int or None, default None
+        numba threads for the chunk's batch; None for numba's setting.
+    requirements : tuple or None, default None
+        ``(parsed requirements file, its name)``: every member's constraints are read too.
+    extras : tuple of str, default ()
+        Metrics read off a logged run (``mission.*``, ``landing.*``, ``events[i].*``).
+    """
+
     index: int
     start: int  # the first member's index
     base_toml: str
@@ -65,13 +89,39 @@ class Chunk:
 
 def evaluate_chunk(task: Chunk) -> dict:
     """Simulate a chunk's members, metrics only: ``metrics`` (m, 4, NMET), ``status`` (m,) and a
-    message per member that did not run to the end (empty otherwise)."""
+    message per member that did not run to the end (empty otherwise).
+
+    Parameters
+    ----------
+    task : Chunk
+
+    Returns
+    -------
+    dict
+        ``index``, ``start``, ``metrics`` (NaN for a member that did not finish), ``status``
+        (:data:`OK`, :data:`DIVERGED`, :data:`REFUSED`), ``messages``, ``steps`` (control
+        periods run), ``seconds``; with requirements ``constraints`` (m, constraints), with
+        extra metrics ``extras`` (m, len(task.extras)).
+    """
     return simulate_prepared(task, prepare(task))
 
 
 def prepare(task: Chunk) -> tuple:
     """The chunk's members built and compiled (Python only: the local backend prepares the next
-    chunk while the kernel runs this one)."""
+    chunk while the kernel runs this one).
+
+    Parameters
+    ----------
+    task : Chunk
+
+    Returns
+    -------
+    tuple
+        ``(base, problems, where, status, messages, seconds, scenarios)``: the base scenario,
+        the compiled members that the scenario layer accepted and their indexes in the chunk,
+        the status and message of each member (:data:`REFUSED` for the others), the time
+        taken, and the accepted members' scenarios (only when extra metrics need them).
+    """
     from ..scenario import Scenario
 
     t0 = time.perf_counter()
@@ -97,6 +147,19 @@ def prepare(task: Chunk) -> tuple:
 
 
 def simulate_prepared(task: Chunk, prepared: tuple) -> dict:
+    """Run the members :func:`prepare` built: the second half of :func:`evaluate_chunk`.
+
+    Parameters
+    ----------
+    task : Chunk
+    prepared : tuple
+        :func:`prepare`'s result for ``task``.
+
+    Returns
+    -------
+    dict
+        As :func:`evaluate_chunk`.
+    """
     from .. import engine
     from ..batch import Stacked, simulate_batch
 
@@ -224,7 +287,21 @@ def check_base(c: "spec.Campaign", client=None) -> None:
 
 
 def requirement_names(base, requirements: tuple) -> tuple[list, np.ndarray]:
-    """The constraints' names and tolerances of a parsed requirements file on ``base``."""
+    """The constraints' names and tolerances of a parsed requirements file on ``base``.
+
+    Parameters
+    ----------
+    base : qmadrc.scenario.Scenario
+        The campaign's base (its references and timing place the constraints).
+    requirements : tuple
+        ``(parsed requirements file, its name)``, as :attr:`Campaign.requirements
+        <qmadrc.campaign.spec.Campaign>`.
+
+    Returns
+    -------
+    names : list of str
+    tolerances : numpy.ndarray
+    """
     from ..requirements import Requirements
 
     req = Requirements.from_dict(*requirements)
@@ -264,7 +341,19 @@ def _with_requirements(st, base, requirements: tuple, threads):
 
 
 def plan(c: "spec.Campaign") -> tuple[np.ndarray, np.ndarray | None]:
-    """The unit points (n, d) and the members' seeds of a campaign."""
+    """The unit points (n, d) and the members' seeds of a campaign.
+
+    Parameters
+    ----------
+    c : qmadrc.campaign.spec.Campaign
+
+    Returns
+    -------
+    U : numpy.ndarray
+        (n, d) points in (0, 1): the sampling plan's, or the sensitivity analysis' design.
+    seeds : numpy.ndarray or None
+        (n,) one seed per member, or None without ``per_member_seeds``.
+    """
     if c.sensitivity is not None:
         U = sampling.sensitivity_plan(c.sensitivity, c.parameters, c.samples, c.seed)
     else:
@@ -274,6 +363,24 @@ def plan(c: "spec.Campaign") -> tuple[np.ndarray, np.ndarray | None]:
 
 
 def chunks(c: "spec.Campaign", U, seeds, chunk: int | None = None, threads: int | None = None) -> list[Chunk]:
+    """The campaign's members cut into tasks of ``chunk`` members, in order.
+
+    Parameters
+    ----------
+    c : qmadrc.campaign.spec.Campaign
+    U : numpy.ndarray
+        (n, d) unit points (:func:`plan`).
+    seeds : numpy.ndarray or None
+        (n,) member seeds, or None.
+    chunk : int or None, default None
+        Members per chunk; None for ``c.chunk``.
+    threads : int or None, default None
+        numba threads per chunk.
+
+    Returns
+    -------
+    list of Chunk
+    """
     size = chunk or c.chunk
     base = c.base.to_toml()
     return [Chunk(k, a, base, c.parameters, U[a:a + size], None if seeds is None else seeds[a:a + size], threads,
@@ -290,6 +397,25 @@ class Store:
     second campaign into the same ``--out`` is refused by name rather than running every chunk
     again beside the first and removing its files. :meth:`close` (or the end of the process,
     whatever the cause) releases it.
+
+    Parameters
+    ----------
+    out : pathlib.Path
+        The campaign's output folder; the partial folder is ``<out>.partial`` beside it.
+    c : qmadrc.campaign.spec.Campaign
+    U : numpy.ndarray
+        The campaign's unit points: with the file's text, the base and ``size``, they make the
+        key a ``--resume`` must match.
+    size : int
+        Members per chunk.
+    resume : bool
+        Continue an unfinished campaign found in the partial folder (else one is refused).
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+        If the partial folder is not one qmadrc made, is in use by another campaign, holds an
+        unfinished campaign and ``resume`` is false, or holds a different campaign.
     """
 
     def __init__(self, out: Path, c: "spec.Campaign", U: np.ndarray, size: int, resume: bool):
@@ -356,12 +482,34 @@ class Store:
         return True
 
     def path(self, k: int) -> Path:
+        """The file of chunk ``k`` in the partial folder.
+
+        Parameters
+        ----------
+        k : int
+            The chunk's index.
+
+        Returns
+        -------
+        pathlib.Path
+        """
         return self.dir / f"chunk_{k:06d}.npz"
 
     def done(self, tasks=None) -> dict:
         """The chunks kept so far, by index. A chunk that cannot be read whole, or whose content
         does not match its task (``tasks``: the campaign's chunks), is left out, and so run
-        again; its name is added to :attr:`damaged`."""
+        again; its name is added to :attr:`damaged`.
+
+        Parameters
+        ----------
+        tasks : list of Chunk or None, default None
+            The campaign's chunks, to match the kept ones against; None to take them as read.
+
+        Returns
+        -------
+        dict
+            {chunk index: :func:`evaluate_chunk`'s dict}.
+        """
         want = None if tasks is None else {t.index: t for t in tasks}
         out = {}
         for p in sorted(self.dir.glob("chunk_*.npz")):
@@ -379,7 +527,13 @@ class Store:
         return out
 
     def save(self, r: dict) -> None:
-        """Keep a finished chunk: written whole, synced to the disk, then renamed into place."""
+        """Keep a finished chunk: written whole, synced to the disk, then renamed into place.
+
+        Parameters
+        ----------
+        r : dict
+            :func:`evaluate_chunk`'s result (with a digest of its arrays, checked when read).
+        """
         import io
 
         arrays = _arrays(r)
@@ -508,6 +662,18 @@ def _lock(folder: Path) -> int | None:
 
 
 class Progress:
+    """The campaign's progress line on stderr, at most twice a second, with the time left.
+
+    Parameters
+    ----------
+    total : int
+        Members in the campaign.
+    done : int, default 0
+        Members already done (kept chunks of a resumed run); the rate counts only the others.
+    quiet : bool, default False
+        Print nothing.
+    """
+
     def __init__(self, total: int, done: int = 0, quiet: bool = False):
         self.total, self.done, self.quiet = total, done, quiet
         self.t0 = time.perf_counter()
@@ -515,6 +681,12 @@ class Progress:
         self.last = 0.0
 
     def update(self, n: int) -> None:
+        """Count ``n`` more members done and print the line if it is due (always at the end).
+
+        Parameters
+        ----------
+        n : int
+        """
         self.done += n
         now = time.perf_counter()
         if self.quiet or (now - self.last < 0.5 and self.done < self.total):
@@ -533,7 +705,23 @@ class Progress:
 
 def run_local(tasks, store: Store | None, progress: Progress, threads: int | None) -> list[dict]:
     """Chunk after chunk through the batch kernel; the next chunk's members are built in a
-    second thread meanwhile (the kernel releases the GIL), so the cores do not wait for Python."""
+    second thread meanwhile (the kernel releases the GIL), so the cores do not wait for Python.
+
+    Parameters
+    ----------
+    tasks : list of Chunk
+        The chunks to run (their ``threads`` is set here).
+    store : Store or None
+        Where each finished chunk is kept; None to keep none.
+    progress : Progress
+    threads : int or None
+        numba threads for the batch kernel; None for numba's setting.
+
+    Returns
+    -------
+    list of dict
+        :func:`evaluate_chunk`'s results, in the order of ``tasks``.
+    """
     from concurrent.futures import ThreadPoolExecutor
 
     out = []
@@ -615,7 +803,25 @@ def _quiet_dask() -> None:
 
 def connect(scheduler: str, workers: int | None):
     """A Dask client: ``local`` starts a LocalCluster of ``workers`` processes (one thread each);
-    an address must answer within CONNECT_TIMEOUT seconds."""
+    an address must answer within CONNECT_TIMEOUT seconds.
+
+    Parameters
+    ----------
+    scheduler : str
+        ``local`` or ``SCHEME://HOST:PORT`` (:func:`check_scheduler`).
+    workers : int or None
+        Worker processes of a local cluster (None: one per core); unused with an address.
+
+    Returns
+    -------
+    tuple
+        ``(distributed.Client, LocalCluster or None)``.
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+        If Dask distributed is not installed, or no scheduler answers at the address.
+    """
     check_scheduler(scheduler)
     try:
         from distributed import Client, LocalCluster
@@ -638,7 +844,23 @@ def connect(scheduler: str, workers: int | None):
 
 
 def run_dask(tasks, store: Store | None, progress: Progress, client) -> list[dict]:
-    """The chunks on a connected Dask ``client``, kept as they finish."""
+    """The chunks on a connected Dask ``client``, kept as they finish.
+
+    Parameters
+    ----------
+    tasks : list of Chunk
+        The chunks (each run on one numba thread of a worker).
+    store : Store or None
+        Where each finished chunk is kept; None to keep none.
+    progress : Progress
+    client : distributed.Client
+
+    Returns
+    -------
+    list of dict
+        :func:`evaluate_chunk`'s results, in the order they finished; the futures left are
+        cancelled if this stops early (Ctrl-C, an error).
+    """
     from distributed import as_completed
 
     futures = []
@@ -664,7 +886,22 @@ def run_dask(tasks, store: Store | None, progress: Progress, client) -> list[dic
 
 def tune_chunk(st, every: int, tables: tuple) -> tuple:
     """One slice of a tuning batch on a Dask worker, on one numba thread (the worker is one
-    process of many): the tuner's own kernel, so the numbers are those of a local batch."""
+    process of many): the tuner's own kernel, so the numbers are those of a local batch.
+
+    Parameters
+    ----------
+    st : qmadrc.batch.Stacked
+        The slice's members.
+    every : int
+        Read the requirements on every ``every``-th control period.
+    tables : tuple
+        The problem's tables (:func:`qmadrc.tuning.run_stacked`).
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        As :func:`qmadrc.tuning.run_stacked`.
+    """
     import numba
 
     from ..tuning import run_stacked
@@ -680,7 +917,20 @@ def tune_chunk(st, every: int, tables: tuple) -> tuple:
 class TuneBackend:
     """``tuning.tune(..., backend=TuneBackend("local", 2))``: every batch of the search (the
     robust samples of each design, the finite-difference designs) split across the cluster's
-    workers, each running the tuner's kernel on its slice."""
+    workers, each running the tuner's kernel on its slice.
+
+    Parameters
+    ----------
+    scheduler : str
+        ``local`` or a scheduler's address (:func:`connect`).
+    workers : int or None, default None
+        Worker processes of a local cluster (None: one per core).
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+        As :func:`connect`.
+    """
 
     def __init__(self, scheduler: str, workers: int | None = None):
         self.client, self.cluster = connect(scheduler, workers)
@@ -688,6 +938,26 @@ class TuneBackend:
         self.workers = max(1, len(self.client.scheduler_info().get("workers", {})))
 
     def run(self, st, every: int, rows: int, ncol: int, tables: tuple) -> tuple:
+        """A tuning batch split in one slice per worker (:func:`tune_chunk`), joined in order.
+
+        Parameters
+        ----------
+        st : qmadrc.batch.Stacked
+            The batch's members.
+        every : int
+            Read the requirements on every ``every``-th control period.
+        rows : int
+            Log rows per member (the local path's buffer size; each worker sizes its own).
+        ncol : int
+            Columns of the lean log (likewise unused here).
+        tables : tuple
+            The problem's tables (:func:`qmadrc.tuning.run_stacked`).
+
+        Returns
+        -------
+        tuple of numpy.ndarray
+            ``(MET, INFO, STATUS, CONS, ISE)`` of every member, as a local batch's.
+        """
         n = len(st)
         k = min(n, self.workers)
         edges = np.linspace(0, n, k + 1).round().astype(int)
@@ -697,6 +967,7 @@ class TuneBackend:
         return tuple(np.concatenate([p[j] for p in parts]) for j in range(5))
 
     def close(self) -> None:
+        """Close the client, and the cluster if :func:`connect` started one."""
         self.client.close()
         if self.cluster is not None:
             self.cluster.close()

@@ -74,6 +74,22 @@ PRESETS = {"payload_wind": "campaign_payload_wind.toml"}
 
 
 def preset_path(name: str) -> Path:
+    """The file of a shipped campaign (``qmadrc campaign --preset NAME``).
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`PRESETS`.
+
+    Returns
+    -------
+    pathlib.Path
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+        If ``name`` is not a shipped campaign (the message lists them).
+    """
     if name not in PRESETS:
         raise ScenarioError(f"--preset {name!r}: the shipped campaigns are {', '.join(sorted(PRESETS))}")
     return Path(__file__).resolve().parents[1] / "data" / PRESETS[name]
@@ -81,13 +97,37 @@ def preset_path(name: str) -> Path:
 
 @dataclass(frozen=True)
 class Parameter:
+    """``[[parameter]]``: one uncertain scenario key and its distribution.
+
+    Parameters
+    ----------
+    key : str
+        A dotted scenario key, list items by index (``disturbances.wind_beta[3]``).
+    distribution : str
+        uniform, normal, truncnormal, loguniform or choice (:data:`DISTRIBUTIONS`).
+    args : dict
+        The distribution's arguments by name (``low``, ``high``; ``mean``, ``std``; ``values``
+        and optionally ``weights``), in the key's units.
+    """
+
     key: str
     distribution: str
     args: dict
 
     def ppf(self, u: np.ndarray) -> np.ndarray | list:
         """Values at the quantiles ``u`` (in (0, 1)): the inverse CDF, so a plan's uniform points
-        become this distribution's (choice: the value whose weight interval holds u)."""
+        become this distribution's (choice: the value whose weight interval holds u).
+
+        Parameters
+        ----------
+        u : array_like
+            Quantiles in (0, 1), any shape.
+
+        Returns
+        -------
+        numpy.ndarray or list
+            The values, ``u``'s shape; a list for ``choice`` (its values as given).
+        """
         from scipy import stats
 
         a, d = self.args, self.distribution
@@ -111,6 +151,7 @@ class Parameter:
 
     @property
     def numeric(self) -> bool:
+        """Whether the parameter takes numbers only (a choice of strings or booleans does not)."""
         return self.distribution != "choice" or all(
             isinstance(v, (int, float)) and not isinstance(v, bool) for v in self.args["values"])
 
@@ -127,16 +168,46 @@ class Parameter:
 
 @dataclass(frozen=True)
 class Criterion:
+    """``[[criterion]]``: a metric's pass limits.
+
+    Parameters
+    ----------
+    metric : str
+        ``<channel>.<metric>`` or a ``mission.*``, ``landing.*`` or ``events[i].*`` value of
+        metrics.json.
+    max : float or None, default None
+        The largest value that passes; None for no upper limit.
+    min : float or None, default None
+        The smallest value that passes; None for no lower limit.
+    """
+
     metric: str
     max: float | None = None
     min: float | None = None
 
     def check(self, value: float) -> bool:
+        """Whether ``value`` passes (a NaN or infinite value never does).
+
+        Parameters
+        ----------
+        value : float
+            The member's metric.
+
+        Returns
+        -------
+        bool
+        """
         if not math.isfinite(value):
             return False
         return (self.max is None or value <= self.max) and (self.min is None or value >= self.min)
 
     def describe(self) -> str:
+        """The criterion in words, e.g. ``"altitude.overshoot_pct <= 20"``.
+
+        Returns
+        -------
+        str
+        """
         parts = ([f">= {self.min:g}"] if self.min is not None else []) + (
             [f"<= {self.max:g}"] if self.max is not None else [])
         return f"{self.metric} {' and '.join(parts)}"
@@ -144,6 +215,18 @@ class Criterion:
 
 @dataclass(frozen=True)
 class Sensitivity:
+    """``[sensitivity]``: a SALib analysis that replaces the sampling plan.
+
+    Parameters
+    ----------
+    method : str
+        "sobol" (Saltelli's design, Sobol indices) or "morris" (elementary effects).
+    metric : str
+        The metric analysed, as a criterion's.
+    levels : int, default 4
+        Morris grid levels.
+    """
+
     method: str
     metric: str
     levels: int = 4  # Morris grid levels
@@ -151,7 +234,37 @@ class Sensitivity:
 
 @dataclass
 class Campaign:
-    """A validated campaign (see the module docstring)."""
+    """A validated campaign (see the module docstring).
+
+    Read one with :meth:`load`, :meth:`from_toml` or :meth:`from_dict`, which validate it.
+
+    Parameters
+    ----------
+    name : str
+        The campaign's name (default in a file: the file's name).
+    base : qmadrc.scenario.Scenario
+        The base scenario, its controller model pinned.
+    parameters : list of Parameter
+        The uncertain keys.
+    samples : int
+        Members (the plan's points; with a sensitivity analysis its base samples).
+    seed : int
+        The plan's seed; the members' seeds come from it.
+    plan : str, default "sobol"
+        random, lhs or sobol (:data:`PLANS`).
+    chunk : int, default 250
+        Members per chunk: memory, progress and ``--resume`` granularity.
+    per_member_seeds : bool, default True
+        Give each member its own noise and turbulence seed.
+    criteria : list of Criterion, default []
+    sensitivity : Sensitivity or None, default None
+    requirements : tuple or None, default None
+        ``(requirements file's dict, its path)``: every bound a criterion; None for none.
+    source : str, default "<campaign>"
+        Where the campaign comes from, for messages.
+    text : str, default ""
+        The campaign file as read (kept with a resumable run).
+    """
 
     name: str
     base: Scenario
@@ -169,6 +282,7 @@ class Campaign:
 
     @property
     def dimension(self) -> int:
+        """The number of uncertain parameters."""
         return len(self.parameters)
 
     @property
@@ -180,15 +294,72 @@ class Campaign:
 
     @classmethod
     def load(cls, path) -> "Campaign":
+        """Read a campaign file (its ``scenario`` and ``requirements`` files are relative to it).
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The campaign file (UTF-8 TOML).
+
+        Returns
+        -------
+        Campaign
+
+        Raises
+        ------
+        qmadrc.errors.ScenarioError
+            If the file cannot be read or a key is refused (the message names the file and the
+            field, e.g. ``parameter[2].high``).
+        """
         text = read_text(path, "campaign file")
         return cls.from_dict(parse_toml(text, str(path)), source=str(path), root=Path(path).parent, text=text)
 
     @classmethod
     def from_toml(cls, text: str, source: str = "<string>", root=".") -> "Campaign":
+        """A campaign from TOML text.
+
+        Parameters
+        ----------
+        text : str
+            The campaign file's text.
+        source : str, default "<string>"
+            Where it comes from, for messages (and the default name).
+        root : str or os.PathLike, default "."
+            The folder its ``scenario`` and ``requirements`` files are relative to.
+
+        Returns
+        -------
+        Campaign
+        """
         return cls.from_dict(parse_toml(text, source), source=source, root=Path(root), text=text)
 
     @classmethod
     def from_dict(cls, d: dict, source: str = "<campaign>", root=Path("."), text: str = "") -> "Campaign":
+        """A campaign from a dict in the form of a campaign file, validated.
+
+        Every parameter is probed on the base scenario (the ends of its support and points
+        inside), so that a key or range the scenario would refuse is refused here.
+
+        Parameters
+        ----------
+        d : dict
+            The tables ``campaign``, ``base``, ``parameter``, ``criterion``, ``sensitivity``.
+        source : str, default "<campaign>"
+            Where it comes from, at the head of every error message.
+        root : str or os.PathLike, default "."
+            The folder its ``scenario`` and ``requirements`` files are relative to.
+        text : str, default ""
+            The file's text, kept in :attr:`text`.
+
+        Returns
+        -------
+        Campaign
+
+        Raises
+        ------
+        qmadrc.errors.ScenarioError
+            Naming the field refused and what is allowed.
+        """
         try:
             return _from_dict(d, source, Path(root), text)
         except (ParameterError, ScenarioError) as e:
@@ -199,7 +370,27 @@ class Campaign:
 
 def assign(update: dict, full: dict, tokens: list, value, key: str) -> None:
     """Put ``value`` at ``tokens`` in the partial scenario ``update``; a list (or a list of
-    tables) is copied whole from ``full`` (the base's complete dict) before an element changes."""
+    tables) is copied whole from ``full`` (the base's complete dict) before an element changes.
+
+    Parameters
+    ----------
+    update : dict
+        The partial scenario, changed in place.
+    full : dict
+        The base scenario's complete dict (:meth:`~qmadrc.scenario.Scenario.to_dict`) at the
+        same level as ``update``.
+    tokens : list of str and int
+        The key's names and indexes (:func:`qmadrc.fields.key_tokens`).
+    value : object
+        The value to put there.
+    key : str
+        The dotted key, for the messages.
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+        If an index has no list in the base to index, or is past its end.
+    """
     head, rest = tokens[0], tokens[1:]
     if not rest:
         update[head] = value
@@ -226,7 +417,25 @@ def assign(update: dict, full: dict, tokens: list, value, key: str) -> None:
 
 
 def member(base: Scenario, full: dict, params, values, seed: int | None) -> Scenario:
-    """The base with each parameter's value (and the member's own noise and turbulence seeds)."""
+    """The base with each parameter's value (and the member's own noise and turbulence seeds).
+
+    Parameters
+    ----------
+    base : qmadrc.scenario.Scenario
+        The campaign's base.
+    full : dict
+        ``base.to_dict()`` (computed once per campaign).
+    params : sequence of Parameter
+    values : sequence
+        One value per parameter, in the key's units.
+    seed : int or None
+        The member's ``sensors.seed`` (and ``turbulence.seed`` if the base has turbulence),
+        unless a parameter sets them; None to keep the base's.
+
+    Returns
+    -------
+    qmadrc.scenario.Scenario
+    """
     update: dict = {}
     for p, v in zip(params, values):
         assign(update, full, key_tokens(p.key), _plain(v), p.key)

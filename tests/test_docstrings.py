@@ -12,6 +12,7 @@ or in ``__init__``'s. The test lists every offender at once, so one run says all
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import importlib
 import inspect
@@ -29,24 +30,14 @@ import qmadrc
 EXCLUDE = {
     "qmadrc.engine": "pending: being rewritten (issue 27)",
     "qmadrc.batch": "pending: being rewritten (issue 27)",
-    "qmadrc.tuning": "pending: being rewritten (issue 27)",
-    "qmadrc.scenario": "pending: being rewritten (issue 27)",
     "qmadrc.controllers": "pending: being rewritten (issue 27)",  # and every qmadrc.controllers.*
-    "qmadrc.faults": "pending: being rewritten (issue 27)",
     "qmadrc.plots": "pending: being rewritten (issue 27)",
-    "qmadrc.requirements": "pending: being rewritten (issue 27)",
-    "qmadrc.campaign.spec": "pending: being rewritten (issue 27)",
-    "qmadrc.campaign.execute": "pending: being rewritten (issue 27)",
     "qmadrc.cli": "pending: being rewritten (issue 27)",
     "qmadrc.cli_campaign": "pending: being rewritten (issue 27)",
     "qmadrc.cli_tools": "pending: being rewritten (issue 27)",
     "qmadrc.cli_web": "pending: being rewritten (issue 27)",
-    "qmadrc.web": "pending: being rewritten (issue 27)",  # and every qmadrc.web.*
-    "qmadrc.fields": "pending: being rewritten (issue 27)",
     "qmadrc._precompile": "pending: being rewritten (issue 27)",
     "qmadrc._figproc": "pending: being rewritten (issue 27)",
-    "qmadrc._cache": "pending: being rewritten (issue 27)",
-    "qmadrc._layout": "pending: being rewritten (issue 27)",
     "qmadrc._program": "pending: being rewritten (issue 27)",
 }
 
@@ -98,8 +89,11 @@ def _public(module):
             continue  # a re-export: checked where it is defined
         if inspect.isclass(target):
             yield name, target, "class"
+            # A dataclass field's default (``dump: Callable = lambda v: v``) is a value, documented
+            # with the field in the class's Parameters, not a method.
+            dataclass_fields = {f.name for f in dataclasses.fields(target)} if dataclasses.is_dataclass(target) else set()
             for attr, member in sorted(vars(target).items()):
-                if attr.startswith("_"):
+                if attr.startswith("_") or attr in dataclass_fields:
                     continue
                 if isinstance(member, (staticmethod, classmethod)):
                     member = member.__func__
@@ -259,6 +253,36 @@ def _planted(a, b, *args, c=1, **kwargs):
 def test_checker_finds_each_kind_of_problem(doc, expected):
     """The checker flags a missing docstring, an undocumented, an extra and an untyped parameter."""
     assert _problems(doc, _parameters(_planted, bound=False)) == expected
+
+
+@dataclasses.dataclass
+class _PlantedDataclass:
+    """A dataclass whose field defaults to a function.
+
+    Parameters
+    ----------
+    convert : callable
+        A value, not a method.
+    """
+
+    convert: object = lambda v: v
+
+    def method(self, x):
+        return x
+
+
+def test_checker_takes_a_dataclass_fields_function_default_for_a_value_not_a_method():
+    """A field's function default is not listed as a method; a real method still is."""
+    members = [qualname for qualname, _, kind in _public(_planted_module()) if kind == "method"]
+    assert members == ["PlantedDataclass.method"]
+
+
+def _planted_module():
+    import types
+
+    module = types.ModuleType(__name__)
+    module.PlantedDataclass = _PlantedDataclass  # a public name, as the checker takes
+    return module
 
 
 def test_checker_accepts_a_one_line_docstring_without_parameters():

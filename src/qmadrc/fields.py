@@ -826,16 +826,34 @@ def section_class(name: str, table: Table, module: str, doc: str, bases: tuple =
     return make_dataclass(name, [(k.name, object, field(default_factory=k.default_value))
                                  for k in table.keys if k.writes is None], bases=bases,
                           frozen=True, namespace={"__post_init__": post_init, "__module__": module,
-                                                     "__doc__": _with_parameters(doc, table)})
+                                                     "__doc__": with_parameters(doc, table)})
 
 
-def _with_parameters(doc: str, table: Table) -> str:
+def with_parameters(doc: str, table: Table, extra=()) -> str:
     """``doc`` and a numpydoc Parameters section made from the table, the keys' one declaration
-    (each key's documentation is written once, in its Key)."""
+    (each key's documentation is written once, in its Key).
+
+    Parameters
+    ----------
+    doc : str
+        The docstring's text before the section.
+    table : Table
+        The keys, one entry each (the alternatives, which are not fields, left out): its name,
+        the type and repr of its default, its ``doc``.
+    extra : sequence of (str, str, str), default ()
+        ``(name, type, description)`` of fields that are not keys of the table, after them (a
+        class built beside :func:`section_class`, with fields of its own).
+
+    Returns
+    -------
+    str
+    """
     lines = [doc.rstrip(), "", "Parameters", "----------"]
     for k in table.keys:
         if k.writes is None:
             d = k.default_value()
             kind = "object, default None" if d is None else f"{type(d).__name__}, default {d!r}"
             lines += [f"{k.name} : {kind}", f"    {k.doc or 'The [' + table.section + '] key ' + k.name + '.'}"]
+    for name, kind, text in extra:
+        lines += [f"{name} : {kind}", f"    {text}"]
     return "\n".join(lines)

@@ -27,7 +27,7 @@ from .adrc import discretise
 from . import channels, controllers
 from .disturbances import Disturbances, Drag, GroundEffect, Wind
 from .fields import (Key, Table, channel_table, choice, flag, knots, number, number_key, numbers, per_channel,
-                     section_class, take)
+                     section_class, take, with_parameters)
 from .errors import ParameterError, ScenarioError, ScenarioWarning, show
 from .params import Geometry, Vehicle
 from .plant import pack
@@ -192,14 +192,21 @@ def _controller_post_init(self):
         raise ScenarioError(f"controller.model must be a ControllerModel or None, got {show(self.model)}")
 
 
+# Its Parameters section comes from the keys' own docs, as a section_class's does (a key is
+# documented once, in its table).
+_CONTROLLER_DOC = with_parameters(
+    "Controller settings: the fields are the keys of CONTROLLER_TABLE (per-channel values as "
+    "{roll, pitch, yaw, altitude} dicts); ``model`` is the ControllerModel, or None for the "
+    "scenario's own vehicle (the nominal one).", CONTROLLER_TABLE,
+    [("model", "ControllerModel or None, default None",
+      "The vehicle the controller believes it flies ([controller.model]); None for the scenario's own.")])
+
 Controller = make_dataclass(
     "Controller",
     [(k.name, object, field(default_factory=k.default_value)) for k in CONTROLLER_TABLE.keys if k.writes is None]
     + [("model", object, None)],
-    frozen=True, namespace={"__post_init__": _controller_post_init, "__module__": __name__, "__doc__": (
-        "Controller settings: the fields are the keys of CONTROLLER_TABLE (per-channel values as "
-        "{roll, pitch, yaw, altitude} dicts); ``model`` is the ControllerModel, or None for the "
-        "scenario's own vehicle (the nominal one).")})
+    frozen=True, namespace={"__post_init__": _controller_post_init, "__module__": __name__,
+                            "__doc__": _CONTROLLER_DOC})
 
 
 def _reference_key(ref):

@@ -60,7 +60,17 @@ TUNE_THREADS = None  # numba threads of the tuner (None: all cores)
 
 
 class WebError(Exception):
-    """A refused request: HTTP ``status`` with ``{"error": message, "key": key}``."""
+    """A refused request: HTTP ``status`` with ``{"error": message, "key": key}``.
+
+    Parameters
+    ----------
+    status : int
+        The HTTP status (422 for a value refused, 404, 409 ...).
+    message : str
+        What is wrong, shown on the page.
+    key : str or None, default None
+        The page's field (dotted key) the refusal is about, which the page highlights.
+    """
 
     def __init__(self, status: int, message: str, key: str | None = None):
         super().__init__(message)
@@ -76,7 +86,21 @@ SWITCHES = ("drag", "ground_effect", "wind", "com_coupling", "ground_contact")
 
 def fields_of(s: Scenario) -> list[dict]:
     """The page's inputs with their values in scenario ``s``: dotted key (as the page sends it),
-    label, group, kind ('number' or 'bool'), mode ('gains', 'bandwidth' or None), slider range."""
+    label, group, kind ('number' or 'bool'), mode ('gains', 'bandwidth' or None), slider range.
+
+    Parameters
+    ----------
+    s : qmadrc.scenario.Scenario
+        The scenario whose values fill the fields.
+
+    Returns
+    -------
+    list of dict
+        One per field: ``key``, ``label``, ``group``, ``kind``, ``value``, ``mode``; a number
+        also ``min``, ``max``, ``log`` (a logarithmic slider) and ``unit``; a field the
+        scenario file decides (derived by a geometry, given by a profile or a mission) has
+        ``disabled``, the reason.
+    """
     c = s.controller
     out = []
 
@@ -149,7 +173,25 @@ LIST_KEYS = _list_keys()
 
 def nest(flat: dict) -> dict:
     """The page's flat ``{dotted key: value}`` as a partial scenario (``controller.eso_gains[i]``
-    collected into the list ``eso_gains``); a key the page may not set is refused."""
+    collected into the list ``eso_gains``); a key the page may not set is refused.
+
+    Parameters
+    ----------
+    flat : dict
+        ``{dotted key: value}``, the keys among :data:`ALLOWED`.
+
+    Returns
+    -------
+    dict
+        A partial scenario ({section: {key: value}}) for :meth:`Scenario.updated
+        <qmadrc.scenario.Scenario.updated>`.
+
+    Raises
+    ------
+    WebError
+        422 for a key the page may not set, a table or list where a single value belongs,
+        p1, p2, p3 not given together, or gains and bandwidths given together.
+    """
     if not isinstance(flat, dict):
         raise WebError(422, f"fields must be an object of dotted keys, got {type(flat).__name__}")
     out: dict = {}
@@ -200,7 +242,21 @@ def _series_json(x: np.ndarray, scale: float = 1.0) -> str:
 
 class Model:
     """The base scenario (with the requirements' ``[scenario]`` overlay applied, as the tuner sees
-    it), the requirements, and runs of the base changed by the page's fields."""
+    it), the requirements, and runs of the base changed by the page's fields.
+
+    Parameters
+    ----------
+    base : qmadrc.scenario.Scenario
+        The scenario the page starts from.
+    requirements : qmadrc.requirements.Requirements or None
+        What each run is checked against and a tune optimises; None for none.
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+        If the scenario does not compile, takes more than :data:`MAX_PERIODS` plant steps, or
+        the requirements do not fit it.
+    """
 
     def __init__(self, base: Scenario, requirements: Requirements | None):
         self.requirements = requirements
@@ -216,6 +272,22 @@ class Model:
         self.disabled = {f["key"]: f["disabled"] for f in fields_of(self.base) if f.get("disabled")}
 
     def scenario(self, flat: dict) -> Scenario:
+        """The base with the page's fields applied.
+
+        Parameters
+        ----------
+        flat : dict
+            ``{dotted key: value}`` (:func:`nest`).
+
+        Returns
+        -------
+        qmadrc.scenario.Scenario
+
+        Raises
+        ------
+        WebError
+            422 for a greyed-out field or a value the scenario layer refuses, with the field.
+        """
         for key in flat if isinstance(flat, dict) else ():
             if key in self.disabled:
                 raise WebError(422, f"{key} cannot be set here: {self.disabled[key]}", key)
@@ -225,6 +297,26 @@ class Model:
             raise WebError(422, str(e), _field_of_error(str(e), flat)) from None
 
     def simulate(self, flat: dict) -> dict:
+        """Run the base with the page's fields, logged on every control period.
+
+        Parameters
+        ----------
+        flat : dict
+            ``{dotted key: value}`` (:func:`nest`).
+
+        Returns
+        -------
+        dict
+            For a run that held: ``__raw__``, the JSON text of the curves (decimated to about
+            :data:`MAX_POINTS` points) and requirement rows, then ``warnings``, ``server_ms``
+            and ``run_ms``. For a run that diverged: ``ok`` False, ``diverged`` (the message),
+            ``time`` (s), ``state``, ``requirements`` (every row failed) and ``server_ms``.
+
+        Raises
+        ------
+        WebError
+            422 for a change refused (:meth:`scenario`) or a scenario that does not compile.
+        """
         t0 = time.perf_counter()
         s = self.scenario(flat)
         try:
@@ -323,6 +415,22 @@ class Model:
                 + _margin_rows(req, s, cp)}
 
     def export_toml(self, flat: dict) -> str:
+        """The base with the page's fields as complete TOML, which ``qmadrc simulate`` reruns.
+
+        Parameters
+        ----------
+        flat : dict
+            ``{dotted key: value}`` (:func:`nest`).
+
+        Returns
+        -------
+        str
+
+        Raises
+        ------
+        WebError
+            422 for a change refused or a scenario that does not compile.
+        """
         s = self.scenario(flat)
         try:
             s.compile()
@@ -376,6 +484,24 @@ class TuneJob:
     into "best design so far kept". A compiled batch is never interrupted: the stop takes effect
     when the running one returns (DE's population goes in small batches; docs/web.md has the
     times measured).
+
+    Parameters
+    ----------
+    model : Model
+        The page's model: its requirements are tuned against.
+    flat : dict
+        The page's fields, applied to the base for the start design.
+    solver : str
+        One of :data:`qmadrc.tuning.SOLVERS`.
+    maxiter : int
+        The solver's iteration limit.
+    variables : str
+        The design space: "paper" or "bandwidth" (:func:`qmadrc.tuning.tune`).
+
+    Raises
+    ------
+    WebError
+        422 if the fields are refused (:meth:`Model.scenario`).
     """
 
     def __init__(self, model: Model, flat: dict, solver: str, maxiter: int, variables: str):
@@ -396,6 +522,7 @@ class TuneJob:
         self.thread = threading.Thread(target=self._work, name="qmadrc-web-tune", daemon=True)
 
     def start(self) -> None:
+        """Start the tune in its background thread (once)."""
         if not tuning.kernels_loaded():
             # Loaded from numba's cache in a second or so, compiled in 10-20 s after an install or
             # an edit; neither can be interrupted, so a stop waits for it.
@@ -404,10 +531,12 @@ class TuneJob:
         self.thread.start()
 
     def stop(self) -> None:
+        """Ask the tune to stop; it does when the running batch returns, keeping the best design."""
         self._stop.set()
 
     @property
     def running(self) -> bool:
+        """Whether the job's thread is alive or its state is still "running"."""
         return self.thread.is_alive() or self.state == "running"
 
     def _progress(self, p: tuning.TuneProgress) -> bool:
@@ -464,6 +593,17 @@ class TuneJob:
             self.elapsed = time.perf_counter() - self.t0
 
     def progress(self) -> dict:
+        """The job's state for ``GET /api/tune/progress``.
+
+        Returns
+        -------
+        dict
+            ``state`` ("running", "done", "stopped", "failed"), ``message``, ``iteration``,
+            ``simulations``, ``solver``, ``variables``, ``elapsed_s``, ``best`` (the best design
+            as a [controller] overlay, its objective, largest constraint and feasibility),
+            ``best_version`` (incremented when ``best`` changes) and the last 50 rows of
+            ``history``.
+        """
         with self._lock:
             return {"state": self.state, "message": self.message, "iteration": self.iteration,
                     "simulations": self.simulations, "solver": self.solver, "variables": self.variables,
@@ -617,7 +757,36 @@ def create_app(scenario: Scenario | None = None, requirements: Requirements | st
                burst: int = BURST, warm: bool = True) -> Starlette:
     """The web application for ``scenario`` (default: the paper's) against ``requirements`` (a
     :class:`Requirements`, a preset name or file, or None). ``hosts``: the Host headers accepted
-    (guards against DNS rebinding). ``warm`` runs the scenario once (compiles the kernels)."""
+    (guards against DNS rebinding). ``warm`` runs the scenario once (compiles the kernels).
+
+    Parameters
+    ----------
+    scenario : qmadrc.scenario.Scenario or None, default None
+        The page's base scenario; None for the paper's experiment.
+    requirements : Requirements, str, os.PathLike or None, default "paper"
+        A :class:`~qmadrc.requirements.Requirements`, a preset name or a requirements file;
+        None for no requirements (no checks, no tuning).
+    hosts : sequence of str, default ("127.0.0.1", "localhost", "testserver")
+        The Host headers accepted.
+    max_body : int, default MAX_BODY
+        The largest request body, bytes.
+    rate : float, default RATE
+        Sustained ``/api`` requests per second per client address.
+    burst : int, default BURST
+        Requests a client may make at once before ``rate`` applies.
+    warm : bool, default True
+        Run the scenario once before returning.
+
+    Returns
+    -------
+    starlette.applications.Starlette
+        With ``app.state.model`` (the :class:`Model`) and ``app.state.jobs``.
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+        If the requirements cannot be read or the scenario is refused (:class:`Model`).
+    """
     if isinstance(requirements, (str, Path)):
         requirements = Requirements.load(requirements)
     model = Model(scenario or Scenario(), requirements)

@@ -531,8 +531,9 @@ class Key:
     parse : callable
         ``parse(dotted_key, toml_value, current) -> value``, raising ScenarioError naming the key.
     check : callable or None, default None
-        ``check(dotted_key, value)``: the validation of a value given from Python (a value it
-        returns is stored in its place, normalised); None for none.
+        ``check(dotted_key, value)``: the validation of a value given from Python (a
+        :func:`section_class` stores a value it returns in its place, normalised); None for
+        none.
     dump : callable, default identity
         ``dump(value) -> toml_value``.
     doc : str, default ""

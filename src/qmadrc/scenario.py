@@ -240,17 +240,50 @@ class _ReferenceMethods:
         return {k: getattr(self, f"{k}_profile") for k in _REF_KEYS if getattr(self, f"{k}_profile") is not None}
 
     def values(self, key: str) -> list[float]:
-        """Every value the reference ``key`` takes (in its own units: deg or m)."""
+        """Every value the reference ``key`` takes (in its own units: deg or m).
+
+        Parameters
+        ----------
+        key : str
+            A reference key: ``roll_deg``, ``pitch_deg``, ``yaw_deg`` or ``altitude``.
+
+        Returns
+        -------
+        list of float
+            The profile's knot values, or the constant alone.
+        """
         prof = getattr(self, f"{key}_profile")
         return [v for _, v in prof] if prof is not None else [getattr(self, key)]
 
     def end_time(self, key: str) -> float:
-        """Time of the last knot of the profile of ``key`` (0 for a constant)."""
+        """Time of the last knot of the profile of ``key`` (0 for a constant).
+
+        Parameters
+        ----------
+        key : str
+            A reference key, as for :meth:`values`.
+
+        Returns
+        -------
+        float
+            s.
+        """
         prof = getattr(self, f"{key}_profile")
         return prof[-1][0] if prof is not None else 0.0
 
     def knots(self, key: str) -> tuple[np.ndarray, np.ndarray]:
-        """(times, values) in SI units (rad, m)."""
+        """(times, values) in SI units (rad, m).
+
+        Parameters
+        ----------
+        key : str
+            A reference key, as for :meth:`values`.
+
+        Returns
+        -------
+        times, values : numpy.ndarray
+            The profile's knots (times in s), or one knot at t = 0 for a constant.
+        """
         scale = math.pi / 180.0 if key.endswith("_deg") else 1.0
         prof = getattr(self, f"{key}_profile")
         if prof is not None:
@@ -321,7 +354,7 @@ class Scenario:
     Parameters
     ----------
     name : str, default "paper"
-        A short name (in figure titles and output files' metadata).
+        A short name (in figure captions and the CLI's messages).
     description : str
         One line on what the experiment is.
     vehicle : qmadrc.params.Vehicle, default Vehicle()
@@ -360,7 +393,9 @@ class Scenario:
     Raises
     ------
     qmadrc.errors.ScenarioError
-        If a field has the wrong type or a value is out of range (the message names the key).
+        If a field has the wrong type, an initial state is out of range, ``vehicle`` disagrees
+        with ``geometry`` or the faults clash (the message names the key); each section's own
+        values are validated by its own class.
     """
 
     name: str = "paper"

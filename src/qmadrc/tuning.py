@@ -395,8 +395,8 @@ def run_stacked(st: Stacked, every: int, tables: tuple, BUF=None, SIG=None) -> t
         Read the requirements on every ``every``-th control period.
     tables : tuple
         ``(cols, tab, tcol, tref, ncons, ntrack)``: the full log's columns read (int64), the
-        constraint table (m, NTAB), the tracking terms' rows of the lean log, their references
-        (k, rows), and the counts m and k.
+        constraint table (m, NTAB), the tracking terms' rows of the signal array (int64), their
+        references (k, rows), and the counts m and k.
     BUF : numpy.ndarray or None, default None
         (threads, rows, 1 + len(cols)) log buffers to reuse.
     SIG : numpy.ndarray or None, default None

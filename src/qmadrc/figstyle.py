@@ -87,16 +87,16 @@ def decimate(t, y, n: int = MAX_POINTS):
     Parameters
     ----------
     t : array_like
-        Sample times.
+        (m,) sample times, s, non-decreasing.
     y : array_like
-        Samples.
+        (m,) the samples; NaNs are ignored when picking a bucket's extremes.
     n : int, default MAX_POINTS
-        About how many points to keep.
+        About how many points to keep; below 4, nothing is reduced.
 
     Returns
     -------
-    tuple of ndarray
-        The kept ``(t, y)``.
+    t, y : numpy.ndarray
+        The kept samples, at most about ``n`` of them, in time order.
     """
     t = np.asarray(t)
     y = np.asarray(y, dtype=float)

@@ -368,6 +368,36 @@ def test_the_example_plugin_gives_the_built_in_pds_log_bit_for_bit(my_pd):
     assert np.array_equal(out.result(0).data, a.data) and np.array_equal(out.result(1).data, a.data)
 
 
+@pytest.mark.slow
+def test_a_users_controller_from_its_own_file_flies_a_campaign_as_the_built_in_pd(tmp_path):
+    """The plug-in named in a campaign file's [base] (a path relative to the campaign file) runs in
+    every member: its samples are the built-in PD's campaign's, number for number."""
+    from qmadrc.campaign import Campaign, run as run_campaign
+
+    shutil.copy(EXAMPLE, tmp_path / "my_pd.py")
+    text = """
+[campaign]
+name = "plug"
+samples = 6
+seed = 4
+chunk = 3
+[base]
+controller = {{ {controller} }}
+simulation = {{ duration = 1.5 }}
+sensors = {{ noise_z = 0.01 }}
+[[parameter]]
+key = "vehicle.mass"
+distribution = "uniform"
+low = 1.8
+high = 2.4
+"""
+    (tmp_path / "c.toml").write_text(text.format(controller='plugin = "my_pd.py"'))
+    mine = run_campaign(Campaign.load(tmp_path / "c.toml"), workers=1)
+    builtin = run_campaign(Campaign.from_toml(text.format(controller='kind = "pd"')), workers=1)
+    assert mine.campaign.base.controller.kind == "my_pd"
+    assert (mine.status == builtin.status).all() and np.array_equal(mine.metrics, builtin.metrics, equal_nan=True)
+
+
 QUIET = {"disturbances": {"wind": False, "drag": False, "com_coupling": False, "ground_effect": False}}
 
 

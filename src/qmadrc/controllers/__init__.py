@@ -39,16 +39,42 @@ _SIGNATURES = {"command": ("C", "XC", "xh", "ym", "r", "dr", "ib", "Pn", "Tc", "
 
 
 def builtin(name: str) -> bool:
-    """Whether kind ``name`` is one of the package's own (not a user's plug-in)."""
+    """Whether kind ``name`` is one of the package's own (:data:`BUILTIN`), whose loop is compiled
+    once and cached on disk; a plug-in's is compiled in each process (:func:`qmadrc.engine.kernel`).
+
+    Parameters
+    ----------
+    name : str
+        A ``controller.kind``.
+
+    Returns
+    -------
+    bool
+    """
     return REGISTRY.get(name) in BUILTIN
 
 
 def name_of(kind) -> str:
-    """A kind's name from its name or its CODE."""
+    """A kind's name from its name or its CODE.
+
+    Parameters
+    ----------
+    kind : str or int
+        The kind's name, or its code (the controller vector's ``C_KIND``, a batch's ``kinds``).
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    KeyError
+        For a code no registered kind has.
+    """
     if isinstance(kind, str):
         return kind
-    for name, m in REGISTRY.items():
-        if m.CODE == int(kind):
+    for name, code in KINDS.items():
+        if code == int(kind):
             return name
     raise KeyError(f"no controller kind has code {kind}")
 
@@ -136,9 +162,7 @@ def columns(kind) -> tuple:
     -------
     tuple of str
     """
-    if not isinstance(kind, str):
-        kind = next(name for name, code in KINDS.items() if code == kind)
-    return tuple(REGISTRY[kind].COLUMNS)
+    return tuple(REGISTRY[name_of(kind)].COLUMNS)
 
 
 def closed_loop(kind: str) -> bool:

@@ -109,6 +109,17 @@ def test_the_plant_layouts_kinds_are_what_the_code_writes(preset):
     assert "| 0 | `M` | kg | primary | real | mass |" in L.table()
 
 
+def test_the_layout_document_is_generated_from_the_declarations():
+    """docs/layout.md is what the slot declarations print (regenerate it with
+    ``python -m qmadrc._layout > docs/layout.md`` after changing a block)."""
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "layout.md").read_text()
+    assert doc == L.document()
+    from qmadrc.controllers import base
+
+    assert base.C_SIZE == sum(s.size for s in L.CONTROL) and f"`C_SIZE` = {base.C_SIZE}" in doc
+    assert f"| {base.C_MIS_PHI}..{base.C_MIS_PHI + 8} | `MIS_PHI` |" in doc
+
+
 # --- import rules (docs/architecture.md, "Import rules") ------------------------------------------
 
 SRC = Path(__file__).resolve().parents[1] / "src"

@@ -140,6 +140,25 @@ PLANT: tuple[Slot, ...] = (
 )
 
 
+# The controller block ``C`` (the engine's, for every kind; qmadrc.controllers.base takes its
+# index constants C_KIND, C_USE_G, ... and C_SIZE from it).
+K_SIZE = 16
+CONTROL: tuple = (
+    Slot("KIND", type="count", doc="the kind's CODE (qmadrc.controllers.REGISTRY)"),
+    Slot("USE_G", type="switch", doc="the altitude input gain includes G(z) of the model"),
+    Slot("BSCALE", 4, doc="input-gain multipliers per channel (1 = the model's gain)"),
+    Slot("K", K_SIZE, doc="the kind's own block (its pack writes it)"),
+    # The position outer loop of a mission (qmadrc.controllers.position, qmadrc.missions).
+    Slot("MIS_ON", type="switch", doc="the position loop flies a mission"),
+    Slot("MIS_KP", unit="1/s^2", doc="position loop's kp"),
+    Slot("MIS_KD", unit="1/s", doc="position loop's kd"),
+    Slot("MIS_TILT", unit="rad", doc="largest tilt the position loop asks for"),
+    Slot("MIS_ESO", type="switch", doc="1: an extended state observer per axis (ADRC), 0: PD on the measured position"),
+    Slot("MIS_PHI", 9, doc="the x/y observer's discrete Phi (row-major)"),
+    Slot("MIS_GAM", 9, doc="the x/y observer's discrete Gam (row-major)"),
+)
+
+
 def indices(slots) -> dict[str, int]:
     """Each slot's first index in a vector laid out in the order of ``slots``, and ``SIZE``.
 
@@ -229,3 +248,43 @@ def table(slots=PLANT) -> str:
 # State indices (Eq. 11 order).
 PHI, DPHI, THETA, DTHETA, PSI, DPSI, Z, DZ, X, DX, Y, DY = range(12)
 STATE_NAMES = ("phi", "dphi", "theta", "dtheta", "psi", "dpsi", "z", "dz", "x", "dx", "y", "dy")
+
+
+def document() -> str:
+    """docs/layout.md: the packed blocks' layouts, generated from their declarations (a test
+    checks the file is this text, so the documentation cannot drift from the code).
+
+    Returns
+    -------
+    str
+    """
+    return "\n".join([
+        "# Packed block layouts",
+        "",
+        "Generated from the declarations (`python -m qmadrc._layout > docs/layout.md`); do not edit by hand.",
+        "Each slot is declared once (`qmadrc._layout.Slot`: name, size, unit, kind, type, doc); its index",
+        "constant and the block's size follow from the order of the declaration.",
+        "",
+        "## The plant block `P` (`qmadrc._layout.PLANT`)",
+        "",
+        "Index constants are the names (`L.M`, `L.DRAG`, ...). An arm's programme follows from index "
+        f"`SIZE` = {INDEX['SIZE']}.",
+        "",
+        table(PLANT),
+        "",
+        "## The controller block `C` (`qmadrc._layout.CONTROL`)",
+        "",
+        "Index constants are `C_` and the name (`C_KIND`, `C_K`, ...); `C_SIZE` = "
+        f"{indices(CONTROL)['SIZE']}. A kind's own block is `C[C_K:C_K + K_SIZE]`.",
+        "",
+        table(CONTROL),
+        "",
+        "The sensor block is typed, one field per setting (`qmadrc.sensors.SensorBlock`), and the reference,",
+        "run and output blocks are named tuples of arrays (`qmadrc.engine`).",
+        "",
+    ])
+
+
+if __name__ == "__main__":
+    print(document(), end="")
+

@@ -58,27 +58,12 @@ import math
 from .. import adrc as eso
 from ..adrc import MAX_BANDWIDTH, MIN_BANDWIDTH, PAPER_PD, pd_from_bandwidth
 from ..channels import NAMES
-from .._layout import Slot, indices
+from .._layout import CONTROL, K_SIZE, indices  # noqa: F401 (K_SIZE: the kinds' block size, re-exported)
 from ..errors import ParameterError, ScenarioError
 from ..fields import Key, channel_table, choice, flag, number, numbers, per_channel, per_channel_numbers
 
 # The controller block ``C`` (the engine's, for every kind), declared once: the index constants
 # C_KIND, C_USE_G, ... and C_SIZE follow from the order (qmadrc._layout.Slot; no renumbering).
-K_SIZE = 16
-CONTROL: tuple = (
-    Slot("KIND", type="count", doc="the kind's CODE (qmadrc.controllers.REGISTRY)"),
-    Slot("USE_G", type="switch", doc="the altitude input gain includes G(z) of the model"),
-    Slot("BSCALE", 4, doc="input-gain multipliers per channel (1 = the model's gain)"),
-    Slot("K", K_SIZE, doc="the kind's own block (its pack writes it)"),
-    # The position outer loop of a mission (qmadrc.controllers.position, qmadrc.missions).
-    Slot("MIS_ON", type="switch", doc="the position loop flies a mission"),
-    Slot("MIS_KP", unit="1/s^2", doc="position loop's kp"),
-    Slot("MIS_KD", unit="1/s", doc="position loop's kd"),
-    Slot("MIS_TILT", unit="rad", doc="largest tilt the position loop asks for"),
-    Slot("MIS_ESO", type="switch", doc="1: an extended state observer per axis (ADRC), 0: PD on the measured position"),
-    Slot("MIS_PHI", 9, doc="the x/y observer's discrete Phi (row-major)"),
-    Slot("MIS_GAM", 9, doc="the x/y observer's discrete Gam (row-major)"),
-)
 CONTROL_INDEX = indices(CONTROL)
 globals().update({f"C_{name}": i for name, i in CONTROL_INDEX.items()})  # C_KIND = 0, ..., C_SIZE
 C_MIS = C_MIS_ON  # noqa: F821 - the mission's block starts at its switch

@@ -106,7 +106,7 @@ def test_the_plant_layouts_kinds_are_what_the_code_writes(preset):
     untouched = span["primary"] + span["state"]
     assert np.array_equal(Q[untouched], P[untouched], equal_nan=True)
     assert np.array_equal(Q[L.SIZE:], P[L.SIZE:], equal_nan=True)  # the arm's program
-    assert "| 0 | `M` | kg | primary | real | mass |" in L.table()
+    assert "| 0 | `M` | kg | primary | real | `vehicle.mass` | mass |" in L.table()
 
 
 def test_the_layout_document_is_generated_from_the_declarations():
@@ -118,6 +118,13 @@ def test_the_layout_document_is_generated_from_the_declarations():
 
     assert base.C_SIZE == sum(s.size for s in L.CONTROL) and f"`C_SIZE` = {base.C_SIZE}" in doc
     assert f"| {base.C_MIS_PHI}..{base.C_MIS_PHI + 8} | `MIS_PHI` |" in doc
+    # every source a slot names exists on the objects packed
+    from qmadrc.disturbances import Disturbances
+    from qmadrc.params import Vehicle
+
+    P = np.zeros(L.SIZE)
+    L.pack_sources(P, L.PLANT, {"vehicle": Vehicle(), "disturbances": Disturbances()})
+    assert P[L.M] == Vehicle().mass and P[L.GE_ON] == 1.0
 
 
 # --- import rules (docs/architecture.md, "Import rules") ------------------------------------------

@@ -51,32 +51,33 @@ class Slot(NamedTuple):
     kind: str = "primary"  # "primary" (packed from the scenario), "derived" (plant.derive), "state" (a kernel's)
     doc: str = ""
     type: str = "real"  # "real", "switch" (0 or 1) or "count" (a whole number, exact below 2^53)
+    source: str = ""  # where packing reads it: a dotted path from the packing's roots ("vehicle.mass")
 
 
 PLANT: tuple[Slot, ...] = (
     # --- primary parameters: the vehicle and the paper's disturbances ---
-    Slot("M", unit="kg", doc="mass"),
-    Slot("GRAV", unit="m/s^2", doc="gravity"),
-    Slot("IXX", unit="kg m^2", doc="roll inertia"),
-    Slot("IYY", unit="kg m^2", doc="pitch inertia"),
-    Slot("IZZ", unit="kg m^2", doc="yaw inertia"),
-    Slot("ARM_L", unit="m", doc="l of Eq. 11 (multiplies U2, U3)"),
-    Slot("JR", unit="kg m^2", doc="rotor inertia"),
-    Slot("ZG_TRUE", unit="m", doc="the vehicle's CoM shift along z"),
-    Slot("COM_ON", type="switch", doc="switch: Eq. 6 CoM coupling"),
-    Slot("KF", unit="N s^2", doc="thrust coefficient"),
-    Slot("KM", unit="N m s^2", doc="drag-torque coefficient"),
-    Slot("OMEGA_MAX", unit="rad/s", doc="rotor speed limit"),
-    Slot("ROTOR_R", unit="m", doc="rotor radius"),
-    Slot("DRAG", 6, unit="1/s", doc="drag coefficients per velocity state (dphi dtheta dpsi dz dx dy)"),
-    Slot("GE_ON", type="switch", doc="switch: ground effect"),
-    Slot("GE_RHO", doc="ground-effect coefficient rho"),
-    Slot("GE_HSKID", unit="m", doc="rotor height above the ground when the skids touch it"),
+    Slot("M", unit="kg", doc="mass", source="vehicle.mass"),
+    Slot("GRAV", unit="m/s^2", doc="gravity", source="vehicle.g"),
+    Slot("IXX", unit="kg m^2", doc="roll inertia", source="vehicle.Ixx"),
+    Slot("IYY", unit="kg m^2", doc="pitch inertia", source="vehicle.Iyy"),
+    Slot("IZZ", unit="kg m^2", doc="yaw inertia", source="vehicle.Izz"),
+    Slot("ARM_L", unit="m", doc="l of Eq. 11 (multiplies U2, U3)", source="vehicle.arm_length"),
+    Slot("JR", unit="kg m^2", doc="rotor inertia", source="vehicle.Jr"),
+    Slot("ZG_TRUE", unit="m", doc="the vehicle's CoM shift along z", source="vehicle.z_G"),
+    Slot("COM_ON", type="switch", doc="switch: Eq. 6 CoM coupling", source="disturbances.com_coupling"),
+    Slot("KF", unit="N s^2", doc="thrust coefficient", source="vehicle.kf"),
+    Slot("KM", unit="N m s^2", doc="drag-torque coefficient", source="vehicle.km"),
+    Slot("OMEGA_MAX", unit="rad/s", doc="rotor speed limit", source="vehicle.omega_max"),
+    Slot("ROTOR_R", unit="m", doc="rotor radius", source="vehicle.rotor_radius"),
+    Slot("DRAG", 6, unit="1/s", doc="drag coefficients per velocity state (dphi dtheta dpsi dz dx dy)", source="disturbances.drag.effective"),
+    Slot("GE_ON", type="switch", doc="switch: ground effect", source="disturbances.ground_effect.enabled"),
+    Slot("GE_RHO", doc="ground-effect coefficient rho", source="disturbances.ground_effect.rho"),
+    Slot("GE_HSKID", unit="m", doc="rotor height above the ground when the skids touch it", source="disturbances.ground_effect.skid_height"),
     Slot("WIND_N", unit="rad/s", doc="angular frequency n of Eq. 4"),
     Slot("WIND_ALPHA", 6, doc="wind alpha_i of Eq. 4, per velocity state"),
     Slot("WIND_BETA", 6, doc="wind beta_i of Eq. 4, per velocity state"),
     Slot("WIND_PHASE", 6, unit="rad", doc="wind phase_i, per velocity state"),
-    Slot("CONTACT_ON", type="switch", doc="switch: ground contact"),
+    Slot("CONTACT_ON", type="switch", doc="switch: ground contact", source="disturbances.ground_contact"),
     # The moving arm and payloads (qmadrc.arm): a switch, the values the arm's changes are applied
     # to, the arm's constants, and the program's sizes; the program itself (knot times, extensions,
     # then mass, grasp and release time per payload) follows the fixed layout, from index SIZE.
@@ -192,6 +193,34 @@ globals().update(INDEX)  # M = 0, GRAV = 1, ..., SIZE: the constants the kernels
 ARM_PROGRAM = INDEX["SIZE"]  # knot times (ARM_NK), extensions (ARM_NK), then (mass, grasp, release) per payload
 
 
+def pack_sources(vec, slots, roots: dict) -> None:
+    """Write every slot that declares a ``source`` from it: the dotted path's value under ``roots``
+    (a switch from a bool as 1.0 or 0.0, a vector slot from a sequence of its size).
+
+    Parameters
+    ----------
+    vec : numpy.ndarray
+        The vector to write, laid out as ``slots``.
+    slots : sequence of Slot
+        The declaration.
+    roots : dict
+        Root name -> object (``{"vehicle": ..., "disturbances": ...}``).
+    """
+    idx = indices(slots)
+    for s in slots:
+        if not s.source:
+            continue
+        root, *path = s.source.split(".")
+        v = roots[root]
+        for a in path:
+            v = getattr(v, a)
+        i = idx[s.name]
+        if s.size == 1:
+            vec[i] = float(v)
+        else:
+            vec[i:i + s.size] = v
+
+
 def check_types(vec, slots, what: str, prefix: str = "") -> None:
     """Refuse a packed vector whose switches are not 0 or 1 or whose counts are not whole numbers
     (a packing bug, not a user's input: the message names the slot), so that a float vector
@@ -226,7 +255,7 @@ def check_types(vec, slots, what: str, prefix: str = "") -> None:
 
 
 def table(slots=PLANT) -> str:
-    """The layout as a Markdown table (index range, name, unit, kind, type, doc), one row per slot.
+    """The layout as a Markdown table (index range, name, unit, kind, type, source, doc), one row per slot.
 
     Parameters
     ----------
@@ -237,11 +266,12 @@ def table(slots=PLANT) -> str:
     -------
     str
     """
-    rows = ["| index | name | unit | kind | type | meaning |", "|---|---|---|---|---|---|"]
+    rows = ["| index | name | unit | kind | type | packed from | meaning |", "|---|---|---|---|---|---|---|"]
     for s in slots:
         i = INDEX[s.name] if slots is PLANT else indices(slots)[s.name]
         where = f"{i}" if s.size == 1 else f"{i}..{i + s.size - 1}"
-        rows.append(f"| {where} | `{s.name}` | {s.unit} | {s.kind} | {s.type} | {s.doc} |")
+        src = f"`{s.source}`" if s.source else ""
+        rows.append(f"| {where} | `{s.name}` | {s.unit} | {s.kind} | {s.type} | {src} | {s.doc} |")
     return "\n".join(rows)
 
 

@@ -46,31 +46,14 @@ def pack(vehicle: Vehicle = Vehicle(), disturbances: Disturbances = Disturbances
         vehicle.check_com_solvable()
     disturbances.ground_effect.check_against(vehicle.rotor_radius)
     P = np.zeros(L.SIZE)
-    P[L.M] = vehicle.mass
-    P[L.GRAV] = vehicle.g
-    P[L.IXX] = vehicle.Ixx
-    P[L.IYY] = vehicle.Iyy
-    P[L.IZZ] = vehicle.Izz
-    P[L.ARM_L] = vehicle.arm_length
-    P[L.JR] = vehicle.Jr
-    P[L.ZG_TRUE] = vehicle.z_G
-    P[L.COM_ON] = 1.0 if disturbances.com_coupling else 0.0
-    P[L.KF] = vehicle.kf
-    P[L.KM] = vehicle.km
-    P[L.OMEGA_MAX] = vehicle.omega_max
-    P[L.ROTOR_R] = vehicle.rotor_radius
-    P[L.DRAG:L.DRAG + 6] = disturbances.drag.effective
-    ge = disturbances.ground_effect
-    P[L.GE_ON] = 1.0 if ge.enabled else 0.0
-    P[L.GE_RHO] = ge.rho
-    P[L.GE_HSKID] = ge.skid_height
+    # The vehicle's and the disturbances' slots from their declared sources (_layout.PLANT).
+    L.pack_sources(P, L.PLANT, {"vehicle": vehicle, "disturbances": disturbances})
     w = disturbances.wind
     if w.enabled:
         P[L.WIND_N] = w.frequency
         P[L.WIND_ALPHA:L.WIND_ALPHA + 6] = w.alpha
         P[L.WIND_BETA:L.WIND_BETA + 6] = w.beta
         P[L.WIND_PHASE:L.WIND_PHASE + 6] = w.phase
-    P[L.CONTACT_ON] = 1.0 if disturbances.ground_contact else 0.0
     P[L.ROTOR_EFF:L.ROTOR_EFF + 4] = 1.0  # healthy rotors; qmadrc.faults writes a fault's window
     P[L.ROTOR_T0:L.ROTOR_T0 + 4] = math.inf
     P[L.ROTOR_T1:L.ROTOR_T1 + 4] = math.inf

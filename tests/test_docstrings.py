@@ -28,9 +28,6 @@ import qmadrc
 # with their changes. The lead empties this set when the shares are merged; nothing else may be
 # added to it (a module is documented, not excluded).
 EXCLUDE = {
-    "qmadrc.engine": "pending: being rewritten (issue 27)",
-    "qmadrc.batch": "pending: being rewritten (issue 27)",
-    "qmadrc.controllers": "pending: being rewritten (issue 27)",  # and every qmadrc.controllers.*
     "qmadrc.plots": "pending: being rewritten (issue 27)",
     "qmadrc.cli": "pending: being rewritten (issue 27)",
     "qmadrc.cli_campaign": "pending: being rewritten (issue 27)",

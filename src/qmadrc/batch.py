@@ -71,7 +71,19 @@ _batch_kernels: dict = {}
 
 def batch_kernel(kind=None):
     """The batch kernel for members of the built-in kinds (None), or of a plug-in kind's module
-    (compiled in this process, with that kind's loop: :func:`qmadrc.engine.kernel`)."""
+    (compiled in this process, with that kind's loop: :func:`qmadrc.engine.kernel`).
+
+    Parameters
+    ----------
+    kind : module, optional
+        A plug-in kind's module (:func:`qmadrc.controllers.register`); None: the built-in kinds'
+        kernel (cached on disk).
+
+    Returns
+    -------
+    numba dispatcher
+        Built once per kind and process.
+    """
     if kind is None:
         return _batch_kernel
     if kind.NAME not in _batch_kernels:
@@ -82,7 +94,19 @@ def batch_kernel(kind=None):
 
 def kernel_groups(st: "Stacked") -> list:
     """Members of ``st`` by the kernel they need: [(kind module or None, member indices)], the
-    built-in kinds sharing one group."""
+    built-in kinds sharing one group.
+
+    Parameters
+    ----------
+    st : Stacked
+        The members.
+
+    Returns
+    -------
+    list of (module or None, ndarray of int64)
+        A plug-in kind's module (None: the built-in kinds) and its members' indices, in the
+        order the groups first appear.
+    """
     kinds = st.C[:, engine.C_KIND].astype(np.int64)
     groups: dict = {}
     for i, k in enumerate(kinds.tolist()):
@@ -112,7 +136,51 @@ def _pad(rows) -> np.ndarray:
 
 @dataclass
 class Stacked:
-    """Compiled problems stacked member-wise (the batch kernel's input)."""
+    """Compiled problems stacked member-wise (the batch kernel's input).
+
+    Row ``i`` of every field is member ``i``'s (:class:`qmadrc.engine.Compiled`'s field of the
+    same meaning; ``n`` members).
+
+    Parameters
+    ----------
+    P, Pn : ndarray, shape (n, p)
+        The true plants' and the controllers' models' packed parameters (zeros after a shorter
+        vector: an arm's program makes some longer).
+    C : ndarray, shape (n, C_SIZE)
+        The controller vectors.
+    Phi, Gam : ndarray, shape (n, 4, 3, 3)
+        The channels' discrete observers.
+    X0 : ndarray, shape (n, 12)
+        The initial states (rad, rad/s, m, m/s).
+    RT, RV : ndarray, shape (n, NREF, K)
+        The reference knots' times (s) and values, padded with each row's last knot.
+    RN : ndarray of int64, shape (n, NREF)
+        Knots used per row.
+    NS : ndarray of int64, shape (n,)
+        Control periods.
+    NSUB : ndarray of int64, shape (n,)
+        RK4 steps per control period.
+    TC : ndarray, shape (n,)
+        Control periods, s.
+    LIM : ndarray, shape (n, 4)
+        Divergence limits: |phi|, |theta| (rad), rates (rad/s), speeds (m/s), distances (m).
+    SN : ndarray, shape (n, 12)
+        Sensor noise standard deviations, state order.
+    SB : ndarray, shape (n, 12)
+        Sensor biases, state order.
+    SH : ndarray of int64, shape (n, 12)
+        Sampling: control periods between samples.
+    SD : ndarray of int64, shape (n, 12)
+        Transport delays, control periods.
+    SF : ndarray, shape (n, NSF, 4)
+        Sensor faults (:attr:`qmadrc.sensors.SensorBlock.faults`).
+    SNF : ndarray of int64, shape (n,)
+        Sensor fault rows in use.
+    SEED : ndarray of int64, shape (n,)
+        The noise seeds.
+    SLOG : ndarray of bool, shape (n,)
+        Log the measurements.
+    """
 
     P: np.ndarray
     Pn: np.ndarray
@@ -142,6 +210,17 @@ class Stacked:
 
     @classmethod
     def of(cls, problems: Sequence[engine.Compiled]) -> "Stacked":
+        """The problems stacked, in their order.
+
+        Parameters
+        ----------
+        problems : sequence of qmadrc.engine.Compiled
+            At least one; all with the same number of reference rows.
+
+        Returns
+        -------
+        Stacked
+        """
         n = len(problems)
         K = max(p.ref_t.shape[1] for p in problems)
         nr = problems[0].ref_t.shape[0]
@@ -172,12 +251,33 @@ class Stacked:
         return (self.SN, self.SB, self.SH, self.SD, self.SF, self.SNF, self.SEED, self.SLOG)
 
     def sensor(self, i: int) -> SensorBlock:
-        """Member ``i``'s sensor block."""
+        """Member ``i``'s sensor block.
+
+        Parameters
+        ----------
+        i : int
+            The member's index.
+
+        Returns
+        -------
+        qmadrc.sensors.SensorBlock
+        """
         return SensorBlock(self.SN[i], self.SB[i], self.SH[i], self.SD[i], self.SF[i], np.int64(self.SNF[i]),
                            np.int64(self.SEED[i]), bool(self.SLOG[i]))
 
     def take(self, sl) -> "Stacked":
-        """The members ``sl`` (a slice or an index array)."""
+        """The members ``sl`` (a slice or an index array).
+
+        Parameters
+        ----------
+        sl : slice or ndarray of int
+            The members to take.
+
+        Returns
+        -------
+        Stacked
+            Views for a slice, copies for an index array.
+        """
         return Stacked(**{k: getattr(self, k)[sl] for k in self.__dataclass_fields__})
 
     def noise_tables(self) -> tuple:
@@ -204,7 +304,36 @@ class Stacked:
 
 @dataclass
 class BatchResult:
-    """Outcome of a batch: per-member status, metrics and (if logged) time series."""
+    """Outcome of a batch: per-member status, metrics and (if logged) time series.
+
+    Parameters
+    ----------
+    status : ndarray of int64, shape (N,)
+        :data:`qmadrc.engine.OK` or :data:`qmadrc.engine.DIVERGED` per member.
+    info : ndarray, shape (N, INFO_SIZE)
+        The kernel's report per member (:class:`qmadrc.engine.Output`): periods done, the
+        offending state (-1: none), the stop time (s), the stop flag, the offending value.
+    metrics : ndarray, shape (N, 4, NMET)
+        The channel metrics (:data:`qmadrc.metrics.METRIC_NAMES`); NaN rows for failed members.
+    logs : ndarray, shape (N, rows, columns), or None
+        The time series, as wide as the widest member's columns (None: ``log="metrics"``).
+    kinds : ndarray of int64, shape (N,)
+        Controller kind codes (a kind's own columns follow the common ones).
+    arms : ndarray of bool, shape (N,)
+        A member with an arm or payloads logs the arm's columns.
+    missions : ndarray of bool, shape (N,)
+        A member flying a mission logs the mission's columns.
+    measured : ndarray of bool, shape (N,)
+        A member with ``[sensors] log = true`` logs its measurements.
+    rows : ndarray of int64, shape (N,)
+        Valid log rows per member.
+    scenarios : list of qmadrc.scenario.Scenario, or None
+        The members' scenarios (None: the batch was given a :class:`Stacked`).
+    wall_time : float
+        The compiled calls' wall time, s.
+    steps : int
+        Closed-loop periods simulated in all.
+    """
 
     status: np.ndarray  # (N,) engine.OK or engine.DIVERGED
     info: np.ndarray  # (N, engine.INFO_SIZE): periods done, offending state (-1), stop time, stop flag
@@ -221,6 +350,7 @@ class BatchResult:
 
     @property
     def ok(self) -> np.ndarray:
+        """Per member, whether it ran to the end: ``status == OK``, shape (N,)."""
         return self.status == engine.OK
 
     def failures(self) -> list[tuple[int, str]]:
@@ -228,14 +358,61 @@ class BatchResult:
         return [(int(i), str(engine.diverged_error(self.info[i]))) for i in np.flatnonzero(~self.ok)]
 
     def metrics_of(self, i: int) -> dict:
+        """Member ``i``'s metrics as ``{channel: {metric: value}}`` (None where undefined).
+
+        Parameters
+        ----------
+        i : int
+            The member's index.
+
+        Returns
+        -------
+        dict
+        """
         return metrics_dict(self.metrics[i])
 
     def metric(self, channel: str, name: str) -> np.ndarray:
-        """One metric of one channel across the batch, shape (N,)."""
+        """One metric of one channel across the batch, shape (N,).
+
+        Parameters
+        ----------
+        channel : str
+            ``"roll"``, ``"pitch"``, ``"yaw"`` or ``"altitude"``.
+        name : str
+            One of :data:`qmadrc.metrics.METRIC_NAMES`.
+
+        Returns
+        -------
+        ndarray, shape (N,)
+            A view of :attr:`metrics` (NaN for failed members).
+
+        Raises
+        ------
+        ValueError
+            If ``channel`` or ``name`` is unknown.
+        """
         return self.metrics[:, list(engine.CHANNELS).index(channel), METRIC_NAMES.index(name)]
 
     def result(self, i: int) -> Result:
-        """Member i's time series; raises SimulationDiverged for a failed member."""
+        """Member i's time series; raises SimulationDiverged for a failed member.
+
+        Parameters
+        ----------
+        i : int
+            The member's index.
+
+        Returns
+        -------
+        qmadrc.result.Result
+            Its valid rows and its own columns, copied.
+
+        Raises
+        ------
+        SimulationDiverged
+            If the member diverged.
+        ValueError
+            If the batch logged metrics only (``log="metrics"``).
+        """
         if self.status[i] != engine.OK:
             raise engine.diverged_error(self.info[i])
         if self.logs is None:
@@ -277,6 +454,27 @@ def sweep(base: Scenario, columns: dict) -> list[Scenario]:
     The controller's model of the vehicle is pinned to ``base``'s first (:meth:`Scenario.pinned`):
     a sweep over ``vehicle.*`` changes the true vehicle only, and the controller keeps believing
     the base vehicle, unless the sweep names ``controller.model.*`` keys.
+
+    Parameters
+    ----------
+    base : qmadrc.scenario.Scenario
+        The scenario the members start from.
+    columns : dict of str to sequence
+        ``{dotted key: values}``, all of one length N (``"vehicle.mass"``,
+        ``"controller.kp.roll"``); a NumPy scalar is taken as its Python value.
+
+    Returns
+    -------
+    list of qmadrc.scenario.Scenario
+        N scenarios (empty for an empty ``columns``), each validated as
+        :meth:`Scenario.updated` validates.
+
+    Raises
+    ------
+    ParameterError
+        If the sequences' lengths differ.
+    ScenarioError
+        If a key or a value is refused (:meth:`Scenario.updated`).
 
     >>> from qmadrc.scenario import paper
     >>> ms = sweep(paper(), {"vehicle.mass": [1.8, 2.0], "controller.kp.roll": [80, 90]})
@@ -339,6 +537,37 @@ def simulate_batch(members: Sequence[Scenario] | Stacked, *, log: str = "metrics
     A member whose :meth:`Scenario.compile` fails refuses the whole batch with a
     :class:`ScenarioError` whose message starts ``members[i]: `` (the cause is chained); a member
     that diverges at run time is reported in :attr:`BatchResult.status` and the others kept.
+
+    Parameters
+    ----------
+    members : sequence of qmadrc.scenario.Scenario, or Stacked
+        At least one member: scenarios (compiled here) or problems already stacked.
+    log : {"metrics", "decimated", "full"}, default "metrics"
+        The time series kept.
+    decimate : int, default 10
+        With ``log="decimated"``, a row every ``decimate`` control periods (an integer >= 1).
+    threads : int, optional
+        numba threads, 1..NUMBA_NUM_THREADS; default: the calling thread's current setting.
+    progress : bool, default False
+        Print runs done and time left to stderr.
+    chunk : int, optional
+        Members per compiled call (an integer >= 1).
+    max_log_bytes : int, default 2 GiB
+        The largest log buffer allowed, bytes (a positive integer).
+
+    Returns
+    -------
+    BatchResult
+        Member ``i`` at index ``i``.
+
+    Raises
+    ------
+    ParameterError
+        If ``log``, ``decimate``, ``threads``, ``chunk`` or ``max_log_bytes`` is out of range,
+        ``members`` is empty or not a sequence of scenarios, or the log would exceed
+        ``max_log_bytes`` (the message gives the size it needs).
+    ScenarioError
+        If a member is not a Scenario or fails to compile (``members[i]: ...``).
     """
     if log not in LOG_MODES:
         raise ParameterError("log", log, f"one of {LOG_MODES}")

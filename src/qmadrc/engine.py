@@ -96,7 +96,41 @@ POLL = 4096
 
 @dataclass
 class Compiled:
-    """A simulation problem as the kernel takes it (built by Scenario.compile)."""
+    """A simulation problem as the kernel takes it (built by Scenario.compile).
+
+    Parameters
+    ----------
+    P : ndarray
+        The true plant's packed parameters (layout: :mod:`qmadrc._layout`).
+    Pn : ndarray
+        The controller's model of the vehicle (``[controller.model]``), same layout.
+    C : ndarray, shape (C_SIZE,)
+        The controller vector (layout: :data:`qmadrc.controllers.base.CONTROL`).
+    Phi, Gam : ndarray, shape (4, 3, 3)
+        The four channels' discrete observers (:func:`qmadrc.adrc.discretise`).
+    x0 : ndarray, shape (12,)
+        The initial state, state order (rad, rad/s, m, m/s).
+    ref_t, ref_v : ndarray, shape (NREF, K)
+        Piecewise-linear reference knots, times (s) and values (rad or m; the mission's rows:
+        x, y in m, the leg index), one row per channel then the mission's x, y and leg, padded
+        to ``K`` knots.
+    ref_n : ndarray of int64, shape (NREF,)
+        Knots used per row.
+    n_steps : int
+        Control periods.
+    n_sub : int
+        RK4 steps per control period.
+    Tc : float
+        The control period, s.
+    sensors : qmadrc.sensors.SensorBlock
+        What the controller measures.
+    limits : ndarray, shape (4,)
+        Divergence limits: |phi|, |theta| (rad), rates (rad/s), speeds (m/s), distances (m).
+    log_every : int, default 1
+        A log row every ``log_every`` control periods (0: no log).
+    kind : str, default "adrc"
+        The ``controller.kind`` (its code is ``C[C_KIND]``).
+    """
 
     P: np.ndarray  # true plant parameters (layout: qmadrc._layout)
     Pn: np.ndarray  # the controller's model of the vehicle (same layout; [controller.model])
@@ -136,7 +170,17 @@ class Compiled:
         return columns(self.kind, self.arm, self.mission, bool(self.sensors.log))
 
     def features(self, metrics: bool = True) -> "Features":
-        """The kernel variant a run of this problem gets (:func:`features_for`)."""
+        """The kernel variant a run of this problem gets (:func:`features_for`).
+
+        Parameters
+        ----------
+        metrics : bool, default True
+            The run accumulates its metrics online.
+
+        Returns
+        -------
+        Features
+        """
         return features_for(self.P, self.C, metrics, self.sensors)
 
     def blocks(self, log, met, info, want_metrics: bool, G=None) -> tuple:
@@ -216,7 +260,17 @@ def _gauss(state):
 @njit(cache=True, error_model="numpy")
 def noise_draws(noise, rng, g):
     """One period's standard normals into ``g`` (4): one for each noisy output (the sensor block's
-    ``noise`` (12) at phi, theta, psi, z), in channel order."""
+    ``noise`` (12) at phi, theta, psi, z), in channel order.
+
+    Parameters
+    ----------
+    noise : ndarray, shape (12,)
+        Noise standard deviations in state order; a channel whose output's is 0 draws nothing.
+    rng : ndarray of uint64, shape (1,)
+        The splitmix64 stream's state, advanced in place.
+    g : ndarray, shape (4,)
+        Written at the noisy channels (the others keep their value).
+    """
     for ch in range(4):
         if noise[_CH_STATE[ch]] != 0.0:
             g[ch] = _gauss(rng)
@@ -227,7 +281,22 @@ def noise_table(noise, seed, n_steps):
     """The draws a run with sensor noise ``noise`` (12) and ``seed`` makes, period by period
     (n_steps, 4; zeros for a channel without noise). Members of a batch that share seed, noisy
     channels and length (a tuner's designs, a gain sweep) read it instead of drawing: 4
-    normals per period are a quarter of a noisy closed-loop step. Bit for bit the same."""
+    normals per period are a quarter of a noisy closed-loop step. Bit for bit the same.
+
+    Parameters
+    ----------
+    noise : ndarray, shape (12,)
+        Noise standard deviations in state order (only their being 0 or not matters here).
+    seed : int
+        The sensor noise's seed (``SensorBlock.seed``).
+    n_steps : int
+        Control periods.
+
+    Returns
+    -------
+    ndarray, shape (n_steps, 4)
+        Standard normals, channel order.
+    """
     rng = np.empty(1, dtype=np.uint64)
     rng[0] = np.uint64(seed)
     G = np.zeros((n_steps, 4))
@@ -241,7 +310,30 @@ NO_TABLE = np.zeros((0, 4))  # closed_loop's G when the run draws its own noise
 
 @njit(cache=True, error_model="numpy")
 def reference(ch, t, ref_t, ref_v, ref_n, ptr):
-    """Piecewise-linear reference value and slope of channel ch at t; ptr[ch] only moves forward."""
+    """Piecewise-linear reference value and slope of channel ch at t; ptr[ch] only moves forward.
+
+    Before the first knot the value is the first knot's, after the last the last's, with slope 0.
+
+    Parameters
+    ----------
+    ch : int
+        The row of the knots (0-3 the channels, 4-6 the mission's x, y and leg index).
+    t : float
+        Time, s; non-decreasing between calls with the same ``ptr``.
+    ref_t, ref_v : ndarray, shape (NREF, K)
+        The knots' times (s) and values.
+    ref_n : ndarray of int64, shape (NREF,)
+        Knots used per row.
+    ptr : ndarray of int64
+        Each row's current segment, advanced in place.
+
+    Returns
+    -------
+    value : float
+        The reference at ``t`` (rad, m, or the leg index).
+    slope : float
+        Its slope, per s.
+    """
     n = ref_n[ch]
     i = ptr[ch]
     while i + 1 < n and ref_t[ch, i + 1] <= t:
@@ -260,7 +352,25 @@ def reference(ch, t, ref_t, ref_v, ref_n, ptr):
 @njit(cache=True, error_model="numpy")
 def bhat(ch, y, Pn, C):
     """The controller's input gain for channel ch from the measurements y (phi, theta, psi, z) and
-    its model of the vehicle ``Pn``: the gain rules of the channel table (qmadrc.channels)."""
+    its model of the vehicle ``Pn``: the gain rules of the channel table (qmadrc.channels).
+
+    Parameters
+    ----------
+    ch : int
+        The channel, 0-3 (roll, pitch, yaw, altitude).
+    y : ndarray, shape (4,)
+        The measured phi, theta, psi (rad) and z (m).
+    Pn : ndarray
+        The model's packed parameters (:mod:`qmadrc._layout`).
+    C : ndarray, shape (C_SIZE,)
+        The controller vector (its ``BSCALE`` and ``USE_G`` slots).
+
+    Returns
+    -------
+    float
+        b, the channel's acceleration per unit input (altitude: BSCALE G(z) cos(phi) cos(theta)
+        / m).
+    """
     if ch == 3:
         G = 1.0
         if C[C_USE_G] != 0.0:
@@ -272,7 +382,21 @@ def bhat(ch, y, Pn, C):
 @njit(cache=True, error_model="numpy")
 def diverged(x, lim):
     """Index of the first state outside its limits ``lim`` (|phi|, |theta|; rates; speeds;
-    distances) or non-finite, -1 if none."""
+    distances) or non-finite, -1 if none.
+
+    Parameters
+    ----------
+    x : ndarray, shape (12,)
+        The state, state order.
+    lim : ndarray, shape (4,)
+        |phi| and |theta| (rad), rates (rad/s), speeds (m/s), distances (m); |psi| is bounded
+        by 1e6 rad only.
+
+    Returns
+    -------
+    int
+        The state's index (:data:`qmadrc._layout.STATE_NAMES`), or -1.
+    """
     amax = lim[0]
     wmax = lim[1]
     vmax = lim[2]
@@ -301,6 +425,88 @@ def diverged(x, lim):
 
 Scratch = namedtuple("Scratch", "TS wv nrm trng y_last S XP Pxy Gxy pos K xh y ytr r dr b fh yh ft Ucmd Ua omega u5 "
                                  "XC extra ptr rng A g ib ptr_end row keep ym held dbuf draw srng")
+Scratch.__doc__ = """The closed loop's scratch arrays (:func:`scratch`): its working memory.
+
+Channel order is roll, pitch, yaw, altitude; state order phi, dphi, theta, dtheta, psi, dpsi, z,
+dz, x, dx, y, dy (rad, rad/s, m, m/s).
+
+Parameters
+----------
+TS : ndarray, shape (3, 2)
+    The Dryden turbulence filters' states, one row per axis (:mod:`qmadrc.wind`).
+wv : ndarray, shape (3,)
+    The wind velocity of the period (gusts and turbulence), m/s.
+nrm : ndarray, shape (6,)
+    Standard normals for the turbulence filters.
+trng : ndarray of uint64, shape (1,)
+    The turbulence's random stream.
+y_last : ndarray, shape (4,)
+    Each channel's last healthy measurement (a frozen sensor reads it).
+S : ndarray, shape (qmadrc.rigid.NS,)
+    The rigid-body plant's state (quaternion attitude).
+XP : ndarray, shape (2, 3)
+    The mission's x and y observers' estimates (m, m/s, m/s^2).
+Pxy, Gxy : ndarray, shape (2, 3, 3)
+    The x and y observers' discrete matrices.
+pos : ndarray, shape (4,)
+    The position loop's output: roll and pitch set-points (rad), a_x and a_y (m/s^2).
+K : ndarray, shape (12,)
+    An RK4 stage's state derivative (the first stage's gives the true total disturbance).
+xh : ndarray, shape (4, 3)
+    The channels' observer estimates (output, rate, total disturbance).
+y : ndarray, shape (4,)
+    The four measured outputs (phi, theta, psi rad; z m).
+ytr : ndarray, shape (4,)
+    The four true outputs, for the metrics.
+r, dr : ndarray, shape (4,)
+    The references (rad, m) and their slopes (rad/s, m/s).
+b : ndarray, shape (4,)
+    The controller's input gains (:func:`bhat`).
+fh : ndarray, shape (4,)
+    The estimated total disturbances before the prediction, for the metrics.
+yh : ndarray, shape (4,)
+    The estimated outputs before the prediction, for the metrics.
+ft : ndarray, shape (4,)
+    The true total disturbances (rad/s^2, m/s^2).
+Ucmd : ndarray, shape (4,)
+    The commanded U1..U4 (N, N, N, N m).
+Ua : ndarray, shape (4,)
+    The applied (saturated) U1..U4 (N, N, N, N m).
+omega : ndarray, shape (4,)
+    The rotor speeds, rad/s.
+u5 : ndarray, shape (5,)
+    The plant's input: the applied U1..U4 (after rotor faults) and Omega_r (rad/s).
+XC : ndarray, shape (4, NXC)
+    The controller kind's state.
+extra : ndarray, shape (NEXTRA,)
+    The kind's extra logged columns.
+ptr : ndarray of int64, shape (NREF,)
+    Each reference row's current segment.
+rng : ndarray of uint64, shape (1,)
+    The outputs' noise stream.
+A : ndarray, shape (4, NACC)
+    The online metrics' accumulators.
+g : ndarray, shape (4,)
+    The period's standard normals for the outputs' noise.
+ib : ndarray, shape (4,)
+    The inverse input gains, 1 / b.
+ptr_end : ndarray of int64, shape (4,)
+    Reference segments for the final reference values (the metrics').
+row : ndarray, shape (1, width)
+    A lean log's row, assembled before its ``keep`` columns are copied.
+keep : ndarray of int64
+    The lean log's columns of the full log (empty: the full log).
+ym : ndarray, shape (12,)
+    The measurements, state order: what the controller reads.
+held : ndarray, shape (12,)
+    The sampled measurements held between samples.
+dbuf : ndarray, shape (12, delay)
+    The measurements' delay line.
+draw : ndarray, shape (12,)
+    Standard normals of the second noise stream (the quantities beyond the four outputs).
+srng : ndarray of uint64, shape (1,)
+    The second noise stream.
+"""
 
 
 def scratch(width: int = 0, keep=None, delay: int = 1):
@@ -330,6 +536,21 @@ def scratch(width: int = 0, keep=None, delay: int = 1):
 
 
 def _scratch(width, keep, delay):
+    """The closed loop's scratch arrays, zeros; compiled as :data:`scratch_compiled`.
+
+    Parameters
+    ----------
+    width : int
+        Columns of the full log (the lean log's ``row``).
+    keep : ndarray of int64
+        The lean log's columns (empty: the full log).
+    delay : int
+        Columns of the sensors' delay line (at least 1 are allocated).
+
+    Returns
+    -------
+    Scratch
+    """
     return Scratch(TS=np.zeros((3, 2)), wv=np.zeros(3), nrm=np.zeros(6), trng=np.zeros(1, dtype=np.uint64),
                    y_last=np.zeros(4), S=np.zeros(_rigid.NS), XP=np.zeros((2, 3)), Pxy=np.zeros((2, 3, 3)),
                    Gxy=np.zeros((2, 3, 3)), pos=np.zeros(4), K=np.zeros(12), xh=np.zeros((4, 3)), y=np.zeros(4),
@@ -353,7 +574,15 @@ scratch_compiled = njit(cache=True, error_model="numpy")(_scratch)
 
 class PlantBlock(NamedTuple):
     """The vehicle: the true plant's parameters ``P`` and the controller's model of it ``Pn``
-    (both in the layout of :mod:`qmadrc._layout`)."""
+    (both in the layout of :mod:`qmadrc._layout`).
+
+    Parameters
+    ----------
+    P : ndarray
+        The true plant's packed parameters.
+    Pn : ndarray
+        The controller's model of the vehicle, packed alike (its input gains and gravity).
+    """
 
     P: np.ndarray
     Pn: np.ndarray
@@ -361,7 +590,15 @@ class PlantBlock(NamedTuple):
 
 class ControlBlock(NamedTuple):
     """The controller: its vector ``C`` (:data:`qmadrc.controllers.base.CONTROL`) and the four
-    discrete observers ``Phi``, ``Gam`` (4, 3, 3) (:func:`qmadrc.adrc.discretise`)."""
+    discrete observers ``Phi``, ``Gam`` (4, 3, 3) (:func:`qmadrc.adrc.discretise`).
+
+    Parameters
+    ----------
+    C : ndarray, shape (C_SIZE,)
+        The controller vector.
+    Phi, Gam : ndarray, shape (4, 3, 3)
+        The channels' discrete observers, channel order roll, pitch, yaw, altitude.
+    """
 
     C: np.ndarray
     Phi: np.ndarray
@@ -370,7 +607,17 @@ class ControlBlock(NamedTuple):
 
 class ReferenceBlock(NamedTuple):
     """Piecewise-linear reference knots, one row per channel (roll, pitch, yaw, altitude), then the
-    mission's x, y and leg index: times ``t`` and values ``v`` (NREF, K), knots used ``n`` (NREF,)."""
+    mission's x, y and leg index: times ``t`` and values ``v`` (NREF, K), knots used ``n`` (NREF,).
+
+    Parameters
+    ----------
+    t : ndarray, shape (NREF, K)
+        The knots' times, s (non-decreasing along a row; padded after ``n``).
+    v : ndarray, shape (NREF, K)
+        The knots' values: rad (roll, pitch, yaw), m (altitude, x, y), the leg index.
+    n : ndarray of int64, shape (NREF,)
+        Knots used per row.
+    """
 
     t: np.ndarray
     v: np.ndarray
@@ -381,7 +628,26 @@ class RunBlock(NamedTuple):
     """How the loop runs: the initial state ``x0`` (12), control periods ``n_steps``, RK4 steps per
     period ``n_sub``, period ``Tc`` (s), a log row every ``log_every`` periods (0: none), the
     divergence ``limits`` (|phi|, |theta| rad; rates rad/s; speeds m/s; distances m) and the noise
-    draws ``G`` (:func:`noise_table`, or fewer than ``n_steps`` rows: drawn in the loop)."""
+    draws ``G`` (:func:`noise_table`, or fewer than ``n_steps`` rows: drawn in the loop).
+
+    Parameters
+    ----------
+    x0 : ndarray, shape (12,)
+        The initial state, state order (rad, rad/s, m, m/s); not modified.
+    n_steps : int
+        Control periods.
+    n_sub : int
+        RK4 steps per control period.
+    Tc : float
+        The control period, s.
+    log_every : int
+        A log row every ``log_every`` periods (0: none).
+    limits : ndarray, shape (4,)
+        Divergence limits: |phi|, |theta| (rad), rates (rad/s), speeds (m/s), distances (m).
+    G : ndarray, shape (n_steps, 4) or (0, 4)
+        The outputs' standard normals per period, channel order (:data:`NO_TABLE`: drawn in the
+        loop).
+    """
 
     x0: np.ndarray
     n_steps: int
@@ -394,7 +660,22 @@ class RunBlock(NamedTuple):
 
 class Output(NamedTuple):
     """What the loop writes: ``log`` (rows, columns), the online metrics ``met`` (4, NMET) when
-    ``want_metrics``, and ``info`` (INFO_SIZE)."""
+    ``want_metrics``, and ``info`` (INFO_SIZE).
+
+    Parameters
+    ----------
+    log : ndarray, shape (rows, columns)
+        The log, written row by row (:func:`log_rows` rows; a lean log: the ``keep`` columns).
+    want_metrics : bool
+        Accumulate the channel metrics online, at every period.
+    met : ndarray, shape (4, NMET)
+        The channel metrics (:data:`qmadrc.metrics.METRIC_NAMES`), written at the end of a run
+        that finishes, with ``want_metrics``.
+    info : ndarray, shape (INFO_SIZE,)
+        The run's report: periods done, the offending state's index (12 + i: a non-finite
+        U{i+1}_cmd; -1: none), the stop time (s), the stop request (set by another thread) and
+        the offending value.
+    """
 
     log: np.ndarray
     want_metrics: bool
@@ -409,6 +690,27 @@ class Features:
     A flag that is off removes its code before numba types it (its callees are never
     compiled); a flag that is on still reads the run's own switch, so the kernel with
     everything on (:data:`closed_loop`, used by the batch and tuner kernels) runs any problem.
+
+    Parameters
+    ----------
+    arm : bool, default True
+        The moving arm and payloads (:mod:`qmadrc.plant`'s arm terms).
+    wind : bool, default True
+        Gusts and turbulence (:mod:`qmadrc.wind`); the paper's Eq. 12 wind is always in.
+    faults : bool, default True
+        Rotor and sensor faults (:mod:`qmadrc.faults`).
+    rigid : bool, default True
+        The rigid-body plant (:mod:`qmadrc.rigid`).
+    mission : bool, default True
+        The mission's position loop (:mod:`qmadrc.controllers.position`).
+    metrics : bool, default True
+        The online channel metrics.
+    kinds : bool, default True
+        Every controller kind (:mod:`qmadrc.controllers._dispatch`); off: only the paper's
+        ``adrc`` and ``off``.
+    sensors : bool, default True
+        The sensor model beyond the outputs' noise (bias, noise on the other quantities,
+        sampling, delay, the measurements' log).
     """
 
     arm: bool = True
@@ -429,7 +731,23 @@ class Features:
 
     @classmethod
     def of(cls, P, C, metrics: bool, sens=None) -> "Features":
-        """The least a run of packed arrays ``P``, ``C`` and sensor block ``sens`` needs."""
+        """The least a run of packed arrays ``P``, ``C`` and sensor block ``sens`` needs.
+
+        Parameters
+        ----------
+        P : ndarray
+            The true plant's packed parameters.
+        C : ndarray, shape (C_SIZE,)
+            The controller vector.
+        metrics : bool
+            The run accumulates its metrics online.
+        sens : qmadrc.sensors.SensorBlock, optional
+            The sensor block (None: no sensor faults, no sensor model).
+
+        Returns
+        -------
+        Features
+        """
         return cls(arm=bool(P[L.ARM_ON] != 0.0), wind=bool(P[L.GUST_N] > 0.0 or P[L.TURB_ON] != 0.0),
                    faults=bool(P[L.FAULT_ON] != 0.0 or (sens is not None and sens.nfault > 0)),
                    rigid=bool(P[L.RIGID_ON] != 0.0), mission=bool(C[C_MIS_ON] != 0.0), metrics=bool(metrics),
@@ -448,7 +766,24 @@ def features_for(P, C, metrics: bool, sens=None) -> Features:
     variant is a compile of its own on a cold cache (about 5 s plain, 11 s all), so the extras
     share one rather than one per combination. A plain run of the paper's two kinds (adrc, and off
     for its open-loop drop) compiles only those two (PD and PID are a second of the plain compile);
-    of any other kind, all of them."""
+    of any other kind, all of them.
+
+    Parameters
+    ----------
+    P : ndarray
+        The true plant's packed parameters.
+    C : ndarray, shape (C_SIZE,)
+        The controller vector.
+    metrics : bool
+        The run accumulates its metrics online.
+    sens : qmadrc.sensors.SensorBlock, optional
+        The sensor block.
+
+    Returns
+    -------
+    Features
+        :data:`ALL`, or the plain variant's flags (:meth:`Features.of`).
+    """
     f = Features.of(P, C, metrics, sens)
     if f.arm or f.wind or f.faults or f.rigid or f.mission or f.sensors:
         return ALL
@@ -503,7 +838,19 @@ def kernel_for(kind):
 
 def dispatch_module(kind):
     """A module standing in for :mod:`qmadrc.controllers._dispatch` in a plug-in kind's loop: its
-    ``command``, ``after`` and ``log`` call the kind's own (the missing ones do nothing)."""
+    ``command``, ``after`` and ``log`` call the kind's own (the missing ones do nothing).
+
+    Parameters
+    ----------
+    kind : module
+        A registered plug-in kind (:func:`qmadrc.controllers.register`).
+
+    Returns
+    -------
+    module
+        ``command``, ``after`` and ``log``, compiled in this process (their first argument, the
+        kind's code, is ignored).
+    """
     import types
 
     cmd = kind.command
@@ -588,6 +935,31 @@ def _build(F: Features):
         ``output.info`` (INFO_SIZE) receives the periods done, the offending state index and the
         time at which the run stopped; a non-zero ``info[INFO_STOP]`` (set from another thread)
         stops the run within POLL periods.
+
+        Parameters
+        ----------
+        plant : PlantBlock
+            The true plant ``P`` and the controller's model ``Pn`` (copied before the arm or
+            the wind changes them: the caller's arrays are not modified).
+        control : ControlBlock
+            The controller vector and the channels' discrete observers.
+        sens : qmadrc.sensors.SensorBlock
+            What the controller measures.
+        ref : ReferenceBlock
+            The reference knots.
+        run : RunBlock
+            The initial state, the periods, the period Tc (s), the log's rate, the divergence
+            limits and the noise draws.
+        output : Output
+            The log, the metrics and ``info``, written.
+        W : Scratch
+            The scratch arrays (zeros; ``W.dbuf`` at least ``sens.buffer`` columns wide).
+
+        Returns
+        -------
+        int
+            :data:`OK`, :data:`DIVERGED` (a state beyond its limit or non-finite, or a
+            non-finite command: ``info`` says which) or :data:`INTERRUPTED` (``info[INFO_STOP]``).
         """
         P, Pn = plant.P, plant.Pn
         C, Phi, Gam = control.C, control.Phi, control.Gam
@@ -885,6 +1257,19 @@ def any_loaded() -> bool:
 
 
 def log_rows(n_steps: int, log_every: int) -> int:
+    """The rows of the log of a run of ``n_steps`` periods, logging every ``log_every``.
+
+    Parameters
+    ----------
+    n_steps : int
+        Control periods (done, or in all).
+    log_every : int
+        A row every ``log_every`` periods, the first at t = 0 (0 or less: no log).
+
+    Returns
+    -------
+    int
+    """
     return 0 if log_every <= 0 else (n_steps + log_every - 1) // log_every
 
 
@@ -901,6 +1286,37 @@ def run(problem: Compiled, scenario=None, progress=None, online_metrics: bool | 
     ``progress``: a callable ``progress(periods_done, periods_total)`` called about every
     0.5 s during a long run. A long run stops on KeyboardInterrupt (Ctrl-C) within
     milliseconds, re-raising it.
+
+    Parameters
+    ----------
+    problem : Compiled
+        The problem (:meth:`qmadrc.scenario.Scenario.compile`).
+    scenario : qmadrc.scenario.Scenario, optional
+        The scenario it was compiled from: kept in the result, and checked for the validity
+        warning (:func:`validity_message`); None: neither.
+    progress : callable, optional
+        ``progress(periods_done, periods_total)``, called about every 0.5 s by a run of
+        500,000 plant steps or more (the others run in the calling thread and call nothing).
+    online_metrics : bool, optional
+        Accumulate the channel metrics online; default: when the log is not every period.
+
+    Returns
+    -------
+    qmadrc.result.Result
+        The log (columns :attr:`Compiled.columns`), with the online metrics if accumulated.
+
+    Raises
+    ------
+    SimulationDiverged
+        If a state leaves its limit or a command is non-finite; it carries the log up to the
+        divergence and the likely causes (:func:`diverged_error`).
+    KeyboardInterrupt
+        If interrupted during a long run (the kernel is stopped first).
+
+    Warns
+    -----
+    ScenarioWarning
+        If the attitude left ``simulation.validity_angle_deg`` (:func:`validity_message`).
     """
     from .result import Result
 
@@ -933,7 +1349,20 @@ def run(problem: Compiled, scenario=None, progress=None, online_metrics: bool | 
 def validity_message(log, scenario) -> str | None:
     """The warning for a run whose attitude left the range where the paper's Euler-rate model
     holds (``simulation.validity_angle_deg``), with the largest angle reached (at the log's rate),
-    or None."""
+    or None.
+
+    Parameters
+    ----------
+    log : ndarray, shape (rows, columns)
+        The run's log (its phi and theta columns are read).
+    scenario : qmadrc.scenario.Scenario
+        The run's scenario (its ``simulation.validity_angle_deg``; a rigid-body plant has no
+        such limit).
+
+    Returns
+    -------
+    str or None
+    """
     if len(log) == 0 or getattr(scenario, "plant", None) is not None and scenario.plant.model == "rigid_body":
         return None  # the rigid body has no Euler-rate approximation to leave
     lim = scenario.simulation.validity_angle_deg
@@ -979,7 +1408,24 @@ def _run_in_thread(loop, args, info, n_steps, progress):
 
 def likely_causes(t: float, P=None, sens=None) -> list[str]:
     """Faults, wind additions and payload events at work before ``t`` in the packed arrays: what a
-    divergence report names first (a run with none of them points at the gains and the model)."""
+    divergence report names first (a run with none of them points at the gains and the model).
+
+    Sensor faults under way before ``t`` are named too.
+
+    Parameters
+    ----------
+    t : float
+        The time the run stopped, s.
+    P : ndarray, optional
+        The true plant's packed parameters (rotor faults, gusts, turbulence, payloads).
+    sens : qmadrc.sensors.SensorBlock, optional
+        The sensor block (sensor faults).
+
+    Returns
+    -------
+    list of str
+        One phrase per cause, empty if none.
+    """
     out = []
     if P is not None:
         for i in range(4):
@@ -1010,8 +1456,26 @@ def likely_causes(t: float, P=None, sens=None) -> list[str]:
 
 def diverged_error(info, P=None, sens=None, result=None) -> SimulationDiverged:
     """The :class:`SimulationDiverged` of a run that stopped with ``info`` (INFO_SIZE), with the
-    likely causes found in the packed ``P`` and ``C`` and the log up to the divergence
-    (``result``), if given."""
+    likely causes found in the packed ``P`` and the sensor block ``sens`` and the log up to the
+    divergence (``result``), if given.
+
+    Parameters
+    ----------
+    info : ndarray, shape (INFO_SIZE,)
+        The kernel's report of the run (:class:`Output`).
+    P : ndarray, optional
+        The true plant's packed parameters, for :func:`likely_causes`.
+    sens : qmadrc.sensors.SensorBlock, optional
+        The sensor block, for :func:`likely_causes`.
+    result : qmadrc.result.Result, optional
+        The log up to the divergence, carried by the error.
+
+    Returns
+    -------
+    SimulationDiverged
+        Not raised: the caller raises it (its message names the state or command, the time and
+        the likely causes).
+    """
     i = int(info[INFO_BAD])
     t = float(info[INFO_TIME])
     value = float(info[INFO_VALUE])

@@ -39,12 +39,38 @@ _SIGNATURES = {"command": ("C", "XC", "xh", "ym", "r", "dr", "ib", "Pn", "Tc", "
 
 
 def builtin(name: str) -> bool:
-    """Whether kind ``name`` is one of the package's own (not a user's plug-in)."""
+    """Whether kind ``name`` is one of the package's own (not a user's plug-in).
+
+    Parameters
+    ----------
+    name : str
+        A ``controller.kind``.
+
+    Returns
+    -------
+    bool
+        False for a plug-in and for a name no kind has.
+    """
     return REGISTRY.get(name) in BUILTIN
 
 
 def name_of(kind) -> str:
-    """A kind's name from its name or its CODE."""
+    """A kind's name from its name or its CODE.
+
+    Parameters
+    ----------
+    kind : str or int
+        The kind's name (returned as it is, unchecked) or its ``CODE`` (a batch keeps codes).
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    KeyError
+        If no registered kind has that code.
+    """
     if isinstance(kind, str):
         return kind
     for name, m in REGISTRY.items():

@@ -99,5 +99,34 @@ def law(c, ch) -> dict:
 
 @njit(cache=True, error_model="numpy")
 def command(C, XC, xh, ym, r, dr, ib, Pn, Tc, U):
+    """The ADRC law per channel on the observer's estimates, disturbance cancelled (contract item 5).
+
+    ``u = (kp (r - y_hat) + kd (dr - ydot_hat) - f_hat) / b`` into the channel's input
+    (:func:`qmadrc.adrc.adrc_law`).
+
+    Parameters
+    ----------
+    C : ndarray, shape (C_SIZE,)
+        The controller vector (:data:`qmadrc.controllers.base.CONTROL`); its ``kp``, ``kd`` are read.
+    XC : ndarray, shape (4, NXC)
+        The kind's state per channel (unused).
+    xh : ndarray, shape (4, 3)
+        The extended state observers' estimates (output, rate, total disturbance) per
+        channel, the law's inputs.
+    ym : ndarray, shape (12,)
+        The measurements in state order (phi, dphi, theta, dtheta, psi, dpsi, z, dz, x, dx, y,
+        dy; rad, rad/s, m, m/s) (unused).
+    r, dr : ndarray, shape (4,)
+        The references (rad, rad, rad, m) and their slopes (rad/s, m/s), channel order roll,
+        pitch, yaw, altitude.
+    ib : ndarray, shape (4,)
+        The inverse input gains 1 / b of the kind's model of the vehicle, per channel.
+    Pn : ndarray
+        The model's packed parameters (:mod:`qmadrc._layout`) (unused).
+    Tc : float
+        The control period, s (unused).
+    U : ndarray, shape (4,)
+        The commanded U1, U2, U3 (N) and U4 (N m), written.
+    """
     for ch in range(4):
         U[INPUT[ch]] = eso.adrc_law(xh, ch, r[ch], dr[ch], C[K_KP + ch], C[K_KD + ch], ib[ch])

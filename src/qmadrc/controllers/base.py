@@ -92,7 +92,17 @@ K_KD = C_K + 4
 
 
 def pack_gains(c, C) -> None:
-    """kp and kd of every channel into C[K_KP:K_KP + 4] and C[K_KD:K_KD + 4]."""
+    """kp and kd of every channel into C[K_KP:K_KP + 4] and C[K_KD:K_KD + 4].
+
+    The ``pack`` of the kinds whose parameters are ``kp`` and ``kd`` only (contract item 4).
+
+    Parameters
+    ----------
+    c : Controller
+        A configuration with ``kp`` and ``kd`` (per channel).
+    C : ndarray, shape (C_SIZE,)
+        The controller vector, written in place.
+    """
     for i, ch in enumerate(NAMES):
         C[K_KP + i] = c.kp[ch]
         C[K_KD + i] = c.kd[ch]

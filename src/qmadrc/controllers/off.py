@@ -57,10 +57,45 @@ def gains(c, chans) -> str:
 
 
 def pack(c, C) -> None:
+    """``open_loop_U`` into the kind's block (contract item 4).
+
+    Parameters
+    ----------
+    c : Controller
+        The configuration of this kind.
+    C : ndarray, shape (C_SIZE,)
+        The controller vector; ``C[C_K:C_K + 4]`` is written.
+    """
     C[K_U:K_U + 4] = c.open_loop_U
 
 
 @njit(cache=True, error_model="numpy")
 def command(C, XC, xh, ym, r, dr, ib, Pn, Tc, U):
+    """The constant inputs ``open_loop_U`` into ``U``, whatever is measured (contract item 5).
+
+    Parameters
+    ----------
+    C : ndarray, shape (C_SIZE,)
+        The controller vector (:data:`qmadrc.controllers.base.CONTROL`); its block holds the four inputs.
+    XC : ndarray, shape (4, NXC)
+        The kind's state per channel (unused).
+    xh : ndarray, shape (4, 3)
+        The extended state observers' estimates (output, rate, total disturbance) per
+        channel (unused).
+    ym : ndarray, shape (12,)
+        The measurements in state order (phi, dphi, theta, dtheta, psi, dpsi, z, dz, x, dx, y,
+        dy; rad, rad/s, m, m/s) (unused).
+    r, dr : ndarray, shape (4,)
+        The references (rad, rad, rad, m) and their slopes (rad/s, m/s), channel order roll,
+        pitch, yaw, altitude (unused).
+    ib : ndarray, shape (4,)
+        The inverse input gains 1 / b of the kind's model of the vehicle, per channel (unused).
+    Pn : ndarray
+        The model's packed parameters (:mod:`qmadrc._layout`) (unused).
+    Tc : float
+        The control period, s (unused).
+    U : ndarray, shape (4,)
+        The commanded U1, U2, U3 (N) and U4 (N m), written.
+    """
     for i in range(4):
         U[i] = C[K_U + i]

@@ -72,6 +72,36 @@ def law(c, ch) -> dict:
 
 @njit(cache=True, error_model="numpy")
 def command(C, XC, xh, ym, r, dr, ib, Pn, Tc, U):
+    """The PD law per channel on the measured output and rate (contract item 5).
+
+    ``u = (kp (r - y) + kd (dr - ydot) [+ g on altitude]) / b``, ``y`` and ``ydot`` read from
+    ``ym``.
+
+    Parameters
+    ----------
+    C : ndarray, shape (C_SIZE,)
+        The controller vector (:data:`qmadrc.controllers.base.CONTROL`); its ``kp``, ``kd`` are read.
+    XC : ndarray, shape (4, NXC)
+        The kind's state per channel (unused).
+    xh : ndarray, shape (4, 3)
+        The extended state observers' estimates (output, rate, total disturbance) per
+        channel (unused).
+    ym : ndarray, shape (12,)
+        The measurements in state order (phi, dphi, theta, dtheta, psi, dpsi, z, dz, x, dx, y,
+        dy; rad, rad/s, m, m/s), the law's inputs.
+    r, dr : ndarray, shape (4,)
+        The references (rad, rad, rad, m) and their slopes (rad/s, m/s), channel order roll,
+        pitch, yaw, altitude.
+    ib : ndarray, shape (4,)
+        The inverse input gains 1 / b of the kind's model of the vehicle, per channel.
+    Pn : ndarray
+        The model's packed parameters (:mod:`qmadrc._layout`); ``Pn[GRAV]``, its gravity
+        (m/s^2), is fed forward.
+    Tc : float
+        The control period, s (unused).
+    U : ndarray, shape (4,)
+        The commanded U1, U2, U3 (N) and U4 (N m), written.
+    """
     # Rates are taken as measured (gyros, vertical speed); gravity is fed forward.
     for ch in range(4):
         u0 = C[K_KP + ch] * (r[ch] - ym[STATE[ch]]) + C[K_KD + ch] * (dr[ch] - ym[STATE[ch] + 1])

@@ -92,6 +92,15 @@ def law(c, ch) -> dict:
 
 
 def pack(c, C) -> None:
+    """kp, kd, ki and 1 / anti_windup_time of every channel into the kind's block (contract item 4).
+
+    Parameters
+    ----------
+    c : Controller
+        The configuration of this kind.
+    C : ndarray, shape (C_SIZE,)
+        The controller vector; ``C[C_K:C_K + 16]`` is written.
+    """
     pack_gains(c, C)
     for i, ch in enumerate(NAMES):
         C[K_KI + i] = c.ki[ch]
@@ -100,6 +109,36 @@ def pack(c, C) -> None:
 
 @njit(cache=True, error_model="numpy")
 def command(C, XC, xh, ym, r, dr, ib, Pn, Tc, U):
+    """The PID law per channel: the PD law plus the integral ``XC[ch, 0]`` (contract item 5).
+
+    ``u = (kp (r - y) + kd (dr - ydot) + I [+ g on altitude]) / b``, ``y`` and ``ydot`` read
+    from ``ym``; :func:`after` updates ``I``.
+
+    Parameters
+    ----------
+    C : ndarray, shape (C_SIZE,)
+        The controller vector (:data:`qmadrc.controllers.base.CONTROL`); its ``kp``, ``kd`` are read.
+    XC : ndarray, shape (4, NXC)
+        The kind's state per channel; column 0 is the integral, m/s^2 or rad/s^2.
+    xh : ndarray, shape (4, 3)
+        The extended state observers' estimates (output, rate, total disturbance) per
+        channel (unused).
+    ym : ndarray, shape (12,)
+        The measurements in state order (phi, dphi, theta, dtheta, psi, dpsi, z, dz, x, dx, y,
+        dy; rad, rad/s, m, m/s), the law's inputs.
+    r, dr : ndarray, shape (4,)
+        The references (rad, rad, rad, m) and their slopes (rad/s, m/s), channel order roll,
+        pitch, yaw, altitude.
+    ib : ndarray, shape (4,)
+        The inverse input gains 1 / b of the kind's model of the vehicle, per channel.
+    Pn : ndarray
+        The model's packed parameters (:mod:`qmadrc._layout`); ``Pn[GRAV]``, its gravity
+        (m/s^2), is fed forward.
+    Tc : float
+        The control period, s (unused).
+    U : ndarray, shape (4,)
+        The commanded U1, U2, U3 (N) and U4 (N m), written.
+    """
     for ch in range(4):
         u0 = C[K_KP + ch] * (r[ch] - ym[STATE[ch]]) + C[K_KD + ch] * (dr[ch] - ym[STATE[ch] + 1]) + XC[ch, 0]
         if ch == 3:
@@ -109,6 +148,29 @@ def command(C, XC, xh, ym, r, dr, ib, Pn, Tc, U):
 
 @njit(cache=True, error_model="numpy")
 def after(C, XC, ym, r, dr, U, Ua, b, Tc):
+    """The integrals' update with back-calculation anti-windup (contract item 6).
+
+    ``I <- I + Tc (ki (r - y) + b (Ua - U) / Tt)`` per channel, ``y`` read from ``ym``.
+
+    Parameters
+    ----------
+    C : ndarray, shape (C_SIZE,)
+        The controller vector; its ``ki`` and ``1 / Tt`` are read.
+    XC : ndarray, shape (4, NXC)
+        The kind's state; column 0, the integral (rad/s^2 or m/s^2), updated in place.
+    ym : ndarray, shape (12,)
+        The measurements in state order (rad, rad/s, m, m/s).
+    r, dr : ndarray, shape (4,)
+        The references (rad, rad, rad, m) and their slopes (unused), channel order.
+    U : ndarray, shape (4,)
+        The commanded U1..U4 (N, N, N, N m).
+    Ua : ndarray, shape (4,)
+        The applied (saturated) U1..U4 (N, N, N, N m).
+    b : ndarray, shape (4,)
+        The model's input gains per channel.
+    Tc : float
+        The control period, s.
+    """
     for ch in range(4):
         j = INPUT[ch]
         XC[ch, 0] += Tc * (C[K_KI + ch] * (r[ch] - ym[STATE[ch]]) + C[K_IAW + ch] * b[ch] * (Ua[j] - U[j]))
@@ -116,5 +178,14 @@ def after(C, XC, ym, r, dr, U, Ua, b, Tc):
 
 @njit(cache=True, error_model="numpy")
 def log(XC, out):
+    """The integrals into the columns ``int_phi`` .. ``int_z`` (contract item 7).
+
+    Parameters
+    ----------
+    XC : ndarray, shape (4, NXC)
+        The kind's state; column 0, the integral per channel.
+    out : ndarray, shape (NEXTRA,)
+        The extra columns, written.
+    """
     for ch in range(4):
         out[ch] = XC[ch, 0]

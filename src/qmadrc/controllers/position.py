@@ -31,7 +31,24 @@ from .base import C_MIS_ESO, C_MIS_GAM, C_MIS_KD, C_MIS_KP, C_MIS_PHI, C_MIS_TIL
 
 
 def pack(mission, Tc: float, C) -> None:
-    """The mission's outer-loop settings into the C block (qmadrc.controllers.base.C_MIS)."""
+    """The mission's outer-loop settings into the C block (qmadrc.controllers.base.C_MIS).
+
+    Parameters
+    ----------
+    mission : qmadrc.missions.Mission
+        Its ``position_controller``, ``position_kp`` (1/s^2), ``position_kd`` (1/s),
+        ``max_tilt_deg`` (deg) and ``position_eso_bandwidth`` (rad/s) are read.
+    Tc : float
+        The control period, s (the x/y observers are discretised at it, ZOH).
+    C : ndarray, shape (C_SIZE,)
+        The controller vector; its ``MIS_*`` slots are written.
+
+    Raises
+    ------
+    ParameterError
+        If the x/y observer's bandwidth is out of range or its discretisation at ``Tc`` is not
+        stable, naming ``mission.position_eso_bandwidth``.
+    """
     from ..adrc import discretise, gains_from_bandwidth
     from .base import C_MIS_ON
 
@@ -48,7 +65,15 @@ def pack(mission, Tc: float, C) -> None:
 
 @njit(cache=True, error_model="numpy")
 def load_observer(C, Phi, Gam):
-    """The x/y observer's matrices (2, 3, 3) from C (the same for both axes)."""
+    """The x/y observer's matrices (2, 3, 3) from C (the same for both axes).
+
+    Parameters
+    ----------
+    C : ndarray, shape (C_SIZE,)
+        The controller vector (its ``MIS_PHI`` and ``MIS_GAM`` slots, row-major).
+    Phi, Gam : ndarray, shape (2, 3, 3)
+        The discrete observers of x and y (:func:`qmadrc.adrc.discretise`), written.
+    """
     for a in range(2):
         for i in range(3):
             for j in range(3):
@@ -59,7 +84,32 @@ def load_observer(C, Phi, Gam):
 @njit(cache=True, error_model="numpy")
 def command(C, XP, Phi, Gam, x, xr, vxr, yr, vyr, psi, g, out):
     """Roll and pitch set-points into out[0], out[1]; the horizontal acceleration asked for
-    (after the tilt limit) into out[2], out[3]. ``XP`` (2, 3) is the x/y observers' state."""
+    (after the tilt limit) into out[2], out[3]. ``XP`` (2, 3) is the x/y observers' state.
+
+    Parameters
+    ----------
+    C : ndarray, shape (C_SIZE,)
+        The controller vector (its ``MIS_*`` slots).
+    XP : ndarray, shape (2, 3)
+        The x and y observers' estimates (position m, velocity m/s, total disturbance m/s^2),
+        corrected and predicted in place when ``MIS_ESO`` is on, else untouched.
+    Phi, Gam : ndarray, shape (2, 3, 3)
+        The x/y observers' discrete matrices (:func:`load_observer`).
+    x : ndarray, shape (12,)
+        The measurements in state order (the engine passes the sensor block's ``ym``, not the
+        true state); ``x[X]``, ``x[DX]``, ``x[Y]``, ``x[DY]`` are read (m, m/s).
+    xr, vxr : float
+        The x reference, m, and its slope, m/s.
+    yr, vyr : float
+        The y reference, m, and its slope, m/s.
+    psi : float
+        The measured yaw, rad.
+    g : float
+        Gravity of the controller's model, m/s^2 (floored at 1e-9).
+    out : ndarray, shape (4,)
+        Written: roll and pitch set-points (rad), then the horizontal acceleration asked for,
+        a_x and a_y (m/s^2).
+    """
     kp = C[C_MIS_KP]
     kd = C[C_MIS_KD]
     eso = C[C_MIS_ESO] != 0.0

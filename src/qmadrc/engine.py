@@ -111,9 +111,8 @@ class Compiled:
     x0 : ndarray, shape (12,)
         The initial state, state order (rad, rad/s, m, m/s).
     ref_t, ref_v : ndarray, shape (NREF, K)
-        Piecewise-linear reference knots, times (s) and values (rad or m; the mission's rows:
-        x, y in m, the leg index), one row per channel then the mission's x, y and leg, padded
-        to ``K`` knots.
+        Piecewise-linear reference knots (:class:`ReferenceBlock`): times (s) and values (rad,
+        m, the leg index), a row per channel, then the mission's x, y and leg; padded to ``K``.
     ref_n : ndarray of int64, shape (NREF,)
         Knots used per row.
     n_steps : int

@@ -43,6 +43,10 @@ class Slot(NamedTuple):
     type : str, default "real"
         "real", "switch" (0 or 1) or "count" (a whole number, exact below 2^53); checked by
         :func:`check_types`.
+    source : str, default ""
+        Where packing reads the slot: a dotted path from the packing's roots ("vehicle.mass",
+        "disturbances.ground_effect.rho"), written by :func:`pack_sources`; "" for a slot its
+        feature's own code writes.
     """
 
     name: str

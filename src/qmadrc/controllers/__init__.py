@@ -50,6 +50,7 @@ def builtin(name: str) -> bool:
     Returns
     -------
     bool
+        False for a plug-in and for a name no kind has.
     """
     return REGISTRY.get(name) in BUILTIN
 
@@ -60,7 +61,7 @@ def name_of(kind) -> str:
     Parameters
     ----------
     kind : str or int
-        The kind's name, or its code (the controller vector's ``C_KIND``, a batch's ``kinds``).
+        The kind's name (returned as it is, unchecked) or its ``CODE`` (a batch keeps codes).
 
     Returns
     -------
@@ -69,7 +70,7 @@ def name_of(kind) -> str:
     Raises
     ------
     KeyError
-        For a code no registered kind has.
+        If no registered kind has that code.
     """
     if isinstance(kind, str):
         return kind

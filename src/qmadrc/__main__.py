@@ -1,5 +1,5 @@
 import sys
 
-from ._program import main
+from .app._program import main
 
 sys.exit(main())

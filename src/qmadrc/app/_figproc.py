@@ -84,7 +84,7 @@ class FigureProcess:
             ok = status == 0
         self._close()
         if not ok:
-            from . import plots
+            from ..figures import plots
 
             plots.paper_figures(*self._job, workers=None)
 
@@ -142,7 +142,7 @@ def _serve(go: int, file, scenario=None, prepare: bool = True, busy: bool = Fals
         import gc
 
         gc.freeze()  # what it inherited lives until it exits: no collection need scan it
-        from . import figstyle, plots  # matplotlib: only the figure process imports it
+        from ..figures import figstyle, plots  # matplotlib: only the figure process imports it
 
         figstyle.warm_up()
         idle = prepare and _can_idle() and _idle(True)

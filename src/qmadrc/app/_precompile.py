@@ -26,7 +26,7 @@ from pathlib import Path
 
 from numba import types as T
 
-from ._machine import cores
+from .._machine import cores
 
 _A1, _A2, _A3 = T.float64[::1], T.float64[:, ::1], T.float64[:, :, ::1]
 _I1, _U1 = T.int64[::1], T.uint64[::1]
@@ -40,7 +40,7 @@ VARIANTS = ("plain", "kinds", "all", "tune")
 
 def variant_of(features) -> str:
     """The name :func:`callees` knows a kernel variant by (``engine.features_for``'s answer)."""
-    from . import engine
+    from ..sim import engine
 
     return "all" if features == engine.ALL else "kinds" if features.kinds else "plain"
 
@@ -52,9 +52,12 @@ def callees(variant: str = "plain") -> list:
     ``engine.closed_loop``'s; "tune", the tuner kernel's on the plain loop
     (``tuning.PLAIN_LOOP``). For a plain run, then the offline metrics that ``simulate``
     computes once the run is done."""
-    from . import engine, faults, metrics, plant, requirements, rigid, wind
-    from .adrc import eso_correct, eso_predict
-    from .controllers import _dispatch, adrc, off, position
+    from ..sim import engine, metrics
+    from ..model import faults, plant, rigid, wind
+    from ..studies import requirements
+    from ..control.adrc import eso_correct, eso_predict
+    from ..control.kinds import _dispatch, adrc, off
+    from ..control import position
 
     shared_late = [
         (_dispatch.log, (_I, _A2, _A1)),
@@ -119,7 +122,7 @@ def callees(variant: str = "plain") -> list:
 def needed() -> bool:
     """Whether the cache lacks the kernel's callees (a first run after an install or an update,
     or an empty ``NUMBA_CACHE_DIR``); call after ``_cache.ensure_fresh_cache``."""
-    from . import engine
+    from ..sim import engine
 
     try:
         return not any(Path(engine.bhat.stats.cache_path).glob("engine.bhat-*.nbi"))
@@ -211,7 +214,7 @@ def start():
         with contextlib.suppress(OSError):
             return _fork()
     try:
-        return subprocess.Popen([sys.executable, "-m", "qmadrc._precompile"], stdin=subprocess.PIPE,
+        return subprocess.Popen([sys.executable, "-m", "qmadrc.app._precompile"], stdin=subprocess.PIPE,
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, text=True)
     except OSError:
         return None
@@ -251,7 +254,7 @@ def stop(proc) -> None:
 
 
 def main(variant: str | None = None) -> None:
-    from ._cache import ensure_fresh_cache
+    from .._cache import ensure_fresh_cache
 
     todo = {v: callees(v) for v in VARIANTS}  # imports what compiling needs, while the CLI loads its scenario
     ensure_fresh_cache()  # a no-op after the CLI's own check; first, when run by hand

@@ -20,12 +20,13 @@ import threading
 import time
 import warnings
 
-from . import __version__, arm
-from .channels import BY_NAME
-from ._machine import cores
-from ._output import check_out, staged
-from .errors import ParameterError, ScenarioError, ScenarioWarning, SimulationDiverged, show
-from .scenario import PRESETS, Scenario, show_toml
+from .. import __version__
+from ..model import arm
+from ..blocks.channels import BY_NAME
+from .._machine import cores
+from .._output import check_out, staged
+from ..errors import ParameterError, ScenarioError, ScenarioWarning, SimulationDiverged, show
+from ..config.scenario import PRESETS, Scenario, show_toml
 # cli_shared holds what the subcommand modules share with this one (they never import cli); the
 # helpers keep their old private spelling here, so that the commands below read as before.
 from .cli_shared import Terminated
@@ -70,7 +71,7 @@ _NOTICE_DELAY = 1.5  # s: loading the kernels from the cache takes well under th
 _noticed = []
 def _run(scenario: Scenario, online_metrics: bool | None = None, problem=None):
     """Run ``scenario`` (``problem``: its compile, if done already); (result, wall time)."""
-    from . import engine
+    from ..sim import engine
 
     t0 = time.perf_counter()
     _start_precompiling()  # (simulate starts it before reading its scenario)
@@ -190,7 +191,7 @@ def _write_diverged(args, scenario, drawer, e, wall) -> str | None:
 def _write(out, args, scenario, drawer, result, wall, diverged=None):
     """metrics.json, timeseries.csv, scenario.toml and the figures of a run into ``out``, whole;
     (metrics, events). ``diverged``: what diverged, for a run that stopped there (its first key)."""
-    from .metrics import channel_metrics, landing_and_mission_metrics
+    from ..sim.metrics import channel_metrics, landing_and_mission_metrics
 
     drawn = drawer is not None and len(result) >= 2  # (a run diverged on its first period has nothing to draw)
     summary = len(result) >= 2
@@ -198,7 +199,7 @@ def _write(out, args, scenario, drawer, result, wall, diverged=None):
     metrics["channels"] = channel_metrics(result) if summary else {}
     events = None
     if arm.active(scenario):
-        from .metrics import event_metrics
+        from ..sim.metrics import event_metrics
 
         events = arm.events(scenario)
         metrics["events"] = event_metrics(result, events) if summary else []
@@ -212,7 +213,7 @@ def _write(out, args, scenario, drawer, result, wall, diverged=None):
     }
     with staged(out, args.force) as tmp:
         if drawn:
-            from .scenario import fig5
+            from ..config.scenario import fig5
 
             _say("drawing figures ...")
             # The paper's drop test (Fig. 5) is not drawn for a mission (plots.PAPER_ONLY): not run.
@@ -224,11 +225,11 @@ def _write(out, args, scenario, drawer, result, wall, diverged=None):
         scenario.save(tmp / "scenario.toml")
         if drawn:
             if events is not None:
-                from .plots_arm import arm_figures
+                from ..figures.plots_arm import arm_figures
 
                 arm_figures(result, events, metrics["events"], tmp / "figures")
             if scenario.mission is not None:
-                from .plots_mission import mission_figures
+                from ..figures.plots_mission import mission_figures
 
                 mission_figures(result, [list(w) for w in scenario.mission.waypoints], tmp / "figures")
             drawer.wait()
@@ -282,7 +283,7 @@ def _print_metrics(ch: dict) -> None:
 
 def cmd_figures(args) -> int:
     from ._figproc import FigureProcess
-    from .scenario import fig5
+    from ..config.scenario import fig5
 
     _start_precompiling()
     scenario = _load(args.scenario, args.preset, args.set)
@@ -307,7 +308,7 @@ def cmd_figures(args) -> int:
 
 def cmd_analyze(args) -> int:
     try:
-        from . import analysis
+        from ..studies import analysis
         import control  # noqa: F401
     except ImportError as e:  # pragma: no cover - control is a dependency
         raise ScenarioError(f"qmadrc analyze needs python-control ({e}); pip install control") from None
@@ -337,7 +338,7 @@ def cmd_analyze(args) -> int:
     with staged(args.out, args.force) as tmp:
         (tmp / "margins.json").write_text(json.dumps(report, indent=2))
         if not args.no_figures:
-            from .plots_analysis import analysis_figures
+            from ..figures.plots_analysis import analysis_figures
 
             analysis_figures(scenario, lps, margins, tmp / "figures", limit, args.at, state)
     _say(f"wrote {args.out}/margins.json" + ("" if args.no_figures else ", figures/"))
@@ -388,8 +389,8 @@ def _margin_table(names, before, after=None, k=None) -> str:
 
 
 def cmd_assess(args) -> int:
-    from .requirements import Requirements
-    from .tuning import evaluate_design
+    from ..studies.requirements import Requirements
+    from ..studies.tuning import evaluate_design
 
     scenario = _load(args.scenario, args.preset, args.set)
     req = Requirements.load(args.requirements)
@@ -421,12 +422,12 @@ def _run_or_none(scenario):
 def cmd_tune(args) -> int:
     import csv
 
-    from . import plots
-    from .requirements import Requirements
-    from .tuning import GENERIC_START, ProgressPrinter, takes_plain_loop, tune
+    from ..figures import plots
+    from ..studies.requirements import Requirements
+    from ..studies.tuning import GENERIC_START, ProgressPrinter, takes_plain_loop, tune
 
     if args.scheduler is not None:  # a malformed address is refused before anything starts
-        from .campaign.execute import check_scheduler
+        from ..studies.campaign.execute import check_scheduler
 
         check_scheduler(args.scheduler)
     if not args.scheduler:  # (a cluster's workers compile in their own processes)
@@ -448,7 +449,7 @@ def cmd_tune(args) -> int:
          f"the best design so far ...")
     backend = None
     if args.scheduler:  # the batches on a Dask cluster (qmadrc.campaign.execute.TuneBackend)
-        from .campaign.execute import TuneBackend
+        from ..studies.campaign.execute import TuneBackend
 
         backend = TuneBackend(args.scheduler, args.workers)
         _say(f"tuning batches on {args.scheduler} ({backend.workers} workers)")

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import sys
 
-from .errors import ScenarioError
+from ..errors import ScenarioError
 
 __all__ = ["register", "cmd_campaign"]
 
@@ -66,11 +66,11 @@ def _print(s: dict) -> None:
 
 
 def cmd_campaign(args) -> int:
-    from . import _output
-    from .campaign import Campaign, report, run
+    from .. import _output
+    from ..studies.campaign import Campaign, report, run
 
-    from .campaign.execute import check_scheduler
-    from .campaign.spec import preset_path
+    from ..studies.campaign.execute import check_scheduler
+    from ..studies.campaign.spec import preset_path
 
     if args.scheduler is not None:
         check_scheduler(args.scheduler)

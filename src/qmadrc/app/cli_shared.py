@@ -8,8 +8,8 @@ the parser from theirs), so they form no import cycle (tests/test_architecture.p
 
 from __future__ import annotations
 
-from .errors import ScenarioError, show
-from .scenario import PRESETS, Scenario
+from ..errors import ScenarioError, show
+from ..config.scenario import PRESETS, Scenario
 
 
 class Terminated(KeyboardInterrupt):
@@ -69,8 +69,8 @@ def overrides(sets, base: Scenario) -> dict:
     import copy
     import tomllib
 
-    from .fields import key_tokens
-    from .scenario import long_integer
+    from ..config.fields import key_tokens
+    from ..config.scenario import long_integer
 
     out: dict = {}
     full = None
@@ -140,7 +140,8 @@ def start_precompiling(variant: str | None = None) -> None:
     variant : str or None
         ``"plain"``, ``"kinds"``, ``"all"`` or ``"tune"`` (:func:`qmadrc._precompile.variant_of`).
     """
-    from . import _cache, _precompile
+    from .. import _cache
+    from . import _precompile
 
     _cache.ensure_fresh_cache()
     needed = _precompile.needed()

@@ -14,8 +14,8 @@ import sys
 import time
 from pathlib import Path
 
-from ._output import check_out, staged
-from .errors import ScenarioError
+from .._output import check_out, staged
+from ..errors import ScenarioError
 
 __all__ = ["register", "cmd_animate", "cmd_compare"]
 
@@ -42,7 +42,7 @@ class _FrameProgress:
 
 
 def _animation_out(out: str | None, force: bool) -> Path:
-    from .animate import FORMATS
+    from ..figures.animate import FORMATS
 
     if not out or not out.strip():
         raise ScenarioError("--out is empty: give the animation's file name (.gif or .mp4)")
@@ -57,8 +57,8 @@ def _animation_out(out: str | None, force: bool) -> Path:
 
 
 def cmd_animate(args) -> int:
-    from . import animate as anim
-    from .compare import load_run
+    from ..figures import animate as anim
+    from ..figures.compare import load_run
 
     out = _animation_out(args.out, args.force)
     anim.check_options(args.fps, args.speed, out.suffix.lower(), "--fps", "--speed", f"--out {args.out!r}")
@@ -89,7 +89,7 @@ def cmd_animate(args) -> int:
 
 
 def cmd_compare(args) -> int:
-    from .compare import check_out_not_a_run, load_runs, write_comparison
+    from ..figures.compare import check_out_not_a_run, load_runs, write_comparison
 
     labels = None if args.labels is None else args.labels.split(",")
     runs = load_runs(args.run_dirs, labels)
@@ -105,7 +105,7 @@ def cmd_compare(args) -> int:
 
 
 def _print_summary(runs) -> None:
-    from .channels import BY_NAME
+    from ..blocks.channels import BY_NAME
 
     def f(v, k):
         return "-" if v is None else f"{v * k:.4g}"

@@ -13,7 +13,7 @@ import re
 import socket
 import sys
 
-from .errors import ScenarioError
+from ..errors import ScenarioError
 
 __all__ = ["register", "cmd_serve"]
 
@@ -97,7 +97,7 @@ def cmd_serve(args) -> int:
         raise ScenarioError(f"qmadrc serve needs the web extra ({', '.join(missing)} missing): "
                             f"pip install 'qmadrc[web]'")
     from .cli_shared import load_scenario
-    from .requirements import Requirements
+    from ..studies.requirements import Requirements
 
     scenario = load_scenario(args.scenario, args.preset, args.set)
     req = None if args.requirements == "none" else Requirements.load(args.requirements)
@@ -135,7 +135,7 @@ def register(sub) -> None:
     """Add ``serve`` to the CLI's subparsers action ``sub`` (once)."""
     if "serve" in sub.choices:
         return
-    from .scenario import PRESETS
+    from ..config.scenario import PRESETS
 
     s = sub.add_parser("serve", help="a local web page: gains on sliders, responses redrawn live, tuning "
                                      "(needs the web extra)",

@@ -36,9 +36,9 @@ from numba import njit
 
 from . import _layout as L
 from .channels import MEASURED_COLUMNS, STATE
-from .errors import ScenarioError, show
-from .faults import NSF, sensor_rows
-from .fields import Key, Table, flag, number
+from ..errors import ScenarioError, show
+from ..model.faults import NSF, sensor_rows
+from ..config.fields import Key, Table, flag, number
 
 SIGNALS = L.STATE_NAMES  # phi, dphi, theta, dtheta, psi, dpsi, z, dz, x, dx, y, dy
 NSIG = len(SIGNALS)

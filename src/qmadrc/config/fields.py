@@ -19,8 +19,8 @@ import re
 from dataclasses import dataclass, field, make_dataclass
 from typing import Any, Callable
 
-from .channels import NAMES as CHANNELS
-from .errors import ParameterError, ScenarioError, show
+from ..blocks.channels import NAMES as CHANNELS
+from ..errors import ParameterError, ScenarioError, show
 
 
 # --- the checks in their two forms: ParameterError (the config dataclasses, via qmadrc.params) and

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, replace
 
-from .errors import ParameterError
+from ..errors import ParameterError
 
 # The validators of the package are qmadrc.fields' (one family); these are their ParameterError
 # forms, under the names the config dataclasses have always used.

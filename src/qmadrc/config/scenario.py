@@ -20,21 +20,24 @@ from pathlib import Path
 import numpy as np
 import tomli_w
 
-from . import _layout as L
-from . import arm as arm_
-from . import engine, faults as faults_, missions, wind as wind_
-from .adrc import discretise
-from . import channels, controllers
-from .disturbances import Disturbances, Drag, GroundEffect, Wind
+from ..blocks import _layout as L
+from ..model import arm as arm_
+from ..sim import engine
+from ..model import faults as faults_, wind as wind_
+from ..control import missions
+from ..control.adrc import discretise
+from ..blocks import channels
+from ..control import kinds as controllers
+from ..model.disturbances import Disturbances, Drag, GroundEffect, Wind
 from .fields import (Key, Table, channel_table, choice, flag, knots, number, number_key, numbers, per_channel,
                      section_class, take)
-from .errors import ParameterError, ScenarioError, ScenarioWarning, show
+from ..errors import ParameterError, ScenarioError, ScenarioWarning, show
 from .params import Geometry, Vehicle
-from .plant import pack
-from . import rigid
-from . import sensors as sensors_
-from .sensors import SENSORS_TABLE
-from .controllers import position
+from ..model.plant import pack
+from ..model import rigid
+from ..blocks import sensors as sensors_
+from ..blocks.sensors import SENSORS_TABLE
+from ..control import position
 
 CHANNELS = channels.NAMES
 _REF_KEYS = channels.REFERENCES

@@ -29,9 +29,9 @@ from functools import lru_cache
 import numpy as np
 from numba import njit
 
-from ._cache import ensure_fresh_cache
-from .errors import ParameterError
-from .params import check_positive
+from .._cache import ensure_fresh_cache
+from ..errors import ParameterError
+from ..config.params import check_positive
 
 DISCRETISATIONS = ("zoh", "euler")
 

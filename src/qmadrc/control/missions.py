@@ -28,9 +28,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import controllers
-from .errors import ScenarioError, show
-from .fields import Key, Table, choice, flag_key, number, number_key, section_class
+from . import kinds as controllers
+from ..errors import ScenarioError, show
+from ..config.fields import Key, Table, choice, flag_key, number, number_key, section_class
 
 PROFILES = ("trapezoidal", "minimum_jerk")
 POSITION_CONTROLLERS = ("pd", "adrc")
@@ -273,7 +273,7 @@ def start_of(scenario) -> tuple:
     -------
     tuple of float
     """
-    from . import _layout as L
+    from ..blocks import _layout as L
 
     x0 = scenario.initial
     return (x0[L.X], x0[L.Y], x0[L.Z], x0[L.PSI])

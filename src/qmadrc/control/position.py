@@ -25,15 +25,15 @@ import math
 import numpy as np
 from numba import njit
 
-from .. import _layout as L
-from ..adrc import eso_correct, eso_predict
-from .base import C_MIS_ESO, C_MIS_GAM, C_MIS_KD, C_MIS_KP, C_MIS_PHI, C_MIS_TILT
+from ..blocks import _layout as L
+from .adrc import eso_correct, eso_predict
+from .kinds.base import C_MIS_ESO, C_MIS_GAM, C_MIS_KD, C_MIS_KP, C_MIS_PHI, C_MIS_TILT
 
 
 def pack(mission, Tc: float, C) -> None:
     """The mission's outer-loop settings into the C block (qmadrc.controllers.base.C_MIS)."""
-    from ..adrc import discretise, gains_from_bandwidth
-    from .base import C_MIS_ON
+    from .adrc import discretise, gains_from_bandwidth
+    from .kinds.base import C_MIS_ON
 
     C[C_MIS_ON] = 1.0
     C[C_MIS_KP] = mission.position_kp

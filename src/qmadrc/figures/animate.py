@@ -23,7 +23,7 @@ import matplotlib
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 
-from .errors import ScenarioError
+from ..errors import ScenarioError
 from . import figstyle
 from .plots_mission import (ARM_COLOR, FRAME_COLOR, FRONT_COLOR, PATH_COLOR, REF_COLOR, WAYPOINT_COLOR, has_xy_ref,
                             span_limits, box_3d, d1_of, geometry_of, path_index, vehicle_points, vehicle_scale,

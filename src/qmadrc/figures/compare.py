@@ -29,12 +29,12 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from . import _layout
-from .channels import BY_NAME, PAPER_ORDER
-from .errors import ScenarioError, show
+from ..blocks import _layout
+from ..blocks.channels import BY_NAME, PAPER_ORDER
+from ..errors import ScenarioError, show
 from . import figstyle
 from .figstyle import FIGSIZE
-from .result import Result
+from ..sim.result import Result
 
 __all__ = ["compare", "load_run", "load_runs", "write_comparison", "check_out_not_a_run", "MAIN_METRICS", "Run"]
 
@@ -86,7 +86,7 @@ class Run:
 
 def _scenario(path: Path, metrics: dict):
     """The run's Scenario (from scenario.toml, else metrics.json's copy), or None if neither reads."""
-    from .scenario import Scenario
+    from ..config.scenario import Scenario
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

@@ -38,10 +38,10 @@ from matplotlib.collections import LineCollection, PolyCollection
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator, SymmetricalLogLocator
 
-from . import controllers
-from .channels import BY_NAME, PAPER_ORDER
-from .controllers.base import fmt as _g, same as _same
-from .disturbances import G_MAX, GroundEffect, ground_effect_curve, ground_effect_pole
+from ..control import kinds as controllers
+from ..blocks.channels import BY_NAME, PAPER_ORDER
+from ..control.kinds.base import fmt as _g, same as _same
+from ..model.disturbances import G_MAX, GroundEffect, ground_effect_curve, ground_effect_pole
 # The shared figure style (figstyle), under the private names this module's code has always used.
 from .figstyle import DPI, FIGSIZE, FIGSIZE_2
 from .figstyle import MAX_POINTS as _MAX_POINTS
@@ -53,7 +53,7 @@ from .figstyle import plot as _plot
 from .figstyle import style as _style
 from .figstyle import title as _title
 from .figstyle import warm_up as _warm_up
-from .params import Vehicle
+from ..config.params import Vehicle
 
 __all__ = ["CHANNELS", "fig_ground_effect", "fig_bounce", "fig_state", "fig_disturbance", "fig_control",
            "fig_overview", "paper_figures", "PendingFigures", "PreparedFigures", "fig_requirements", "fig_convergence",
@@ -680,7 +680,7 @@ def _worker_count(workers) -> int:
     import sys
 
     if workers is None:
-        from ._machine import cores
+        from .._machine import cores
 
         workers = min(cores(), 4)
     if not isinstance(workers, int) or isinstance(workers, bool) or workers < 1:

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from . import analysis
+from ..studies import analysis
 from . import figstyle
 from .figstyle import FIGSIZE
 from .plots import _describe

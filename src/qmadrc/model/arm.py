@@ -19,11 +19,11 @@ import warnings
 
 import numpy as np
 
-from . import _layout as L
-from . import controllers
-from .errors import InertSetting, ScenarioError, ScenarioWarning, show
-from .fields import Key, Table, choice, flag_key, number, optional, required, section_class
-from .params import MIN_COM_DETERMINANT, Geometry, Vehicle
+from ..blocks import _layout as L
+from ..control import kinds as controllers
+from ..errors import InertSetting, ScenarioError, ScenarioWarning, show
+from ..config.fields import Key, Table, choice, flag_key, number, optional, required, section_class
+from ..config.params import MIN_COM_DETERMINANT, Geometry, Vehicle
 
 SHAPES = ("linear", "minimum_jerk")
 INERTIA_MODES = ("printed", "parallel_axis")

@@ -13,9 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from . import _layout as L
-from .errors import ParameterError
-from .params import check_bool, check_number, check_vector
+from ..blocks import _layout as L
+from ..errors import ParameterError
+from ..config.params import check_bool, check_number, check_vector
 
 # Largest ground-effect gain allowed on the ground (at the skid height): G <= G_MAX means
 # the skid height must sit at least 1/sqrt(1 - 1/G_MAX) = 1.054x above the pole.

@@ -23,10 +23,10 @@ from dataclasses import asdict
 import numpy as np
 from numba import njit
 
-from . import _layout as L
-from .channels import NAMES as CHANNELS
-from .errors import InertSetting, ScenarioError, ScenarioWarning, show
-from .fields import Key, Table, choice, number, optional, section_class
+from ..blocks import _layout as L
+from ..blocks.channels import NAMES as CHANNELS
+from ..errors import InertSetting, ScenarioError, ScenarioWarning, show
+from ..config.fields import Key, Table, choice, number, optional, section_class
 from .plant import forward
 
 NSF = 8  # sensor faults a scenario may have (rows of the sensor block's fault table)

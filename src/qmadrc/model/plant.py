@@ -15,10 +15,10 @@ import math
 import numpy as np
 from numba import njit
 
-from . import _layout as L
+from ..blocks import _layout as L
 from .disturbances import Disturbances, ground_effect_gain, wind_from_phase
-from ._cache import ensure_fresh_cache, njit_variant
-from .params import Vehicle
+from .._cache import ensure_fresh_cache, njit_variant
+from ..config.params import Vehicle
 
 def pack(vehicle: Vehicle = Vehicle(), disturbances: Disturbances = Disturbances()) -> np.ndarray:
     """Validate the combination, pack its primary parameters and derive the rest (:func:`derive`).

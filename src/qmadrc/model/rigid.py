@@ -34,8 +34,8 @@ import warnings
 import numpy as np
 from numba import njit
 
-from . import _layout as L
-from .errors import InertSetting
+from ..blocks import _layout as L
+from ..errors import InertSetting
 from .disturbances import ground_effect_gain, wind_from_phase
 from .plant import arm_update, derive
 

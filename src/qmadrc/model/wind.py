@@ -37,9 +37,9 @@ from dataclasses import asdict
 import numpy as np
 from numba import njit
 
-from . import _layout as L
-from .errors import InertSetting, ScenarioError, ScenarioWarning, show
-from .fields import Key, Table, choice, flag_key, number_key, required, section_class
+from ..blocks import _layout as L
+from ..errors import InertSetting, ScenarioError, ScenarioWarning, show
+from ..config.fields import Key, Table, choice, flag_key, number_key, required, section_class
 
 AXES = ("x", "y", "z")
 FT = 0.3048  # m

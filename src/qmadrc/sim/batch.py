@@ -35,17 +35,17 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from . import _layout as L
+from ..blocks import _layout as L
 from . import engine
-from . import controllers
-from .channels import STATE
+from ..control import kinds as controllers
+from ..blocks.channels import STATE
 from .engine import ControlBlock, Output, PlantBlock, ReferenceBlock, RunBlock, scratch_compiled
 from .engine import closed_loop as _loop
-from .sensors import SensorBlock
-from .errors import ParameterError, ScenarioError, SimulationDiverged
+from ..blocks.sensors import SensorBlock
+from ..errors import ParameterError, ScenarioError, SimulationDiverged
 from .metrics import METRIC_NAMES, NMET, metrics_dict
 from .result import Result
-from .scenario import Scenario
+from ..config.scenario import Scenario
 
 LOG_MODES = ("metrics", "decimated", "full")
 DEFAULT_MAX_LOG_BYTES = 2 * 1024**3

@@ -19,27 +19,27 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from . import _layout as L
-from ._cache import njit_variant
-from . import controllers
-from .adrc import eso_correct, eso_predict
-from .channels import INPUT as _CH_U
-from .channels import ARM_COLUMNS, LOG_COLUMNS, MISSION_COLUMNS, NAMES, SYMBOLS  # noqa: F401
-from .channels import STATE as _CH_STATE
-from .controllers import _dispatch as ctl
-from .controllers import adrc as _adrc_kind
-from .controllers import off as _off_kind
-from .controllers.base import (C_BSCALE, C_K, C_KIND, C_MIS_ON, C_SIZE, C_USE_G, NEXTRA,  # noqa: F401
-                               NXC)  # (C_K, C_SIZE: the layout, re-exported)
-from .controllers import position
-from . import faults, wind
-from . import sensors as sensors_
-from .sensors import OTHER as _OTHER_SIGNALS, STREAM2 as _STREAM2, SensorBlock
-from .disturbances import ground_effect_gain
-from .errors import SimulationDiverged
+from ..blocks import _layout as L
+from .._cache import njit_variant
+from ..control import kinds as controllers
+from ..control.adrc import eso_correct, eso_predict
+from ..blocks.channels import INPUT as _CH_U
+from ..blocks.channels import ARM_COLUMNS, LOG_COLUMNS, MISSION_COLUMNS, NAMES, SYMBOLS  # noqa: F401
+from ..blocks.channels import STATE as _CH_STATE
+from ..control.kinds import _dispatch as ctl
+from ..control.kinds import adrc as _adrc_kind
+from ..control.kinds import off as _off_kind
+from ..control.kinds.base import (C_BSCALE, C_K, C_KIND, C_MIS_ON, C_SIZE, C_USE_G, NEXTRA,  # noqa: F401
+                                  NXC)  # (C_K, C_SIZE: the layout, re-exported)
+from ..control import position
+from ..model import faults, wind
+from ..blocks import sensors as sensors_
+from ..blocks.sensors import OTHER as _OTHER_SIGNALS, STREAM2 as _STREAM2, SensorBlock
+from ..model.disturbances import ground_effect_gain
+from ..errors import SimulationDiverged
 from .metrics import NACC, NMET, acc_finish, acc_start, acc_update
-from .plant import arm_update, derive_inertial, mix, rk4_step, rk4_step_no_arm
-from . import rigid as _rigid
+from ..model.plant import arm_update, derive_inertial, mix, rk4_step, rk4_step_no_arm
+from ..model import rigid as _rigid
 
 # The controller vector's common layout is qmadrc.controllers.base's; each kind has its block.
 KINDS = controllers.KINDS
@@ -924,7 +924,7 @@ def run(problem: Compiled, scenario=None, progress=None, online_metrics: bool | 
     if msg:
         import warnings
 
-        from .errors import ScenarioWarning
+        from ..errors import ScenarioWarning
 
         warnings.warn(msg, ScenarioWarning, stacklevel=2)
     return Result(log, cols, scenario=scenario, metrics=met if online else None, warnings=[msg] if msg else ())

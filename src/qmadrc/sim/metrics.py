@@ -9,8 +9,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from ._cache import ensure_fresh_cache
-from .channels import CHANNELS as CHANNEL_TABLE
+from .._cache import ensure_fresh_cache
+from ..blocks.channels import CHANNELS as CHANNEL_TABLE
 
 __all__ = ["StepInfo", "step_info", "iae", "ise", "itae", "channel_metrics", "CHANNEL_SIGNALS"]
 
@@ -788,7 +788,7 @@ def landing_and_mission_metrics(scenario, result) -> dict:
         ``"mission"`` (:func:`mission_metrics`) when it flies a ``[mission]``; either may be absent.
         ``qmadrc simulate`` and a campaign's criteria both read this, so they agree.
     """
-    from . import missions
+    from ..control import missions
 
     out = {}
     plan = missions.check(scenario) if scenario.mission is not None else None

@@ -37,10 +37,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _layout as L
-from . import controllers
-from .channels import NAMES as CHANNELS
-from .errors import ScenarioError
+from ..blocks import _layout as L
+from ..control import kinds as controllers
+from ..blocks.channels import NAMES as CHANNELS
+from ..errors import ScenarioError
 
 MARGIN_KEYS = ("gain_margin_db", "phase_margin_deg", "delay_margin_s", "crossover_rad_s", "bandwidth_rad_s",
                "sensitivity_peak", "noise_gain", "closed_loop_stable", "closed_loop_pole_max",
@@ -142,7 +142,7 @@ def _check_at(scenario, at: float) -> float:
 def _vehicle_at(cp, at: float):
     """The true vehicle ``P`` and the controller's model ``Pn`` at time ``at``, as the engine
     has them (qmadrc.engine: the arm's update, then the feed-forward of its changes)."""
-    from .plant import arm_update, derive_inertial
+    from ..model.plant import arm_update, derive_inertial
 
     P = cp.P.copy()
     Pn = cp.Pn.copy()
@@ -159,7 +159,7 @@ def _vehicle_at(cp, at: float):
 
 
 def _altitude_at(cp, at: float) -> float:
-    from . import engine
+    from ..sim import engine
 
     z, _ = engine.reference(3, float(at), cp.ref_t, cp.ref_v, cp.ref_n, np.zeros(engine.NREF, dtype=np.int64))
     return float(z)
@@ -168,8 +168,8 @@ def _altitude_at(cp, at: float) -> float:
 def _hover(scenario, cp, at):
     """(b, b_true, P, Pn) at time ``at``. (The tuner's margin requirements keep their own rule,
     :func:`_gains_from`: the vehicle as packed, at ``reference.altitude``.)"""
-    from . import engine
-    from .disturbances import ground_effect_gain
+    from ..sim import engine
+    from ..model.disturbances import ground_effect_gain
 
     at = _check_at(scenario, at)
     P, Pn = _vehicle_at(cp, at)
@@ -202,8 +202,8 @@ def operating_point(scenario, at: float = 0.0, cp=None) -> dict:
         "takeoff", "waypoints[i]" (the leg to, and hold at, mission.waypoints[i]) or "land";
         None without a mission).
     """
-    from . import arm as arm_
-    from . import missions
+    from ..model import arm as arm_
+    from ..control import missions
 
     cp = scenario.compile(log_every=0) if cp is None else cp
     at = _check_at(scenario, at)
@@ -423,8 +423,8 @@ def _engine_plant(cp, at: float, i: int, delay_steps: int = 0, states: bool = Fa
     coupling of Eq. 6 (a payload below the rotors gives the angle a restoring stiffness and
     lowers its input gain), the coupled translation, drag and dG/dz. Outputs: the channel's
     output, or (output, rate) with ``states``."""
-    from .disturbances import ground_effect_gain
-    from .plant import acceleration_tuple, arm_update
+    from ..model.disturbances import ground_effect_gain
+    from ..model.plant import acceleration_tuple, arm_update
 
     ct = _ct()
     P = cp.P.copy()
@@ -776,7 +776,7 @@ def design_margins(scenario, channel: str, cp=None, gains=None) -> dict:
     """
     import warnings
 
-    from .adrc import discretise
+    from ..control.adrc import discretise
 
     ct = _ct()
     if cp is None:
@@ -807,8 +807,8 @@ def design_margins(scenario, channel: str, cp=None, gains=None) -> dict:
 
 
 def _gains_from(scenario, cp):
-    from . import engine
-    from .disturbances import ground_effect_gain
+    from ..sim import engine
+    from ..model.disturbances import ground_effect_gain
 
     y = np.array([0.0, 0.0, 0.0, scenario.reference.altitude])
     b = np.array([engine.bhat(ch, y, cp.Pn, cp.C) for ch in range(4)])

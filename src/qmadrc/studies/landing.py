@@ -12,12 +12,13 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.figure import Figure
 
-from . import controllers, engine
-from .metrics import cushion_height, landing_metrics
-from . import figstyle
-from .figstyle import FIGSIZE
-from .plots import _describe
-from .scenario import Scenario, fig5, paper
+from ..control import kinds as controllers
+from ..sim import engine
+from ..sim.metrics import cushion_height, landing_metrics
+from ..figures import figstyle
+from ..figures.figstyle import FIGSIZE
+from ..figures.plots import _describe
+from ..config.scenario import Scenario, fig5, paper
 
 
 def landing_scenario(kind: str = "adrc", bhat_ground_effect: bool = True, height: float = 2.0) -> Scenario:

@@ -41,13 +41,14 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from . import engine
-from .channels import CHANNELS as CHANNEL_TABLE
-from .errors import ScenarioError, ScenarioWarning, show
-from .fields import (Key, Table, array_of_tables, choice_key, flag_key, knots, number, number_key, string_key, take,
-                     value_key)
-from .metrics import METRIC_NAMES, STEP_METRICS, trapezoid
-from .scenario import Scenario, parse_toml, read_text
+from ..sim import engine
+from ..blocks.channels import CHANNELS as CHANNEL_TABLE
+from ..errors import ScenarioError, ScenarioWarning, show
+from ..config.fields import (Key, Table, array_of_tables, choice_key, flag_key, knots, number, number_key, string_key, take,
+                             value_key)
+from ..sim.metrics import METRIC_NAMES, STEP_METRICS, trapezoid
+from ..config import DATA
+from ..config.scenario import Scenario, parse_toml, read_text
 
 CHANNELS = engine.CHANNELS
 CHANNEL_SYMBOL = {c.name: c.symbol for c in CHANNEL_TABLE}
@@ -55,7 +56,6 @@ _REF_OF = {c.name: c.reference for c in CHANNEL_TABLE}
 OBJECTIVE_METRICS = ("disturbance_rmse", "state_rmse", "iae", "ise", "itae", "effort", "overshoot_pct",
                      "settling_time")
 _ANGLE = {c.name for c in CHANNEL_TABLE if c.angle}
-DATA = Path(__file__).resolve().parent / "data"
 PRESETS = {"paper": DATA / "requirements_paper.toml", "strict": DATA / "requirements_strict.toml"}
 
 

@@ -28,17 +28,17 @@ import numpy as np
 from numba import prange
 from scipy import optimize
 
-from . import engine
-from ._cache import njit_variant
-from . import controllers
-from .adrc import PAPER_ESO_GAINS, check_eso_gains, discretise, discretise_unchecked
-from .batch import Stacked
-from .engine import ControlBlock, Output, PlantBlock, ReferenceBlock, RunBlock, scratch_compiled
-from .sensors import SensorBlock
-from .errors import ParameterError, ScenarioError
-from .metrics import NMET
+from ..sim import engine
+from .._cache import njit_variant
+from ..control import kinds as controllers
+from ..control.adrc import PAPER_ESO_GAINS, check_eso_gains, discretise, discretise_unchecked
+from ..sim.batch import Stacked
+from ..sim.engine import ControlBlock, Output, PlantBlock, ReferenceBlock, RunBlock, scratch_compiled
+from ..blocks.sensors import SensorBlock
+from ..errors import ParameterError, ScenarioError
+from ..sim.metrics import NMET
 from .requirements import NORMALISED_TOLERANCE, Requirements, constraint_distances, tracking_integrals
-from .scenario import Scenario, control_block
+from ..config.scenario import Scenario, control_block
 
 CHANNELS = engine.CHANNELS
 SPACES = ("paper", "per_channel", "bandwidth")

@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _layout as L
-from . import rigid
-from .disturbances import Disturbances
-from .params import Vehicle
-from .plant import Plant, pack
+from ..blocks import _layout as L
+from ..model import rigid
+from ..model.disturbances import Disturbances
+from ..config.params import Vehicle
+from ..model.plant import Plant, pack
 
 
 def against_rotorpy(n: int = 1500, dt: float = 2e-3) -> dict:

@@ -39,12 +39,13 @@ from starlette.requests import Request
 from starlette.responses import FileResponse, JSONResponse, Response
 from starlette.routing import Route
 
-from .. import engine, tuning
-from ..channels import CHANNELS
-from ..errors import ParameterError, ScenarioError, SimulationDiverged
-from ..requirements import Requirements
-from ..result import Result
-from ..scenario import Scenario
+from ...sim import engine
+from ...studies import tuning
+from ...blocks.channels import CHANNELS
+from ...errors import ParameterError, ScenarioError, SimulationDiverged
+from ...studies.requirements import Requirements
+from ...sim.result import Result
+from ...config.scenario import Scenario
 from . import STATIC
 
 # --- limits -----------------------------------------------------------------------------------
@@ -339,7 +340,7 @@ def _margin_rows(req: Requirements, s: Scenario, cp) -> list[dict]:
     specs = getattr(req, "margins", None) or []
     if not specs:
         return []
-    from .. import analysis
+    from ...studies import analysis
 
     tol = tuning.FEASIBILITY_TOL
     out = []

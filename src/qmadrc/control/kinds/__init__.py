@@ -18,9 +18,9 @@ from pathlib import Path
 
 from . import adrc, off, pd, pid
 from .base import COMMON_KEYS, GAIN_KEYS, NEXTRA
-from ..channels import ARM_COLUMNS, LOG_COLUMNS, MEASURED_COLUMNS, MISSION_COLUMNS
-from ..errors import ScenarioError
-from ..fields import Key
+from ...blocks.channels import ARM_COLUMNS, LOG_COLUMNS, MEASURED_COLUMNS, MISSION_COLUMNS
+from ...errors import ScenarioError
+from ...config.fields import Key
 
 BUILTIN = (off, pd, adrc, pid)
 # Every registered kind by name, and its code (engine.KINDS is this dict): register() adds to both.

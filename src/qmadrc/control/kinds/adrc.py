@@ -13,7 +13,7 @@ import math
 from numba import njit
 
 from .. import adrc as eso
-from ..channels import INPUT
+from ...blocks.channels import INPUT
 from .base import GAIN_KEYS, K_KD, K_KP, fmt, same, pack_gains, pd_text, table2_pd
 
 NAME = "adrc"

@@ -57,10 +57,10 @@ import math
 
 from .. import adrc as eso
 from ..adrc import MAX_BANDWIDTH, MIN_BANDWIDTH, PAPER_PD, pd_from_bandwidth
-from ..channels import NAMES
-from .._layout import Slot, indices
-from ..errors import ParameterError, ScenarioError
-from ..fields import Key, channel_table, choice, flag, number, numbers, per_channel, per_channel_numbers
+from ...blocks.channels import NAMES
+from ...blocks._layout import Slot, indices
+from ...errors import ParameterError, ScenarioError
+from ...config.fields import Key, channel_table, choice, flag, number, numbers, per_channel, per_channel_numbers
 
 # The controller block ``C`` (the engine's, for every kind), declared once: the index constants
 # C_KIND, C_USE_G, ... and C_SIZE follow from the order (qmadrc._layout.Slot; no renumbering).

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from numba import njit
 
-from ..fields import Key, numbers
+from ...config.fields import Key, numbers
 from .base import C_K, fmt
 
 NAME = "off"

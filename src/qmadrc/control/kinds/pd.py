@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from numba import njit
 
-from .. import _layout as L
-from ..channels import INPUT, STATE
+from ...blocks import _layout as L
+from ...blocks.channels import INPUT, STATE
 from .base import GAIN_KEYS, K_KD, K_KP, pack_gains, pd_text, table2_pd
 
 NAME = "pd"

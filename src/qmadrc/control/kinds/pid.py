@@ -15,10 +15,10 @@ from __future__ import annotations
 
 from numba import njit
 
-from .. import _layout as L
+from ...blocks import _layout as L
 from ..adrc import PAPER_PD
-from ..channels import INPUT, NAMES, STATE
-from ..fields import Key, per_channel_numbers
+from ...blocks.channels import INPUT, NAMES, STATE
+from ...config.fields import Key, per_channel_numbers
 from .base import C_K, GAIN_KEYS, K_KD, K_KP, fmt, pack_gains, pd_text, table2_pd
 
 NAME = "pid"

@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..metrics import METRIC_NAMES
+from ...sim.metrics import METRIC_NAMES
 from . import execute, sampling
 from .execute import OK, REFUSED, STATUS_NAMES
 from .spec import Campaign

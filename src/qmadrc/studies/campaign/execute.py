@@ -23,9 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .._output import pid_alive
-from ..errors import ParameterError, ScenarioError, SimulationDiverged
-from ..metrics import NMET
+from ..._output import pid_alive
+from ...errors import ParameterError, ScenarioError, SimulationDiverged
+from ...sim.metrics import NMET
 from . import sampling, spec
 
 try:
@@ -72,7 +72,7 @@ def evaluate_chunk(task: Chunk) -> dict:
 def prepare(task: Chunk) -> tuple:
     """The chunk's members built and compiled (Python only: the local backend prepares the next
     chunk while the kernel runs this one)."""
-    from ..scenario import Scenario
+    from ...config.scenario import Scenario
 
     t0 = time.perf_counter()
     base = Scenario.from_toml(task.base_toml)
@@ -97,8 +97,8 @@ def prepare(task: Chunk) -> tuple:
 
 
 def simulate_prepared(task: Chunk, prepared: tuple) -> dict:
-    from .. import engine
-    from ..batch import Stacked, simulate_batch
+    from ...sim import engine
+    from ...sim.batch import Stacked, simulate_batch
 
     base, problems, where, status, messages, t_prep, scenarios = prepared
     t0 = time.perf_counter() - t_prep
@@ -147,8 +147,8 @@ def _logged(st, scenarios, names, threads) -> tuple:
     """(metrics, info, status, extras) of members run with their own log (simulation.log_every,
     as ``simulate`` runs them), a slice at a time so that the time series held stay within
     LOG_BUDGET; ``extras`` (members, len(names)) are the metrics.json values named."""
-    from .. import engine
-    from ..batch import simulate_batch
+    from ...sim import engine
+    from ...sim.batch import simulate_batch
 
     n = len(st)
     met = np.full((n, 4, NMET), np.nan)
@@ -187,8 +187,8 @@ def member_result(out, j: int, scenario):
     Result
         Its logged rows and the columns its controller kind, arm and mission log.
     """
-    from .. import engine
-    from ..result import Result
+    from ...sim import engine
+    from ...sim.result import Result
 
     cols = engine.columns(int(out.kinds[j]), bool(out.arms[j]), bool(out.missions[j]))
     return Result(out.logs[j, : out.rows[j], : len(cols)], cols, scenario=scenario)
@@ -238,8 +238,8 @@ def _with_requirements(st, base, requirements: tuple, threads):
 
     import numba
 
-    from .. import engine
-    from ..errors import ScenarioWarning
+    from ...sim import engine
+    from ...errors import ScenarioWarning
     from ..requirements import Requirements
     from ..tuning import run_stacked
 

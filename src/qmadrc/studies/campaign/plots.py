@@ -8,7 +8,7 @@ import textwrap
 import numpy as np
 from matplotlib.figure import Figure
 
-from .. import figstyle
+from ...figures import figstyle
 from . import CampaignResult
 from .execute import DIVERGED, OK
 
@@ -131,8 +131,8 @@ def scatter(r: CampaignResult) -> Figure:
 def _logged_run(s):
     """A scenario's log and, if it diverged, its stop time: a diverged run is kept up to the
     last logged period before it stopped."""
-    from .. import engine
-    from ..batch import simulate_batch
+    from ...sim import engine
+    from ...sim.batch import simulate_batch
     from .execute import member_result
 
     every = max(1, s.n_steps // 2000)
@@ -143,7 +143,7 @@ def _logged_run(s):
     rows = int(np.ceil(out.info[0, engine.INFO_DONE] / every))
     kept = res.data[:rows]
     kept = kept[np.all(np.isfinite(kept), axis=1)]
-    from ..result import Result
+    from ...sim.result import Result
 
     return Result(kept, res.columns, scenario=s), float(out.info[0, engine.INFO_TIME])
 

@@ -42,12 +42,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..channels import NAMES as CHANNELS
-from ..errors import InertSetting, ParameterError, ScenarioError, ScenarioWarning, show
-from ..fields import (Table, array_of_tables, choice, choice_key, flag_key, key_tokens, number, number_key, string_key,
-                      take, value_key)
-from ..metrics import METRIC_NAMES
-from ..scenario import PRESETS as SCENARIO_PRESETS, Scenario, parse_toml, read_text
+from ...blocks.channels import NAMES as CHANNELS
+from ...errors import InertSetting, ParameterError, ScenarioError, ScenarioWarning, show
+from ...config.fields import (Table, array_of_tables, choice, choice_key, flag_key, key_tokens, number, number_key, string_key,
+                              take, value_key)
+from ...sim.metrics import METRIC_NAMES
+from ...config import DATA
+from ...config.scenario import PRESETS as SCENARIO_PRESETS, Scenario, parse_toml, read_text
 
 PLANS = ("random", "lhs", "sobol")
 DISTRIBUTIONS = {
@@ -76,7 +77,7 @@ PRESETS = {"payload_wind": "campaign_payload_wind.toml"}
 def preset_path(name: str) -> Path:
     if name not in PRESETS:
         raise ScenarioError(f"--preset {name!r}: the shipped campaigns are {', '.join(sorted(PRESETS))}")
-    return Path(__file__).resolve().parents[1] / "data" / PRESETS[name]
+    return DATA / PRESETS[name]
 
 
 @dataclass(frozen=True)
@@ -262,8 +263,8 @@ def extra_values(scenario: Scenario, result, names) -> np.ndarray:
     numpy.ndarray
         One float per name.
     """
-    from .. import arm
-    from ..metrics import event_metrics, landing_and_mission_metrics  # what simulate writes
+    from ...model import arm
+    from ...sim.metrics import event_metrics, landing_and_mission_metrics  # what simulate writes
 
     d = landing_and_mission_metrics(scenario, result)
     if any(n.startswith("events[") for n in names):
@@ -500,7 +501,7 @@ def _metric(key, v, base: Scenario | None = None) -> str:
                 raise ScenarioError(f"{key} = {v!r}: the base's mission has {n} waypoints (leg_times[0] to "
                                     f"leg_times[{n - 1}])")
     if base is not None and head == "events":
-        from .. import arm
+        from ...model import arm
 
         evs = arm.events(base) if arm.active(base) else []
         if tokens[1] >= len(evs):

@@ -257,12 +257,12 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 # owns the name (engine, tuning) or the one that uses it (tuning) is being rewritten by the lead.
 # (user, "owner.name"): empty this as those files land.
 PRIVATE_ALLOWED = {
-    ("qmadrc._precompile", "qmadrc.engine._gauss"),  # lead: kernel rewrite (engine.py owns _gauss)
+    ("qmadrc.app._precompile", "qmadrc.sim.engine._gauss"),  # lead: kernel rewrite (engine.py owns _gauss)
     # issue 27 step 4: per-controller-kind descriptions replace plots._describe and plots._gains
-    ("qmadrc.landing", "qmadrc.plots._describe"),
-    ("qmadrc.plots_analysis", "qmadrc.plots._describe"),
-    ("qmadrc.plots_arm", "qmadrc.plots._describe"),
-    ("qmadrc.plots_mission", "qmadrc.plots._describe"),
+    ("qmadrc.studies.landing", "qmadrc.figures.plots._describe"),
+    ("qmadrc.figures.plots_analysis", "qmadrc.figures.plots._describe"),
+    ("qmadrc.figures.plots_arm", "qmadrc.figures.plots._describe"),
+    ("qmadrc.figures.plots_mission", "qmadrc.figures.plots._describe"),
 }
 
 
@@ -374,3 +374,77 @@ def test_the_import_checks_catch_a_private_use_and_a_cycle(tmp_path):
     graph, uses = _imports(mods)
     assert sorted((m, n) for m, n, _ in uses) == [("qmadrc.a", "qmadrc.b._hidden"), ("qmadrc.b", "qmadrc.a._own")]
     assert _cycles(graph) == [["qmadrc.a", "qmadrc.b"]]
+
+
+# --- folders by role (docs/architecture.md, "Where things live") ----------------------------------
+
+def test_every_name_from_before_the_folders_imports_as_the_same_module():
+    import importlib
+    import sys
+
+    import qmadrc
+
+    old = dict(qmadrc._MOVED)
+    # Submodules follow their package: every module under a moved package, by its old name.
+    for name in _modules():
+        for o, n in qmadrc._MOVED.items():
+            if name.startswith(n + ".") and not any(name == v or name.startswith(v + ".") for v in old.values()
+                                                    if len(v) > len(n)):
+                old.setdefault(o + name[len(n):], name)
+    assert len(old) > len(qmadrc._MOVED)  # the kinds' and the campaign's modules are in
+    for o, n in sorted(old.items()):
+        assert n in _modules(), f"{o} -> {n}: no such module"
+        m = importlib.import_module(o)
+        assert m is importlib.import_module(n) is sys.modules[o] is sys.modules[n], o
+        assert m.__name__ == m.__spec__.name == n  # one module with its new name, not a second copy
+    from qmadrc.scenario import _SECTIONS, paper  # private names too: the same objects
+    from qmadrc.config import scenario
+
+    assert paper is scenario.paper and _SECTIONS is scenario._SECTIONS
+    from qmadrc.controllers import base, position  # a submodule of a moved package, and one that left it
+
+    assert base is sys.modules["qmadrc.control.kinds.base"] and position is sys.modules["qmadrc.control.position"]
+    # No module is loaded twice (by the path finder, through the moved package's __path__).
+    ids = {}
+    for k, m in list(sys.modules.items()):
+        if k.startswith("qmadrc") and getattr(m, "__file__", None):
+            ids.setdefault(m.__file__, set()).add(id(m))
+    assert ids and all(len(v) == 1 for v in ids.values())
+
+
+def test_a_pickled_scenario_names_the_new_module_and_loads_by_either_name():
+    import pickle
+
+    from qmadrc.scenario import Scenario, paper
+
+    s = paper()
+    data = pickle.dumps(s, protocol=0)  # text: the module's name is a plain line, replaced below
+    assert b"qmadrc.config.scenario" in data and pickle.loads(data) == s
+    # A pickle written before the folders names the old module: it loads as the same class.
+    old = data.replace(b"qmadrc.config.scenario", b"qmadrc.scenario")
+    assert type(pickle.loads(old)) is Scenario and pickle.loads(old) == s
+
+
+def test_old_names_run_with_python_m_and_the_top_level_holds_only_the_cross_cutting_modules(tmp_path):
+    import subprocess
+    import sys
+
+    env = {**__import__("os").environ, "PYTHONPATH": str(SRC)}
+    # The old name of a module that runs as a script, through the alias: its own __main__ block runs.
+    code = "import runpy, sys; sys.argv = ['x', '--version']; runpy.run_module('qmadrc.cli', run_name='__main__')"
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert p.returncode == 0 and p.stdout.startswith("qmadrc "), p.stderr
+    p = subprocess.run([sys.executable, "-m", "qmadrc.cli", "--version"], capture_output=True, text=True, env=env,
+                       timeout=120)
+    assert p.returncode == 0 and p.stdout.startswith("qmadrc "), p.stderr
+    top = sorted(f.name for f in (SRC / "qmadrc").iterdir() if f.suffix == ".py")
+    assert top == ["__init__.py", "__main__.py", "_cache.py", "_machine.py", "_output.py", "errors.py"]
+    folders = sorted(f.name for f in (SRC / "qmadrc").iterdir() if (f / "__init__.py").is_file())
+    assert folders == ["app", "blocks", "config", "control", "figures", "model", "sim", "studies"]
+    for f in folders:  # each folder's docstring states its role and names its modules
+        import importlib
+
+        doc = importlib.import_module(f"qmadrc.{f}").__doc__
+        for m in (SRC / "qmadrc" / f).iterdir():
+            if m.name != "__init__.py" and (m.suffix == ".py" or (m / "__init__.py").is_file()):
+                assert f":mod:`.{m.stem}`" in doc, (f, m.name)

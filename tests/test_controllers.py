@@ -115,7 +115,7 @@ def test_changing_the_kind_keeps_the_keys_both_have_and_drops_the_others():
 
 
 def test_every_shipped_scenario_loads_and_round_trips():
-    files = sorted((ROOT / "examples").glob("*.toml")) + sorted((ROOT / "src" / "qmadrc" / "data").glob("*.toml"))
+    files = sorted((ROOT / "examples").glob("*.toml")) + sorted((ROOT / "src" / "qmadrc" / "config" / "data").glob("*.toml"))
     scenarios = [f for f in files if not f.name.startswith(("campaign", "requirements"))]
     assert len(scenarios) >= 7
     for f in scenarios:

@@ -27,27 +27,28 @@ import qmadrc
 # with their changes. The lead empties this set when the shares are merged; nothing else may be
 # added to it (a module is documented, not excluded).
 EXCLUDE = {
-    "qmadrc.engine": "pending: being rewritten (issue 27)",
-    "qmadrc.batch": "pending: being rewritten (issue 27)",
-    "qmadrc.tuning": "pending: being rewritten (issue 27)",
-    "qmadrc.scenario": "pending: being rewritten (issue 27)",
-    "qmadrc.controllers": "pending: being rewritten (issue 27)",  # and every qmadrc.controllers.*
-    "qmadrc.faults": "pending: being rewritten (issue 27)",
-    "qmadrc.plots": "pending: being rewritten (issue 27)",
-    "qmadrc.requirements": "pending: being rewritten (issue 27)",
-    "qmadrc.campaign.spec": "pending: being rewritten (issue 27)",
-    "qmadrc.campaign.execute": "pending: being rewritten (issue 27)",
-    "qmadrc.cli": "pending: being rewritten (issue 27)",
-    "qmadrc.cli_campaign": "pending: being rewritten (issue 27)",
-    "qmadrc.cli_tools": "pending: being rewritten (issue 27)",
-    "qmadrc.cli_web": "pending: being rewritten (issue 27)",
-    "qmadrc.web": "pending: being rewritten (issue 27)",  # and every qmadrc.web.*
-    "qmadrc.fields": "pending: being rewritten (issue 27)",
-    "qmadrc._precompile": "pending: being rewritten (issue 27)",
-    "qmadrc._figproc": "pending: being rewritten (issue 27)",
+    "qmadrc.sim.engine": "pending: being rewritten (issue 27)",
+    "qmadrc.sim.batch": "pending: being rewritten (issue 27)",
+    "qmadrc.studies.tuning": "pending: being rewritten (issue 27)",
+    "qmadrc.config.scenario": "pending: being rewritten (issue 27)",
+    "qmadrc.control.kinds": "pending: being rewritten (issue 27)",  # and every qmadrc.control.kinds.*
+    "qmadrc.control.position": "pending: being rewritten (issue 27)",  # was qmadrc.controllers.position
+    "qmadrc.model.faults": "pending: being rewritten (issue 27)",
+    "qmadrc.figures.plots": "pending: being rewritten (issue 27)",
+    "qmadrc.studies.requirements": "pending: being rewritten (issue 27)",
+    "qmadrc.studies.campaign.spec": "pending: being rewritten (issue 27)",
+    "qmadrc.studies.campaign.execute": "pending: being rewritten (issue 27)",
+    "qmadrc.app.cli": "pending: being rewritten (issue 27)",
+    "qmadrc.app.cli_campaign": "pending: being rewritten (issue 27)",
+    "qmadrc.app.cli_tools": "pending: being rewritten (issue 27)",
+    "qmadrc.app.cli_web": "pending: being rewritten (issue 27)",
+    "qmadrc.app.web": "pending: being rewritten (issue 27)",  # and every qmadrc.app.web.*
+    "qmadrc.config.fields": "pending: being rewritten (issue 27)",
+    "qmadrc.app._precompile": "pending: being rewritten (issue 27)",
+    "qmadrc.app._figproc": "pending: being rewritten (issue 27)",
     "qmadrc._cache": "pending: being rewritten (issue 27)",
-    "qmadrc._layout": "pending: being rewritten (issue 27)",
-    "qmadrc._program": "pending: being rewritten (issue 27)",
+    "qmadrc.blocks._layout": "pending: being rewritten (issue 27)",
+    "qmadrc.app._program": "pending: being rewritten (issue 27)",
 }
 
 # Not an API: importing it runs the program (``python -m qmadrc``).

@@ -40,7 +40,7 @@ def test_python_m_qmadrc_runs_under_the_raised_threshold_and_settle_restores_the
 
 def test_the_console_script_is_the_program_entry():
     scripts = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
-    assert scripts["qmadrc"] == "qmadrc._program:main"
+    assert scripts["qmadrc"] == "qmadrc.app._program:main"
 
 
 def test_a_library_call_of_the_command_line_leaves_the_collector_alone(tmp_path, capsys):

@@ -448,3 +448,31 @@ def test_old_names_run_with_python_m_and_the_top_level_holds_only_the_cross_cutt
         for m in (SRC / "qmadrc" / f).iterdir():
             if m.name != "__init__.py" and (m.suffix == ".py" or (m / "__init__.py").is_file()):
                 assert f":mod:`.{m.stem}`" in doc, (f, m.name)
+
+
+# Role folders from the bottom up; from sim up, each imports only those before it.
+LAYERS = ("config", "blocks", "model", "control", "sim", "studies", "figures", "app")
+UPWARD_ALLOWED = {  # a campaign's and the landing study's figures are drawn with figures' style
+    ("qmadrc.studies.campaign.plots", "qmadrc.figures.figstyle"),
+    ("qmadrc.studies.landing", "qmadrc.figures.figstyle"),
+    ("qmadrc.studies.landing", "qmadrc.figures.plots"),
+}
+
+
+def _layer(module):
+    parts = module.split(".")
+    return LAYERS.index(parts[1]) if len(parts) > 1 and parts[1] in LAYERS else -1  # -1: the top level
+
+
+def test_from_sim_up_a_folder_imports_only_the_folders_below_it():
+    graph, _ = _imports(_modules())
+    sim = LAYERS.index("sim")
+    up = {(m, t) for m, targets in graph.items() for t in targets
+          if _layer(m) >= sim and _layer(t) > _layer(m)}
+    assert up <= UPWARD_ALLOWED, f"imports up the layers: {sorted(up - UPWARD_ALLOWED)}"
+    assert not UPWARD_ALLOWED - up, f"allowed upward imports that are gone: {sorted(UPWARD_ALLOWED - up)}"
+    tops = {m for m in _modules() if _layer(m) < 0}
+    assert tops == {"qmadrc", "qmadrc.__main__", "qmadrc.errors", "qmadrc._cache", "qmadrc._machine",
+                    "qmadrc._output"}
+    # The top level serves every layer and imports none (the program's entry points at app).
+    assert all(_layer(t) < 0 for m in tops - {"qmadrc.__main__"} for t in graph[m])

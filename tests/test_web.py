@@ -1,4 +1,4 @@
-"""qmadrc serve (src/qmadrc/web): the JSON API through Starlette's TestClient, and the page in a
+"""qmadrc serve (src/qmadrc/app/web): the JSON API through Starlette's TestClient, and the page in a
 real headless browser (Debian's chromium driven by Selenium).
 
 The API tests need the ``web`` extra; the browser test also needs selenium, ``/usr/bin/chromium``

@@ -476,3 +476,21 @@ def test_from_sim_up_a_folder_imports_only_the_folders_below_it():
                     "qmadrc._output"}
     # The top level serves every layer and imports none (the program's entry points at app).
     assert all(_layer(t) < 0 for m in tops - {"qmadrc.__main__"} for t in graph[m])
+
+
+def test_the_package_imports_its_modules_by_their_new_names():
+    # An old name inside the package would import (an alias) but hide its edge from the checks above.
+    mods, bad = _modules(), []
+    for m, (f, init) in mods.items():
+        here = m.split(".") if init else m.split(".")[:-1]
+        for node in ast.walk(ast.parse(f.read_text(), str(f))):
+            if isinstance(node, ast.ImportFrom):
+                owner = (".".join(here[:len(here) - node.level + 1] + ([node.module] if node.module else []))
+                         if node.level else node.module)
+                names = [owner] if owner.split(".")[0] == "qmadrc" else []
+            elif isinstance(node, ast.Import):
+                names = [a.name for a in node.names if a.name.split(".")[0] == "qmadrc"]
+            else:
+                continue
+            bad += [f"{m}:{node.lineno} imports {n}" for n in names if n not in mods]
+    assert not bad, "imports of names that are not the package's modules (old names?):\n" + "\n".join(bad)

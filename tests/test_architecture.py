@@ -430,6 +430,12 @@ def test_old_names_run_with_python_m_and_the_top_level_holds_only_the_cross_cutt
     import sys
 
     env = {**__import__("os").environ, "PYTHONPATH": str(SRC)}
+    # In a new process, the moved package first by its new name (as the engine imports it), then
+    # the module that left it, by the old package's name.
+    code = ("import qmadrc.sim.engine\nfrom qmadrc.controllers import position\n"
+            "import qmadrc.control.position as p\nassert position is p")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert p.returncode == 0, p.stderr
     # The old name of a module that runs as a script, through the alias: its own __main__ block runs.
     code = "import runpy, sys; sys.argv = ['x', '--version']; runpy.run_module('qmadrc.cli', run_name='__main__')"
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)

@@ -64,6 +64,12 @@ class _OldNames(importlib.abc.MetaPathFinder, importlib.abc.Loader):
     def create_module(self, spec):
         module = importlib.import_module(_new_name(spec.name))
         spec.loader_state = module.__spec__
+        # A submodule that left its package (qmadrc.controllers.position): ``from qmadrc.controllers
+        # import position`` looks for it as the package's attribute, then under the package's new
+        # name (qmadrc.control.kinds.position, which does not exist), never under the old one.
+        for old, new in _MOVED.items():
+            if old.rpartition(".")[0] == spec.name and new.rpartition(".")[0] != module.__name__:
+                setattr(module, old.rpartition(".")[2], importlib.import_module(new))
         return module
 
     def exec_module(self, module):

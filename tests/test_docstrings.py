@@ -28,14 +28,14 @@ import qmadrc
 # with their changes. The lead empties this set when the shares are merged; nothing else may be
 # added to it (a module is documented, not excluded).
 EXCLUDE = {
-    "qmadrc.plots": "pending: being rewritten (issue 27)",
-    "qmadrc.cli": "pending: being rewritten (issue 27)",
-    "qmadrc.cli_campaign": "pending: being rewritten (issue 27)",
-    "qmadrc.cli_tools": "pending: being rewritten (issue 27)",
-    "qmadrc.cli_web": "pending: being rewritten (issue 27)",
-    "qmadrc._precompile": "pending: being rewritten (issue 27)",
-    "qmadrc._figproc": "pending: being rewritten (issue 27)",
-    "qmadrc._program": "pending: being rewritten (issue 27)",
+    "qmadrc.figures.plots": "pending: being rewritten (issue 27)",
+    "qmadrc.app.cli": "pending: being rewritten (issue 27)",
+    "qmadrc.app.cli_campaign": "pending: being rewritten (issue 27)",
+    "qmadrc.app.cli_tools": "pending: being rewritten (issue 27)",
+    "qmadrc.app.cli_web": "pending: being rewritten (issue 27)",
+    "qmadrc.app._precompile": "pending: being rewritten (issue 27)",
+    "qmadrc.app._figproc": "pending: being rewritten (issue 27)",
+    "qmadrc.app._program": "pending: being rewritten (issue 27)",
 }
 
 # Not an API: importing it runs the program (``python -m qmadrc``).

@@ -330,14 +330,11 @@ def test_cli_bad_input_fails_cleanly_and_writes_nothing(tmp_path, capsys):
     assert list(tmp_path.glob(".qmadrc-*")) == []
 
 
-def test_csv_is_what_csv_writer_writes_in_any_number_of_processes(tmp_path, monkeypatch):
-    """repr-exact floats (NaN, infinities, -0.0, subnormals), the same bytes however many
-    processes format the rows; a process that fails leaves its rows to this one."""
+def test_csv_is_what_csv_writer_writes(tmp_path):
+    """repr-exact floats (NaN, infinities, -0.0, subnormals), the bytes csv.writer writes."""
     import csv
     import io
-    import os
 
-    from qmadrc import result as result_mod
     from qmadrc.result import Result
 
     rng = np.random.default_rng(1)
@@ -349,22 +346,8 @@ def test_csv_is_what_csv_writer_writes_in_any_number_of_processes(tmp_path, monk
     w = csv.writer(want)
     w.writerow(res.columns)
     w.writerows(data.tolist())
-    want = want.getvalue().encode()
-    for n in (1, 2, 3):
-        res.to_csv(tmp_path / f"{n}.csv", processes=n)
-        assert (tmp_path / f"{n}.csv").read_bytes() == want, n
-    parent, rows = os.getpid(), result_mod._rows
-
-    def failing_in_a_child(d):
-        if os.getpid() != parent:
-            raise RuntimeError("a child fails")
-        return rows(d)
-
-    monkeypatch.setattr(result_mod, "_rows", failing_in_a_child)
-    res.to_csv(tmp_path / "fallback.csv", processes=3)
-    assert (tmp_path / "fallback.csv").read_bytes() == want
-    with pytest.raises(ValueError, match="processes"):
-        res.to_csv(tmp_path / "bad.csv", processes=0)
+    res.to_csv(tmp_path / "r.csv")
+    assert (tmp_path / "r.csv").read_bytes() == want.getvalue().encode()
 
 
 _IMPORTS = """

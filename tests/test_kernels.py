@@ -227,8 +227,8 @@ def test_the_precompiling_process_leaves_every_callee_the_kernel_needs_on_disk(t
 
 FORKED = """
 import os, sys, threading
-from qmadrc import _precompile
-assert _precompile._forkable()
+from qmadrc import _precompile, speedups
+assert speedups.fork_safe()
 p = _precompile.start()
 assert isinstance(p, _precompile._Forked)
 if sys.argv[1] == "stop":  # stopped before it is told: it ends, and has compiled nothing
@@ -247,7 +247,7 @@ else:
     print(status, _precompile.needed())
 t = threading.Thread(target=threading.Event().wait, args=(30,), daemon=True)
 t.start()
-print(_precompile._forkable())  # a second thread: a new interpreter instead
+print(speedups.fork_safe())  # a second thread: a new interpreter instead
 """
 
 

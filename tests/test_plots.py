@@ -494,7 +494,7 @@ def test_the_figure_process_draws_the_same_files_or_leaves_them_to_this_one(runs
     for name, serve, run in (("forked", _figproc._serve, res), ("failed", lambda *args: os._exit(1), res),
                              ("unpicklable", _figproc._serve, odd)):
         monkeypatch.setattr(_figproc, "_serve", serve)
-        proc = _figproc.FigureProcess(res.scenario)  # gets Fig. 2 and the frames ready meanwhile
+        proc = _figproc.FigureProcess()
         try:
             proc.draw(run, bounce, tmp_path / name)
             proc.wait()
@@ -507,50 +507,6 @@ def test_the_figure_process_draws_the_same_files_or_leaves_them_to_this_one(runs
     proc.stop()
     with pytest.raises(ChildProcessError):
         os.waitpid(pid, 0)
-
-
-@pytest.mark.slow
-def test_figures_prepared_before_the_runs_are_the_same_files(runs, tmp_path):
-    """Frames built and Fig. 2 drawn ahead of the runs (all of it, or only the first steps),
-    then drawn here or by two workers: the same bytes as drawn without. Every frame is taken,
-    once; a Fig. 2 prepared from another scenario is not used."""
-    res, bounce = runs
-    want = {p.name: p.read_bytes() for p in plots.paper_figures(res, bounce, tmp_path / "plain")}
-    rc = dict(matplotlib.rcParams)
-    axes = sum(len(plots._FRAMES[kind][2]) for name, kind, *_ in plots._paper_specs()
-               if not name.startswith("fig02"))
-    for steps, workers in ((None, 1), (3, 1), (None, 2)):
-        prep = plots.PreparedFigures(res.scenario)
-        n = 0
-        while (steps is None or n < steps) and prep.step():
-            n += 1
-        assert n == (1 + axes if steps is None else steps)
-        assert dict(matplotlib.rcParams) == rc  # a half-done preparation leaves no style in force
-        got = plots.paper_figures(res, bounce, tmp_path / f"prep{steps}-{workers}", workers=workers, prepared=prep)
-        assert {p.name: p.read_bytes() for p in got} == want, (steps, workers)
-        assert prep._frames == {} and prep.frame("overview.png") is None
-    other = res.scenario.updated({"disturbances": {"ground_effect_rho": 4.0}})
-    prep = plots.PreparedFigures(other)
-    while prep.step():
-        pass
-    assert prep._png["fig02_ground_effect.png"] != want["fig02_ground_effect.png"]
-    got = plots.paper_figures(res, bounce, tmp_path / "other", prepared=prep)
-    assert {p.name: p.read_bytes() for p in got} == want
-
-
-@pytest.mark.skipif(not hasattr(os, "sched_getscheduler"), reason="scheduling policies are Linux's")
-def test_the_idle_priority_probe_leaves_the_callers_policy_alone():
-    """The figure process prepares at the idle priority only if it may come back from it (tried
-    on a thread of its own): the calling thread's policy is the same after the probe, and
-    where the probe says yes, the round trip works on the caller too."""
-    from qmadrc import _figproc
-
-    before = os.sched_getscheduler(0)
-    ok = _figproc._can_idle()
-    assert os.sched_getscheduler(0) == before
-    if ok:
-        assert _figproc._idle(True) and os.sched_getscheduler(0) == os.SCHED_IDLE
-        assert _figproc._idle(False) and os.sched_getscheduler(0) == os.SCHED_OTHER
 
 
 def test_split_balances_the_drawing_cost():

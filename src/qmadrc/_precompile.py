@@ -8,9 +8,10 @@ on disk instead of compiling it. The CLI starts it (:func:`start`) when the cach
 forked from the CLI's process where that is safe (one thread, numba's workers not started), so
 that it shares the imports and numba's registries, else a new interpreter that imports the
 package while the CLI reads its scenario. It compiles the callees of the variant the run needs
-once told (:func:`tell`: a plain run's or ``engine.closed_loop``'s). The
-signatures are explicit; a test checks that the kernel finds every one of them on disk, so a
-stale entry is caught. Nothing here changes a result.
+once told (:func:`tell`: a plain run's or ``engine.closed_loop``'s). What it compiles is
+numba's own record of a first run of each variant (:func:`generate`); a test checks that the
+kernel finds every entry on disk, so a stale one is caught. ``QMADRC_SPEEDUPS=0`` switches it
+off (:mod:`qmadrc.speedups`). Nothing here changes a result.
 """
 
 from __future__ import annotations
@@ -21,21 +22,12 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 from pathlib import Path
-
-from numba import types as T
 
 from ._machine import cores
 
-_A1, _A2, _A3 = T.float64[::1], T.float64[:, ::1], T.float64[:, :, ::1]
-_I1, _U1 = T.int64[::1], T.uint64[::1]
-_F, _I = T.float64, T.int64
-_CTL = (_A1, _A2, _A2, _A1, _A1, _A1, _A1, _A1, _A1, _F, _A1)  # a kind's command arguments
-_AFTER = (_A1, _A2, _A1, _A1, _A1, _A1, _A1, _A1, _A1, _F)
-
-
 VARIANTS = ("plain", "kinds", "all", "tune")
+_LIST = Path(__file__).resolve().parent / "data" / "precompile.json"
 
 
 def variant_of(features) -> str:
@@ -46,74 +38,124 @@ def variant_of(features) -> str:
 
 
 def callees(variant: str = "plain") -> list:
-    """(dispatcher, signature) of a kernel variant's direct callees, the last it needs first
-    (each compiles its own callees into the cache as it goes): "plain", a plain run of the
-    paper's kinds (``engine.features_for``); "kinds", a plain run of another kind; "all",
-    ``engine.closed_loop``'s; "tune", the tuner kernel's on the plain loop
-    (``tuning.PLAIN_LOOP``). For a plain run, then the offline metrics that ``simulate``
-    computes once the run is done."""
-    from . import engine, faults, metrics, plant, requirements, rigid, wind
-    from .adrc import eso_correct, eso_predict
-    from .controllers import _dispatch, adrc, off, position
+    """What a kernel variant's first run compiles besides the kernel, in the order this process
+    compiles it: what the kernel's compile reaches, the last first, then what the command needs
+    after the run (the offline metrics). The list is numba's own record of a first run
+    (``data/precompile.json``, written by :func:`generate`), not typed by hand.
 
-    shared_late = [
-        (_dispatch.log, (_I, _A2, _A1)),
-        (_dispatch.after, (_I,) + _AFTER),
-    ]
-    shared_early = [
-        (plant.mix, (_A1, _A1, _A1, _A1)),
-        (_dispatch.command, (_I,) + _CTL),
-    ]
-    shared_first = [
-        (eso_correct, (_A2, _A3, _I, _F)),
-        (engine.reference, (_I, _F, _A2, _A2, _I1, _I1)),
-        (engine.noise_draws, (_A1, _U1, _A1)),
-        (engine.bhat, (_I, _A1, _A1, _A1)),
-    ]
-    step = (_F, _A1, _A1, _A1, _F, _A1)
-    acc = [(metrics.acc_finish, (_A2, _I, _A1)),
-           (metrics.acc_update, (_A2, _I, _I) + (_F,) * 7),
-           (metrics.acc_start, (_A2, _I, _F, _F, _F, _F))]
-    if variant in ("plain", "kinds", "tune"):
-        control = ([(plant.mix, (_A1, _A1, _A1, _A1)), (off.command, _CTL), (adrc.command, _CTL)]
-                   if variant != "kinds" else shared_late + shared_early)
-        loop = ([(engine.diverged, (_A1, _A1)),
-                 (plant.rk4_step_no_arm, step),
-                 (eso_predict, (_A2, _A3, _A3, _I, _F, _F))]
-                + control + shared_first)
-        if variant == "tune":
-            # The requirements first: the tuner kernel reads them after the loop, whose callees
-            # (the online metrics', then a plain run's) the kernel's compile reaches in turn.
-            return ([(requirements._tracks, (_A1, _A2, _I, _I1, _A2, _A1)),
-                     (requirements._distances, (_A1, _A2, _I, _A2, _A1))]
-                    + acc + loop)
-        # The offline metrics last: needed only after the run, they compile while the kernel's
-        # own compile (a second or more, after its callees) still runs in the other process.
-        return loop + [(metrics._series_metrics, (_A1,) + (_A2,) * 7)]
-    acc_finish, acc_update, acc_start = acc
-    return ([acc_finish,
-             (engine.diverged, (_A1, _A1)),
-             acc_update,
-             (rigid.to_euler, (_A1, _A1)),
-             (plant.rk4_step, step),
-             (rigid.step, step),
-             (eso_predict, (_A2, _A3, _A3, _I, _F, _F))]
-            + shared_late
-            + [(faults.rotor_inputs, (_F, _A1, _A1, _A1))]
-            + shared_early
-            + [(position.command, (_A1, _A2, _A3, _A3, _A1) + (_F,) * 6 + (_A1,)),
-               (wind.turbulence_advance, (_A1, _A2, _A1)),
-               (wind.turbulence_output, (_A1, _A2, _A1)),
-               (wind.gust_velocity, (_F, _A1, _A1)),
-               (faults.sensors, (_F, _A1, _A1, _A1, _A2)),
-               acc_start]
-            + shared_first
-            + [(plant.derive_inertial, (_A1,)),
-               (plant.arm_update, (_F, _A1)),
-               (position.load_observer, (_A1, _A3, _A3)),
-               (rigid.from_euler, (_A1, _A1)),
-               (wind.turbulence_start, (_A1, _A2, _A1)),
-               (engine._gauss, (_U1,))])
+    Parameters
+    ----------
+    variant : str
+        "plain", a plain run of the paper's kinds (``engine.features_for``); "kinds", a plain
+        run of another kind; "all", ``engine.closed_loop``'s; "tune", the tuner kernel's on the
+        plain loop (``tuning.PLAIN_LOOP``).
+
+    Returns
+    -------
+    list
+        (dispatcher, signature as a tuple of numba types) pairs.
+    """
+    import importlib
+    import json
+
+    from numba.core import types
+
+    names = {k: getattr(types, k) for k in dir(types)}
+    out = []
+    for module, attr, sig in json.loads(_LIST.read_text())[variant]:
+        fn = getattr(importlib.import_module(f"qmadrc.{module}"), attr)
+        out.append((fn, tuple(eval(t, names) for t in sig)))  # noqa: S307 - numba's own reprs, from our file
+    return out
+
+
+_RECORD = """
+import json, sys
+from numba.core import sigutils
+from numba.core.dispatcher import Dispatcher
+KERNELS = ("closed_loop", "tune_kernel")
+done, cuts, active = [], [0], []
+compile_ = Dispatcher.compile
+def compile(self, sig):  # every compile, in the order each ends (a callee before its caller)
+    # What a kernel calls directly, or what Python calls: a kernel's compile loads that from the
+    # cache as a whole, with whatever it calls in turn.
+    wanted = not active or active[-1].py_func.__qualname__.startswith(KERNELS)
+    active.append(self)
+    try:
+        out = compile_(self, sig)
+    finally:
+        active.pop()
+    if self.py_func.__qualname__.startswith(KERNELS):
+        cuts.append(len(done))  # a kernel (the command's own process compiles it): what follows comes after
+    elif wanted:
+        done.append((self, sig))
+    return out
+Dispatcher.compile = compile
+from qmadrc import _precompile
+_precompile._workload(sys.argv[1])
+where = {}
+for m, mod in list(sys.modules.items()):  # each function by the module that defines it, where it can
+    if m.startswith("qmadrc."):
+        for k, v in vars(mod).items():
+            if isinstance(v, Dispatcher) and (id(v) not in where or v.py_func.__module__ == m):
+                where[id(v)] = (m[len("qmadrc."):], k)
+rows = []
+for fn, sig in done[:cuts[-1]][::-1] + done[cuts[-1]:]:
+    if id(fn) not in where:  # a function the package does not name (numba's own, an inner closure)
+        print("unnamed:", fn.py_func.__module__, fn.py_func.__qualname__, file=sys.stderr)
+        continue
+    row = [*where[id(fn)], [repr(t) for t in sigutils.normalize_signature(sig)[0]]]
+    if row not in rows:
+        rows.append(row)
+print(json.dumps(rows))
+"""
+
+
+def _workload(variant: str) -> None:
+    """What a first command of ``variant`` runs (the recording of :func:`generate`)."""
+    from . import engine
+    from .metrics import channel_metrics
+    from .scenario import paper, pick_and_place
+
+    if variant == "tune":
+        from . import tuning
+        from .requirements import Requirements
+
+        prob = tuning.Problem(paper().updated({"controller": tuning.GENERIC_START}), Requirements.load("paper"),
+                              tuning.DesignSpace.make())
+        prob.evaluate([prob.z0])
+        return
+    s = {"plain": paper(), "kinds": paper().updated({"controller": {"kind": "pid"}}), "all": pick_and_place()}[variant]
+    channel_metrics(engine.run(s.compile(), s))
+
+
+def generate(path=_LIST) -> dict:
+    """Record, for every variant, what its first run compiles besides the kernel (a new
+    interpreter each, on an empty cache) and write it to ``path``
+    (``python -m qmadrc._precompile --generate``, after a change to the kernel's callees).
+
+    Parameters
+    ----------
+    path : path-like
+        The file to write (default: the package's ``data/precompile.json``).
+
+    Returns
+    -------
+    dict
+        Variant -> list of (module, function, signature as numba's type reprs).
+    """
+    import json
+    import tempfile
+
+    out = {}
+    for variant in VARIANTS:
+        with tempfile.TemporaryDirectory() as d:
+            r = subprocess.run([sys.executable, "-c", _RECORD, variant], env=dict(os.environ, NUMBA_CACHE_DIR=d),
+                               capture_output=True, text=True, check=True)
+        out[variant] = json.loads(r.stdout.strip().splitlines()[-1])
+    Path(path).write_text("{\n" + ",\n".join(  # one function a line: a change reads as one
+        f"{json.dumps(v)}: [\n" + ",\n".join(f"  {json.dumps(row)}" for row in rows) + "\n]"
+        for v, rows in out.items()) + "\n}\n")
+    return out
 
 
 def needed() -> bool:
@@ -154,18 +196,6 @@ class _Forked:
         self.pid = None
 
 
-def _forkable() -> bool:
-    # Forking is safe while this process runs one thread and numba has started no worker threads
-    # (the CLI's state when it starts; a test or a notebook calling it may have more).
-    if not (sys.platform.startswith("linux") and hasattr(os, "fork")) or threading.active_count() != 1:
-        return False
-    try:
-        from numba.np.ufunc import parallel
-    except ImportError:  # pragma: no cover - an internal of numba's moved: spawn instead
-        return False
-    return not getattr(parallel, "_is_initialized", True)
-
-
 def _refresh() -> None:
     try:  # numba loads its typing and lowering registries on a first compile (0.5 s)
         from numba.core.registry import cpu_target
@@ -177,9 +207,18 @@ def _refresh() -> None:
 
 
 def _fork():
+    """The forked compiling process, or None where :func:`qmadrc.speedups.fork` forks none."""
+    from . import speedups
+
+    if not speedups.fork_safe():
+        return None
     _refresh()  # loaded once, for both processes: this one needs them for its own compile anyway
     r, w = os.pipe()
-    pid = os.fork()
+    pid = speedups.fork()
+    if pid is None:
+        os.close(r)
+        os.close(w)
+        return None
     if pid == 0:  # the child: compile the variant's callees, then exit without running this process's exit code
         code = 1
         try:
@@ -202,14 +241,17 @@ def _fork():
 
 
 def start():
-    """Start the compiling process (None where it cannot help: a single core): forked from this
-    one where that is safe, else a new interpreter that imports the package meanwhile. It
-    waits for :func:`tell` to name the variant."""
-    if cores() < 2:
+    """Start the compiling process (None where it cannot help: a single core, or switched off
+    by ``QMADRC_SPEEDUPS=0``): forked from this one where that is safe
+    (:func:`qmadrc.speedups.fork_safe`), else a new interpreter that imports the package
+    meanwhile. It waits for :func:`tell` to name the variant."""
+    from . import speedups
+
+    if cores() < 2 or not speedups.enabled():
         return None
-    if _forkable():
-        with contextlib.suppress(OSError):
-            return _fork()
+    forked = _fork()
+    if forked is not None:
+        return forked
     try:
         return subprocess.Popen([sys.executable, "-m", "qmadrc._precompile"], stdin=subprocess.PIPE,
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, text=True)
@@ -263,4 +305,7 @@ def main(variant: str | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1] if len(sys.argv) > 1 else None)
+    if sys.argv[1:] == ["--generate"]:
+        generate()
+    else:
+        main(sys.argv[1] if len(sys.argv) > 1 else None)

@@ -10,7 +10,8 @@ all. So the program raises that threshold for its life. Objects freed by referen
 comes once the live containers have grown by ``THRESHOLD``. A long-lived process whose start-up
 is over (``qmadrc serve``) calls :func:`settle`.
 
-Only the program's entry sets this: importing or calling the library leaves the collector alone.
+Only the program's entry sets this: importing or calling the library leaves the collector alone;
+``QMADRC_SPEEDUPS=0`` (:mod:`qmadrc.speedups`) leaves it alone in the program too.
 """
 
 from __future__ import annotations
@@ -24,11 +25,24 @@ _default: tuple | None = None  # the thresholds main() replaced, while its polic
 def main() -> int:
     """Run the command line under the program's collection policy; its exit code."""
     global _default
-    _default = gc.get_threshold()
-    gc.set_threshold(THRESHOLD, *_default[1:])
+    if _policy():
+        _default = gc.get_threshold()
+        gc.set_threshold(THRESHOLD, *_default[1:])
     from .cli import console  # (after the policy: this import is most of the start-up)
 
     return console()
+
+
+def _policy() -> bool:
+    """Whether the program's collection policy is on (the start-up tricks' switch; a bad value
+    of it leaves the defaults, and the command line reports it)."""
+    from . import speedups
+    from .errors import ParameterError
+
+    try:
+        return speedups.enabled()
+    except ParameterError:
+        return False
 
 
 def settle() -> None:

@@ -22,7 +22,6 @@ import warnings
 
 from . import __version__, arm
 from .channels import BY_NAME
-from ._machine import cores
 from ._output import check_out, staged
 from .errors import ParameterError, ScenarioError, ScenarioWarning, SimulationDiverged, show
 from .scenario import PRESETS, Scenario, show_toml
@@ -154,9 +153,11 @@ def _start_precompiling(variant: str | None = None) -> None:
     if not _cold:
         _cold.append(cold)
     if not _helper and cold:
-        _helper.append(_precompile.start())
-        if variant is not None:
-            _precompile.tell(_helper[0], variant)
+        proc = _precompile.start()  # (None: one core, or QMADRC_SPEEDUPS=0)
+        if proc is not None:
+            _helper.append(proc)
+            if variant is not None:
+                _precompile.tell(proc, variant)
 
 
 def _stop_precompiling() -> None:
@@ -222,7 +223,7 @@ def cmd_simulate(args) -> int:
     if not args.no_figures:
         from ._figproc import FigureProcess
 
-        drawer = FigureProcess(scenario, busy=bool(_helper))  # gets ready while this process simulates
+        drawer = FigureProcess()  # imports matplotlib while this process simulates
     try:
         return _simulate(args, scenario, drawer, problem)
     finally:
@@ -319,7 +320,7 @@ def _write(out, args, scenario, drawer, result, wall, diverged=None):
             bounce = _run(fig5())[0] if scenario.mission is None else None
             (tmp / "figures").mkdir()
             drawer.draw(result, bounce, tmp / "figures")  # drawn there while this process writes the rest
-        result.to_csv(tmp / "timeseries.csv", processes=1 if drawn else cores())
+        result.to_csv(tmp / "timeseries.csv")
         (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2))
         scenario.save(tmp / "scenario.toml")
         if drawn:
@@ -390,7 +391,7 @@ def cmd_figures(args) -> int:
     problem = scenario.compile()  # its refusals before anything is said or started
     drop = " and the Fig. 5 open-loop drop" if scenario.mission is None else ""
     _say(f"simulating '{scenario.name}'{drop} ...")
-    drawer = FigureProcess(scenario, busy=bool(_helper))  # gets ready while this process simulates
+    drawer = FigureProcess()  # imports matplotlib while this process simulates
     try:
         result, _ = _run(scenario, problem=problem)
         bounce = _run(fig5())[0] if scenario.mission is None else None  # (plots.PAPER_ONLY)
@@ -739,6 +740,9 @@ def main(argv=None) -> int:
         _say(f"qmadrc: warning: {message}")
 
     try:
+        from . import speedups
+
+        speedups.enabled()  # a bad QMADRC_SPEEDUPS is bad input, before anything starts
         with warnings.catch_warnings():
             warnings.simplefilter("always", ScenarioWarning)
             warnings.showwarning = warn
@@ -766,11 +770,14 @@ def main(argv=None) -> int:
 def console() -> int:
     """The ``qmadrc`` program (``python -m qmadrc``): :func:`main` in a process of its own."""
     rc = main()
-    # Exiting, the interpreter collects garbage over every object still alive (numba's and
-    # matplotlib's: about 0.2 s of a 1 s command). Frozen, they are only freed.
-    import gc
+    from . import _program
 
-    gc.freeze()
+    if _program._policy():
+        # Exiting, the interpreter collects garbage over every object still alive (numba's and
+        # matplotlib's: about 0.2 s of a 1 s command). Frozen, they are only freed.
+        import gc
+
+        gc.freeze()
     return rc
 
 

@@ -20,17 +20,14 @@ built from the run's own scenario (name, controller, gains, disturbances, sensor
 Speed: each curve is drawn from at most ``_MAX_POINTS`` points (min/max decimation per bucket,
 so spikes stay), and the axes are placed by :func:`_arrange` from the measured extents of their
 labels, which is one text-measuring pass instead of ``tight_layout``'s full extra layout.
-``paper_figures(..., workers=N)`` draws the figures in N forked processes (Linux), split by
-their drawing cost; the files are the same bytes as drawn in one process. A
-:class:`PreparedFigures` does, before the runs exist, the part that needs none of them (every
-figure's frame: figure, axes and ticks; Fig. 2 whole), which ``paper_figures(..., prepared=)``
-then takes: ``qmadrc simulate``'s figure process does it while the kernel compiles or runs.
+``paper_figures(..., workers=N)`` draws the figures in N forked processes (where a fork is
+safe: :func:`qmadrc.speedups.fork_safe`), split by their drawing cost; the files are the same
+bytes as drawn in one process.
 """
 
 from __future__ import annotations
 
 import contextlib
-import io
 import math
 import textwrap
 from pathlib import Path
@@ -48,7 +45,7 @@ from .disturbances import G_MAX, GroundEffect, ground_effect_curve, ground_effec
 from .params import Vehicle
 
 __all__ = ["CHANNELS", "fig_ground_effect", "fig_bounce", "fig_state", "fig_disturbance", "fig_control",
-           "fig_overview", "paper_figures", "PendingFigures", "PreparedFigures", "fig_requirements", "fig_convergence",
+           "fig_overview", "paper_figures", "PendingFigures", "fig_requirements", "fig_convergence",
            "FIGSIZE", "DPI"]
 
 FIGSIZE = (7.0, 4.0)  # inches, single figures with one panel
@@ -130,39 +127,17 @@ _FRAMES = {
     "bounce": ((FIGSIZE[0], FIGSIZE[1] * 1.25), DPI, (None, 0)),
     "overview": ((16.0, 15.0), OVERVIEW_DPI, _overview_sharing()),
 }
-# Ticks made per axis of a frame built ahead of its data (a draw makes more if it needs them,
-# and leaves unused ones undrawn): the paper's figures use 6 to 9.
-_AHEAD_TICKS = 8
 
 
-def _frame_steps(kind: str, ticks: int = 0):
-    """Build a frame, yielding after each axes; returns ``(fig, axes)``."""
+def _frame(kind: str):
+    """A new ``(fig, axes)`` of ``kind``."""
     figsize, dpi, share = _FRAMES[kind]
-    # The style is entered for each piece, never across a yield: a suspended generator would
-    # leave it in force for everyone (and restore it whenever the generator is collected).
-    with _style():  # the ticks take their label sizes from the style
+    with _style():  # the axes take their tick label sizes from the style
         fig = _figure(figsize, dpi)
-    axes = []
-    for s in share:
-        with _style():
+        axes = []
+        for s in share:
             axes.append(_axes(fig, sharex=None if s is None else axes[s]))
-            if ticks:
-                axes[-1].xaxis.get_major_ticks(ticks)
-                axes[-1].yaxis.get_major_ticks(ticks)
-        yield
     return fig, axes
-
-
-def _frame(kind: str, frame=None):
-    """``frame`` if one was built ahead, else a new ``(fig, axes)`` of ``kind``."""
-    if frame is not None:
-        return frame
-    steps = _frame_steps(kind)
-    while True:
-        try:
-            next(steps)
-        except StopIteration as done:
-            return done.value
 
 
 def _decimate(t, y, n: int = _MAX_POINTS):
@@ -594,11 +569,11 @@ def fig_ground_effect(scenario=None) -> Figure:
     return _ground_effect(scenario)
 
 
-def _ground_effect(scenario, frame=None) -> Figure:
+def _ground_effect(scenario) -> Figure:
     veh, ge = _vehicle_ge(scenario)
     r, rho, h = veh.rotor_radius, ge.rho, ge.skid_height
     with _style():
-        fig, (ax,) = _frame("one", frame)
+        fig, (ax,) = _frame("one")
         zp = ground_effect_pole(r, rho)
         zr = np.concatenate([np.linspace(1e-4, 1.0, 4000), np.linspace(1.0, 5.0, 800)[1:]])
         G = ground_effect_curve(zr, r, rho)
@@ -638,14 +613,14 @@ def fig_bounce(result) -> Figure:
     return _bounce(result)
 
 
-def _bounce(result, frame=None) -> Figure:
+def _bounce(result) -> Figure:
     sc = _scenario_of(result)
     veh, ge = _vehicle_ge(sc)
     t, z = result.t, result["z"]
     zr = np.maximum(z, 0.0) + ge.skid_height
     G = ground_effect_curve(zr, veh.rotor_radius, ge.rho) if (sc is None or ge.enabled) else np.ones_like(z)
     with _style():
-        fig, (ax, ax2) = _frame("bounce", frame)
+        fig, (ax, ax2) = _frame("bounce")
         ax.axhspan(min(-0.05, z.min() - 0.05), 0.0, color="0.8", label="ground (skids touching, z = 0)")
         ax.axhline(0.0, color="k", lw=1.0)
         _plot(ax, t, z, color="C0", lw=1.6, label="skid height z")
@@ -676,16 +651,16 @@ def _bounce(result, frame=None) -> Figure:
         return _finish(fig, _describe(sc), notes, grid=[[[(ax, 2.0), (ax2, 1.0)]]])
 
 
-def _single(kind, result, channel, frame=None) -> Figure:
+def _single(kind, result, channel) -> Figure:
     _channel(channel)
     ch = channel.strip().lower()
     with _style():
         if kind == "disturbance":
-            fig, (ax,) = _frame("one", frame)
+            fig, (ax,) = _frame("one")
             notes = _draw_disturbance(ax, result, ch)
             grid = [[[(ax, 1.0)]]]
         else:
-            fig, (ax, sub) = _frame("pair", frame)
+            fig, (ax, sub) = _frame("pair")
             notes = (_draw_state if kind == "state" else _draw_control)(ax, sub, result, ch)
             grid = [[[(ax, _SUB_RATIO), (sub, 1.0)]]]
         return _finish(fig, _describe(_scenario_of(result), ch), notes, grid=grid)
@@ -718,10 +693,10 @@ def fig_overview(result) -> Figure:
     return _overview(result)
 
 
-def _overview(result, frame=None) -> Figure:
+def _overview(result) -> Figure:
     with _style():
         # All axes first, then the drawing: an axes added to a figure full of artists is slow.
-        fig, axes = _frame("overview", frame)
+        fig, axes = _frame("overview")
         grid = []
         for i in range(len(CHANNELS)):
             a, d, b, sa, sb = axes[5 * i: 5 * i + 5]
@@ -739,20 +714,16 @@ def _overview(result, frame=None) -> Figure:
 
 
 def _paper_specs() -> list:
-    """(file name, frame kind, drawing cost, the frame's part of it, maker(result, bounce, frame))
-    of every paper figure, in the order written. Costs are relative (1: about 0.12 s here, the
-    best of five draws of each figure)."""
-    specs = [("fig02_ground_effect.png", "one", 1.0, 0.1, lambda r, b, f: _ground_effect(_scenario_of(r), f)),
-             ("fig05_bounce.png", "bounce", 0.95, 0.2, lambda r, b, f: _bounce(b, f))]
+    """(file name, drawing cost, maker(result, bounce)) of every paper figure, in the order
+    written. Costs are relative (1: about 0.12 s here, the best of five draws of each figure)."""
+    specs = [("fig02_ground_effect.png", 1.0, lambda r, b: _ground_effect(_scenario_of(r))),
+             ("fig05_bounce.png", 0.95, lambda r, b: _bounce(b))]
     for ch in CHANNELS:
         n_s, n_d, n_c = _CH[ch]["figs"]
-        specs += [(f"fig{n_s:02d}_{ch}_state.png", "pair", 1.0, 0.2,
-                   lambda r, b, f, ch=ch: _single("state", r, ch, f)),
-                  (f"fig{n_d:02d}_{ch}_disturbance.png", "one", 0.8, 0.1,
-                   lambda r, b, f, ch=ch: _single("disturbance", r, ch, f)),
-                  (f"fig{n_c:02d}_{ch}_control.png", "pair", 1.1, 0.2,
-                   lambda r, b, f, ch=ch: _single("control", r, ch, f))]
-    specs.append(("overview.png", "overview", 9.0, 2.4, lambda r, b, f: _overview(r, f)))
+        specs += [(f"fig{n_s:02d}_{ch}_state.png", 1.0, lambda r, b, ch=ch: _single("state", r, ch)),
+                  (f"fig{n_d:02d}_{ch}_disturbance.png", 0.8, lambda r, b, ch=ch: _single("disturbance", r, ch)),
+                  (f"fig{n_c:02d}_{ch}_control.png", 1.1, lambda r, b, ch=ch: _single("control", r, ch))]
+    specs.append(("overview.png", 9.0, lambda r, b: _overview(r)))
     return specs
 
 
@@ -767,73 +738,11 @@ def _skipped(scenario, bounce_result=True) -> set:
     return skip | ({"fig05_bounce.png"} if bounce_result is None else set())
 
 
-def _paper_jobs(result, bounce_result, prepared=None) -> list:
-    """(file name, maker, relative drawing cost left) of every figure, in the order written. A
-    maker returns a Figure, or the PNG bytes of a figure ``prepared`` drew ahead."""
-    jobs = []
+def _paper_jobs(result, bounce_result) -> list:
+    """(file name, maker, relative drawing cost) of every figure, in the order written."""
     skip = _skipped(_scenario_of(result), bounce_result)
-    for name, _, cost, frame_cost, make in _paper_specs():
-        if name in skip:
-            continue
-        png = prepared.png(name, result) if prepared is not None else None
-        if png is not None:
-            jobs.append((name, lambda png=png: png, 0.05))
-            continue
-        frame = prepared.frame(name) if prepared is not None else None
-        jobs.append((name, lambda make=make, frame=frame: make(result, bounce_result, frame),
-                     cost - (frame_cost if frame is not None else 0.0)))
-    return jobs
-
-
-class PreparedFigures:
-    """The part of the paper's figures that needs no run, done ahead by the process that will
-    draw them while another one simulates: every figure's frame (figure, axes and their ticks),
-    and Fig. 2 whole, which needs only the scenario.
-
-    Call :meth:`step` until it returns False (or the runs arrive), then pass this to
-    :func:`paper_figures`, which takes what is done; the files are the same bytes either way.
-    Fig. 2 drawn ahead is used only for a result of an equal scenario.
-    """
-
-    def __init__(self, scenario=None):
-        self._scenario = scenario
-        self._frames = {}
-        self._png = {}
-        self._steps = self._work()
-
-    def _work(self):
-        skip = _skipped(self._scenario)
-        specs = {spec[0]: spec for spec in _paper_specs() if spec[0] not in skip}
-        fig2 = "fig02_ground_effect.png"
-        if self._scenario is not None and fig2 in specs:
-            buf = io.BytesIO()
-            _save(_ground_effect(self._scenario), buf)
-            self._png[fig2] = buf.getvalue()
-            yield
-        # The overview's frame first: the largest, and its figure the longest to draw.
-        order = ["overview.png"] + [n for n in specs if n not in ("overview.png", fig2)]
-        for name in order:
-            self._frames[name] = yield from _frame_steps(specs[name][1], _AHEAD_TICKS)
-
-    def step(self) -> bool:
-        """Do the next piece of the work (one axes' worth, or Fig. 2: up to about 0.3 s);
-        False once all is done."""
-        try:
-            next(self._steps)
-        except StopIteration:
-            return False
-        return True
-
-    def frame(self, name: str):
-        """The frame built for figure ``name`` (taken: a frame is drawn once), or None."""
-        return self._frames.pop(name, None)
-
-    def png(self, name: str, result):
-        """The PNG bytes of figure ``name`` drawn ahead from ``result``'s scenario, or None."""
-        png = self._png.get(name)
-        if png is None or _scenario_of(result) != self._scenario:
-            return None
-        return png
+    return [(name, lambda make=make: make(result, bounce_result), cost)
+            for name, cost, make in _paper_specs() if name not in skip]
 
 
 def _save(fig: Figure, path) -> None:
@@ -848,10 +757,7 @@ def _draw(jobs, out: Path) -> None:
     # time, but it is process-wide state a library call must not touch).
     for name, make, _ in jobs:
         fig = make()
-        if isinstance(fig, bytes):
-            (out / name).write_bytes(fig)
-        else:
-            _save(fig, out / name)
+        _save(fig, out / name)
         del fig
 
 
@@ -884,10 +790,10 @@ def _split(jobs, n: int) -> list:
 
 
 def _worker_count(workers) -> int:
-    """Processes to draw in: 1 unless ``workers`` asks for more and fork is the safe, cheap way
-    to get them (Linux: the children inherit matplotlib, its font caches and the results)."""
-    import multiprocessing
-    import sys
+    """Processes to draw in: 1 unless ``workers`` asks for more and a fork is safe
+    (:func:`qmadrc.speedups.fork_safe`: the children inherit matplotlib, its font caches and
+    the results) and not switched off (``QMADRC_SPEEDUPS=0``)."""
+    from . import speedups
 
     if workers is None:
         from ._machine import cores
@@ -895,7 +801,7 @@ def _worker_count(workers) -> int:
         workers = min(cores(), 4)
     if not isinstance(workers, int) or isinstance(workers, bool) or workers < 1:
         raise ValueError(f"workers must be a positive integer or None, got {workers!r}")
-    if workers > 1 and (not sys.platform.startswith("linux") or "fork" not in multiprocessing.get_all_start_methods()):
+    if workers > 1 and not (speedups.enabled() and speedups.fork_safe()):
         return 1
     return workers
 
@@ -936,8 +842,7 @@ class PendingFigures:
                 p.join()
 
 
-def paper_figures(result, bounce_result, outdir, workers: int | None = 1, wait: bool = True,
-                  prepared: PreparedFigures | None = None):
+def paper_figures(result, bounce_result, outdir, workers: int | None = 1, wait: bool = True):
     """Write Figs. 2, 5-17 and ``overview.png`` into ``outdir`` (created); returns the paths in order.
 
     ``result`` is a closed-loop run (the paper's experiment: ``qmadrc.scenario.paper``);
@@ -947,16 +852,18 @@ def paper_figures(result, bounce_result, outdir, workers: int | None = 1, wait: 
     experiment, not the mission.
 
     ``workers``: processes drawing at once (None: one per available core, at most 4). More
-    than one forks worker processes (Linux only; elsewhere the figures are drawn in this
-    process, one after the other); the files are the same whatever the count. A group of
+    than one forks worker processes where a fork is safe (Linux, this process's only thread
+    running: :func:`qmadrc.speedups.fork_safe`) and ``QMADRC_SPEEDUPS`` is not 0; elsewhere
+    the figures are drawn in this process, one after the other. The files are the same
+    whatever the count. A group of
     figures a worker fails to write is redrawn here (raising if drawing fails here too).
     ``wait=False`` returns at once a :class:`PendingFigures` (its ``wait()`` gives the paths),
     so that the caller can do other work meanwhile; with one worker the figures are drawn
-    before it returns. ``prepared``: the work a :class:`PreparedFigures` did ahead, taken.
+    before it returns.
     """
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = _paper_jobs(result, bounce_result, prepared)
+    jobs = _paper_jobs(result, bounce_result)
     paths = [out / name for name, _, _ in jobs]
     n = _worker_count(workers)
     if n == 1:

@@ -2,11 +2,7 @@
 
 from __future__ import annotations
 
-import contextlib
 import csv
-import os
-import signal
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -39,34 +35,18 @@ class Result:
     def t(self) -> np.ndarray:
         return self["t"]
 
-    def to_csv(self, path, processes: int = 1) -> None:
+    def to_csv(self, path) -> None:
         """Write the signals as CSV: the column names, then one row per sample, floats as their
         repr (exact).
 
-        ``processes`` > 1 formats the rows in that many processes at once, forked (Linux; one
-        process elsewhere); the file is the same bytes.
+        Parameters
+        ----------
+        path : path-like
+            The file to write (replaced if it exists).
         """
-        path = Path(path)
-        chunks = _chunks(len(self.data), _processes(processes))
-        children = []
-        try:
-            for a, b in chunks[1:]:
-                children.append(_fork_rows(self.data[a:b]))
-            mine = _rows(self.data[slice(*chunks[0])])
-            with path.open("w", newline="") as f:
-                csv.writer(f).writerow(self.columns)
-                f.write(mine)
-                del mine
-                for (a, b), child in zip(chunks[1:], children):
-                    part = child.rows()
-                    if part is None:  # the child failed: its part is formatted here
-                        f.write(_rows(self.data[a:b]))
-                    else:
-                        f.flush()
-                        f.buffer.write(part)
-        finally:
-            for child in children:
-                child.stop()
+        with Path(path).open("w", newline="") as f:
+            csv.writer(f).writerow(self.columns)
+            f.write(_rows(self.data))
 
     @classmethod
     def read_csv(cls, path) -> "Result":
@@ -78,61 +58,5 @@ class Result:
 
 def _rows(data: np.ndarray) -> str:
     # repr-exact floats keep the file a faithful record of the run; tolist() and one join per
-    # row write the same bytes as csv.writer in two thirds of the time. float repr is most of
-    # the cost, hence the processes.
+    # row write the same bytes as csv.writer in two thirds of the time.
     return "".join([",".join(map(repr, row)) + "\r\n" for row in data.tolist()])
-
-
-def _processes(n) -> int:
-    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
-        raise ValueError(f"processes must be a positive integer, got {n!r}")
-    return n if n == 1 or hasattr(os, "fork") and sys.platform.startswith("linux") else 1
-
-
-def _chunks(m: int, n: int) -> list:
-    """``n`` contiguous (start, stop) row ranges covering ``m`` rows (fewer if rows are few)."""
-    n = max(1, min(n, m // 1000))  # for fewer rows per process a fork saves next to nothing
-    edges = [m * k // n for k in range(n + 1)]
-    return list(zip(edges[:-1], edges[1:]))
-
-
-class _Child:
-    """A forked process formatting rows into a pipe."""
-
-    def __init__(self, pid: int, fd: int):
-        self.pid, self.fd = pid, fd
-
-    def rows(self) -> bytes | None:
-        """Its rows (ASCII), or None if it failed."""
-        with os.fdopen(self.fd, "rb") as f:
-            self.fd = None
-            data = f.read()
-        _, status = os.waitpid(self.pid, 0)
-        self.pid = None
-        return data if status == 0 else None
-
-    def stop(self) -> None:
-        if self.fd is not None:
-            os.close(self.fd)
-            self.fd = None
-        if self.pid is not None:
-            with contextlib.suppress(OSError):
-                os.kill(self.pid, signal.SIGKILL)
-                os.waitpid(self.pid, 0)
-            self.pid = None
-
-
-def _fork_rows(data: np.ndarray) -> _Child:
-    r, w = os.pipe()
-    pid = os.fork()
-    if pid == 0:  # the child: its text into the pipe, and out without any of the parent's exit work
-        code = 1
-        try:
-            os.close(r)
-            with os.fdopen(w, "wb") as f:
-                f.write(_rows(data).encode())
-            code = 0
-        finally:
-            os._exit(code)
-    os.close(w)
-    return _Child(pid, r)

@@ -4,6 +4,7 @@
     python benchmarks/run.py --quick    # a few minutes
     python benchmarks/run.py --waits    # only what a user waits for (commands, tuning)
     python benchmarks/run.py --waits --fresh-venv   # the same in a new venv with only `pip install .`
+    python benchmarks/run.py --speedups --fresh-venv   # QMADRC_SPEEDUPS=1 / 0 / the release, side by side
 
 Everything is measured in this one run on this machine, baselines included:
 - compile time in a fresh process with an empty numba cache, and again with the cache warm;
@@ -410,6 +411,66 @@ def user_waits(baseline: str = BASELINE, repeat: int = 3, strict: bool = True) -
     return rows
 
 
+SPEEDUPS_RELEASE = "afdf3be"  # the release before the start-up tricks went behind QMADRC_SPEEDUPS (issue 27)
+NOISY = ["--set", "sensors.noise_phi=0.002", "--set", "sensors.noise_theta=0.002", "--set", "sensors.noise_psi=0.003",
+         "--set", "sensors.noise_z=0.01", "--set", "sensors.seed=7"]
+
+
+SPEEDUPS_CASES = (("simulate", ["simulate"], (True, False)),
+                  ("simulate_no_figures", ["simulate", "--no-figures"], (True, False)),
+                  ("simulate_noisy", ["simulate", *NOISY], (True, False)),
+                  ("tune", ["tune", "--requirements", "paper", "--start", "generic", "--quiet"], (True,)))
+
+
+def speedups_switch(release: str = SPEEDUPS_RELEASE, repeat: int = 3, cases=SPEEDUPS_CASES) -> dict:
+    """The start-up tricks' worth (qmadrc.speedups): this tree with ``QMADRC_SPEEDUPS`` 1 and 0,
+    and ``release``, side by side (the three alternate within each repeat; the median of
+    ``repeat``), for the first (an empty numba cache of its own) and a warm ``simulate --out
+    DIR`` with figures, without, a noisy one, and a first ``tune`` (``cases``: (label, the
+    command's arguments, (True: the first, False: a warm one))). Wall and CPU seconds (the
+    CPU of every process the command starts: what a trick's second process costs)."""
+    import resource
+    import statistics
+
+    rows = {"release": release}
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        arc = subprocess.run(["git", "-C", str(REPO), "archive", release, "src"], capture_output=True, check=True)
+        (tmp / "release").mkdir()
+        subprocess.run(["tar", "-x", "-C", str(tmp / "release")], input=arc.stdout, check=True)
+        configs = {"on": (REPO / "src", "1"), "off": (REPO / "src", "0"), "release": (tmp / "release" / "src", "1")}
+        for src, _ in configs.values():
+            _bytecode(src)
+        for label, args, colds in cases:
+            for cold in colds:
+                warm = {k: tmp / f"warm-{k}" for k in configs}
+                wall, cpu = {k: [] for k in configs}, {k: [] for k in configs}
+                for i in range(repeat + (0 if cold else 1)):  # warm: a first round fills the caches
+                    for k, (src, on) in configs.items():
+                        env = dict(os.environ, PYTHONPATH=str(src), QMADRC_SPEEDUPS=on,
+                                   NUMBA_CACHE_DIR=str(tempfile.mkdtemp(dir=tmp) if cold else warm[k]))
+                        r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+                        t = time.perf_counter()
+                        subprocess.run([sys.executable, "-m", "qmadrc", *args, "--out", str(tmp / f"out-{k}"),
+                                        "--force"], env=env, check=False, capture_output=True)
+                        dt = time.perf_counter() - t
+                        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+                        if cold or i > 0:
+                            wall[k].append(dt)
+                            cpu[k].append(r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime)
+                key = ("cold_" if cold else "warm_") + label
+                rows[key] = {k: {"wall_s": statistics.median(wall[k]), "cpu_s": statistics.median(cpu[k]),
+                                 "walls": wall[k]} for k in configs}
+                print(f"  {key}: " + ", ".join(f"{k} {v['wall_s']:.2f} s (cpu {v['cpu_s']:.2f})"
+                                               for k, v in rows[key].items()), flush=True)
+    return rows
+
+
+def _speedups_table(w: dict) -> list:
+    return [(f"{key} {k} wall / cpu [s]", v[m]) for key, row in w.items() if isinstance(row, dict) and "on" in row
+            for k, v in row.items() for m in ("wall_s", "cpu_s")]
+
+
 def _waits_table(w: dict) -> list:
     out = []
     for label, what in (("simulate_figures", "warm `simulate --out DIR`, all figures"),
@@ -528,6 +589,8 @@ def main(argv=None):
     ap.add_argument("--campaigns", action="store_true", help="only the campaign rows (issue 12)")
     ap.add_argument("--compile", action="store_true", help="only the first-run (compile) rows")
     ap.add_argument("--web", action="store_true", help="only the browser page's latencies (issue 14)")
+    ap.add_argument("--speedups", action="store_true",
+                    help="only the start-up tricks' worth: QMADRC_SPEEDUPS=1 / 0 / the release, side by side")
     ap.add_argument("--baseline", default=BASELINE, help="git commit the waits are compared with")
     ap.add_argument("--out", default=str(HERE / "latest.json"))
     ap.add_argument("--fresh-venv", action="store_true",
@@ -536,7 +599,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.fresh_venv and not os.environ.get(IN_VENV):
         rest = [a for a in (sys.argv[1:] if argv is None else argv) if a != "--fresh-venv"]
-        extras = "" if (args.waits or args.compile) else "[dask,web]"
+        extras = "" if (args.waits or args.compile or args.speedups) else "[dask,web]"
         raise SystemExit(_in_fresh_venv(rest + ["--out", str(Path(args.out).resolve())], extras))
     suffix = "_fresh_venv" if os.environ.get(IN_VENV) else ""
     import numba
@@ -547,7 +610,9 @@ def main(argv=None):
              lambda: user_waits(args.baseline, repeat=3, strict=True), _waits_table),
             (args.campaigns, "campaigns", "campaigns", campaigns, _campaign_table),
             (args.compile, "compile", "compile (fresh processes)", compile_times, _compile_table),
-            (args.web, "web", "the browser page's latencies", web.measure, web.table)):
+            (args.web, "web", "the browser page's latencies", web.measure, web.table),
+            (args.speedups, "speedups", "the start-up tricks, on / off / the release", speedups_switch,
+             _speedups_table)):
         if flag:  # only these rows, merged into the report file
             print(f"{what} ...", flush=True)
             rows = measure()

@@ -3,7 +3,7 @@
 ``QMADRC_SPEEDUPS=0`` in the environment gives the plain path: no fork, no helper process, the
 collector's defaults; ``QMADRC_SPEEDUPS=1`` (or unset) the tricks below. The results and the
 files written are the same bytes either way (tests/test_program.py); only the waits differ
-(docs/performance.md has the measurements that decided what stays).
+(docs/performance.md).
 
 The tricks, each only in the ``qmadrc`` program (a library call gets none of them unless it
 asks, as ``plots.paper_figures(workers=2)`` does):
@@ -14,8 +14,10 @@ asks, as ``plots.paper_figures(workers=2)`` does):
   matplotlib meanwhile and draws while this process writes the other files
   (:mod:`qmadrc._figproc`), and the processes ``plots.paper_figures`` draws in.
 
-Every fork goes through :func:`fork`, which forks only where :func:`fork_safe` holds and
-otherwise returns None: the caller then does the work itself, in this process.
+Every fork is made only where :func:`fork_safe` holds: the compiling and figure processes fork
+through :func:`fork`, which otherwise returns None, and ``paper_figures`` checks it before it
+starts its workers; where it does not hold, the caller does the work itself, in this process.
+What each trick was measured to be worth, and the tricks measured and deleted: docs/performance.md.
 """
 
 from __future__ import annotations

@@ -62,7 +62,7 @@ def test_captions_name_the_pid_and_a_model_that_differs_from_the_vehicle():
     from qmadrc import plots
 
     s = Scenario.from_toml("[controller]\nkind = 'pid'\n[controller.model]\nmass = 2.2\n[simulation]\nduration = 0.2\n")
-    text = plots._describe(s, "altitude")
+    text = plots.describe(s, "altitude")
     assert "PID with anti-windup" in text and "ki 10.057" in text
     assert "the controller's model differs: mass 2.2 (true 2)" in text
     assert "open loop" not in text
@@ -134,14 +134,7 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 # Private names used across modules that only the kernel rewrite can remove: the module that
 # owns the name (engine, tuning) or the one that uses it (tuning) is being rewritten by the lead.
 # (user, "owner.name"): empty this as those files land.
-PRIVATE_ALLOWED = {
-    ("qmadrc.app._precompile", "qmadrc.sim.engine._gauss"),  # lead: kernel rewrite (engine.py owns _gauss)
-    # issue 27 step 4: per-controller-kind descriptions replace plots._describe and plots._gains
-    ("qmadrc.studies.landing", "qmadrc.figures.plots._describe"),
-    ("qmadrc.figures.plots_analysis", "qmadrc.figures.plots._describe"),
-    ("qmadrc.figures.plots_arm", "qmadrc.figures.plots._describe"),
-    ("qmadrc.figures.plots_mission", "qmadrc.figures.plots._describe"),
-}
+PRIVATE_ALLOWED: set = set()  # (empty: every helper used across modules is public)
 
 
 def _modules() -> dict:
@@ -322,7 +315,7 @@ def test_old_names_run_with_python_m_and_the_top_level_holds_only_the_cross_cutt
                        timeout=120)
     assert p.returncode == 0 and p.stdout.startswith("qmadrc "), p.stderr
     top = sorted(f.name for f in (SRC / "qmadrc").iterdir() if f.suffix == ".py")
-    assert top == ["__init__.py", "__main__.py", "_cache.py", "_machine.py", "_output.py", "errors.py"]
+    assert top == ["__init__.py", "__main__.py", "_cache.py", "_machine.py", "_output.py", "errors.py", "speedups.py"]
     folders = sorted(f.name for f in (SRC / "qmadrc").iterdir() if (f / "__init__.py").is_file())
     assert folders == ["app", "blocks", "config", "control", "figures", "model", "sim", "studies"]
     for f in folders:  # each folder's docstring states its role and names its modules
@@ -357,7 +350,7 @@ def test_from_sim_up_a_folder_imports_only_the_folders_below_it():
     assert not UPWARD_ALLOWED - up, f"allowed upward imports that are gone: {sorted(UPWARD_ALLOWED - up)}"
     tops = {m for m in _modules() if _layer(m) < 0}
     assert tops == {"qmadrc", "qmadrc.__main__", "qmadrc.errors", "qmadrc._cache", "qmadrc._machine",
-                    "qmadrc._output"}
+                    "qmadrc._output", "qmadrc.speedups"}
     # The top level serves every layer and imports none (the program's entry points at app).
     assert all(_layer(t) < 0 for m in tops - {"qmadrc.__main__"} for t in graph[m])
 

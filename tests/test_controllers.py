@@ -146,19 +146,19 @@ def test_captions_are_the_kinds_own_words():
     }
     for kind, text in cases.items():
         s = paper().updated({"controller": {"kind": kind}})
-        assert plots._describe(s, "roll") == f"scenario 'paper': {text}; disturbances: drag, ground effect " \
+        assert plots.describe(s, "roll") == f"scenario 'paper': {text}; disturbances: drag, ground effect " \
                                              f"(rho 8.6), wind, CoM coupling; ideal sensors.", kind
-    assert plots._describe(fig5()).startswith("scenario 'fig5': no controller (open loop, U1..U4 = 18.639 N")
+    assert plots.describe(fig5()).startswith("scenario 'fig5': no controller (open loop, U1..U4 = 18.639 N")
     assert plots._gains(fig5().controller, ["roll"]) == ""
 
 
 def test_a_plugins_figures_carry_its_own_caption(my_pd):
     s = paper().updated({"controller": {"kind": "my_pd", "kp": {"roll": 80.0}}})
-    text = plots._describe(s, "roll")
+    text = plots.describe(s, "roll")
     assert "my PD, a plug-in (1000 Hz); roll gains kp = 80, kd = 19.6321 (not Table 2's PD gains)" in text
     assert "open loop" not in text
     model = s.updated({"controller": {"model": {"mass": 2.2}}})
-    assert "the controller's model differs: mass 2.2 (true 2)" in plots._describe(model)
+    assert "the controller's model differs: mass 2.2 (true 2)" in plots.describe(model)
 
 
 def test_studies_refuse_a_kind_they_do_not_support_by_name():
@@ -229,7 +229,7 @@ def test_register_assigns_unique_codes_from_100_and_the_kind_is_selectable(regis
     assert s.compile(log_every=0).C[base.C_KIND] == 100
     assert engine.columns("kind_b")[-1] == "extra" and engine.columns(b.CODE)[-1] == "extra"  # (a batch: codes)
     assert "kind_a (gain)" in show_toml(paper())
-    assert plots._describe(s).startswith("scenario 'paper': T;")
+    assert plots.describe(s).startswith("scenario 'paper': T;")
 
 
 # --- plug-ins from files -------------------------------------------------------------------
@@ -348,7 +348,7 @@ def test_every_registered_kind_runs_batches_and_draws(my_pd, kind, tmp_path):
         fig.savefig(tmp_path / f"{kind}_{ch}.png")
         assert (tmp_path / f"{kind}_{ch}.png").stat().st_size > 10_000
     plots.fig_overview(r).savefig(tmp_path / f"{kind}.png")
-    assert controllers.get(kind).describe(s.controller, ["roll"]) in plots._describe(s, "roll")
+    assert controllers.get(kind).describe(s.controller, ["roll"]) in plots.describe(s, "roll")
 
 
 def engine_batch(members):

@@ -137,3 +137,12 @@ def test_a_sensor_model_round_trips_through_toml_and_is_described():
     text = s.compile().describe()
     assert "dphi: bias 0.01" in text and "z: delayed 5 periods" in text and "x: noise 0.02" in text
     assert "closed_loop_all" in text and "z_meas" in text
+
+
+def test_a_figures_caption_names_the_sensor_model():
+    from qmadrc import plots
+
+    s = paper().updated({"sensors": {"noise_z": 0.01, "bias": {"dphi": 0.01}, "delay": {"z": 0.002}}})
+    text = plots.describe(s)
+    assert "sensor noise std z 0.01" in text and "dphi: bias 0.01" in text and "z: noise 0.01, delayed 2 periods" in text
+    assert "sensor model" not in plots.describe(paper().updated({"sensors": {"noise_z": 0.01}}))

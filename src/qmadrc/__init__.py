@@ -5,8 +5,9 @@ The package's folders say each module's role (docs/architecture.md, "Where thing
 compiled loop reads), ``model`` (the physics), ``control`` (the ADRC, the controller kinds, the
 mission and its position loop), ``sim`` (the compiled loop, batches, results, metrics),
 ``studies`` (requirements, tuning, analysis, campaigns), ``figures`` and ``app`` (the command
-line, the web page and the program's start-up). ``errors``, ``_cache``, ``_machine`` and
-``_output`` serve every layer and stay at the top.
+line, the web page and the program's start-up). ``errors``, ``_cache``, ``_machine``, ``_output``
+and ``speedups`` (the start-up tricks' one switch and fork check) serve every layer and stay at
+the top.
 
 The modules' names from before the folders still import, as the same module object:
 ``import qmadrc.scenario`` is ``qmadrc.config.scenario``, ``qmadrc.controllers`` is

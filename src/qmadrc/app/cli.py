@@ -23,9 +23,8 @@ import warnings
 from .. import __version__
 from ..model import arm
 from ..blocks.channels import BY_NAME
-from .._machine import cores
 from .._output import check_out, staged
-from ..errors import ParameterError, ScenarioError, ScenarioWarning, SimulationDiverged, show
+from ..errors import ParameterError, ScenarioError, ScenarioWarning, SimulationDiverged
 from ..config.scenario import PRESETS, Scenario, show_toml
 # cli_shared holds what the subcommand modules share with this one (they never import cli); the
 # helpers keep their old private spelling here, so that the commands below read as before.
@@ -123,7 +122,7 @@ def cmd_simulate(args) -> int:
     if not args.no_figures:
         from ._figproc import FigureProcess
 
-        drawer = FigureProcess(scenario, busy=bool(_helper))  # gets ready while this process simulates
+        drawer = FigureProcess()  # imports matplotlib while this process simulates
     try:
         return _simulate(args, scenario, drawer, problem)
     finally:
@@ -220,7 +219,7 @@ def _write(out, args, scenario, drawer, result, wall, diverged=None):
             bounce = _run(fig5())[0] if scenario.mission is None else None
             (tmp / "figures").mkdir()
             drawer.draw(result, bounce, tmp / "figures")  # drawn there while this process writes the rest
-        result.to_csv(tmp / "timeseries.csv", processes=1 if drawn else cores())
+        result.to_csv(tmp / "timeseries.csv")
         (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2))
         scenario.save(tmp / "scenario.toml")
         if drawn:
@@ -291,7 +290,7 @@ def cmd_figures(args) -> int:
     problem = scenario.compile()  # its refusals before anything is said or started
     drop = " and the Fig. 5 open-loop drop" if scenario.mission is None else ""
     _say(f"simulating '{scenario.name}'{drop} ...")
-    drawer = FigureProcess(scenario, busy=bool(_helper))  # gets ready while this process simulates
+    drawer = FigureProcess()  # imports matplotlib while this process simulates
     try:
         result, _ = _run(scenario, problem=problem)
         bounce = _run(fig5())[0] if scenario.mission is None else None  # (plots.PAPER_ONLY)
@@ -637,6 +636,9 @@ def main(argv=None) -> int:
         _say(f"qmadrc: warning: {message}")
 
     try:
+        from .. import speedups
+
+        speedups.enabled()  # a bad QMADRC_SPEEDUPS is bad input, before anything starts
         with warnings.catch_warnings():
             warnings.simplefilter("always", ScenarioWarning)
             warnings.showwarning = warn
@@ -664,11 +666,18 @@ def main(argv=None) -> int:
 def console() -> int:
     """The ``qmadrc`` program (``python -m qmadrc``): :func:`main` in a process of its own."""
     rc = main()
-    # Exiting, the interpreter collects garbage over every object still alive (numba's and
-    # matplotlib's: about 0.2 s of a 1 s command). Frozen, they are only freed.
-    import gc
+    from .. import speedups
 
-    gc.freeze()
+    try:
+        on = speedups.enabled()
+    except ParameterError:  # (reported by main already)
+        on = False
+    if on:
+        # Exiting, the interpreter collects garbage over every object still alive (numba's and
+        # matplotlib's: about 0.2 s of a 1 s command). Frozen, they are only freed.
+        import gc
+
+        gc.freeze()
     return rc
 
 

@@ -148,9 +148,11 @@ def start_precompiling(variant: str | None = None) -> None:
     if not cold:
         cold.append(needed)
     if not helper and needed:
-        helper.append(_precompile.start())
-        if variant is not None:
-            _precompile.tell(helper[0], variant)
+        proc = _precompile.start()  # (None: one core, or QMADRC_SPEEDUPS=0)
+        if proc is not None:
+            helper.append(proc)
+            if variant is not None:
+                _precompile.tell(proc, variant)
 
 
 def stop_precompiling() -> None:

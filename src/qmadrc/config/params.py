@@ -67,45 +67,6 @@ def check_nonnegative(field: str, value) -> float:
     return check_number(field, value, 0.0)
 
 
-def check_vector(field: str, value, n: int, *, nonnegative: bool = False, lo=None, hi=math.inf
-                 ) -> tuple[float, ...]:
-    """A scalar (broadcast) or a sequence of exactly ``n`` finite numbers within [lo, hi].
-
-    Parameters
-    ----------
-    field : str
-        The parameter's name; an element's error names it ``field[i]``.
-    value : float or sequence of float
-        One number (repeated ``n`` times) or ``n`` of them.
-    n : int
-        The vector's length.
-    nonnegative : bool, default False
-        Default ``lo`` to 0 rather than -inf.
-    lo : float or None, default None
-        Lower bound, included (None: as ``nonnegative`` says).
-    hi : float, default inf
-        Upper bound, included.
-
-    Returns
-    -------
-    tuple of float
-        ``n`` floats.
-    """
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        items = [value] * n
-    else:
-        if isinstance(value, (str, bytes, dict)):
-            raise ParameterError(field, value, f"a number or a list of {n} numbers")
-        try:
-            items = list(value)
-        except TypeError:
-            raise ParameterError(field, value, f"a number or a list of {n} numbers") from None
-        if len(items) != n:
-            raise ParameterError(field, value, f"a number or a list of exactly {n} numbers")
-    lo = (0.0 if nonnegative else -math.inf) if lo is None else lo
-    return tuple(float(check_number(f"{field}[{i}]", v, lo, hi)) for i, v in enumerate(items))
-
-
 # Minimum determinant allowed for the two CoM-coupling 2x2 systems (docs/model.md, Eq. 6):
 # below it the accelerations would be amplified by more than 20x, i.e. the model is
 # outside any regime where Eq. 6 means something.

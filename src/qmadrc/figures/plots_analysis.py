@@ -12,7 +12,7 @@ from matplotlib.figure import Figure
 from ..studies import analysis
 from . import figstyle
 from .figstyle import FIGSIZE
-from .plots import _describe
+from .plots import describe
 
 __all__ = ["fig_loop", "fig_nyquist", "fig_gyro", "analysis_figures"]
 
@@ -89,7 +89,7 @@ def fig_loop(loop, m: dict, scenario=None, state: str | None = None) -> Figure:
                    f"true {loop.b_true:.4g})")
         for ax in (a1, a2):
             ax.tick_params(labelbottom=False)
-        return figstyle.finish(fig, _describe(scenario, loop.channel), [
+        return figstyle.finish(fig, describe(scenario, loop.channel), [
             "L = C P broken at the plant input; discrete, with the zero-order hold; up to the Nyquist "
             "frequency."] + _state(state), grid=[[[(a1, 1.0), (a2, 1.0), (a3, 1.0)]]])
 
@@ -135,7 +135,7 @@ def fig_nyquist(loops: dict, scenario=None, state: str | None = None) -> Figure:
             if i == 0:
                 ax.legend(loc="lower left", fontsize=7)
             cells[i // 2].append([(ax, 1.0)])
-        return figstyle.finish(fig, _describe(scenario), ["Near -1 only; the dashed circle has radius 1 around -1."]
+        return figstyle.finish(fig, describe(scenario), ["Near -1 only; the dashed circle has radius 1 around -1."]
                        + _state(state), grid=cells, suptitle="Nyquist plots of the four loops", suptitle_size=11)
 
 
@@ -199,7 +199,7 @@ def fig_gyro(scenario, omega_max: float | None = None, limit: float | None = Non
         ax2.set_ylabel("Im z")
         ax2.set_title(f"closed-loop eigenvalues near z = 1 and the unit circle;\ncoloured by |Omega_r| from 0 "
                       f"(dark) to {top:.3g} rad/s (light)", fontsize=9)
-        return figstyle.finish(fig, _describe(scenario), [
+        return figstyle.finish(fig, describe(scenario), [
             "Linearised at hover: -a2 dtheta Omega_r in roll, +a4 dphi Omega_r in pitch, each channel's "
             "ESO and PD at the control rate. Above 1: unstable."] + _state(state), grid=[[[(ax, 1.0)]], [[(ax2, 1.0)]]])
 

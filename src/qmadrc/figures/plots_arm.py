@@ -11,7 +11,7 @@ from matplotlib.figure import Figure
 
 from . import figstyle
 from .figstyle import FIGSIZE
-from .plots import _describe
+from .plots import describe
 
 __all__ = ["fig_arm", "fig_events", "fig_event_comparison", "arm_figures"]
 
@@ -81,7 +81,7 @@ def fig_arm(result, events=()) -> Figure:
             notes.append(f"Dashed lines: events ({', '.join(sorted({e['kind'] for e in events}))}).")
         if (held > 0).any():
             notes.append(f"Shaded: a payload is held (largest {held.max():g} kg).")
-        return figstyle.finish(fig, _describe(getattr(result, "scenario", None)), notes,
+        return figstyle.finish(fig, describe(getattr(result, "scenario", None)), notes,
                        grid=[[[(ax, 1.0) for ax in axes]]])
 
 
@@ -177,7 +177,7 @@ def fig_events(result, events, metrics=None) -> Figure:
         if any(_after(m) > _AFTER for m in mets):
             notes.append(f"Each column runs from {_BEFORE:g} s before its event to {_AFTER:g} s after it, or to "
                          f"0.5 s past the recovery where that takes longer (dotted: back in the band).")
-        return figstyle.finish(fig, _describe(getattr(result, "scenario", None)), notes, grid=[cells],
+        return figstyle.finish(fig, describe(getattr(result, "scenario", None)), notes, grid=[cells],
                        suptitle="Altitude and attitude around each event" if draw_att or not events
                        else "Altitude around each event", suptitle_size=11)
 
@@ -224,7 +224,7 @@ def fig_event_comparison(runs: dict, events, metrics: dict | None = None) -> Fig
                 ax.set_ylabel("z - z_ref [cm]")
             ax.legend(loc="best", fontsize=7)
             cells.append([(ax, 1.0)])
-        return figstyle.finish(fig, _describe(getattr(next(iter(runs.values())), "scenario", None)),
+        return figstyle.finish(fig, describe(getattr(next(iter(runs.values())), "scenario", None)),
                        ["Grey band: 2 cm, the recovery band. Legend: largest |z - z_ref| in the 3 s after the "
                         "event, and the time to stay back inside the band."], grid=[cells],
                        suptitle="Altitude error around each event", suptitle_size=11)

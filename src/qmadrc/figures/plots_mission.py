@@ -23,7 +23,7 @@ from matplotlib.ticker import MaxNLocator
 
 from . import figstyle
 from .figstyle import FIGSIZE
-from .plots import _describe
+from .plots import describe
 
 __all__ = ["fig_trajectory_3d", "fig_top_view", "fig_position_error", "mission_figures", "vehicle_points",
            "rotation", "ARM_TIP_BEYOND_COM"]
@@ -431,7 +431,7 @@ def fig_trajectory_3d(result, waypoints=None, arm_instants=6) -> Figure:
         notes = _caption_scale(scale)
         if len(inst) != int(arm_instants) and arm_instants > 0:
             notes.append(f"{len(inst)} instants drawn (the log has only {len(t)} samples).")
-        return figstyle.finish(fig, _describe(getattr(result, "scenario", None)), notes, grid=[])
+        return figstyle.finish(fig, describe(getattr(result, "scenario", None)), notes, grid=[])
 
 
 def _draw_vehicle_2d(ax, pts, i, alpha=1.0, label=False):
@@ -502,7 +502,7 @@ def fig_top_view(result, waypoints=None, arm_instants=6) -> Figure:
         notes = _caption_scale(scale)
         if wp is not None and np.isfinite(wp[:, 3]).any():
             notes.append("Green ticks at the waypoints: their yaw.")
-        return equal_aspect(figstyle.finish(fig, _describe(getattr(result, "scenario", None)), notes), ax)
+        return equal_aspect(figstyle.finish(fig, describe(getattr(result, "scenario", None)), notes), ax)
 
 
 def equal_aspect(fig, ax):
@@ -576,7 +576,7 @@ def fig_position_error(result) -> Figure:
                "Position error per axis (positions where no reference is logged)")
         if len(changes):
             notes.append(f"Dashed lines: the mission's {len(changes)} leg changes.")
-        return figstyle.finish(fig, _describe(getattr(result, "scenario", None)), notes,
+        return figstyle.finish(fig, describe(getattr(result, "scenario", None)), notes,
                        grid=[[[(ax, 1.0) for ax in axes]]])
 
 

@@ -17,7 +17,7 @@ from ..sim import engine
 from ..sim.metrics import cushion_height, landing_metrics
 from ..figures import figstyle
 from ..figures.figstyle import FIGSIZE
-from ..figures.plots import _describe
+from ..figures.plots import describe
 from ..config.scenario import Scenario, fig5, paper
 
 
@@ -106,7 +106,7 @@ def fig_landing(runs: dict) -> Figure:
             ax.set_ylim(-0.05, max(float(np.max(r["z"])) * 1.08, 0.5))
             ax.legend(loc="upper right", fontsize=7)
             cells.append([(ax, 1.0)])
-        return figstyle.finish(fig, _describe(paper().updated({"disturbances": {"wind": False}})),
+        return figstyle.finish(fig, describe(paper().updated({"disturbances": {"wind": False}})),
                        ["Closed loops: a 0.5 m/s mission landing after 6 s of hover at 2 m (trapezoidal profile). "
                         "Bounce: rising more than 1 cm above the lowest point before it after touchdown."],
                        grid=[cells], suptitle="Landing through the ground effect", suptitle_size=11)

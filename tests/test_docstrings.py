@@ -24,19 +24,8 @@ from numpydoc.docscrape import NumpyDocString
 
 import qmadrc
 
-# Modules other shares of issue 27 are rewriting in parallel: documenting them now would collide
-# with their changes. The lead empties this set when the shares are merged; nothing else may be
-# added to it (a module is documented, not excluded).
-EXCLUDE = {
-    "qmadrc.figures.plots": "pending: being rewritten (issue 27)",
-    "qmadrc.app.cli": "pending: being rewritten (issue 27)",
-    "qmadrc.app.cli_campaign": "pending: being rewritten (issue 27)",
-    "qmadrc.app.cli_tools": "pending: being rewritten (issue 27)",
-    "qmadrc.app.cli_web": "pending: being rewritten (issue 27)",
-    "qmadrc.app._precompile": "pending: being rewritten (issue 27)",
-    "qmadrc.app._figproc": "pending: being rewritten (issue 27)",
-    "qmadrc.app._program": "pending: being rewritten (issue 27)",
-}
+# Empty by design: every module of the package is checked (a module is documented, not excluded).
+EXCLUDE = {}
 
 # Not an API: importing it runs the program (``python -m qmadrc``).
 NOT_IMPORTED = {"qmadrc.__main__"}

@@ -53,7 +53,20 @@ class FigureProcess:
         self._pid, self._go = pid, w
 
     def draw(self, result, bounce_result, outdir) -> None:
-        """Hand over the runs (``plots.paper_figures``' arguments); returns at once."""
+        """Hand over the runs (``plots.paper_figures``' arguments); returns at once.
+
+        Call once, then :meth:`wait`. A run that cannot be pickled (or no room for it in the
+        temporary file) ends the process: :meth:`wait` then draws in this one.
+
+        Parameters
+        ----------
+        result : qmadrc.result.Result
+            The closed-loop run (Figs. 6-17 and the overview).
+        bounce_result : qmadrc.result.Result or None
+            The open-loop drop (Fig. 5), or None: no Fig. 5.
+        outdir : str or path-like
+            The folder the figures go into (:func:`qmadrc.plots.paper_figures` creates it).
+        """
         self._job = (result, bounce_result, outdir)
         if self._pid is None:
             return

@@ -31,7 +31,20 @@ _LIST = Path(__file__).resolve().parents[1] / "config" / "data" / "precompile.js
 
 
 def variant_of(features) -> str:
-    """The name :func:`callees` knows a kernel variant by (``engine.features_for``'s answer)."""
+    """The name :func:`callees` knows a kernel variant by (``engine.features_for``'s answer).
+
+    Parameters
+    ----------
+    features : qmadrc.engine.Features
+        The kernel variant a run needs (``problem.features(...)``, ``engine.features_for``'s
+        answer): ``engine.ALL`` or one with a ``kinds`` flag.
+
+    Returns
+    -------
+    str
+        ``"all"`` for ``engine.ALL``, ``"kinds"`` if ``features.kinds``, else ``"plain"``
+        (never ``"tune"``: the tuner names its variant itself).
+    """
     from ..sim import engine
 
     return "all" if features == engine.ALL else "kinds" if features.kinds else "plain"
@@ -256,7 +269,15 @@ def start():
     """Start the compiling process (None where it cannot help: a single core, or switched off
     by ``QMADRC_SPEEDUPS=0``): forked from this one where that is safe
     (:func:`qmadrc.speedups.fork_safe`), else a new interpreter that imports the package
-    meanwhile. It waits for :func:`tell` to name the variant."""
+    meanwhile. It waits for :func:`tell` to name the variant.
+
+    Returns
+    -------
+    object or subprocess.Popen or None
+        The handle :func:`tell` and :func:`stop` take: a forked process's, a
+        ``subprocess.Popen`` (``python -m qmadrc.app._precompile``, told on its stdin), or None
+        (fewer than 2 cores, switched off, or the interpreter could not be started).
+    """
     from .. import speedups
 
     if cores() < 2 or not speedups.enabled():
@@ -272,7 +293,18 @@ def start():
 
 
 def tell(proc, variant: str) -> None:
-    """Name the variant the run needs (one of :data:`VARIANTS`)."""
+    """Name the variant the run needs (one of :data:`VARIANTS`).
+
+    Only the first call counts (the process reads one line); an unknown name compiles nothing.
+
+    Parameters
+    ----------
+    proc : object or subprocess.Popen or None
+        What :func:`start` returned (None: nothing to tell; a process already ended is left
+        alone).
+    variant : str
+        ``"plain"``, ``"kinds"``, ``"all"`` or ``"tune"`` (:func:`callees`).
+    """
     if isinstance(proc, _Forked):
         proc.tell(variant)
     elif proc is not None and proc.poll() is None and not proc.stdin.closed:  # told once
@@ -284,7 +316,16 @@ def tell(proc, variant: str) -> None:
 
 
 def stop(proc) -> None:
-    """End it once the kernel runs: whatever it has not compiled yet, the kernel did."""
+    """End it once the kernel runs: whatever it has not compiled yet, the kernel did.
+
+    SIGTERM, then a wait (a new interpreter gets 5 s before SIGKILL). Safe to call more than
+    once.
+
+    Parameters
+    ----------
+    proc : object or subprocess.Popen or None
+        What :func:`start` returned (None: nothing to do).
+    """
     if proc is None:
         return
     if isinstance(proc, _Forked):
@@ -305,6 +346,19 @@ def stop(proc) -> None:
 
 
 def main(variant: str | None = None) -> None:
+    """The compiling process's program (``python -m qmadrc.app._precompile [VARIANT]``).
+
+    Loads every variant's list of callees first (the imports compiling needs, while the CLI
+    reads its scenario), checks the cache (:func:`qmadrc._cache.ensure_fresh_cache`), then
+    compiles the named variant's callees into the on-disk cache, in :func:`callees`' order.
+    ``python -m qmadrc.app._precompile --generate`` runs :func:`generate` instead.
+
+    Parameters
+    ----------
+    variant : str or None, default None
+        One of :data:`VARIANTS`; None: read it as one line from stdin (what :func:`tell`
+        writes). An unknown name (or an empty line: the CLI stopped first) compiles nothing.
+    """
     from .._cache import ensure_fresh_cache
 
     todo = {v: callees(v) for v in VARIANTS}  # imports what compiling needs, while the CLI loads its scenario

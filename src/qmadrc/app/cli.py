@@ -112,6 +112,40 @@ def _run(scenario: Scenario, online_metrics: bool | None = None, problem=None):
 
 
 def cmd_simulate(args) -> int:
+    """``qmadrc simulate``: run a scenario; write its time series, metrics, scenario and figures.
+
+    ``--out`` gets ``timeseries.csv``, ``metrics.json``, ``scenario.toml`` and, unless
+    ``--no-figures``, ``figures/`` (the paper's, plus the arm's and the mission's where they
+    apply), all at once when done; the channel metrics table goes to stdout. A run that
+    diverges is written up to the divergence into ``<out>.diverged/`` instead (``--out`` left
+    alone), with what diverged in its metrics.json's ``"diverged"``.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Reads ``scenario`` (a TOML file or None: the paper's experiment), ``preset``, ``set`` (list
+        of ``KEY=VALUE``, :func:`qmadrc.cli_shared.load_scenario`), ``out``, ``force`` (replace an
+        ``--out`` holding files qmadrc did not write), ``no_figures`` and ``warnings`` (list of
+        str, set by :func:`main`: the scenario warnings said so far, kept in metrics.json). Sets
+        ``diverged`` (the folder the diverged run went to, or None if it could not be written)
+        before raising :class:`~qmadrc.errors.SimulationDiverged` for a divergence that carries the
+        run so far.
+
+    Returns
+    -------
+    int
+        0.
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError, qmadrc.errors.ParameterError
+        Bad input (the scenario, a ``--set``, ``--out``); nothing is written; :func:`main`
+        returns 2.
+    qmadrc.errors.SimulationDiverged
+        A run diverged (after writing ``<out>.diverged/``); :func:`main` returns 3.
+    KeyboardInterrupt
+        Ctrl-C (SIGTERM: its subclass ``Terminated``); :func:`main` returns 130 (143).
+    """
     _start_precompiling()
     scenario = _load(args.scenario, args.preset, args.set)
     check_out(args.out, args.force)
@@ -281,6 +315,32 @@ def _print_metrics(ch: dict) -> None:
 
 
 def cmd_figures(args) -> int:
+    """``qmadrc figures``: run a scenario and the Fig. 5 drop; write the paper's figures.
+
+    ``--out`` gets the PNG files of :func:`qmadrc.plots.paper_figures` (Figs. 2 and 5 left out
+    for a scenario with a ``[mission]``, whose drop is not run), all at once when done.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Reads ``scenario`` (a TOML file or None: the paper's experiment), ``preset``, ``set`` (list
+        of ``KEY=VALUE``, :func:`qmadrc.cli_shared.load_scenario`), ``out`` and ``force``.
+
+    Returns
+    -------
+    int
+        0.
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError, qmadrc.errors.ParameterError
+        Bad input (the scenario, a ``--set``, ``--out``); nothing is written; :func:`main`
+        returns 2.
+    qmadrc.errors.SimulationDiverged
+        A run diverged; nothing is written; :func:`main` returns 3.
+    KeyboardInterrupt
+        Ctrl-C (SIGTERM: its subclass ``Terminated``); :func:`main` returns 130 (143).
+    """
     from ._figproc import FigureProcess
     from ..config.scenario import fig5
 
@@ -306,6 +366,35 @@ def cmd_figures(args) -> int:
 
 
 def cmd_analyze(args) -> int:
+    """``qmadrc analyze``: the loops' frequency analysis (python-control), linearised at ``--at``.
+
+    ``--out`` gets ``margins.json`` (per channel: gain, phase and delay margins, crossover,
+    bandwidth, sensitivity peak, noise gain, closed-loop stability; the operating point; for an
+    observer-based law the roll-pitch gyroscopic stability limit) and, unless
+    ``--no-figures``, ``figures/``; the margins table goes to stdout.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Reads ``scenario`` (a TOML file or None: the paper's experiment), ``preset``, ``set`` (list
+        of ``KEY=VALUE``, :func:`qmadrc.cli_shared.load_scenario`), ``out``, ``force``,
+        ``no_figures``, ``delay`` (float, s: an extra input delay, finite and >= 0) and ``at``
+        (float, s: the time of the scenario whose vehicle, arm and payloads are analysed, 0 <= at
+        <= simulation.duration).
+
+    Returns
+    -------
+    int
+        0.
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError, qmadrc.errors.ParameterError
+        Bad input (the scenario, ``--delay``, ``--at``, a controller kind the analysis does
+        not cover, python-control missing); nothing is written; :func:`main` returns 2.
+    KeyboardInterrupt
+        Ctrl-C (SIGTERM: its subclass ``Terminated``); :func:`main` returns 130 (143).
+    """
     try:
         from ..studies import analysis
         import control  # noqa: F401
@@ -388,6 +477,30 @@ def _margin_table(names, before, after=None, k=None) -> str:
 
 
 def cmd_assess(args) -> int:
+    """``qmadrc assess``: evaluate a scenario's gains against requirements; writes no file.
+
+    Prints the objective, the verdict, the largest constraint (<= 0 holds), each run that
+    failed and the table of the constraints, largest first, to stdout.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Reads ``scenario`` (a TOML file or None: the paper's experiment), ``preset``, ``set`` (list
+        of ``KEY=VALUE``, :func:`qmadrc.cli_shared.load_scenario`) and ``requirements`` (a
+        requirements TOML file or a preset's name: ``paper``, ``strict``).
+
+    Returns
+    -------
+    int
+        0 if the design is feasible, 4 if not.
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError, qmadrc.errors.ParameterError
+        Bad input (the scenario, a ``--set``, the requirements); :func:`main` returns 2.
+    KeyboardInterrupt
+        Ctrl-C (SIGTERM: its subclass ``Terminated``); :func:`main` returns 130 (143).
+    """
     from ..studies.requirements import Requirements
     from ..studies.tuning import evaluate_design
 
@@ -419,6 +532,41 @@ def _run_or_none(scenario):
 
 
 def cmd_tune(args) -> int:
+    """``qmadrc tune``: tune the gains against requirements (:func:`qmadrc.tuning.tune`).
+
+    ``--out`` gets ``tuned.toml`` (the best design, its first line the verdict), ``log.csv``
+    (one row per iteration), ``report.json`` and ``figures/requirements.png``,
+    ``figures/convergence.png``, all at once when done. Ctrl-C (or SIGTERM) once a design has
+    been evaluated stops the search and writes the best design so far (``report.json``'s
+    status ``"interrupted"``). The result and, for an
+    infeasible design, the constraints still violated go to stdout.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Reads ``scenario`` (a TOML file or None: the paper's experiment), ``preset``, ``set`` (list
+        of ``KEY=VALUE``, :func:`qmadrc.cli_shared.load_scenario`), ``requirements`` (a
+        requirements TOML file or a preset's name), ``out``, ``force``, ``solver`` (``"slsqp"``,
+        ``"nelder-mead"``, ``"de"``), ``variables`` (``"paper"``, ``"per_channel"``,
+        ``"bandwidth"``), ``start`` (``"scenario"``, ``"generic"``), ``maxiter`` (int), ``threads``
+        (int or None: numba's default), ``scheduler`` (None, ``"local"`` or a Dask address
+        ``tcp://HOST:PORT``), ``workers`` (int or None: the LocalCluster's processes), ``seed``
+        (int, differential evolution's) and ``quiet`` (no per-iteration progress).
+
+    Returns
+    -------
+    int
+        0 if the design written is feasible, 4 if not (interrupted or not).
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError, qmadrc.errors.ParameterError
+        Bad input (the scenario, a ``--set``, the requirements, ``--out``, the scheduler's
+        address); :func:`main` returns 2, nothing is written.
+    KeyboardInterrupt
+        Ctrl-C (SIGTERM: its subclass ``Terminated``) before a design was evaluated or after
+        the search (while writing, say); nothing is written; :func:`main` returns 130 (143).
+    """
     import csv
 
     from ..figures import plots
@@ -516,6 +664,27 @@ def cmd_tune(args) -> int:
 
 
 def cmd_scenario(args) -> int:
+    """``qmadrc scenario show`` (print a complete scenario as TOML) or ``scenario check FILE``.
+
+    ``check`` loads and compiles the file (every refusal of the loop's set-up included) and
+    prints that it is valid; neither writes a file.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Reads ``action`` (``"show"`` or ``"check"``), then ``preset`` (show: a preset's name)
+        or ``file`` (check: the scenario TOML file).
+
+    Returns
+    -------
+    int
+        0.
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError, qmadrc.errors.ParameterError
+        The file (or ``--preset``) is not a valid scenario; :func:`main` returns 2.
+    """
     if args.action == "show":
         print(show_toml(_load(None, args.preset)), end="")
     else:
@@ -532,6 +701,17 @@ def _add_set(parser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``qmadrc`` command line's parser, every subcommand included.
+
+    Each subcommand sets ``func`` to its command (``cmd_simulate`` ... and those of
+    :mod:`qmadrc.cli_tools`, :mod:`qmadrc.cli_web`, :mod:`qmadrc.cli_campaign`), called with
+    the parsed namespace.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        A new parser (``prog="qmadrc"``; ``--version``; a subcommand required).
+    """
     p = argparse.ArgumentParser(prog="qmadrc", description="Quadrotor-manipulator simulation with ADRC.")
     p.add_argument("--version", action="version", version=f"qmadrc {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
@@ -618,6 +798,31 @@ def _on_sigterm(signum, frame):
 
 
 def main(argv=None) -> int:
+    """Parse ``argv``, run the command, and turn its outcome into the exit code.
+
+    Each distinct warning is said once on stderr (``qmadrc: warning: ...``) and the scenario
+    warnings are kept in ``args.warnings`` (simulate's metrics.json lists them); an error is
+    said on stderr as ``qmadrc: error: ...``. SIGTERM is handled as Ctrl-C while it runs (in
+    the main thread); the compiling process of a cold cache is stopped whatever happens.
+
+    Parameters
+    ----------
+    argv : list of str or None, default None
+        The arguments after the program's name; None: ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        The exit code: 0 done; 2 bad input (``ScenarioError``, ``ParameterError``, a bad
+        ``QMADRC_SPEEDUPS``); 3 a simulation diverged; 4 infeasible (``tune``, ``assess``); 130
+        Ctrl-C; 143 SIGTERM.
+
+    Raises
+    ------
+    SystemExit
+        From argparse: a command line it cannot parse (status 2, usage on stderr), ``--help``
+        or ``--version`` (status 0).
+    """
     args = build_parser().parse_args(argv)
     args.warnings = []
     in_main = threading.current_thread() is threading.main_thread()

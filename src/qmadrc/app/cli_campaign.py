@@ -66,6 +66,38 @@ def _print(s: dict) -> None:
 
 
 def cmd_campaign(args) -> int:
+    """``qmadrc campaign``: run a campaign file's members and write its report.
+
+    ``--out`` gets :func:`qmadrc.campaign.report.write`'s files (figures unless
+    ``--no-figures``), all at once when the last member is done; meanwhile finished chunks are
+    kept in ``<out>.partial``, removed once ``--out`` is in place. The summary goes to stdout.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Reads ``file`` (a campaign TOML file) or ``preset`` (one of :data:`PRESET_NAMES`), one
+        of the two; ``out``, ``force``, ``workers`` (int >= 1 or None: threads here, at most
+        numba's thread count, or with ``--scheduler local`` Dask worker processes),
+        ``scheduler`` (None, ``"local"`` or ``tcp://HOST:PORT``), ``resume`` (continue from
+        ``<out>.partial``), ``chunk`` (int >= 1 or None: the file's ``campaign.chunk``),
+        ``quiet`` and ``no_figures``.
+
+    Returns
+    -------
+    int
+        0 done; 130 Ctrl-C, 143 SIGTERM (returned here, not raised: ``--out`` is not written,
+        the finished chunks stay in ``<out>.partial`` for ``--resume``, and the message says
+        so).
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError, qmadrc.errors.ParameterError
+        Bad input (the campaign file, ``--preset`` with a file or neither, ``--out``,
+        ``--workers``, ``--chunk``, the scheduler's address, a refused base scenario); nothing
+        is written; :func:`qmadrc.cli.main` returns 2.
+    qmadrc.errors.SimulationDiverged
+        The base scenario itself diverges (no member is run); :func:`qmadrc.cli.main` returns 3.
+    """
     from .. import _output
     from ..studies.campaign import Campaign, report, run
 
@@ -135,7 +167,14 @@ def _as_given(given: str, path) -> str:
 
 
 def register(sub) -> None:
-    """Add ``campaign`` to the CLI's subparsers action ``sub`` (once)."""
+    """Add ``campaign`` to the CLI's subparsers action ``sub`` (once).
+
+    Parameters
+    ----------
+    sub : argparse._SubParsersAction
+        The CLI's subparsers, what ``parser.add_subparsers()`` returns (as in
+        :func:`qmadrc.cli.build_parser`).
+    """
     if "campaign" in sub.choices:
         return
     p = sub.add_parser("campaign", help="Monte Carlo, sensitivity and fault campaigns over many runs",

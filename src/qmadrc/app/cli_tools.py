@@ -57,6 +57,34 @@ def _animation_out(out: str | None, force: bool) -> Path:
 
 
 def cmd_animate(args) -> int:
+    """``qmadrc animate``: animate a run directory's logged flight into a GIF or an MP4 file.
+
+    The file is written under a temporary name and renamed into place at the end; the folders
+    made for it are removed again if it fails. Progress goes to stderr.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Reads ``run_dir`` (a folder ``qmadrc simulate`` wrote), ``out`` (the file, ending in
+        ``.gif`` or ``.mp4``; its missing folders are made), ``force`` (replace it), ``fps``
+        (float, frames per second) and ``speed`` (float, seconds of the run per second of
+        animation).
+
+    Returns
+    -------
+    int
+        0.
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+        Bad input (``--out``, ``--fps``, ``--speed``, the run directory, an ``.mp4`` without
+        ffmpeg); nothing is written;
+        :func:`qmadrc.cli.main` returns 2.
+    KeyboardInterrupt
+        Ctrl-C (SIGTERM: its subclass ``Terminated``); :func:`qmadrc.cli.main` returns 130
+        (143).
+    """
     from ..figures import animate as anim
     from ..figures.compare import load_run
 
@@ -89,6 +117,29 @@ def cmd_animate(args) -> int:
 
 
 def cmd_compare(args) -> int:
+    """``qmadrc compare``: overlay run directories' signals and tabulate their metrics.
+
+    ``--out`` gets ``metrics.md``, ``metrics.json`` and ``figures/``, whole or not at all; an
+    IAE table per run goes to stdout.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Reads ``run_dirs`` (list of str: folders ``qmadrc simulate`` wrote), ``labels`` (str
+        ``"A,B,..."``, one distinct label per run, or None: the folders' names, made unique),
+        ``out`` (not one of the runs) and ``force``.
+
+    Returns
+    -------
+    int
+        0.
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+        Bad input (a run directory, ``--labels``, ``--out``); nothing is written;
+        :func:`qmadrc.cli.main` returns 2.
+    """
     from ..figures.compare import check_out_not_a_run, load_runs, write_comparison
 
     labels = None if args.labels is None else args.labels.split(",")
@@ -121,7 +172,14 @@ def _print_summary(runs) -> None:
 
 
 def register(sub) -> None:
-    """Add ``animate`` and ``compare`` to the CLI's subparsers action ``sub`` (once)."""
+    """Add ``animate`` and ``compare`` to the CLI's subparsers action ``sub`` (once).
+
+    Parameters
+    ----------
+    sub : argparse._SubParsersAction
+        The CLI's subparsers, what ``parser.add_subparsers()`` returns (as in
+        :func:`qmadrc.cli.build_parser`).
+    """
     if "animate" in sub.choices:
         return
     a = sub.add_parser("animate", help="animate a run: the vehicle and its arm along the logged path (GIF or MP4)",

@@ -56,7 +56,28 @@ def served_hosts(host: str, allow=()) -> list[str]:
     """The Host headers ``qmadrc serve --host HOST --allow-host ...`` accepts: the loopback names,
     the address listened on unless it is a wildcard (0.0.0.0, ::), and every ``--allow-host``.
     Any other Host is refused (400): a page of another site that resolves its own name to this
-    machine (DNS rebinding) sends its own name."""
+    machine (DNS rebinding) sends its own name.
+
+    Parameters
+    ----------
+    host : str
+        ``--host``, the address listened on (case and surrounding spaces ignored).
+    allow : iterable of str, default ()
+        The ``--allow-host`` names: host names, IP addresses (IPv6 with or without brackets)
+        or domain wildcards ``*.lan``, without a port.
+
+    Returns
+    -------
+    list of str
+        The accepted Host names, lower case, IPv6 in brackets, each once: ``127.0.0.1``,
+        ``localhost``, ``[::1]``, then the rest in the order given.
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+        ``host`` (unless a wildcard) or an ``allow`` name that is neither a host name, an IP
+        address nor a domain wildcard (``*`` is refused), naming it.
+    """
     out = list(LOCAL_NAMES)
     bound = host.strip().lower()
     if bound not in ("0.0.0.0", "::", "[::]", ""):
@@ -69,7 +90,27 @@ def served_hosts(host: str, allow=()) -> list[str]:
 def serving_urls(host: str, port: int, allow=()) -> list[str]:
     """The URLs ``qmadrc serve`` answers, the one to print first: the address listened on, or
     for a wildcard (0.0.0.0, ::, whose Host header is refused) http://localhost; then one per
-    ``--allow-host`` name."""
+    ``--allow-host`` name.
+
+    Parameters
+    ----------
+    host : str
+        ``--host``, the address listened on.
+    port : int
+        ``--port``.
+    allow : iterable of str, default ()
+        The ``--allow-host`` names (a ``*.domain`` wildcard gives no URL).
+
+    Returns
+    -------
+    list of str
+        ``http://NAME:PORT/`` URLs, each once.
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+        An ``--allow-host`` name :func:`served_hosts` refuses.
+    """
     bound = host.strip().lower()
     first = "localhost" if bound in ("0.0.0.0", "::", "[::]", "") else (f"[{bound}]" if ":" in bound else bound)
     names = [first] + [h for h in (_host_name(n) for n in allow or ()) if not h.startswith("*.")]
@@ -90,6 +131,32 @@ def _check_port(host: str, port: int) -> None:
 
 
 def cmd_serve(args) -> int:
+    """``qmadrc serve``: serve the interactive tuning page until stopped; writes no file.
+
+    Runs the scenario once (compiling the kernel), then serves :func:`qmadrc.web.app.create_app`
+    with uvicorn, accepting only the Host names of :func:`served_hosts`.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Reads ``scenario``, ``preset``, ``set`` (as ``simulate``), ``requirements`` (a
+        requirements TOML file, a preset's name, or ``"none"``), ``host`` (str), ``port`` (int,
+        1-65535) and ``allow_host`` (list of str).
+
+    Returns
+    -------
+    int
+        0 when the server stops of itself.
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError, qmadrc.errors.ParameterError
+        Bad input (the web extra missing, the scenario, the requirements, an ``--allow-host``
+        name, a port out of range or in use); :func:`qmadrc.cli.main` returns 2.
+    KeyboardInterrupt
+        Ctrl-C or SIGTERM (``Terminated``): uvicorn shuts down and raises the signal again
+        (uvicorn 0.58); :func:`qmadrc.cli.main` returns 130 (143).
+    """
     from .web import missing_dependencies
 
     missing = missing_dependencies()
@@ -132,7 +199,14 @@ def cmd_serve(args) -> int:
 
 
 def register(sub) -> None:
-    """Add ``serve`` to the CLI's subparsers action ``sub`` (once)."""
+    """Add ``serve`` to the CLI's subparsers action ``sub`` (once).
+
+    Parameters
+    ----------
+    sub : argparse._SubParsersAction
+        The CLI's subparsers, what ``parser.add_subparsers()`` returns (as in
+        :func:`qmadrc.cli.build_parser`).
+    """
     if "serve" in sub.choices:
         return
     from ..config.scenario import PRESETS

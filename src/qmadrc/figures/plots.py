@@ -372,7 +372,21 @@ def _draw_control(ax, ax_diff, result, ch, compact=False, legend_fs=None, npts=_
 
 
 def fig_ground_effect(scenario=None) -> Figure:
-    """Fig. 2: Eq. 3's G versus rotor height z_r (0-5 m), with the pole and the landed height."""
+    """Fig. 2: Eq. 3's G versus rotor height z_r (0-5 m), with the pole and the landed height.
+
+    Parameters
+    ----------
+    scenario : qmadrc.scenario.Scenario or None, default None
+        Gives the rotor radius (``vehicle.rotor_radius``, m) and the ground effect's ``rho`` and
+        ``skid_height`` (m); None: Table 1's vehicle and the default ground-effect parameters.
+        The curve is drawn even where the scenario's ground effect is off (a note says so).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One axes: G [-] against the rotor height z_r [m] from 0 to 5 m, the y-view capped at
+        ``min(G_MAX, max(3, 1.6 G(skid height)))``.
+    """
     return _ground_effect(scenario)
 
 
@@ -416,7 +430,21 @@ def _ground_effect(scenario) -> Figure:
 
 
 def fig_bounce(result) -> Figure:
-    """Fig. 5: altitude of the open-loop drop and the ground-effect gain G(z(t)) along it."""
+    """Fig. 5: altitude of the open-loop drop and the ground-effect gain G(z(t)) along it.
+
+    Parameters
+    ----------
+    result : qmadrc.result.Result
+        The open-loop drop (``qmadrc.scenario.fig5``'s run): its time ``t`` [s], skid height
+        ``"z"`` [m] and, if logged, applied thrust ``"U1"`` [N] (the hover equilibrium drawn from
+        its mean). Its scenario gives the vehicle and the ground effect (defaults without one;
+        G = 1 throughout where the scenario's ground effect is off).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        ``fig.axes[0]``: skid height z [m]; ``fig.axes[1]``: G(z(t)) [-], sharing the time axis.
+    """
     return _bounce(result)
 
 
@@ -477,12 +505,56 @@ def fig_state(result, channel: str) -> Figure:
     """True state, ESO estimate and reference of one channel (Figs. 6, 9, 12, 15); angles in degrees.
 
     ``fig.axes[0]`` is the main panel, ``fig.axes[1]`` the estimation error (estimate - true).
+
+    Parameters
+    ----------
+    result : qmadrc.result.Result
+        A closed-loop run logging the channel's state, its ESO estimate and its reference
+        (``"phi"``, ``"phi_hat"``, ``"phi_ref"`` for roll; rad, or m for altitude); its
+        ``scenario`` (if it carries one) gives the caption.
+    channel : str
+        ``"altitude"``, ``"roll"``, ``"pitch"`` or ``"yaw"`` (:data:`CHANNELS`; case and
+        surrounding spaces ignored).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Two axes sharing time [s]; the state in degrees (roll, pitch, yaw) or m (altitude).
+
+    Raises
+    ------
+    ValueError
+        ``channel`` is not one of :data:`CHANNELS`.
     """
     return _single("state", result, channel)
 
 
 def fig_disturbance(result, channel: str) -> Figure:
-    """Estimated total disturbance with the true one overlaid (Figs. 7, 10, 13, 16)."""
+    """Estimated total disturbance with the true one overlaid (Figs. 7, 10, 13, 16).
+
+    A curve with spikes is viewed over the 0.5-99.5 percentile range of both curves (padded), the
+    legend giving the full range.
+
+    Parameters
+    ----------
+    result : qmadrc.result.Result
+        A closed-loop run logging the channel's ``f_<symbol>_hat`` and ``f_<symbol>_true``
+        (``"f_phi_hat"``, ``"f_phi_true"`` for roll; rad/s^2, m/s^2 for altitude, which
+        includes gravity); its ``scenario`` (if it carries one) gives the caption.
+    channel : str
+        ``"altitude"``, ``"roll"``, ``"pitch"`` or ``"yaw"`` (:data:`CHANNELS`; case and
+        surrounding spaces ignored).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One axes: the total disturbance against time [s].
+
+    Raises
+    ------
+    ValueError
+        ``channel`` is not one of :data:`CHANNELS`.
+    """
     return _single("disturbance", result, channel)
 
 
@@ -490,13 +562,52 @@ def fig_control(result, channel: str) -> Figure:
     """Applied input, and the commanded one dashed where saturation changes it (Figs. 8, 11, 14, 17).
 
     ``fig.axes[1]`` shows commanded - applied; the saturation periods are shaded on both panels.
-    Fig. 8 marks the rotors' thrust limit ``scenario.vehicle.max_thrust``.
+    Fig. 8 marks the rotors' thrust limit ``scenario.vehicle.max_thrust``. Commanded and applied
+    count as different (saturated) where they differ by more than 1e-6 x (1 + |applied|); below
+    that the difference is drawn as 0 (round-off).
+
+    Parameters
+    ----------
+    result : qmadrc.result.Result
+        A closed-loop run logging the channel's applied and commanded input (``"U1"`` and
+        ``"U1_cmd"`` for altitude, U2 roll, U3 pitch, U4 yaw; N, N m for yaw); its ``scenario``
+        (if it carries one) gives the caption and the thrust limit.
+    channel : str
+        ``"altitude"``, ``"roll"``, ``"pitch"`` or ``"yaw"`` (:data:`CHANNELS`; case and
+        surrounding spaces ignored).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Two axes sharing time [s].
+
+    Raises
+    ------
+    ValueError
+        ``channel`` is not one of :data:`CHANNELS`.
     """
     return _single("control", result, channel)
 
 
 def fig_overview(result) -> Figure:
-    """A 4x3 grid: rows altitude, roll, pitch, yaw; columns state, total disturbance, control."""
+    """A 4x3 grid: rows altitude, roll, pitch, yaw; columns state, total disturbance, control.
+
+    Each panel is :func:`fig_state`'s, :func:`fig_disturbance`'s or :func:`fig_control`'s (the
+    state and control ones with their difference panels), each curve drawn from at most 1000
+    points.
+
+    Parameters
+    ----------
+    result : qmadrc.result.Result
+        A closed-loop run logging every channel's signals (as :func:`fig_state`,
+        :func:`fig_disturbance` and :func:`fig_control` read them).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        16 x 15 inches at 100 dpi; 20 axes, five per channel in the order state, disturbance,
+        control, state error, commanded - applied.
+    """
     return _overview(result)
 
 
@@ -614,14 +725,40 @@ def _worker_count(workers) -> int:
 
 
 class PendingFigures:
-    """Figures being drawn by worker processes; :meth:`wait` returns their paths once written."""
+    """Figures being drawn by worker processes; :meth:`wait` returns their paths once written.
+
+    Made by :func:`paper_figures` with ``wait=False``, not by hand.
+
+    Parameters
+    ----------
+    paths : list of pathlib.Path
+        Every figure's file, in the order written; :meth:`wait` returns it. Kept as ``paths``.
+    groups : list of list
+        Each worker's jobs ((file name, maker, cost) triples), in the order of ``procs``: what
+        :meth:`wait` redraws in this process for a worker that failed.
+    procs : list of multiprocessing.Process
+        The worker processes (started), one per group; empty when nothing is drawn elsewhere.
+    out : pathlib.Path
+        The folder the figures are written into.
+    """
 
     def __init__(self, paths, groups, procs, out):
         self.paths, self._groups, self._procs, self._out = paths, groups, procs, out
 
     def wait(self) -> list[Path]:
         """Wait for the workers; a group a worker failed to write is drawn here (raising if
-        that fails too). Ctrl-C (or any exception) stops the workers."""
+        that fails too). Ctrl-C (or any exception) stops the workers.
+
+        Returns
+        -------
+        list of pathlib.Path
+            Every figure's file, in the order written (:attr:`paths`).
+
+        Raises
+        ------
+        Exception
+            Whatever drawing a failed worker's figures in this process raises.
+        """
         try:
             for p in self._procs:
                 p.join()
@@ -634,6 +771,11 @@ class PendingFigures:
         return self.paths
 
     def stop(self) -> None:
+        """End the workers still running (SIGTERM, then wait for each).
+
+        What they had not written is drawn only by a later :meth:`wait` (which redraws a stopped
+        worker's group here). Safe to call more than once.
+        """
         for p in self._procs:
             if p.is_alive():
                 p.terminate()
@@ -658,6 +800,32 @@ def paper_figures(result, bounce_result, outdir, workers: int | None = 1, wait: 
     ``wait=False`` returns at once a :class:`PendingFigures` (its ``wait()`` gives the paths),
     so that the caller can do other work meanwhile; with one worker the figures are drawn
     before it returns.
+
+    Parameters
+    ----------
+    result : qmadrc.result.Result
+        The closed-loop run (Figs. 6-17 and the overview), logging every channel's signals.
+    bounce_result : qmadrc.result.Result or None
+        The open-loop drop (Fig. 5), or None: no Fig. 5.
+    outdir : str or path-like
+        The folder to write into (created with its parents; files of the same names replaced).
+    workers : int or None, default 1
+        Processes drawing at once (>= 1), or None: one per available core, at most 4.
+    wait : bool, default True
+        False: return a :class:`PendingFigures` at once instead of the paths.
+
+    Returns
+    -------
+    list of pathlib.Path or PendingFigures
+        The files written, in the order written (``fig02_ground_effect.png``,
+        ``fig05_bounce.png``, ``fig06_altitude_state.png`` ... ``fig17_yaw_control.png``,
+        ``overview.png``, less those skipped); with ``wait=False`` a :class:`PendingFigures`
+        whose ``wait()`` returns them.
+
+    Raises
+    ------
+    ValueError
+        ``workers`` is neither None nor a positive int.
     """
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
@@ -762,6 +930,24 @@ def fig_requirements(before, after, segments, title: str = "Responses against th
     units (step envelopes de-normalised by their step) and the band they allow is filled green.
     ``before``/``after`` may be None (a diverged run): that curve is left out. Phase-plane and
     monotonic requirements have no bound against time and are not drawn.
+
+    Parameters
+    ----------
+    before : qmadrc.result.Result or None
+        The start design's run, logging every constrained signal.
+    after : qmadrc.result.Result or None
+        The tuned design's run, likewise.
+    segments : sequence of qmadrc.requirements.Segment
+        The bounds (``Requirements.segments(scenario)``): one panel per signal they constrain,
+        in the order the signals first appear.
+    title : str, default "Responses against the requirements"
+        The figure's title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One axes per constrained signal, two columns (one for a single signal), 12 inches wide
+        at 100 dpi; angles in degrees, the rest in SI units.
     """
     segments = [s for s in segments if getattr(s, "time_bound", True)]
     signals = list(dict.fromkeys(s.signal for s in segments))
@@ -849,6 +1035,25 @@ def fig_convergence(history, final=None, requirements=None) -> Figure:
     ``final``: the design the search returned (``TuneResult.final``), marked where it was found
     (the best design, not the last iterate). ``requirements``: the set tuned against; the
     caption then gives its semantics' units and its default tolerance.
+
+    Parameters
+    ----------
+    history : list of dict
+        One row per iteration, with at least ``iteration``, ``objective`` and
+        ``max_constraint`` (:attr:`qmadrc.tuning.TuneResult.history`; ``best_objective`` places
+        the returned design).
+    final : qmadrc.tuning.Evaluation or dict or None, default None
+        The design returned (``TuneResult.final``, or a dict with ``objective``,
+        ``max_constraint`` and optionally ``feasible``); None: the history's last
+        ``best_objective`` if it has one, else no star.
+    requirements : qmadrc.requirements.Requirements or None, default None
+        The requirements tuned against; None: the caption gives both semantics' units.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        ``fig.axes[0]``: objective [-] on a log axis; ``fig.axes[1]``: largest constraint on a
+        symmetric-log axis; both against the iteration.
     """
     it = np.array([h["iteration"] for h in history], dtype=float)
     obj = np.array([h["objective"] for h in history], dtype=float)

@@ -4,8 +4,9 @@ metrics only; ADRC, PID, a moving arm, a mission, a noisy run), batch throughput
     python benchmarks/release_compare.py [--release b47cde3] [--repeat 5]
 
 The release is extracted with ``git archive`` into a temporary folder; each measurement runs in a
-fresh process on one tree, then the other, alternating, ``--repeat`` times, and the median is
-kept, so a busy machine slows both alike. Prints a table and writes
+fresh process on one tree, then the other, alternating, ``--repeat`` times, and the best is kept
+(the least time, the most runs per second, the least memory): a shared VM's noise only ever adds
+time, so the best of many alternating runs is what each tree can do, and both get the same chances. Prints a table and writes
 benchmarks/release_compare.json. (Issue 27's bar: a step at most 1.05x the release's; batch
 throughput not lower; memory not higher.)
 """
@@ -15,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -31,11 +31,11 @@ from qmadrc import engine
 from qmadrc.scenario import paper, pick_and_place, mission_square
 from qmadrc.batch import simulate_batch
 
-def best(fn, n=5):
+def best(fn, n=10):
     out = []
     for _ in range(n):
         t = time.perf_counter(); fn(); out.append(time.perf_counter() - t)
-    return min(out)
+    return min(out)  # (n=10 below)
 
 res = {}
 cases = {
@@ -95,11 +95,14 @@ def main(argv=None) -> None:
                 runs[name].append(measure(src))
                 print(f"run {i + 1}/{a.repeat}: {name} done", file=sys.stderr, flush=True)
     keys = list(runs["now"][0])
-    med = {n: {k: statistics.median(r[k] for r in runs[n]) for k in keys} for n in runs}
+    def best(k, vals):
+        return max(vals) if "runs/s" in k else min(vals)
+
+    med = {n: {k: best(k, [r[k] for r in runs[n]]) for k in keys} for n in runs}
     print(f"{'':44} {'release':>10} {'now':>10} {'now/release':>12}")
     for k in keys:
         print(f"{k:44} {med['release'][k]:10.4g} {med['now'][k]:10.4g} {med['now'][k] / med['release'][k]:12.3f}")
-    out = {"release": a.release, "repeat": a.repeat, "median": med, "runs": runs}
+    out = {"release": a.release, "repeat": a.repeat, "best": med, "runs": runs}
     (HERE / "release_compare.json").write_text(json.dumps(out, indent=1) + "\n")
 
 

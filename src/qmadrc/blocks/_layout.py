@@ -18,7 +18,10 @@ one line, with no renumbering. :func:`table` prints the layout.
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 from typing import NamedTuple
+
+import numpy as np
 
 NGUST = 8  # gusts a scenario may have
 TURB_AXIS = 12  # turbulence filter numbers per axis: Phi (2x2), chol(Qd) (3), c (2), chol(Pinf) (3)
@@ -210,19 +213,22 @@ def pack_sources(vec, slots, roots: dict) -> None:
     roots : dict
         Root name -> object (``{"vehicle": ..., "disturbances": ...}``).
     """
-    idx = indices(slots)
-    for s in slots:
-        if not s.source:
-            continue
-        root, *path = s.source.split(".")
+    for i, size, root, path in _sources(tuple(slots)):
         v = roots[root]
         for a in path:
             v = getattr(v, a)
-        i = idx[s.name]
-        if s.size == 1:
+        if size == 1:
             vec[i] = float(v)
         else:
-            vec[i:i + s.size] = v
+            vec[i:i + size] = v
+
+
+@lru_cache(maxsize=8)
+def _sources(slots: tuple) -> tuple:
+    """(index, size, root, attribute path) of each slot of a declaration that names a source."""
+    idx = indices(slots)
+    return tuple((idx[s.name], s.size, s.source.split(".")[0], tuple(s.source.split(".")[1:]))
+                 for s in slots if s.source)
 
 
 def check_types(vec, slots, what: str, prefix: str = "") -> None:
@@ -246,16 +252,30 @@ def check_types(vec, slots, what: str, prefix: str = "") -> None:
     ValueError
         Naming the first slot whose value breaks its type.
     """
+    sw, cnt = _typed(tuple(slots))
+    v = np.asarray(vec)
+    a, c = v[sw], v[cnt]
+    if np.all((a == 0.0) | (a == 1.0)) and np.all(np.isfinite(c) & (c == np.floor(c))):
+        return  # (the common case, once per compile: two vector tests, not a Python loop)
     idx = indices(slots)
     for s in slots:
         if s.type == "real":
             continue
         for j in range(idx[s.name], idx[s.name] + s.size):
-            v = float(vec[j])
-            ok = v in (0.0, 1.0) if s.type == "switch" else (v == int(v) if math.isfinite(v) else False)
+            x = float(vec[j])
+            ok = x in (0.0, 1.0) if s.type == "switch" else (x == int(x) if math.isfinite(x) else False)
             if not ok:
-                raise ValueError(f"{what}[{prefix}{s.name}] = {v!r}: a {s.type} must be "
+                raise ValueError(f"{what}[{prefix}{s.name}] = {x!r}: a {s.type} must be "
                                  + ("0 or 1" if s.type == "switch" else "a whole number"))
+
+
+@lru_cache(maxsize=8)
+def _typed(slots: tuple) -> tuple:
+    """The indices of a declaration's switches and of its counts (int64 arrays)."""
+    idx = indices(slots)
+    sw = [j for s in slots if s.type == "switch" for j in range(idx[s.name], idx[s.name] + s.size)]
+    cnt = [j for s in slots if s.type == "count" for j in range(idx[s.name], idx[s.name] + s.size)]
+    return np.array(sw, dtype=np.int64), np.array(cnt, dtype=np.int64)
 
 
 def table(slots=PLANT) -> str:

@@ -505,6 +505,11 @@ def test_the_figure_process_draws_the_same_files_or_leaves_them_to_this_one(runs
     proc = _figproc.FigureProcess()
     pid = proc._pid
     proc.stop()
+    from qmadrc import speedups
+
+    if pid is None:  # no fork where it is unsafe (numba's workers already started by an earlier test)
+        assert not speedups.fork_safe()
+        return
     with pytest.raises(ChildProcessError):
         os.waitpid(pid, 0)
 

@@ -925,15 +925,11 @@ def control_block(c, mission=None) -> tuple:
     Tc = 1.0 / c.rate_hz
     Phi = np.empty((4, 3, 3))
     Gam = np.empty((4, 3, 3))
-    done = {}
     for i, ch in enumerate(CHANNELS):
-        g = tuple(c.eso_gains[ch])
-        if g not in done:  # the same triple on several channels is discretised once
-            try:
-                done[g] = discretise(g, Tc, c.discretisation, f"controller.eso_gains.{ch}")
-            except ParameterError as e:
-                raise ScenarioError(str(e)) from None
-        Phi[i], Gam[i] = done[g]
+        try:  # (adrc.discretise_unchecked caches: a triple shared by channels or designs is computed once)
+            Phi[i], Gam[i] = discretise(tuple(c.eso_gains[ch]), Tc, c.discretisation, f"controller.eso_gains.{ch}")
+        except ParameterError as e:
+            raise ScenarioError(str(e)) from None
     C = np.zeros(engine.C_SIZE)
     C[engine.C_KIND] = controllers.REGISTRY[c.kind].CODE
     C[engine.C_USE_G] = 1.0 if c.bhat_ground_effect else 0.0

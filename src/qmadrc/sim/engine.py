@@ -51,7 +51,6 @@ COL = {name: i for i, name in enumerate(COLUMNS)}
 NCOL = len(COLUMNS)
 NARM = len(ARM_COLUMNS)
 NMIS = len(MISSION_COLUMNS)
-NCOL_MAX = NCOL + NARM + NMIS + sensors_.NSIG + NEXTRA
 _OTHER = np.array(_OTHER_SIGNALS, dtype=np.int64)  # the quantities measured from the second noise stream
 # Rows of the reference knots: the four channels', then the mission's x, y and leg index.
 NREF = 7

@@ -1089,8 +1089,8 @@ def _build(F: Features):
                     if noise[i] != 0.0:
                         draw[i] = _gauss(srng)
                 sensors_.shape(k, x, y, sens, draw, held, dbuf, ym)
-            else:
-                for i in range(12):
+            else:  # the quantities beyond the four outputs, exact (the outputs are written from y below)
+                for i in _OTHER:
                     ym[i] = x[i]
             if FAULTS and sensor_fault:
                 faults.sensors(t, sens, y, y_last, xh)

@@ -24,6 +24,7 @@ from typing import NamedTuple
 import numpy as np
 
 NGUST = 8  # gusts a scenario may have
+NLINK = 4  # links an arm's chain may have (qmadrc.multibody)
 TURB_AXIS = 12  # turbulence filter numbers per axis: Phi (2x2), chol(Qd) (3), c (2), chol(Pinf) (3)
 
 
@@ -145,6 +146,40 @@ PLANT: tuple[Slot, ...] = (
     Slot("RIGID_ON", type="switch", doc="1: the rigid-body plant (qmadrc.rigid) replaces Eqs. 6, 11"),
     Slot("COM_PRINTED", type="switch", doc="1: Eq. 6's coupling transcribed from the printed z-down axes (plant.com_form)"),
     Slot("AERO_HUB", type="switch", doc="1: the rigid body's translational drag and wind act at the rotor hub (plant.aero_at)"),
+    # --- the arm as a floating-base multibody on the rigid plant (qmadrc.multibody; primary, written
+    # by multibody.pack; each link's profile and the payloads follow the fixed layout from SIZE) ---
+    Slot("CH_ON", type="switch", doc="1: the arm is a serial chain on the rigid plant (qmadrc.multibody)"),
+    Slot("CH_N", type="count", doc="links in the chain (1..NLINK)"),
+    Slot("CH_MB", unit="kg", doc="the frame's mass without the chain and payloads"),
+    Slot("CH_CB", 3, unit="m", doc="the frame's CoM without the chain, body axes from the hub O"),
+    Slot("CH_JB", 6, unit="kg m^2", doc="the frame's inertia without the chain about O (xx yy zz xy xz yz, body axes)"),
+    Slot("CH_JOINT", NLINK, type="switch", doc="per link: 0 prismatic, 1 revolute joint"),
+    Slot("CH_AXIS", 3 * NLINK, doc="per link: the joint's unit axis in the parent's frame"),
+    Slot("CH_ORIGIN", 3 * NLINK, unit="m", doc="per link: the joint's position in the parent's frame"),
+    Slot("CH_LM", NLINK, unit="kg", doc="per link: mass"),
+    Slot("CH_LC", 3 * NLINK, unit="m", doc="per link: CoM in the link's frame"),
+    Slot("CH_LI", 6 * NLINK, unit="kg m^2", doc="per link: inertia about its CoM, link frame (xx yy zz xy xz yz)"),
+    Slot("CH_TIPOFF", 3, unit="m", doc="the tip (where payloads attach) in the last link's frame"),
+    Slot("CH_NK", NLINK, type="count", doc="per link: knots of its profile"),
+    Slot("CH_K0", NLINK, type="count", doc="per link: index in P of its knot times (its positions follow)"),
+    Slot("CH_SHAPE", NLINK, type="count", doc="per link: 0 piecewise linear, 1 minimum jerk between knots"),
+    Slot("CH_PL0", type="count", doc="index in P of the first payload's (mass, grasp, release)"),
+    Slot("CH_CUR", NLINK, type="count", kind="state", doc="per link: profile segment of the last update"),
+    Slot("CH_Q", NLINK, kind="state", doc="per link: joint position (m or rad)"),
+    Slot("CH_QD", NLINK, kind="state", doc="per link: joint rate (m/s or rad/s)"),
+    Slot("CH_QDD", NLINK, kind="state", doc="per link: joint acceleration (m/s^2 or rad/s^2)"),
+    Slot("CH_C", 3, unit="m", kind="state", doc="the system's CoM G from O, body axes"),
+    Slot("CH_CD", 3, unit="m/s", kind="state", doc="its rate in the body frame"),
+    Slot("CH_CDD", 3, unit="m/s^2", kind="state", doc="its acceleration in the body frame"),
+    Slot("CH_JG", 6, unit="kg m^2", kind="state", doc="the composite inertia about G, body axes (xx yy zz xy xz yz)"),
+    Slot("CH_JGI", 6, unit="1/(kg m^2)", kind="state", doc="its inverse"),
+    Slot("CH_JGD", 6, unit="kg m^2/s", kind="state", doc="its rate in the body frame"),
+    Slot("CH_H", 3, unit="kg m^2/s", kind="state", doc="angular momentum about G of the chain's motion relative to the frame"),
+    Slot("CH_HD", 3, unit="kg m^2/s^2", kind="state", doc="its rate in the body frame"),
+    Slot("CH_TIP", 3, unit="m", kind="state", doc="the tip from O, body axes"),
+    # --- the rotor spin-up reaction on the rigid plant ---
+    Slot("SPIN_ON", type="switch", doc="1: a change of the rotors' net speed turns the body back (rigid plant)"),
+    Slot("SPIN_PREV", unit="rad/s", kind="state", doc="the rotors' net speed Omega_r of the last period (NaN: none yet)"),
 )
 
 

@@ -1,0 +1,160 @@
+"""The arm's multibody (qmadrc.multibody) against Pinocchio, an independent rigid-body library.
+
+For random serial chains (1, 2 and 4 links, prismatic and revolute joints, offsets, tilted axes,
+full inertia tensors, a payload at the tip), random configurations, joint rates and joint
+accelerations and a random wrench on the frame: the frame's accelerations equal Pinocchio's
+floating-base solution (its joint-space inertia from CRBA and its bias forces, first six rows
+solved for the base with the joints' accelerations given), and the composite inertia about the
+CoM, the CoM and the centroidal momentum equal Pinocchio's (ccrba).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from qmadrc.blocks import _layout as L
+from qmadrc.model import multibody as mb
+
+pin = pytest.importorskip("pinocchio", reason="Pinocchio (pip install 'qmadrc[validation]') is the independent "
+                                              "reference for the multibody's dynamics")
+
+
+def _random_inertia(rng, scale):
+    A = rng.normal(size=(3, 3))
+    return scale * (A @ A.T + 0.3 * np.eye(3))
+
+
+def _random_chain(rng, n, payload):
+    base = (rng.uniform(0.8, 2.0), rng.normal(scale=0.05, size=3), _random_inertia(rng, 0.01))
+    links = []
+    for i in range(n):
+        ax = rng.normal(size=3)
+        links.append(dict(joint="revolute" if rng.random() < 0.6 else "prismatic", axis=ax / np.linalg.norm(ax),
+                          origin=rng.normal(scale=0.1, size=3), mass=rng.uniform(0.05, 0.5),
+                          com=rng.normal(scale=0.08, size=3), inertia=_random_inertia(rng, 1e-3)))
+    tip = rng.normal(scale=0.1, size=3)
+    return base, links, tip, (payload if payload else 0.0)
+
+
+def _ours(base, links, tip, mp, q, qd, qdd):
+    n = len(links)
+    P = np.zeros(L.SIZE)
+    P = mb.pack(P, base, links, tip, [((0.0, 0.0),)] * n, [])
+    P[L.CH_Q:L.CH_Q + n] = q
+    P[L.CH_QD:L.CH_QD + n] = qd
+    P[L.CH_QDD:L.CH_QDD + n] = qdd
+    mb.composite(P, mp)
+    return P
+
+
+def _pinocchio(base, links, tip, mp):
+    model = pin.Model()
+    mb_, cb, Ib = base
+    j = model.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity(), "frame")
+    model.appendBodyToJoint(j, pin.Inertia(mb_, np.asarray(cb), np.asarray(Ib)), pin.SE3.Identity())
+    parent = j
+    for i, lk in enumerate(links):
+        jm = (pin.JointModelRevoluteUnaligned(*lk["axis"]) if lk["joint"] == "revolute"
+              else pin.JointModelPrismaticUnaligned(*lk["axis"]))
+        parent = model.addJoint(parent, jm, pin.SE3(np.eye(3), np.asarray(lk["origin"])), f"j{i}")
+        model.appendBodyToJoint(parent, pin.Inertia(lk["mass"], np.asarray(lk["com"]), np.asarray(lk["inertia"])),
+                                pin.SE3.Identity())
+    if mp:
+        model.appendBodyToJoint(parent, pin.Inertia(mp, np.asarray(tip), np.zeros((3, 3))), pin.SE3.Identity())
+    return model
+
+
+def _quat(rng):
+    v = rng.normal(size=4)
+    return v / np.linalg.norm(v)  # (w, x, y, z)
+
+
+def _rot(qw, qx, qy, qz):
+    return np.array([
+        [1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qw * qz), 2 * (qx * qz + qw * qy)],
+        [2 * (qx * qy + qw * qz), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qw * qx)],
+        [2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx), 1 - 2 * (qx * qx + qy * qy)]])
+
+
+def _close(a, b, rel):
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return np.linalg.norm(a - b) <= rel * max(np.linalg.norm(b), 1e-300)
+
+
+CASES = [(n, seed, payload) for n in (1, 2, 4) for seed in range(6) for payload in (0.0, 0.3)]
+
+
+@pytest.mark.parametrize("n,seed,payload", CASES)
+def test_frame_accelerations_and_centroidal_quantities_equal_pinocchio(n, seed, payload):
+    rng = np.random.default_rng(1000 * n + seed + (7 if payload else 0))
+    base, links, tip, mp = _random_chain(rng, n, payload)
+    q = rng.uniform(-1.5, 1.5, n)
+    qd = rng.normal(size=n)
+    qdd = rng.normal(size=n)
+    quat = _quat(rng)
+    R = _rot(*quat)
+    pos = rng.normal(size=3)
+    v_body = rng.normal(size=3)
+    w = rng.normal(size=3)
+    f_body = rng.normal(scale=5.0, size=3)  # a wrench on the frame at O, body axes
+    n_body = rng.normal(scale=0.5, size=3)
+    g = 9.81
+
+    P = _ours(base, links, tip, mp, q, qd, qdd)
+    c = P[L.CH_C:L.CH_C + 3]
+    f_world = R @ f_body
+    tau_G = n_body - np.cross(c, f_body)  # the force at O about G
+    acc = mb.accelerations(P, *quat, *w, *f_world, *tau_G, g)
+    a_O, dw = np.array(acc[:3]), np.array(acc[3:])
+
+    model = _pinocchio(base, links, tip, mp)
+    model.gravity.linear = np.array([0.0, 0.0, -g])
+    data = model.createData()
+    qp = np.concatenate([pos, quat[[1, 2, 3, 0]], q])
+    vp = np.concatenate([v_body, w, qd])
+    M = pin.crba(model, data, qp)
+    M = np.triu(M) + np.triu(M, 1).T
+    h = pin.nonLinearEffects(model, data, qp, vp)
+    tau_b = np.concatenate([f_body, n_body])
+    a_b = np.linalg.solve(M[:6, :6], tau_b - h[:6] - M[:6, 6:] @ qdd)
+    # Pinocchio's base acceleration is spatial (body axes): O's classical one adds w x v.
+    a_O_ref = R @ (a_b[:3] + np.cross(w, v_body))
+    assert _close(a_O, a_O_ref, 1e-10), (a_O, a_O_ref)
+    assert _close(dw, a_b[3:], 1e-10), (dw, a_b[3:])
+
+    # Composite inertia about the CoM, the CoM and the centroidal momentum.
+    pin.ccrba(model, data, qp, vp)
+    com = pin.centerOfMass(model, data, qp, vp)
+    m = P[L.M]
+    assert math.isclose(m, sum(model.inertias[i].mass for i in range(1, model.njoints)), rel_tol=1e-14)
+    assert _close(pos + R @ c, com, 1e-12)
+    J_G = mb.sym33(P[L.CH_JG:L.CH_JG + 6])
+    assert _close(R @ J_G @ R.T, data.Ig.inertia, 1e-12)
+    H = R @ (J_G @ w + P[L.CH_H:L.CH_H + 3])
+    v_G = R @ v_body + R @ (np.cross(w, c) + P[L.CH_CD:L.CH_CD + 3])
+    assert _close(H, data.hg.angular, 1e-12), (H, data.hg.angular)
+    assert _close(m * v_G, data.hg.linear, 1e-12)
+    # The inverse and the tip.
+    assert _close(mb.sym33(P[L.CH_JGI:L.CH_JGI + 6]) @ J_G, np.eye(3), 1e-12)
+
+
+@pytest.mark.parametrize("n,seed", [(n, s) for n in (1, 2, 4) for s in range(3)])
+def test_rates_of_inertia_and_relative_momentum_are_the_time_derivatives(n, seed):
+    """J_G' and h' against a central difference of J_G and h along q(t) = q0 + qd t + qdd t^2 / 2
+    (the composite quantities themselves are Pinocchio-checked above)."""
+    rng = np.random.default_rng(50 + 10 * n + seed)
+    base, links, tip, mp = _random_chain(rng, n, 0.2)
+    q0, qd0, qdd = rng.uniform(-1, 1, n), rng.normal(size=n), rng.normal(size=n)
+
+    def at(t):
+        return _ours(base, links, tip, mp, q0 + qd0 * t + 0.5 * qdd * t * t, qd0 + qdd * t, qdd)
+
+    dt = 1e-5
+    Pp, Pm, P0 = at(dt), at(-dt), at(0.0)
+    for val, rate in ((L.CH_JG, L.CH_JGD), (L.CH_H, L.CH_HD), (L.CH_C, L.CH_CD), (L.CH_CD, L.CH_CDD)):
+        k = 6 if val == L.CH_JG else 3
+        fd = (Pp[val:val + k] - Pm[val:val + k]) / (2 * dt)
+        assert _close(P0[rate:rate + k], fd, 1e-7), (val, P0[rate:rate + k], fd)

@@ -16,13 +16,14 @@ from __future__ import annotations
 
 import math
 import warnings
+from dataclasses import asdict
 
 import numpy as np
 
 from ..blocks import _layout as L
 from ..control import kinds as controllers
 from ..errors import InertSetting, ScenarioError, ScenarioWarning, show
-from ..config.fields import Key, Table, choice, flag_key, number, optional, required, section_class
+from ..config.fields import Key, Table, choice, flag_key, number, numbers, optional, required, section_class
 from ..config.params import MIN_COM_DETERMINANT, Geometry, Vehicle
 
 SHAPES = ("linear", "minimum_jerk")
@@ -36,19 +37,19 @@ MJ_PEAK_SPEED = 1.875
 MJ_PEAK_ACC = 10.0 / math.sqrt(3.0)
 
 
-def _extension(key, v, cur=None):
+def _extension(key, v, cur=None, what="[t, d1] pairs (s, m)", limits=EXTENSION_LIMITS):
     """[[t, d1], ...]: at least one knot, times strictly increasing."""
     if isinstance(v, tuple):
         v = list(v)
     if not isinstance(v, list) or not v:
-        raise ScenarioError(f"{key} must be a list of [t, d1] pairs (s, m), at least one, got {show(v)}")
+        raise ScenarioError(f"{key} must be a list of {what}, at least one, got {show(v)}")
     out = []
     for i, p in enumerate(v):
         if isinstance(p, tuple):
             p = list(p)
         if not isinstance(p, list) or len(p) != 2:
-            raise ScenarioError(f"{key}[{i}] must be a pair [t, d1] (s, m), got {show(p)}")
-        out.append((number(f"{key}[{i}][0]", p[0], *TIME_LIMITS), number(f"{key}[{i}][1]", p[1], *EXTENSION_LIMITS)))
+            raise ScenarioError(f"{key}[{i}] must be a pair: {what}, got {show(p)}")
+        out.append((number(f"{key}[{i}][0]", p[0], *TIME_LIMITS), number(f"{key}[{i}][1]", p[1], *limits)))
     for i in range(1, len(out)):
         if out[i][0] < out[i - 1][0] + MIN_SEGMENT:
             raise ScenarioError(
@@ -73,6 +74,98 @@ def _travel(key, v, cur=None):
     return (lo, hi)
 
 
+def _vec3(key, v, cur=None):
+    return tuple(numbers(key, v, 3, -100.0, 100.0)) if isinstance(v, (list, tuple)) else _bad_vec3(key, v)
+
+
+def _bad_vec3(key, v):
+    raise ScenarioError(f"{key} must be a list of 3 numbers [x, y, z], got {show(v)}")
+
+
+def _axis(key, v, cur=None):
+    a = _vec3(key, v)
+    if not math.hypot(*a) > 1e-9:
+        raise ScenarioError(f"{key} = {list(a)}: a joint's axis must not be zero")
+    return a
+
+
+def _link_inertia(key, v, cur=None):
+    if not isinstance(v, (list, tuple)) or len(v) not in (3, 6):
+        raise ScenarioError(f"{key} must be [Ixx, Iyy, Izz] or [Ixx, Iyy, Izz, Ixy, Ixz, Iyz] (kg m^2, about the "
+                            f"link's CoM), got {show(v)}")
+    out = tuple(number(f"{key}[{i}]", x, -1e3, 1e3) for i, x in enumerate(v))
+    ev = np.linalg.eigvalsh(link_inertia(out))
+    tol = 1e-12 * max(1.0, float(np.abs(ev).max()))
+    if ev.min() < -tol or (ev.sum() - 2.0 * ev.max()) < -tol:
+        raise ScenarioError(f"{key} = {list(out)} is not a rigid body's inertia: its principal moments "
+                            f"{', '.join(f'{e:.4g}' for e in ev)} kg m^2 must be >= 0 and each at most the sum of "
+                            f"the other two")
+    return out
+
+
+def _profile(key, v, cur=None):
+    return _extension(key, v, what="[t, q] pairs (s; m, or deg for a revolute joint)", limits=(-1e4, 1e4, False))
+
+
+def _limits(key, v, cur=None):
+    if isinstance(v, tuple):
+        v = list(v)
+    if not isinstance(v, list) or len(v) != 2:
+        raise ScenarioError(f"{key} must be a pair [lowest, highest] (m, or deg for a revolute joint), got {show(v)}")
+    lo = number(f"{key}[0]", v[0], -1e4, 1e4)
+    hi = number(f"{key}[1]", v[1], -1e4, 1e4)
+    if hi <= lo:
+        raise ScenarioError(f"{key} = [{lo:g}, {hi:g}]: the highest must exceed the lowest")
+    return (lo, hi)
+
+
+JOINTS = ("prismatic", "revolute")
+LINK_TABLE = Table("arm.link", [
+    Key("joint", "revolute", lambda k, v, cur: choice(k, v, JOINTS), check=lambda k, v: choice(k, v, JOINTS),
+        doc="prismatic or revolute"),
+    Key("axis", (0.0, 1.0, 0.0), _axis, check=_axis, dump=list, doc="[x, y, z], the joint's axis in the parent's frame "
+        "(normalised)"),
+    Key("origin", (0.0, 0.0, 0.0), _vec3, check=_vec3, dump=list,
+        doc="[x, y, z], m: the joint's position in the parent's frame (the first link's parent is the frame, "
+            "origin at the rotor hub, z up)"),
+    Key("mass", None, lambda k, v, cur: required(k, v, "a number > 0, kg", lo=0.0, hi=1e3, lo_open=True),
+        check=lambda k, v: required(k, v, "a number > 0, kg", lo=0.0, hi=1e3, lo_open=True), doc="kg",
+        required="the link's mass, kg"),
+    Key("com", (0.0, 0.0, 0.0), _vec3, check=_vec3, dump=list, doc="[x, y, z], m: the link's CoM in its frame"),
+    Key("inertia", (0.0, 0.0, 0.0), _link_inertia, check=_link_inertia, dump=list,
+        doc="[Ixx, Iyy, Izz] or with [Ixy, Ixz, Iyz], kg m^2: about the link's CoM, link frame"),
+    Key("tip", (0.0, 0.0, 0.0), _vec3, check=_vec3, dump=list,
+        doc="[x, y, z], m: the tip in the link's frame, where payloads attach (the last link's)"),
+    Key("limits", None, _limits, check=optional(_limits), dump=lambda v: None if v is None else list(v),
+        doc="[lowest, highest] joint position, m or deg: a profile outside is refused"),
+    Key("profile", ((0.0, 0.0),), _profile, check=_profile, dump=lambda p: [list(x) for x in p],
+        doc="[t, q] knots (s; m, or deg for a revolute joint), held before the first and after the last; "
+            "shaped by arm.shape"),
+    Key("max_speed", None, _positive, check=optional(_positive), doc="m/s or deg/s: a profile that needs more is refused"),
+    Key("max_acceleration", None, _positive, check=optional(_positive),
+        doc="m/s^2 or deg/s^2: a profile that needs more is refused"),
+])
+Link = section_class("Link", LINK_TABLE, __name__, (
+    "One link of the arm's chain (``[[arm.link]]``, plant.model = \"rigid_body\"): its joint, its "
+    "mass properties and its profile."))
+
+
+def _links(key, v, cur=None):
+    if isinstance(v, tuple) and all(isinstance(x, Link) for x in v):
+        out = v
+    else:
+        if not isinstance(v, list) or not all(isinstance(x, dict) for x in v):
+            raise ScenarioError(f"{key} must be an array of tables ([[arm.link]] in TOML), got {show(v)}")
+        out = []
+        for i, d in enumerate(v):
+            table = Table(f"{key}[{i}]", LINK_TABLE.keys)
+            out.append(Link(**table.parse(d, LINK_TABLE.defaults())))
+        out = tuple(out)
+    if len(out) > L.NLINK:
+        raise ScenarioError(f"{key} has {len(out)} links: at most {L.NLINK}")
+    return out
+
+
 ARM_TABLE = Table("arm", [
     Key("extension", None, _extension, check=optional(_extension), dump=lambda p: None if p is None else [list(x) for x in p],
         doc="[t, d1] knots (s, m): the arm's CoM distance below the quadrotor's CoM, held before the first "
@@ -91,6 +184,9 @@ ARM_TABLE = Table("arm", [
     flag_key("reaction", False, "the arm's and payload's acceleration pushes the body back (momentum)"),
     flag_key("inertia_rate", False, "the rate-of-inertia term (d/dt J) omega in roll and pitch"),
     flag_key("feedforward", False, "the controller's model follows the changes of mass, CoM and inertia"),
+    Key("link", (), _links, check=_links, dump=lambda ls: [LINK_TABLE.dump(asdict(x)) for x in ls],
+        doc="[[arm.link]] tables: the arm as a chain of up to 4 links on plant.model = 'rigid_body' "
+            "(docs/model.md, section 3b); none: the [arm] keys above as one prismatic link"),
 ])
 Arm = section_class("Arm", ARM_TABLE, __name__, (
     "The arm's extension profile d1(t) and how its effects are modelled: the keys of ARM_TABLE."))
@@ -255,6 +351,8 @@ def pack(P: np.ndarray, scenario) -> np.ndarray:
 
     if not active(scenario):
         return P
+    if P[L.RIGID_ON] != 0.0:
+        return _pack_chain(P, scenario)
     arm = scenario.arm or Arm()
     c = constants(scenario)
     kn = knots(scenario)
@@ -284,6 +382,108 @@ def pack(P: np.ndarray, scenario) -> np.ndarray:
     b = a + 2 * len(kn)
     for j, p in enumerate(pl):
         out[b + 3 * j:b + 3 * j + 3] = p.mass, p.grasp_time, math.inf if p.release_time is None else p.release_time
+    derive(out)
+    return out
+
+
+def _pa(v) -> np.ndarray:
+    """The parallel-axis tensor |v|^2 1 - v v^T (times a mass: a point mass's inertia about 0)."""
+    v = np.asarray(v, dtype=float)
+    return v @ v * np.eye(3) - np.outer(v, v)
+
+
+def chain(scenario, P: np.ndarray) -> tuple:
+    """The rigid plant's arm as a chain: (base, links, tip, profiles, shapes), SI units.
+
+    ``[[arm.link]]`` gives the links; the frame is ``[vehicle]`` (mass, CoM z_G below the hub,
+    inertias about that CoM) without them. Without links, today's ``[arm]`` is one prismatic link
+    along -z body at D_r from the axis, its CoM d1 below the hub, its mass m_r, the payloads
+    L_r / 2 below its CoM; the frame is what remains of ``[vehicle]`` (which holds the arm at the
+    geometry's d1) when that link is taken out (docs/model.md, section 3b).
+
+    Parameters
+    ----------
+    scenario : qmadrc.scenario.Scenario
+        The scenario.
+    P : numpy.ndarray
+        The packed plant block (mass, z_G and inertias read from it).
+
+    Returns
+    -------
+    tuple
+        For :func:`qmadrc.multibody.pack`.
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+        When the frame left after taking out the arm has no physical inertia.
+    """
+    arm = scenario.arm or Arm()
+    M, zG = float(P[L.M]), float(P[L.ZG_TRUE])
+    J = np.diag([P[L.IXX], P[L.IYY], P[L.IZZ]])
+    G0 = np.array([0.0, 0.0, -zG])
+    shape = SHAPES.index(arm.shape)
+    if arm.link:
+        links, profiles = [], []
+        for lk in arm.link:
+            rev = lk.joint == "revolute"
+            f = math.pi / 180.0 if rev else 1.0
+            links.append(dict(joint=lk.joint, axis=lk.axis, origin=lk.origin, mass=lk.mass, com=lk.com,
+                              inertia=link_inertia(lk.inertia)))
+            profiles.append([(t, f * q) for t, q in lk.profile])
+        return (M, G0, J), links, arm.link[-1].tip, profiles, [shape] * len(links)
+    c = constants(scenario)
+    mr, D, dref = c["m_r"], c["D_r"], c["d_ref"]
+    gr = np.array([D, 0.0, -dref])
+    mb = M - mr
+    cb = (M * G0 - mr * gr) / mb
+    if arm.inertia == "parallel_axis":
+        # The stated inertias are the whole vehicle's about its CoM with the arm at d1: the frame's
+        # own is what remains when the arm's point mass is taken out.
+        Jb = J - mr * _pa(gr - G0) - mb * _pa(cb - G0)
+        ev = np.linalg.eigvalsh(Jb)
+        if not ev.min() > 0.0:
+            raise ScenarioError(
+                f"arm.inertia = \"parallel_axis\" reads vehicle.Ixx, Iyy, Izz as the whole vehicle's about its CoM "
+                f"with the arm (m_r = {mr:g} kg) at d1 = {dref:g} m; taking the arm out leaves the frame an inertia "
+                f"with principal moment {ev.min():.4g} kg m^2 < 0, so the stated inertias cannot hold that arm "
+                f"(raise them, or use arm.inertia = \"printed\": the stated inertias as the bodies' own, Eqs. 8-9)")
+    else:
+        # "printed": Eqs. 8-9 as printed have no d1 term, and Table 1's Ixx = 0.018 kg m^2 could not
+        # hold a 0.4 kg arm 0.32 m from the CoM (0.041 kg m^2 alone): the stated inertias are the
+        # frame's and the arm's own, about their CoMs, and the chain adds every parallel-axis term.
+        Jb = J
+    link = dict(joint="prismatic", axis=(0.0, 0.0, -1.0), origin=(D, 0.0, 0.0), mass=mr, com=(0.0, 0.0, 0.0),
+                inertia=np.zeros((3, 3)))
+    return (mb, cb, Jb), [link], (0.0, 0.0, -c["tip"]), [list(knots(scenario))], [shape]
+
+
+def link_inertia(v) -> np.ndarray:
+    """``[Ixx, Iyy, Izz]`` or ``[Ixx, Iyy, Izz, Ixy, Ixz, Iyz]`` -> the (3, 3) tensor.
+
+    Parameters
+    ----------
+    v : sequence of float
+        Three or six entries, kg m^2.
+
+    Returns
+    -------
+    numpy.ndarray
+    """
+    v = list(v) + [0.0] * (6 - len(v))
+    return np.array([[v[0], v[3], v[4]], [v[3], v[1], v[5]], [v[4], v[5], v[2]]])
+
+
+def _pack_chain(P: np.ndarray, scenario) -> np.ndarray:
+    from . import multibody
+    from .plant import derive
+
+    arm = scenario.arm or Arm()
+    base, links, tip, profiles, shapes = chain(scenario, P)
+    pl = [(p.mass, p.grasp_time, math.inf if p.release_time is None else p.release_time) for p in scenario.payloads]
+    out = multibody.pack(P, base, links, tip, profiles, pl, shapes)
+    out[L.ARM_ON] = 1.0
+    out[L.ARM_FF] = 1.0 if arm.feedforward else 0.0
     derive(out)
     return out
 
@@ -357,6 +557,11 @@ def events(scenario) -> list[dict]:
         if d1 != d0:
             out.append({"time": t0, "kind": "extend" if d1 > d0 else "retract",
                         "what": f"arm {d0:g} -> {d1:g} m by {t1:g} s"})
+    for i, lk in enumerate(scenario.arm.link if scenario.arm is not None else ()):
+        unit = "deg" if lk.joint == "revolute" else "m"
+        for (t0, q0), (t1, q1) in zip(lk.profile, lk.profile[1:]):
+            if q1 != q0:
+                out.append({"time": t0, "kind": "move", "what": f"link {i + 1} {q0:g} -> {q1:g} {unit} by {t1:g} s"})
     for i, p in enumerate(scenario.payloads):
         out.append({"time": p.grasp_time, "kind": "grasp", "what": f"payload[{i}] {p.mass:g} kg"})
         if p.release_time is not None:
@@ -393,6 +598,7 @@ def check(scenario, P: np.ndarray) -> None:
     if not active(scenario):
         return
     arm = scenario.arm or Arm()
+    _check_chain(scenario, arm)
     c = constants(scenario)
     T = scenario.simulation.duration
     v = scenario.vehicle
@@ -457,11 +663,78 @@ def check(scenario, P: np.ndarray) -> None:
     _check_over_run(scenario, P, T)
 
 
+def _check_chain(scenario, arm) -> None:
+    """The chain's own rules: links only on the rigid plant, the [arm] keys each model reads,
+    profiles within their limits and a rigid plant's moves smooth (a linear profile's velocity
+    jumps at its knots: an impulse that kinematic joints cannot apply)."""
+    rigid = scenario.plant.model == "rigid_body"
+    if arm.link and not rigid:
+        raise ScenarioError(
+            "arm.link (a chain of links) needs plant.model = \"rigid_body\": the paper plant's Eqs. 6, 11 "
+            "know only a CoM shift along body z (its quasi-static arm is the [arm] keys without links)")
+    if not rigid:
+        return
+    default = Arm()
+    if arm.link and arm.extension is not None:
+        raise ScenarioError("arm.extension is the one-link arm's profile; with [[arm.link]] each link has its own "
+                            "(arm.link[i].profile)")
+    for k in ("inertia", "reaction", "inertia_rate") if arm.link else ("reaction", "inertia_rate"):
+        if getattr(arm, k) != getattr(default, k):
+            warnings.warn(InertSetting(
+                f"arm.{k} = {getattr(arm, k)!r} has no effect on plant.model = 'rigid_body'"
+                + (" with [[arm.link]]: [vehicle] is then the frame without the links" if k == "inertia" else
+                   f": its arm is a multibody whose reactions and rates of inertia follow from the links (arm.{k} "
+                   f"selects a paper-plant correction)"), f"arm.{k}"), stacklevel=5)
+    if not scenario.disturbances.com_coupling:
+        warnings.warn(InertSetting(
+            "disturbances.com_coupling = false has no effect with an arm on plant.model = 'rigid_body': the "
+            "system's CoM follows from the frame and the links", "disturbances.com_coupling"), stacklevel=5)
+    mj = arm.shape == "minimum_jerk"
+    profiles = ([(f"arm.link[{i}].profile", lk.profile) for i, lk in enumerate(arm.link)] if arm.link
+                else [("arm.extension", knots(scenario))])
+    for key, kn in profiles:
+        if not mj and any(b != a for (_, a), (_, b) in zip(kn, kn[1:])):
+            raise ScenarioError(
+                f"{key} moves with arm.shape = \"linear\": on plant.model = 'rigid_body' the arm is a multibody and a "
+                f"linear profile's velocity jumps at its knots (an impulse the joints cannot apply); use "
+                f"arm.shape = \"minimum_jerk\"")
+    for i, lk in enumerate(arm.link):
+        unit = "deg" if lk.joint == "revolute" else "m"
+        if lk.limits is not None:
+            lo, hi = lk.limits
+            for j, (t, q) in enumerate(lk.profile):
+                if not lo <= q <= hi:
+                    raise ScenarioError(f"arm.link[{i}].profile[{j}][1] = {q:g} {unit} is outside the joint's limits "
+                                        f"[{lo:g}, {hi:g}] {unit} (arm.link[{i}].limits)")
+        for j, ((t0, q0), (t1, q1)) in enumerate(zip(lk.profile, lk.profile[1:])):
+            dq, dt = abs(q1 - q0), t1 - t0
+            if dq == 0.0:
+                continue
+            speed = MJ_PEAK_SPEED * dq / dt
+            if lk.max_speed is not None and speed > lk.max_speed * (1 + 1e-12):
+                raise ScenarioError(
+                    f"arm.link[{i}].profile[{j}]..[{j + 1}] moves {dq:g} {unit} in {dt:g} s: peak speed {speed:.4g} "
+                    f"{unit}/s is above arm.link[{i}].max_speed = {lk.max_speed:g} {unit}/s; allow at least "
+                    f"{MJ_PEAK_SPEED * dq / lk.max_speed:.4g} s")
+            acc = MJ_PEAK_ACC * dq / dt**2
+            if lk.max_acceleration is not None and acc > lk.max_acceleration * (1 + 1e-12):
+                raise ScenarioError(
+                    f"arm.link[{i}].profile[{j}]..[{j + 1}] moves {dq:g} {unit} in {dt:g} s: peak acceleration "
+                    f"{acc:.4g} {unit}/s^2 is above arm.link[{i}].max_acceleration = {lk.max_acceleration:g} "
+                    f"{unit}/s^2; allow at least {math.sqrt(MJ_PEAK_ACC * dq / lk.max_acceleration):.4g} s")
+    for i, lk in enumerate(arm.link[:-1]):
+        if lk.tip != (0.0, 0.0, 0.0):
+            warnings.warn(InertSetting(f"arm.link[{i}].tip has no effect: payloads attach at the last link's tip "
+                                       f"(arm.link[{len(arm.link) - 1}].tip)", f"arm.link[{i}].tip"), stacklevel=5)
+
+
 def _sample_times(scenario, T: float) -> list[float]:
     """Times at which the mass properties reach their extremes: between breakpoints (knots,
     events) d1 is monotone and the payload fixed, so both ends of every interval (just inside)."""
     br = {0.0, T}
     br.update(t for t, _ in knots(scenario) if 0.0 <= t <= T)
+    for lk in (scenario.arm.link if scenario.arm is not None else ()):
+        br.update(t for t, _ in lk.profile if 0.0 <= t <= T)
     for p in scenario.payloads:
         br.add(p.grasp_time)
         if p.release_time is not None:

@@ -16,6 +16,7 @@ import numpy as np
 from numba import njit
 
 from ..blocks import _layout as L
+from . import multibody
 from .disturbances import Disturbances, ground_effect_gain, wind_from_phase
 from .._cache import ensure_fresh_cache, njit_variant
 from ..config.params import Vehicle
@@ -182,6 +183,10 @@ def arm_update(t, P):
     if t == P[L.ARM_T]:
         return
     P[L.ARM_T] = t
+    if P[L.CH_ON] != 0.0:  # the rigid plant's multibody arm: every effect from the chain itself
+        multibody.update(t, P)
+        derive_inertial(P)
+        return
     d1, v, a = arm_extension(t, P)
     nk = int(P[L.ARM_NK])
     base = L.ARM_PROGRAM + 2 * nk

@@ -36,6 +36,7 @@ from numba import njit
 
 from ..blocks import _layout as L
 from ..errors import InertSetting
+from . import multibody
 from .disturbances import ground_effect_gain, wind_from_phase
 from .plant import arm_update, derive
 
@@ -142,6 +143,8 @@ def rhs(t, S, u, P, D):
 def _rhs(sw, cw, X, Y, Z, vx, vy, vz, qw, qx, qy, qz, p, q, r, u, P):
     """dS/dt as a tuple from the state's scalars (RK4 keeps its stages in registers); ``sw``,
     ``cw``: sin, cos of the wind's n t."""
+    if P[L.CH_ON] != 0.0:
+        return _rhs_chain(sw, cw, Z, vx, vy, vz, qw, qx, qy, qz, p, q, r, u, P)
     # Rotation body -> world.
     R11 = 1.0 - 2.0 * (qy * qy + qz * qz)
     R12 = 2.0 * (qx * qy - qw * qz)
@@ -186,6 +189,51 @@ def _rhs(sw, cw, X, Y, Z, vx, vy, vz, qw, qx, qy, qz, p, q, r, u, P):
     ax = T * R13 + fx + R11 * kx + R12 * ky + R13 * kz
     ay = T * R23 + fy + R21 * kx + R22 * ky + R23 * kz
     az = T * R33 - P[L.GRAV] + fz + R31 * kx + R32 * ky + R33 * kz
+    if P[L.CONTACT_ON] != 0.0 and Z <= 0.0 and az < 0.0:
+        az = 0.0
+    return (vx, vy, vz, ax, ay, az,
+            -0.5 * (qx * p + qy * q + qz * r), 0.5 * (qw * p + qy * r - qz * q),
+            0.5 * (qw * q + qz * p - qx * r), 0.5 * (qw * r + qx * q - qy * p), dp, dq, dr)
+
+
+@njit(cache=True, error_model="numpy")
+def _rhs_chain(sw, cw, Z, vx, vy, vz, qw, qx, qy, qz, p, q, r, u, P):
+    """dS/dt with the arm as a multibody (``P[CH_ON]``; the chain updated to the stage's time):
+    the forces on the frame and their moments about the system's CoM G, then
+    :func:`qmadrc.multibody.accelerations` (Euler's law about G, Newton's for G)."""
+    R11 = 1.0 - 2.0 * (qy * qy + qz * qz)
+    R12 = 2.0 * (qx * qy - qw * qz)
+    R13 = 2.0 * (qx * qz + qw * qy)
+    R21 = 2.0 * (qx * qy + qw * qz)
+    R22 = 1.0 - 2.0 * (qx * qx + qz * qz)
+    R23 = 2.0 * (qy * qz - qw * qx)
+    R31 = 2.0 * (qx * qz - qw * qy)
+    R32 = 2.0 * (qy * qz + qw * qx)
+    R33 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    m = P[L.M]
+    w0, w1, w2, w3, w4, w5 = wind_from_phase(sw, cw, P)
+    d = L.DRAG
+    # The aerodynamic specific force (world), as without the chain; m f acts at G ("com") or at
+    # the hub O ("hub").
+    fx = w4 - P[d + 4] * (vx - P[L.WV_X])
+    fy = w5 - P[d + 5] * (vy - P[L.WV_Y])
+    fz = w3 - P[d + 3] * (vz - P[L.WV_Z])
+    T = ground_effect_gain(Z, P) * u[0]
+    # The forces at O in body axes (thrust along z; the aerodynamic force when it acts there) and
+    # their moment about G: (O - G) x F = -c x F.
+    k = m * P[L.AERO_HUB]
+    Fx = k * (R11 * fx + R21 * fy + R31 * fz)
+    Fy = k * (R12 * fx + R22 * fy + R32 * fz)
+    Fz = k * (R13 * fx + R23 * fy + R33 * fz) + T
+    cx = P[L.CH_C]
+    cy = P[L.CH_C + 1]
+    cz = P[L.CH_C + 2]
+    hr = P[L.JR] * u[4]  # the rotors' angular momentum along body z: torque -w x (0, 0, hr)
+    tx = P[L.ARM_L] * u[1] + P[L.IXX] * (w0 - P[d] * p) - (cy * Fz - cz * Fy) - hr * q
+    ty = P[L.ARM_L] * u[2] + P[L.IYY] * (w1 - P[d + 1] * q) - (cz * Fx - cx * Fz) + hr * p
+    tz = u[3] + P[L.IZZ] * (w2 - P[d + 2] * r) - (cx * Fy - cy * Fx)
+    ax, ay, az, dp, dq, dr = multibody.accelerations(P, qw, qx, qy, qz, p, q, r, T * R13 + m * fx,
+                                                     T * R23 + m * fy, T * R33 + m * fz, tx, ty, tz, P[L.GRAV])
     if P[L.CONTACT_ON] != 0.0 and Z <= 0.0 and az < 0.0:
         az = 0.0
     return (vx, vy, vz, ax, ay, az,
@@ -530,3 +578,84 @@ def derivative(P: np.ndarray, t: float, S, u) -> np.ndarray:
     D = np.empty(NS)
     rhs(float(t), np.ascontiguousarray(S, dtype=float), np.ascontiguousarray(u, dtype=float), P, D)
     return D
+
+
+def chain_columns(n: int) -> tuple:
+    """The columns a run with an ``n``-link chain logs beyond the arm's (:func:`chain_log`).
+
+    Parameters
+    ----------
+    n : int
+        Links.
+
+    Returns
+    -------
+    tuple of str
+        ``q1..qn`` (m or rad), ``com_x, com_y, com_z`` (the system's CoM, world, m),
+        ``H_x, H_y, H_z`` (angular momentum about it, world, kg m^2/s), ``tip_x, tip_y, tip_z``
+        (the last link's tip, world, m).
+    """
+    return (tuple(f"q{i + 1}" for i in range(n)) + ("com_x", "com_y", "com_z", "H_x", "H_y", "H_z",
+                                                   "tip_x", "tip_y", "tip_z"))
+
+
+@njit(cache=True, error_model="numpy")
+def _chain_log(P, t, X, out):
+    S = np.empty(NS)
+    n = int(P[L.CH_N])
+    for k in range(t.shape[0]):
+        P[L.ARM_T] = math.nan
+        arm_update(t[k], P)
+        from_euler(X[k], S)
+        qw, qx, qy, qz, p, q, r = S[6], S[7], S[8], S[9], S[10], S[11], S[12]
+        R = np.empty((3, 3))
+        R[0, 0] = 1.0 - 2.0 * (qy * qy + qz * qz)
+        R[0, 1] = 2.0 * (qx * qy - qw * qz)
+        R[0, 2] = 2.0 * (qx * qz + qw * qy)
+        R[1, 0] = 2.0 * (qx * qy + qw * qz)
+        R[1, 1] = 1.0 - 2.0 * (qx * qx + qz * qz)
+        R[1, 2] = 2.0 * (qy * qz - qw * qx)
+        R[2, 0] = 2.0 * (qx * qz - qw * qy)
+        R[2, 1] = 2.0 * (qy * qz + qw * qx)
+        R[2, 2] = 1.0 - 2.0 * (qx * qx + qy * qy)
+        J = L.CH_JG
+        Hb0 = P[J] * p + P[J + 3] * q + P[J + 4] * r + P[L.CH_H]
+        Hb1 = P[J + 3] * p + P[J + 1] * q + P[J + 5] * r + P[L.CH_H + 1]
+        Hb2 = P[J + 4] * p + P[J + 5] * q + P[J + 2] * r + P[L.CH_H + 2]
+        for i in range(n):
+            out[k, i] = P[L.CH_Q + i]
+        for a in range(3):
+            out[k, n + a] = S[a] + R[a, 0] * P[L.CH_C] + R[a, 1] * P[L.CH_C + 1] + R[a, 2] * P[L.CH_C + 2]
+            out[k, n + 3 + a] = R[a, 0] * Hb0 + R[a, 1] * Hb1 + R[a, 2] * Hb2
+            out[k, n + 6 + a] = S[a] + R[a, 0] * P[L.CH_TIP] + R[a, 1] * P[L.CH_TIP + 1] + R[a, 2] * P[L.CH_TIP + 2]
+        # (O's height is the paper's z: the hub's height minus the skid height, as the state's.)
+
+
+def chain_log(P: np.ndarray, t, X) -> np.ndarray:
+    """The chain's logged quantities at the times ``t`` of the states ``X`` (paper form, (n, 12)):
+    one row per time, the columns of :func:`chain_columns`.
+
+    Computed from the state and the chain's kinematics at each time (the same functions the
+    plant integrates with), after the run.
+
+    Parameters
+    ----------
+    P : numpy.ndarray
+        The plant block with the chain (not modified).
+    t : array_like
+        (n,) times, s.
+    X : array_like
+        (n, 12) states.
+
+    Returns
+    -------
+    numpy.ndarray
+        (n, len(chain_columns(links))).
+    """
+    Q = np.array(P, dtype=float)
+    Q[L.CH_CUR:L.CH_CUR + L.NLINK] = 0.0
+    t = np.ascontiguousarray(t, dtype=float)
+    X = np.ascontiguousarray(X, dtype=float)
+    out = np.empty((t.shape[0], int(Q[L.CH_N]) + 9))
+    _chain_log(Q, t, X, out)
+    return out

@@ -419,7 +419,10 @@ class BatchResult:
             raise ValueError("this batch logged metrics only (log='metrics'): no time series")
         sc = self.scenarios[i] if self.scenarios is not None else None
         cols = engine.columns(int(self.kinds[i]), bool(self.arms[i]), bool(self.missions[i]), bool(self.measured[i]))
-        return Result(self.logs[i, : self.rows[i], : len(cols)].copy(), cols, scenario=sc)
+        log = self.logs[i, : self.rows[i], : len(cols)].copy()
+        if sc is not None and self.arms[i] and sc.plant.model == "rigid_body":  # the chain's columns
+            log, cols = engine.with_chain(log, tuple(cols), sc.compile().P)
+        return Result(log, cols, scenario=sc)
 
 
 def run_kernel(s: Stacked, LE, LOG, MET, INFO, STATUS) -> None:

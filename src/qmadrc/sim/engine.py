@@ -61,6 +61,34 @@ _COL_U = _COL_REF + 4
 
 
 
+def with_chain(log: np.ndarray, cols: tuple, P: np.ndarray) -> tuple:
+    """A log with the arm's chain columns appended (:func:`qmadrc.rigid.chain_columns`) when the
+    plant has a chain; else the log unchanged.
+
+    Parameters
+    ----------
+    log : numpy.ndarray
+        (rows, len(cols)) the kernel's log.
+    cols : tuple of str
+        Its columns.
+    P : numpy.ndarray
+        The plant block.
+
+    Returns
+    -------
+    tuple
+        (log, columns).
+    """
+    if not P[L.CH_ON] or "t" not in cols:
+        return log, cols
+    from ..model import rigid
+
+    t = log[:, cols.index("t")]
+    X = log[:, [cols.index(n) for n in L.STATE_NAMES]]
+    extra = rigid.chain_log(P, t, X)
+    return np.hstack([log, extra]), tuple(cols) + rigid.chain_columns(int(P[L.CH_N]))
+
+
 def columns(kind, arm: bool = False, mission: bool = False, measured: bool = False) -> tuple:
     """The logged columns of a run.
 
@@ -1332,8 +1360,9 @@ def run(problem: Compiled, scenario=None, progress=None, online_metrics: bool | 
     else:
         status = _run_in_thread(loop, args, info, cp.n_steps, progress)
     if status == DIVERGED:  # with the log up to it (the rows the kernel wrote: every period it finished)
-        raise diverged_error(info, cp.P, cp.sensors, Result(log[:log_rows(int(info[INFO_DONE]), cp.log_every)], cols,
-                                                      scenario=scenario))
+        part = log[:log_rows(int(info[INFO_DONE]), cp.log_every)]
+        raise diverged_error(info, cp.P, cp.sensors, Result(*with_chain(part, cols, cp.P), scenario=scenario))
+    log, cols = with_chain(log, cols, cp.P)
     msg = validity_message(log, scenario) if scenario is not None else None
     if msg:
         import warnings
@@ -1437,9 +1466,9 @@ def likely_causes(t: float, P=None, sens=None) -> list[str]:
         if P[L.TURB_ON]:
             out.append("Dryden turbulence")
         if P[L.ARM_ON]:  # payloads grasped (and released) before t: a mass the controller may not know of
-            nk = int(P[L.ARM_NK])
+            k0 = int(P[L.CH_PL0]) if P[L.CH_ON] else L.ARM_PROGRAM + 2 * int(P[L.ARM_NK])
             for j in range(int(P[L.ARM_NPL])):
-                m, grasp, release = P[L.ARM_PROGRAM + 2 * nk + 3 * j:L.ARM_PROGRAM + 2 * nk + 3 * j + 3]
+                m, grasp, release = P[k0 + 3 * j:k0 + 3 * j + 3]
                 if grasp <= t:
                     out.append(f"the {m:g} kg payload[{j}] grasped at {grasp:g} s"
                                + (f" and released at {release:g} s" if release <= t else ""))

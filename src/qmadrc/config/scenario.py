@@ -29,7 +29,7 @@ from ..control.adrc import discretise
 from ..blocks import channels
 from ..control import kinds as controllers
 from ..model.disturbances import Disturbances, Drag, GroundEffect, Wind
-from .fields import (Key, Table, channel_table, choice, flag, knots, number, number_key, numbers, per_channel,
+from .fields import (Key, Table, channel_table, choice, flag, flag_key, knots, number, number_key, numbers, per_channel,
                      section_class, take)
 from ..errors import ParameterError, ScenarioError, ScenarioWarning, show
 from .params import Geometry, Vehicle
@@ -439,6 +439,9 @@ PLANT_TABLE = Table("plant", [
         check=lambda k, v: _choice(k, v, rigid.AERO_POINTS),
         doc="the rigid body's translational drag and wind act at the CoM (\"com\") or at the rotor hub, "
             "z_G above it (\"hub\"), where they also torque the body"),
+    flag_key("rotor_reaction", True,
+             "the rigid body: a change of the rotors' net speed Omega_r turns the body back about z (the rotors' "
+             "angular momentum Jr Omega_r is exchanged with the body's, docs/model.md section 3b)"),
 ])
 Plant = section_class("Plant", PLANT_TABLE, __name__, "Which plant model runs: the keys of PLANT_TABLE.")
 
@@ -772,7 +775,8 @@ class Scenario:
         """The true vehicle's parameter vector, with the arm's programme."""
         try:
             pl = self.plant
-            P = rigid.apply(pack(self.vehicle, self.disturbances), pl.model, pl.com_form, pl.aero_at)
+            P = rigid.apply(pack(self.vehicle, self.disturbances), pl.model, pl.com_form, pl.aero_at,
+                            pl.rotor_reaction)
             return arm_.pack(P, self)
         except ParameterError as e:
             raise ScenarioError(str(e)) from None

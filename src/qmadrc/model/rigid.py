@@ -46,7 +46,8 @@ COM_FORMS = ("model", "printed")
 AERO_POINTS = ("com", "hub")
 
 
-def apply(P: np.ndarray, model: str = "paper", com_form: str = "model", aero_at: str = "com") -> np.ndarray:
+def apply(P: np.ndarray, model: str = "paper", com_form: str = "model", aero_at: str = "com",
+          rotor_reaction: bool = True) -> np.ndarray:
     """Write the ``[plant]`` switches into a packed ``P`` (in place) and re-derive it.
 
     Parameters
@@ -59,6 +60,8 @@ def apply(P: np.ndarray, model: str = "paper", com_form: str = "model", aero_at:
         ``plant.com_form``: Eq. 6's coupling as modelled or with z_G's sign as printed.
     aero_at : {"com", "hub"}, default "com"
         ``plant.aero_at``: where the translational drag and wind act on the rigid body.
+    rotor_reaction : bool, default True
+        ``plant.rotor_reaction``: the rigid body's spin-up reaction to a change of Omega_r.
 
     Returns
     -------
@@ -77,6 +80,8 @@ def apply(P: np.ndarray, model: str = "paper", com_form: str = "model", aero_at:
     P[L.RIGID_ON] = 1.0 if model == "rigid_body" else 0.0
     P[L.COM_PRINTED] = 1.0 if com_form == "printed" else 0.0
     P[L.AERO_HUB] = 1.0 if aero_at == "hub" else 0.0
+    P[L.SPIN_ON] = 1.0 if (model == "rigid_body" and rotor_reaction) else 0.0
+    P[L.SPIN_PREV] = math.nan
     derive(P)
     return P
 
@@ -242,6 +247,40 @@ def _rhs_chain(sw, cw, Z, vx, vy, vz, qw, qx, qy, qz, p, q, r, u, P):
 
 
 @njit(cache=True, error_model="numpy")
+def spin_up(t, S, omega_r, P):
+    """The rotors' net speed steps to ``omega_r`` at t: the body's rates jump so that the angular
+    momentum of body and rotors is unchanged (an impulsive reaction torque -Jr dOmega_r/dt about
+    body z), ``J dw = -(0, 0, Jr dOmega_r)``. The first period has no step (``SPIN_PREV`` NaN).
+
+    Parameters
+    ----------
+    t : float
+        Time, s.
+    S : numpy.ndarray
+        (13,) rigid state, its rates changed in place.
+    omega_r : float
+        The new Omega_r, rad/s.
+    P : numpy.ndarray
+        The plant block; ``SPIN_PREV`` is set to ``omega_r``.
+    """
+    prev = P[L.SPIN_PREV]
+    P[L.SPIN_PREV] = omega_r
+    if prev != prev:
+        return
+    dh = P[L.JR] * (omega_r - prev)
+    if P[L.CH_ON] != 0.0:
+        arm_update(t, P)
+        I = L.CH_JGI
+        S[10] -= P[I + 4] * dh
+        S[11] -= P[I + 5] * dh
+        S[12] -= P[I + 2] * dh
+    else:
+        if P[L.ARM_ON] != 0.0:
+            arm_update(t, P)
+        S[12] -= dh / P[L.IZZ]
+
+
+@njit(cache=True, error_model="numpy")
 def step(t, S, u, P, h, K):
     """One classical RK4 step of length h in place on ``S``, input held (stages in registers,
     as in ``plant.rk4_step``: arrays for them cost 0.95 instead of 0.32 us per period).
@@ -268,6 +307,8 @@ def step(t, S, u, P, h, K):
     hh = 0.5 * h
     arm = P[L.ARM_ON] != 0.0
     n = P[L.WIND_N]
+    if P[L.SPIN_ON] != 0.0 and u[4] != P[L.SPIN_PREV]:
+        spin_up(t, S, u[4], P)
     s0, s1, s2, s3, s4, s5, s6, s7, s8, s9, s10, s11, s12 = (S[0], S[1], S[2], S[3], S[4], S[5], S[6], S[7],
                                                               S[8], S[9], S[10], S[11], S[12])
     if arm:
@@ -497,8 +538,8 @@ def integrate_zoh(x0, t0, h, n_sub, U_seq, P, out, out_S):
     u = np.empty(5)
     S = np.empty(NS)
     x = x0.copy()
-    if P[L.ARM_ON] != 0.0:
-        P = P.copy()  # the arm updates the mass terms in place
+    if P[L.ARM_ON] != 0.0 or P[L.SPIN_ON] != 0.0:
+        P = P.copy()  # the arm updates the mass terms in place, the rotors their last speed
     from_euler(x, S)
     out[0] = x
     out_S[0] = S

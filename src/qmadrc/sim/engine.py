@@ -1000,8 +1000,8 @@ def _build(F: Features):
         turb = P[L.TURB_ON] != 0.0
         rotor_fault = P[L.FAULT_ON] != 0.0
         sensor_fault = sens.nfault > 0
-        if (ARM and arm) or (WIND and (gusts or turb)):
-            P = P.copy()  # the arm updates its mass terms in place, the wind its velocity
+        if (ARM and arm) or (WIND and (gusts or turb)) or (RIGID and P[L.SPIN_ON] != 0.0):
+            P = P.copy()  # the arm updates its mass terms in place, the wind its velocity, the rotors their speed
         if ARM and arm:
             P[L.ARM_T] = math.nan
             arm_update(0.0, P)

@@ -757,7 +757,7 @@ class Scenario:
         n_steps = self.n_steps
         log_every = s.log_every if log_every is None else log_every
         rows = engine.log_rows(n_steps, log_every)
-        ncol = len(engine.columns(c.kind, arm_.active(self), self.mission is not None, sens.log))
+        ncol = len(engine.columns(c.kind, arm_.active(self), self.mission is not None, sens.log, engine.chain_links(P)))
         need = rows * ncol * 8
         if need > MAX_LOG_BYTES:
             fit = -(-n_steps * ncol * 8 // MAX_LOG_BYTES)

@@ -221,17 +221,30 @@ def update(t, P):
     P : numpy.ndarray
         The plant block with the chain's programme; its ``CH_*`` state slots, ``M``, ``IXX``,
         ``IYY``, ``IZZ``, ``ZG_TRUE``, ``ARM_D1`` (q1) and ``ARM_MP`` are written.
+
+    Returns
+    -------
+    bool
+        Whether anything changed (False: the joints and the payload are as at the last update,
+        whose results stand; a held arm costs only its profiles' look-up).
     """
     n = int(P[L.CH_N])
+    same = P[L.CH_FRESH] != 0.0
     for i in range(n):
         q, qd, qdd = profile(t, P, i)
-        P[L.CH_Q + i] = q
-        P[L.CH_QD + i] = qd
-        P[L.CH_QDD + i] = qdd
+        if q != P[L.CH_Q + i] or qd != P[L.CH_QD + i] or qdd != P[L.CH_QDD + i]:
+            same = False
+            P[L.CH_Q + i] = q
+            P[L.CH_QD + i] = qd
+            P[L.CH_QDD + i] = qdd
     mp = payload_mass(t, P)
+    if same and mp == P[L.ARM_MP]:
+        return False  # a held arm: everything below is a function of (q, q', q'', mp) alone
     composite(P, mp)
+    P[L.CH_FRESH] = 1.0
     P[L.ARM_D1] = P[L.CH_Q]
     P[L.ARM_MP] = mp
+    return True
 
 
 @njit(cache=True, error_model="numpy")

@@ -184,8 +184,8 @@ def arm_update(t, P):
         return
     P[L.ARM_T] = t
     if P[L.CH_ON] != 0.0:  # the rigid plant's multibody arm: every effect from the chain itself
-        multibody.update(t, P)
-        derive_inertial(P)
+        if multibody.update(t, P):
+            derive_inertial(P)
         return
     d1, v, a = arm_extension(t, P)
     nk = int(P[L.ARM_NK])

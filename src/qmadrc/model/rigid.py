@@ -641,43 +641,59 @@ def chain_columns(n: int) -> tuple:
 
 
 @njit(cache=True, error_model="numpy")
+def chain_row(S, P, out, o, j):
+    """The chain's logged quantities (:func:`chain_columns`) from the rigid state ``S`` and the
+    chain in ``P`` (updated to the state's time) into ``out[o, j:]``.
+
+    Parameters
+    ----------
+    S : numpy.ndarray
+        (13,) rigid state.
+    P : numpy.ndarray
+        The plant block, its chain updated to the state's time.
+    out : numpy.ndarray
+        (rows, columns) written in row ``o`` from column ``j``.
+    o, j : int
+        Row and first column.
+    """
+    qw, qx, qy, qz, p, q, r = S[6], S[7], S[8], S[9], S[10], S[11], S[12]
+    R00 = 1.0 - 2.0 * (qy * qy + qz * qz)
+    R01 = 2.0 * (qx * qy - qw * qz)
+    R02 = 2.0 * (qx * qz + qw * qy)
+    R10 = 2.0 * (qx * qy + qw * qz)
+    R11 = 1.0 - 2.0 * (qx * qx + qz * qz)
+    R12 = 2.0 * (qy * qz - qw * qx)
+    R20 = 2.0 * (qx * qz - qw * qy)
+    R21 = 2.0 * (qy * qz + qw * qx)
+    R22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    J = L.CH_JG
+    h0 = P[J] * p + P[J + 3] * q + P[J + 4] * r + P[L.CH_H]
+    h1 = P[J + 3] * p + P[J + 1] * q + P[J + 5] * r + P[L.CH_H + 1]
+    h2 = P[J + 4] * p + P[J + 5] * q + P[J + 2] * r + P[L.CH_H + 2]
+    n = int(P[L.CH_N])
+    for i in range(n):
+        out[o, j + i] = P[L.CH_Q + i]
+    j += n
+    for a, (b0, b1, b2) in enumerate(((R00, R01, R02), (R10, R11, R12), (R20, R21, R22))):
+        out[o, j + a] = S[a] + b0 * P[L.CH_C] + b1 * P[L.CH_C + 1] + b2 * P[L.CH_C + 2]
+        out[o, j + 3 + a] = b0 * h0 + b1 * h1 + b2 * h2
+        out[o, j + 6 + a] = S[a] + b0 * P[L.CH_TIP] + b1 * P[L.CH_TIP + 1] + b2 * P[L.CH_TIP + 2]
+
+
+@njit(cache=True, error_model="numpy")
 def _chain_log(P, t, X, out):
     S = np.empty(NS)
-    n = int(P[L.CH_N])
     for k in range(t.shape[0]):
         P[L.ARM_T] = math.nan
         arm_update(t[k], P)
         from_euler(X[k], S)
-        qw, qx, qy, qz, p, q, r = S[6], S[7], S[8], S[9], S[10], S[11], S[12]
-        R = np.empty((3, 3))
-        R[0, 0] = 1.0 - 2.0 * (qy * qy + qz * qz)
-        R[0, 1] = 2.0 * (qx * qy - qw * qz)
-        R[0, 2] = 2.0 * (qx * qz + qw * qy)
-        R[1, 0] = 2.0 * (qx * qy + qw * qz)
-        R[1, 1] = 1.0 - 2.0 * (qx * qx + qz * qz)
-        R[1, 2] = 2.0 * (qy * qz - qw * qx)
-        R[2, 0] = 2.0 * (qx * qz - qw * qy)
-        R[2, 1] = 2.0 * (qy * qz + qw * qx)
-        R[2, 2] = 1.0 - 2.0 * (qx * qx + qy * qy)
-        J = L.CH_JG
-        Hb0 = P[J] * p + P[J + 3] * q + P[J + 4] * r + P[L.CH_H]
-        Hb1 = P[J + 3] * p + P[J + 1] * q + P[J + 5] * r + P[L.CH_H + 1]
-        Hb2 = P[J + 4] * p + P[J + 5] * q + P[J + 2] * r + P[L.CH_H + 2]
-        for i in range(n):
-            out[k, i] = P[L.CH_Q + i]
-        for a in range(3):
-            out[k, n + a] = S[a] + R[a, 0] * P[L.CH_C] + R[a, 1] * P[L.CH_C + 1] + R[a, 2] * P[L.CH_C + 2]
-            out[k, n + 3 + a] = R[a, 0] * Hb0 + R[a, 1] * Hb1 + R[a, 2] * Hb2
-            out[k, n + 6 + a] = S[a] + R[a, 0] * P[L.CH_TIP] + R[a, 1] * P[L.CH_TIP + 1] + R[a, 2] * P[L.CH_TIP + 2]
-        # (O's height is the paper's z: the hub's height minus the skid height, as the state's.)
+        chain_row(S, P, out, k, 0)
 
 
 def chain_log(P: np.ndarray, t, X) -> np.ndarray:
-    """The chain's logged quantities at the times ``t`` of the states ``X`` (paper form, (n, 12)):
-    one row per time, the columns of :func:`chain_columns`.
-
-    Computed from the state and the chain's kinematics at each time (the same functions the
-    plant integrates with), after the run.
+    """The chain's quantities at the times ``t`` of the states ``X`` (paper form, (n, 12)): one
+    row per time, the columns of :func:`chain_columns` (what a closed-loop run logs; for the
+    states of an open-loop :func:`simulate`).
 
     Parameters
     ----------

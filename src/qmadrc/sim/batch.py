@@ -325,6 +325,9 @@ class BatchResult:
         A member flying a mission logs the mission's columns.
     measured : ndarray of bool, shape (N,)
         A member with ``[sensors] log = true`` logs its measurements.
+    chains : ndarray of int64, shape (N,)
+        The links of each member's arm chain on the rigid plant (0: none); their columns follow
+        the arm's.
     rows : ndarray of int64, shape (N,)
         Valid log rows per member.
     scenarios : list of qmadrc.scenario.Scenario, or None
@@ -343,6 +346,7 @@ class BatchResult:
     arms: np.ndarray  # (N,) bool: a member with an arm or payloads logs the arm's columns
     missions: np.ndarray  # (N,) bool: a member flying a mission logs the mission's columns
     measured: np.ndarray  # (N,) bool: a member with [sensors] log = true logs its measurements
+    chains: np.ndarray  # (N,) int: the links of a member's chain (rigid plant), whose columns follow the arm's
     rows: np.ndarray  # (N,) valid log rows per member
     scenarios: list | None
     wall_time: float
@@ -418,11 +422,23 @@ class BatchResult:
         if self.logs is None:
             raise ValueError("this batch logged metrics only (log='metrics'): no time series")
         sc = self.scenarios[i] if self.scenarios is not None else None
-        cols = engine.columns(int(self.kinds[i]), bool(self.arms[i]), bool(self.missions[i]), bool(self.measured[i]))
-        log = self.logs[i, : self.rows[i], : len(cols)].copy()
-        if sc is not None and self.arms[i] and sc.plant.model == "rigid_body":  # the chain's columns
-            log, cols = engine.with_chain(log, tuple(cols), sc.compile().P)
-        return Result(log, cols, scenario=sc)
+        cols = self.columns(i)
+        return Result(self.logs[i, : self.rows[i], : len(cols)].copy(), cols, scenario=sc)
+
+    def columns(self, i: int) -> tuple:
+        """Member i's logged columns (its kind's, arm's, chain's, mission's and measurements').
+
+        Parameters
+        ----------
+        i : int
+            The member's index.
+
+        Returns
+        -------
+        tuple of str
+        """
+        return engine.columns(int(self.kinds[i]), bool(self.arms[i]), bool(self.missions[i]), bool(self.measured[i]),
+                              int(self.chains[i]))
 
 
 def run_kernel(s: Stacked, LE, LOG, MET, INFO, STATUS) -> None:
@@ -609,8 +625,9 @@ def simulate_batch(members: Sequence[Scenario] | Stacked, *, log: str = "metrics
     arms = st.P[:, L.ARM_ON] != 0.0
     missions = st.C[:, engine.C_MIS_ON] != 0.0
     measured = st.SLOG.copy()
-    ncol = max(len(engine.columns(int(k), bool(a), bool(m), bool(g)))
-               for k, a, m, g in set(zip(kinds.tolist(), arms.tolist(), missions.tolist(), measured.tolist())))
+    chains = np.where(st.P[:, L.CH_ON] != 0.0, st.P[:, L.CH_N], 0.0).astype(np.int64)
+    ncol = max(len(engine.columns(int(k), bool(a), bool(m), bool(g), int(c))) for k, a, m, g, c in
+               set(zip(kinds.tolist(), arms.tolist(), missions.tolist(), measured.tolist(), chains.tolist())))
     need = n * R * ncol * 8
     if need > max_log_bytes:
         raise ParameterError("log", log, f"a log that fits in max_log_bytes = {max_log_bytes:,} B: this batch "
@@ -642,7 +659,7 @@ def simulate_batch(members: Sequence[Scenario] | Stacked, *, log: str = "metrics
     wall = time.perf_counter() - t0
     MET[STATUS != engine.OK] = np.nan
     return BatchResult(status=STATUS, info=INFO, metrics=MET, logs=LOG if every else None, rows=rows,
-                       kinds=kinds, arms=arms, missions=missions, measured=measured, scenarios=scenarios, wall_time=wall, steps=int(INFO[:, 0].sum()))
+                       kinds=kinds, arms=arms, missions=missions, measured=measured, chains=chains, scenarios=scenarios, wall_time=wall, steps=int(INFO[:, 0].sum()))
 
 
 __all__ = ["simulate_batch", "sweep", "BatchResult", "Stacked", "SimulationDiverged"]

@@ -61,35 +61,22 @@ _COL_U = _COL_REF + 4
 
 
 
-def with_chain(log: np.ndarray, cols: tuple, P: np.ndarray) -> tuple:
-    """A log with the arm's chain columns appended (:func:`qmadrc.rigid.chain_columns`) when the
-    plant has a chain; else the log unchanged.
+def chain_links(P) -> int:
+    """The links of a plant block's chain (0: none; the chain's columns follow the arm's).
 
     Parameters
     ----------
-    log : numpy.ndarray
-        (rows, len(cols)) the kernel's log.
-    cols : tuple of str
-        Its columns.
     P : numpy.ndarray
         The plant block.
 
     Returns
     -------
-    tuple
-        (log, columns).
+    int
     """
-    if not P[L.CH_ON] or "t" not in cols:
-        return log, cols
-    from ..model import rigid
-
-    t = log[:, cols.index("t")]
-    X = log[:, [cols.index(n) for n in L.STATE_NAMES]]
-    extra = rigid.chain_log(P, t, X)
-    return np.hstack([log, extra]), tuple(cols) + rigid.chain_columns(int(P[L.CH_N]))
+    return int(P[L.CH_N]) if P[L.CH_ON] != 0.0 else 0
 
 
-def columns(kind, arm: bool = False, mission: bool = False, measured: bool = False) -> tuple:
+def columns(kind, arm: bool = False, mission: bool = False, measured: bool = False, chain: int = 0) -> tuple:
     """The logged columns of a run.
 
     Parameters
@@ -102,12 +89,16 @@ def columns(kind, arm: bool = False, mission: bool = False, measured: bool = Fal
         The run flies a mission (the mission's columns).
     measured : bool
         ``[sensors] log = true`` (the twelve ``<name>_meas`` columns).
+    chain : int
+        The arm's links on the rigid plant (:func:`chain_links`): their columns after the arm's
+        (:func:`qmadrc.rigid.chain_columns`).
 
     Returns
     -------
     tuple of str
     """
-    return (COLUMNS + (ARM_COLUMNS if arm else ()) + (MISSION_COLUMNS if mission else ())
+    arm_cols = (ARM_COLUMNS + (_rigid.chain_columns(chain) if chain else ())) if arm else ()
+    return (COLUMNS + arm_cols + (MISSION_COLUMNS if mission else ())
             + sensors_.columns(measured) + controllers.columns(controllers.name_of(kind)))
 
 
@@ -193,7 +184,7 @@ class Compiled:
     @property
     def columns(self) -> tuple:
         """The logged columns."""
-        return columns(self.kind, self.arm, self.mission, bool(self.sensors.log))
+        return columns(self.kind, self.arm, self.mission, bool(self.sensors.log), chain_links(self.P))
 
     def features(self, metrics: bool = True) -> "Features":
         """The kernel variant a run of this problem gets (:func:`features_for`).
@@ -1035,7 +1026,8 @@ def _build(F: Features):
         pix0 = Pn[L.IXX]
         piy0 = Pn[L.IYY]
         piz0 = Pn[L.IZZ]
-        n_arm = NARM if arm else 0
+        chain = RIGID and P[L.CH_ON] != 0.0
+        n_arm = (NARM + (int(P[L.CH_N]) + 9 if chain else 0)) if arm else 0
         # The rigid-body plant (qmadrc.rigid) keeps its own state beside x and writes x back.
         rigid = P[L.RIGID_ON] != 0.0
         if RIGID and rigid:
@@ -1216,6 +1208,8 @@ def _build(F: Features):
                     out[o, NCOL + 4] = P[L.IYY]
                     out[o, NCOL + 5] = P[L.IZZ]
                     out[o, NCOL + 6] = P[L.ARM_MP]
+                    if chain:
+                        _rigid.chain_row(S, P, out, o, NCOL + NARM)
                 if MISSION and mission:
                     out[o, NCOL + n_arm] = xr
                     out[o, NCOL + n_arm + 1] = yr
@@ -1360,9 +1354,8 @@ def run(problem: Compiled, scenario=None, progress=None, online_metrics: bool | 
     else:
         status = _run_in_thread(loop, args, info, cp.n_steps, progress)
     if status == DIVERGED:  # with the log up to it (the rows the kernel wrote: every period it finished)
-        part = log[:log_rows(int(info[INFO_DONE]), cp.log_every)]
-        raise diverged_error(info, cp.P, cp.sensors, Result(*with_chain(part, cols, cp.P), scenario=scenario))
-    log, cols = with_chain(log, cols, cp.P)
+        raise diverged_error(info, cp.P, cp.sensors, Result(log[:log_rows(int(info[INFO_DONE]), cp.log_every)], cols,
+                                                      scenario=scenario))
     msg = validity_message(log, scenario) if scenario is not None else None
     if msg:
         import warnings

@@ -253,7 +253,7 @@ def member_result(out, j: int, scenario):
     from ...sim import engine
     from ...sim.result import Result
 
-    cols = engine.columns(int(out.kinds[j]), bool(out.arms[j]), bool(out.missions[j]))
+    cols = out.columns(j)
     return Result(out.logs[j, : out.rows[j], : len(cols)], cols, scenario=scenario)
 
 

@@ -158,3 +158,57 @@ def test_rates_of_inertia_and_relative_momentum_are_the_time_derivatives(n, seed
         k = 6 if val == L.CH_JG else 3
         fd = (Pp[val:val + k] - Pm[val:val + k]) / (2 * dt)
         assert _close(P0[rate:rate + k], fd, 1e-7), (val, P0[rate:rate + k], fd)
+
+
+# --- the rotors' spin-up on the rigid plant: body and rotors exchange angular momentum --------
+
+QUIET = {"wind": False, "drag": False, "ground_effect": False, "ground_contact": False}
+
+
+def _spin_problem(arm: bool):
+    from qmadrc.scenario import Scenario
+
+    change = {"disturbances": QUIET, "vehicle": {"g": 0.0, "Jr": 0.006}, "plant": {"model": "rigid_body"},
+              "initial": {"z": 10.0, "dphi": 0.3, "dtheta": -0.2, "dpsi": 0.5}}
+    if arm:
+        change["arm"] = {"link": [
+            dict(joint="revolute", axis=[1.0, 0.2, 0.0], origin=[0.02, 0.0, -0.05], mass=0.2, com=[0.0, 0.0, -0.1],
+                 inertia=[7e-4, 6e-4, 2e-4, 1e-5, 0.0, 2e-5], profile=[[0.0, 0.0], [1.5, 70.0]]),
+            dict(joint="prismatic", axis=[0.0, 0.0, -1.0], origin=[0.0, 0.0, -0.2], mass=0.1, com=[0.0, 0.01, 0.0],
+                 inertia=[1e-4, 1e-4, 1e-5], tip=[0.0, 0.0, -0.05], profile=[[0.2, 0.0], [1.2, 0.1]])],
+            "shape": "minimum_jerk"}
+        change["payload"] = [{"mass": 0.2, "grasp_time": 0.0}]
+    return Scenario().updated(change).compile().P
+
+
+@pytest.mark.parametrize("arm", [False, True], ids=["no arm", "2-link arm"])
+def test_a_step_of_the_rotors_speed_keeps_the_angular_momentum_of_body_and_rotors(arm):
+    """No force and no torque but the rotors' net speed stepping every period (U = 0,
+    Omega_r random): the world angular momentum of body, chain and rotors, R (J_G w + h +
+    Jr Omega_r e_z), holds to RK4's error; without the spin-up jump it would not (the check
+    fails when rigid.spin_up's sign or size is wrong)."""
+    from qmadrc.model import rigid
+
+    P = _spin_problem(arm)
+    rng = np.random.default_rng(3)
+    n = 1500
+    U = np.zeros((n, 5))
+    U[:, 4] = rng.normal(scale=30.0, size=n)  # Omega_r, rad/s: a new speed every 1 ms
+    x0 = np.zeros(12)
+    x0[L.Z], x0[L.DPHI], x0[L.DTHETA], x0[L.DPSI] = 10.0, 0.3, -0.2, 0.5
+    X, S = rigid.simulate(P, x0, U, 1e-3, substeps=4)
+    t = np.arange(n + 1) * 1e-3
+    Jr = P[L.JR]
+    Om = np.concatenate([[U[0, 4]], U[:, 4]])  # the speed over the period that ends at each row
+    H = []
+    for k in range(n + 1):
+        R = _rot(*S[k, 6:10])
+        if arm:
+            Hk = rigid.chain_log(P, t[k:k + 1], X[k:k + 1])[0, -6:-3]
+        else:
+            Hk = R @ (np.diag([P[L.IXX], P[L.IYY], P[L.IZZ]]) @ S[k, 10:13])
+        H.append(Hk + R @ np.array([0.0, 0.0, Jr * Om[k]]))
+    H = np.array(H)
+    jump = Jr * np.abs(np.diff(U[:, 4])).max()
+    assert jump > 0.1 * np.linalg.norm(H[0])  # each step is large against the total
+    assert np.abs(H - H[0]).max() < 1e-7 * np.linalg.norm(H[0]), np.abs(H - H[0]).max()

@@ -212,3 +212,59 @@ def test_a_step_of_the_rotors_speed_keeps_the_angular_momentum_of_body_and_rotor
     jump = Jr * np.abs(np.diff(U[:, 4])).max()
     assert jump > 0.1 * np.linalg.norm(H[0])  # each step is large against the total
     assert np.abs(H - H[0]).max() < 1e-7 * np.linalg.norm(H[0]), np.abs(H - H[0]).max()
+
+
+# --- the [[arm.link]] keys -----------------------------------------------------------------
+
+def _linked(**change):
+    link = dict(joint="revolute", axis=[1.0, 0.0, 0.0], origin=[0.0, 0.0, -0.05], mass=0.2, com=[0.0, 0.0, -0.1],
+                inertia=[7e-4, 7e-4, 1e-5], tip=[0.0, 0.0, -0.2], profile=[[0.0, 0.0], [2.0, 45.0]])
+    link.update(change.pop("link", {}))
+    base = {"plant": {"model": "rigid_body"}, "arm": {"link": [link], "shape": "minimum_jerk"}}
+    for k, v in change.items():
+        base.setdefault(k, {}).update(v) if isinstance(v, dict) else base.__setitem__(k, v)
+    return base
+
+
+def test_a_chain_round_trips_through_toml_and_logs_its_columns():
+    from qmadrc import engine
+    from qmadrc.scenario import Scenario
+
+    s = Scenario().updated({**_linked(), "simulation": {"duration": 0.5}})
+    assert Scenario.from_toml(s.to_toml()) == s
+    assert "[[arm.link]]" in s.to_toml()
+    r = engine.run(s.compile(), s)
+    for c in ("q1", "com_x", "com_y", "com_z", "H_x", "H_y", "H_z", "tip_x", "tip_y", "tip_z"):
+        assert c in r.columns
+    tau = r.t[-1] / 2.0  # minimum jerk from 0 to 45 deg over 2 s, in rad in the log
+    assert np.isclose(np.degrees(r["q1"][-1]), 45.0 * (10 * tau**3 - 15 * tau**4 + 6 * tau**5), rtol=1e-12)
+
+
+@pytest.mark.parametrize("change,match", [
+    ({"plant": {"model": "paper"}}, r"arm.link .*needs plant.model = \"rigid_body\""),
+    ({"arm": {"shape": "linear"}}, r"arm.link\[0\].profile moves with arm.shape = \"linear\""),
+    ({"link": {"inertia": [1e-3, 1e-4, 1e-4]}}, r"arm.link\[0\].inertia .* not a rigid body's inertia"),
+    ({"link": {"inertia": [1e-3, 1e-3]}}, r"arm.link\[0\].inertia must be \[Ixx, Iyy, Izz\]"),
+    ({"link": {"axis": [0.0, 0.0, 0.0]}}, r"arm.link\[0\].axis .* must not be zero"),
+    ({"link": {"mass": 0.0}}, r"arm.link\[0\].mass"),
+    ({"link": {"joint": "ball"}}, r"arm.link\[0\].joint .* must be one of \['prismatic', 'revolute'\]"),
+    ({"link": {"limits": [-30.0, 30.0]}}, r"arm.link\[0\].profile\[1\]\[1\] = 45 deg is outside the joint's limits"),
+    ({"link": {"max_speed": 10.0}}, r"peak speed 42.19 deg/s is above arm.link\[0\].max_speed = 10"),
+    ({"link": {"colour": "red"}}, r"colour"),
+])
+def test_bad_chain_keys_are_refused_by_name(change, match):
+    from qmadrc.errors import ScenarioError
+    from qmadrc.scenario import Scenario
+
+    with pytest.raises(ScenarioError, match=match):
+        Scenario().updated(_linked(**change)).compile()
+
+
+def test_more_than_four_links_are_refused():
+    from qmadrc.errors import ScenarioError
+    from qmadrc.scenario import Scenario
+
+    s = _linked()
+    s["arm"]["link"] = s["arm"]["link"] * 5
+    with pytest.raises(ScenarioError, match=r"arm.link has 5 links: at most 4"):
+        Scenario().updated(s)

@@ -154,7 +154,7 @@ def _links(key, v, cur=None):
     if isinstance(v, tuple) and all(isinstance(x, Link) for x in v):
         out = v
     else:
-        if not isinstance(v, list) or not all(isinstance(x, dict) for x in v):
+        if not isinstance(v, (list, tuple)) or not all(isinstance(x, dict) for x in v):
             raise ScenarioError(f"{key} must be an array of tables ([[arm.link]] in TOML), got {show(v)}")
         out = []
         for i, d in enumerate(v):
@@ -184,7 +184,7 @@ ARM_TABLE = Table("arm", [
     flag_key("reaction", False, "the arm's and payload's acceleration pushes the body back (momentum)"),
     flag_key("inertia_rate", False, "the rate-of-inertia term (d/dt J) omega in roll and pitch"),
     flag_key("feedforward", False, "the controller's model follows the changes of mass, CoM and inertia"),
-    Key("link", (), _links, check=_links, dump=lambda ls: [LINK_TABLE.dump(asdict(x)) for x in ls],
+    Key("link", (), _links, check=_links, dump=lambda ls: [LINK_TABLE.dump(x if isinstance(x, dict) else asdict(x)) for x in ls],
         doc="[[arm.link]] tables: the arm as a chain of up to 4 links on plant.model = 'rigid_body' "
             "(docs/model.md, section 3b); none: the [arm] keys above as one prismatic link"),
 ])

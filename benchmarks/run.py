@@ -136,6 +136,25 @@ def kernel_costs(n=1_000_000, repeat=5):
     return out
 
 
+def chain_scenario(n: int) -> dict:
+    """The paper run's changes for an n-link arm on the rigid plant (issue 28's speed case): a
+    1.6 kg frame, light links (revolute, revolute, prismatic, revolute) that move in turn between
+    2 and 8 s of the 10 s run (minimum jerk), a 0.3 kg payload grasped at 1 s."""
+    def link(joint, axis, origin, mass, length, profile):
+        return {"joint": joint, "axis": axis, "origin": origin, "mass": mass, "com": [0.0, 0.0, -length / 2],
+                "inertia": [mass * length**2 / 12, mass * length**2 / 12, 1e-5], "tip": [0.0, 0.0, -length],
+                "profile": profile}
+
+    links = [link("revolute", [1.0, 0.0, 0.0], [0.0, 0.0, -0.05], 0.15, 0.2, [[0.0, 0.0], [2.0, 0.0], [5.0, 60.0]]),
+             link("revolute", [0.0, 1.0, 0.0], [0.0, 0.0, -0.2], 0.1, 0.2, [[0.0, 0.0], [3.0, 0.0], [6.0, -45.0]]),
+             link("prismatic", [0.0, 0.0, -1.0], [0.0, 0.0, -0.2], 0.05, 0.1, [[0.0, 0.0], [4.0, 0.0], [7.0, 0.1]]),
+             link("revolute", [0.0, 0.6, 0.8], [0.0, 0.0, -0.1], 0.05, 0.1, [[0.0, 0.0], [5.0, 0.0], [8.0, 30.0]])][:n]
+    for lk in links[:-1]:
+        lk["tip"] = [0.0, 0.0, 0.0]
+    return {"plant": {"model": "rigid_body"}, "vehicle": {"mass": 1.6, "z_G": 0.0, "Ixx": 0.03, "Iyy": 0.03, "Izz": 0.05},
+            "arm": {"link": links, "shape": "minimum_jerk"}, "payload": [{"mass": 0.3, "grasp_time": 1.0}]}
+
+
 def single_run(repeat):
     from qmadrc import engine
     from qmadrc.scenario import paper
@@ -165,6 +184,9 @@ def single_run(repeat):
         "mission": mission_square().updated({"simulation": {"duration": 40.0}}),
         # Issue 11: the rigid-body plant (qmadrc.rigid) on the paper run.
         "rigid": s.updated({"plant": {"model": "rigid_body"}}),
+        # Issue 28: the arm as a multibody on the rigid plant, 2 and 4 links, a payload grasped.
+        "chain2": s.updated(chain_scenario(2)),
+        "chain4": s.updated(chain_scenario(4)),
     }
     for name, sk in cases.items():
         ck = sk.compile()
@@ -669,6 +691,8 @@ def main(argv=None):
         "us_per_step_arm": single["arm_full_log_s"] / single["arm_steps"] * 1e6,
         "us_per_step_mission": single["mission_full_log_s"] / single["mission_steps"] * 1e6,
         "us_per_step_rigid": single["rigid_full_log_s"] / single["rigid_steps"] * 1e6,
+        "us_per_step_chain2": single["chain2_full_log_s"] / single["chain2_steps"] * 1e6,
+        "us_per_step_chain4": single["chain4_full_log_s"] / single["chain4_steps"] * 1e6,
         "paper_run_ms": single["full_log_s"] * 1e3,
         "paper_run_metrics_only_ms": single["metrics_only_s"] * 1e3,
         "compile_s": comp["cold"]["first_run_s"],
@@ -705,6 +729,9 @@ def main(argv=None):
         ("mission step / ADRC step [x]", report["us_per_step_mission"] / report["us_per_step_single"]),
         ("one step, rigid-body plant, full logging [us] (<= 0.6)", report["us_per_step_rigid"]),
         ("rigid step / ADRC step [x]", report["us_per_step_rigid"] / report["us_per_step_single"]),
+        ("one step, rigid plant, 2-link arm + payload, full logging [us] (<= 0.6)", report["us_per_step_chain2"]),
+        ("one step, rigid plant, 4-link arm + payload, full logging [us] (<= 1.0)", report["us_per_step_chain4"]),
+        ("2-link arm step / rigid step [x]", report["us_per_step_chain2"] / report["us_per_step_rigid"]),
         ("paper run 10 s @ 1 kHz, full logging [ms]", report["paper_run_ms"]),
         ("tuner run, paper set, requirements on every 1 kHz sample [ms cpu]", reqcost["every_sample_ms"]),
         ("  the same on every 5th sample (before issue 17) [ms cpu]", reqcost["every_5th_ms"]),

@@ -801,3 +801,12 @@ def test_the_page_offers_only_the_gains_the_scenarios_kind_has():
     assert not any(k.startswith(("controller.kp", "controller.kd", "controller.controller_bandwidth")) for k in keys)
     assert "controller.eso_bandwidth.roll" in keys
     assert {"controller.kp.roll", "controller.controller_bandwidth.roll"} <= {f["key"] for f in web.fields_of(paper())}
+
+
+def test_serving_urls_bracket_an_ipv6_address_once():
+    from qmadrc import cli_web
+
+    assert cli_web.serving_urls("[::1]", 8000) == ["http://[::1]:8000/"]
+    assert cli_web.serving_urls("::1", 8000) == ["http://[::1]:8000/"]
+    assert cli_web.serving_urls("[::]", 8000) == ["http://localhost:8000/"]
+    assert cli_web.serving_urls("127.0.0.1", 8000, ["box.lan"]) == ["http://127.0.0.1:8000/", "http://box.lan:8000/"]

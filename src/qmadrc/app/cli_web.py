@@ -112,7 +112,8 @@ def serving_urls(host: str, port: int, allow=()) -> list[str]:
         An ``--allow-host`` name :func:`served_hosts` refuses.
     """
     bound = host.strip().lower()
-    first = "localhost" if bound in ("0.0.0.0", "::", "[::]", "") else (f"[{bound}]" if ":" in bound else bound)
+    bare = bound[1:-1] if bound.startswith("[") and bound.endswith("]") else bound  # "[::1]" as "::1"
+    first = "localhost" if bare in ("0.0.0.0", "::", "") else (f"[{bare}]" if ":" in bare else bare)
     names = [first] + [h for h in (_host_name(n) for n in allow or ()) if not h.startswith("*.")]
     return [f"http://{n}:{port}/" for n in dict.fromkeys(names)]
 

@@ -192,10 +192,12 @@ def cmd_serve(args) -> int:
          f"{', '.join(serving_urls(args.host, args.port, args.allow_host)[1:]) or 'no other address'}")
     config = uvicorn.Config(app, host=args.host, port=args.port, log_level="warning", access_log=False,
                             limit_concurrency=64, timeout_keep_alive=5, server_header=False)
-    uvicorn.Server(config).run()
-    job = app.state.jobs["current"]
-    if job is not None:
-        job.stop()
+    try:
+        uvicorn.Server(config).run()
+    finally:  # uvicorn re-raises the signal it stopped on: stop a running tune on that path too
+        job = app.state.jobs["current"]
+        if job is not None:
+            job.stop()
     return 0
 
 

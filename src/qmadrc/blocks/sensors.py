@@ -38,7 +38,7 @@ from . import _layout as L
 from .channels import MEASURED_COLUMNS, STATE
 from ..errors import ScenarioError, show
 from ..model.faults import NSF, sensor_rows
-from ..config.fields import Key, Table, flag, number
+from ..config.fields import Key, Table, flag, number, per_channel
 
 SIGNALS = L.STATE_NAMES  # phi, dphi, theta, dtheta, psi, dpsi, z, dz, x, dx, y, dy
 NSIG = len(SIGNALS)
@@ -106,12 +106,8 @@ def _per_signal(what, lo, hi, unit_word, example):
         if not isinstance(v, dict):
             raise ScenarioError(f"{key} must be a table of quantities ({', '.join(SIGNALS)}), got {show(v)}; "
                                 f"e.g. {key} = {{ phi = 0.01 }}")
-        unknown = [k for k in v if k not in SIGNALS]
-        if unknown:
-            raise ScenarioError(f"unknown key(s) {', '.join(f'{key}.{k}' for k in unknown[:5])}; "
-                                f"the quantities of {key} are {list(SIGNALS)}")
         base = dict(cur) if isinstance(cur, dict) else {}
-        return {**base, **{k: number(f"{key}.{k}", x, lo, hi) for k, x in v.items()}}
+        return {**base, **per_channel(key, v, lambda k, x: number(k, x, lo, hi), names=SIGNALS, what="quantities")}
 
     def check(key, v):  # None (nothing set) or the quantities set, in state order
         if v is None:

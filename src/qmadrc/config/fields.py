@@ -427,7 +427,7 @@ def array_of_tables(key, v) -> list:
     return v
 
 
-def per_channel(key: str, value, conv) -> dict:
+def per_channel(key: str, value, conv, names=CHANNELS, what: str = "channels") -> dict:
     """A number (all channels) or a table {roll, pitch, yaw, altitude} -> dict of the channels given.
 
     Parameters
@@ -438,24 +438,29 @@ def per_channel(key: str, value, conv) -> dict:
         A value for all four channels, or a table of some of them.
     conv : callable
         ``conv(dotted_key, value)``: the check of one channel's value.
+    names : sequence of str, default qmadrc.channels.NAMES
+        The names a table may hold (the sensors' table: the twelve states).
+    what : str, default "channels"
+        What the names are, for the refusal of an unknown one.
 
     Returns
     -------
     dict
-        {channel: value} of the channels given (all four for a single value).
+        {name: value} of the names given, in the order of ``names`` (all of them for a single
+        value).
 
     Raises
     ------
     qmadrc.errors.ScenarioError
-        For a channel name not in ``qmadrc.channels.NAMES``, or what ``conv`` raises.
+        For a name not in ``names``, or what ``conv`` raises.
     """
     if isinstance(value, dict):
-        unknown = [k for k in value if k not in CHANNELS]
+        unknown = [k for k in value if k not in names]
         if unknown:
             raise ScenarioError(f"unknown key(s) {', '.join(f'{key}.{show(k)[1:-1]}' for k in unknown[:5])}; "
-                                f"the channels of {key} are {list(CHANNELS)}")
-        return {ch: conv(f"{key}.{ch}", value[ch]) for ch in CHANNELS if ch in value}
-    return {ch: conv(key, value) for ch in CHANNELS}
+                                f"the {what} of {key} are {list(names)}")
+        return {ch: conv(f"{key}.{ch}", value[ch]) for ch in names if ch in value}
+    return {ch: conv(key, value) for ch in names}
 
 
 def channel_table(key, d, check) -> None:

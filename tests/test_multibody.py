@@ -158,3 +158,30 @@ def test_rates_of_inertia_and_relative_momentum_are_the_time_derivatives(n, seed
         k = 6 if val == L.CH_JG else 3
         fd = (Pp[val:val + k] - Pm[val:val + k]) / (2 * dt)
         assert _close(P0[rate:rate + k], fd, 1e-7), (val, P0[rate:rate + k], fd)
+
+
+@pytest.mark.parametrize("n,seed", [(n, s) for n in (1, 2, 3, 4) for s in range(3)])
+def test_the_drawn_chain_is_pinocchios_forward_kinematics(n, seed):
+    """multibody.points (the animation's polyline): every joint frame and the tip where
+    Pinocchio's forward kinematics puts them, the frame at rest at the origin; and its last
+    point is the tip the plant logs (CH_TIP after update) while the joints move."""
+    rng = np.random.default_rng(700 + 10 * n + seed)
+    base, links, tip, _ = _random_chain(rng, n, 0.0)
+    q = rng.uniform(-2.0, 2.0, n)
+    # Each joint moves from a random start to q over [1, 2] s: held at q from t = 2 s on.
+    profiles = [((1.0, float(rng.uniform(-2, 2))), (2.0, float(qi))) for qi in q]
+    P = mb.pack(np.zeros(L.SIZE), base, links, tip, profiles, [(0.3, 0.0, math.inf)])
+    before = P.copy()
+    pts = mb.points(P, 2.5)
+    assert np.array_equal(P, before, equal_nan=True)  # P untouched
+    assert pts.shape == (n + 2, 3) and not pts[0].any()
+
+    model = _pinocchio(base, links, tip, 0.0)
+    data = model.createData()
+    pin.forwardKinematics(model, data, np.concatenate([np.zeros(3), [0.0, 0.0, 0.0, 1.0], q]))
+    ref = [data.oMi[j].translation for j in range(2, n + 2)] + [data.oMi[n + 1].act(np.asarray(tip))]
+    assert np.allclose(pts[1:], ref, rtol=0, atol=1e-13), (pts[1:], ref)
+    for t in rng.uniform(0.9, 2.1, 5):  # moving, and the tip as the plant writes it
+        Q = P.copy()
+        mb.update(t, Q)
+        assert np.allclose(mb.points(P, t)[-1], Q[L.CH_TIP:L.CH_TIP + 3], rtol=0, atol=1e-14)

@@ -1404,6 +1404,12 @@ def pick_and_place() -> Scenario:
     return _shipped("pick_and_place")
 
 
+def revolute_arm_grasp() -> Scenario:
+    """Hover at 2 m in the paper's wind on the rigid plant; a two-joint revolute arm grasps 0.3 kg
+    below the frame and swings it to the side (``examples/revolute_arm_grasp.toml``)."""
+    return _shipped("revolute_arm_grasp")
+
+
 def mission_square() -> Scenario:
     """Take off, a 4 m square at 3 m with yaw turns, land (``examples/mission_square.toml``)."""
     return _shipped("mission_square")
@@ -1416,4 +1422,4 @@ def paper_corrected() -> Scenario:
 
 
 PRESETS = {"paper": paper, "paper-corrected": paper_corrected, "fig5": fig5, "pick_and_place": pick_and_place,
-           "mission_square": mission_square}
+           "mission_square": mission_square, "revolute_arm_grasp": revolute_arm_grasp}

@@ -166,6 +166,8 @@ def _links(key, v, cur=None):
     return out
 
 
+# The links reach "link"'s dump as dicts when the Arm is dumped through asdict (which recurses into
+# the tuple of Link), as Links when dumped on their own.
 ARM_TABLE = Table("arm", [
     Key("extension", None, _extension, check=optional(_extension), dump=lambda p: None if p is None else [list(x) for x in p],
         doc="[t, d1] knots (s, m): the arm's CoM distance below the quadrotor's CoM, held before the first "
@@ -184,7 +186,7 @@ ARM_TABLE = Table("arm", [
     flag_key("reaction", False, "the arm's and payload's acceleration pushes the body back (momentum)"),
     flag_key("inertia_rate", False, "the rate-of-inertia term (d/dt J) omega in roll and pitch"),
     flag_key("feedforward", False, "the controller's model follows the changes of mass, CoM and inertia"),
-    Key("link", (), _links, check=_links, dump=lambda ls: [LINK_TABLE.dump(asdict(x)) for x in ls],
+    Key("link", (), _links, check=_links, dump=lambda ls: [LINK_TABLE.dump(x if isinstance(x, dict) else asdict(x)) for x in ls],
         doc="[[arm.link]] tables: the arm as a chain of up to 4 links on plant.model = 'rigid_body' "
             "(docs/model.md, section 3b); none: the [arm] keys above as one prismatic link"),
 ])

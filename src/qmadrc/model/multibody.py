@@ -606,3 +606,47 @@ def accelerations(P, qw, qx, qy, qz, p, q, r, fx, fy, fz, nx, ny, nz, g):
     ay = fy * im - (R21 * kx + R22 * ky + R23 * kz)
     az = fz * im - g - (R31 * kx + R32 * ky + R33 * kz)
     return ax, ay, az, dp, dq, dr
+
+
+def points(P: np.ndarray, t: float) -> np.ndarray:
+    """The chain's drawing at t: the hub O, the joints of links 1..n and the tip, body axes.
+
+    The kinematics of :func:`composite`: link i's frame is ``R_i = R_{i-1} Rot(axis_i, q_i)``
+    (revolute) and ``p_i = p_{i-1} + R_{i-1} (origin_i + axis_i q_i)`` (the ``axis_i q_i`` term
+    for a prismatic joint only), from ``R_0 = 1``, ``p_0 = O``; the tip is ``p_n + R_n tip``.
+
+    Parameters
+    ----------
+    P : numpy.ndarray
+        A plant block with the chain's programme (:func:`pack`; ``scenario.compile().P``); not
+        modified (the profiles are evaluated on a copy).
+    t : float
+        Time, s.
+
+    Returns
+    -------
+    numpy.ndarray
+        (n + 2, 3), m, from O in body axes: row 0 the hub (zeros), row i the frame of link i
+        (where its joint is, after a prismatic joint's slide), row n + 1 the tip.
+    """
+    Q = np.array(P, dtype=float)
+    Q[L.ARM_T] = math.nan
+    update(float(t), Q)
+    n = int(Q[L.CH_N])
+    out = np.zeros((n + 2, 3))
+    R = np.eye(3)
+    p = np.zeros(3)
+    for i in range(n):
+        u = Q[L.CH_AXIS + 3 * i:L.CH_AXIS + 3 * i + 3]
+        q = Q[L.CH_Q + i]
+        s = Q[L.CH_ORIGIN + 3 * i:L.CH_ORIGIN + 3 * i + 3].copy()
+        revolute = Q[L.CH_JOINT + i] != 0.0
+        if not revolute:
+            s += u * q
+        p = p + R @ s
+        if revolute:
+            K = np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
+            R = R @ (np.eye(3) + math.sin(q) * K + (1.0 - math.cos(q)) * (K @ K))
+        out[i + 1] = p
+    out[n + 1] = p + R @ Q[L.CH_TIPOFF:L.CH_TIPOFF + 3]
+    return out

@@ -85,7 +85,7 @@ def test_derive_gives_the_plain_python_formulas_bit_for_bit():
     assert P[L.WIND_BC:L.WIND_BC + 6].tolist() == list(d.wind.beta) and not P[L.WIND_BS:L.WIND_BS + 6].any()
 
 
-@pytest.mark.parametrize("preset", ["paper", "pick_and_place", "mission_square"])
+@pytest.mark.parametrize("preset", ["paper", "pick_and_place", "mission_square", "revolute_arm_grasp"])
 def test_the_plant_layouts_kinds_are_what_the_code_writes(preset):
     """The declaration says which slots plant.derive computes ("derived") and which a kernel
     writes while it runs ("state"): poisoned, derive writes every derived slot and no other, and a

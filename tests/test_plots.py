@@ -1,6 +1,8 @@
 """Tests for qmadrc.plots: every paper figure is written as a real PNG, channels are checked."""
 
+import gc
 import os
+import warnings
 
 import matplotlib
 import numpy as np
@@ -105,6 +107,108 @@ def test_the_events_figure_shows_the_recovery_and_no_flat_attitude_row(pick_and_
     assert len(fig.axes) == 2 * len(ev)
     assert any(ln.get_label() == "phi - phi_ref" for ln in fig.axes[1].get_lines())
     _check_layout(fig)
+
+
+# --- the arm's chain (revolute_arm_grasp) ------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def revolute_run():
+    from qmadrc.scenario import revolute_arm_grasp
+
+    s = revolute_arm_grasp()
+    r = engine.run(s.compile(log_every=10), s)
+    r.scenario = s
+    return r
+
+
+def test_the_revolute_arm_preset_is_the_example_and_a_two_joint_chain():
+    from pathlib import Path
+
+    from qmadrc.scenario import PRESETS, Scenario, revolute_arm_grasp
+
+    s = PRESETS["revolute_arm_grasp"]()
+    assert s == revolute_arm_grasp() == Scenario.load(Path(__file__).parents[1] / "examples" / "revolute_arm_grasp.toml")
+    assert s.plant.model == "rigid_body" and s.disturbances.wind.enabled  # the paper's wind
+    assert [lk.joint for lk in s.arm.link] == ["revolute", "revolute"] and s.arm.shape == "minimum_jerk"
+    assert [p.mass for p in s.payloads] == [0.3]
+
+
+def _line(ax, label):
+    (ln,) = [ln for ln in ax.get_lines() if ln.get_label() == label]
+    return ln
+
+
+@pytest.mark.slow
+def test_the_chain_figure_draws_the_joints_in_degrees_and_the_tip_and_com_from_the_hub(revolute_run, tmp_path):
+    from qmadrc import arm, plots_arm
+
+    r = revolute_run
+    assert plots_arm.chain_joints(r) == ["revolute", "revolute"]
+    fig = plots_arm.fig_chain(r, arm.events(r.scenario))
+    a_q, a_tip, a_com, _ = fig.axes
+    # The profiles' end points, in degrees (the log holds rad).
+    assert _line(a_q, "q1 (revolute)").get_ydata()[-1] == pytest.approx(90.0, abs=1e-9)
+    assert _line(a_q, "q2 (revolute)").get_ydata()[-1] == pytest.approx(-90.0, abs=1e-9)
+    assert "[deg]" in a_q.get_ylabel()
+    # Held out: the upper link (0.2 m, 5 cm below the hub) horizontal along body y, the forearm
+    # (0.25 m) hanging; the vehicle within 3 deg of level, so in world axes nearly the same.
+    ty, tz = _line(a_tip, "tip y - y_O").get_ydata()[-1], _line(a_tip, "tip z - z_O").get_ydata()[-1]
+    assert abs(ty - 0.2) < 0.02 and abs(tz - (-0.05 - 0.25)) < 0.02, (ty, tz)
+    # Before the grasp the tip hangs straight down, 0.5 m below the hub.
+    assert _line(a_tip, "tip z - z_O").get_ydata()[0] == pytest.approx(-0.5, abs=1e-12)
+    # The system's CoM: the links' and the payload's first moments over the 2.15 kg.
+    cy = (0.15 * 0.1 + 0.1 * 0.2 + 0.3 * 0.2) / 2.15
+    assert _line(a_com, "CoM y - y_O").get_ydata()[-1] == pytest.approx(100 * cy, abs=0.3)
+    _check_layout(fig)
+    paths = plots_arm.arm_figures(r, arm.events(r.scenario), None, tmp_path)
+    assert [p.name for p in paths] == ["arm.png", "events.png"]
+
+
+@pytest.mark.slow
+def test_the_paper_plants_arm_keeps_its_own_figure(pick_and_place_runs):
+    from qmadrc import plots_arm
+
+    r, ev, _ = pick_and_place_runs["symmetric"]
+    assert plots_arm.chain_joints(r) is None  # the paper plant logs no chain
+    with pytest.raises(ValueError, match="fig_arm"):
+        plots_arm.fig_chain(r, ev)
+    assert [ax.get_ylabel() for ax in plots_arm.fig_arm(r, ev).axes] == [
+        "d1 [m]", "m [kg]", "z_G [m]", "inertia [kg m^2]"]
+
+
+@pytest.mark.slow
+def test_the_animation_draws_the_chain_from_the_hub_through_the_joints_to_the_tip(revolute_run):
+    from qmadrc.figures import animate
+    from qmadrc.figures.plots_mission import rotation
+
+    r = revolute_run
+    fig, built, n, update = animate._build(r, 2.0, 2.0)
+    ax = fig.axes[0]
+    arm_line, joints, load = (_line(ax, k) for k in ("arm", "arm points", "payload"))
+    t = np.asarray(r.t)
+    for i in (0, n - 1):
+        update(i)
+        j = min(np.searchsorted(t, i * 1.0 + 1e-9, side="right") - 1, len(t) - 1)
+        pts = np.array(arm_line.get_data_3d()).T
+        hub = np.array([r["x"][j], r["y"][j], r["z"][j]])
+        assert pts.shape == (4, 3)  # hub, joint 1, joint 2, tip
+        assert np.allclose(pts[0], hub, atol=1e-12)
+        # Joint 1 is 5 cm below the hub along the body's z axis (the vehicle drawn enlarged).
+        scale = np.linalg.norm(pts[1] - hub) / 0.05
+        bz = rotation(r["phi"][j], r["theta"][j], r["psi"][j])[:, 2]
+        assert np.allclose(pts[1], hub - 0.05 * scale * bz, atol=1e-12)
+        tip = np.array([r["tip_x"][j], r["tip_y"][j], r["tip_z"][j]])  # the plant's, logged
+        assert np.allclose(pts[-1], hub + scale * (tip - hub), atol=1e-9), (pts[-1], tip)
+        assert np.array(joints.get_data_3d()).shape == (3, 2)
+        held = r["payload"][j] > 0
+        assert held == (i > 0)  # grasped at 5 s
+        ld = np.array(load.get_data_3d()).T
+        assert (np.allclose(ld, [pts[-1]]) if held else ld.size == 0)
+    with warnings.catch_warnings():  # matplotlib's notice that the animation was never saved: it need not be
+        warnings.simplefilter("ignore")
+        del built
+        gc.collect()
 
 
 def test_channel_figures_return_figures(runs):

@@ -1,5 +1,7 @@
 """An animation of a logged run: the vehicle (cross frame, rotor discs, the front rotor in red)
-and its arm moving along the flight path, with the path flown so far as a trail.
+and its arm moving along the flight path, with the path flown so far as a trail. The rigid
+plant's arm is drawn as its chain of links (hub, joints, tip; :func:`chain_frames`), the paper
+plant's as a straight arm below the hub.
 
 matplotlib's :class:`~matplotlib.animation.FuncAnimation` on a Figure with an Agg canvas (no
 pyplot, no global backend). GIF through Pillow (a matplotlib dependency) by default, MP4
@@ -26,10 +28,10 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from ..errors import ScenarioError
 from . import figstyle
 from .plots_mission import (ARM_COLOR, FRAME_COLOR, FRONT_COLOR, PATH_COLOR, REF_COLOR, WAYPOINT_COLOR, has_xy_ref,
-                            span_limits, box_3d, d1_of, geometry_of, path_index, vehicle_points, vehicle_scale,
-                            waypoints_of)
+                            span_limits, box_3d, d1_of, geometry_of, path_index, rotation, vehicle_points,
+                            vehicle_scale, waypoints_of)
 
-__all__ = ["animate", "frame_count", "frame_times", "FORMATS"]
+__all__ = ["animate", "chain_frames", "frame_count", "frame_times", "FORMATS"]
 
 FORMATS = (".gif", ".mp4")
 FIGSIZE = (6.4, 4.8)  # inches
@@ -140,8 +142,46 @@ class _Canvas(FigureCanvasAgg):
         pass
 
 
+def chain_frames(result, times) -> np.ndarray | None:
+    """The arm's chain in body axes at ``times``: (len(times), n + 2, 3), m from the hub, or None.
+
+    The hub, the joints of links 1..n and the tip (:func:`qmadrc.multibody.points`), for a run
+    whose scenario (``result.scenario``) flies the rigid plant's multibody: ``[[arm.link]]``, or
+    the ``[arm]`` keys as one prismatic link. None without a scenario or a chain (the drawing is
+    then the paper's straight arm below the hub, from the logged d1).
+
+    Parameters
+    ----------
+    result : qmadrc.result.Result
+        The run.
+    times : array_like
+        s.
+
+    Returns
+    -------
+    numpy.ndarray or None
+    """
+    import warnings
+
+    from ..blocks import _layout as L
+    from ..model import multibody
+
+    sc = getattr(result, "scenario", None)
+    if sc is None or getattr(sc.plant, "model", None) != "rigid_body":
+        return None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the run itself has said what has no effect
+            P = sc.compile(log_every=0).P
+    except ScenarioError:
+        return None
+    if len(P) <= L.SIZE or P[L.CH_ON] == 0.0:
+        return None
+    return np.stack([multibody.points(P, float(ti)) for ti in np.asarray(times, float)])
+
+
 def _build(result, fps, speed):
-    """The figure, the update function and the frame count."""
+    """The figure, the animation, the frame count and the update function (frame i -> artists)."""
     from matplotlib.animation import FuncAnimation
 
     t = np.asarray(result.t, float)
@@ -161,6 +201,13 @@ def _build(result, fps, speed):
     scale = vehicle_scale(float(np.max(hi - lo)), l)
     pts = vehicle_points(x[k], y[k], z[k], result["phi"][k], result["theta"][k], result["psi"][k],
                          d1_of(result)[k], l, r, scale)
+    body = chain_frames(result, t[k])
+    if body is not None:
+        # The links as a polyline from the hub through the joints to the tip, dots at the joints.
+        Rk = rotation(result["phi"][k], result["theta"][k], result["psi"][k])
+        world = np.stack([x[k], y[k], z[k]], axis=1)[:, None, :] + scale * np.einsum("nij,nkj->nki", Rk, body)
+        pts["arm"] = world
+        pts["arm_com"] = world[:, 1:-1]
     vp = np.concatenate([p.reshape(-1, 3) for p in pts.values()])
     lo, hi = np.minimum(lo, np.nanmin(vp, axis=0)), np.maximum(hi, np.nanmax(vp, axis=0))
     lo[2] = min(0.0, lo[2])
@@ -183,9 +230,9 @@ def _build(result, fps, speed):
     frame, = ax.plot([], [], [], color=FRAME_COLOR, lw=1.8)
     rotors, = ax.plot([], [], [], color=FRAME_COLOR, lw=1.0)
     front, = ax.plot([], [], [], color=FRONT_COLOR, lw=1.3)
-    arm, = ax.plot([], [], [], color=ARM_COLOR, lw=2.6)
-    com, = ax.plot([], [], [], "o", color=ARM_COLOR, ms=4)
-    load, = ax.plot([], [], [], "s", color="C4", ms=6)
+    arm, = ax.plot([], [], [], color=ARM_COLOR, lw=2.6, label="arm")
+    com, = ax.plot([], [], [], "o", color=ARM_COLOR, ms=4, label="arm points")  # its CoM, or a chain's joints
+    load, = ax.plot([], [], [], "s", color="C4", ms=6, label="payload")
     sc = getattr(result, "scenario", None)
     name = f"'{sc.name}'" if sc is not None else "run"
     head = f"{name}, x{speed:g} speed" + (f", vehicle drawn x{scale:g} its size" if scale > 1 else "")
@@ -209,7 +256,7 @@ def _build(result, fps, speed):
         return ()
 
     anim = FuncAnimation(fig, update, frames=n, blit=False, repeat=False, cache_frame_data=False)
-    return fig, anim, n
+    return fig, anim, n, update
 
 
 def animate(result, out_path, fps=20, speed=1.0, progress=None) -> Path:
@@ -243,7 +290,7 @@ def animate(result, out_path, fps=20, speed=1.0, progress=None) -> Path:
     suffix = out.suffix.lower()
     check_options(fps, speed, suffix)
     with figstyle.style():
-        _, anim, _ = _build(result, float(fps), float(speed))
+        _, anim, _, _ = _build(result, float(fps), float(speed))
         writer = _writer(suffix, fps)
         fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}.qmadrc-tmp-", suffix=suffix, dir=out.parent or ".")
         os.close(fd)

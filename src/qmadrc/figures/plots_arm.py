@@ -13,7 +13,7 @@ from . import figstyle
 from .figstyle import FIGSIZE
 from .plots import describe
 
-__all__ = ["fig_arm", "fig_events", "fig_event_comparison", "arm_figures"]
+__all__ = ["fig_arm", "fig_chain", "chain_joints", "fig_events", "fig_event_comparison", "arm_figures"]
 
 _KIND_COLOR = {"grasp": "C2", "release": "C3", "extend": "C4", "retract": "C5"}
 _BEFORE = 0.5  # s shown before each event
@@ -83,6 +83,109 @@ def fig_arm(result, events=()) -> Figure:
             notes.append(f"Shaded: a payload is held (largest {held.max():g} kg).")
         return figstyle.finish(fig, describe(getattr(result, "scenario", None)), notes,
                        grid=[[[(ax, 1.0) for ax in axes]]])
+
+
+def chain_joints(result) -> list[str] | None:
+    """The joint type of each link the run logs (``q1..qn``), or None for a run without a chain.
+
+    Parameters
+    ----------
+    result : qmadrc.result.Result
+        The run; its scenario's ``arm.link`` gives the types (an ``[arm]`` without links is one
+        prismatic link). Without a scenario the types are unknown: ``"unknown"`` each.
+
+    Returns
+    -------
+    list of str or None
+        ``"prismatic"``, ``"revolute"`` or ``"unknown"`` per logged joint.
+    """
+    n = 0
+    while f"q{n + 1}" in result:
+        n += 1
+    if n == 0:
+        return None
+    sc = getattr(result, "scenario", None)
+    links = getattr(getattr(sc, "arm", None), "link", None) or ()
+    if len(links) == n:
+        return [lk.joint for lk in links]
+    if sc is not None and not links and n == 1:
+        return ["prismatic"]  # the [arm] keys: one prismatic link (the extension d1)
+    return ["unknown"] * n
+
+
+def fig_chain(result, events=()) -> Figure:
+    """A run whose arm is a chain (the rigid plant's multibody): the joint positions, where the
+    tip and the system's CoM are relative to the rotor hub, and the inertias about the CoM,
+    against time, with the events marked and the time a payload is held shaded.
+
+    Parameters
+    ----------
+    result : qmadrc.result.Result
+        A run that logs the chain's columns (``q1..qn``, ``tip_*``, ``com_*``: m or rad, world
+        frame; :func:`qmadrc.rigid.chain_columns`).
+    events : iterable of dict, default ()
+        The run's events (:func:`qmadrc.arm.events`).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    ValueError
+        For a run without the chain's columns (:func:`fig_arm` draws those).
+    """
+    joints = chain_joints(result)
+    if joints is None:
+        raise ValueError("fig_chain needs a run that logs the chain's columns q1..qn (plant.model = 'rigid_body' "
+                         "with an arm); fig_arm draws the others")
+    t = result.t
+    held = result["payload"] if "payload" in result else np.zeros(len(t))
+    hub = np.stack([result["x"], result["y"], result["z"]])
+    tip = np.stack([result["tip_x"], result["tip_y"], result["tip_z"]]) - hub
+    com = np.stack([result["com_x"], result["com_y"], result["com_z"]]) - hub
+    groups = [(kind, [i for i, j in enumerate(joints) if j == kind]) for kind in ("revolute", "prismatic", "unknown")]
+    groups = [(k, idx) for k, idx in groups if idx]
+    unit = {"revolute": "deg", "prismatic": "m", "unknown": "m or rad, as logged"}
+    with figstyle.style():
+        rows = len(groups) + 3
+        fig = figstyle.figure((FIGSIZE[0], FIGSIZE[1] * (0.6 * rows + 0.3)))
+        axes = [figstyle.axes(fig)]
+        axes += [figstyle.axes(fig, sharex=axes[0]) for _ in range(rows - 1)]
+        for ax, (kind, idx) in zip(axes, groups):
+            for i in idx:
+                q = result[f"q{i + 1}"]
+                figstyle.plot(ax, t, np.degrees(q) if kind == "revolute" else q, color=f"C{i}",
+                              label=f"q{i + 1} ({kind})" if kind != "unknown" else f"q{i + 1}")
+            ax.set_ylabel(f"joint [{unit[kind]}]")
+        figstyle.title(axes[0], "The arm's joints, its tip and the system's CoM")
+        a_tip, a_com, a_J = axes[len(groups):]
+        for k, name in enumerate("xyz"):
+            figstyle.plot(a_tip, t, tip[k], color=f"C{k}", label=f"tip {name} - {name}_O")
+            figstyle.plot(a_com, t, com[k] * 100.0, color=f"C{k}", label=f"CoM {name} - {name}_O")
+        a_tip.set_ylabel("tip from hub [m]")
+        a_com.set_ylabel("CoM from hub [cm]")
+        figstyle.plot(a_J, t, result["Ixx"], color="C4", label="Ixx")
+        figstyle.plot(a_J, t, result["Iyy"], color="C5", ls=":", label="Iyy")
+        figstyle.plot(a_J, t, result["Izz"], color="C6", ls="--", label="Izz")
+        a_J.set_ylabel("inertia about CoM [kg m^2]")
+        a_J.set_xlabel("time t [s]")
+        for i, ax in enumerate(axes):
+            _shade_payload(ax, t, held)
+            _mark(ax, events)
+            ax.legend(loc="upper left", fontsize=7)
+            if i < rows - 1:
+                ax.tick_params(labelbottom=False)
+        notes = ["Tip and CoM: world axes, from the rotor hub O (the logged positions minus the vehicle's x, y, z); "
+                 "the inertias are the composite ones about the system's CoM, body axes."]
+        if "unknown" in joints:
+            notes.append("The joint types are not known without the run's scenario: q as logged (m or rad).")
+        if events:
+            notes.append(f"Dashed lines: events ({', '.join(sorted({e['kind'] for e in events}))}).")
+        if (held > 0).any():
+            notes.append(f"Shaded: a payload is held (largest {held.max():g} kg).")
+        return figstyle.finish(fig, describe(getattr(result, "scenario", None)), notes,
+                               grid=[[[(ax, 1.0) for ax in axes]]])
 
 
 _FLAT_DEG = 1e-9  # deg: an attitude error below this around every event is round-off (a symmetric run)
@@ -231,7 +334,8 @@ def fig_event_comparison(runs: dict, events, metrics: dict | None = None) -> Fig
 
 
 def arm_figures(result, events, metrics, outdir) -> list[Path]:
-    """Write ``arm.png`` and ``events.png`` into ``outdir``; returns the paths.
+    """Write ``arm.png`` (:func:`fig_chain` for a run that logs a chain, else :func:`fig_arm`)
+    and ``events.png`` into ``outdir``; returns the paths.
 
     Parameters
     ----------
@@ -251,7 +355,10 @@ def arm_figures(result, events, metrics, outdir) -> list[Path]:
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
     paths = []
-    for name, make in (("arm.png", lambda: fig_arm(result, events)),
+    # A chain's run (the rigid plant logs q1..qn) gets the chain's figure; the paper plant's
+    # quasi-static arm keeps its own.
+    arm_fig = fig_chain if chain_joints(result) is not None else fig_arm
+    for name, make in (("arm.png", lambda: arm_fig(result, events)),
                        ("events.png", lambda: fig_events(result, events, metrics))):
         fig = make()
         p = out / name

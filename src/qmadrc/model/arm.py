@@ -166,6 +166,8 @@ def _links(key, v, cur=None):
     return out
 
 
+# The links reach "link"'s dump as dicts when the Arm is dumped through asdict (which recurses into
+# the tuple of Link), as Links when dumped on their own.
 ARM_TABLE = Table("arm", [
     Key("extension", None, _extension, check=optional(_extension), dump=lambda p: None if p is None else [list(x) for x in p],
         doc="[t, d1] knots (s, m): the arm's CoM distance below the quadrotor's CoM, held before the first "

@@ -1,4 +1,10 @@
-"""The moving arm and payloads (qmadrc.arm, plant.arm_update) against closed forms and plain Python."""
+"""The moving arm and payloads (qmadrc.arm, plant.arm_update) against closed forms and plain Python.
+
+The closed forms here are the paper plant's (plant.model = "paper", the default): its printed
+quasi-static arm, Eqs. 5-10 as changes to the stated vehicle. The rigid plant's arm is a multibody,
+checked against the physics it must obey in tests/test_arm_dynamics.py and against Pinocchio in
+tests/test_multibody.py.
+"""
 
 from __future__ import annotations
 
@@ -130,8 +136,11 @@ def test_table1_vehicle_takes_the_arms_changes_on_its_stated_values():
         assert r["Ixx"][k] == pytest.approx(0.018 + held * h * h, rel=1e-12)  # Eq. 8 as printed: no d1
 
 
-def test_the_reaction_keeps_the_systems_centre_of_mass_still_while_the_arm_extends():
-    # No thrust, no gravity, nothing else: only the arm moves, so the system's CoM must not.
+def test_the_paper_plants_reaction_keeps_the_centre_of_mass_of_a_level_still_vehicle_in_place():
+    """No thrust, no gravity, nothing else: only the arm moves, so the system's CoM must not. The
+    printed reaction (m_r + m_p) d1'' / m along the thrust axis gives that only because the vehicle
+    neither tilts nor rotates: the paper plant has no Coriolis term 2 w x c' (a rotating vehicle on
+    the rigid plant: tests/test_arm_dynamics.py)."""
     s = paper().updated({"vehicle": {"g": 0.0}, "disturbances": QUIET, "initial": {"z": 10.0},
                          "controller": {"kind": "off", "open_loop_U": [0.0, 0.0, 0.0, 0.0]},
                          "simulation": {"duration": 2.0},
@@ -147,7 +156,11 @@ def test_the_reaction_keeps_the_systems_centre_of_mass_still_while_the_arm_exten
     assert np.ptp(r2["z"] - r2["z_G"]) == pytest.approx(0.5 * 0.7 / 2.3, rel=1e-9)
 
 
-def test_the_rate_of_inertia_term_conserves_angular_momentum():
+def test_the_paper_plants_rate_of_inertia_term_keeps_Ixx_dphi_as_printed():
+    """arm.inertia_rate on the paper plant: the printed term -(d/dt Ixx) dphi / Ixx keeps Ixx dphi
+    and Iyy dtheta, with Ixx, Iyy the paper's Eqs. 8-9 about the hub's axes. That is the printed
+    equation, not the conservation of angular momentum: physics keeps J_G w about the moving
+    system CoM, which the rigid plant does (tests/test_arm_dynamics.py: the torque-free roll)."""
     s = paper().updated({"disturbances": QUIET, "initial": {"z": 10.0, "dphi": 0.4, "dtheta": -0.3},
                          "vehicle": {"g": 0.0, "Jr": 0.0},
                          "controller": {"kind": "off", "open_loop_U": [0.0, 0.0, 0.0, 0.0]},

@@ -309,46 +309,8 @@ def test_rigid_with_a_moving_arm_and_payload_runs():
     assert np.max(np.abs(r["z"] - p["z"])) > 0.0
 
 
-QUIET = {"wind": False, "drag": False, "com_coupling": False, "ground_effect": False}
-
-
-def test_rigid_arm_reaction_keeps_the_systems_centre_of_mass_still():
-    """No thrust, no gravity: only the arm and its payload move, so the system's CoM must not."""
-    from qmadrc.scenario import paper
-
-    s = paper().updated({"vehicle": {"g": 0.0}, "disturbances": {**QUIET, "com_coupling": True},
-                         "initial": {"z": 10.0}, "plant": {"model": "rigid_body"},
-                         "controller": {"kind": "off", "open_loop_U": [0.0, 0.0, 0.0, 0.0]},
-                         "simulation": {"duration": 2.0},
-                         "arm": {"extension": [[0.2, 0.2], [1.2, 0.7]], "shape": "minimum_jerk", "reaction": True},
-                         "payload": [{"mass": 0.3, "grasp_time": 0.0}]})
-    r = engine.run(s.compile(), s)
-    assert np.ptp(r["z"]) > 0.1
-    assert np.ptp(r["z"] - r["z_G"]) < 1e-9
-
-
-def test_rigid_rate_of_inertia_conserves_the_world_angular_momentum():
-    """A tumbling body whose inertia doubles as the arm extends: R J w stays put in the world."""
-    from qmadrc.scenario import paper
-
-    s = paper().updated({"disturbances": QUIET, "initial": {"z": 10.0, "dphi": 0.4, "dtheta": -0.3},
-                         "vehicle": {"g": 0.0, "Jr": 0.0}, "plant": {"model": "rigid_body"},
-                         "controller": {"kind": "off", "open_loop_U": [0.0, 0.0, 0.0, 0.0]},
-                         "simulation": {"duration": 1.5, "max_angle_deg": 180.0},
-                         "arm": {"extension": [[0.1, 0.2], [1.1, 0.7]], "shape": "minimum_jerk",
-                                 "inertia": "parallel_axis", "inertia_rate": True},
-                         "payload": [{"mass": 0.3, "grasp_time": 0.0}]})
-    r = engine.run(s.compile(), s)
-    assert r["Ixx"][-1] / r["Ixx"][0] > 2.0
-    Hw = []
-    for k in range(0, len(r), 50):
-        x = r.data[k, 1:13]
-        S = np.empty(13)
-        rigid.from_euler(x, S)
-        J = np.diag([r["Ixx"][k], r["Iyy"][k], r["Izz"][k]])
-        Hw.append(rot(S) @ J @ S[10:13])
-    Hw = np.array(Hw)
-    assert np.max(np.abs(Hw - Hw[0])) < 1e-8 * np.linalg.norm(Hw[0])
+# The arm on this plant (a multibody: its momentum, free fall, closed forms, the one-link case
+# against this plant without an arm) is tests/test_arm_dynamics.py.
 
 
 def test_the_validity_guard_is_for_the_paper_plant_only():

@@ -234,9 +234,12 @@ def _rhs_chain(sw, cw, Z, vx, vy, vz, qw, qx, qy, qz, p, q, r, u, P):
     cy = P[L.CH_C + 1]
     cz = P[L.CH_C + 2]
     hr = P[L.JR] * u[4]  # the rotors' angular momentum along body z: torque -w x (0, 0, hr)
-    tx = P[L.ARM_L] * u[1] + P[L.IXX] * (w0 - P[d] * p) - (cy * Fz - cz * Fy) - hr * q
-    ty = P[L.ARM_L] * u[2] + P[L.IYY] * (w1 - P[d + 1] * q) - (cz * Fx - cx * Fz) + hr * p
-    tz = u[3] + P[L.IZZ] * (w2 - P[d + 2] * r) - (cx * Fy - cy * Fx)
+    # The rotational drag and wind of Eqs. 1 and 4 are angular accelerations of the stated vehicle:
+    # as torques they are those of its inertias (ARM_I0), which the arm's reach does not change.
+    J0 = L.ARM_I0
+    tx = P[L.ARM_L] * u[1] + P[J0] * (w0 - P[d] * p) - (cy * Fz - cz * Fy) - hr * q
+    ty = P[L.ARM_L] * u[2] + P[J0 + 1] * (w1 - P[d + 1] * q) - (cz * Fx - cx * Fz) + hr * p
+    tz = u[3] + P[J0 + 2] * (w2 - P[d + 2] * r) - (cx * Fy - cy * Fx)
     ax, ay, az, dp, dq, dr = multibody.accelerations(P, qw, qx, qy, qz, p, q, r, T * R13 + m * fx,
                                                      T * R23 + m * fy, T * R33 + m * fz, tx, ty, tz, P[L.GRAV])
     if P[L.CONTACT_ON] != 0.0 and Z <= 0.0 and az < 0.0:

@@ -168,7 +168,7 @@ QUIET = {"wind": False, "drag": False, "ground_effect": False, "ground_contact":
 def _spin_problem(arm: bool):
     from qmadrc.scenario import Scenario
 
-    change = {"disturbances": QUIET, "vehicle": {"g": 0.0, "Jr": 0.006}, "plant": {"model": "rigid_body"},
+    change = {"disturbances": QUIET, "vehicle": {"g": 0.0, "Jr": 0.006}, "plant": {"model": "rigid_body", "rotor_reaction": True},
               "initial": {"z": 10.0, "dphi": 0.3, "dtheta": -0.2, "dpsi": 0.5}}
     if arm:
         change["arm"] = {"link": [

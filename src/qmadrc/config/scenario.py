@@ -439,9 +439,10 @@ PLANT_TABLE = Table("plant", [
         check=lambda k, v: _choice(k, v, rigid.AERO_POINTS),
         doc="the rigid body's translational drag and wind act at the CoM (\"com\") or at the rotor hub, "
             "z_G above it (\"hub\"), where they also torque the body"),
-    flag_key("rotor_reaction", True,
+    flag_key("rotor_reaction", False,
              "the rigid body: a change of the rotors' net speed Omega_r turns the body back about z (the rotors' "
-             "angular momentum Jr Omega_r is exchanged with the body's, docs/model.md section 3b)"),
+             "angular momentum Jr Omega_r is exchanged with the body's); off by default because the rotor speeds "
+             "step every period (docs/model.md section 3b)"),
 ])
 Plant = section_class("Plant", PLANT_TABLE, __name__, "Which plant model runs: the keys of PLANT_TABLE.")
 

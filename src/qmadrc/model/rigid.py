@@ -47,7 +47,7 @@ AERO_POINTS = ("com", "hub")
 
 
 def apply(P: np.ndarray, model: str = "paper", com_form: str = "model", aero_at: str = "com",
-          rotor_reaction: bool = True) -> np.ndarray:
+          rotor_reaction: bool = False) -> np.ndarray:
     """Write the ``[plant]`` switches into a packed ``P`` (in place) and re-derive it.
 
     Parameters
@@ -60,7 +60,7 @@ def apply(P: np.ndarray, model: str = "paper", com_form: str = "model", aero_at:
         ``plant.com_form``: Eq. 6's coupling as modelled or with z_G's sign as printed.
     aero_at : {"com", "hub"}, default "com"
         ``plant.aero_at``: where the translational drag and wind act on the rigid body.
-    rotor_reaction : bool, default True
+    rotor_reaction : bool, default False
         ``plant.rotor_reaction``: the rigid body's spin-up reaction to a change of Omega_r.
 
     Returns

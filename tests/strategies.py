@@ -34,6 +34,10 @@ PAYLOAD_KEYS = ("mass", "grasp_time", "release_time")
 FAULT_KEYS = ("kind", "rotor", "efficiency", "channel", "start", "end")
 GUST_KEYS = ("axis", "amplitude", "start", "duration", "shape")
 ARRAY_KEYS = {"payload": PAYLOAD_KEYS, "fault": FAULT_KEYS, "gust": GUST_KEYS}
+# [[arm.link]] is an array of tables inside [arm]: known by name here; its values are tested by
+# tests/test_multibody.py (every key refused by name), not generated.
+NESTED_ARRAY_KEYS = {"arm.link": ("joint", "axis", "origin", "mass", "com", "inertia", "tip", "limits", "profile",
+                                  "max_speed", "max_acceleration")}
 INF = math.inf
 
 # ---------------------------------------------------------------------------------------------
@@ -236,6 +240,7 @@ SCHEMA: dict[str, object] = {
     "plant.model": Enum(("paper", "rigid_body")),
     "plant.com_form": Enum(("model", "printed")),
     "plant.aero_at": Enum(("com", "hub")),
+    "plant.rotor_reaction": Bool(),
 }
 TABLES = ("",) + SECTIONS + ("vehicle.geometry", "controller.model")
 GEOMETRY_DERIVED = ("mass", "z_G", "Ixx", "Iyy", "Izz")
@@ -248,6 +253,8 @@ def known_key(dotted: str) -> bool:
     """Whether ``dotted`` (e.g. "controller.eso_gains.roll[1]") is a scenario key or an element of one."""
     k = re.sub(r"\[\d*\]", "", dotted)
     if k in SCHEMA or k in {f"{a}.{p}" for a, keys in ARRAY_KEYS.items() for p in keys}:
+        return True
+    if k in NESTED_ARRAY_KEYS or k in {f"{a}.{p}" for a, keys in NESTED_ARRAY_KEYS.items() for p in keys}:
         return True
     head, _, last = k.rpartition(".")
     return last in CHANNELS and isinstance(SCHEMA.get(head), Chan)

@@ -1,5 +1,6 @@
 """SHA-256 of the numbers a release produces for the cases architecture changes must keep bit
-for bit: the paper run, a noisy run, pick_and_place, mission_square (full logs), a small
+for bit: the paper run, a noisy run, pick_and_place, mission_square, the paper run on the rigid
+plant (full logs), a small
 campaign (its per-member metrics) and a short tune (its design and history).
 
     python benchmarks/release_bits.py > tests/data/release_bits.json
@@ -37,6 +38,9 @@ def cases() -> dict:
                                               "noise_z": 0.01, "seed": 7}}),
         "pick_and_place": pick_and_place(),
         "mission_square": mission_square(),
+        # The rigid-body plant without an arm (issue 28 kept it: the multibody and the rotor
+        # reaction are off there).
+        "rigid": paper().updated({"simulation": {"duration": 4.0}, "plant": {"model": "rigid_body"}}),
     }, engine
 
 

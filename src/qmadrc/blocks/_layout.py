@@ -166,6 +166,7 @@ PLANT: tuple[Slot, ...] = (
     Slot("CH_PL0", type="count", doc="index in P of the first payload's (mass, grasp, release)"),
     Slot("CH_CUR", NLINK, type="count", kind="state", doc="per link: profile segment of the last update"),
     Slot("CH_FRESH", type="switch", kind="state", doc="1: the CH_ state below holds CH_Q.. and ARM_MP (0 when packed)"),
+    Slot("CH_HOLD", 2, unit="s", kind="state", doc="[from, until): the times around the last update at which nothing moves or changes"),
     Slot("CH_Q", NLINK, kind="state", doc="per link: joint position (m or rad)"),
     Slot("CH_QD", NLINK, kind="state", doc="per link: joint rate (m/s or rad/s)"),
     Slot("CH_QDD", NLINK, kind="state", doc="per link: joint acceleration (m/s^2 or rad/s^2)"),

@@ -228,8 +228,12 @@ def update(t, P):
         Whether anything changed (False: the joints and the payload are as at the last update,
         whose results stand; a held arm costs only its profiles' look-up).
     """
-    n = int(P[L.CH_N])
     same = P[L.CH_FRESH] != 0.0
+    if same and P[L.CH_HOLD] <= t < P[L.CH_HOLD + 1]:
+        return False  # inside the window where every joint is held and no payload event falls
+    n = int(P[L.CH_N])
+    lo = -math.inf
+    hi = math.inf
     for i in range(n):
         q, qd, qdd = profile(t, P, i)
         if q != P[L.CH_Q + i] or qd != P[L.CH_QD + i] or qdd != P[L.CH_QDD + i]:
@@ -237,6 +241,30 @@ def update(t, P):
             P[L.CH_Q + i] = q
             P[L.CH_QD + i] = qd
             P[L.CH_QDD + i] = qdd
+        # The window around t in which this joint is held (profile's cases, in its order).
+        nk = int(P[L.CH_NK + i])
+        T0 = int(P[L.CH_K0 + i])
+        j = int(P[L.CH_CUR + i])
+        if nk == 1:
+            continue
+        if j + 1 >= nk:
+            lo = max(lo, P[T0 + nk - 1])
+        elif t <= P[T0]:
+            hi = min(hi, P[T0])
+        elif P[T0 + nk + j] == P[T0 + nk + j + 1]:
+            lo = max(lo, P[T0 + j])
+            hi = min(hi, P[T0 + j + 1])
+        else:
+            hi = -math.inf  # moving: no window
+    k0 = int(P[L.CH_PL0])
+    for j in range(int(P[L.ARM_NPL])):
+        for e in (P[k0 + 3 * j + 1], P[k0 + 3 * j + 2]):
+            if e <= t:
+                lo = max(lo, e)
+            else:
+                hi = min(hi, e)
+    P[L.CH_HOLD] = lo
+    P[L.CH_HOLD + 1] = hi
     mp = payload_mass(t, P)
     if same and mp == P[L.ARM_MP]:
         return False  # a held arm: everything below is a function of (q, q', q'', mp) alone
@@ -582,6 +610,43 @@ def accelerations(P, qw, qx, qy, qz, p, q, r, fx, fy, fz, nx, ny, nz, g):
     tuple of float
         (O's acceleration, world (3), m/s^2; the body's angular acceleration, body axes (3), rad/s^2).
     """
+    R11 = 1.0 - 2.0 * (qy * qy + qz * qz)
+    R12 = 2.0 * (qx * qy - qw * qz)
+    R13 = 2.0 * (qx * qz + qw * qy)
+    R21 = 2.0 * (qx * qy + qw * qz)
+    R22 = 1.0 - 2.0 * (qx * qx + qz * qz)
+    R23 = 2.0 * (qy * qz - qw * qx)
+    R31 = 2.0 * (qx * qz - qw * qy)
+    R32 = 2.0 * (qy * qz + qw * qx)
+    R33 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    return frame_accelerations(P, R11, R12, R13, R21, R22, R23, R31, R32, R33, p, q, r, fx, fy, fz, nx, ny, nz, g)
+
+
+@njit(cache=True, error_model="numpy")
+def frame_accelerations(P, R11, R12, R13, R21, R22, R23, R31, R32, R33, p, q, r, fx, fy, fz, nx, ny, nz, g):
+    """:func:`accelerations` with the attitude as its rotation matrix ``R`` (body to world, by
+    entries), for a caller that has it already (the rigid plant's right-hand side).
+
+    Parameters
+    ----------
+    P : numpy.ndarray
+        The plant block, its chain updated to the time.
+    R11, R12, R13, R21, R22, R23, R31, R32, R33 : float
+        The rotation body to world.
+    p, q, r : float
+        Body rates, rad/s.
+    fx, fy, fz : float
+        The external force other than gravity, world axes, N.
+    nx, ny, nz : float
+        The external torque about G, body axes, N m.
+    g : float
+        Gravity, m/s^2.
+
+    Returns
+    -------
+    tuple of float
+        (O's acceleration, world (3); the angular acceleration, body axes (3)).
+    """
     J = L.CH_JG
     Jxx, Jyy, Jzz, Jxy, Jxz, Jyz = P[J], P[J + 1], P[J + 2], P[J + 3], P[J + 4], P[J + 5]
     D = L.CH_JGD
@@ -605,15 +670,6 @@ def accelerations(P, qw, qx, qy, qz, p, q, r, fx, fy, fz, nx, ny, nz, g):
     kx = dq * cz - dr * cy + (q * wcz - r * wcy) + 2.0 * (q * cdz - r * cdy) + P[L.CH_CDD]
     ky = dr * cx - dp * cz + (r * wcx - p * wcz) + 2.0 * (r * cdx - p * cdz) + P[L.CH_CDD + 1]
     kz = dp * cy - dq * cx + (p * wcy - q * wcx) + 2.0 * (p * cdy - q * cdx) + P[L.CH_CDD + 2]
-    R11 = 1.0 - 2.0 * (qy * qy + qz * qz)
-    R12 = 2.0 * (qx * qy - qw * qz)
-    R13 = 2.0 * (qx * qz + qw * qy)
-    R21 = 2.0 * (qx * qy + qw * qz)
-    R22 = 1.0 - 2.0 * (qx * qx + qz * qz)
-    R23 = 2.0 * (qy * qz - qw * qx)
-    R31 = 2.0 * (qx * qz - qw * qy)
-    R32 = 2.0 * (qy * qz + qw * qx)
-    R33 = 1.0 - 2.0 * (qx * qx + qy * qy)
     im = 1.0 / P[L.M]
     ax = fx * im - (R11 * kx + R12 * ky + R13 * kz)
     ay = fy * im - (R21 * kx + R22 * ky + R23 * kz)

@@ -240,8 +240,9 @@ def _rhs_chain(sw, cw, Z, vx, vy, vz, qw, qx, qy, qz, p, q, r, u, P):
     tx = P[L.ARM_L] * u[1] + P[J0] * (w0 - P[d] * p) - (cy * Fz - cz * Fy) - hr * q
     ty = P[L.ARM_L] * u[2] + P[J0 + 1] * (w1 - P[d + 1] * q) - (cz * Fx - cx * Fz) + hr * p
     tz = u[3] + P[J0 + 2] * (w2 - P[d + 2] * r) - (cx * Fy - cy * Fx)
-    ax, ay, az, dp, dq, dr = multibody.accelerations(P, qw, qx, qy, qz, p, q, r, T * R13 + m * fx,
-                                                     T * R23 + m * fy, T * R33 + m * fz, tx, ty, tz, P[L.GRAV])
+    ax, ay, az, dp, dq, dr = multibody.frame_accelerations(P, R11, R12, R13, R21, R22, R23, R31, R32, R33, p, q, r,
+                                                           T * R13 + m * fx, T * R23 + m * fy, T * R33 + m * fz,
+                                                           tx, ty, tz, P[L.GRAV])
     if P[L.CONTACT_ON] != 0.0 and Z <= 0.0 and az < 0.0:
         az = 0.0
     return (vx, vy, vz, ax, ay, az,

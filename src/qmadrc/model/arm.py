@@ -622,25 +622,15 @@ def check(scenario, P: np.ndarray) -> None:
     moves = [(i, t0, t1, abs(d1 - d0)) for i, ((t0, d0), (t1, d1)) in enumerate(zip(kn, kn[1:])) if d1 != d0]
     mj = arm.shape == "minimum_jerk"
     for i, t0, t1, dd in moves:
-        dt = t1 - t0
-        speed = (MJ_PEAK_SPEED if mj else 1.0) * dd / dt
-        if arm.max_speed is not None and speed > arm.max_speed * (1 + 1e-12):
-            raise ScenarioError(
-                f"arm.extension[{i}]..[{i + 1}] moves {dd:g} m in {dt:g} s: peak speed {speed:.4g} m/s is "
-                f"above arm.max_speed = {arm.max_speed:g} m/s; allow at least "
-                f"{(MJ_PEAK_SPEED if mj else 1.0) * dd / arm.max_speed:.4g} s")
+        _move_limits(f"arm.extension[{i}]..[{i + 1}]", dd, t1 - t0, "m", mj, "arm.max_speed", arm.max_speed)
         if arm.max_acceleration is not None or arm.reaction:
             if not mj:
                 why = "arm.max_acceleration" if arm.max_acceleration is not None else "arm.reaction = true"
                 raise ScenarioError(
                     f"{why} needs arm.shape = \"minimum_jerk\": a linear profile's acceleration is unbounded at "
                     f"its knots (arm.extension[{i}] at {t0:g} s)")
-            acc = MJ_PEAK_ACC * dd / dt**2
-            if arm.max_acceleration is not None and acc > arm.max_acceleration * (1 + 1e-12):
-                raise ScenarioError(
-                    f"arm.extension[{i}]..[{i + 1}] moves {dd:g} m in {dt:g} s: peak acceleration {acc:.4g} m/s^2 "
-                    f"is above arm.max_acceleration = {arm.max_acceleration:g} m/s^2; allow at least "
-                    f"{math.sqrt(MJ_PEAK_ACC * dd / arm.max_acceleration):.4g} s")
+            _move_limits(f"arm.extension[{i}]..[{i + 1}]", dd, t1 - t0, "m", mj, "arm.max_acceleration",
+                         arm.max_acceleration, acceleration=True)
     spans = []
     for i, p in enumerate(scenario.payloads):
         if p.release_time is not None and p.release_time <= p.grasp_time:
@@ -665,6 +655,22 @@ def check(scenario, P: np.ndarray) -> None:
                 f"payload[{j}].grasp_time = {b0:g} s: the tip still holds payload[{i}] (until "
                 f"{'the end' if a1 == math.inf else f'{a1:g} s'}); one payload at a time on one tip")
     _check_over_run(scenario, P, T)
+
+
+def _move_limits(where: str, dd: float, dt: float, unit: str, mj: bool, key: str, limit, acceleration=False):
+    """Refuse a move of ``dd`` (m or deg) in ``dt`` s whose peak speed (or acceleration) is above
+    ``limit`` (the key ``key``; None: no limit), naming the time the move needs."""
+    if limit is None:
+        return
+    if acceleration:
+        peak, what, need = MJ_PEAK_ACC * dd / dt**2, "acceleration", math.sqrt(MJ_PEAK_ACC * dd / limit)
+    else:
+        k = MJ_PEAK_SPEED if mj else 1.0
+        peak, what, need = k * dd / dt, "speed", k * dd / limit
+    if peak > limit * (1 + 1e-12):
+        per = f"{unit}/s^2" if acceleration else f"{unit}/s"
+        raise ScenarioError(f"{where} moves {dd:g} {unit} in {dt:g} s: peak {what} {peak:.4g} {per} is above "
+                            f"{key} = {limit:g} {per}; allow at least {need:.4g} s")
 
 
 def _check_chain(scenario, arm) -> None:
@@ -711,21 +717,12 @@ def _check_chain(scenario, arm) -> None:
                     raise ScenarioError(f"arm.link[{i}].profile[{j}][1] = {q:g} {unit} is outside the joint's limits "
                                         f"[{lo:g}, {hi:g}] {unit} (arm.link[{i}].limits)")
         for j, ((t0, q0), (t1, q1)) in enumerate(zip(lk.profile, lk.profile[1:])):
-            dq, dt = abs(q1 - q0), t1 - t0
+            dq, where = abs(q1 - q0), f"arm.link[{i}].profile[{j}]..[{j + 1}]"
             if dq == 0.0:
                 continue
-            speed = MJ_PEAK_SPEED * dq / dt
-            if lk.max_speed is not None and speed > lk.max_speed * (1 + 1e-12):
-                raise ScenarioError(
-                    f"arm.link[{i}].profile[{j}]..[{j + 1}] moves {dq:g} {unit} in {dt:g} s: peak speed {speed:.4g} "
-                    f"{unit}/s is above arm.link[{i}].max_speed = {lk.max_speed:g} {unit}/s; allow at least "
-                    f"{MJ_PEAK_SPEED * dq / lk.max_speed:.4g} s")
-            acc = MJ_PEAK_ACC * dq / dt**2
-            if lk.max_acceleration is not None and acc > lk.max_acceleration * (1 + 1e-12):
-                raise ScenarioError(
-                    f"arm.link[{i}].profile[{j}]..[{j + 1}] moves {dq:g} {unit} in {dt:g} s: peak acceleration "
-                    f"{acc:.4g} {unit}/s^2 is above arm.link[{i}].max_acceleration = {lk.max_acceleration:g} "
-                    f"{unit}/s^2; allow at least {math.sqrt(MJ_PEAK_ACC * dq / lk.max_acceleration):.4g} s")
+            _move_limits(where, dq, t1 - t0, unit, True, f"arm.link[{i}].max_speed", lk.max_speed)
+            _move_limits(where, dq, t1 - t0, unit, True, f"arm.link[{i}].max_acceleration", lk.max_acceleration,
+                         acceleration=True)
     for i, lk in enumerate(arm.link[:-1]):
         if lk.tip != (0.0, 0.0, 0.0):
             warnings.warn(InertSetting(f"arm.link[{i}].tip has no effect: payloads attach at the last link's tip "

@@ -139,12 +139,104 @@ def sym33(v) -> np.ndarray:
 
 
 @njit(cache=True, error_model="numpy")
-def profile(t, P, i):
-    """Link i's joint position, rate and acceleration at t from its knots in ``P``.
+def rotation(qw, qx, qy, qz):
+    """The rotation matrix of a unit quaternion (body to world), row by row.
 
-    Held before the first knot and after the last; between knots linear, or the minimum-jerk
-    blend ``s = 10 tau^3 - 15 tau^4 + 6 tau^5`` (rest to rest). ``P[CH_CUR + i]`` remembers the
-    segment.
+    Parameters
+    ----------
+    qw, qx, qy, qz : float
+        The quaternion.
+
+    Returns
+    -------
+    tuple of float
+        (R11, R12, R13, R21, R22, R23, R31, R32, R33).
+    """
+    return (1.0 - 2.0 * (qy * qy + qz * qz), 2.0 * (qx * qy - qw * qz), 2.0 * (qx * qz + qw * qy),
+            2.0 * (qx * qy + qw * qz), 1.0 - 2.0 * (qx * qx + qz * qz), 2.0 * (qy * qz - qw * qx),
+            2.0 * (qx * qz - qw * qy), 2.0 * (qy * qz + qw * qx), 1.0 - 2.0 * (qx * qx + qy * qy))
+
+
+@njit(cache=True, error_model="numpy")
+def knots_at(t, P, T0, nk, cur, shape):
+    """A profile's value, rate and acceleration at t from its ``nk`` knots in ``P`` (times from
+    index ``T0``, values after them), the paper plant's arm extension and each link's alike.
+
+    Held before the first knot and after the last; between knots linear (``shape`` 0), or the
+    minimum-jerk blend ``s = 10 tau^3 - 15 tau^4 + 6 tau^5`` (rest to rest). ``P[cur]``
+    remembers the segment (the next call starts its search there).
+
+    Parameters
+    ----------
+    t : float
+        Time, s.
+    P : numpy.ndarray
+        The plant block with the programme.
+    T0, nk : int
+        The first knot time's index and the knots.
+    cur : int
+        The index of the slot that remembers the segment.
+    shape : float
+        0 piecewise linear, 1 minimum jerk.
+
+    Returns
+    -------
+    tuple of float
+        (value, rate, acceleration).
+    """
+    D0 = T0 + nk
+    j = int(P[cur])
+    while j + 1 < nk and P[T0 + j + 1] <= t:
+        j += 1
+    while j > 0 and P[T0 + j] > t:
+        j -= 1
+    P[cur] = j
+    if j + 1 >= nk or t <= P[T0]:
+        k = nk - 1 if j + 1 >= nk else 0
+        return P[D0 + k], 0.0, 0.0
+    ta = P[T0 + j]
+    dt = P[T0 + j + 1] - ta
+    qa = P[D0 + j]
+    delta = P[D0 + j + 1] - qa
+    tau = (t - ta) / dt
+    if shape == 0.0:
+        return qa + delta * tau, delta / dt, 0.0
+    u = 1.0 - tau
+    s = tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau)
+    ds = 30.0 * tau * tau * u * u
+    dds = 60.0 * tau * u * (u - tau)
+    return qa + delta * s, delta * ds / dt, delta * dds / (dt * dt)
+
+
+@njit(cache=True, error_model="numpy")
+def held_mass(t, P, k0, npl):
+    """The payload mass held at t, kg: the ``npl`` (mass, grasp, release) triples from index
+    ``k0``, each held over [grasp, release).
+
+    Parameters
+    ----------
+    t : float
+        Time, s.
+    P : numpy.ndarray
+        The plant block with the programme.
+    k0, npl : int
+        The first triple's index and the payloads.
+
+    Returns
+    -------
+    float
+    """
+    mp = 0.0
+    for j in range(npl):
+        k = k0 + 3 * j
+        if P[k + 1] <= t < P[k + 2]:
+            mp += P[k]
+    return mp
+
+
+@njit(cache=True, error_model="numpy")
+def profile(t, P, i):
+    """Link i's joint position, rate and acceleration at t (:func:`knots_at` on its knots).
 
     Parameters
     ----------
@@ -160,35 +252,12 @@ def profile(t, P, i):
     tuple of float
         (q, q', q'').
     """
-    nk = int(P[L.CH_NK + i])
-    T0 = int(P[L.CH_K0 + i])
-    D0 = T0 + nk
-    j = int(P[L.CH_CUR + i])
-    while j + 1 < nk and P[T0 + j + 1] <= t:
-        j += 1
-    while j > 0 and P[T0 + j] > t:
-        j -= 1
-    P[L.CH_CUR + i] = j
-    if j + 1 >= nk or t <= P[T0]:
-        k = nk - 1 if j + 1 >= nk else 0
-        return P[D0 + k], 0.0, 0.0
-    ta = P[T0 + j]
-    dt = P[T0 + j + 1] - ta
-    qa = P[D0 + j]
-    delta = P[D0 + j + 1] - qa
-    tau = (t - ta) / dt
-    if P[L.CH_SHAPE + i] == 0.0:
-        return qa + delta * tau, delta / dt, 0.0
-    u = 1.0 - tau
-    s = tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau)
-    ds = 30.0 * tau * tau * u * u
-    dds = 60.0 * tau * u * (u - tau)
-    return qa + delta * s, delta * ds / dt, delta * dds / (dt * dt)
+    return knots_at(t, P, int(P[L.CH_K0 + i]), int(P[L.CH_NK + i]), L.CH_CUR + i, P[L.CH_SHAPE + i])
 
 
 @njit(cache=True, error_model="numpy")
 def payload_mass(t, P):
-    """The payload mass held at the tip at t, kg (payloads held over [grasp, release)).
+    """The payload mass held at the chain's tip at t, kg (:func:`held_mass`).
 
     Parameters
     ----------
@@ -201,13 +270,7 @@ def payload_mass(t, P):
     -------
     float
     """
-    k0 = int(P[L.CH_PL0])
-    mp = 0.0
-    for j in range(int(P[L.ARM_NPL])):
-        k = k0 + 3 * j
-        if P[k + 1] <= t < P[k + 2]:
-            mp += P[k]
-    return mp
+    return held_mass(t, P, int(P[L.CH_PL0]), int(P[L.ARM_NPL]))
 
 
 @njit(cache=True, error_model="numpy")
@@ -610,15 +673,7 @@ def accelerations(P, qw, qx, qy, qz, p, q, r, fx, fy, fz, nx, ny, nz, g):
     tuple of float
         (O's acceleration, world (3), m/s^2; the body's angular acceleration, body axes (3), rad/s^2).
     """
-    R11 = 1.0 - 2.0 * (qy * qy + qz * qz)
-    R12 = 2.0 * (qx * qy - qw * qz)
-    R13 = 2.0 * (qx * qz + qw * qy)
-    R21 = 2.0 * (qx * qy + qw * qz)
-    R22 = 1.0 - 2.0 * (qx * qx + qz * qz)
-    R23 = 2.0 * (qy * qz - qw * qx)
-    R31 = 2.0 * (qx * qz - qw * qy)
-    R32 = 2.0 * (qy * qz + qw * qx)
-    R33 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    R11, R12, R13, R21, R22, R23, R31, R32, R33 = rotation(qw, qx, qy, qz)
     return frame_accelerations(P, R11, R12, R13, R21, R22, R23, R31, R32, R33, p, q, r, fx, fy, fz, nx, ny, nz, g)
 
 

@@ -139,30 +139,7 @@ def arm_extension(t, P):
     tuple of float
         (d1 in m, its rate in m/s, its acceleration in m/s^2).
     """
-    nk = int(P[L.ARM_NK])
-    T0 = L.ARM_PROGRAM
-    D0 = T0 + nk
-    i = int(P[L.ARM_CUR])
-    while i + 1 < nk and P[T0 + i + 1] <= t:
-        i += 1
-    while i > 0 and P[T0 + i] > t:
-        i -= 1
-    P[L.ARM_CUR] = i
-    if i + 1 >= nk or t <= P[T0]:
-        j = nk - 1 if i + 1 >= nk else 0
-        return P[D0 + j], 0.0, 0.0
-    ta = P[T0 + i]
-    dt = P[T0 + i + 1] - ta
-    da = P[D0 + i]
-    delta = P[D0 + i + 1] - da
-    tau = (t - ta) / dt
-    if P[L.ARM_SHAPE] == 0.0:
-        return da + delta * tau, delta / dt, 0.0
-    q = 1.0 - tau
-    s = tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau)
-    ds = 30.0 * tau * tau * q * q
-    dds = 60.0 * tau * q * (q - tau)
-    return da + delta * s, delta * ds / dt, delta * dds / (dt * dt)
+    return multibody.knots_at(t, P, L.ARM_PROGRAM, int(P[L.ARM_NK]), L.ARM_CUR, P[L.ARM_SHAPE])
 
 
 @njit(cache=True, error_model="numpy")
@@ -188,13 +165,7 @@ def arm_update(t, P):
             derive_inertial(P)
         return
     d1, v, a = arm_extension(t, P)
-    nk = int(P[L.ARM_NK])
-    base = L.ARM_PROGRAM + 2 * nk
-    mp = 0.0
-    for j in range(int(P[L.ARM_NPL])):
-        k = base + 3 * j
-        if P[k + 1] <= t < P[k + 2]:
-            mp += P[k]
+    mp = multibody.held_mass(t, P, L.ARM_PROGRAM + 2 * int(P[L.ARM_NK]), int(P[L.ARM_NPL]))
     mr = P[L.ARM_MR]
     h = d1 + P[L.ARM_TIP]
     m = P[L.ARM_M0] + mp

@@ -151,15 +151,7 @@ def _rhs(sw, cw, X, Y, Z, vx, vy, vz, qw, qx, qy, qz, p, q, r, u, P):
     if P[L.CH_ON] != 0.0:
         return _rhs_chain(sw, cw, Z, vx, vy, vz, qw, qx, qy, qz, p, q, r, u, P)
     # Rotation body -> world.
-    R11 = 1.0 - 2.0 * (qy * qy + qz * qz)
-    R12 = 2.0 * (qx * qy - qw * qz)
-    R13 = 2.0 * (qx * qz + qw * qy)
-    R21 = 2.0 * (qx * qy + qw * qz)
-    R22 = 1.0 - 2.0 * (qx * qx + qz * qz)
-    R23 = 2.0 * (qy * qz - qw * qx)
-    R31 = 2.0 * (qx * qz - qw * qy)
-    R32 = 2.0 * (qy * qz + qw * qx)
-    R33 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    R11, R12, R13, R21, R22, R23, R31, R32, R33 = multibody.rotation(qw, qx, qy, qz)
     m = P[L.M]
     Ixx = P[L.IXX]
     Iyy = P[L.IYY]
@@ -206,15 +198,7 @@ def _rhs_chain(sw, cw, Z, vx, vy, vz, qw, qx, qy, qz, p, q, r, u, P):
     """dS/dt with the arm as a multibody (``P[CH_ON]``; the chain updated to the stage's time):
     the forces on the frame and their moments about the system's CoM G, then
     :func:`qmadrc.multibody.accelerations` (Euler's law about G, Newton's for G)."""
-    R11 = 1.0 - 2.0 * (qy * qy + qz * qz)
-    R12 = 2.0 * (qx * qy - qw * qz)
-    R13 = 2.0 * (qx * qz + qw * qy)
-    R21 = 2.0 * (qx * qy + qw * qz)
-    R22 = 1.0 - 2.0 * (qx * qx + qz * qz)
-    R23 = 2.0 * (qy * qz - qw * qx)
-    R31 = 2.0 * (qx * qz - qw * qy)
-    R32 = 2.0 * (qy * qz + qw * qx)
-    R33 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    R11, R12, R13, R21, R22, R23, R31, R32, R33 = multibody.rotation(qw, qx, qy, qz)
     m = P[L.M]
     w0, w1, w2, w3, w4, w5 = wind_from_phase(sw, cw, P)
     d = L.DRAG
@@ -660,16 +644,8 @@ def chain_row(S, P, out, o, j):
     o, j : int
         Row and first column.
     """
-    qw, qx, qy, qz, p, q, r = S[6], S[7], S[8], S[9], S[10], S[11], S[12]
-    R00 = 1.0 - 2.0 * (qy * qy + qz * qz)
-    R01 = 2.0 * (qx * qy - qw * qz)
-    R02 = 2.0 * (qx * qz + qw * qy)
-    R10 = 2.0 * (qx * qy + qw * qz)
-    R11 = 1.0 - 2.0 * (qx * qx + qz * qz)
-    R12 = 2.0 * (qy * qz - qw * qx)
-    R20 = 2.0 * (qx * qz - qw * qy)
-    R21 = 2.0 * (qy * qz + qw * qx)
-    R22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    p, q, r = S[10], S[11], S[12]
+    R00, R01, R02, R10, R11, R12, R20, R21, R22 = multibody.rotation(S[6], S[7], S[8], S[9])
     J = L.CH_JG
     h0 = P[J] * p + P[J + 3] * q + P[J + 4] * r + P[L.CH_H]
     h1 = P[J + 3] * p + P[J + 1] * q + P[J + 5] * r + P[L.CH_H + 1]

@@ -294,3 +294,12 @@ def test_the_drawn_chain_is_pinocchios_forward_kinematics(n, seed):
         Q = P.copy()
         mb.update(t, Q)
         assert np.allclose(mb.points(P, t)[-1], Q[L.CH_TIP:L.CH_TIP + 3], rtol=0, atol=1e-14)
+
+
+def test_the_cli_names_each_link_that_moves(tmp_path, capsys):
+    from qmadrc import cli
+
+    assert cli.main(["simulate", "--preset", "revolute_arm_grasp", "--set", "simulation.duration=9", "--no-figures",
+                     "--out", str(tmp_path / "run")]) == 0
+    out = capsys.readouterr().out
+    assert "move link 1" in out and "move link 2" in out and "grasp payload[0]" in out

@@ -295,7 +295,9 @@ def _print_events(evs: list) -> None:
 
     for e in evs:
         rec = "not back" if e["recovery_time"] is None else f(e["recovery_time"])
-        print(f"{e['kind'] + ' ' + e['what'].split(' ')[0]:<24} {e['time']:>8.2f} {f(e['altitude_dip'], 100):>17} "
+        # "payload[0]", "arm", or for a link's move "link 2": what the event moves or takes.
+        what = " ".join(e["what"].split(" ")[:2 if e["kind"] == "move" else 1])
+        print(f"{e['kind'] + ' ' + what:<24} {e['time']:>8.2f} {f(e['altitude_dip'], 100):>17} "
               f"{f(e['attitude_peak_deg']):>19} {rec:>12} {f(e['peak_control'], 1, '{:.1f}'):>11}")
 
 

@@ -15,7 +15,7 @@ from .plots import describe
 
 __all__ = ["fig_arm", "fig_chain", "chain_joints", "fig_events", "fig_event_comparison", "arm_figures"]
 
-_KIND_COLOR = {"grasp": "C2", "release": "C3", "extend": "C4", "retract": "C5"}
+_KIND_COLOR = {"grasp": "C2", "release": "C3", "extend": "C4", "retract": "C5", "move": "C6"}
 _BEFORE = 0.5  # s shown before each event
 _AFTER = 3.0  # s after (the event metrics' window)
 

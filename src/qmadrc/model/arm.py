@@ -485,7 +485,7 @@ def _pack_chain(P: np.ndarray, scenario) -> np.ndarray:
     pl = [(p.mass, p.grasp_time, math.inf if p.release_time is None else p.release_time) for p in scenario.payloads]
     out = multibody.pack(P, base, links, tip, profiles, pl, shapes)
     out[L.ARM_ON] = 1.0
-    # The stated vehicle's inertias: the rotational drag and wind act as torques of these (rigid._rhs_chain).
+    # The stated vehicle's inertias: the rotational drag and wind act as torques of these (rigid._chain_accelerations).
     out[L.ARM_I0:L.ARM_I0 + 3] = P[L.IXX], P[L.IYY], P[L.IZZ]
     out[L.ARM_FF] = 1.0 if arm.feedforward else 0.0
     derive(out)

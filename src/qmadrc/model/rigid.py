@@ -149,7 +149,20 @@ def _rhs(sw, cw, X, Y, Z, vx, vy, vz, qw, qx, qy, qz, p, q, r, u, P):
     """dS/dt as a tuple from the state's scalars (RK4 keeps its stages in registers); ``sw``,
     ``cw``: sin, cos of the wind's n t."""
     if P[L.CH_ON] != 0.0:
-        return _rhs_chain(sw, cw, Z, vx, vy, vz, qw, qx, qy, qz, p, q, r, u, P)
+        ax, ay, az, dp, dq, dr = _chain_accelerations(sw, cw, Z, vx, vy, vz, qw, qx, qy, qz, p, q, r, u, P)
+    else:
+        ax, ay, az, dp, dq, dr = _accelerations(sw, cw, Z, vx, vy, vz, qw, qx, qy, qz, p, q, r, u, P)
+    if P[L.CONTACT_ON] != 0.0 and Z <= 0.0 and az < 0.0:
+        az = 0.0
+    return (vx, vy, vz, ax, ay, az,
+            -0.5 * (qx * p + qy * q + qz * r), 0.5 * (qw * p + qy * r - qz * q),
+            0.5 * (qw * q + qz * p - qx * r), 0.5 * (qw * r + qx * q - qy * p), dp, dq, dr)
+
+
+@njit(cache=True, error_model="numpy")
+def _accelerations(sw, cw, Z, vx, vy, vz, qw, qx, qy, qz, p, q, r, u, P):
+    """The hub's acceleration (world) and the angular acceleration (body) of the rigid body
+    without an arm's chain."""
     # Rotation body -> world.
     R11, R12, R13, R21, R22, R23, R31, R32, R33 = multibody.rotation(qw, qx, qy, qz)
     m = P[L.M]
@@ -186,18 +199,15 @@ def _rhs(sw, cw, X, Y, Z, vx, vy, vz, qw, qx, qy, qz, p, q, r, u, P):
     ax = T * R13 + fx + R11 * kx + R12 * ky + R13 * kz
     ay = T * R23 + fy + R21 * kx + R22 * ky + R23 * kz
     az = T * R33 - P[L.GRAV] + fz + R31 * kx + R32 * ky + R33 * kz
-    if P[L.CONTACT_ON] != 0.0 and Z <= 0.0 and az < 0.0:
-        az = 0.0
-    return (vx, vy, vz, ax, ay, az,
-            -0.5 * (qx * p + qy * q + qz * r), 0.5 * (qw * p + qy * r - qz * q),
-            0.5 * (qw * q + qz * p - qx * r), 0.5 * (qw * r + qx * q - qy * p), dp, dq, dr)
+    return ax, ay, az, dp, dq, dr
 
 
 @njit(cache=True, error_model="numpy")
-def _rhs_chain(sw, cw, Z, vx, vy, vz, qw, qx, qy, qz, p, q, r, u, P):
-    """dS/dt with the arm as a multibody (``P[CH_ON]``; the chain updated to the stage's time):
-    the forces on the frame and their moments about the system's CoM G, then
-    :func:`qmadrc.multibody.accelerations` (Euler's law about G, Newton's for G)."""
+def _chain_accelerations(sw, cw, Z, vx, vy, vz, qw, qx, qy, qz, p, q, r, u, P):
+    """The hub's and the angular acceleration with the arm as a multibody (``P[CH_ON]``; the
+    chain updated to the stage's time): the forces on the frame and their moments about the
+    system's CoM G, then :func:`qmadrc.multibody.frame_accelerations` (Euler's law about G,
+    Newton's for G)."""
     R11, R12, R13, R21, R22, R23, R31, R32, R33 = multibody.rotation(qw, qx, qy, qz)
     m = P[L.M]
     w0, w1, w2, w3, w4, w5 = wind_from_phase(sw, cw, P)
@@ -227,11 +237,7 @@ def _rhs_chain(sw, cw, Z, vx, vy, vz, qw, qx, qy, qz, p, q, r, u, P):
     ax, ay, az, dp, dq, dr = multibody.frame_accelerations(P, R11, R12, R13, R21, R22, R23, R31, R32, R33, p, q, r,
                                                            T * R13 + m * fx, T * R23 + m * fy, T * R33 + m * fz,
                                                            tx, ty, tz, P[L.GRAV])
-    if P[L.CONTACT_ON] != 0.0 and Z <= 0.0 and az < 0.0:
-        az = 0.0
-    return (vx, vy, vz, ax, ay, az,
-            -0.5 * (qx * p + qy * q + qz * r), 0.5 * (qw * p + qy * r - qz * q),
-            0.5 * (qw * q + qz * p - qx * r), 0.5 * (qw * r + qx * q - qy * p), dp, dq, dr)
+    return ax, ay, az, dp, dq, dr
 
 
 @njit(cache=True, error_model="numpy")

@@ -26,7 +26,7 @@ from hypothesis import strategies as st
 CHANNELS = ("roll", "pitch", "yaw", "altitude")
 STATE_NAMES = ("phi", "dphi", "theta", "dtheta", "psi", "dpsi", "z", "dz", "x", "dx", "y", "dy")
 SECTIONS = ("vehicle", "disturbances", "controller", "reference", "initial", "sensors", "simulation", "arm",
-            "mission", "turbulence", "plant")
+            "mission", "turbulence", "plant", "actuators")
 # [[payload]] is an array of tables: its keys are named as payload[i].mass (not broken one by one
 # by the generic machinery below, which breaks tables).
 PAYLOAD_KEYS = ("mass", "grasp_time", "release_time")
@@ -241,6 +241,10 @@ SCHEMA: dict[str, object] = {
     "plant.com_form": Enum(("model", "printed")),
     "plant.aero_at": Enum(("com", "hub")),
     "plant.rotor_reaction": Bool(),
+    "actuators.motor_time_constant": Num(0.0, 1.0),
+    "actuators.slew_rate": Num(0.0, 1e7),
+    "actuators.delay_periods": Num(0, 100, integer=True),
+    "actuators.resolution": Num(0, 2**24, integer=True),
 }
 TABLES = ("",) + SECTIONS + ("vehicle.geometry", "controller.model")
 GEOMETRY_DERIVED = ("mass", "z_G", "Ixx", "Iyy", "Izz")

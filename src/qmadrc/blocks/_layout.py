@@ -182,6 +182,17 @@ PLANT: tuple[Slot, ...] = (
     # --- the rotor spin-up reaction on the rigid plant ---
     Slot("SPIN_ON", type="switch", doc="1: a change of the rotors' net speed turns the body back (rigid plant)"),
     Slot("SPIN_PREV", unit="rad/s", kind="state", doc="the rotors' net speed Omega_r of the last period (NaN: none yet)"),
+    # --- rotor dynamics between the mixer and the plant (qmadrc.actuators) ---
+    Slot("ACT_ON", type="switch", doc="1: the rotor speeds are states behind a lag, slew limit, delay or quantiser"),
+    Slot("ACT_TAU", unit="s", doc="motor time constant (0: an instant motor)"),
+    Slot("ACT_SLEW", unit="rad/s^2", doc="largest rate of change of a rotor's speed (0: none)"),
+    Slot("ACT_DELAY", type="count", doc="command delay, control periods"),
+    Slot("ACT_RES", type="count", doc="command levels between zero and full speed (0: continuous)"),
+    Slot("ACT_H", unit="s", doc="the RK4 step the lag's constants below are for (packed with them by qmadrc.actuators.pack)"),
+    Slot("ACT_E1", doc="exp(-h/tau)"),
+    Slot("ACT_C1", doc="mean of exp(-t/tau) over a step"),
+    Slot("ACT_C2", doc="mean of exp(-2t/tau) over a step"),
+    Slot("ACT_W", 4, unit="rad/s", kind="state", doc="the four rotor speeds (NaN: before the first period)"),
 )
 
 

@@ -131,4 +131,7 @@ ARM_COLUMNS = ("d1", "mass", "z_G", "Ixx", "Iyy", "Izz", "payload")
 MISSION_COLUMNS = ("x_ref", "y_ref", "mission_leg")
 # With [sensors] log = true (qmadrc.sensors) the twelve measurements follow, before the kind's.
 MEASURED_COLUMNS = tuple(f"{s}_meas" for s in L.STATE_NAMES)
+# With rotor dynamics ([actuators], qmadrc.actuators) the rotors' true speeds follow the mission's
+# (omega1..omega4 stay the mixer's command).
+ROTOR_COLUMNS = ("omega1_true", "omega2_true", "omega3_true", "omega4_true")
 

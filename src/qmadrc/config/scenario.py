@@ -37,6 +37,8 @@ from ..model.plant import pack
 from ..model import rigid
 from ..blocks import sensors as sensors_
 from ..blocks.sensors import SENSORS_TABLE
+from ..blocks import actuators as actuators_
+from ..blocks.actuators import ACTUATORS_TABLE, Actuators
 from ..control import position
 
 CHANNELS = channels.NAMES
@@ -486,6 +488,9 @@ class Scenario:
         ``[mission]``: waypoints flown by the position loop; None for attitude/altitude set-points.
     plant : Plant, default Plant()
         ``[plant]``: which model of the vehicle runs.
+    actuators : qmadrc.blocks.actuators.Actuators, default Actuators()
+        ``[actuators]``: rotor dynamics between the mixer and the plant (motor lag, slew limit,
+        command delay, quantisation); all off by default.
     faults : tuple of qmadrc.faults.Fault, default ()
         ``[[fault]]``: rotor and sensor faults.
     gusts : tuple of qmadrc.wind.Gust, default ()
@@ -515,6 +520,7 @@ class Scenario:
     payloads: tuple = ()  # [[payload]]: arm_.Payload events
     mission: missions.Mission | None = None  # [mission]: waypoints flown by the position loop
     plant: Plant = Plant()  # [plant]: which model of the vehicle runs
+    actuators: Actuators = Actuators()  # [actuators]: rotor dynamics
     faults: tuple = ()  # [[fault]]: faults_.Fault
     gusts: tuple = ()  # [[gust]]: wind_.Gust
     turbulence: wind_.Turbulence | None = None  # [turbulence]: Dryden turbulence
@@ -525,7 +531,7 @@ class Scenario:
                 raise ScenarioError(f"{k} must be a string, got {show(getattr(self, k))}")
         for k, cls in (("vehicle", Vehicle), ("disturbances", Disturbances), ("controller", Controller),
                        ("reference", Reference), ("sensors", Sensors), ("simulation", Simulation),
-                       ("plant", Plant)):
+                       ("plant", Plant), ("actuators", Actuators)):
             if not isinstance(getattr(self, k), cls):
                 raise ScenarioError(f"{k} must be a {cls.__name__}, got {show(getattr(self, k))}")
         if self.geometry is not None:
@@ -758,7 +764,8 @@ class Scenario:
         n_steps = self.n_steps
         log_every = s.log_every if log_every is None else log_every
         rows = engine.log_rows(n_steps, log_every)
-        ncol = len(engine.columns(c.kind, arm_.active(self), self.mission is not None, sens.log, engine.chain_links(P)))
+        ncol = len(engine.columns(c.kind, arm_.active(self), self.mission is not None, sens.log, engine.chain_links(P),
+                                  actuators_.on(self.actuators)))
         need = rows * ncol * 8
         if need > MAX_LOG_BYTES:
             fit = -(-n_steps * ncol * 8 // MAX_LOG_BYTES)
@@ -871,6 +878,7 @@ def plant_block(scenario: "Scenario") -> np.ndarray:
     rigid.check(scenario)
     faults_.pack_plant(P, scenario.faults)
     wind_.pack(P, scenario, 1.0 / scenario.controller.rate_hz)
+    actuators_.pack(P, scenario.actuators, 1.0 / scenario.controller.rate_hz / scenario.simulation.substeps)
     L.check_types(P, L.PLANT, "P")
     return P
 
@@ -1276,6 +1284,7 @@ _SECTIONS = {
     "sensors": (SENSORS_TABLE, asdict, lambda f: Sensors(**f)),
     "simulation": (SIMULATION_TABLE, asdict, lambda f: Simulation(**f)),
     "plant": (PLANT_TABLE, asdict, lambda f: Plant(**f)),
+    "actuators": (ACTUATORS_TABLE, asdict, lambda f: Actuators(**f)),
 }
 
 
@@ -1287,7 +1296,7 @@ _FREE_VEHICLE = tuple(k for k in Vehicle.LIMITS if k not in _DERIVED_VEHICLE)
 _VEHICLE_KEYS = {f.name for f in fields(Vehicle)} | {"geometry"}
 _GEOMETRY_KEYS = {f.name for f in fields(Geometry)}
 _TOP_KEYS_ORDER = ("name", "description", "vehicle", "disturbances", "controller", "reference", "initial",
-                   "sensors", "simulation", "plant", "arm", "payload", "mission", "fault", "gust", "turbulence")
+                   "sensors", "simulation", "plant", "actuators", "arm", "payload", "mission", "fault", "gust", "turbulence")
 _TOP_KEYS = set(_TOP_KEYS_ORDER) | {"base"}  # base: the preset a file changes (Scenario.from_dict)
 
 
@@ -1358,7 +1367,7 @@ def _from_dict(data: dict, base: Scenario, folder=None) -> Scenario:
             model = (model or ControllerModel.of(vehicle, changes.get("disturbances", base.disturbances))).updated(md)
         changes["controller"] = Controller(**values, model=model)
 
-    for name in ("reference", "initial", "sensors", "simulation", "plant"):
+    for name in ("reference", "initial", "sensors", "simulation", "plant", "actuators"):
         if name in data:
             table, flat, build = _SECTIONS[name]
             changes[name] = build(table.parse(data[name], flat(getattr(base, name))))

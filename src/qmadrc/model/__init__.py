@@ -7,4 +7,5 @@
 - :mod:`.disturbances`: drag, ground effect, wind (Eq. 4) and CoM coupling.
 - :mod:`.wind`: gusts and Dryden turbulence.
 - :mod:`.faults`: the ``[[fault]]`` tables (actuator and sensor faults).
+- :mod:`.actuators`: rotor dynamics between the mixer and the plant (lag, slew, delay, quantiser).
 """

@@ -215,6 +215,32 @@ def sensor_rows(faults) -> list:
 
 
 @njit(cache=True, error_model="numpy")
+def efficiencies(t, P, e):
+    """Each rotor's efficiency at t into ``e`` (4); whether any is below 1 (a fault acting).
+
+    Parameters
+    ----------
+    t : float
+        Time, s.
+    P : numpy.ndarray
+        The plant vector (the ``ROTOR_*`` slots are read).
+    e : numpy.ndarray
+        (4,) written: the efficiencies (1 for a healthy rotor).
+
+    Returns
+    -------
+    bool
+    """
+    hit = False
+    for i in range(4):
+        e[i] = 1.0
+        if P[L.ROTOR_T0 + i] <= t < P[L.ROTOR_T1 + i] and P[L.ROTOR_EFF + i] != 1.0:
+            e[i] = P[L.ROTOR_EFF + i]
+            hit = True
+    return hit
+
+
+@njit(cache=True, error_model="numpy")
 def rotor_inputs(t, omega, P, U):
     """Eq. 13 with each rotor's efficiency at t: the inputs the rotors really produce (``U`` is
     left as the mixer gave it while every rotor is healthy).
@@ -231,12 +257,7 @@ def rotor_inputs(t, omega, P, U):
         The inputs (U1 N, U2..U4 N m), overwritten in place when a rotor is faulty.
     """
     e = np.ones(4)
-    hit = False
-    for i in range(4):
-        if P[L.ROTOR_T0 + i] <= t < P[L.ROTOR_T1 + i] and P[L.ROTOR_EFF + i] != 1.0:
-            e[i] = P[L.ROTOR_EFF + i]
-            hit = True
-    if not hit:
+    if not efficiencies(t, P, e):
         return
     forward(P[L.KF], P[L.KM], e[0] * omega[0] * omega[0], e[1] * omega[1] * omega[1], e[2] * omega[2] * omega[2],
             e[3] * omega[3] * omega[3], U)

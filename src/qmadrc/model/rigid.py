@@ -35,7 +35,7 @@ import numpy as np
 from numba import njit
 
 from ..blocks import _layout as L
-from ..errors import InertSetting
+from ..errors import InertSetting, ScenarioWarning
 from . import multibody
 from .disturbances import ground_effect_gain, wind_from_phase
 from .plant import arm_update, derive
@@ -116,6 +116,13 @@ def check(scenario) -> None:
     for key, why in unused:
         value = pl.com_form if key == "plant.com_form" else pl.aero_at
         warnings.warn(InertSetting(f"{key} = {value!r} {why}", key), stacklevel=4)
+    acts = getattr(scenario, "actuators", None)
+    if pl.rotor_reaction and pl.model == "rigid_body" and acts is not None and not (
+            acts.motor_time_constant or acts.slew_rate):
+        warnings.warn(ScenarioWarning(
+            "plant.rotor_reaction = true with instant rotors: their speeds step every period, so the reaction is "
+            "an impulse each period that kicks the yaw rate (docs/model.md section 3b); give the motors a lag "
+            "(actuators.motor_time_constant, e.g. 0.02 s) to make it the torque a real motor gives"), stacklevel=4)
 
 
 @njit(cache=True, error_model="numpy")

@@ -328,6 +328,8 @@ class BatchResult:
     chains : ndarray of int64, shape (N,)
         The links of each member's arm chain on the rigid plant (0: none); their columns follow
         the arm's.
+    rotors : ndarray of bool, shape (N,)
+        A member with rotor dynamics (``[actuators]``) logs its rotors' true speeds.
     rows : ndarray of int64, shape (N,)
         Valid log rows per member.
     scenarios : list of qmadrc.scenario.Scenario, or None
@@ -347,6 +349,7 @@ class BatchResult:
     missions: np.ndarray  # (N,) bool: a member flying a mission logs the mission's columns
     measured: np.ndarray  # (N,) bool: a member with [sensors] log = true logs its measurements
     chains: np.ndarray  # (N,) int: the links of a member's chain (rigid plant), whose columns follow the arm's
+    rotors: np.ndarray  # (N,) bool: a member with rotor dynamics logs its rotors' speeds
     rows: np.ndarray  # (N,) valid log rows per member
     scenarios: list | None
     wall_time: float
@@ -438,7 +441,7 @@ class BatchResult:
         tuple of str
         """
         return engine.columns(int(self.kinds[i]), bool(self.arms[i]), bool(self.missions[i]), bool(self.measured[i]),
-                              int(self.chains[i]))
+                              int(self.chains[i]), bool(self.rotors[i]))
 
 
 def run_kernel(s: Stacked, LE, LOG, MET, INFO, STATUS) -> None:
@@ -626,8 +629,8 @@ def simulate_batch(members: Sequence[Scenario] | Stacked, *, log: str = "metrics
     missions = st.C[:, engine.C_MIS_ON] != 0.0
     measured = st.SLOG.copy()
     chains = np.where(st.P[:, L.CH_ON] != 0.0, st.P[:, L.CH_N], 0.0).astype(np.int64)
-    ncol = max(len(engine.columns(int(k), bool(a), bool(m), bool(g), int(c))) for k, a, m, g, c in
-               set(zip(kinds.tolist(), arms.tolist(), missions.tolist(), measured.tolist(), chains.tolist())))
+    rotors = st.P[:, L.ACT_ON] != 0.0
+    ncol = max(len(engine.block_columns(P, C, g)) for P, C, g in zip(st.P, st.C, measured))
     need = n * R * ncol * 8
     if need > max_log_bytes:
         raise ParameterError("log", log, f"a log that fits in max_log_bytes = {max_log_bytes:,} B: this batch "
@@ -659,7 +662,8 @@ def simulate_batch(members: Sequence[Scenario] | Stacked, *, log: str = "metrics
     wall = time.perf_counter() - t0
     MET[STATUS != engine.OK] = np.nan
     return BatchResult(status=STATUS, info=INFO, metrics=MET, logs=LOG if every else None, rows=rows,
-                       kinds=kinds, arms=arms, missions=missions, measured=measured, chains=chains, scenarios=scenarios, wall_time=wall, steps=int(INFO[:, 0].sum()))
+                       kinds=kinds, arms=arms, missions=missions, measured=measured, chains=chains, rotors=rotors, scenarios=scenarios,
+                       wall_time=wall, steps=int(INFO[:, 0].sum()))
 
 
 __all__ = ["simulate_batch", "sweep", "BatchResult", "Stacked", "SimulationDiverged"]

@@ -24,7 +24,7 @@ from .._cache import njit_variant
 from ..control import kinds as controllers
 from ..control.adrc import eso_correct, eso_predict
 from ..blocks.channels import INPUT as _CH_U
-from ..blocks.channels import ARM_COLUMNS, LOG_COLUMNS, MISSION_COLUMNS, NAMES, SYMBOLS  # noqa: F401
+from ..blocks.channels import ARM_COLUMNS, LOG_COLUMNS, MISSION_COLUMNS, NAMES, ROTOR_COLUMNS, SYMBOLS  # noqa: F401
 from ..blocks.channels import STATE as _CH_STATE
 from ..control.kinds import _dispatch as ctl
 from ..control.kinds import adrc as _adrc_kind
@@ -32,7 +32,7 @@ from ..control.kinds import off as _off_kind
 from ..control.kinds.base import (C_BSCALE, C_K, C_KIND, C_MIS_ON, C_SIZE, C_USE_G, NEXTRA,  # noqa: F401
                                   NXC)  # (C_K, C_SIZE: the layout, re-exported)
 from ..control import position
-from ..model import faults, wind
+from ..model import actuators as _act, faults, wind
 from ..blocks import sensors as sensors_
 from ..blocks.sensors import OTHER as _OTHER_SIGNALS, STREAM2 as _STREAM2, SensorBlock
 from ..model.disturbances import ground_effect_gain
@@ -51,6 +51,7 @@ COL = {name: i for i, name in enumerate(COLUMNS)}
 NCOL = len(COLUMNS)
 NARM = len(ARM_COLUMNS)
 NMIS = len(MISSION_COLUMNS)
+NROT = len(ROTOR_COLUMNS)
 _OTHER = np.array(_OTHER_SIGNALS, dtype=np.int64)  # the quantities measured from the second noise stream
 # Rows of the reference knots: the four channels', then the mission's x, y and leg index.
 NREF = 7
@@ -76,7 +77,8 @@ def chain_links(P) -> int:
     return int(P[L.CH_N]) if P[L.CH_ON] != 0.0 else 0
 
 
-def columns(kind, arm: bool = False, mission: bool = False, measured: bool = False, chain: int = 0) -> tuple:
+def columns(kind, arm: bool = False, mission: bool = False, measured: bool = False, chain: int = 0,
+            rotors: bool = False) -> tuple:
     """The logged columns of a run.
 
     Parameters
@@ -92,14 +94,36 @@ def columns(kind, arm: bool = False, mission: bool = False, measured: bool = Fal
     chain : int
         The arm's links on the rigid plant (:func:`chain_links`): their columns after the arm's
         (:func:`qmadrc.rigid.chain_columns`).
+    rotors : bool
+        The run has rotor dynamics (``[actuators]``): the rotors' true speeds after the mission's.
 
     Returns
     -------
     tuple of str
     """
     arm_cols = (ARM_COLUMNS + (_rigid.chain_columns(chain) if chain else ())) if arm else ()
-    return (COLUMNS + arm_cols + (MISSION_COLUMNS if mission else ())
+    return (COLUMNS + arm_cols + (MISSION_COLUMNS if mission else ()) + (ROTOR_COLUMNS if rotors else ())
             + sensors_.columns(measured) + controllers.columns(controllers.name_of(kind)))
+
+
+def block_columns(P, C, measured: bool) -> tuple:
+    """The logged columns of a run of the packed blocks ``P``, ``C`` (:func:`columns`).
+
+    Parameters
+    ----------
+    P : numpy.ndarray
+        The plant block.
+    C : numpy.ndarray
+        The controller vector.
+    measured : bool
+        ``[sensors] log``.
+
+    Returns
+    -------
+    tuple of str
+    """
+    return columns(int(C[C_KIND]), bool(P[L.ARM_ON] != 0.0), bool(C[C_MIS_ON] != 0.0), bool(measured),
+                   chain_links(P), bool(P[L.ACT_ON] != 0.0))
 
 
 # Status codes returned by the kernel.
@@ -184,7 +208,8 @@ class Compiled:
     @property
     def columns(self) -> tuple:
         """The logged columns."""
-        return columns(self.kind, self.arm, self.mission, bool(self.sensors.log), chain_links(self.P))
+        return columns(self.kind, self.arm, self.mission, bool(self.sensors.log), chain_links(self.P),
+                       bool(self.P[L.ACT_ON] != 0.0))
 
     def features(self, metrics: bool = True) -> "Features":
         """The kernel variant a run of this problem gets (:func:`features_for`).
@@ -441,7 +466,7 @@ def diverged(x, lim):
 
 
 Scratch = namedtuple("Scratch", "TS wv nrm trng y_last S XP Pxy Gxy pos K xh y ytr r dr b fh yh ft Ucmd Ua omega u5 "
-                                 "XC extra ptr rng A g ib ptr_end row keep ym held dbuf draw srng")
+                                 "XC extra ptr rng A g ib ptr_end row keep ym held dbuf draw srng abuf wc eff")
 Scratch.__doc__ = """The closed loop's scratch arrays (:func:`scratch`): its working memory.
 
 Channel order is roll, pitch, yaw, altitude; state order phi, dphi, theta, dtheta, psi, dpsi, z,
@@ -523,6 +548,12 @@ draw : ndarray, shape (12,)
     Standard normals of the second noise stream (the quantities beyond the four outputs).
 srng : ndarray of uint64, shape (1,)
     The second noise stream.
+abuf : ndarray, shape (MAX_DELAY_PERIODS + 1, 4)
+    The rotor commands' delay line (:mod:`qmadrc.model.actuators`).
+wc : ndarray, shape (4,)
+    The rotor speeds commanded to the motors this period, rad/s (quantised, delayed).
+eff : ndarray, shape (4,)
+    The rotors' efficiencies under a rotor fault (the actuators' scratch).
 """
 
 
@@ -577,7 +608,8 @@ def _scratch(width, keep, delay):
                    rng=np.zeros(1, dtype=np.uint64), A=np.zeros((4, NACC)), g=np.zeros(4), ib=np.zeros(4),
                    ptr_end=np.zeros(4, dtype=np.int64), row=np.zeros((1, width)), keep=keep, ym=np.zeros(12),
                    held=np.zeros(12), dbuf=np.zeros((12, max(delay, 1))), draw=np.zeros(12),
-                   srng=np.zeros(1, dtype=np.uint64))
+                   srng=np.zeros(1, dtype=np.uint64), abuf=np.zeros((_act.MAX_DELAY_PERIODS + 1, 4)),
+                   wc=np.zeros(4), eff=np.zeros(4))
 
 
 scratch_compiled = njit(cache=True, error_model="numpy")(_scratch)
@@ -728,6 +760,9 @@ class Features:
     sensors : bool, default True
         The sensor model beyond the outputs' noise (bias, noise on the other quantities,
         sampling, delay, the measurements' log).
+    actuators : bool, default True
+        Rotor dynamics (:mod:`qmadrc.model.actuators`: motor lag, slew limit, command delay,
+        quantisation).
     """
 
     arm: bool = True
@@ -738,6 +773,7 @@ class Features:
     metrics: bool = True
     kinds: bool = True  # every controller kind (controllers._dispatch); off: only the paper's adrc and off
     sensors: bool = True  # the sensor model beyond the outputs' noise (bias, more noise, sampling, delay, log)
+    actuators: bool = True  # rotor dynamics ([actuators])
 
     @property
     def tag(self) -> str:
@@ -769,7 +805,8 @@ class Features:
                    faults=bool(P[L.FAULT_ON] != 0.0 or (sens is not None and sens.nfault > 0)),
                    rigid=bool(P[L.RIGID_ON] != 0.0), mission=bool(C[C_MIS_ON] != 0.0), metrics=bool(metrics),
                    kinds=int(C[C_KIND]) not in (_adrc_kind.CODE, _off_kind.CODE),
-                   sensors=sens is not None and (sens.shaped or bool(sens.log)))
+                   sensors=sens is not None and (sens.shaped or bool(sens.log)),
+                   actuators=bool(P[L.ACT_ON] != 0.0))
 
 
 ALL = Features()
@@ -802,7 +839,7 @@ def features_for(P, C, metrics: bool, sens=None) -> Features:
         :data:`ALL`, or the plain variant's flags (:meth:`Features.of`).
     """
     f = Features.of(P, C, metrics, sens)
-    if f.arm or f.wind or f.faults or f.rigid or f.mission or f.sensors:
+    if f.arm or f.wind or f.faults or f.rigid or f.mission or f.sensors or f.actuators:
         return ALL
     return f
 
@@ -933,9 +970,9 @@ def _build(F: Features):
     # Closure constants: numba reads them at compile time and prunes the branches they close.
     # Plain values only: the cache keys a closure on its pickled constants, and a captured
     # dispatcher pickles differently in every process (the variant would never load).
-    ARM, WIND, FAULTS, RIGID, MISSION, METRICS, KINDS, SENSING = (
+    ARM, WIND, FAULTS, RIGID, MISSION, METRICS, KINDS, SENSING, ACT = (
         bool(F.arm), bool(F.wind), bool(F.faults), bool(F.rigid), bool(F.mission), bool(F.metrics), bool(F.kinds),
-        bool(F.sensors))
+        bool(F.sensors), bool(F.actuators))
     ADRC = _adrc_kind.CODE
 
     @njit_variant(f"closed_loop_{F.tag}", error_model="numpy", nogil=True)
@@ -991,7 +1028,8 @@ def _build(F: Features):
         turb = P[L.TURB_ON] != 0.0
         rotor_fault = P[L.FAULT_ON] != 0.0
         sensor_fault = sens.nfault > 0
-        if (ARM and arm) or (WIND and (gusts or turb)) or (RIGID and P[L.SPIN_ON] != 0.0):
+        act = P[L.ACT_ON] != 0.0
+        if (ARM and arm) or (WIND and (gusts or turb)) or (RIGID and P[L.SPIN_ON] != 0.0) or (ACT and act):
             P = P.copy()  # the arm updates its mass terms in place, the wind its velocity, the rotors their speed
         if ARM and arm:
             P[L.ARM_T] = math.nan
@@ -1005,6 +1043,7 @@ def _build(F: Features):
         XC, extra, ptr, rng = W.XC, W.extra, W.ptr, W.rng
         A, g, ib, ptr_end = W.A, W.g, W.ib, W.ptr_end
         ym, held, dbuf, draw, srng = W.ym, W.held, W.dbuf, W.draw, W.srng
+        abuf, wc, eff = W.abuf, W.wc, W.eff
         if WIND and turb:
             # a stream of its own, apart from the sensor noise's even when the two seeds are equal
             trng[0] = np.uint64(int(P[L.TURB_SEED])) ^ np.uint64(0x5851F42D4C957F2D)
@@ -1034,6 +1073,7 @@ def _build(F: Features):
             _rigid.from_euler(x, S)
         mission = C[C_MIS_ON] != 0.0
         n_mis = NMIS if mission else 0
+        n_rot = NROT if (ACT and act) else 0
         if MISSION and mission:
             position.load_observer(C, Pxy, Gxy)
             XP[0, 0] = x[L.X]
@@ -1057,7 +1097,7 @@ def _build(F: Features):
         keep = W.keep
         lean = keep.shape[0] > 0
         out = W.row if lean else log  # where a row is written: the log itself, or a lean log's row
-        n_extra = (W.row.shape[1] if lean else log.shape[1]) - NCOL - n_arm - n_mis - n_meas
+        n_extra = (W.row.shape[1] if lean else log.shape[1]) - NCOL - n_arm - n_mis - n_rot - n_meas
         if n_extra > NEXTRA:
             n_extra = NEXTRA
         rng[0] = np.uint64(sens.seed)
@@ -1176,11 +1216,14 @@ def _build(F: Features):
                 info[INFO_TIME] = t
                 return DIVERGED
             wr = mix(Ucmd, P, omega, Ua)
-            for i in range(4):
-                u5[i] = Ua[i]
-            u5[4] = wr
-            if FAULTS and rotor_fault:  # the plant gets what the rotors give; the controller keeps its belief Ua
-                faults.rotor_inputs(t, omega, P, u5)
+            if ACT and act:  # the rotors follow their command (the plant's input is set per RK4 step below)
+                _act.command(k, P, omega, abuf, wc)
+            else:
+                for i in range(4):
+                    u5[i] = Ua[i]
+                u5[4] = wr
+                if FAULTS and rotor_fault:  # the plant gets what the rotors give; the controller keeps its belief Ua
+                    faults.rotor_inputs(t, omega, P, u5)
             if KINDS:
                 ctl.after(kind, C, XC, ym, r, dr, Ucmd, Ua, b, Tc)
             logging = log_every > 0 and k % log_every == 0
@@ -1214,19 +1257,24 @@ def _build(F: Features):
                     out[o, NCOL + n_arm] = xr
                     out[o, NCOL + n_arm + 1] = yr
                     out[o, NCOL + n_arm + 2] = leg
+                if ACT and act:
+                    for i in range(4):
+                        out[o, NCOL + n_arm + n_mis + i] = P[L.ACT_W + i]
                 if SENSING and n_meas > 0:
                     for i in range(12):
-                        out[o, NCOL + n_arm + n_mis + i] = ym[i]
+                        out[o, NCOL + n_arm + n_mis + n_rot + i] = ym[i]
                 if KINDS and n_extra > 0:
                     ctl.log(kind, XC, extra)
                     for i in range(n_extra):
-                        out[o, NCOL + n_arm + n_mis + n_meas + i] = extra[i]
+                        out[o, NCOL + n_arm + n_mis + n_rot + n_meas + i] = extra[i]
             for ch in range(4):
                 fh[ch] = xh[ch, 2]
                 yh[ch] = xh[ch, 0]
                 ytr[ch] = x[_CH_STATE[ch]]
                 eso_predict(xh, Phi, Gam, ch, b[ch] * Ua[_CH_U[ch]], y[ch])
             for j in range(n_sub):
+                if ACT and act:
+                    _act.advance(t + j * h, P, wc, h, u5, eff)
                 if RIGID and rigid:
                     _rigid.step(t + j * h, S, u5, P, h, K)
                 elif ARM:

@@ -375,10 +375,7 @@ def log_width(st: Stacked) -> int:
     -------
     int
     """
-    chains = np.where(st.P[:, engine.L.CH_ON] != 0.0, st.P[:, engine.L.CH_N], 0.0).astype(int)
-    return max(len(engine.columns(int(k), bool(a), bool(m), bool(g), int(c))) for k, a, m, g, c in
-               set(zip(st.C[:, engine.C_KIND].astype(int).tolist(), (st.P[:, engine.L.ARM_ON] != 0).tolist(),
-                       (st.C[:, engine.C_MIS_ON] != 0).tolist(), st.SLOG.tolist(), chains.tolist())))
+    return max(len(engine.block_columns(P, C, g)) for P, C, g in zip(st.P, st.C, st.SLOG))
 
 
 def run_stacked(st: Stacked, every: int, tables: tuple, BUF=None, SIG=None) -> tuple:

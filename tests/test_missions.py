@@ -118,6 +118,28 @@ def test_a_straight_leg_with_disturbances_off_is_tracked_to_zero_error(controlle
     assert np.max(np.hypot(r["x"] - 3.0, r["y"] + 1.0)[-1000:]) < 5e-3
 
 
+@pytest.mark.parametrize("controller", missions.POSITION_CONTROLLERS)
+def test_a_slower_position_loop_holds_its_set_points_and_still_tracks(controller):
+    """mission.position_rate_hz = 50 at a 1 kHz attitude loop: the roll/pitch set-points change only
+    every 20th period (the outer loop runs then and its output is held), and the leg is still
+    tracked (the x/y observer is discretised at the outer loop's 20 ms)."""
+    base = {"disturbances": QUIET, "initial": {"z": 2.0}, "simulation": {"duration": 25.0},
+            "reference": {"roll_deg": 0.0, "pitch_deg": 0.0, "yaw_deg": 0.0, "altitude": 2.0},
+            "mission": {"waypoints": [[3.0, -1.0, 2.0, 30.0]], "takeoff": False, "hold": 0.0,
+                        "position_controller": controller, "position_rate_hz": 50.0}}
+    r = run(paper().updated(base))
+    for ref in ("phi_ref", "theta_ref"):
+        changed = np.flatnonzero(np.diff(r[ref]) != 0.0) + 1  # the periods whose set-point is new
+        assert len(changed) > 100 and np.all(changed % 20 == 0)
+    assert abs(r["x"][-1] - 3.0) < 2e-3 and abs(r["y"][-1] + 1.0) < 2e-3
+
+
+@pytest.mark.parametrize("rate", [300.0, 2000.0, -1.0])
+def test_a_position_rate_that_does_not_divide_the_control_rate_is_refused(rate):
+    with pytest.raises(ScenarioError, match="mission.position_rate_hz"):
+        mission_square().updated({"mission": {"position_rate_hz": rate}}).compile()
+
+
 def test_the_mission_square_reaches_every_waypoint_and_lands_at_the_start(tmp_path):
     out = tmp_path / "sq"
     assert main(["simulate", "--preset", "mission_square", "--out", str(out), "--no-figures"]) == 0

@@ -212,6 +212,7 @@ CONTROL: tuple = (
     Slot("MIS_ESO", type="switch", doc="1: an extended state observer per axis (ADRC), 0: PD on the measured position"),
     Slot("MIS_PHI", 9, doc="the x/y observer's discrete Phi (row-major)"),
     Slot("MIS_GAM", 9, doc="the x/y observer's discrete Gam (row-major)"),
+    Slot("MIS_EVERY", type="count", doc="control periods between the position loop's updates (1: every period)"),
 )
 
 

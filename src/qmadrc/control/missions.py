@@ -82,6 +82,9 @@ MISSION_TABLE = Table("mission", [
     number_key("position_kp", 1.2, "outer-loop proportional gain, 1/s^2", lo=0.0, hi=1e4, lo_open=True),
     number_key("position_kd", 2.0, "outer-loop derivative gain, 1/s", lo=0.0, hi=1e4),
     number_key("position_eso_bandwidth", 4.0, "x/y observer bandwidth (adrc), rad/s", lo=0.01, hi=1e3),
+    number_key("position_rate_hz", 0.0, "the position loop's rate, Hz, a divisor of controller.rate_hz (0: every "
+               "control period); its set-points are held in between, as autopilots run a slower outer loop",
+               lo=0.0, hi=1e6),
 ])
 Mission = section_class("Mission", MISSION_TABLE, __name__, (
     "Waypoints and how to fly them: the keys of MISSION_TABLE."))

@@ -27,7 +27,8 @@ from numba import njit
 
 from ..blocks import _layout as L
 from .adrc import eso_correct, eso_predict
-from .kinds.base import C_MIS_ESO, C_MIS_GAM, C_MIS_KD, C_MIS_KP, C_MIS_PHI, C_MIS_TILT
+from ..errors import ParameterError
+from .kinds.base import C_MIS_ESO, C_MIS_EVERY, C_MIS_GAM, C_MIS_KD, C_MIS_KP, C_MIS_PHI, C_MIS_TILT
 
 
 def pack(mission, Tc: float, C) -> None:
@@ -37,17 +38,20 @@ def pack(mission, Tc: float, C) -> None:
     ----------
     mission : qmadrc.missions.Mission
         Its ``position_controller``, ``position_kp`` (1/s^2), ``position_kd`` (1/s),
-        ``max_tilt_deg`` (deg) and ``position_eso_bandwidth`` (rad/s) are read.
+        ``max_tilt_deg`` (deg), ``position_eso_bandwidth`` (rad/s) and ``position_rate_hz`` are
+        read.
     Tc : float
-        The control period, s (the x/y observers are discretised at it, ZOH).
+        The control period, s (the x/y observers are discretised at the position loop's period,
+        ``Tc`` times ``MIS_EVERY``, ZOH).
     C : ndarray, shape (C_SIZE,)
         The controller vector; its ``MIS_*`` slots are written.
 
     Raises
     ------
     ParameterError
-        If the x/y observer's bandwidth is out of range or its discretisation at ``Tc`` is not
-        stable, naming ``mission.position_eso_bandwidth``.
+        If the x/y observer's bandwidth is out of range or its discretisation is not stable,
+        naming ``mission.position_eso_bandwidth``, or if ``mission.position_rate_hz`` does not
+        divide the control rate.
     """
     from .adrc import discretise, gains_from_bandwidth
     from .kinds.base import C_MIS_ON
@@ -57,10 +61,43 @@ def pack(mission, Tc: float, C) -> None:
     C[C_MIS_KD] = mission.position_kd
     C[C_MIS_TILT] = math.radians(mission.max_tilt_deg)
     C[C_MIS_ESO] = 1.0 if mission.position_controller == "adrc" else 0.0
+    every = periods(mission.position_rate_hz, Tc)
+    C[C_MIS_EVERY] = float(every)
     p = gains_from_bandwidth(mission.position_eso_bandwidth, "mission.position_eso_bandwidth")
-    Phi, Gam = discretise(p, Tc, "zoh", "mission.position_eso_bandwidth")
+    Phi, Gam = discretise(p, Tc * every, "zoh", "mission.position_eso_bandwidth")
     C[C_MIS_PHI:C_MIS_PHI + 9] = Phi.ravel()
     C[C_MIS_GAM:C_MIS_GAM + 9] = Gam.ravel()
+
+
+def periods(rate_hz: float, Tc: float) -> int:
+    """Control periods between the position loop's updates for ``mission.position_rate_hz``.
+
+    Parameters
+    ----------
+    rate_hz : float
+        The position loop's rate, Hz (0: every control period).
+    Tc : float
+        The control period, s.
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    ParameterError
+        Unless the rate divides the control rate 1 / Tc.
+    """
+    if rate_hz == 0.0:
+        return 1
+    n = 1.0 / (Tc * rate_hz)
+    k = round(n)
+    if k < 1 or abs(n - k) > 1e-9 * n:
+        f = 1.0 / Tc
+        raise ParameterError("mission.position_rate_hz", rate_hz,
+                             f"0 (every control period) or a divisor of controller.rate_hz = {f:g} Hz "
+                             f"({f:g}, {f / 2:g}, {f / 4:g}, {f / 5:g}, {f / 10:g}, ...)")
+    return int(k)
 
 
 @njit(cache=True, error_model="numpy")

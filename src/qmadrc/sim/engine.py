@@ -29,7 +29,7 @@ from ..blocks.channels import STATE as _CH_STATE
 from ..control.kinds import _dispatch as ctl
 from ..control.kinds import adrc as _adrc_kind
 from ..control.kinds import off as _off_kind
-from ..control.kinds.base import (C_BSCALE, C_K, C_KIND, C_MIS_ON, C_SIZE, C_USE_G, NEXTRA,  # noqa: F401
+from ..control.kinds.base import (C_BSCALE, C_K, C_KIND, C_MIS_EVERY, C_MIS_ON, C_SIZE, C_USE_G, NEXTRA,  # noqa: F401
                                   NXC)  # (C_K, C_SIZE: the layout, re-exported)
 from ..control import position
 from ..model import actuators as _act, faults, wind
@@ -1074,7 +1074,9 @@ def _build(F: Features):
         mission = C[C_MIS_ON] != 0.0
         n_mis = NMIS if mission else 0
         n_rot = NROT if (ACT and act) else 0
+        pos_every = 1
         if MISSION and mission:
+            pos_every = max(1, int(C[C_MIS_EVERY]))
             position.load_observer(C, Pxy, Gxy)
             XP[0, 0] = x[L.X]
             XP[1, 0] = x[L.Y]
@@ -1191,7 +1193,8 @@ def _build(F: Features):
                 xr, vxr = reference(ROW_X, t, ref_t, ref_v, ref_n, ptr)
                 yr, vyr = reference(ROW_X + 1, t, ref_t, ref_v, ref_n, ptr)
                 leg, _ = reference(ROW_X + 2, t, ref_t, ref_v, ref_n, ptr)
-                position.command(C, XP, Pxy, Gxy, ym, xr, vxr, yr, vyr, y[2], Pn[L.GRAV], pos)
+                if k % pos_every == 0:  # the outer loop at its own rate, its set-points held between
+                    position.command(C, XP, Pxy, Gxy, ym, xr, vxr, yr, vyr, y[2], Pn[L.GRAV], pos)
                 r[0] = pos[0]
                 r[1] = pos[1]
                 dr[0] = 0.0

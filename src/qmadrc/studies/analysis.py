@@ -329,11 +329,45 @@ def check_kind(scenario) -> None:
     controllers.require(scenario.controller.kind, "analysis", "the frequency analysis")
 
 
-def _plant(b_true: float, Tc: float, delay_steps: int = 0, states: bool = False):
+def actuator(cp) -> tuple:
+    """The rotor dynamics the linear loop includes: ``(tau, d)``, the motor time constant (s) and
+    the command delay (control periods) of ``[actuators]`` (the slew limit and the quantiser are
+    large-signal effects that a linearisation has no term for).
+
+    Parameters
+    ----------
+    cp : qmadrc.engine.Compiled
+        The scenario compiled.
+
+    Returns
+    -------
+    tuple of (float, int)
+    """
+    P = cp.P
+    if P[L.ACT_ON] == 0.0:
+        return 0.0, 0
+    return float(P[L.ACT_TAU]), int(P[L.ACT_DELAY])
+
+
+def _lagged(A, B, tau: float):
+    """(A, B) with a first-order lag of time constant ``tau`` on the input: about hover a rotor's
+    speed lag is the same lag on its thrust and torque (both go with 2 Omega0 dOmega)."""
+    if tau <= 0.0:
+        return A, B
+    n = A.shape[0]
+    A2 = np.zeros((n + 1, n + 1))
+    A2[:n, :n] = A
+    A2[:n, n:] = B
+    A2[n, n] = -1.0 / tau
+    B2 = np.zeros((n + 1, 1))
+    B2[n, 0] = 1.0 / tau
+    return A2, B2
+
+
+def _plant(b_true: float, Tc: float, delay_steps: int = 0, states: bool = False, tau: float = 0.0):
     ct = _ct()
-    A = np.array([[0.0, 1.0], [0.0, 0.0]])
-    B = np.array([[0.0], [b_true]])
-    C = np.eye(2) if states else np.array([[1.0, 0.0]])
+    A, B = _lagged(np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([[0.0], [b_true]]), tau)
+    C = np.eye(A.shape[0])[:2] if states else np.eye(A.shape[0])[:1]
     D = np.zeros((C.shape[0], 1))
     P = ct.c2d(ct.ss(A, B, C, D), Tc, "zoh")
     if delay_steps:
@@ -369,7 +403,8 @@ def loops(scenario, delay: float = 0.0, at: float = 0.0, cp=None) -> dict:
         raise ScenarioError(f"delay = {delay!r}: must be a finite number of seconds >= 0")
     b, bt, cp = gains_at_hover(scenario, at, cp)
     Tc = cp.Tc
-    d = int(round(delay / Tc))
+    tau, d_act = actuator(cp)
+    d = int(round(delay / Tc)) + d_act
     out = {}
     for i, ch in enumerate(CHANNELS):
         c = scenario.controller
@@ -379,7 +414,7 @@ def loops(scenario, delay: float = 0.0, at: float = 0.0, cp=None) -> dict:
             # for the PID the integral I+ = I + Tc ki y (I_r likewise of r).
             kp, kd, bi = law["kp"], law["kd"], b[i]
             ki = law.get("ki", 0.0)
-            Px = _plant(bt[i], Tc, d, states=True)
+            Px = _plant(bt[i], Tc, d, states=True, tau=tau)
             if ki:
                 Kfb = ct.ss([[1.0]], [[Tc * ki, 0.0]], [[1.0 / bi]], [[kp / bi, kd / bi]], Tc)
                 ctrl = ct.ss([[1.0]], [[-Tc * ki, Tc * ki]], [[1.0 / bi]], [[-kp / bi, kp / bi]], Tc)
@@ -389,11 +424,11 @@ def loops(scenario, delay: float = 0.0, at: float = 0.0, cp=None) -> dict:
                 ctrl = ct.ss([], [], [], [[-kp / bi, kp / bi]], Tc)  # y-part ignores the rate
                 Cy = ct.ss([], [], [], [[kp / bi]], Tc)
             Lsys = ct.series(Px, Kfb)
-            P = _plant(bt[i], Tc, d)
+            P = _plant(bt[i], Tc, d, tau=tau)
             Cfb = None
         else:
             ctrl = controller_ss(scenario, ch, cp, b[i])
-            P = _plant(bt[i], Tc, d)
+            P = _plant(bt[i], Tc, d, tau=tau)
             Cfb = -ctrl[0, 0]
             Lsys = ct.series(P, Cfb)
         S = ct.feedback(ct.ss([], [], [], [[1.0]], Tc), Lsys)
@@ -402,7 +437,7 @@ def loops(scenario, delay: float = 0.0, at: float = 0.0, cp=None) -> dict:
         # controller part acting on the measured output.
         N = ct.series(S, Cfb if Cfb is not None else Cy)
         Dist = ct.series(S, _plant(1.0, Tc, 0))  # an acceleration disturbance through 1/s^2 (sampled)
-        eng = _engine_plant(cp, at, i, d, states=Cfb is None)
+        eng = _engine_plant(cp, at, i, d, states=Cfb is None, tau=tau)
         E = ct.feedback(eng, Kfb if Cfb is None else Cfb)
         out[ch] = Loop(ch, Tc, float(b[i]), float(bt[i]), ctrl, P, Lsys, S, T, N, Dist, E)
     return out
@@ -415,14 +450,14 @@ _ENGINE_CHANNEL = {0: (L.PHI, L.DPHI, 0, 1, (L.DY, 5)), 1: (L.THETA, L.DTHETA, 1
                    2: (L.PSI, L.DPSI, 2, 3, None), 3: (L.Z, L.DZ, 3, 0, None)}
 
 
-def _engine_plant(cp, at: float, i: int, delay_steps: int = 0, states: bool = False):
+def _engine_plant(cp, at: float, i: int, delay_steps: int = 0, states: bool = False, tau: float = 0.0):
     """Channel ``i``'s plant as the engine flies it, linearised (central differences of
     ``plant.acceleration_tuple``) in level hover at time ``at``, ZOH at the control rate.
 
     Unlike :func:`_plant`'s double integrator it keeps what the engine adds there: the CoM
     coupling of Eq. 6 (a payload below the rotors gives the angle a restoring stiffness and
-    lowers its input gain), the coupled translation, drag and dG/dz. Outputs: the channel's
-    output, or (output, rate) with ``states``."""
+    lowers its input gain), the coupled translation, drag and dG/dz; and the motor lag ``tau``
+    (s) on the input. Outputs: the channel's output, or (output, rate) with ``states``."""
     from ..model.disturbances import ground_effect_gain
     from ..model.plant import acceleration_tuple, arm_update
 
@@ -467,7 +502,8 @@ def _engine_plant(cp, at: float, i: int, delay_steps: int = 0, states: bool = Fa
     B[1, 0] = bu[0]
     if coupled:
         B[2, 0] = bu[1]
-    C = np.eye(n)[:2] if states else np.eye(n)[:1]
+    A, B = _lagged(A, B, tau)
+    C = np.eye(A.shape[0])[:2] if states else np.eye(A.shape[0])[:1]
     Pd = ct.c2d(ct.ss(A, B, C, np.zeros((C.shape[0], 1))), cp.Tc, "zoh")
     if delay_steps:
         Pd = ct.series(ct.ss(ct.tf([1.0], [1.0] + [0.0] * delay_steps, cp.Tc)), Pd)
@@ -627,6 +663,24 @@ def all_margins(scenario, delay: float = 0.0, at: float = 0.0) -> dict:
 # --- the roll-pitch coupling through the gyroscopic term ---------------------------------------
 
 
+def _delayed(A, B, C, d: int):
+    """A discrete system (A, B, C) behind a delay of ``d`` periods on each of its inputs: the
+    delay line's states (the last ``d`` inputs, oldest first) appended to the state."""
+    if d == 0:
+        return A, B, C
+    n, m = B.shape
+    N = n + m * d
+    A2 = np.zeros((N, N))
+    A2[:n, :n] = A
+    A2[:n, n:n + m] = B  # the oldest input drives the plant
+    for j in range(d - 1):  # shift the line
+        A2[n + m * j:n + m * (j + 1), n + m * (j + 1):n + m * (j + 2)] = np.eye(m)
+    B2 = np.zeros((N, m))
+    B2[n + m * (d - 1):, :] = np.eye(m)
+    C2 = np.hstack([C, np.zeros((C.shape[0], m * d))])
+    return A2, B2, C2
+
+
 def roll_pitch_closed_loop(scenario, omega_r: float, at: float = 0.0, cp=None) -> np.ndarray:
     """The discrete closed-loop matrix of roll and pitch coupled through Omega_r (Eq. 11's
     -a2 dtheta Omega_r in roll and +a4 dphi Omega_r in pitch; linear drag as in the scenario),
@@ -646,7 +700,8 @@ def roll_pitch_closed_loop(scenario, omega_r: float, at: float = 0.0, cp=None) -
     Returns
     -------
     numpy.ndarray
-        (10, 10): the 4 plant states (phi, dphi, theta, dtheta) and 3 observer states per channel.
+        The 4 plant states (phi, dphi, theta, dtheta), with ``[actuators]`` the motor lag's 2 and
+        the command delay's 2 per period, then 3 observer states per channel ((10, 10) without).
     """
     ct = _ct()
     cp = scenario.compile(log_every=0) if cp is None else cp
@@ -658,8 +713,14 @@ def roll_pitch_closed_loop(scenario, omega_r: float, at: float = 0.0, cp=None) -
                   [0.0, 0.0, 0.0, 1.0],
                   [0.0, a4 * omega_r, 0.0, -kth]])
     B = np.array([[0.0, 0.0], [bt[0], 0.0], [0.0, 0.0], [0.0, bt[1]]])
-    Pd = ct.c2d(ct.ss(A, B, np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]]), np.zeros((2, 2))), cp.Tc, "zoh")
-    Ap, Bp, Cp = (np.asarray(m) for m in (Pd.A, Pd.B, Pd.C))
+    tau, d = actuator(cp)
+    if tau > 0.0:  # each input behind the motors' lag (as _lagged, for two inputs)
+        A = np.block([[A, B], [np.zeros((2, 4)), -np.eye(2) / tau]])
+        B = np.vstack([np.zeros((4, 2)), np.eye(2) / tau])
+    C = np.zeros((2, A.shape[0]))
+    C[0, 0] = C[1, 2] = 1.0
+    Pd = ct.c2d(ct.ss(A, B, C, np.zeros((2, 2))), cp.Tc, "zoh")
+    Ap, Bp, Cp = _delayed(*(np.asarray(m) for m in (Pd.A, Pd.B, Pd.C)), d)
     ctr = [controller_ss(scenario, ch, cp, b[i]) for i, ch in enumerate(("roll", "pitch"))]
     if any(c is None for c in ctr):
         raise ScenarioError(f"the roll-pitch coupling analysis covers the kinds whose law acts on the observer's "
@@ -790,7 +851,8 @@ def design_margins(scenario, channel: str, cp=None, gains=None) -> dict:
     kd = g.get("kd", c.kd[channel])
     Phi, Gam = discretise(tuple(p), cp.Tc, c.discretisation, f"controller.eso_gains.{channel}")
     ctrl = _ss_of(Phi, Gam, kp, kd, b[i], cp.Tc)
-    Lsys = ct.series(_plant(bt[i], cp.Tc), -ctrl[0, 0])
+    tau, d = actuator(cp)
+    Lsys = ct.series(_plant(bt[i], cp.Tc, d, tau=tau), -ctrl[0, 0])
     cl = ct.feedback(Lsys, ct.ss([], [], [], [[1.0]], cp.Tc))
     if np.max(np.abs(np.linalg.eigvals(np.asarray(cl.A)))) >= 1.0:
         return {"gain_margin_db": -math.inf, "phase_margin_deg": -math.inf, "sensitivity_peak": math.inf}

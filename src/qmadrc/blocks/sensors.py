@@ -19,6 +19,14 @@ is measured exactly):
 5. the sensor faults of ``[[fault]]`` (freeze, dropout) on phi, theta, psi and z
    (:mod:`qmadrc.faults`).
 
+Before these, an optional inertial unit (:func:`imu`, off by default) replaces the true values the
+steps above start from: a gyro (``gyro_noise_density`` N, white, and ``gyro_bias_walk`` K, a
+random-walk bias, the IEEE/Allan parameters) on the three rates, and with ``attitude =
+"complementary"`` a complementary filter (crossover ``attitude_crossover_hz``) on that gyro and an
+accelerometer (``accel_noise_density``) for phi and theta; its noise comes from a third stream of
+the seed. ``position_rate_hz`` and ``position_delay`` are the sampling and delay of x, y, dx, dy
+together (a GPS-like position sensor). docs/model.md section 9a has the equations.
+
 Rates are the Euler-angle rates of the state (the quantities Eq. 11 integrates), as the paper's
 controllers use them; a body-rate gyro reads the same to first order in the tilt.
 ``log = true`` logs the twelve measurements beside the true state (columns ``<name>_meas``).
@@ -38,7 +46,7 @@ from . import _layout as L
 from .channels import MEASURED_COLUMNS, STATE
 from ..errors import ScenarioError, show
 from ..model.faults import NSF, sensor_rows
-from ..config.fields import Key, Table, flag, number, per_channel
+from ..config.fields import Key, Table, choice_key, flag, number, number_key, per_channel
 
 SIGNALS = L.STATE_NAMES  # phi, dphi, theta, dtheta, psi, dpsi, z, dz, x, dx, y, dy
 NSIG = len(SIGNALS)
@@ -52,6 +60,19 @@ MAX_DELAY_PERIODS = 10_000
 # A second, independent noise stream for the quantities beyond the four controlled outputs (so
 # that their noise leaves the first stream's draws, and today's results, untouched).
 STREAM2 = 0x2545F4914F6CDD1D
+# A third stream, for the inertial unit's noise (gyro, bias walk, accelerometer): switching it on
+# leaves the other two streams' draws, and so every other measurement, as they were.
+STREAM3 = 0x9FB21C651E98DF25
+ATTITUDE = ("ideal", "complementary")
+# The inertial unit's slots in SensorBlock.imu: the settings as given (describe) and as the loop uses them.
+(I_ON, I_GYRO_N, I_GYRO_K, I_ATT, I_FC, I_ACC_N, I_GYRO_SD, I_WALK_SD, I_ACC_SD, I_ALPHA, I_TC, I_POS_HZ,
+ I_POS_DELAY) = range(13)
+NIMU = 13
+# Its state in the loop's scratch (engine.Scratch.imu): the gyro's bias walk (3), the attitude
+# estimate (phi, theta), then room for one period's standard normals (9, drawn in pairs: 10).
+S_BIAS, S_PHI, S_THETA, S_DRAW = 0, 3, 4, 5
+NIMU_STATE = S_DRAW + 10
+POSITION = ("x", "dx", "y", "dy")
 UNITS = {"phi": "rad", "theta": "rad", "psi": "rad", "dphi": "rad/s", "dtheta": "rad/s", "dpsi": "rad/s",
          "z": "m", "x": "m", "y": "m", "dz": "m/s", "dx": "m/s", "dy": "m/s"}
 
@@ -77,6 +98,9 @@ class SensorBlock(NamedTuple):
         The noise streams' seed.
     log : bool
         Log the measurements (columns ``<name>_meas``).
+    imu : ndarray, shape (NIMU,)
+        The inertial unit (gyro, attitude filter) and the position sensor's settings, at the
+        ``I_*`` slots; all zero: off.
     """
 
     noise: np.ndarray
@@ -87,13 +111,14 @@ class SensorBlock(NamedTuple):
     nfault: int
     seed: int
     log: bool
+    imu: np.ndarray
 
     @property
     def shaped(self) -> bool:
         """Whether any quantity has more than the four outputs' noise (bias, noise on another
-        quantity, sampling, delay): the loop then runs :func:`shape`."""
+        quantity, sampling, delay, the inertial unit): the loop then runs :func:`shape`."""
         return bool(np.any(self.bias != 0.0) or np.any(self.noise[list(OTHER)] != 0.0)
-                    or np.any(self.hold != 1) or np.any(self.delay != 0))
+                    or np.any(self.hold != 1) or np.any(self.delay != 0) or self.imu[I_ON] != 0.0)
 
     @property
     def buffer(self) -> int:
@@ -144,6 +169,25 @@ SENSORS_TABLE = Table("sensors", [_noise_key(s) for s in CHANNEL_SIGNALS] + [
                 {"z": 0.005}),
     Key("log", False, lambda k, v, cur: flag(k, v), check=flag,
         doc="log the twelve measurements beside the true state (columns <name>_meas)"),
+    # The inertial unit and the position sensor (docs/model.md section 9a).
+    number_key("gyro_noise_density", 0.0, lo=0.0, hi=1.0,
+               doc="gyro angle random walk N on dphi, dtheta, dpsi, rad/s/sqrt(Hz) (white; per sample std "
+                   "N sqrt(controller.rate_hz)); 0: off"),
+    number_key("gyro_bias_walk", 0.0, lo=0.0, hi=1.0,
+               doc="gyro rate random walk K, rad/s^2/sqrt(Hz) = rad/s/sqrt(s) (the bias a random walk); 0: off"),
+    choice_key("attitude", "ideal", ATTITUDE,
+               doc="phi and theta measured: ideal (the true attitude, with today's noise and delay keys) or "
+                   "complementary (a complementary filter on the gyro and the accelerometer)"),
+    number_key("attitude_crossover_hz", 0.03, lo=0.0, lo_open=True, hi=100.0,
+               doc="the complementary filter's crossover, Hz (below half of controller.rate_hz)"),
+    number_key("accel_noise_density", 0.0, lo=0.0, hi=10.0,
+               doc="accelerometer white noise, m/s^2/sqrt(Hz), per body axis (attitude = complementary)"),
+    number_key("position_rate_hz", 0.0, lo=0.0, hi=1e6,
+               doc="position sensor's rate (x, y, dx, dy), Hz, a divisor of controller.rate_hz (0: every "
+                   "control period); not with sample_hz of these"),
+    number_key("position_delay", 0.0, lo=0.0, hi=10.0,
+               doc="position sensor's latency (x, y, dx, dy), s, a whole number of control periods; not with "
+                   "delay of these"),
 ])
 
 
@@ -197,17 +241,70 @@ def pack(sensors, faults, rate_hz: float) -> SensorBlock:
     SensorBlock
     """
     noise = np.array([float(getattr(sensors, f"noise_{s}")) for s in SIGNALS])
-    bias_, hz, dl = sensors.bias or {}, sensors.sample_hz or {}, sensors.delay or {}
+    bias_, hz, dl = sensors.bias or {}, dict(sensors.sample_hz or {}), dict(sensors.delay or {})
+    hz_key = {s: f"sensors.sample_hz.{s}" for s in SIGNALS}
+    dl_key = {s: f"sensors.delay.{s}" for s in SIGNALS}
+    # The position sensor is the sampling and the delay of x, dx, y, dy together.
+    for key, value, table, keys, what in (("position_rate_hz", sensors.position_rate_hz, hz, hz_key, "sample_hz"),
+                                          ("position_delay", sensors.position_delay, dl, dl_key, "delay")):
+        if value:
+            both = [s for s in POSITION if table.get(s)]
+            if both:
+                raise ScenarioError(f"sensors.{key} and sensors.{what}.{both[0]} both set; give one (sensors.{key} "
+                                    f"is the {what} of x, dx, y and dy together)")
+            for s in POSITION:
+                table[s], keys[s] = value, f"sensors.{key}"
     bias = np.array([float(bias_.get(s, 0.0)) for s in SIGNALS])
-    hold = np.array([_periods(f"sensors.sample_hz.{s}", float(hz.get(s, 0.0)), rate_hz, "hold")
+    hold = np.array([_periods(hz_key[s], float(hz.get(s, 0.0)), rate_hz, "hold")
                      for s in SIGNALS], dtype=np.int64)
-    delay = np.array([_periods(f"sensors.delay.{s}", float(dl.get(s, 0.0)), rate_hz, "delay")
+    delay = np.array([_periods(dl_key[s], float(dl.get(s, 0.0)), rate_hz, "delay")
                       for s in SIGNALS], dtype=np.int64)
     rows = sensor_rows(faults)
     F = np.zeros((NSF, 4))
     for j, r in enumerate(rows):
         F[j] = r
-    return SensorBlock(noise, bias, hold, delay, F, np.int64(len(rows)), np.int64(sensors.seed), bool(sensors.log))
+    return SensorBlock(noise, bias, hold, delay, F, np.int64(len(rows)), np.int64(sensors.seed), bool(sensors.log),
+                       imu_settings(sensors, rate_hz))
+
+
+def imu_settings(sensors, rate_hz: float) -> np.ndarray:
+    """The inertial unit's and the position sensor's slots of :attr:`SensorBlock.imu`.
+
+    Parameters
+    ----------
+    sensors : qmadrc.scenario.Sensors
+        The ``[sensors]`` section.
+    rate_hz : float
+        The control rate, Hz: the IMU samples once per control period.
+
+    Returns
+    -------
+    ndarray, shape (NIMU,)
+
+    Raises
+    ------
+    qmadrc.errors.ScenarioError
+        If the filter's crossover is not below half the control rate.
+    """
+    v = np.zeros(NIMU)
+    Tc = 1.0 / rate_hz
+    comp = sensors.attitude == "complementary"
+    fc = float(sensors.attitude_crossover_hz)
+    if comp and not fc < 0.5 * rate_hz:
+        raise ScenarioError(f"sensors.attitude_crossover_hz = {fc:g} Hz must be below half of controller.rate_hz "
+                            f"(< {0.5 * rate_hz:g} Hz)")
+    v[I_GYRO_N], v[I_GYRO_K], v[I_ACC_N] = sensors.gyro_noise_density, sensors.gyro_bias_walk, sensors.accel_noise_density
+    v[I_ATT], v[I_FC] = float(comp), fc
+    # White noise of density N sampled at fs has variance N^2 fs; the walk's increments over Tc have K^2 Tc.
+    v[I_GYRO_SD] = v[I_GYRO_N] * math.sqrt(rate_hz)
+    v[I_WALK_SD] = v[I_GYRO_K] * math.sqrt(Tc)
+    v[I_ACC_SD] = v[I_ACC_N] * math.sqrt(rate_hz) if comp else 0.0
+    tau = 1.0 / (2.0 * math.pi * fc)
+    v[I_ALPHA] = tau / (tau + Tc)
+    v[I_TC] = Tc
+    v[I_POS_HZ], v[I_POS_DELAY] = sensors.position_rate_hz, sensors.position_delay
+    v[I_ON] = float(comp or v[I_GYRO_SD] != 0.0 or v[I_WALK_SD] != 0.0)
+    return v
 
 
 def describe(block: SensorBlock) -> str:
@@ -224,6 +321,14 @@ def describe(block: SensorBlock) -> str:
         "exact" when nothing is on.
     """
     parts = []
+    u = block.imu
+    if u[I_GYRO_N] or u[I_GYRO_K]:
+        parts.append(f"gyro: noise density {u[I_GYRO_N]:g} rad/s/sqrt(Hz), bias walk {u[I_GYRO_K]:g} rad/s^2/sqrt(Hz)")
+    if u[I_ATT]:
+        parts.append(f"attitude: complementary filter, crossover {u[I_FC]:g} Hz, accelerometer noise density "
+                     f"{u[I_ACC_N]:g} m/s^2/sqrt(Hz)")
+    if u[I_POS_HZ] or u[I_POS_DELAY]:
+        parts.append(f"position sensor: {u[I_POS_HZ]:g} Hz, latency {u[I_POS_DELAY]:g} s")
     for i, s in enumerate(SIGNALS):
         bits = []
         if block.noise[i]:
@@ -288,3 +393,111 @@ def shape(k, x, y, sens, draw, held, buf, ym):
         ym[i] = v
     for ch in range(4):
         y[ch] = ym[STATE[ch]]
+
+
+@njit(cache=True, error_model="numpy")
+def _splitmix(state):
+    state[0] += np.uint64(0x9E3779B97F4A7C15)
+    z = state[0]
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return z ^ (z >> np.uint64(31))
+
+
+@njit(cache=True, error_model="numpy")
+def _normals(rng, out, start, n):
+    # Box-Muller in pairs (both of cos and sin kept): one log and one sqrt per two normals.
+    for j in range(start, start + n, 2):
+        u1 = (float(_splitmix(rng) >> np.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)
+        u2 = float(_splitmix(rng) >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+        r = math.sqrt(-2.0 * math.log(u1))
+        a = 2.0 * math.pi * u2
+        out[j] = r * math.cos(a)
+        out[j + 1] = r * math.sin(a)
+
+
+@njit(cache=True, error_model="numpy")
+def imu(k, x, acc, grav, y, sens, st, rng, xs):
+    """The inertial unit of control period ``k``: the gyro on the rates and, with ``attitude =
+    "complementary"``, the complementary filter's phi and theta, in place of the true values
+    that :func:`shape` starts from.
+
+    Parameters
+    ----------
+    k : int
+        The control period (at 0 the filter starts at the true attitude: aligned at rest).
+    x : ndarray, shape (12,)
+        The true state.
+    acc : ndarray, shape (12,)
+        A state derivative whose dx, dy, dz slots are the world acceleration the accelerometer
+        sees, m/s^2 (the loop's: the first RK4 stage of the last plant step; zeros at k = 0,
+        i.e. the vehicle at rest).
+    grav : float
+        Gravity, m/s^2 (the specific force is the acceleration minus gravity).
+    y : ndarray, shape (4,)
+        The four outputs with their noise; phi's and theta's shifted by the estimate's error.
+    sens : SensorBlock
+        The settings (``sens.imu``).
+    st : ndarray, shape (NIMU_STATE,)
+        The unit's state (the bias walk, the estimate), kept between periods.
+    rng : ndarray of uint64, shape (1,)
+        The unit's noise stream (the third), advanced in place.
+    xs : ndarray, shape (12,)
+        Out: the true state with the gyro's rates and the estimate in place of the true ones.
+    """
+    u = sens.imu
+    for i in range(12):
+        xs[i] = x[i]
+    nd = 0  # this period's normals, in order: bias walk, gyro white, accelerometer (3 each, if on)
+    walk, white, accn = u[I_WALK_SD], u[I_GYRO_SD], u[I_ACC_SD]
+    if walk != 0.0:
+        nd += 3
+    if white != 0.0:
+        nd += 3
+    if accn != 0.0:
+        nd += 3
+    if nd > 0:
+        _normals(rng, st, S_DRAW, nd)
+    j = S_DRAW
+    if walk != 0.0:
+        for a in range(3):
+            st[S_BIAS + a] += walk * st[j + a]
+        j += 3
+    for a in range(3):
+        r = 2 * a + 1  # dphi, dtheta, dpsi
+        xs[r] = x[r] + st[S_BIAS + a]
+        if white != 0.0:
+            xs[r] += white * st[j + a]
+    if white != 0.0:
+        j += 3
+    if u[I_ATT] == 0.0:
+        return
+    if k == 0:
+        st[S_PHI] = x[0]
+        st[S_THETA] = x[2]
+    else:
+        # Specific force f = a + g e_z (z up) in body axes: f_b = R^T f, R = Rz(psi) Ry(theta) Rx(phi).
+        fx, fy, fz = acc[9], acc[11], acc[7] + grav
+        sf, cf = math.sin(x[0]), math.cos(x[0])
+        st_, ct = math.sin(x[2]), math.cos(x[2])
+        sp, cp = math.sin(x[4]), math.cos(x[4])
+        p = cp * fx + sp * fy
+        q = -sp * fx + cp * fy
+        bx = ct * p - st_ * fz
+        w = st_ * p + ct * fz
+        by = cf * q + sf * w
+        bz = -sf * q + cf * w
+        if accn != 0.0:
+            bx += accn * st[j]
+            by += accn * st[j + 1]
+            bz += accn * st[j + 2]
+        phi_a = math.atan2(by, bz)
+        theta_a = math.atan2(-bx, math.sqrt(by * by + bz * bz))
+        al = u[I_ALPHA]
+        Tc = u[I_TC]
+        st[S_PHI] = al * (st[S_PHI] + Tc * xs[1]) + (1.0 - al) * phi_a
+        st[S_THETA] = al * (st[S_THETA] + Tc * xs[3]) + (1.0 - al) * theta_a
+    y[0] += st[S_PHI] - x[0]
+    y[1] += st[S_THETA] - x[2]
+    xs[0] = st[S_PHI]
+    xs[2] = st[S_THETA]

@@ -56,10 +56,10 @@ def _batch_kernel(P, Pn, C, Phi, Gam, X0, RT, RV, RN, NS, NSUB, TC, LE, LIM, SEN
                   INFO, STATUS):
     """Every member i of the stacked blocks through the closed loop (each on its own arrays, so a
     member's numbers do not depend on the batch, the thread count or the order)."""
-    noise, bias, hold, delay, faults, nfault, seed, slog = SENS
+    noise, bias, hold, delay, faults, nfault, seed, slog, imu = SENS
     for i in prange(P.shape[0]):
         G = NT[TI[i]] if TI[i] >= 0 else NT[0, :0]
-        sens = SensorBlock(noise[i], bias[i], hold[i], delay[i], faults[i], nfault[i], seed[i], slog[i])
+        sens = SensorBlock(noise[i], bias[i], hold[i], delay[i], faults[i], nfault[i], seed[i], slog[i], imu[i])
         STATUS[i] = _loop(PlantBlock(P[i], Pn[i]), ControlBlock(C[i], Phi[i], Gam[i]), sens,
                           ReferenceBlock(RT[i], RV[i], RN[i]), RunBlock(X0[i], NS[i], NSUB[i], TC[i], LE[i], LIM[i], G),
                           Output(LOG[i], want_metrics, MET[i], INFO[i]),
@@ -180,6 +180,8 @@ class Stacked:
         The noise seeds.
     SLOG : ndarray of bool, shape (n,)
         Log the measurements.
+    SIMU : ndarray, shape (n, qmadrc.sensors.NIMU)
+        The inertial unit's and the position sensor's settings.
     """
 
     P: np.ndarray
@@ -204,6 +206,7 @@ class Stacked:
     SNF: np.ndarray  # (n,) int64 sensor faults in use
     SEED: np.ndarray  # (n,) int64 noise seeds
     SLOG: np.ndarray  # (n,) bool log the measurements
+    SIMU: np.ndarray  # (n, NIMU) the inertial unit and the position sensor
 
     def __len__(self) -> int:
         return self.P.shape[0]
@@ -243,12 +246,13 @@ class Stacked:
             SF=np.stack([p.sensors.faults for p in problems]),
             SNF=np.array([p.sensors.nfault for p in problems], dtype=np.int64),
             SEED=np.array([p.seed for p in problems], dtype=np.int64),
-            SLOG=np.array([bool(p.sensors.log) for p in problems], dtype=np.bool_))
+            SLOG=np.array([bool(p.sensors.log) for p in problems], dtype=np.bool_),
+            SIMU=np.stack([p.sensors.imu for p in problems]))
 
     @property
     def sensors(self) -> tuple:
         """The sensor blocks as the kernels take them (a tuple of the stacked fields)."""
-        return (self.SN, self.SB, self.SH, self.SD, self.SF, self.SNF, self.SEED, self.SLOG)
+        return (self.SN, self.SB, self.SH, self.SD, self.SF, self.SNF, self.SEED, self.SLOG, self.SIMU)
 
     def sensor(self, i: int) -> SensorBlock:
         """Member ``i``'s sensor block.
@@ -263,7 +267,7 @@ class Stacked:
         qmadrc.sensors.SensorBlock
         """
         return SensorBlock(self.SN[i], self.SB[i], self.SH[i], self.SD[i], self.SF[i], np.int64(self.SNF[i]),
-                           np.int64(self.SEED[i]), bool(self.SLOG[i]))
+                           np.int64(self.SEED[i]), bool(self.SLOG[i]), self.SIMU[i])
 
     def take(self, sl) -> "Stacked":
         """The members ``sl`` (a slice or an index array).

@@ -35,6 +35,7 @@ from ..control import position
 from ..model import faults, wind
 from ..blocks import sensors as sensors_
 from ..blocks.sensors import OTHER as _OTHER_SIGNALS, STREAM2 as _STREAM2, SensorBlock
+from ..blocks.sensors import I_ON as _IMU_ON, NIMU_STATE as _NIMU_STATE, STREAM3 as _STREAM3
 from ..model.disturbances import ground_effect_gain
 from ..errors import SimulationDiverged
 from .metrics import NACC, NMET, acc_finish, acc_start, acc_update
@@ -441,7 +442,7 @@ def diverged(x, lim):
 
 
 Scratch = namedtuple("Scratch", "TS wv nrm trng y_last S XP Pxy Gxy pos K xh y ytr r dr b fh yh ft Ucmd Ua omega u5 "
-                                 "XC extra ptr rng A g ib ptr_end row keep ym held dbuf draw srng")
+                                 "XC extra ptr rng A g ib ptr_end row keep ym held dbuf draw srng imu irng xs")
 Scratch.__doc__ = """The closed loop's scratch arrays (:func:`scratch`): its working memory.
 
 Channel order is roll, pitch, yaw, altitude; state order phi, dphi, theta, dtheta, psi, dpsi, z,
@@ -523,6 +524,12 @@ draw : ndarray, shape (12,)
     Standard normals of the second noise stream (the quantities beyond the four outputs).
 srng : ndarray of uint64, shape (1,)
     The second noise stream.
+imu : ndarray, shape (qmadrc.sensors.NIMU_STATE,)
+    The inertial unit's state (gyro bias walk, attitude estimate, the period's normals).
+irng : ndarray of uint64, shape (1,)
+    The third noise stream (the inertial unit's).
+xs : ndarray, shape (12,)
+    The state as the inertial unit senses it (gyro rates, estimated attitude).
 """
 
 
@@ -577,7 +584,8 @@ def _scratch(width, keep, delay):
                    rng=np.zeros(1, dtype=np.uint64), A=np.zeros((4, NACC)), g=np.zeros(4), ib=np.zeros(4),
                    ptr_end=np.zeros(4, dtype=np.int64), row=np.zeros((1, width)), keep=keep, ym=np.zeros(12),
                    held=np.zeros(12), dbuf=np.zeros((12, max(delay, 1))), draw=np.zeros(12),
-                   srng=np.zeros(1, dtype=np.uint64))
+                   srng=np.zeros(1, dtype=np.uint64), imu=np.zeros(_NIMU_STATE), irng=np.zeros(1, dtype=np.uint64),
+                   xs=np.zeros(12))
 
 
 scratch_compiled = njit(cache=True, error_model="numpy")(_scratch)
@@ -1005,6 +1013,7 @@ def _build(F: Features):
         XC, extra, ptr, rng = W.XC, W.extra, W.ptr, W.rng
         A, g, ib, ptr_end = W.A, W.g, W.ib, W.ptr_end
         ym, held, dbuf, draw, srng = W.ym, W.held, W.dbuf, W.draw, W.srng
+        imu_on = SENSING and sens.imu[_IMU_ON] != 0.0
         if WIND and turb:
             # a stream of its own, apart from the sensor noise's even when the two seeds are equal
             trng[0] = np.uint64(int(P[L.TURB_SEED])) ^ np.uint64(0x5851F42D4C957F2D)
@@ -1051,6 +1060,9 @@ def _build(F: Features):
             if sens.log:
                 n_meas = 12
             srng[0] = np.uint64(sens.seed) ^ np.uint64(_STREAM2)
+            if imu_on:
+                shaped = True
+                W.irng[0] = np.uint64(sens.seed) ^ np.uint64(_STREAM3)
         xr = 0.0
         yr = 0.0
         leg = 0.0
@@ -1108,7 +1120,11 @@ def _build(F: Features):
                 for i in _OTHER:
                     if noise[i] != 0.0:
                         draw[i] = _gauss(srng)
-                sensors_.shape(k, x, y, sens, draw, held, dbuf, ym)
+                if imu_on:  # the gyro and the attitude filter take the true rates' and attitude's place
+                    sensors_.imu(k, x, K, P[L.GRAV], y, sens, W.imu, W.irng, W.xs)
+                    sensors_.shape(k, W.xs, y, sens, draw, held, dbuf, ym)
+                else:
+                    sensors_.shape(k, x, y, sens, draw, held, dbuf, ym)
             else:  # the quantities beyond the four outputs, exact (the outputs are written from y below)
                 for i in _OTHER:
                     ym[i] = x[i]

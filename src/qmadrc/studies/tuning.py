@@ -323,14 +323,14 @@ def _make_tune_kernel(plain: bool):
         """
         nth = BUF.shape[0]
         n = P.shape[0]
-        noise, bias, hold, delay, faults, nfault, seed, slog = SENS
+        noise, bias, hold, delay, faults, nfault, seed, slog, imu = SENS
         for w in prange(nth):
             log = BUF[w]
             sig = SIG[w]
             t = np.empty(log.shape[0])
             for i in range(w, n, nth):
                 G = NT[TI[i]] if TI[i] >= 0 else NT[0, :0]
-                sens = SensorBlock(noise[i], bias[i], hold[i], delay[i], faults[i], nfault[i], seed[i], slog[i])
+                sens = SensorBlock(noise[i], bias[i], hold[i], delay[i], faults[i], nfault[i], seed[i], slog[i], imu[i])
                 W = scratch_compiled(WIDTH, KEEP, delay[i].max() + 1)
                 pb = PlantBlock(P[i], Pn[i])
                 cb = ControlBlock(C[i], Phi[i], Gam[i])

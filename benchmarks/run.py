@@ -187,6 +187,12 @@ def single_run(repeat):
         # Issue 28: the arm as a multibody on the rigid plant, 2 and 4 links, a payload grasped.
         "chain2": s.updated(chain_scenario(2)),
         "chain4": s.updated(chain_scenario(4)),
+        # Issue 29: realistic sensors (an MPU-6000-class gyro, the complementary attitude filter);
+        # "sensing" is the same kernel with a sensor model that costs nothing (a 1e-9 bias), so
+        # the two rows' difference is the inertial unit's own cost.
+        "sensors": s.updated({"sensors": {"gyro_noise_density": 8.7e-5, "gyro_bias_walk": 1e-5,
+                                          "attitude": "complementary", "accel_noise_density": 3.9e-3}}),
+        "sensing": s.updated({"sensors": {"bias": {"dphi": 1e-9}}}),
     }
     for name, sk in cases.items():
         ck = sk.compile()
@@ -693,6 +699,8 @@ def main(argv=None):
         "us_per_step_rigid": single["rigid_full_log_s"] / single["rigid_steps"] * 1e6,
         "us_per_step_chain2": single["chain2_full_log_s"] / single["chain2_steps"] * 1e6,
         "us_per_step_chain4": single["chain4_full_log_s"] / single["chain4_steps"] * 1e6,
+        "us_per_step_sensors": single["sensors_full_log_s"] / single["sensors_steps"] * 1e6,
+        "us_per_step_sensing": single["sensing_full_log_s"] / single["sensing_steps"] * 1e6,
         "paper_run_ms": single["full_log_s"] * 1e3,
         "paper_run_metrics_only_ms": single["metrics_only_s"] * 1e3,
         "compile_s": comp["cold"]["first_run_s"],
@@ -729,6 +737,9 @@ def main(argv=None):
         ("mission step / ADRC step [x]", report["us_per_step_mission"] / report["us_per_step_single"]),
         ("one step, rigid-body plant, full logging [us] (<= 0.6)", report["us_per_step_rigid"]),
         ("rigid step / ADRC step [x]", report["us_per_step_rigid"] / report["us_per_step_single"]),
+        ("realistic sensors step / ADRC step [x]", report["us_per_step_sensors"] / report["us_per_step_single"]),
+        ("  the IMU's own cost / ADRC step [x]",
+         (report["us_per_step_sensors"] - report["us_per_step_sensing"]) / report["us_per_step_single"]),
         ("one step, rigid plant, 2-link arm + payload, full logging [us] (<= 0.6)", report["us_per_step_chain2"]),
         ("one step, rigid plant, 4-link arm + payload, full logging [us] (<= 1.0)", report["us_per_step_chain4"]),
         ("2-link arm step / rigid step [x]", report["us_per_step_chain2"] / report["us_per_step_rigid"]),

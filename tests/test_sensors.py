@@ -166,7 +166,8 @@ def imu_block(rate_hz=1000.0, **keys):
     return s.compile().sensors
 
 
-@njit(cache=True)
+# Not cached: numba's cache would keep the inlined sensors.imu of an earlier build of the package.
+@njit
 def _drive(sens, X, ACC, grav, out_rates, out_att):
     # X[k] the true state and ACC[k] its derivative at period k; the unit's rates and attitude out
     st = np.zeros(sensors_.NIMU_STATE)
@@ -314,6 +315,29 @@ def test_the_accelerometer_sees_the_tilt_of_gravity_in_pitch_and_under_yaw():
     # after t, a step's error decays as exp(-2 pi fc t)
     k = 500
     assert att[k, 1] - (-0.2) == pytest.approx(0.2 * math.exp(-2 * math.pi * fc * k * Tc), rel=0.02)
+    # the same attitude in flight on thrust alone (the plant's A_x, A_y, A_z directions, docs/model.md
+    # section 6): the accelerometer reads no tilt and the estimate goes level
+    phi, th, psi = 0.1, -0.2, 1.3
+    thrust = 9.81 / (math.cos(phi) * math.cos(th))  # holding altitude
+    ACC = np.zeros((n, 12))
+    ACC[:, 9] = thrust * (math.cos(phi) * math.sin(th) * math.cos(psi) + math.sin(phi) * math.sin(psi))
+    ACC[:, 11] = thrust * (math.cos(phi) * math.sin(th) * math.sin(psi) - math.sin(phi) * math.cos(psi))
+    ACC[:, 7] = thrust * math.cos(th) * math.cos(phi) - 9.81
+    X[0, 0], X[0, 2] = phi, th
+    att = drive(sens, X, ACC)[1]
+    assert abs(att[-1, 0]) < 1e-6 and abs(att[-1, 1]) < 1e-6
+
+
+def test_the_filters_error_from_the_gyros_white_noise_has_its_closed_form_spread():
+    # level and at rest, the accelerometer exact: the error is the gyro's white noise through
+    # tau / (1 + s tau), of variance N^2 tau / 2 (two-sided density N^2 over all frequencies)
+    N, fc, Tc, n = 1e-2, 0.5, 1e-3, 400_000
+    tau = 1.0 / (2.0 * math.pi * fc)
+    sens = imu_block(1.0 / Tc, gyro_noise_density=N, attitude="complementary", attitude_crossover_hz=fc)
+    att = drive(sens, np.zeros((n, 12)), np.zeros((n, 12)))[1]
+    # 400 s is 1250 correlation times tau: the std's relative error is about 1 / sqrt(2 * 625)
+    assert np.std(att[:, 0]) == pytest.approx(N * math.sqrt(tau / 2.0), rel=0.1)
+    assert np.std(att[:, 1]) == pytest.approx(N * math.sqrt(tau / 2.0), rel=0.1)
 
 
 def test_a_position_step_appears_exactly_its_latency_later_held_at_the_sensors_rate():
@@ -416,6 +440,12 @@ def test_the_paper_flight_on_realistic_sensors_stays_stable_and_close():
     a, b = channel_metrics(ideal), channel_metrics(real)
     for ch in a:
         print(ch, a[ch]["overshoot_pct"], b[ch]["overshoot_pct"], a[ch]["ise"], b[ch]["ise"])
-    est = real["theta_meas"] - real["theta"]
-    # the accelerometer reads thrust in the paper's sustained 5 deg tilt: the estimate creeps toward level
-    assert np.max(np.abs(est)) < math.radians(3.0)
+    for ch in ("yaw", "altitude"):  # the filter is on roll and pitch only
+        assert b[ch]["ise"] == pytest.approx(a[ch]["ise"], rel=0.01), ch
+    # In the paper's sustained 5 deg tilt the vehicle accelerates and the accelerometer reads mostly
+    # thrust, so the estimate creeps toward level: its error is bounded by the tilt low-passed over the run.
+    tau = 1.0 / (2.0 * math.pi * REALISTIC["attitude_crossover_hz"])
+    for q in ("phi", "theta"):
+        est = real[f"{q}_meas"] - real[q]
+        assert 0.005 < np.max(np.abs(est)) < np.max(np.abs(real[q])) * (1.0 - math.exp(-10.0 / tau)), q
+        assert np.max(np.abs(real[q])) < math.radians(15.0), q  # within the validity guard

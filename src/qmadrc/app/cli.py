@@ -1,5 +1,5 @@
-"""Command line: ``qmadrc simulate | figures | tune | assess | analyze | compare | animate | serve | scenario
-show|check``.
+"""Command line: ``qmadrc simulate | figures | tune | assess | analyze | compare | animate | serve | export-c |
+scenario show|check``.
 
 Exit codes: 0 done; 2 bad input (nothing written); 3 the simulation diverged (``simulate``
 writes the run up to it into ``<out>.diverged/``, leaving ``--out`` alone; the others write
@@ -792,6 +792,9 @@ def build_parser() -> argparse.ArgumentParser:
     from . import cli_campaign
 
     cli_campaign.register(sub)  # campaign
+    from . import cli_export
+
+    cli_export.register(sub)  # export-c
     return p
 
 

@@ -88,7 +88,8 @@ def columns(kind, arm: bool = False, mission: bool = False, measured: bool = Fal
     mission : bool
         The run flies a mission (the mission's columns).
     measured : bool
-        ``[sensors] log = true`` (the twelve ``<name>_meas`` columns).
+        ``[sensors] log = true``: what the controller reads, the references' slopes
+        (:func:`rate_columns`) and the twelve ``<name>_meas`` columns.
     chain : int
         The arm's links on the rigid plant (:func:`chain_links`): their columns after the arm's
         (:func:`qmadrc.rigid.chain_columns`).
@@ -98,8 +99,28 @@ def columns(kind, arm: bool = False, mission: bool = False, measured: bool = Fal
     tuple of str
     """
     arm_cols = (ARM_COLUMNS + (_rigid.chain_columns(chain) if chain else ())) if arm else ()
-    return (COLUMNS + arm_cols + (MISSION_COLUMNS if mission else ())
+    return (COLUMNS + arm_cols + (MISSION_COLUMNS if mission else ()) + (rate_columns(mission) if measured else ())
             + sensors_.columns(measured) + controllers.columns(controllers.name_of(kind)))
+
+
+def rate_columns(mission: bool = False) -> tuple:
+    """The references' slopes a run logs with ``[sensors] log = true``, before the measurements:
+    ``d<symbol>_ref`` per channel (rad/s, m/s; for a mission roll's and pitch's are 0, as the
+    attitude loop gets them), then for a mission ``vx_ref``, ``vy_ref`` (m/s). With the
+    ``<name>_ref`` and ``<name>_meas`` columns they are all a controller reads each period, so
+    that a log can be replayed through an exported controller (:mod:`qmadrc.control.export_c`);
+    a slope cannot be recovered exactly from the logged references.
+
+    Parameters
+    ----------
+    mission : bool
+        The run flies a mission.
+
+    Returns
+    -------
+    tuple of str
+    """
+    return tuple(f"d{s}_ref" for s in SYMBOLS) + (("vx_ref", "vy_ref") if mission else ())
 
 
 # Status codes returned by the kernel.
@@ -1039,7 +1060,8 @@ def _build(F: Features):
             XP[0, 0] = x[L.X]
             XP[1, 0] = x[L.Y]
         shaped = False
-        n_meas = 0
+        n_meas = 0  # the log's columns of what the controller reads: the references' slopes, the measurements
+        n_rate = 0
         if SENSING:
             shaped = sens.log or sens.delay.max() > 0 or sens.hold.max() > 1
             for i in range(12):
@@ -1049,10 +1071,13 @@ def _build(F: Features):
                 if noise[i] != 0.0:
                     shaped = True
             if sens.log:
-                n_meas = 12
+                n_rate = 6 if mission else 4
+                n_meas = 12 + n_rate
             srng[0] = np.uint64(sens.seed) ^ np.uint64(_STREAM2)
         xr = 0.0
         yr = 0.0
+        vxr = 0.0
+        vyr = 0.0
         leg = 0.0
         keep = W.keep
         lean = keep.shape[0] > 0
@@ -1215,8 +1240,14 @@ def _build(F: Features):
                     out[o, NCOL + n_arm + 1] = yr
                     out[o, NCOL + n_arm + 2] = leg
                 if SENSING and n_meas > 0:
+                    j = NCOL + n_arm + n_mis
+                    for ch in range(4):
+                        out[o, j + ch] = dr[ch]
+                    if n_rate > 4:
+                        out[o, j + 4] = vxr
+                        out[o, j + 5] = vyr
                     for i in range(12):
-                        out[o, NCOL + n_arm + n_mis + i] = ym[i]
+                        out[o, j + n_rate + i] = ym[i]
                 if KINDS and n_extra > 0:
                     ctl.log(kind, XC, extra)
                     for i in range(n_extra):

@@ -66,7 +66,7 @@ def refusals(scenario, cp) -> list[str]:
         out.append(f"controller.kind = {kind!r} is a plug-in kind (Python code): only the built-in kinds "
                    f"adrc, pd, pid and off are exported")
     if cp.P[L.ARM_ON] != 0.0 and cp.P[L.ARM_FF] != 0.0:
-        out.append("the arm's feed-forward (arm.feed_forward) changes the controller's model of the vehicle "
+        out.append("the arm's feed-forward (arm.feedforward) changes the controller's model of the vehicle "
                    "during the run from the arm's programme; the module's model is constant (set the "
                    "feed-forward off to export)")
     if cp.C[base.C_MIS_ON] != 0.0 and _mis_every(cp.C) < 1:

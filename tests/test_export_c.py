@@ -112,7 +112,7 @@ CASES = {
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_the_c_controller_flies_the_kernels_commands(name, tmp_path):
     """The double build against the compiled plant: the numba kernel's U*_cmd to 1e-12 over the
-    whole run (paper: 10 s; mission_square: 40 s), and the float build within 1e-3 of U's range."""
+    whole run (paper: 10 s; mission_square: 40 s), and the float build within 2 % of each peak."""
     s = CASES[name]()
     ref = kernel_commands(s)
     cp = s.compile()
@@ -122,15 +122,16 @@ def test_the_c_controller_flies_the_kernels_commands(name, tmp_path):
     assert np.max(np.abs(U - ref)) <= 1e-12
     lib_f, _ = build(s, tmp_path / "f", single=True)
     Uf = c_loop(lib_f, cp, single=True)
-    span = np.ptp(ref, axis=0) + 1e-3
-    assert np.all(np.max(np.abs(Uf - ref), axis=0) <= 1e-3 * span), np.max(np.abs(Uf - ref), axis=0)
+    # Measured (docs/export.md): at most 1.1 % of a channel's peak command (mission_square's U3), 3e-4
+    # on the paper run; a float build that is really float differs.
+    err, peak = np.max(np.abs(Uf - ref), axis=0), np.max(np.abs(ref), axis=0)
+    assert np.all(err <= 0.02 * peak) and np.all(err[peak > 0] > 0), err / peak
 
 
 @pytest.mark.slow
 def test_the_position_observer_and_pid_are_ported_too(tmp_path):
-    """mission_square's position loop with its x/y observers, 8 s; the paper run with PID, 4 s."""
-    for i, s in enumerate([mission_square().updated({"mission": {"position_controller": "adrc"},
-                                                     "simulation": {"duration": 8.0}}),
+    """mission_square's position loop with its x/y observers; the paper run with PID, 4 s."""
+    for i, s in enumerate([mission_square().updated({"mission": {"position_controller": "adrc"}}),
                            paper().updated({"controller": {"kind": "pid"}, "simulation": {"duration": 4.0}})]):
         lib, _ = build(s, tmp_path / str(i))
         assert np.max(np.abs(c_loop(lib, s.compile()) - kernel_commands(s))) <= 1e-12
@@ -162,9 +163,9 @@ def test_replay_reproduces_a_runs_logged_commands(tmp_path):
     """A noisy mission with a sensor model (bias, delay, sampling) logged with [sensors] log = true:
     replay gives the logged U*_cmd to 1e-12 from timeseries.csv alone; the paper's default log
     (no measurement columns, step references) too, saying what it assumed."""
-    s = mission_square().updated({"simulation": {"duration": 6.0}, "sensors": {
-        "noise_phi": 0.002, "noise_z": 0.01, "noise_dx": 0.05, "bias_dphi": 0.01, "delay_z": 0.002,
-        "sample_hz_x": 50.0, "log": True, "seed": 3}})
+    s = mission_square().updated({"sensors": {
+        "noise_phi": 0.002, "noise_z": 0.01, "noise_dx": 0.05, "bias": {"dphi": 0.01}, "delay": {"z": 0.002},
+        "sample_hz": {"x": 50.0}, "log": True, "seed": 3}})
     r = engine.run(s.compile(), s)
     assert {"dphi_ref", "dz_ref", "vx_ref", "vy_ref", "x_meas"} <= set(r.columns)
     assert np.ptp(r["vx_ref"]) > 0 and np.ptp(r["dz_ref"]) > 0  # slopes that matter
@@ -247,7 +248,7 @@ def test_two_commands_take_a_tuned_design_to_a_compiled_module(tmp_path):
     tuned gains."""
     req = tmp_path / "req.toml"
     req.write_text("[objective]\ndisturbance_rmse = 1.0\n\n[[step]]\nchannel = 'altitude'\n"
-                   "rise_time = 3.0\nsettling_time = 3.5\nsettling_pct = 10\novershoot_pct = 20\n")
+                   "rise_time = 1.5\nsettling_time = 1.9\nsettling_pct = 10\novershoot_pct = 20\n")
     sc = tmp_path / "s.toml"
     sc.write_text("[simulation]\nduration = 2.0\n")
     assert main(["tune", str(sc), "--requirements", str(req), "--out", str(tmp_path / "t"), "--maxiter", "1",

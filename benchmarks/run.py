@@ -21,7 +21,9 @@ Everything is measured in this one run on this machine, baselines included:
 - campaigns (issue 12): 10,000 members x 10 s metrics only, locally and on a two-process Dask
   LocalCluster, and the peak memory at 1,000 and at 10,000 members (``--campaigns`` for only these);
 - the browser page's latencies (issue 14, benchmarks/web_latency.py; ``--web`` for only these): a slider
-  step in headless Chromium until the next painted frame, against a bare run of the same design.
+  step in headless Chromium until the next painted frame, against a bare run of the same design;
+- the exported C controller's step (issue 29, ``qmadrc export-c``; ``--c-step`` for only these): ns per
+  step of the paper's four channels and the mixer, timed in C with clock_gettime, double and float.
 
 Each report records the environment it ran in (``environment``). ``--fresh-venv`` runs in a new
 virtual environment holding only what ``pip install .`` brings (the README's quick start; the extras
@@ -604,6 +606,85 @@ def _campaign_table(c: dict) -> list:
     return rows
 
 
+C_BENCH = r"""
+#define _POSIX_C_SOURCE 199309L /* clock_gettime under -std=c99 */
+#include "qmadrc_controller.h"
+#include <stdio.h>
+#include <stdlib.h>
+#include <math.h>
+#include <time.h>
+#define NTAB 1000
+int main(int argc, char **argv)
+{
+    static qmadrc_real tab[NTAB][12];
+    long n = argc > 1 ? atol(argv[1]) : 1000000L, k, j;
+    int i, rep;
+    qmadrc_state s;
+    qmadrc_output o;
+    qmadrc_real r[4] = {0.0872664626, 0.0872664626, 0.0872664626, 5.0}, dr[4] = {0, 0, 0, 0};
+    double best = 1e300, sink = 0.0;
+    /* Measurements along a hover with small attitude swings, made before the clock starts. */
+    for (k = 0; k < NTAB; k++) {
+        double a = 6.283185307179586 * (double)k / NTAB;
+        for (i = 0; i < 12; i++)
+            tab[k][i] = (qmadrc_real)(0.05 * sin(a + i));
+        tab[k][6] = (qmadrc_real)(1.0 + 0.5 * sin(a));
+    }
+    for (rep = 0; rep < 5; rep++) {
+        struct timespec t0, t1;
+        double ns;
+        qmadrc_init(&s, tab[0]);
+        clock_gettime(CLOCK_MONOTONIC, &t0);
+        for (k = 0, j = 0; k < n; k++) {
+            qmadrc_step(&s, tab[j], r, dr, NULL, &o);
+            sink += (double)o.U_cmd[0];
+            if (++j == NTAB) /* (not k % NTAB: a division per step would be timed with the step) */
+                j = 0;
+        }
+        clock_gettime(CLOCK_MONOTONIC, &t1);
+        ns = ((double)(t1.tv_sec - t0.tv_sec) * 1e9 + (double)(t1.tv_nsec - t0.tv_nsec)) / (double)n;
+        if (ns < best)
+            best = ns;
+    }
+    printf("%.6f %g\n", best, sink);
+    return 0;
+}
+"""
+
+
+def c_step_time(n: int = 2_000_000) -> dict:
+    """The exported controller's step (qmadrc export-c, the paper's ADRC, four channels and the
+    mixer), timed in C with clock_gettime over ``n`` steps, best of 5, compiled
+    ``cc -std=c99 -O2``; double and float builds (ns per step). Skipped without ``cc``."""
+    import shutil
+
+    cc = shutil.which("cc")
+    if cc is None:
+        return {"skipped": "no C compiler (cc)"}
+    from qmadrc.control import export_c
+    from qmadrc.scenario import paper
+
+    out = {"n": n, "flags": "-std=c99 -O2"}
+    with tempfile.TemporaryDirectory() as d:
+        d = Path(d)
+        export_c.export(paper(), d)
+        (d / "bench.c").write_text(C_BENCH)
+        for tag, single in (("double", 0), ("float", 1)):
+            exe = d / f"bench_{tag}"
+            subprocess.run([cc, "-std=c99", "-O2", f"-DQMADRC_FLOAT={single}", "-o", str(exe), str(d / "bench.c"),
+                            str(d / "qmadrc_controller.c"), "-lm"], check=True)
+            res = subprocess.run([str(exe), str(n)], capture_output=True, text=True, check=True)
+            out[f"{tag}_ns"] = float(res.stdout.split()[0])
+    return out
+
+
+def _c_step_table(c: dict) -> list:
+    if "skipped" in c:
+        return []
+    return [("C controller step, 4 channels + mixer, double [ns] (<= 100)", c["double_ns"]),
+            ("C controller step, 4 channels + mixer, float [ns]", c["float_ns"])]
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="smaller batches and a shorter reference run (< 1 min)")
@@ -611,6 +692,7 @@ def main(argv=None):
     ap.add_argument("--campaigns", action="store_true", help="only the campaign rows (issue 12)")
     ap.add_argument("--compile", action="store_true", help="only the first-run (compile) rows")
     ap.add_argument("--web", action="store_true", help="only the browser page's latencies (issue 14)")
+    ap.add_argument("--c-step", action="store_true", help="only the exported C controller's step time (issue 29)")
     ap.add_argument("--speedups", action="store_true",
                     help="only the start-up tricks' worth: QMADRC_SPEEDUPS=1 / 0 / the release, side by side")
     ap.add_argument("--baseline", default=BASELINE, help="git commit the waits are compared with")
@@ -633,6 +715,7 @@ def main(argv=None):
             (args.campaigns, "campaigns", "campaigns", campaigns, _campaign_table),
             (args.compile, "compile", "compile (fresh processes)", compile_times, _compile_table),
             (args.web, "web", "the browser page's latencies", web.measure, web.table),
+            (args.c_step, "c_step", "the exported C controller's step", c_step_time, _c_step_table),
             (args.speedups, "speedups", "the start-up tricks, on / off / the release", speedups_switch,
              _speedups_table)):
         if flag:  # only these rows, merged into the report file
@@ -674,6 +757,8 @@ def main(argv=None):
     camp = campaigns(1000 if quick else 10_000)
     print("the browser page's latencies ...", flush=True)
     page = web.measure(10 if quick else web.CHANGES)
+    print("the exported C controller's step ...", flush=True)
+    cstep = c_step_time(500_000 if quick else 2_000_000)
 
     steps = single["steps"]
     best_batch = max((r for r in batch if r["n"] >= 100), key=lambda r: r["steps_per_s"])
@@ -708,6 +793,7 @@ def main(argv=None):
         "campaigns": camp,
         "web": page,
         "tuner_run_cpu_ms": reqcost,
+        "c_step": cstep,
     }
     Path(args.out).write_text(json.dumps(report, indent=2))
 
@@ -737,7 +823,7 @@ def main(argv=None):
         ("  the same on every 5th sample (before issue 17) [ms cpu]", reqcost["every_5th_ms"]),
         ("  the same without requirements (metrics only) [ms cpu]", reqcost["none_ms"]),
         ("paper run, metrics only [ms]", report["paper_run_metrics_only_ms"]),
-    ] + _compile_table(comp)
+    ] + _c_step_table(cstep) + _compile_table(comp)
     for n in ns:
         for c in cores:
             rows.append((f"batch N={n}, {c} core(s) [M steps/s]", by[(n, c)] / 1e6))

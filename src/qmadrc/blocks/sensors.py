@@ -21,7 +21,8 @@ is measured exactly):
 
 Rates are the Euler-angle rates of the state (the quantities Eq. 11 integrates), as the paper's
 controllers use them; a body-rate gyro reads the same to first order in the tilt.
-``log = true`` logs the twelve measurements beside the true state (columns ``<name>_meas``).
+``log = true`` logs the twelve measurements beside the true state (columns ``<name>_meas``), and
+the references' slopes before them (``engine.rate_columns``): what a controller reads, for a replay.
 
 Reads: the scenario's ``[sensors]`` and ``[[fault]]`` tables. Writes: :class:`SensorBlock`.
 """
@@ -143,7 +144,8 @@ SENSORS_TABLE = Table("sensors", [_noise_key(s) for s in CHANNEL_SIGNALS] + [
     _per_signal("delay", 0.0, 10.0, "transport delay per quantity, s, a whole number of control periods",
                 {"z": 0.005}),
     Key("log", False, lambda k, v, cur: flag(k, v), check=flag,
-        doc="log the twelve measurements beside the true state (columns <name>_meas)"),
+        doc="log what the controller reads: the twelve measurements beside the true state (columns "
+            "<name>_meas) and the references' slopes (d<symbol>_ref; vx_ref, vy_ref with a mission)"),
 ])
 
 

@@ -44,7 +44,7 @@ def cmd_export_c(args) -> int:
     with staged(args.out, args.force) as tmp:
         for name, text in texts.items():
             (tmp / name).write_text(text)
-    print(f"wrote {args.out}/{', '.join(texts)} (controller {scenario.controller.kind}, "
+    print(f"wrote {args.out.rstrip('/')}/{', '.join(texts)} (controller {scenario.controller.kind}, "
           f"{scenario.controller.rate_hz:g} Hz); build: cc -std=c99 -O2 -o replay replay.c "
           f"qmadrc_controller.c -lm", file=sys.stderr, flush=True)
     return 0

@@ -29,7 +29,8 @@ together (a GPS-like position sensor). docs/model.md section 9a has the equation
 
 Rates are the Euler-angle rates of the state (the quantities Eq. 11 integrates), as the paper's
 controllers use them; a body-rate gyro reads the same to first order in the tilt.
-``log = true`` logs the twelve measurements beside the true state (columns ``<name>_meas``).
+``log = true`` logs the twelve measurements beside the true state (columns ``<name>_meas``), and
+the references' slopes before them (``engine.rate_columns``): what a controller reads, for a replay.
 
 Reads: the scenario's ``[sensors]`` and ``[[fault]]`` tables. Writes: :class:`SensorBlock`.
 """
@@ -168,7 +169,8 @@ SENSORS_TABLE = Table("sensors", [_noise_key(s) for s in CHANNEL_SIGNALS] + [
     _per_signal("delay", 0.0, 10.0, "transport delay per quantity, s, a whole number of control periods",
                 {"z": 0.005}),
     Key("log", False, lambda k, v, cur: flag(k, v), check=flag,
-        doc="log the twelve measurements beside the true state (columns <name>_meas)"),
+        doc="log what the controller reads: the twelve measurements beside the true state (columns "
+            "<name>_meas) and the references' slopes (d<symbol>_ref; vx_ref, vy_ref with a mission)"),
     # The inertial unit and the position sensor (docs/model.md section 9a).
     number_key("gyro_noise_density", 0.0, lo=0.0, hi=1.0,
                doc="gyro angle random walk N on dphi, dtheta, dpsi, rad/s/sqrt(Hz) (white; per sample std "

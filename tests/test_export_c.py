@@ -18,6 +18,8 @@ from qmadrc.app.cli import main
 from qmadrc.blocks.channels import STATE
 from qmadrc.config.scenario import Scenario, mission_square, paper
 from qmadrc.control import export_c
+from qmadrc.blocks import _layout as L
+from qmadrc.model import actuators
 from qmadrc.model.plant import rk4_step, rk4_step_no_arm
 from qmadrc.sim import engine
 
@@ -60,7 +62,9 @@ def c_loop(lib, cp, single: bool = False):
     arr = real * 12
     vec = real * 4
     st, out = State(), Output()
-    P = cp.P
+    P = cp.P.copy()  # the rotor dynamics keep their speeds in it
+    act = P[L.ACT_ON] != 0.0
+    abuf, wc, eff = np.zeros((actuators.MAX_DELAY_PERIODS + 1, 4)), np.zeros(4), np.zeros(4)
     x = cp.x0.copy()
     K = np.zeros(12)
     u5 = np.zeros(5)
@@ -91,7 +95,11 @@ def c_loop(lib, cp, single: bool = False):
         U[k] = out.U_cmd[:]
         u5[:4] = out.U[:]
         u5[4] = out.omega_r
+        if act:  # the module's rotor speeds through the vehicle's motors ([actuators])
+            actuators.command(k, P, np.array(out.omega[:]), abuf, wc)
         for j in range(n_sub):
+            if act:
+                actuators.advance(t + j * h, P, wc, h, u5, eff)
             step(t + j * h, x, u5, P, h, K)
     return U
 
@@ -130,8 +138,12 @@ def test_the_c_controller_flies_the_kernels_commands(name, tmp_path):
 
 @pytest.mark.slow
 def test_the_position_observer_and_pid_are_ported_too(tmp_path):
-    """mission_square's position loop with its x/y observers; the paper run with PID, 4 s."""
+    """mission_square's position loop with its x/y observers (also at 50 Hz, on motors with a lag and
+    a delay); the paper run with PID, 4 s."""
+    slow_outer = {"mission": {"position_controller": "adrc", "position_rate_hz": 50.0},
+                  "actuators": {"motor_time_constant": 0.02, "delay_periods": 1}}
     for i, s in enumerate([mission_square().updated({"mission": {"position_controller": "adrc"}}),
+                           mission_square().updated(slow_outer),
                            paper().updated({"controller": {"kind": "pid"}, "simulation": {"duration": 4.0}})]):
         lib, _ = build(s, tmp_path / str(i))
         assert np.max(np.abs(c_loop(lib, s.compile()) - kernel_commands(s))) <= 1e-12

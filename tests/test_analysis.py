@@ -246,7 +246,9 @@ def test_the_loops_at_a_time_are_those_of_the_vehicle_frozen_as_it_is_then():
     assert frozen.vehicle.Ixx == pytest.approx(op["Ixx"]) and frozen.vehicle.Ixx > s.vehicle.Ixx
     at15, same, at0 = analysis.all_margins(s, at=15.0), analysis.all_margins(frozen), analysis.all_margins(s)
     for ch in at15:
-        assert at15[ch] == pytest.approx(same[ch], rel=1e-9), ch
+        assert {k for k, v in at15[ch].items() if v is None} == {k for k, v in same[ch].items() if v is None}
+        assert ({k: v for k, v in at15[ch].items() if v is not None}
+                == pytest.approx({k: v for k, v in same[ch].items() if v is not None}, rel=1e-9)), ch
     # t = 0 is another state: 15 times the roll inertia at 15 s leaves 5.7 deg of phase margin.
     assert at0["roll"]["phase_margin_deg"] > 50.0 > 10.0 > at15["roll"]["phase_margin_deg"]
     assert analysis.operating_point(s, 0.0)["altitude_m"] == 0.0  # on the ground, where the profile starts
@@ -353,3 +355,54 @@ def test_an_unstable_loop_has_no_delay_margin_and_the_engine_linearisation_says_
     e = np.abs(d["phi"] - d["phi_ref"])
     early, late = e[(d["t"] >= 11) & (d["t"] < 13)].max(), e[(d["t"] >= 17) & (d["t"] < 20)].max()
     assert late < 0.5 * early
+
+
+# --- the actuator in the loop, and the margins measured through the nonlinear loop -------------
+
+LAGGED = {"actuators": {"motor_time_constant": 0.03, "delay_periods": 1}}
+
+
+@pytest.mark.parametrize("extra", [{}, LAGGED], ids=["instant rotors", "30 ms lag, 1 period delay"])
+@pytest.mark.parametrize("channel", ["roll", "altitude"])
+def test_sine_injection_through_the_nonlinear_loop_measures_the_predicted_margins(extra, channel):
+    """A sine added between the controller and the rotors of the nonlinear loop (mixer, motor lag
+    and delay as states of the plant, drag, CoM coupling, G(z)) gives L = -U / (U + D): its phase
+    at the predicted crossover and its gain at the predicted phase crossover are the engine
+    linearisation's margins (measured within 0.07 deg and 0.03 dB; the issue asks 2 deg, 0.5 dB)."""
+    from qmadrc.scenario import paper_corrected
+
+    s = paper_corrected().updated(extra)
+    v = analysis.verify_margins(s, channel)
+    _, pm_engine, pm_meas = v["phase_margin_deg"]
+    _, gm_engine, gm_meas = v["gain_margin_db"]
+    assert abs(pm_meas - pm_engine) < 0.25
+    assert abs(gm_meas - gm_engine) < 0.1
+
+
+def test_the_motor_lag_and_the_delay_cost_the_margins_the_tuner_sees_too():
+    from qmadrc.scenario import paper_corrected
+
+    base, lagged = paper_corrected(), paper_corrected().updated(LAGGED)
+    m0 = analysis.margins(analysis.loops(base)["roll"])
+    m1 = analysis.margins(analysis.loops(lagged)["roll"])
+    assert m1["phase_margin_deg"] < m0["phase_margin_deg"] - 20.0  # 58.4 -> 30.6 deg
+    assert m1["gain_margin_db"] < m0["gain_margin_db"] - 1.0
+    # the tuner's fast margins (analysis.design_margins) see the same loop
+    d = analysis.design_margins(lagged, "roll")
+    assert d["phase_margin_deg"] == pytest.approx(m1["phase_margin_deg"], abs=0.1)
+    assert d["gain_margin_db"] == pytest.approx(m1["gain_margin_db"], abs=0.05)
+    # an extra --delay of one period and delay_periods = 1 are the same loop
+    mA = analysis.margins(analysis.loops(paper_corrected(), delay=0.001)["roll"])
+    mB = analysis.margins(analysis.loops(paper_corrected().updated({"actuators": {"delay_periods": 1}}))["roll"])
+    assert mA["phase_margin_deg"] == pytest.approx(mB["phase_margin_deg"], abs=1e-9)
+
+
+def test_cli_verify_prints_the_measured_margins_and_refuses_a_delay(tmp_path, capsys):
+    out = tmp_path / "v"
+    assert main(["analyze", "--preset", "paper-corrected", "--verify", "--no-figures", "--out", str(out)]) == 0
+    report = json.loads((out / "margins.json").read_text())
+    assert set(report["verified"]) == {"note", "roll", "pitch", "yaw", "altitude"}
+    assert "measured by sine injection" in capsys.readouterr().out
+    bad = tmp_path / "bad"
+    assert main(["analyze", "--verify", "--delay", "0.002", "--no-figures", "--out", str(bad)]) == 2
+    assert not bad.exists()

@@ -424,6 +424,17 @@ def cmd_analyze(args) -> int:
         limit = analysis.gyro_stability_limit(scenario, at=args.at)
         report["roll_pitch_gyro"] = {"omega_r_limit_rad_s": limit, "Jr": scenario.vehicle.Jr,
                                      "note": "smallest |Omega_r| at which the coupled roll-pitch loop is unstable"}
+    verified = None
+    if getattr(args, "verify", False):
+        if args.delay or args.at:
+            raise ScenarioError("--verify measures the scenario's own loop at the start: not with --delay or --at "
+                                "(put a delay in [actuators] delay_periods instead)")
+        if scenario.mission is not None:
+            raise ScenarioError("--verify measures the inner loops in hover: not with a [mission]")
+        _say("measuring the margins by sine injection through the nonlinear loop ...")
+        verified = {ch: analysis.verify_margins(scenario, ch) for ch in lps}
+        report["verified"] = {"note": "(double integrator, engine linearisation, measured by sine injection)",
+                              **verified}
     report["scenario"] = scenario.to_dict()
     with staged(args.out, args.force) as tmp:
         (tmp / "margins.json").write_text(json.dumps(report, indent=2))
@@ -449,6 +460,12 @@ def cmd_analyze(args) -> int:
         print(f"{ch:<9} {f(m['gain_margin_db']):>8} {f(m['phase_margin_deg']):>9} "
               f"{delay_cell(m):>13} {f(m['crossover_rad_s']):>10} "
               f"{f(m['bandwidth_rad_s']):>10} {f(m['sensitivity_peak']):>7} {f(m['noise_gain'], 1, '{:.4g}'):>11}")
+    if verified:
+        print("margins predicted (double integrator / engine linearisation) and measured by sine injection:")
+        print(f"{'channel':<9} {'PM [deg]':>26} {'GM [dB]':>26}")
+        for ch, v in verified.items():
+            cells = [" / ".join(f(x) for x in v[k]) if v[k] else "-" for k in ("phase_margin_deg", "gain_margin_db")]
+            print(f"{ch:<9} {cells[0]:>26} {cells[1]:>26}")
     for ch, m in margins.items():
         if not m["closed_loop_stable"]:
             eng = m.get("engine_closed_loop_stable")
@@ -772,6 +789,9 @@ def build_parser() -> argparse.ArgumentParser:
     an.add_argument("--at", type=float, default=0.0, metavar="TIME",
                     help="analyse the vehicle, arm and payloads as they are at this time of the scenario, s "
                          "(0 <= TIME <= simulation.duration; default 0, the start)")
+    an.add_argument("--verify", action="store_true",
+                    help="measure each channel's margins by sine injection through the nonlinear loop (a few "
+                         "seconds of simulation per channel) beside the predicted ones")
     an.add_argument("--no-figures", action="store_true")
     an.add_argument("--force", action="store_true")
     an.set_defaults(func=cmd_analyze)

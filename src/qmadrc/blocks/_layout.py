@@ -193,6 +193,11 @@ PLANT: tuple[Slot, ...] = (
     Slot("ACT_C1", doc="mean of exp(-t/tau) over a step"),
     Slot("ACT_C2", doc="mean of exp(-2t/tau) over a step"),
     Slot("ACT_W", 4, unit="rad/s", kind="state", doc="the four rotor speeds (NaN: before the first period)"),
+    # --- a sine at the plant's input, unseen by the controller (qmadrc.analysis.sine_injection) ---
+    Slot("PROBE_ON", type="switch", doc="1: the probe's sine is added to the input the rotors are asked for"),
+    Slot("PROBE_IN", type="count", doc="the input it is added to (0..3: U1..U4)"),
+    Slot("PROBE_AMP", unit="N or N m", doc="its amplitude"),
+    Slot("PROBE_W", unit="rad/s", doc="its angular frequency"),
 )
 
 

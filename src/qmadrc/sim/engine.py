@@ -489,7 +489,7 @@ def diverged(x, lim):
 
 
 Scratch = namedtuple("Scratch", "TS wv nrm trng y_last S XP Pxy Gxy pos K xh y ytr r dr b fh yh ft Ucmd Ua omega u5 "
-                                 "XC extra ptr rng A g ib ptr_end row keep ym held dbuf draw srng abuf wc eff imu irng xs")
+                                 "XC extra ptr rng A g ib ptr_end row keep ym held dbuf draw srng abuf wc eff imu irng xs Upr Wpr Uapr")
 Scratch.__doc__ = """The closed loop's scratch arrays (:func:`scratch`): its working memory.
 
 Channel order is roll, pitch, yaw, altitude; state order phi, dphi, theta, dtheta, psi, dpsi, z,
@@ -583,6 +583,9 @@ irng : ndarray of uint64, shape (1,)
     The third noise stream (the inertial unit's).
 xs : ndarray, shape (12,)
     The state as the inertial unit senses it (gyro rates, estimated attitude).
+Upr, Wpr, Uapr : ndarray, shape (4,)
+    With the plant-input probe on (:func:`qmadrc.analysis.sine_injection`): the inputs asked of
+    the rotors, their speeds and the inputs they give.
 """
 
 
@@ -639,7 +642,7 @@ def _scratch(width, keep, delay):
                    held=np.zeros(12), dbuf=np.zeros((12, max(delay, 1))), draw=np.zeros(12),
                    srng=np.zeros(1, dtype=np.uint64), abuf=np.zeros((_act.MAX_DELAY_PERIODS + 1, 4)),
                    wc=np.zeros(4), eff=np.zeros(4), imu=np.zeros(_NIMU_STATE), irng=np.zeros(1, dtype=np.uint64),
-                   xs=np.zeros(12))
+                   xs=np.zeros(12), Upr=np.zeros(4), Wpr=np.zeros(4), Uapr=np.zeros(4))
 
 
 scratch_compiled = njit(cache=True, error_model="numpy")(_scratch)
@@ -792,7 +795,7 @@ class Features:
         sampling, delay, the measurements' log).
     actuators : bool, default True
         Rotor dynamics (:mod:`qmadrc.model.actuators`: motor lag, slew limit, command delay,
-        quantisation).
+        quantisation) and the plant-input probe of :func:`qmadrc.analysis.sine_injection`.
     """
 
     arm: bool = True
@@ -836,7 +839,7 @@ class Features:
                    rigid=bool(P[L.RIGID_ON] != 0.0), mission=bool(C[C_MIS_ON] != 0.0), metrics=bool(metrics),
                    kinds=int(C[C_KIND]) not in (_adrc_kind.CODE, _off_kind.CODE),
                    sensors=sens is not None and (sens.shaped or bool(sens.log)),
-                   actuators=bool(P[L.ACT_ON] != 0.0))
+                   actuators=bool(P[L.ACT_ON] != 0.0 or P[L.PROBE_ON] != 0.0))
 
 
 ALL = Features()
@@ -1074,6 +1077,9 @@ def _build(F: Features):
         A, g, ib, ptr_end = W.A, W.g, W.ib, W.ptr_end
         ym, held, dbuf, draw, srng = W.ym, W.held, W.dbuf, W.draw, W.srng
         abuf, wc, eff = W.abuf, W.wc, W.eff
+        Upr, Wpr, Uapr = W.Upr, W.Wpr, W.Uapr
+        probe = P[L.PROBE_ON] != 0.0
+        probe_in = int(P[L.PROBE_IN])
         imu_on = SENSING and sens.imu[_IMU_ON] != 0.0
         if WIND and turb:
             # a stream of its own, apart from the sensor noise's even when the two seeds are equal
@@ -1261,14 +1267,21 @@ def _build(F: Features):
                 info[INFO_TIME] = t
                 return DIVERGED
             wr = mix(Ucmd, P, omega, Ua)
+            wp, up = omega, Ua  # the rotor speeds and inputs the plant is given
+            if ACT and probe:  # a sine at the plant's input that the controller does not know of (Ua stays its own)
+                for i in range(4):
+                    Upr[i] = Ua[i]
+                Upr[probe_in] += P[L.PROBE_AMP] * math.sin(P[L.PROBE_W] * t)
+                wr = mix(Upr, P, Wpr, Uapr)
+                wp, up = Wpr, Uapr
             if ACT and act:  # the rotors follow their command (the plant's input is set per RK4 step below)
-                _act.command(k, P, omega, abuf, wc)
+                _act.command(k, P, wp, abuf, wc)
             else:
                 for i in range(4):
-                    u5[i] = Ua[i]
+                    u5[i] = up[i]
                 u5[4] = wr
                 if FAULTS and rotor_fault:  # the plant gets what the rotors give; the controller keeps its belief Ua
-                    faults.rotor_inputs(t, omega, P, u5)
+                    faults.rotor_inputs(t, wp, P, u5)
             if KINDS:
                 ctl.after(kind, C, XC, ym, r, dr, Ucmd, Ua, b, Tc)
             logging = log_every > 0 and k % log_every == 0

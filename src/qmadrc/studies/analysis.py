@@ -33,7 +33,7 @@ sensitivity ``S``, the complementary sensitivity ``T``, the noise-to-input trans
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -44,7 +44,8 @@ from ..errors import ScenarioError
 
 MARGIN_KEYS = ("gain_margin_db", "phase_margin_deg", "delay_margin_s", "crossover_rad_s", "bandwidth_rad_s",
                "sensitivity_peak", "noise_gain", "closed_loop_stable", "closed_loop_pole_max",
-               "engine_closed_loop_stable", "engine_closed_loop_pole_max")
+               "engine_closed_loop_stable", "engine_closed_loop_pole_max", "engine_gain_margin_db",
+               "engine_phase_margin_deg", "engine_crossover_rad_s")
 
 
 def _ct():
@@ -85,6 +86,8 @@ class Loop:
     engine_loop : control.StateSpace or None, default None
         The same controller closed around the engine's own equations linearised at the
         operating point; None when not built.
+    engine_L : control.StateSpace or None, default None
+        Its loop gain (the controller in series with that linearised plant).
     """
 
     channel: str
@@ -101,6 +104,7 @@ class Loop:
     # The same controller closed around the engine's own equations linearised at the operating
     # point (see :func:`engine_closed_loop`); None when not built.
     engine_loop: object = None
+    engine_L: object = None
 
 
 def gains_at_hover(scenario, at: float = 0.0, cp=None):
@@ -439,7 +443,8 @@ def loops(scenario, delay: float = 0.0, at: float = 0.0, cp=None) -> dict:
         Dist = ct.series(S, _plant(1.0, Tc, 0))  # an acceleration disturbance through 1/s^2 (sampled)
         eng = _engine_plant(cp, at, i, d, states=Cfb is None, tau=tau)
         E = ct.feedback(eng, Kfb if Cfb is None else Cfb)
-        out[ch] = Loop(ch, Tc, float(b[i]), float(bt[i]), ctrl, P, Lsys, S, T, N, Dist, E)
+        out[ch] = Loop(ch, Tc, float(b[i]), float(bt[i]), ctrl, P, Lsys, S, T, N, Dist, E,
+                       ct.series(eng, Kfb if Cfb is None else Cfb))
     return out
 
 
@@ -559,7 +564,10 @@ def margins(loop: Loop) -> dict:
     poles) say whether the loop analysed is stable; with ``loop.engine_loop``,
     ``engine_closed_loop_stable`` and ``engine_closed_loop_pole_max`` say the same of the
     controller closed around the engine's own equations linearised at that state (its CoM
-    coupling, drag), which the double-integrator model leaves out.
+    coupling, drag), which the double-integrator model leaves out; with ``loop.engine_L``,
+    ``engine_gain_margin_db``, ``engine_phase_margin_deg`` and ``engine_crossover_rad_s`` are that
+    loop's margins (what a sine injection through the nonlinear loop measures,
+    :func:`verify_margins`).
 
     Parameters
     ----------
@@ -569,7 +577,8 @@ def margins(loop: Loop) -> dict:
     Returns
     -------
     dict
-        The keys of :data:`MARGIN_KEYS` (the two ``engine_`` ones only with ``loop.engine_loop``).
+        The keys of :data:`MARGIN_KEYS` (the ``engine_`` ones only with ``loop.engine_loop`` and
+        ``loop.engine_L``).
     """
     import warnings
 
@@ -625,6 +634,10 @@ def margins(loop: Loop) -> dict:
         ep = _pole_max(loop.engine_loop, loop.Tc)
         out["engine_closed_loop_stable"] = bool(ep < 1.0)
         out["engine_closed_loop_pole_max"] = ep
+    if loop.engine_L is not None:
+        em = margins(replace(loop, L=loop.engine_L, engine_loop=None, engine_L=None))
+        for k in ("gain_margin_db", "phase_margin_deg", "crossover_rad_s"):
+            out[f"engine_{k}"] = em[k]
     return out
 
 
@@ -890,3 +903,135 @@ def _ss_of(Phi, Gam, kp, kd, b, Tc):
     A = Phi @ Ac - G0 @ K @ Ac
     By = Phi @ Lc - G0 @ K @ Lc + G1
     return ct.ss(A, np.hstack([By, G0 * kp]), -(K @ Ac) / b, np.hstack([-(K @ Lc) / b, [[kp / b]]]), Tc)
+
+
+# --- the margins measured through the nonlinear loop (sine injection) ---------------------------
+
+
+def sine_injection(scenario, channel: str, omega: float, amplitude: float | None = None,
+                   cycles: int = 12, settle: float = 6.0) -> complex:
+    """The loop gain ``L(e^{j omega Tc})`` of one channel measured through the nonlinear closed loop,
+    as a flight-test engineer measures it: a sine ``d`` added to the channel's input between the
+    controller and the rotors (the controller does not know of it; its own command ``u`` stays
+    what its observer is fed), the loop in hover at the scenario's altitude set-point, then
+    ``L = -U / (U + D)`` from the discrete Fourier transforms at ``omega`` over whole cycles.
+
+    Everything the scenario's plant has runs (the mixer, ``[actuators]``' lag, delay, slew limit and
+    quantiser, the plant's couplings); its sinusoidal wind is switched off (the probe is the only
+    sine) and the set-points are held (roll, pitch, yaw 0, the altitude's), so what the DFT
+    sees at ``omega`` is the loop's answer to the probe.
+
+    Parameters
+    ----------
+    scenario : qmadrc.scenario.Scenario
+        The scenario (its vehicle, controller, sensors and actuators).
+    channel : str
+        One of roll, pitch, yaw, altitude.
+    omega : float
+        The probe's angular frequency, rad/s (below the Nyquist frequency ``pi rate_hz``).
+    amplitude : float, optional
+        The probe's amplitude, N (altitude) or N m; default 2 % of the channel's input at full
+        differential speed, small enough for the rotors not to saturate.
+    cycles : int, default 12
+        Whole cycles in the DFT's window.
+    settle : float, default 6.0
+        Time before the window, s (the start's transient decays).
+
+    Returns
+    -------
+    complex
+        The measured ``L``.
+
+    Raises
+    ------
+    ScenarioError
+        For an unknown channel, a frequency beyond Nyquist or a run that diverges.
+    """
+    from ..errors import SimulationDiverged
+    from ..blocks.channels import INPUT
+    from ..sim import engine
+
+    if channel not in CHANNELS:
+        raise ScenarioError(f"channel = {channel!r}: must be one of {', '.join(CHANNELS)}")
+    rate = scenario.controller.rate_hz
+    if not (0.0 < omega < math.pi * rate):
+        raise ScenarioError(f"omega = {omega!r} rad/s: must be > 0 and below the Nyquist frequency "
+                            f"pi controller.rate_hz = {math.pi * rate:g} rad/s")
+    i = CHANNELS.index(channel)
+    z = float(scenario.reference.altitude)
+    T = 2.0 * math.pi / omega
+    Tc = 1.0 / rate
+    n_win = int(round(cycles * T / Tc))  # whole periods of the window (the cycles end within a period)
+    if scenario.mission is not None:
+        raise ScenarioError("the sine injection measures the inner loops in hover: give a scenario without "
+                            "[mission] (the position loop would move the roll and pitch set-points)")
+    held = replace(scenario.reference, roll_deg=0.0, pitch_deg=0.0, yaw_deg=0.0, altitude=z, roll_deg_profile=None,
+                   pitch_deg_profile=None, yaw_deg_profile=None, altitude_profile=None)
+    s = replace(scenario, reference=held).updated({
+        "initial": {"z": z}, "disturbances": {"wind": False},
+        "simulation": {"duration": settle + n_win * Tc, "log_every": 1}})
+    cp = s.compile()
+    P = cp.P
+    u_in = INPUT[i]
+    if amplitude is None:  # U1..U3 are forces (kf W), U4 a torque (km W)
+        amplitude = 0.02 * (P[L.KM] if u_in == 3 else P[L.KF]) * P[L.OMEGA_MAX] ** 2
+    P[L.PROBE_ON] = 1.0
+    P[L.PROBE_IN] = float(u_in)
+    P[L.PROBE_AMP] = float(amplitude)
+    P[L.PROBE_W] = float(omega)
+    try:
+        r = engine.run(cp)
+    except SimulationDiverged as e:
+        raise ScenarioError(f"the sine injection at {omega:g} rad/s on {channel} diverged: {e}") from None
+    t = r["t"][-n_win:]
+    u = r[f"U{u_in + 1}"][-n_win:]  # the controller's own command (what its observer is fed)
+    d = amplitude * np.sin(omega * t)
+    e = np.exp(-1j * omega * t)
+    U = np.sum((u - u.mean()) * e)
+    V = U + np.sum(d * e)
+    return complex(-U / V)
+
+
+def verify_margins(scenario, channel: str, **kw) -> dict:
+    """The analysis' phase and gain margins of one channel against :func:`sine_injection` at the
+    crossover and at the phase crossover of the loop around the engine's linearised plant (its
+    drag, CoM coupling and dG/dz: what the nonlinear loop has beyond the double integrator).
+
+    Parameters
+    ----------
+    scenario : qmadrc.scenario.Scenario
+        The scenario.
+    channel : str
+        The channel.
+    **kw
+        Passed to :func:`sine_injection`.
+
+    Returns
+    -------
+    dict
+        ``phase_margin_deg`` and ``gain_margin_db``, each ``(double integrator's, engine
+        linearisation's, measured)``, and the two frequencies used, rad/s (``gain_margin_db`` None
+        without a phase crossover).
+    """
+    ct = _ct()
+    loop = loops(scenario)[channel]
+    m = margins(loop)
+    wc = m["engine_crossover_rad_s"]
+    out = {"crossover_rad_s": wc, "phase_margin_deg": None, "gain_margin_db": None, "phase_crossover_rad_s": None}
+    if wc:
+        Lm = sine_injection(scenario, channel, wc, **kw)
+        out["phase_margin_deg"] = (m["phase_margin_deg"], m["engine_phase_margin_deg"],
+                                   180.0 + math.degrees(np.angle(Lm)))
+    w = frequencies(loop.Tc)
+    Lw = np.asarray(ct.frequency_response(loop.engine_L, w).complex).ravel()
+    # The phase crossovers: L real and negative, inside the unit circle; the gain margin is the
+    # smallest -20 log|L| of them.
+    k = np.flatnonzero((np.sign(Lw.imag[:-1]) != np.sign(Lw.imag[1:])) & (Lw.real[:-1] < 0.0)
+                       & (np.abs(Lw[:-1]) < 1.0))
+    if k.size and m["engine_gain_margin_db"] is not None:
+        j = int(k[np.argmax(np.abs(Lw[k]))])
+        w180 = float(w[j] - Lw.imag[j] * (w[j + 1] - w[j]) / (Lw.imag[j + 1] - Lw.imag[j]))
+        Lm = sine_injection(scenario, channel, w180, **kw)
+        out["phase_crossover_rad_s"] = w180
+        out["gain_margin_db"] = (m["gain_margin_db"], m["engine_gain_margin_db"], -20.0 * math.log10(abs(Lm)))
+    return out

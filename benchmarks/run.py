@@ -177,7 +177,7 @@ def single_run(repeat):
     # Issue 15: a moving arm (minimum jerk, reaction and rate-of-inertia terms on) with a payload
     # grasped and released, so arm_update runs at every RK4 stage; issue 10: a mission (the
     # position loop and three more reference rows): mission_square, 40 s at 1 kHz.
-    from qmadrc.scenario import mission_square
+    from qmadrc.scenario import PRESETS, mission_square
 
     cases = {
         "arm": s.updated({"arm": {"extension": [[0.0, 0.4], [3.0, 0.6], [5.0, 0.6], [6.0, 0.3]],
@@ -195,6 +195,14 @@ def single_run(repeat):
         "sensors": s.updated({"sensors": {"gyro_noise_density": 8.7e-5, "gyro_bias_walk": 1e-5,
                                           "attitude": "complementary", "accel_noise_density": 3.9e-3}}),
         "sensing": s.updated({"sensors": {"bias": {"dphi": 1e-9}}}),
+        # Rotor dynamics (a 30 ms motor lag, a period of delay) with those sensors: issue 29's bar
+        # (0.45 us on the developers' machine, 1.55 x its 0.29 us paper step). On paper-corrected:
+        # Table 2 on the printed vehicle diverges with a 30 ms lag (docs/model.md section 7b).
+        "vehicle": PRESETS["paper-corrected"]().updated({
+            "sensors": {"gyro_noise_density": 8.7e-5, "gyro_bias_walk": 1e-5, "attitude": "complementary",
+                        "accel_noise_density": 3.9e-3},
+            "actuators": {"motor_time_constant": 0.03, "delay_periods": 1}}),
+        "rotors": PRESETS["paper-corrected"]().updated({"actuators": {"motor_time_constant": 0.03}}),
     }
     for name, sk in cases.items():
         ck = sk.compile()
@@ -786,6 +794,8 @@ def main(argv=None):
         "us_per_step_chain4": single["chain4_full_log_s"] / single["chain4_steps"] * 1e6,
         "us_per_step_sensors": single["sensors_full_log_s"] / single["sensors_steps"] * 1e6,
         "us_per_step_sensing": single["sensing_full_log_s"] / single["sensing_steps"] * 1e6,
+        "us_per_step_vehicle": single["vehicle_full_log_s"] / single["vehicle_steps"] * 1e6,
+        "us_per_step_rotors": single["rotors_full_log_s"] / single["rotors_steps"] * 1e6,
         "paper_run_ms": single["full_log_s"] * 1e3,
         "paper_run_metrics_only_ms": single["metrics_only_s"] * 1e3,
         "compile_s": comp["cold"]["first_run_s"],
@@ -824,6 +834,9 @@ def main(argv=None):
         ("one step, rigid-body plant, full logging [us] (<= 0.6)", report["us_per_step_rigid"]),
         ("rigid step / ADRC step [x]", report["us_per_step_rigid"] / report["us_per_step_single"]),
         ("realistic sensors step / ADRC step [x]", report["us_per_step_sensors"] / report["us_per_step_single"]),
+        ("rotor dynamics + realistic sensors step / ADRC step [x] (<= 1.55)",
+         report["us_per_step_vehicle"] / report["us_per_step_single"]),
+        ("motor lag step / ADRC step [x]", report["us_per_step_rotors"] / report["us_per_step_single"]),
         ("  the IMU's own cost / ADRC step [x]",
          (report["us_per_step_sensors"] - report["us_per_step_sensing"]) / report["us_per_step_single"]),
         ("one step, rigid plant, 2-link arm + payload, full logging [us] (<= 0.6)", report["us_per_step_chain2"]),

@@ -6,6 +6,8 @@ import os
 import subprocess
 import sys
 
+from dataclasses import fields
+
 import numpy as np
 import pytest
 
@@ -33,7 +35,8 @@ def test_a_plain_runs_kernel_gives_the_general_kernels_numbers_bit_for_bit(kind,
     online = log_every != 1
     f = engine.features_for(cp.P, cp.C, online)
     # The paper's kinds (adrc, and off for its open-loop drop) get a variant with only theirs.
-    assert f == engine.Features(False, False, False, False, False, online, kinds=kind in ("pd", "pid"), sensors=False)
+    assert f == engine.Features(False, False, False, False, False, online, kinds=kind in ("pd", "pid"), sensors=False,
+                                actuators=False)
     a, b = _raw(engine.kernel(f), cp, online), _raw(engine.closed_loop, cp, online)
     assert a[0] == b[0]  # "off" falls to its divergence limit: at the same period in both
     for x, y in zip(a[1:], b[1:]):
@@ -51,7 +54,8 @@ def test_a_run_with_extras_gets_the_general_kernel_and_a_variant_with_them_agree
     cm = m.compile()
     assert engine.features_for(cm.P, cm.C, False) is engine.ALL
     # A variant with exactly the arm compiled in still reads the run's switches.
-    f = engine.Features(arm=True, wind=False, faults=False, rigid=False, mission=False, metrics=False, sensors=False)
+    f = engine.Features(arm=True, wind=False, faults=False, rigid=False, mission=False, metrics=False, sensors=False,
+                        actuators=False)
     a, b = _raw(engine.kernel(f), cp, False), _raw(engine.closed_loop, cp, False)
     assert a[0] == b[0] == engine.OK
     np.testing.assert_array_equal(a[1], b[1])
@@ -177,8 +181,9 @@ def test_every_kernel_variant_has_a_name_of_its_own():
     share a qualified name, so their compiled symbols differ whatever the counters."""
     from itertools import product
 
-    names = {engine.kernel(engine.Features(*flags)).py_func.__qualname__ for flags in product([False, True], repeat=8)}
-    assert len(names) == 2 ** 8
+    n = len(fields(engine.Features))
+    names = {engine.kernel(engine.Features(*flags)).py_func.__qualname__ for flags in product([False, True], repeat=n)}
+    assert len(names) == 2 ** n
     assert engine.closed_loop.py_func.__qualname__ == "closed_loop_all"
     assert plant.rk4_step.py_func.__qualname__ != plant.rk4_step_no_arm.py_func.__qualname__
 

@@ -847,11 +847,12 @@ _kernels: dict = {}
 
 
 def features_for(P, C, metrics: bool, sens=None) -> Features:
-    """The kernel a run of ``P``, ``C`` and sensor block ``sens`` gets: a plain run (no arm, gusts,
-    turbulence, faults, rigid body, mission or sensor model beyond the outputs' noise: the paper's
-    experiment and its open-loop drop) one without the extras' code, any other :data:`ALL`. Every
-    variant is a compile of its own on a cold cache (about 5 s plain, 11 s all), so the extras
-    share one rather than one per combination. A plain run of the paper's two kinds (adrc, and off
+    """The kernel a run of ``P``, ``C`` and sensor block ``sens`` gets: a run without an arm, gusts,
+    turbulence, faults, rigid body or mission (the paper's experiment and its open-loop drop, and
+    the vehicle-level studies of a sensor model or rotor dynamics on it) one with only the code it
+    needs (:meth:`Features.of`), any other :data:`ALL`. Every variant is a compile of its own on a
+    cold cache (about 5 s plain, 11 s all), so the extras share one rather than one per
+    combination. A plain run of the paper's two kinds (adrc, and off
     for its open-loop drop) compiles only those two (PD and PID are a second of the plain compile);
     of any other kind, all of them.
 
@@ -869,10 +870,10 @@ def features_for(P, C, metrics: bool, sens=None) -> Features:
     Returns
     -------
     Features
-        :data:`ALL`, or the plain variant's flags (:meth:`Features.of`).
+        :data:`ALL`, or the lean variant's flags (:meth:`Features.of`).
     """
     f = Features.of(P, C, metrics, sens)
-    if f.arm or f.wind or f.faults or f.rigid or f.mission or f.sensors or f.actuators:
+    if f.arm or f.wind or f.faults or f.rigid or f.mission:
         return ALL
     return f
 

@@ -279,7 +279,7 @@ class DesignSpace:
 # The loop of a batch whose members are all plain (no arm, wind additions, faults, rigid body,
 # mission or sensor model; the paper's kinds), with online metrics: about 4 % faster a run than
 # the loop with everything, with the same numbers, and half its compile on a first tune.
-PLAIN_LOOP = engine.Features(False, False, False, False, False, True, False, False)
+PLAIN_LOOP = engine.Features(False, False, False, False, False, True, False, False, False)
 _plain_loop = engine.kernel(PLAIN_LOOP)
 
 

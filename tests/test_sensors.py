@@ -135,9 +135,13 @@ def test_bad_sensor_settings_are_refused_by_name(table, message):
 def test_a_sensor_model_round_trips_through_toml_and_is_described():
     s = paper().updated({"sensors": {"bias": {"dphi": 0.01}, "delay": {"z": 0.005}, "noise_x": 0.02, "log": True}})
     assert Scenario.from_toml(s.to_toml()) == s
-    text = s.compile().describe()
+    cp = s.compile()
+    text = cp.describe()
     assert "dphi: bias 0.01" in text and "z: delayed 5 periods" in text and "x: noise 0.02" in text
-    assert "closed_loop_all" in text and "z_meas" in text
+    # the kernel with the sensor model compiled in, and without the extras this run has not
+    f = cp.features(False)
+    assert f.sensors and not (f.arm or f.wind or f.rigid or f.mission or f.actuators)
+    assert f"closed_loop_{f.tag}" in text and "z_meas" in text
 
 
 def test_a_figures_caption_names_the_sensor_model():

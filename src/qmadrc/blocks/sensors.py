@@ -45,6 +45,7 @@ from numba import njit
 
 from . import _layout as L
 from .channels import MEASURED_COLUMNS, STATE
+from .streams import normals
 from ..errors import ScenarioError, show
 from ..model.faults import NSF, sensor_rows
 from ..config.fields import Key, Table, choice_key, flag, number, number_key, per_channel
@@ -398,27 +399,6 @@ def shape(k, x, y, sens, draw, held, buf, ym):
 
 
 @njit(cache=True, error_model="numpy")
-def _splitmix(state):
-    state[0] += np.uint64(0x9E3779B97F4A7C15)
-    z = state[0]
-    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-    return z ^ (z >> np.uint64(31))
-
-
-@njit(cache=True, error_model="numpy")
-def _normals(rng, out, start, n):
-    # Box-Muller in pairs (both of cos and sin kept): one log and one sqrt per two normals.
-    for j in range(start, start + n, 2):
-        u1 = (float(_splitmix(rng) >> np.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)
-        u2 = float(_splitmix(rng) >> np.uint64(11)) * (1.0 / 9007199254740992.0)
-        r = math.sqrt(-2.0 * math.log(u1))
-        a = 2.0 * math.pi * u2
-        out[j] = r * math.cos(a)
-        out[j + 1] = r * math.sin(a)
-
-
-@njit(cache=True, error_model="numpy")
 def imu(k, x, acc, grav, y, sens, st, rng, xs):
     """The inertial unit of control period ``k``: the gyro on the rates and, with ``attitude =
     "complementary"``, the complementary filter's phi and theta, in place of the true values
@@ -459,7 +439,7 @@ def imu(k, x, acc, grav, y, sens, st, rng, xs):
     if accn != 0.0:
         nd += 3
     if nd > 0:
-        _normals(rng, st, S_DRAW, nd)
+        normals(rng, st, S_DRAW, nd)
     j = S_DRAW
     if walk != 0.0:
         for a in range(3):

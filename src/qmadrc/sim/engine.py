@@ -34,6 +34,7 @@ from ..control.kinds.base import (C_BSCALE, C_K, C_KIND, C_MIS_EVERY, C_MIS_ON, 
 from ..control import position
 from ..model import actuators as _act, faults, wind
 from ..blocks import sensors as sensors_
+from ..blocks.streams import gauss
 from ..blocks.sensors import OTHER as _OTHER_SIGNALS, STREAM2 as _STREAM2, SensorBlock
 from ..blocks.sensors import I_ON as _IMU_ON, NIMU_STATE as _NIMU_STATE, STREAM3 as _STREAM3
 from ..model.disturbances import ground_effect_gain
@@ -306,23 +307,6 @@ class Compiled:
 
 
 @njit(cache=True, error_model="numpy")
-def _splitmix(state):
-    state[0] += np.uint64(0x9E3779B97F4A7C15)
-    z = state[0]
-    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-    return z ^ (z >> np.uint64(31))
-
-
-@njit(cache=True, error_model="numpy")
-def _gauss(state):
-    """Standard normal by Box-Muller from a per-run splitmix64 stream (thread-independent)."""
-    u1 = (float(_splitmix(state) >> np.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)
-    u2 = float(_splitmix(state) >> np.uint64(11)) * (1.0 / 9007199254740992.0)
-    return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
-
-
-@njit(cache=True, error_model="numpy")
 def noise_draws(noise, rng, g):
     """One period's standard normals into ``g`` (4): one for each noisy output (the sensor block's
     ``noise`` (12) at phi, theta, psi, z), in channel order.
@@ -338,7 +322,7 @@ def noise_draws(noise, rng, g):
     """
     for ch in range(4):
         if noise[_CH_STATE[ch]] != 0.0:
-            g[ch] = _gauss(rng)
+            g[ch] = gauss(rng)
 
 
 @njit(cache=True, error_model="numpy")
@@ -1086,7 +1070,7 @@ def _build(F: Features):
             # a stream of its own, apart from the sensor noise's even when the two seeds are equal
             trng[0] = np.uint64(int(P[L.TURB_SEED])) ^ np.uint64(0x5851F42D4C957F2D)
             for i in range(6):
-                nrm[i] = _gauss(trng)
+                nrm[i] = gauss(trng)
             wind.turbulence_start(P, TS, nrm)
         for ch in range(4):
             y_last[ch] = x[_CH_STATE[ch]]
@@ -1194,7 +1178,7 @@ def _build(F: Features):
             if SENSING and shaped:
                 for i in _OTHER:
                     if noise[i] != 0.0:
-                        draw[i] = _gauss(srng)
+                        draw[i] = gauss(srng)
                 if imu_on:  # the gyro and the attitude filter take the true rates' and attitude's place
                     sensors_.imu(k, x, K, P[L.GRAV], y, sens, W.imu, W.irng, W.xs)
                     sensors_.shape(k, W.xs, y, sens, draw, held, dbuf, ym)
@@ -1216,7 +1200,7 @@ def _build(F: Features):
                 if turb:
                     wind.turbulence_output(P, TS, wv)
                     for i in range(6):
-                        nrm[i] = _gauss(trng)
+                        nrm[i] = gauss(trng)
                     wind.turbulence_advance(P, TS, nrm)
                 P[L.WV_X] = wv[0]
                 P[L.WV_Y] = wv[1]

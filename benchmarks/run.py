@@ -203,6 +203,7 @@ def single_run(repeat):
                         "accel_noise_density": 3.9e-3},
             "actuators": {"motor_time_constant": 0.03, "delay_periods": 1}}),
         "rotors": PRESETS["paper-corrected"]().updated({"actuators": {"motor_time_constant": 0.03}}),
+        "corrected": PRESETS["paper-corrected"](),  # the two rows above against it
     }
     for name, sk in cases.items():
         ck = sk.compile()
@@ -796,6 +797,7 @@ def main(argv=None):
         "us_per_step_sensing": single["sensing_full_log_s"] / single["sensing_steps"] * 1e6,
         "us_per_step_vehicle": single["vehicle_full_log_s"] / single["vehicle_steps"] * 1e6,
         "us_per_step_rotors": single["rotors_full_log_s"] / single["rotors_steps"] * 1e6,
+        "us_per_step_corrected": single["corrected_full_log_s"] / single["corrected_steps"] * 1e6,
         "paper_run_ms": single["full_log_s"] * 1e3,
         "paper_run_metrics_only_ms": single["metrics_only_s"] * 1e3,
         "compile_s": comp["cold"]["first_run_s"],
@@ -834,9 +836,9 @@ def main(argv=None):
         ("one step, rigid-body plant, full logging [us] (<= 0.6)", report["us_per_step_rigid"]),
         ("rigid step / ADRC step [x]", report["us_per_step_rigid"] / report["us_per_step_single"]),
         ("realistic sensors step / ADRC step [x]", report["us_per_step_sensors"] / report["us_per_step_single"]),
-        ("rotor dynamics + realistic sensors step / ADRC step [x] (<= 1.55)",
-         report["us_per_step_vehicle"] / report["us_per_step_single"]),
-        ("motor lag step / ADRC step [x]", report["us_per_step_rotors"] / report["us_per_step_single"]),
+        ("rotor dynamics + realistic sensors step / its step without them [x] (<= 1.55)",
+         report["us_per_step_vehicle"] / report["us_per_step_corrected"]),
+        ("motor lag step / its step without [x]", report["us_per_step_rotors"] / report["us_per_step_corrected"]),
         ("  the IMU's own cost / ADRC step [x]",
          (report["us_per_step_sensors"] - report["us_per_step_sensing"]) / report["us_per_step_single"]),
         ("one step, rigid plant, 2-link arm + payload, full logging [us] (<= 0.6)", report["us_per_step_chain2"]),

@@ -174,10 +174,22 @@ def advance(t, P, wc, h, u, e):
     C1 = P[L.ACT_C1]
     C2 = P[L.ACT_C2]
     h0 = P[L.ACT_H]
-    w1, m1, q1 = _rotor(P[L.ACT_W], wc[0], tau, S, h, E1, C1, C2, h0)
-    w2, m2, q2 = _rotor(P[L.ACT_W + 1], wc[1], tau, S, h, E1, C1, C2, h0)
-    w3, m3, q3 = _rotor(P[L.ACT_W + 2], wc[2], tau, S, h, E1, C1, C2, h0)
-    w4, m4, q4 = _rotor(P[L.ACT_W + 3], wc[3], tau, S, h, E1, C1, C2, h0)
+    if S == 0.0 and tau > 0.0 and h == h0:
+        # The lag alone over the usual step: end speed, mean and mean square are linear in the
+        # start error d (w = wc - d exp(-t/tau)): _rotor's formulas to round-off, without its branches.
+        c, d = wc[0], wc[0] - P[L.ACT_W]
+        w1, m1, q1 = c - d * E1, c - d * C1, c * c - 2.0 * c * d * C1 + d * d * C2
+        c, d = wc[1], wc[1] - P[L.ACT_W + 1]
+        w2, m2, q2 = c - d * E1, c - d * C1, c * c - 2.0 * c * d * C1 + d * d * C2
+        c, d = wc[2], wc[2] - P[L.ACT_W + 2]
+        w3, m3, q3 = c - d * E1, c - d * C1, c * c - 2.0 * c * d * C1 + d * d * C2
+        c, d = wc[3], wc[3] - P[L.ACT_W + 3]
+        w4, m4, q4 = c - d * E1, c - d * C1, c * c - 2.0 * c * d * C1 + d * d * C2
+    else:
+        w1, m1, q1 = _rotor(P[L.ACT_W], wc[0], tau, S, h, E1, C1, C2, h0)
+        w2, m2, q2 = _rotor(P[L.ACT_W + 1], wc[1], tau, S, h, E1, C1, C2, h0)
+        w3, m3, q3 = _rotor(P[L.ACT_W + 2], wc[2], tau, S, h, E1, C1, C2, h0)
+        w4, m4, q4 = _rotor(P[L.ACT_W + 3], wc[3], tau, S, h, E1, C1, C2, h0)
     P[L.ACT_W] = w1
     P[L.ACT_W + 1] = w2
     P[L.ACT_W + 2] = w3

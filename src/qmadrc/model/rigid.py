@@ -680,7 +680,7 @@ def _chain_log(P, t, X, out):
         P[L.ARM_T] = math.nan
         arm_update(t[k], P)
         from_euler(X[k], S)
-        chain_row(S, P, out, k, 0)
+        chain_row(S, P, out, k, np.int64(0))
 
 
 def chain_log(P: np.ndarray, t, X) -> np.ndarray:

@@ -1142,6 +1142,7 @@ def _build(F: Features):
         # once more per value (4 copies of reference, 2 of bhat), seconds of the first run's compile.
         ALT = np.int64(3)
         ROW_X = np.int64(4)
+        ROW0 = np.int64(0)  # a lean log's one row (chain_row took a Literal 0 from it: a compile of its own)
         for ch in range(4):
             y[ch] = x[_CH_STATE[ch]]
         for ch in range(3):  # constant gains; altitude's is recomputed every period
@@ -1270,7 +1271,7 @@ def _build(F: Features):
             if KINDS:
                 ctl.after(kind, C, XC, ym, r, dr, Ucmd, Ua, b, Tc)
             logging = log_every > 0 and k % log_every == 0
-            o = 0 if lean else row
+            o = ROW0 if lean else row
             if logging:
                 # Indexed writes, not a row view: a view costs a reference-count update per row.
                 out[o, 0] = t

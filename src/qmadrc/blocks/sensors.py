@@ -66,10 +66,25 @@ STREAM2 = 0x2545F4914F6CDD1D
 # leaves the other two streams' draws, and so every other measurement, as they were.
 STREAM3 = 0x9FB21C651E98DF25
 ATTITUDE = ("ideal", "complementary")
-# The inertial unit's slots in SensorBlock.imu: the settings as given (describe) and as the loop uses them.
-(I_ON, I_GYRO_N, I_GYRO_K, I_ATT, I_FC, I_ACC_N, I_GYRO_SD, I_WALK_SD, I_ACC_SD, I_ALPHA, I_TC, I_POS_HZ,
- I_POS_DELAY) = range(13)
-NIMU = 13
+# The inertial unit's slots in SensorBlock.imu, declared once (index constants I_ON, ... and NIMU
+# follow from the order): the settings as given (describe) and as the loop uses them.
+IMU_SLOTS: tuple = (
+    L.Slot("ON", type="switch", doc="the inertial unit replaces the true rates (and attitude)"),
+    L.Slot("GYRO_N", unit="rad/s/sqrt(Hz)", doc="gyro white-noise density N, as given"),
+    L.Slot("GYRO_K", unit="rad/s^2/sqrt(Hz)", doc="gyro bias random walk K, as given"),
+    L.Slot("ATT", type="switch", doc="1: phi and theta from the complementary filter"),
+    L.Slot("FC", unit="Hz", doc="the filter's crossover"),
+    L.Slot("ACC_N", unit="m/s^2/sqrt(Hz)", doc="accelerometer white-noise density, as given"),
+    L.Slot("GYRO_SD", unit="rad/s", doc="the gyro's white noise per sample, N sqrt(rate)"),
+    L.Slot("WALK_SD", unit="rad/s", doc="the bias walk's increment per period, K sqrt(Tc)"),
+    L.Slot("ACC_SD", unit="m/s^2", doc="the accelerometer's noise per sample"),
+    L.Slot("ALPHA", doc="the filter's weight of the integrated gyro, tau / (tau + Tc)"),
+    L.Slot("TC", unit="s", doc="the control period"),
+    L.Slot("POS_HZ", unit="Hz", doc="the position sensor's rate, as given"),
+    L.Slot("POS_DELAY", unit="s", doc="the position sensor's latency, as given"),
+)
+globals().update({f"I_{name}": i for name, i in L.indices(IMU_SLOTS).items()})  # I_ON = 0, ..., I_SIZE
+NIMU = I_SIZE  # noqa: F821
 # Its state in the loop's scratch (engine.Scratch.imu): the gyro's bias walk (3), the attitude
 # estimate (phi, theta), then room for one period's standard normals (9, drawn in pairs: 10).
 S_BIAS, S_PHI, S_THETA, S_DRAW = 0, 3, 4, 5

@@ -453,3 +453,11 @@ def test_the_paper_flight_on_realistic_sensors_stays_stable_and_close():
         est = real[f"{q}_meas"] - real[q]
         assert 0.005 < np.max(np.abs(est)) < np.max(np.abs(real[q])) * (1.0 - math.exp(-10.0 / tau)), q
         assert np.max(np.abs(real[q])) < math.radians(15.0), q  # within the validity guard
+
+
+@pytest.mark.parametrize("key, value", [("attitude_crossover_hz", 0.1), ("accel_noise_density", 1e-3)])
+def test_a_filter_setting_without_the_filter_is_named_as_without_effect(key, value):
+    from qmadrc.errors import InertSetting
+
+    with pytest.warns(InertSetting, match=f"sensors.{key}.*no effect"):
+        paper().updated({"sensors": {key: value}}).compile()

@@ -38,6 +38,7 @@ Reads: the scenario's ``[sensors]`` and ``[[fault]]`` tables. Writes: :class:`Se
 from __future__ import annotations
 
 import math
+import warnings
 from typing import NamedTuple
 
 import numpy as np
@@ -46,7 +47,7 @@ from numba import njit
 from . import _layout as L
 from .channels import MEASURED_COLUMNS, STATE
 from .streams import normals
-from ..errors import ScenarioError, show
+from ..errors import InertSetting, ScenarioError, show
 from ..model.faults import NSF, sensor_rows
 from ..config.fields import Key, Table, choice_key, flag, number, number_key, per_channel
 
@@ -307,6 +308,14 @@ def imu_settings(sensors, rate_hz: float) -> np.ndarray:
     v = np.zeros(NIMU)
     Tc = 1.0 / rate_hz
     comp = sensors.attitude == "complementary"
+    if not comp:  # the filter's own keys, set for a filter that is not there
+        defaults = SENSORS_TABLE.defaults()
+        for key in ("attitude_crossover_hz", "accel_noise_density"):
+            value = getattr(sensors, key)
+            if value != defaults[key]:
+                warnings.warn(InertSetting(f"sensors.{key} = {value:g} has no effect with sensors.attitude = "
+                                           f"{sensors.attitude!r} (it is the complementary filter's: set "
+                                           f"sensors.attitude = \"complementary\")", f"sensors.{key}"), stacklevel=4)
     fc = float(sensors.attitude_crossover_hz)
     if comp and not fc < 0.5 * rate_hz:
         raise ScenarioError(f"sensors.attitude_crossover_hz = {fc:g} Hz must be below half of controller.rate_hz "

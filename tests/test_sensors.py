@@ -459,5 +459,7 @@ def test_the_paper_flight_on_realistic_sensors_stays_stable_and_close():
 def test_a_filter_setting_without_the_filter_is_named_as_without_effect(key, value):
     from qmadrc.errors import InertSetting
 
+    short = {"simulation": {"duration": 0.5}, "sensors": {"noise_phi": 0.01}}
     with pytest.warns(InertSetting, match=f"sensors.{key}.*no effect"):
-        paper().updated({"sensors": {key: value}}).compile()
+        cp = paper().updated(short).updated({"sensors": {key: value}}).compile()
+    np.testing.assert_array_equal(engine.run(cp).data, engine.run(paper().updated(short).compile()).data)

@@ -40,12 +40,6 @@ from .kinds import pid as _pid
 FILES = ("qmadrc_controller.h", "qmadrc_controller.c", "replay.c")
 
 
-def _mis_every(C) -> int:
-    """The position loop's period in control periods (the ``MIS_EVERY`` slot where the layout has it)."""
-    i = getattr(base, "C_MIS_EVERY", None)
-    return 1 if i is None else int(C[i])
-
-
 def refusals(scenario, cp) -> list[str]:
     """What in ``scenario`` the exported module cannot carry, each with its reason ([] if nothing).
 
@@ -69,8 +63,6 @@ def refusals(scenario, cp) -> list[str]:
         out.append("the arm's feed-forward (arm.feedforward) changes the controller's model of the vehicle "
                    "during the run from the arm's programme; the module's model is constant (set the "
                    "feed-forward off to export)")
-    if cp.C[base.C_MIS_ON] != 0.0 and _mis_every(cp.C) < 1:
-        out.append(f"the position loop's period, {_mis_every(cp.C)} control periods, must be at least 1")
     return out
 
 
@@ -129,7 +121,7 @@ def parameters(cp) -> dict:
         "use_g": int(C[base.C_USE_G] != 0.0 and Pn[L.GE_ON] != 0.0),
         "ge_hskid": Pn[L.GE_HSKID], "ge_zstar2": Pn[L.GE_ZSTAR2], "inv_m": Pn[L.INV_M], "grav": Pn[L.GRAV],
         "kf": P[L.KF], "km": P[L.KM], "omega_max": P[L.OMEGA_MAX], "inv_kf": P[L.INV_KF], "inv_km": P[L.INV_KM],
-        "mission": int(mission), "mis_every": _mis_every(C) if mission else 1,
+        "mission": int(mission), "mis_every": int(C[base.C_MIS_EVERY]) if mission else 1,
         "mis_eso": int(C[base.C_MIS_ESO] != 0.0), "mis_kp": C[base.C_MIS_KP], "mis_kd": C[base.C_MIS_KD],
         "mis_tilt": C[base.C_MIS_TILT],
         "mis_phi": np.asarray(C[base.C_MIS_PHI:base.C_MIS_PHI + 9], dtype=float).reshape(3, 3),

@@ -369,7 +369,7 @@ def test_the_example_plugin_gives_the_built_in_pds_log_bit_for_bit(my_pd):
 
 
 @pytest.mark.slow
-def test_a_users_controller_from_its_own_file_flies_a_campaign_as_the_built_in_pd(tmp_path):
+def test_a_users_controller_from_its_own_file_flies_a_campaign_as_the_built_in_pd(tmp_path, registry):
     """The plug-in named in a campaign file's [base] (a path relative to the campaign file) runs in
     every member: its samples are the built-in PD's campaign's, number for number."""
     from qmadrc.campaign import Campaign, run as run_campaign

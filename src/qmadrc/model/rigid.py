@@ -116,9 +116,8 @@ def check(scenario) -> None:
     for key, why in unused:
         value = pl.com_form if key == "plant.com_form" else pl.aero_at
         warnings.warn(InertSetting(f"{key} = {value!r} {why}", key), stacklevel=4)
-    acts = getattr(scenario, "actuators", None)
-    if pl.rotor_reaction and pl.model == "rigid_body" and acts is not None and not (
-            acts.motor_time_constant or acts.slew_rate):
+    acts = scenario.actuators
+    if pl.rotor_reaction and pl.model == "rigid_body" and not (acts.motor_time_constant or acts.slew_rate):
         warnings.warn(ScenarioWarning(
             "plant.rotor_reaction = true with instant rotors: their speeds step every period, so the reaction is "
             "an impulse each period that kicks the yaw rate (docs/model.md section 3b); give the motors a lag "

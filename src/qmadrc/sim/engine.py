@@ -524,7 +524,8 @@ Ua : ndarray, shape (4,)
 omega : ndarray, shape (4,)
     The rotor speeds, rad/s.
 u5 : ndarray, shape (5,)
-    The plant's input: the applied U1..U4 (after rotor faults) and Omega_r (rad/s).
+    The plant's input: the applied U1..U4 (after rotor faults) and Omega_r (rad/s); with rotor
+    dynamics, those of the RK4 step's mean rotor speeds (:func:`qmadrc.model.actuators.advance`).
 XC : ndarray, shape (4, NXC)
     The controller kind's state.
 extra : ndarray, shape (NEXTRA,)
